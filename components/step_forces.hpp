@@ -1,0 +1,23 @@
+// StepForces: per-step force scratch written by external_forces and read by the solvers.
+#pragma once
+#include <vector>
+
+#include "engine/math/types.hpp"
+
+namespace quilt {
+
+struct VertexForce {
+  int vertex = 0;
+  Vec3 force = Vec3::Zero();  ///< N
+};
+
+/// Forces a user queued between steps (consumed and cleared by external_forces).
+struct UserForces {
+  std::vector<VertexForce> pending;
+};
+
+struct StepForces {
+  VecX external;  ///< (3n) gravity + user forces this step, N
+};
+
+}  // namespace quilt

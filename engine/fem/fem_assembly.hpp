@@ -1,0 +1,58 @@
+// Full-mesh assembly of elastic energy, forces and stiffness (DESIGN §2 conventions).
+//
+// FemAssembly is built once per (mesh, material) and is immutable: per-tet rest data, a
+// vertex-disjoint colouring of the tets (each colour is assembled in parallel with no write
+// conflicts and in a fixed order, so results are bit-identical run to run at any thread count),
+// and the 3n × 3n sparsity pattern with, per tet, where each of its 16 3×3 blocks lives.
+#pragma once
+#include <memory>
+#include <vector>
+
+#include "components/material.hpp"
+#include "components/tet_mesh.hpp"
+#include "engine/fem/tet_kernel.hpp"
+
+namespace quilt {
+
+struct FemAssembly {
+  Material material;
+  std::vector<std::array<int, 4>> tets;
+  std::vector<TetRest> rest;             ///< per tet
+  std::vector<std::vector<int>> colours; ///< tet ids per colour; no two share a vertex
+  SparseMat pattern;                     ///< 3n × 3n, full (both triangles), values zero
+  /// Per tet, 16 entries (a*4+b): offset of row 3·v_b inside column 3·v_a's nonzeros.
+  std::vector<std::array<int, 16>> block_offset;
+  int vertex_count = 0;
+  VecX rest_x;                           ///< (3n) rest positions, m
+};
+
+std::shared_ptr<const FemAssembly> make_fem_assembly(const TetMesh& mesh,
+                                                     const Material& material);
+
+/// Lumped vertex masses (n): each tet gives ρ·W/4 to each of its vertices, kg.
+VecX compute_lumped_masses(const TetMesh& mesh, double density);
+
+/// Gather the 12 element coordinates of tet t from a 3n vector.
+inline Vec12 gather_element(const std::array<int, 4>& t, const VecX& x) {
+  Vec12 xe;
+  for (int a = 0; a < 4; ++a) xe.segment<3>(3 * a) = x.segment<3>(3 * t[a]);
+  return xe;
+}
+
+struct AssemblyStats {
+  int clamped_elements = 0;  ///< elements whose invertibility clamp or projection was active
+  int inverted_elements = 0; ///< det F <= 0
+};
+
+/// Total elastic energy at positions x (3n), J.
+double compute_elastic_energy(const FemAssembly& fem, const VecX& x);
+
+/// force (3n) = -dΨ/dx, N. Overwrites `force`.
+AssemblyStats compute_elastic_forces(const FemAssembly& fem, const VecX& x, VecX& force);
+
+/// Forces and stiffness K = -df/dx (PSD-projected per element when project_psd).
+/// `stiffness` must be a copy of fem.pattern (same structure); its values are overwritten.
+AssemblyStats compute_forces_and_stiffness(const FemAssembly& fem, const VecX& x, VecX& force,
+                                           SparseMat& stiffness, bool project_psd);
+
+}  // namespace quilt

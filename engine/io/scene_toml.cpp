@@ -1,0 +1,355 @@
+#include "engine/io/scene_toml.hpp"
+
+#include <toml.hpp>
+
+#include <cmath>
+#include <filesystem>
+#include <optional>
+#include <fstream>
+#include <map>
+#include <set>
+#include <sstream>
+
+namespace quilt {
+namespace {
+
+using Value = toml::basic_value<toml::discard_comments, std::map, std::vector>;
+
+int line_of(const Value& v) { return static_cast<int>(v.location().line()); }
+
+// Walks one table, remembering which keys were read so the rest can be reported as unknown.
+class Table {
+ public:
+  Table(const Value& v, std::string path, const std::string& file)
+      : v_(v), path_(std::move(path)), file_(file) {}
+
+  std::string key(const std::string& k) const { return path_.empty() ? k : path_ + "." + k; }
+  Error error(const Value& at, const std::string& k, const std::string& msg) const {
+    return Error{file_of(at), line_of(at), key(k), msg};
+  }
+  Error error_here(const std::string& msg) const { return Error{file_of(v_), line_of(v_), path_, msg}; }
+  std::string file_of(const Value& at) const {
+    const std::string f = at.location().file_name();  // location() returns a temporary
+    return (f.empty() || f == "unknown file") ? file_ : f;
+  }
+
+  const Value* find(const std::string& k) {
+    seen_.insert(k);
+    const auto& t = v_.as_table();
+    auto it = t.find(k);
+    return it == t.end() ? nullptr : &it->second;
+  }
+  bool has(const std::string& k) const { return v_.as_table().count(k) != 0; }
+
+  Result<double> number(const std::string& k, double def, bool required = false) {
+    const Value* x = find(k);
+    if (!x) {
+      if (required) return error_here("missing required key '" + key(k) + "'");
+      return def;
+    }
+    if (x->is_floating()) return x->as_floating();
+    if (x->is_integer()) return static_cast<double>(x->as_integer());
+    return error(*x, k, "expected a number");
+  }
+  Result<int> integer(const std::string& k, int def) {
+    const Value* x = find(k);
+    if (!x) return def;
+    if (!x->is_integer()) return error(*x, k, "expected an integer");
+    return static_cast<int>(x->as_integer());
+  }
+  Result<bool> boolean(const std::string& k, bool def) {
+    const Value* x = find(k);
+    if (!x) return def;
+    if (!x->is_boolean()) return error(*x, k, "expected true or false");
+    return x->as_boolean();
+  }
+  Result<std::string> string(const std::string& k, const std::string& def, bool required = false) {
+    const Value* x = find(k);
+    if (!x) {
+      if (required) return error_here("missing required key '" + key(k) + "'");
+      return def;
+    }
+    if (!x->is_string()) return error(*x, k, "expected a string");
+    return x->as_string().str;
+  }
+  Result<Vec3> vec3(const Value& x, const std::string& k) const {
+    if (!x.is_array() || x.as_array().size() != 3) return error(x, k, "expected an array of 3 numbers");
+    Vec3 out;
+    for (int i = 0; i < 3; ++i) {
+      const Value& e = x.as_array()[i];
+      if (e.is_floating()) out[i] = e.as_floating();
+      else if (e.is_integer()) out[i] = static_cast<double>(e.as_integer());
+      else return error(x, k, "expected an array of 3 numbers");
+    }
+    return out;
+  }
+  Result<Vec3> vec3(const std::string& k, const Vec3& def, bool required = false) {
+    const Value* x = find(k);
+    if (!x) {
+      if (required) return error_here("missing required key '" + key(k) + "'");
+      return def;
+    }
+    return vec3(*x, k);
+  }
+  /// Sub-table (or nullopt when absent); error when present but not a table.
+  Result<std::optional<Table>> table(const std::string& k) {
+    const Value* x = find(k);
+    if (!x) return std::optional<Table>{};
+    if (!x->is_table()) return error(*x, k, "expected a table");
+    return std::optional<Table>{Table(*x, key(k), file_)};
+  }
+  /// Array of tables ([[k]]).
+  Result<std::vector<Table>> tables(const std::string& k) {
+    std::vector<Table> out;
+    const Value* x = find(k);
+    if (!x) return out;
+    if (!x->is_array()) return error(*x, k, "expected an array of tables ([[" + key(k) + "]])");
+    for (std::size_t i = 0; i < x->as_array().size(); ++i) {
+      const Value& e = x->as_array()[i];
+      if (!e.is_table()) return error(e, k, "expected an array of tables ([[" + key(k) + "]])");
+      out.emplace_back(e, key(k) + "[" + std::to_string(i) + "]", file_);
+    }
+    return out;
+  }
+  /// Every key not read is an error: a typo must not pass silently.
+  Status check_unknown() const {
+    for (const auto& [k, v] : v_.as_table())
+      if (!seen_.count(k)) return error(v, k, "unknown key");
+    return Ok{};
+  }
+  void rename(std::string path) { path_ = std::move(path); }
+  const Value& value() const { return v_; }
+
+ private:
+  const Value& v_;
+  std::string path_;
+  std::string file_;
+  std::set<std::string> seen_;
+};
+
+#define QUILT_TRY(var, expr)              \
+  auto var##_r = (expr);                  \
+  if (!var##_r.ok()) return var##_r.error(); \
+  auto var = std::move(var##_r.value())
+
+#define QUILT_TRY_STATUS(expr)            \
+  do {                                    \
+    auto s_ = (expr);                     \
+    if (!s_.ok()) return s_.error();      \
+  } while (0)
+
+Status read_simulation(Table& t, WorldSettings& s) {
+  QUILT_TRY(dt, t.number("dt", s.dt));
+  if (!(dt > 0)) return t.error(*t.find("dt"), "dt", "must be positive (seconds)");
+  s.dt = dt;
+  QUILT_TRY(steps, t.integer("steps", s.steps));
+  if (steps < 0) return t.error(*t.find("steps"), "steps", "must be non-negative");
+  s.steps = steps;
+  QUILT_TRY(g, t.vec3("gravity", s.gravity));
+  s.gravity = g;
+  QUILT_TRY(ms, t.integer("max_substeps", s.max_substeps));
+  if (ms < 1) return t.error(*t.find("max_substeps"), "max_substeps", "must be at least 1");
+  s.max_substeps = ms;
+  return t.check_unknown();
+}
+
+Status read_solver(Table& t, WorldSettings& s) {
+  QUILT_TRY(it, t.integer("newton_iterations", s.newton_iterations));
+  if (it < 1) return t.error(*t.find("newton_iterations"), "newton_iterations", "must be at least 1");
+  s.newton_iterations = it;
+  QUILT_TRY(tol, t.number("newton_tolerance", s.newton_tolerance));
+  if (!(tol > 0)) return t.error(*t.find("newton_tolerance"), "newton_tolerance", "must be positive");
+  s.newton_tolerance = tol;
+  QUILT_TRY(ls, t.boolean("line_search", s.line_search));
+  s.line_search = ls;
+  QUILT_TRY(lin, t.string("linear_solver", std::string(to_string(s.linear_solver))));
+  if (lin == "cholmod") s.linear_solver = SparseBackend::Cholmod;
+  else if (lin == "ldlt") s.linear_solver = SparseBackend::SimplicialLdlt;
+  else return t.error(*t.find("linear_solver"), "linear_solver", "expected \"cholmod\" or \"ldlt\", got \"" + lin + "\"");
+  return t.check_unknown();
+}
+
+Status read_mesh(Table& body, const std::filesystem::path& scene_dir, MeshSource& mesh) {
+  const Value* v = body.find("mesh");
+  if (!v) return body.error_here("missing required key '" + body.key("mesh") + "'");
+  if (v->is_string()) {
+    std::filesystem::path p = v->as_string().str;
+    if (p.is_relative()) p = scene_dir / p;
+    if (!std::filesystem::exists(p))
+      return body.error(*v, "mesh", "mesh file not found: " + p.string());
+    mesh.path = p.lexically_normal().string();
+    return Ok{};
+  }
+  if (!v->is_table()) return body.error(*v, "mesh", "expected a file path or { box = [x,y,z], cells = [nx,ny,nz] }");
+  Table t(*v, body.key("mesh"), body.file_of(*v));
+  QUILT_TRY(size, t.vec3("box", Vec3::Ones(), true));
+  QUILT_TRY(cells, t.vec3("cells", Vec3::Ones(), true));
+  QUILT_TRY(origin, t.vec3("origin", Vec3::Zero()));
+  for (int i = 0; i < 3; ++i) {
+    if (!(size[i] > 0)) return t.error(*t.find("box"), "box", "sizes must be positive (metres)");
+    if (cells[i] < 1 || cells[i] != std::floor(cells[i]))
+      return t.error(*t.find("cells"), "cells", "cell counts must be positive integers");
+  }
+  mesh.generated_box = true;
+  mesh.box_size = size;
+  mesh.box_cells = {int(cells[0]), int(cells[1]), int(cells[2])};
+  mesh.box_origin = origin;
+  return t.check_unknown();
+}
+
+Status read_body(Table& t, const std::filesystem::path& scene_dir, BodyDesc& b) {
+  QUILT_TRY(name, t.string("name", "", true));
+  if (name.empty()) return t.error(*t.find("name"), "name", "must not be empty");
+  b.name = name;
+  t.rename("body." + name);  // later messages name the body, not its index
+  QUILT_TRY_STATUS(read_mesh(t, scene_dir, b.mesh));
+  QUILT_TRY(method, t.string("method", "full"));
+  if (method == "full") b.method = BodyMethod::Full;
+  else if (method == "subspace" || method == "multidomain" || method == "springs" || method == "twostep")
+    return t.error(*t.find("method"), "method", "method \"" + method + "\" is not implemented yet; use \"full\"");
+  else return t.error(*t.find("method"), "method", "unknown method \"" + method + "\" (full, subspace, multidomain, springs, twostep)");
+
+  QUILT_TRY(mat, t.table("material"));
+  if (mat) {
+    QUILT_TRY(model, mat->string("model", "stvk"));
+    if (model == "stvk") b.material.model = MaterialModel::StVK;
+    else if (model == "corotational") b.material.model = MaterialModel::Corotational;
+    else if (model == "neohookean") b.material.model = MaterialModel::NeoHookean;
+    else return mat->error(*mat->find("model"), "model", "expected \"stvk\", \"corotational\" or \"neohookean\", got \"" + model + "\"");
+    QUILT_TRY(E, mat->number("youngs_modulus", b.material.youngs_modulus));
+    if (!(E > 0)) return mat->error(*mat->find("youngs_modulus"), "youngs_modulus", "must be positive (Pa)");
+    QUILT_TRY(nu, mat->number("poisson_ratio", b.material.poisson_ratio));
+    if (!(nu > -1.0 && nu < 0.5)) return mat->error(*mat->find("poisson_ratio"), "poisson_ratio", "must lie in (-1, 0.5)");
+    QUILT_TRY(rho, mat->number("density", b.material.density));
+    if (!(rho > 0)) return mat->error(*mat->find("density"), "density", "must be positive (kg/m³)");
+    b.material.youngs_modulus = E;
+    b.material.poisson_ratio = nu;
+    b.material.density = rho;
+    QUILT_TRY_STATUS(mat->check_unknown());
+  }
+  QUILT_TRY(damp, t.table("damping"));
+  if (damp) {
+    QUILT_TRY(a, damp->number("alpha", 0.0));
+    QUILT_TRY(be, damp->number("beta", 0.0));
+    if (a < 0) return damp->error(*damp->find("alpha"), "alpha", "must be non-negative (1/s)");
+    if (be < 0) return damp->error(*damp->find("beta"), "beta", "must be non-negative (s)");
+    b.damping = {a, be};
+    QUILT_TRY_STATUS(damp->check_unknown());
+  }
+  QUILT_TRY(pins, t.tables("pins"));
+  for (auto& p : pins) {
+    const Value* box = p.find("box");
+    if (!box) return p.error_here("missing required key '" + p.key("box") + "'");
+    if (!box->is_array() || box->as_array().size() != 2)
+      return p.error(*box, "box", "expected [[xmin,ymin,zmin],[xmax,ymax,zmax]]");
+    QUILT_TRY(lo, p.vec3(box->as_array()[0], "box"));
+    QUILT_TRY(hi, p.vec3(box->as_array()[1], "box"));
+    if ((hi.array() < lo.array()).any()) return p.error(*box, "box", "max corner is below min corner");
+    b.pins.push_back({lo, hi});
+    QUILT_TRY_STATUS(p.check_unknown());
+  }
+  QUILT_TRY(probes, t.tables("probes"));
+  for (auto& p : probes) {
+    QUILT_TRY(pname, p.string("name", "", true));
+    QUILT_TRY(point, p.vec3("point", Vec3::Zero(), true));
+    for (const auto& other : b.probes)
+      if (other.name == pname) return p.error(*p.find("name"), "name", "duplicate probe name \"" + pname + "\"");
+    b.probes.push_back({pname, point});
+    QUILT_TRY_STATUS(p.check_unknown());
+  }
+  return t.check_unknown();
+}
+
+// --set: "a.b.c=value". "body.NAME.rest" addresses the [[body]] entry whose name is NAME.
+Status apply_override(Value& root, const std::string& ov) {
+  const auto eq = ov.find('=');
+  if (eq == std::string::npos || eq == 0)
+    return Error{"--set", 0, ov, "expected key=value"};
+  std::string key = ov.substr(0, eq), text = ov.substr(eq + 1);
+  std::vector<std::string> parts;
+  std::stringstream ks(key);
+  for (std::string p; std::getline(ks, p, '.');) {
+    if (p.empty()) return Error{"--set", 0, key, "empty key segment"};
+    parts.push_back(p);
+  }
+  // Parse the value as a TOML literal; fall back to a bare string.
+  Value parsed;
+  try {
+    std::istringstream is("v = " + text);
+    auto doc = toml::parse<toml::discard_comments, std::map, std::vector>(is, "--set");
+    parsed = doc.as_table().at("v");
+  } catch (const std::exception&) {
+    parsed = Value(text);
+  }
+  Value* node = &root;
+  std::size_t i = 0;
+  if (parts.size() >= 3 && parts[0] == "body") {
+    Value* bodies = nullptr;
+    if (root.is_table() && root.as_table().count("body")) bodies = &root.as_table().at("body");
+    if (!bodies || !bodies->is_array()) return Error{"--set", 0, key, "the scene has no [[body]]"};
+    Value* found = nullptr;
+    for (auto& b : bodies->as_array())
+      if (b.is_table() && b.as_table().count("name") && b.as_table().at("name").is_string() &&
+          b.as_table().at("name").as_string().str == parts[1])
+        found = &b;
+    if (!found) return Error{"--set", 0, key, "no body named \"" + parts[1] + "\""};
+    node = found;
+    i = 2;
+  }
+  for (; i + 1 < parts.size(); ++i) {
+    if (!node->is_table()) return Error{"--set", 0, key, "'" + parts[i - 1] + "' is not a table"};
+    auto& t = node->as_table();
+    if (!t.count(parts[i])) t[parts[i]] = Value(toml::table{});
+    node = &t.at(parts[i]);
+  }
+  if (!node->is_table()) return Error{"--set", 0, key, "cannot set a key inside a non-table value"};
+  node->as_table()[parts.back()] = parsed;
+  return Ok{};
+}
+
+}  // namespace
+
+Result<SceneDesc> parse_scene(const std::string& text, const std::string& name,
+                              const std::vector<std::string>& overrides) {
+  Value root;
+  try {
+    std::istringstream is(text);
+    root = toml::parse<toml::discard_comments, std::map, std::vector>(is, name);
+  } catch (const toml::syntax_error& e) {
+    const auto loc = e.location();
+    return Error{name, static_cast<int>(loc.line()), "", std::string("TOML syntax error: ") + e.what()};
+  } catch (const std::exception& e) {
+    return Error{name, 0, "", std::string("TOML error: ") + e.what()};
+  }
+  for (const auto& ov : overrides) QUILT_TRY_STATUS(apply_override(root, ov));
+
+  SceneDesc scene;
+  scene.path = name;
+  const std::filesystem::path dir = std::filesystem::path(name).parent_path();
+  Table top(root, "", name);
+  QUILT_TRY(sim, top.table("simulation"));
+  if (sim) QUILT_TRY_STATUS(read_simulation(*sim, scene.settings));
+  QUILT_TRY(solver, top.table("solver"));
+  if (solver) QUILT_TRY_STATUS(read_solver(*solver, scene.settings));
+  QUILT_TRY(bodies, top.tables("body"));
+  if (bodies.empty()) return Error{name, 0, "body", "a scene needs at least one [[body]]"};
+  for (auto& bt : bodies) {
+    BodyDesc b;
+    QUILT_TRY_STATUS(read_body(bt, dir, b));
+    for (const auto& other : scene.bodies)
+      if (other.name == b.name) return bt.error(*bt.find("name"), "name", "duplicate body name \"" + b.name + "\"");
+    scene.bodies.push_back(std::move(b));
+  }
+  QUILT_TRY_STATUS(top.check_unknown());
+  return scene;
+}
+
+Result<SceneDesc> load_scene(const std::string& path, const std::vector<std::string>& overrides) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return Error{path, 0, "", "cannot open scene file"};
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return parse_scene(ss.str(), path, overrides);
+}
+
+}  // namespace quilt

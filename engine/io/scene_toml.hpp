@@ -1,0 +1,21 @@
+// Scene files (TOML) to SceneDesc, with `--set key=value` overrides applied before
+// validation. Every error names the file, line and dotted key; unknown keys are errors.
+#pragma once
+#include <string>
+#include <vector>
+
+#include "engine/error.hpp"
+#include "engine/io/scene_desc.hpp"
+
+namespace quilt {
+
+/// Reads and validates a scene. `overrides` are "dotted.key=value" strings; bodies are
+/// addressed by name: "body.beam.material.youngs_modulus=2e6". Values are TOML literals
+/// (numbers, booleans, arrays, quoted strings); a bare word is taken as a string.
+Result<SceneDesc> load_scene(const std::string& path, const std::vector<std::string>& overrides = {});
+
+/// Same, from text (`name` is used in messages and to resolve relative mesh paths).
+Result<SceneDesc> parse_scene(const std::string& text, const std::string& name,
+                              const std::vector<std::string>& overrides = {});
+
+}  // namespace quilt

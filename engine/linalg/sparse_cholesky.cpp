@@ -1,0 +1,64 @@
+#include "engine/linalg/sparse_cholesky.hpp"
+
+#include <Eigen/CholmodSupport>
+#include <Eigen/SparseCholesky>
+
+namespace quilt {
+
+std::string_view to_string(SparseBackend b) {
+  return b == SparseBackend::Cholmod ? "cholmod" : "ldlt";
+}
+
+struct SparseCholesky::Impl {
+  Eigen::CholmodSupernodalLLT<SparseMat, Eigen::Lower> cholmod;
+  Eigen::SimplicialLDLT<SparseMat, Eigen::Lower> ldlt;
+  bool analyzed = false;
+  Eigen::Index rows = -1;
+  Eigen::Index nnz = -1;
+};
+
+SparseCholesky::SparseCholesky(SparseBackend backend)
+    : backend_(backend), impl_(std::make_unique<Impl>()) {}
+SparseCholesky::~SparseCholesky() = default;
+SparseCholesky::SparseCholesky(SparseCholesky&&) noexcept = default;
+SparseCholesky& SparseCholesky::operator=(SparseCholesky&&) noexcept = default;
+
+void SparseCholesky::analyze(const SparseMat& A) {
+  if (backend_ == SparseBackend::Cholmod)
+    impl_->cholmod.analyzePattern(A);
+  else
+    impl_->ldlt.analyzePattern(A);
+  impl_->analyzed = true;
+  impl_->rows = A.rows();
+  impl_->nnz = A.nonZeros();
+}
+
+bool SparseCholesky::factorize(const SparseMat& A) {
+  if (!impl_->analyzed || impl_->rows != A.rows() || impl_->nnz != A.nonZeros()) analyze(A);
+  if (backend_ == SparseBackend::Cholmod) {
+    impl_->cholmod.factorize(A);
+    return impl_->cholmod.info() == Eigen::Success;
+  }
+  impl_->ldlt.factorize(A);
+  if (impl_->ldlt.info() != Eigen::Success) return false;
+  // LDLᵀ succeeds on indefinite matrices; the callers need SPD (a descent direction).
+  return (impl_->ldlt.vectorD().array() > 0.0).all();
+}
+
+VecX SparseCholesky::solve(const VecX& b) const {
+  if (backend_ == SparseBackend::Cholmod) return impl_->cholmod.solve(b);
+  return impl_->ldlt.solve(b);
+}
+
+long SparseCholesky::factor_nonzeros() const {
+  auto& self = const_cast<Impl&>(*impl_);
+  (void)self;
+  if (backend_ == SparseBackend::SimplicialLdlt) {
+    return impl_->analyzed ? static_cast<long>(impl_->ldlt.matrixL().nestedExpression().nonZeros())
+                           : 0;
+  }
+  // CHOLMOD records the factor's nonzero count in its common block after analysis.
+  return impl_->analyzed ? static_cast<long>(self.cholmod.cholmod().lnz) : 0;
+}
+
+}  // namespace quilt

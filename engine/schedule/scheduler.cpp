@@ -1,0 +1,180 @@
+// Scheduler: ordered execution, the reads-before-writes check, and the timing table.
+#include "engine/schedule/scheduler.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+
+#include "engine/util/profile.hpp"
+
+namespace quilt {
+
+namespace {
+
+std::string join_names(const std::vector<ComponentId>& ids) {
+  std::string s;
+  for (const ComponentId& c : ids) {
+    if (!s.empty()) s += ", ";
+    s += c.name;
+  }
+  return s;
+}
+
+bool contains_id(const std::vector<ComponentId>& ids, const ComponentId& c) {
+  return std::find(ids.begin(), ids.end(), c) != ids.end();
+}
+
+std::string format_ms(double v, int decimals) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.*f", decimals, v);
+  return buf;
+}
+
+}  // namespace
+
+void Scheduler::Samples::add(double ms) {
+  if (ring.size() < kTimingWindow) {
+    ring.push_back(ms);
+  } else {
+    ring[next] = ms;
+    next = (next + 1) % kTimingWindow;
+  }
+  ++count;
+  sum_ms += ms;
+  last_ms = ms;
+}
+
+void Scheduler::add(std::unique_ptr<System> system) {
+  QUILT_ASSERT(system != nullptr, "Scheduler::add: null system");
+  entries_.push_back(Entry{std::move(system), Samples{}});
+}
+
+Status Scheduler::validate(const std::vector<ComponentId>& provided_by_loaders) const {
+  std::vector<ComponentId> written = provided_by_loaders;
+  for (const Entry& entry : entries_) {
+    const System& s = *entry.system;
+    // A read must be satisfied before this system runs, so its own writes are added only
+    // after its reads are checked (a read-modify-write still needs an earlier writer).
+    for (const ComponentId& r : s.reads()) {
+      if (!contains_id(written, r)) {
+        return Error{.file = {},
+                     .line = 0,
+                     .key = {},
+                     .message = "system '" + std::string(s.name()) + "' reads component '" +
+                                std::string(r.name) +
+                                "' that no scene loader and no earlier system writes"};
+      }
+    }
+    for (const ComponentId& w : s.writes()) {
+      if (!contains_id(written, w)) written.push_back(w);
+    }
+  }
+  return Ok{};
+}
+
+StepStatus Scheduler::run_step(Registry& registry, const StepContext& ctx) {
+  StepStatus out;
+  for (Entry& entry : entries_) {
+    const auto t0 = std::chrono::steady_clock::now();
+    StepStatus s = entry.system->run(registry, ctx);
+    const auto t1 = std::chrono::steady_clock::now();
+    entry.samples.add(std::chrono::duration<double, std::milli>(t1 - t0).count());
+
+    if (s.failed() && s.message.empty()) {
+      s.message = "system '" + std::string(entry.system->name()) + "' failed";
+    }
+    // The failure's message beats an earlier warning's: it is what the caller must act on.
+    const bool first_failure = s.failed() && !out.failed();
+    out.merge(s);
+    if (first_failure) {
+      out.message = s.message;
+      break;
+    }
+  }
+  return out;
+}
+
+void Scheduler::reset_timings() {
+  for (Entry& entry : entries_) entry.samples = Samples{};
+}
+
+std::vector<SystemTiming> Scheduler::timings() const {
+  std::vector<SystemTiming> out;
+  out.reserve(entries_.size());
+  for (const Entry& entry : entries_) {
+    const Samples& smp = entry.samples;
+    SystemTiming t;
+    t.name = std::string(entry.system->name());
+    t.reads = join_names(entry.system->reads());
+    t.writes = join_names(entry.system->writes());
+    t.last_ms = smp.last_ms;
+    t.mean_ms = smp.count > 0 ? smp.sum_ms / static_cast<double>(smp.count) : 0.0;
+    t.median_ms = median(smp.ring);
+    t.count = smp.count;
+    out.push_back(std::move(t));
+  }
+  return out;
+}
+
+std::string Scheduler::format_table() const {
+  const std::vector<SystemTiming> rows = timings();
+  double total_median = 0, total_mean = 0;
+  for (const SystemTiming& t : rows) {
+    total_median += t.median_ms;
+    total_mean += t.mean_ms;
+  }
+  auto share = [&](double median_ms) {
+    return total_median > 0 ? 100.0 * median_ms / total_median : 0.0;
+  };
+
+  // Cells first, then widths, so every column lines up whatever the names' lengths.
+  std::vector<std::vector<std::string>> cells;
+  cells.push_back({"system", "reads", "writes", "median ms", "mean ms", "share %"});
+  for (const SystemTiming& t : rows) {
+    cells.push_back({t.name, t.reads.empty() ? "-" : t.reads, t.writes.empty() ? "-" : t.writes,
+                     format_ms(t.median_ms, 3), format_ms(t.mean_ms, 3),
+                     format_ms(share(t.median_ms), 1)});
+  }
+  cells.push_back({"total", "", "", format_ms(total_median, 3), format_ms(total_mean, 3),
+                   format_ms(total_median > 0 ? 100.0 : 0.0, 1)});
+
+  constexpr std::size_t kCols = 6;
+  constexpr std::size_t kFirstNumeric = 3;  // numbers are right-aligned, text left-aligned
+  std::size_t width[kCols] = {};
+  for (const auto& row : cells) {
+    for (std::size_t c = 0; c < kCols; ++c) width[c] = std::max(width[c], row[c].size());
+  }
+  auto rule = [&] {
+    std::string s;
+    for (std::size_t c = 0; c < kCols; ++c) {
+      s += std::string(width[c] + 2, '-');
+      if (c + 1 < kCols) s += '+';
+    }
+    return s + '\n';
+  };
+  auto line = [&](const std::vector<std::string>& row) {
+    std::string s;
+    for (std::size_t c = 0; c < kCols; ++c) {
+      const std::string pad(width[c] - row[c].size(), ' ');
+      s += ' ';
+      s += c >= kFirstNumeric ? pad + row[c] : row[c] + pad;
+      s += ' ';
+      if (c + 1 < kCols) s += '|';
+    }
+    // Trailing blanks make diffs of saved tables noisy.
+    while (!s.empty() && s.back() == ' ') s.pop_back();
+    return s + '\n';
+  };
+
+  std::string out = line(cells.front()) + rule();
+  for (std::size_t r = 1; r + 1 < cells.size(); ++r) out += line(cells[r]);
+  out += rule() + line(cells.back());
+  return out;
+}
+
+const System& Scheduler::system(std::size_t i) const {
+  QUILT_ASSERT(i < entries_.size(), "Scheduler::system: index out of range");
+  return *entries_[i].system;
+}
+
+}  // namespace quilt

@@ -1,0 +1,237 @@
+// World: builds the registry and the scheduler from a SceneDesc and steps them.
+#include "quilt/world.hpp"
+
+#include <algorithm>
+#include <limits>
+
+#include "components/body.hpp"
+#include "components/fem_model.hpp"
+#include "components/full_space_state.hpp"
+#include "components/full_space_workspace.hpp"
+#include "components/pins.hpp"
+#include "components/probe.hpp"
+#include "components/step_forces.hpp"
+#include "components/tet_mesh.hpp"
+#include "engine/ecs/registry.hpp"
+#include "engine/fem/box_mesh.hpp"
+#include "engine/fixed_step_clock.hpp"
+#include "engine/io/mesh_check.hpp"
+#include "engine/io/mesh_io.hpp"
+#include "engine/io/scene_toml.hpp"
+#include "engine/schedule/scheduler.hpp"
+#include "systems/pipeline.hpp"
+#include "systems/reference/full_space_implicit.hpp"
+
+namespace quilt {
+
+struct World::Impl {
+  Registry registry;
+  Scheduler scheduler;
+  std::vector<Entity> bodies;
+  std::vector<std::string> names;
+  WorldSettings settings;
+  FixedStepClock clock{1.0 / 60.0, 4};
+  double alpha = 0.0;
+  double time = 0.0;
+  WorldStats stats;
+  std::vector<FullSpaceState> snapshot;  // step-start state, restored when a step fails
+};
+
+World::World() : impl_(std::make_unique<Impl>()) {}
+World::~World() = default;
+
+namespace {
+
+Result<TetMesh> make_mesh(const MeshSource& src, Warnings& warnings) {
+  if (!src.generated_box) return load_tet_mesh(src.path, warnings);
+  TetMesh m = make_box_tet_mesh(src.box_size, src.box_cells[0], src.box_cells[1], src.box_cells[2]);
+  m.rest_positions.colwise() += src.box_origin;
+  auto st = check_and_repair_tet_mesh(m, warnings);
+  if (!st.ok()) return st.error();
+  return m;
+}
+
+}  // namespace
+
+Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& warnings) {
+  std::unique_ptr<World> world(new World());
+  Impl& w = *world->impl_;
+  w.settings = scene.settings;
+  w.clock = FixedStepClock(scene.settings.dt, scene.settings.max_substeps);
+  w.registry.set_context<WorldSettings>(scene.settings);
+
+  for (std::size_t bi = 0; bi < scene.bodies.size(); ++bi) {
+    const BodyDesc& desc = scene.bodies[bi];
+    const std::string body_key = "body." + desc.name;
+    auto mesh = make_mesh(desc.mesh, warnings);
+    if (!mesh.ok()) {
+      Error e = mesh.error();
+      if (e.key.empty()) e.key = body_key + ".mesh";
+      return e;
+    }
+    const TetMesh& m = mesh.value();
+    const int n = m.vertex_count();
+
+    Entity e = w.registry.create();
+    w.registry.emplace<Body>(e, Body{desc.name, desc.method});
+    FemModel& fem = w.registry.emplace<FemModel>(e);
+    fem.assembly = make_fem_assembly(m, desc.material);
+    fem.vertex_mass = compute_lumped_masses(m, desc.material.density);
+    fem.total_mass = fem.vertex_mass.sum();
+    fem.damping = desc.damping;
+
+    Pins& pins = w.registry.emplace<Pins>(e);
+    pins.is_pinned.assign(n, 0);
+    for (std::size_t p = 0; p < desc.pins.size(); ++p) {
+      int hits = 0;
+      for (int k = 0; k < n; ++k) {
+        const Vec3 x = m.rest_positions.col(k);
+        if ((x.array() >= desc.pins[p].box_min.array()).all() &&
+            (x.array() <= desc.pins[p].box_max.array()).all()) {
+          pins.is_pinned[k] = 1;
+          ++hits;
+        }
+      }
+      if (hits == 0)
+        warnings.push_back(scene.path + ": '" + body_key + ".pins[" + std::to_string(p) +
+                           "]': the pin box contains no vertex");
+    }
+    for (int k = 0; k < n; ++k)
+      if (pins.is_pinned[k]) pins.vertices.push_back(k);
+    pins.targets.resize(3, static_cast<Eigen::Index>(pins.vertices.size()));
+    for (std::size_t p = 0; p < pins.vertices.size(); ++p)
+      pins.targets.col(p) = m.rest_positions.col(pins.vertices[p]);
+
+    Probes& probes = w.registry.emplace<Probes>(e);
+    for (const auto& pd : desc.probes) {
+      Probe pr{pd.name, pd.point, 0};
+      (m.rest_positions.colwise() - pd.point).colwise().squaredNorm().minCoeff(&pr.vertex);
+      probes.list.push_back(pr);
+    }
+
+    FullSpaceState& state = w.registry.emplace<FullSpaceState>(e);
+    state.x = Eigen::Map<const VecX>(m.rest_positions.data(), 3 * n);
+    state.v = VecX::Zero(3 * n);
+    w.registry.emplace<StepForces>(e).external = VecX::Zero(3 * n);
+    w.registry.emplace<UserForces>(e);
+    FullSpaceWorkspace& ws = w.registry.emplace<FullSpaceWorkspace>(e);
+    ws.solver = SparseCholesky(scene.settings.linear_solver);
+    init_full_space_workspace(fem, pins, ws);
+    w.registry.emplace<TetMesh>(e, std::move(mesh.value()));
+
+    w.bodies.push_back(e);
+    w.names.push_back(desc.name);
+  }
+
+  build_pipeline(w.scheduler);
+  auto valid = w.scheduler.validate(loader_components());
+  if (!valid.ok()) return valid.error();
+  return world;
+}
+
+Result<std::unique_ptr<World>> World::load(const std::string& scene_path,
+                                           const std::vector<std::string>& overrides,
+                                           Warnings& warnings) {
+  auto scene = load_scene(scene_path, overrides);
+  if (!scene.ok()) return scene.error();
+  return create(scene.value(), warnings);
+}
+
+StepStatus World::step() {
+  Impl& w = *impl_;
+  w.snapshot.resize(w.bodies.size());
+  for (std::size_t i = 0; i < w.bodies.size(); ++i)
+    w.snapshot[i] = w.registry.get<FullSpaceState>(w.bodies[i]);
+
+  StepContext ctx{w.settings.dt, w.stats.steps, w.time};
+  StepStatus status = w.scheduler.run_step(w.registry, ctx);
+  int newton = 0;
+  for (Entity e : w.bodies) newton += w.registry.get<FullSpaceWorkspace>(e).newton_iterations;
+  w.stats.last_newton_iterations = newton;
+  if (status.failed()) {
+    // Roll back so the caller keeps the last valid state (and never sees NaNs).
+    for (std::size_t i = 0; i < w.bodies.size(); ++i)
+      w.registry.get<FullSpaceState>(w.bodies[i]) = w.snapshot[i];
+    ++w.stats.failed_steps;
+    return status;
+  }
+  if (status.has(StepFlag::ElementsClamped)) ++w.stats.clamped_steps;
+  if (status.has(StepFlag::NewtonNotConverged)) ++w.stats.unconverged_steps;
+  ++w.stats.steps;
+  w.time += w.settings.dt;
+  return status;
+}
+
+StepStatus World::advance(double frame_dt) {
+  const auto tick = impl_->clock.advance(frame_dt);
+  StepStatus all;
+  for (int i = 0; i < tick.steps; ++i) {
+    all.merge(step());
+    if (all.failed()) break;
+  }
+  if (tick.dropped_time) all.set(StepFlag::MaxSubStepsReached);
+  impl_->alpha = tick.alpha;
+  return all;
+}
+
+double World::interpolation_alpha() const { return impl_->alpha; }
+int World::body_count() const { return static_cast<int>(impl_->bodies.size()); }
+
+BodyId World::find_body(const std::string& name) const {
+  auto it = std::find(impl_->names.begin(), impl_->names.end(), name);
+  return it == impl_->names.end() ? -1 : static_cast<BodyId>(it - impl_->names.begin());
+}
+
+const std::string& World::body_name(BodyId b) const { return impl_->names.at(b); }
+
+int World::vertex_count(BodyId b) const {
+  return impl_->registry.get<TetMesh>(impl_->bodies.at(b)).vertex_count();
+}
+
+Mat3X World::positions(BodyId b) const {
+  const auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies.at(b));
+  return Eigen::Map<const Mat3X>(s.x.data(), 3, s.x.size() / 3);
+}
+
+Mat3X World::velocities(BodyId b) const {
+  const auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies.at(b));
+  return Eigen::Map<const Mat3X>(s.v.data(), 3, s.v.size() / 3);
+}
+
+bool World::apply_vertex_force(BodyId b, int vertex, const Vec3& force) {
+  if (b < 0 || b >= body_count() || vertex < 0 || vertex >= vertex_count(b) || !force.allFinite())
+    return false;
+  impl_->registry.get<UserForces>(impl_->bodies[b]).pending.push_back({vertex, force});
+  return true;
+}
+
+bool World::set_state(BodyId b, const VecX& x, const VecX& v) {
+  if (b < 0 || b >= body_count()) return false;
+  auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies[b]);
+  if (x.size() != s.x.size() || v.size() != s.v.size() || !x.allFinite() || !v.allFinite())
+    return false;
+  s.x = x;
+  s.v = v;
+  return true;
+}
+
+std::vector<ProbeSample> World::probe_samples() const {
+  std::vector<ProbeSample> out;
+  for (std::size_t i = 0; i < impl_->bodies.size(); ++i) {
+    const Entity e = impl_->bodies[i];
+    const auto& s = impl_->registry.get<FullSpaceState>(e);
+    for (const auto& p : impl_->registry.get<Probes>(e).list)
+      out.push_back({impl_->names[i], p.name, s.x.segment<3>(3 * p.vertex)});
+  }
+  return out;
+}
+
+const WorldSettings& World::settings() const { return impl_->settings; }
+double World::time() const { return impl_->time; }
+const WorldStats& World::stats() const { return impl_->stats; }
+std::string World::timing_table() const { return impl_->scheduler.format_table(); }
+const Scheduler& World::scheduler() const { return impl_->scheduler; }
+Registry& World::registry() { return impl_->registry; }
+Entity World::entity(BodyId b) const { return impl_->bodies.at(b); }
+
+}  // namespace quilt

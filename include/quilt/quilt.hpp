@@ -1,0 +1,6 @@
+// The single include for embedding quilt.
+#pragma once
+#include "engine/fixed_step_clock.hpp"
+#include "engine/io/scene_toml.hpp"
+#include "quilt/world.hpp"
+#include "quilt/world_settings.hpp"

@@ -1,0 +1,87 @@
+// quilt's embedding API: a World holds the bodies of one scene and steps them with a fixed
+// time step h. World::step() performs exactly one step; advance(frame_dt) runs the fixed-step
+// clock for a game loop. Forces queued between steps are consumed by the next step.
+// Not thread-safe: call from one thread (quilt parallelises inside a step).
+#pragma once
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "engine/ecs/entity.hpp"
+#include "engine/error.hpp"
+#include "engine/io/scene_desc.hpp"
+#include "engine/math/types.hpp"
+#include "engine/step_status.hpp"
+#include "quilt/world_settings.hpp"
+
+namespace quilt {
+
+class Registry;
+class Scheduler;
+
+/// Index of a body in the world (0-based, in scene order).
+using BodyId = int;
+
+struct ProbeSample {
+  std::string body, probe;
+  Vec3 position;  ///< m
+};
+
+struct WorldStats {
+  std::int64_t steps = 0;
+  std::int64_t failed_steps = 0;
+  std::int64_t clamped_steps = 0;
+  std::int64_t unconverged_steps = 0;
+  int last_newton_iterations = 0;  ///< summed over bodies, last step
+};
+
+class World {
+ public:
+  /// Builds a world from a parsed scene: loads meshes, applies pins and probes, bakes.
+  static Result<std::unique_ptr<World>> create(const SceneDesc& scene, Warnings& warnings);
+  /// load_scene + create.
+  static Result<std::unique_ptr<World>> load(const std::string& scene_path,
+                                             const std::vector<std::string>& overrides,
+                                             Warnings& warnings);
+  ~World();
+  World(const World&) = delete;
+  World& operator=(const World&) = delete;
+
+  /// Exactly one step of h = settings().dt. On failure the state stays at the step start.
+  StepStatus step();
+  /// Game-loop entry: accumulates frame_dt (s) and takes up to max_substeps steps of h.
+  /// Returns the merged status; `interpolation_alpha()` gives the leftover fraction of h.
+  StepStatus advance(double frame_dt);
+  double interpolation_alpha() const;
+
+  int body_count() const;
+  BodyId find_body(const std::string& name) const;  ///< -1 if absent
+  const std::string& body_name(BodyId) const;
+  int vertex_count(BodyId) const;
+  /// Current vertex positions (3 × n), m.
+  Mat3X positions(BodyId) const;
+  /// Current vertex velocities (3 × n), m/s.
+  Mat3X velocities(BodyId) const;
+  /// Queue a force (N) on one vertex for the next step only. False if out of range.
+  bool apply_vertex_force(BodyId, int vertex, const Vec3& force);
+  /// Replace a body's positions and velocities (3n each), e.g. to start from a bent shape.
+  bool set_state(BodyId, const VecX& x, const VecX& v);
+
+  std::vector<ProbeSample> probe_samples() const;
+  const WorldSettings& settings() const;
+  double time() const;
+  const WorldStats& stats() const;
+  /// Per-system timing table (paper Table 3 style).
+  std::string timing_table() const;
+  const Scheduler& scheduler() const;
+  /// Internals for systems-level code (analyses, tests): the ECS registry and body entities.
+  Registry& registry();
+  Entity entity(BodyId) const;
+
+ private:
+  World();
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace quilt

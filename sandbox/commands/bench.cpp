@@ -1,0 +1,133 @@
+// quilt bench full MESH... [--steps N] [--solver cholmod|ldlt] [--csv FILE]
+// Full-space ms/step on given meshes: the longest axis's lowest 5% of vertices pinned,
+// gravity across it, E chosen so the gravity strain ρgL/E is 5% on any mesh scale.
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <sstream>
+
+#include "commands/commands.hpp"
+#include "commands/common.hpp"
+#include "engine/io/mesh_io.hpp"
+#include "engine/util/profile.hpp"
+
+namespace quilt::cli {
+
+namespace {
+
+struct FullBenchRow {
+  std::string mesh;
+  int vertices = 0, tets = 0;
+  double median_ms = 0, min_ms = 0, max_ms = 0;
+  double mean_newton = 0;
+  int max_newton = 0;
+};
+
+}  // namespace
+
+void add_bench_command(CLI::App& app, int& exit_code) {
+  struct Opts {
+    std::vector<std::string> meshes;
+    int steps = 12;
+    std::string solver = "cholmod", csv;
+    double dt = 1.0 / 60.0;
+  };
+  auto o = std::make_shared<Opts>();
+  CLI::App* bench = app.add_subcommand("bench", "benchmarks (write medians; no timing asserts)");
+  bench->require_subcommand(1);
+  CLI::App* full = bench->add_subcommand("full", "full-space backward Euler ms/step on tet meshes");
+  full->add_option("meshes", o->meshes, "tet mesh files (.msh .node/.ele .veg)")->required();
+  full->add_option("--steps", o->steps, "timed steps after one warm-up step (default 12)");
+  full->add_option("--solver", o->solver, "cholmod or ldlt")->check(CLI::IsMember({"cholmod", "ldlt"}));
+  full->add_option("--dt", o->dt, "time step, s (default 1/60)");
+  full->add_option("--csv", o->csv, "also write the table as CSV");
+  full->callback([o, &exit_code] {
+    std::vector<FullBenchRow> rows;
+    for (const auto& path : o->meshes) {
+      Warnings w;
+      auto mesh = load_tet_mesh(path, w);
+      if (!mesh.ok()) {
+        std::fprintf(stderr, "error: %s\n", mesh.error().to_string().c_str());
+        exit_code = 2;
+        return;
+      }
+      const Mat3X& X = mesh->rest_positions;
+      const Vec3 lo = X.rowwise().minCoeff(), hi = X.rowwise().maxCoeff();
+      int axis = 0;
+      (hi - lo).maxCoeff(&axis);
+      const double L = (hi - lo)[axis];
+      SceneDesc scene;
+      scene.path = "bench";
+      scene.settings.dt = o->dt;
+      scene.settings.gravity = Vec3::Zero();
+      scene.settings.gravity[(axis + 1) % 3] = -9.81;
+      scene.settings.linear_solver = o->solver == "ldlt" ? SparseBackend::SimplicialLdlt : SparseBackend::Cholmod;
+      BodyDesc b;
+      b.name = "body";
+      b.mesh.path = path;
+      b.material.density = 1000.0;
+      b.material.youngs_modulus = 20.0 * 1000.0 * 9.81 * L;
+      PinDesc pin{lo.array() - 1.0, hi.array() + 1.0};
+      pin.box_max[axis] = lo[axis] + 0.05 * L;
+      b.pins.push_back(pin);
+      scene.bodies.push_back(b);
+      Warnings ww;
+      auto world = World::create(scene, ww);
+      if (!world.ok()) {
+        std::fprintf(stderr, "error: %s\n", world.error().to_string().c_str());
+        exit_code = 2;
+        return;
+      }
+      World& wd = *world.value();
+      std::vector<double> ms;
+      std::vector<int> newton;
+      for (int s = 0; s <= o->steps; ++s) {
+        const auto t0 = std::chrono::steady_clock::now();
+        StepStatus st = wd.step();
+        const double dt_ms =
+            std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+        if (st.failed()) {
+          std::fprintf(stderr, "error: %s: step %d failed: %s\n", path.c_str(), s, st.message.c_str());
+          exit_code = 3;
+          return;
+        }
+        if (s == 0) continue;  // warm-up: first factorization, page faults
+        ms.push_back(dt_ms);
+        newton.push_back(wd.stats().last_newton_iterations);
+      }
+      FullBenchRow r;
+      r.mesh = path;
+      r.vertices = mesh->vertex_count();
+      r.tets = mesh->tet_count();
+      r.median_ms = median(ms);
+      r.min_ms = *std::min_element(ms.begin(), ms.end());
+      r.max_ms = *std::max_element(ms.begin(), ms.end());
+      double sum = 0;
+      for (int k : newton) sum += k;
+      r.mean_newton = sum / newton.size();
+      r.max_newton = *std::max_element(newton.begin(), newton.end());
+      rows.push_back(r);
+      std::fprintf(stderr, "%s: %d steps done\n", path.c_str(), o->steps);
+    }
+    std::ostringstream csv;
+    csv << "method,mesh,vertices,tets,solver,steps,median_ms,min_ms,max_ms,mean_newton,max_newton\n";
+    std::printf("%-48s %8s %8s %8s %10s %10s %10s %8s\n", "mesh", "verts", "tets", "solver",
+                "median ms", "min ms", "max ms", "newton");
+    for (const auto& r : rows) {
+      std::printf("%-48s %8d %8d %8s %10.2f %10.2f %10.2f %4.1f/%d\n", r.mesh.c_str(), r.vertices,
+                  r.tets, o->solver.c_str(), r.median_ms, r.min_ms, r.max_ms, r.mean_newton, r.max_newton);
+      csv << "full," << r.mesh << ',' << r.vertices << ',' << r.tets << ',' << o->solver << ','
+          << o->steps << ',' << r.median_ms << ',' << r.min_ms << ',' << r.max_ms << ','
+          << r.mean_newton << ',' << r.max_newton << '\n';
+    }
+    if (!o->csv.empty()) {
+      auto st = write_file_atomic(o->csv, csv.str());
+      if (!st.ok()) {
+        std::fprintf(stderr, "error: %s\n", st.error().to_string().c_str());
+        exit_code = 4;
+      }
+    }
+  });
+}
+
+}  // namespace quilt::cli

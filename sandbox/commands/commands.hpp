@@ -1,0 +1,12 @@
+// The quilt command-line program's subcommands (no physics here: each calls the library).
+#pragma once
+#include <CLI/CLI.hpp>
+
+namespace quilt::cli {
+
+void add_run_command(CLI::App& app, int& exit_code);
+void add_static_command(CLI::App& app, int& exit_code);
+void add_modal_command(CLI::App& app, int& exit_code);
+void add_bench_command(CLI::App& app, int& exit_code);
+
+}  // namespace quilt::cli

@@ -1,0 +1,62 @@
+// quilt run SCENE.toml [--steps N] [--set k=v]... [--trace FILE.csv] [--profile]
+#include <cstdio>
+
+#include "commands/commands.hpp"
+#include "commands/common.hpp"
+
+namespace quilt::cli {
+
+void add_run_command(CLI::App& app, int& exit_code) {
+  struct Opts {
+    std::string scene, trace;
+    std::vector<std::string> sets;
+    int steps = -1;
+    bool profile = false, quiet = false;
+  };
+  auto o = std::make_shared<Opts>();
+  CLI::App* cmd = app.add_subcommand("run", "simulate a scene");
+  cmd->add_option("scene", o->scene, "scene file (TOML)")->required();
+  cmd->add_option("--steps", o->steps, "number of steps (default: [simulation] steps)");
+  cmd->add_option("--set", o->sets, "override a scene key, e.g. body.beam.material.youngs_modulus=2e6");
+  cmd->add_option("--trace", o->trace, "write every probe's position at every step as CSV");
+  cmd->add_flag("--profile", o->profile, "print the per-system timing table");
+  cmd->add_flag("--quiet,-q", o->quiet, "no progress output");
+  cmd->callback([o, &exit_code] {
+    auto world = load_world(o->scene, o->sets);
+    if (!world) {
+      exit_code = 2;
+      return;
+    }
+    const int steps = o->steps >= 0 ? o->steps : world->settings().steps;
+    TraceWriter trace(world->body_count());
+    trace.add(0, 0.0, world->probe_samples());
+    for (int s = 1; s <= steps; ++s) {
+      StepStatus st = world->step();
+      if (st.failed()) {
+        std::fprintf(stderr, "error: step %d (t = %.6g s) failed: %s\n", s, world->time(),
+                     st.message.c_str());
+        if (!o->trace.empty()) trace.write(o->trace);  // what was simulated is kept
+        exit_code = 3;
+        return;
+      }
+      trace.add(s, world->time(), world->probe_samples());
+      if (!o->quiet && (s % std::max(1, steps / 10) == 0 || s == steps))
+        std::fprintf(stderr, "\rstep %d/%d  t = %.4f s", s, steps, world->time());
+    }
+    if (!o->quiet) std::fprintf(stderr, "\n");
+    const auto& stats = world->stats();
+    if (stats.unconverged_steps > 0)
+      std::fprintf(stderr, "warning: Newton did not converge in %lld of %lld steps\n",
+                   static_cast<long long>(stats.unconverged_steps), static_cast<long long>(stats.steps));
+    if (stats.clamped_steps > 0)
+      std::fprintf(stderr, "note: invertibility clamp active in %lld of %lld steps\n",
+                   static_cast<long long>(stats.clamped_steps), static_cast<long long>(stats.steps));
+    for (const auto& p : world->probe_samples())
+      std::printf("%s.%s: %.9g %.9g %.9g\n", p.body.c_str(), p.probe.c_str(), p.position.x(),
+                  p.position.y(), p.position.z());
+    if (o->profile) std::printf("%s", world->timing_table().c_str());
+    if (!o->trace.empty() && !trace.write(o->trace)) exit_code = 4;
+  });
+}
+
+}  // namespace quilt::cli

@@ -1,0 +1,167 @@
+#include "systems/reference/full_space_implicit.hpp"
+
+#include <cmath>
+
+namespace quilt {
+
+void init_full_space_workspace(const FemModel& fem, const Pins& pins, FullSpaceWorkspace& ws) {
+  const SparseMat& P = fem.assembly->pattern;
+  ws.K = P;
+  ws.K_damping = P;
+  ws.A = P;
+  const int dofs = static_cast<int>(P.rows());
+  ws.diagonal.assign(dofs, -1);
+  ws.pinned_values.clear();
+  auto pinned_dof = [&](int dof) { return !pins.is_pinned.empty() && pins.is_pinned[dof / 3]; };
+  for (int c = 0; c < dofs; ++c)
+    for (int k = P.outerIndexPtr()[c]; k < P.outerIndexPtr()[c + 1]; ++k) {
+      const int r = P.innerIndexPtr()[k];
+      if (r == c) ws.diagonal[c] = k;
+      if (pinned_dof(r) || pinned_dof(c)) ws.pinned_values.push_back(k);
+    }
+  ws.force.setZero(dofs);
+  ws.gradient.setZero(dofs);
+  ws.dx.setZero(dofs);
+  ws.x_trial.setZero(dofs);
+  ws.solver = SparseCholesky(ws.solver.backend());
+  ws.solver.analyze(ws.A);
+}
+
+namespace {
+
+bool all_finite(const VecX& v) { return v.allFinite(); }
+
+// Φ(x) of the header, without the terms constant in x.
+double incremental_potential(const FemModel& fem, const VecX& x, const VecX& y, const VecX& x0,
+                             const VecX& f_ext, const SparseMat& K_damping, double h) {
+  const int n = static_cast<int>(fem.vertex_mass.size());
+  double inertia = 0.0, damping_mass = 0.0;
+  for (int k = 0; k < n; ++k) {
+    inertia += fem.vertex_mass[k] * (x.segment<3>(3 * k) - y.segment<3>(3 * k)).squaredNorm();
+    damping_mass += fem.vertex_mass[k] * (x.segment<3>(3 * k) - x0.segment<3>(3 * k)).squaredNorm();
+  }
+  double phi = 0.5 * inertia + h * h * (compute_elastic_energy(*fem.assembly, x) - f_ext.dot(x));
+  phi += 0.5 * h * fem.damping.alpha * damping_mass;
+  if (fem.damping.beta != 0.0) {
+    const VecX d = x - x0;
+    phi += 0.5 * h * fem.damping.beta * d.dot(K_damping * d);
+  }
+  return phi;
+}
+
+}  // namespace
+
+StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_ext,
+                           const WorldSettings& settings, double h, FullSpaceState& state,
+                           FullSpaceWorkspace& ws) {
+  StepStatus status;
+  const int n = static_cast<int>(fem.vertex_mass.size());
+  const VecX& x0 = state.x;
+  const VecX y = state.x + h * state.v;
+  const double alpha = fem.damping.alpha, beta = fem.damping.beta;
+
+  // Initial guess: the current positions (so the first stiffness is K(x), reused for βK).
+  VecX x = x0;
+  for (std::size_t p = 0; p < pins.vertices.size(); ++p)
+    x.segment<3>(3 * pins.vertices[p]) = pins.targets.col(p);
+
+  double g0 = -1.0;
+  // Absolute floor: a residual this small is converged even if ‖g₀‖ was tiny (a body at rest).
+  const double floor = 1e-13 * std::max(fem.total_mass, 1e-30);
+  ws.newton_iterations = 0;
+  ws.residual = 0.0;
+  for (int it = 0; it <= settings.newton_iterations; ++it) {
+    const AssemblyStats st =
+        compute_forces_and_stiffness(*fem.assembly, x, ws.force, ws.K, /*project_psd=*/true);
+    ws.clamped_elements = st.clamped_elements;
+    ws.inverted_elements = st.inverted_elements;
+    if (it == 0 && beta != 0.0)
+      std::copy(ws.K.valuePtr(), ws.K.valuePtr() + ws.K.nonZeros(), ws.K_damping.valuePtr());
+
+    // g = M(x−y) − h²(f + f_ext) + h(αM + βK₀)(x−x0)
+    for (int k = 0; k < n; ++k) {
+      const double m = fem.vertex_mass[k];
+      ws.gradient.segment<3>(3 * k) = m * (x.segment<3>(3 * k) - y.segment<3>(3 * k)) +
+                                      h * alpha * m * (x.segment<3>(3 * k) - x0.segment<3>(3 * k));
+    }
+    ws.gradient.noalias() -= h * h * (ws.force + f_ext);
+    if (beta != 0.0) ws.gradient.noalias() += (h * beta) * (ws.K_damping * (x - x0));
+    for (int v : pins.vertices) ws.gradient.segment<3>(3 * v).setZero();
+
+    const double gnorm = ws.gradient.norm();
+    if (!std::isfinite(gnorm)) {
+      status.set(StepFlag::NonFiniteState);
+      status.message = "full_space_implicit: non-finite residual";
+      return status;
+    }
+    if (it == 0) g0 = gnorm;
+    ws.residual = g0 > 0 ? gnorm / g0 : 0.0;
+    if (gnorm <= settings.newton_tolerance * g0 || gnorm <= floor) break;
+    if (it == settings.newton_iterations) {
+      status.set(StepFlag::NewtonNotConverged);
+      break;
+    }
+
+    // A = M + hD + h²K, pinned rows and columns replaced by identity.
+    double* a = ws.A.valuePtr();
+    const double* k = ws.K.valuePtr();
+    const double* kd = ws.K_damping.valuePtr();
+    const int nnz = static_cast<int>(ws.A.nonZeros());
+    if (beta != 0.0)
+      for (int i = 0; i < nnz; ++i) a[i] = h * h * k[i] + h * beta * kd[i];
+    else
+      for (int i = 0; i < nnz; ++i) a[i] = h * h * k[i];
+    for (int d = 0; d < 3 * n; ++d) a[ws.diagonal[d]] += (1.0 + h * alpha) * fem.vertex_mass[d / 3];
+    for (int i : ws.pinned_values) a[i] = 0.0;
+    for (int v : pins.vertices)
+      for (int c = 0; c < 3; ++c) a[ws.diagonal[3 * v + c]] = 1.0;
+
+    if (!ws.solver.factorize(ws.A)) {
+      status.set(StepFlag::FactorizationFailed);
+      status.message = "full_space_implicit: Newton matrix is not positive definite";
+      return status;
+    }
+    ws.dx = ws.solver.solve(-ws.gradient);
+    ++ws.newton_iterations;
+
+    double s = 1.0;
+    if (settings.line_search) {
+      // Armijo backtracking on Φ; the PSD Hessian makes dx a descent direction.
+      const double phi0 = incremental_potential(fem, x, y, x0, f_ext, ws.K_damping, h);
+      const double slope = ws.gradient.dot(ws.dx);
+      for (int ls = 0; ls < 12; ++ls) {
+        ws.x_trial = x + s * ws.dx;
+        const double phi = incremental_potential(fem, ws.x_trial, y, x0, f_ext, ws.K_damping, h);
+        if (std::isfinite(phi) && phi <= phi0 + 1e-4 * s * slope) break;
+        s *= 0.5;
+      }
+    }
+    x += s * ws.dx;
+  }
+
+  if (!all_finite(x)) {
+    status.set(StepFlag::NonFiniteState);
+    status.message = "full_space_implicit: non-finite positions";
+    return status;
+  }
+  if (ws.clamped_elements > 0) status.set(StepFlag::ElementsClamped);
+  state.v = (x - x0) / h;
+  state.x = std::move(x);
+  return status;
+}
+
+StepStatus FullSpaceImplicit::run(Registry& registry, const StepContext& ctx) {
+  const WorldSettings& settings = registry.context<WorldSettings>();
+  StepStatus all;
+  registry.view<Body, FemModel, Pins, StepForces, FullSpaceState, FullSpaceWorkspace>().each(
+      [&](Entity, Body& body, FemModel& fem, Pins& pins, StepForces& forces,
+          FullSpaceState& state, FullSpaceWorkspace& ws) {
+        if (body.method != BodyMethod::Full || all.failed()) return;
+        StepStatus s = step_full_space(fem, pins, forces.external, settings, ctx.h, state, ws);
+        if (!s.message.empty()) s.message = "body '" + body.name + "': " + s.message;
+        all.merge(s);
+      });
+  return all;
+}
+
+}  // namespace quilt

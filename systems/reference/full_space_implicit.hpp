@@ -1,0 +1,40 @@
+// Full-space backward Euler with Newton to tolerance: the reference every accuracy number is
+// measured against (DESIGN §2 "Ground truth").
+//
+// Each step minimises the incremental potential over x' (pinned dofs held at their targets):
+//   Φ(x') = ½ (x'−y)ᵀ M (x'−y) + h² Ψ(x') − h² f_extᵀ x' + (h/2)(x'−x)ᵀ D (x'−x),
+//   y = x + h v,   D = αM + βK(x)  (Rayleigh, stiffness frozen at the step start),
+// whose gradient g = M(x'−y) − h²(f(x') + f_ext) + hD(x'−x) vanishes at the backward Euler
+// solution. Newton uses H = M + hD + h²K(x') with K PSD-projected per element, so every
+// direction is a descent direction and the backtracking line search on Φ is well defined.
+// Then v' = (x'−x)/h.
+#pragma once
+#include "components/body.hpp"
+#include "components/fem_model.hpp"
+#include "components/full_space_state.hpp"
+#include "components/full_space_workspace.hpp"
+#include "components/pins.hpp"
+#include "components/step_forces.hpp"
+#include "engine/ecs/registry.hpp"
+#include "engine/schedule/system.hpp"
+#include "quilt/world_settings.hpp"
+
+namespace quilt {
+
+/// Prepares the workspace (pattern copies, pinned and diagonal indices) for one body.
+void init_full_space_workspace(const FemModel& fem, const Pins& pins, FullSpaceWorkspace& ws);
+
+/// One backward Euler step of one body in place. On failure the state is left unchanged.
+StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& external_force,
+                           const WorldSettings& settings, double h, FullSpaceState& state,
+                           FullSpaceWorkspace& ws);
+
+// reads: Body, FemModel, Pins, StepForces, WorldSettings · writes: FullSpaceState, FullSpaceWorkspace
+struct FullSpaceImplicit {
+  static constexpr std::string_view name = "full_space_implicit";
+  using reads = Reads<Body, FemModel, Pins, StepForces>;
+  using writes = Writes<FullSpaceState, FullSpaceWorkspace>;
+  StepStatus run(Registry& registry, const StepContext& ctx);
+};
+
+}  // namespace quilt

@@ -1,0 +1,32 @@
+find_package(GTest REQUIRED CONFIG)
+include(GoogleTest)
+
+add_library(quilt_test_support STATIC
+  support/test_meshes.cpp)
+target_link_libraries(quilt_test_support PUBLIC quilt GTest::gtest)
+quilt_set_warnings(quilt_test_support)
+
+# One executable per label; every TEST becomes its own CTest entry.
+function(quilt_test_suite name label)
+  file(GLOB_RECURSE srcs CONFIGURE_DEPENDS ${ARGN})
+  if(NOT srcs)
+    return()
+  endif()
+  add_executable(${name} ${srcs})
+  target_link_libraries(${name} PRIVATE quilt_test_support GTest::gtest_main)
+  quilt_set_warnings(${name})
+  gtest_discover_tests(${name} PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 60
+                       ENVIRONMENT "QUILT_SHARED_DIR=${PROJECT_SOURCE_DIR}/../shared;QUILT_BINARY_DIR=${PROJECT_BINARY_DIR};OMP_NUM_THREADS=2")
+endfunction()
+
+quilt_test_suite(quilt_unit_tests unit unit/*_test.cpp)
+quilt_test_suite(quilt_physics_tests physics physics/*_test.cpp)
+
+if(QUILT_BUILD_BENCHMARKS)
+  find_package(benchmark REQUIRED CONFIG)
+  file(GLOB bench_srcs CONFIGURE_DEPENDS bench/*_bench.cpp)
+  if(bench_srcs)
+    add_executable(quilt_bench_micro ${bench_srcs})
+    target_link_libraries(quilt_bench_micro PRIVATE quilt_test_support benchmark::benchmark_main)
+  endif()
+endif()
