@@ -22,6 +22,14 @@ endfunction()
 quilt_test_suite(quilt_unit_tests unit unit/*_test.cpp)
 quilt_test_suite(quilt_physics_tests physics physics/*_test.cpp)
 
+# The CLI tests run the built `quilt` program and the examples.
+if(TARGET quilt_unit_tests)
+  target_compile_definitions(quilt_unit_tests PRIVATE QUILT_TEST_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  if(TARGET quilt_cli)
+    add_dependencies(quilt_unit_tests quilt_cli example_minimal)
+  endif()
+endif()
+
 if(QUILT_BUILD_BENCHMARKS)
   find_package(benchmark REQUIRED CONFIG)
   file(GLOB bench_srcs CONFIGURE_DEPENDS bench/*_bench.cpp)

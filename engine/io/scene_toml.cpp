@@ -279,7 +279,18 @@ Status apply_override(Value& root, const std::string& ov) {
     auto doc = toml::parse<toml::discard_comments, std::map, std::vector>(is, "--set");
     parsed = doc.as_table().at("v");
   } catch (const std::exception&) {
-    parsed = Value(text);
+    // A bare word is a string; parse it as one so messages point at "--set", not the scene.
+    std::string quoted;
+    for (char c : text) {
+      if (c == '"' || c == '\\') quoted += '\\';
+      quoted += c;
+    }
+    try {
+      std::istringstream is("v = \"" + quoted + "\"");
+      parsed = toml::parse<toml::discard_comments, std::map, std::vector>(is, "--set").as_table().at("v");
+    } catch (const std::exception&) {
+      return Error{"--set", 0, key, "cannot parse value '" + text + "'"};
+    }
   }
   Value* node = &root;
   std::size_t i = 0;

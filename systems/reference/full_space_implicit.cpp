@@ -125,10 +125,13 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_
     ++ws.newton_iterations;
 
     double s = 1.0;
-    if (settings.line_search) {
+    // Skip the search where Φ's round-off hides the predicted decrease (see static_solve).
+    const double slope = ws.gradient.dot(ws.dx);
+    const double phi0 = settings.line_search
+                            ? incremental_potential(fem, x, y, x0, f_ext, ws.K_damping, h)
+                            : 0.0;
+    if (settings.line_search && -slope > 1e-11 * (std::abs(phi0) + 1e-300)) {
       // Armijo backtracking on Φ; the PSD Hessian makes dx a descent direction.
-      const double phi0 = incremental_potential(fem, x, y, x0, f_ext, ws.K_damping, h);
-      const double slope = ws.gradient.dot(ws.dx);
       for (int ls = 0; ls < 12; ++ls) {
         ws.x_trial = x + s * ws.dx;
         const double phi = incremental_potential(fem, ws.x_trial, y, x0, f_ext, ws.K_damping, h);

@@ -1,0 +1,238 @@
+// Tests for the `quilt` program (sandbox/): runs the built binary on small scenes written to
+// scratch directories and checks exit codes, stdout, stderr and the files it writes.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <regex>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "tests/support/test_meshes.hpp"
+
+namespace quilt {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string binary_dir() {
+  if (const char* env = std::getenv("QUILT_BINARY_DIR")) return env;
+#ifdef QUILT_TEST_BINARY_DIR
+  return QUILT_TEST_BINARY_DIR;  // running the test executable directly, outside CTest
+#else
+  return {};
+#endif
+}
+
+std::string quote(const std::string& s) {
+  std::string q = "'";
+  for (char c : s) {
+    if (c == '\'') q += "'\\''";
+    else q += c;
+  }
+  return q + "'";
+}
+
+std::string read_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+std::string scratch() {
+  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  const std::string dir = test::scratch_dir(std::string("cli/") + info->name());
+  return dir;
+}
+
+std::string write_scene(const std::string& dir, const std::string& text) {
+  const std::string path = (fs::path(dir) / "scene.toml").string();
+  std::ofstream(path, std::ios::binary) << text;
+  return path;
+}
+
+struct ProcResult {
+  int code = -1;  ///< exit status; -1 if killed by a signal
+  std::string out, err;
+};
+
+/// Runs `program args` (args already quoted as needed), capturing stdout and stderr.
+ProcResult run_program(const std::string& program, const std::string& args) {
+  const std::string err_path = (fs::path(scratch()) / "stderr.txt").string();
+  const std::string cmd = quote(program) + " " + args + " 2>" + quote(err_path);
+  ProcResult r;
+  FILE* p = popen(cmd.c_str(), "r");
+  if (!p) return r;
+  char buf[4096];
+  for (std::size_t n; (n = std::fread(buf, 1, sizeof buf, p)) > 0;) r.out.append(buf, n);
+  const int status = pclose(p);
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  r.err = read_file(err_path);
+  return r;
+}
+
+ProcResult run_quilt(const std::string& args) { return run_program(binary_dir() + "/quilt", args); }
+
+/// A small clamped beam (5 × 2 × 2 vertices) with two probes.
+const char* kBeam =
+    "[simulation]\n"
+    "dt = 0.01\n"
+    "steps = 50\n"
+    "gravity = [0.0, 0.0, -9.81]\n"
+    "\n"
+    "[[body]]\n"
+    "name = \"beam\"\n"
+    "mesh = { box = [0.4, 0.1, 0.1], cells = [4, 1, 1] }\n"
+    "\n"
+    "[body.material]\n"
+    "model = \"neohookean\"\n"
+    "youngs_modulus = 1e6\n"
+    "poisson_ratio = 0.3\n"
+    "density = 1000.0\n"
+    "\n"
+    "[[body.pins]]\n"
+    "box = [[-0.001, -1.0, -1.0], [0.001, 1.0, 1.0]]\n"
+    "\n"
+    "[[body.probes]]\n"
+    "name = \"tip\"\n"
+    "point = [0.4, 0.1, 0.1]\n"
+    "\n"
+    "[[body.probes]]\n"
+    "name = \"mid\"\n"
+    "point = [0.2, 0.0, 0.0]\n";
+
+std::vector<std::string> lines(const std::string& text) {
+  std::vector<std::string> out;
+  std::istringstream in(text);
+  for (std::string l; std::getline(in, l);) out.push_back(l);
+  return out;
+}
+
+class Cli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    ASSERT_FALSE(binary_dir().empty()) << "QUILT_BINARY_DIR is not set";
+    ASSERT_TRUE(fs::exists(binary_dir() + "/quilt")) << binary_dir() << "/quilt not built";
+  }
+};
+
+TEST_F(Cli, RunWritesTrace) {
+  const std::string dir = scratch();
+  const std::string scene = write_scene(dir, kBeam);
+  const std::string trace = (fs::path(dir) / "t.csv").string();
+  fs::remove(trace);
+  const ProcResult r = run_quilt("run " + quote(scene) + " --steps 3 --trace " + quote(trace) + " -q");
+  ASSERT_EQ(r.code, 0) << r.err;
+  ASSERT_TRUE(fs::exists(trace));
+  const auto rows = lines(read_file(trace));
+  ASSERT_FALSE(rows.empty());
+  EXPECT_EQ(rows[0], "step,time,probe,x,y,z");
+  ASSERT_EQ(rows.size(), 1u + 4 * 2) << read_file(trace);  // steps 0..3, two probes
+  int tip_rows = 0, mid_rows = 0;
+  for (std::size_t i = 1; i < rows.size(); ++i) {
+    std::vector<std::string> f;
+    std::stringstream ss(rows[i]);
+    for (std::string c; std::getline(ss, c, ',');) f.push_back(c);
+    ASSERT_EQ(f.size(), 6u) << rows[i];
+    const int step = std::stoi(f[0]);
+    EXPECT_EQ(step, static_cast<int>((i - 1) / 2)) << rows[i];
+    EXPECT_NEAR(std::stod(f[1]), 0.01 * step, 1e-12) << rows[i];
+    if (f[2] == "tip") ++tip_rows;
+    else if (f[2] == "mid") ++mid_rows;
+    else ADD_FAILURE() << "unexpected probe name in " << rows[i];
+    for (int c = 3; c < 6; ++c) EXPECT_TRUE(std::isfinite(std::stod(f[c]))) << rows[i];
+  }
+  EXPECT_EQ(tip_rows, 4);
+  EXPECT_EQ(mid_rows, 4);
+  // Step 0 is the rest position of the tip vertex; gravity pulls it down afterwards.
+  const auto first_tip = lines(read_file(trace))[1];
+  EXPECT_EQ(first_tip.rfind("0,0,tip,0.4", 0), 0u) << first_tip;
+  // -q: no progress on stderr; the final probe positions go to stdout.
+  EXPECT_EQ(r.err.find("step 3/3"), std::string::npos) << r.err;
+  EXPECT_NE(r.out.find("beam.tip: "), std::string::npos) << r.out;
+}
+
+TEST_F(Cli, RunProfilePrintsTimingTable) {
+  const std::string scene = write_scene(scratch(), kBeam);
+  const ProcResult r = run_quilt("run " + quote(scene) + " --steps 2 --profile -q");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("full_space_implicit"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("total"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("median ms"), std::string::npos) << r.out;
+}
+
+TEST_F(Cli, UnknownKeyExits2AndNamesKeyAndLine) {
+  std::string text = kBeam;
+  text.insert(text.find("steps = 50"), "dtt = 0.01\n");  // becomes line 3
+  const std::string scene = write_scene(scratch(), text);
+  const ProcResult r = run_quilt("run " + quote(scene) + " --steps 1 -q");
+  EXPECT_EQ(r.code, 2) << r.err;
+  EXPECT_NE(r.err.find("scene.toml:3: 'simulation.dtt': unknown key"), std::string::npos) << r.err;
+}
+
+TEST_F(Cli, BadSetExits2) {
+  const std::string scene = write_scene(scratch(), kBeam);
+  const ProcResult r = run_quilt("run " + quote(scene) + " --steps 1 -q --set body.nosuch.x=1");
+  EXPECT_EQ(r.code, 2) << r.err;
+  EXPECT_NE(r.err.find("no body named \"nosuch\""), std::string::npos) << r.err;
+}
+
+TEST_F(Cli, MissingSceneExits2) {
+  const std::string missing = (fs::path(scratch()) / "no_such_scene.toml").string();
+  fs::remove(missing);
+  const ProcResult r = run_quilt("run " + quote(missing) + " -q");
+  EXPECT_EQ(r.code, 2) << r.err;
+  EXPECT_NE(r.err.find("no_such_scene.toml"), std::string::npos) << r.err;
+}
+
+TEST_F(Cli, ModalJson) {
+  const std::string scene = write_scene(scratch(), kBeam);
+  const ProcResult r = run_quilt("modal " + quote(scene) + " --count 3 --json");
+  ASSERT_EQ(r.code, 0) << r.err;
+  static const std::regex kJson(
+      R"(^\{"frequencies_hz": \[([-+0-9.eE]+), ([-+0-9.eE]+), ([-+0-9.eE]+)\]\}\n$)");
+  std::smatch m;
+  ASSERT_TRUE(std::regex_match(r.out, m, kJson)) << r.out;
+  const double f1 = std::stod(m[1]), f2 = std::stod(m[2]), f3 = std::stod(m[3]);
+  EXPECT_GT(f1, 0.0) << r.out;
+  EXPECT_LE(f1, f2) << r.out;
+  EXPECT_LE(f2, f3) << r.out;
+  EXPECT_TRUE(std::isfinite(f3)) << r.out;
+}
+
+TEST_F(Cli, StaticCantileverWithGravityOverride) {
+  const std::string scene = QUILT_SOURCE_DIR "/assets/scenes/cantilever.toml";
+  const std::string trace = (fs::path(scratch()) / "static.csv").string();
+  fs::remove(trace);
+  const ProcResult r = run_quilt("static " + quote(scene) + " --set 'simulation.gravity=[0,0,-0.0981]' --trace " +
+                      quote(trace));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("beam.tip: "), std::string::npos) << r.out;
+  const auto rows = lines(read_file(trace));
+  ASSERT_EQ(rows.size(), 2u) << read_file(trace);
+  EXPECT_EQ(rows[0], "step,time,probe,x,y,z");
+  // A hundredth of g sags the tip a little, downwards.
+  std::vector<std::string> f;
+  std::stringstream ss(rows[1]);
+  for (std::string c; std::getline(ss, c, ',');) f.push_back(c);
+  ASSERT_EQ(f.size(), 6u) << rows[1];
+  EXPECT_EQ(f[2], "tip");
+  const double z = std::stod(f[5]);
+  EXPECT_LT(z, 0.05) << rows[1];
+  EXPECT_GT(z, 0.0) << rows[1];
+}
+
+TEST_F(Cli, MinimalExampleRuns) {
+  const ProcResult r = run_program(binary_dir() + "/examples/minimal", "");
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("frame 29"), std::string::npos) << r.out;
+}
+
+}  // namespace
+}  // namespace quilt
