@@ -155,6 +155,7 @@ StepStatus World::step() {
     ++w.stats.failed_steps;
     return status;
   }
+  w.stats.newton_iterations += newton;
   if (status.has(StepFlag::ElementsClamped)) ++w.stats.clamped_steps;
   if (status.has(StepFlag::NewtonNotConverged)) ++w.stats.unconverged_steps;
   ++w.stats.steps;

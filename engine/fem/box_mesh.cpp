@@ -18,20 +18,30 @@ TetMesh make_box_tet_mesh(const Vec3& size, int nx, int ny, int nz) {
         mesh.rest_positions.col(idx(i, j, k)) =
             Vec3(size.x() * i / nx, size.y() * j / ny, size.z() * k / nz);
   // Kuhn split: each permutation of the three axes walks from the cell's low corner to its
-  // high corner; the six paths give six tets that tile the cell and match across faces.
+  // high corner; the six paths tile the cell. Cells with an odd index along an axis are
+  // mirrored along it, so neighbours still agree on every face diagonal and the mesh is
+  // symmetric under reflection through cell planes. (An unmirrored Kuhn mesh shares one
+  // diagonal direction everywhere and couples bending in z with sideways bending in y: 17% of
+  // the sag on a 20×2×2 cantilever, 0.5% once mirrored.)
   int perm[3] = {0, 1, 2};
   mesh.tets.reserve(6 * nx * ny * nz);
   for (int i = 0; i < nx; ++i)
     for (int j = 0; j < ny; ++j)
       for (int k = 0; k < nz; ++k) {
+        const int base[3] = {i, j, k};
         std::sort(perm, perm + 3);
         do {
           int p[3] = {0, 0, 0};
           std::array<int, 4> t;
-          t[0] = idx(i, j, k);
+          auto corner = [&](const int* q) {
+            int c[3];
+            for (int a = 0; a < 3; ++a) c[a] = base[a] + ((base[a] & 1) ? 1 - q[a] : q[a]);
+            return idx(c[0], c[1], c[2]);
+          };
+          t[0] = corner(p);
           for (int s = 0; s < 3; ++s) {
             p[perm[s]] += 1;
-            t[s + 1] = idx(i + p[0], j + p[1], k + p[2]);
+            t[s + 1] = corner(p);
           }
           const auto& X = mesh.rest_positions;
           if (signed_tet_volume(X.col(t[0]), X.col(t[1]), X.col(t[2]), X.col(t[3])) < 0)

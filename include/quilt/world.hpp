@@ -33,6 +33,7 @@ struct WorldStats {
   std::int64_t clamped_steps = 0;
   std::int64_t unconverged_steps = 0;
   int last_newton_iterations = 0;  ///< summed over bodies, last step
+  std::int64_t newton_iterations = 0;  ///< summed over bodies and successful steps
 };
 
 class World {

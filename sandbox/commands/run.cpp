@@ -45,6 +45,10 @@ void add_run_command(CLI::App& app, int& exit_code) {
     }
     if (!o->quiet) std::fprintf(stderr, "\n");
     const auto& stats = world->stats();
+    if (stats.steps > 0)
+      std::fprintf(stderr, "%lld steps, %.2f Newton iterations per step\n",
+                   static_cast<long long>(stats.steps),
+                   static_cast<double>(stats.newton_iterations) / stats.steps);
     if (stats.unconverged_steps > 0)
       std::fprintf(stderr, "warning: Newton did not converge in %lld of %lld steps\n",
                    static_cast<long long>(stats.unconverged_steps), static_cast<long long>(stats.steps));

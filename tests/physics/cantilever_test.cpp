@@ -112,6 +112,26 @@ TEST(CantileverModal, FirstBendingFrequencyMatchesBeamTheory) {
   EXPECT_LT(prev_err, 0.05);
 }
 
+// Free–free beam: six rigid modes dropped (and near zero), first bending mode at
+// f₁ = (β₁L)²/(2π) √(EI/(ρAL⁴)) with β₁L = 4.7300.
+TEST(FreeBeamModal, RigidModesNearZeroAndFirstBendingFrequency) {
+  const double f_beam =
+      4.73004074 * 4.73004074 / (2 * std::numbers::pi) * std::sqrt(kE * kI / (kRho * kArea * std::pow(kL, 4)));
+  Cantilever c = make(80, 8, MaterialModel::StVK);
+  Warnings w;
+  auto r = compute_modes(*c.fem, c.mass, {}, 2, w);
+  ASSERT_TRUE(r.ok()) << r.error().to_string();
+  EXPECT_TRUE(w.empty()) << w.front();
+  ASSERT_EQ(r->rigid_eigenvalues.size(), 6);
+  EXPECT_LT(r->rigid_eigenvalues.cwiseAbs().maxCoeff(), 1e-6 * r->eigenvalues[0]);
+  const double f1 = r->frequencies_hz()[0];
+  std::printf("free-free beam 80x8x8: f1 %.5f Hz, beam theory %.5f Hz, error %.2f%%\n", f1, f_beam,
+              100 * std::abs(f1 - f_beam) / f_beam);
+  EXPECT_NEAR(f1 / f_beam, 1.0, 0.05);
+  // Square section: the two bending modes have the same frequency.
+  EXPECT_NEAR(r->frequencies_hz()[1] / f1, 1.0, 1e-3);
+}
+
 // At small strain the three materials are the same linear elasticity.
 TEST(CantileverStatic, MaterialsAgreeAtSmallStrain) {
   const double stvk = static_tip(30, 3, 0.0981, MaterialModel::StVK);
