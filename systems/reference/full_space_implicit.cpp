@@ -49,6 +49,25 @@ double incremental_potential(const FemModel& fem, const VecX& x, const VecX& y, 
   return phi;
 }
 
+// A = M + hD + h²K (D = αM + βK₀), pinned rows and columns replaced by identity; factorized.
+bool build_and_factorize(const FemModel& fem, const Pins& pins, double h, FullSpaceWorkspace& ws) {
+  const double alpha = fem.damping.alpha, beta = fem.damping.beta;
+  const int n = static_cast<int>(fem.vertex_mass.size());
+  double* a = ws.A.valuePtr();
+  const double* k = ws.K.valuePtr();
+  const double* kd = ws.K_damping.valuePtr();
+  const int nnz = static_cast<int>(ws.A.nonZeros());
+  if (beta != 0.0)
+    for (int i = 0; i < nnz; ++i) a[i] = h * h * k[i] + h * beta * kd[i];
+  else
+    for (int i = 0; i < nnz; ++i) a[i] = h * h * k[i];
+  for (int d = 0; d < 3 * n; ++d) a[ws.diagonal[d]] += (1.0 + h * alpha) * fem.vertex_mass[d / 3];
+  for (int i : ws.pinned_values) a[i] = 0.0;
+  for (int v : pins.vertices)
+    for (int c = 0; c < 3; ++c) a[ws.diagonal[3 * v + c]] = 1.0;
+  return ws.solver.factorize(ws.A);
+}
+
 }  // namespace
 
 StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_ext,
@@ -70,9 +89,16 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_
   const double floor = 1e-13 * std::max(fem.total_mass, 1e-30);
   ws.newton_iterations = 0;
   ws.residual = 0.0;
+  // The first iteration (whose stiffness also serves the Rayleigh term, which must be PSD to
+  // dissipate) projects each element's stiffness to PSD; later iterations use the exact
+  // stiffness while M + hD + h²K stays positive definite and fall back to the projection when
+  // it does not. Projection everywhere costs quadratic convergence on bending bodies: the
+  // clamped eigenvalues (≈ μ·strain per element) are large next to the soft global bending
+  // modes, and Newton creeps at rate ≈ 0.5 (measured: 12 iterations per step on beam3_tet
+  // at h = 0.01, against 3 with this scheme).
+  bool project = true;
   for (int it = 0; it <= settings.newton_iterations; ++it) {
-    const AssemblyStats st =
-        compute_forces_and_stiffness(*fem.assembly, x, ws.force, ws.K, /*project_psd=*/true);
+    const AssemblyStats st = compute_forces_and_stiffness(*fem.assembly, x, ws.force, ws.K, project);
     ws.clamped_elements = st.clamped_elements;
     ws.inverted_elements = st.inverted_elements;
     if (it == 0 && beta != 0.0)
@@ -102,27 +128,21 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_
       break;
     }
 
-    // A = M + hD + h²K, pinned rows and columns replaced by identity.
-    double* a = ws.A.valuePtr();
-    const double* k = ws.K.valuePtr();
-    const double* kd = ws.K_damping.valuePtr();
-    const int nnz = static_cast<int>(ws.A.nonZeros());
-    if (beta != 0.0)
-      for (int i = 0; i < nnz; ++i) a[i] = h * h * k[i] + h * beta * kd[i];
-    else
-      for (int i = 0; i < nnz; ++i) a[i] = h * h * k[i];
-    for (int d = 0; d < 3 * n; ++d) a[ws.diagonal[d]] += (1.0 + h * alpha) * fem.vertex_mass[d / 3];
-    for (int i : ws.pinned_values) a[i] = 0.0;
-    for (int v : pins.vertices)
-      for (int c = 0; c < 3; ++c) a[ws.diagonal[3 * v + c]] = 1.0;
-
-    if (!ws.solver.factorize(ws.A)) {
+    bool factored = build_and_factorize(fem, pins, h, ws);
+    if (!factored && !project) {
+      // Indefinite: redo this iteration with the projected stiffness (same x, same g).
+      project = true;
+      compute_forces_and_stiffness(*fem.assembly, x, ws.force, ws.K, true);
+      factored = build_and_factorize(fem, pins, h, ws);
+    }
+    if (!factored) {
       status.set(StepFlag::FactorizationFailed);
       status.message = "full_space_implicit: Newton matrix is not positive definite";
       return status;
     }
     ws.dx = ws.solver.solve(-ws.gradient);
     ++ws.newton_iterations;
+    project = false;
 
     double s = 1.0;
     // Skip the search where Φ's round-off hides the predicted decrease (see static_solve).
