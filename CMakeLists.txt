@@ -43,6 +43,7 @@ find_package(toml11 REQUIRED CONFIG)
 find_package(Bullet REQUIRED CONFIGS BulletConfig-float64.cmake)
 find_package(assimp REQUIRED CONFIG)
 find_package(OpenGL REQUIRED COMPONENTS EGL OpenGL)
+find_package(PNG REQUIRED)  # capture frames (libpng-dev; pulls in zlib)
 
 # --- the library ---------------------------------------------------------------------------
 # Sources are globbed per top-level folder so the tree (DESIGN §1) is the build description:
@@ -64,7 +65,7 @@ endif()
 target_link_libraries(quilt
   PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX
   PRIVATE CHOLMOD::CHOLMOD METIS::METIS Spectra::Spectra toml11::toml11 assimp::assimp
-          ${BULLET_LIBRARIES} OpenGL::EGL OpenGL::OpenGL)
+          ${BULLET_LIBRARIES} OpenGL::EGL OpenGL::OpenGL PNG::PNG)
 target_link_directories(quilt PUBLIC ${BULLET_ROOT_DIR}/${BULLET_LIBRARY_DIRS})
 quilt_set_warnings(quilt)
 

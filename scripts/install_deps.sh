@@ -8,7 +8,8 @@ PACKAGES=(
   libeigen3-dev libsuitesparse-dev libmetis-dev libspectra-dev
   libbullet-dev libbullet-extras-dev libassimp-dev
   libtoml11-dev libcli11-dev libgtest-dev libgmock-dev libbenchmark-dev
-  libegl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri
+  libegl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri libpng-dev
+  libopenblas0-openmp  # CHOLMOD's supernodal kernels on OpenBLAS, not reference BLAS
   ffmpeg gnuplot-nox tetgen
 )
 missing=()

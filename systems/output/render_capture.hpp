@@ -1,0 +1,67 @@
+// RenderCapture: renders a World's bodies (each body's boundary surface at its current
+// positions) headless to RGB8 images (DESIGN §3 capture). Owns the EGL context and renderer.
+// Not a pipeline stage: it reads World state between steps and never writes it.
+#pragma once
+#include <array>
+#include <optional>
+#include <vector>
+
+#include "engine/error.hpp"
+#include "engine/render/egl_context.hpp"
+#include "engine/render/image.hpp"
+#include "engine/render/mesh_renderer.hpp"
+#include "quilt/world.hpp"
+
+namespace quilt {
+
+struct CaptureSettings {
+  RenderSettings render;            ///< image size (pixels), MSAA, colours, light
+  std::optional<double> ground_z;   ///< ground grid height (m); default: lowest rest z
+  bool ground = true;               ///< draw the ground grid at all
+  std::optional<Camera> camera;     ///< default: frame_bounds of the rest meshes
+};
+
+/// Move-only. Thread-safety: create, render and destroy on one thread (the GL context's).
+class RenderCapture {
+ public:
+  /// Creates the EGL context and renderer and computes each body's boundary faces once.
+  /// An Error whose message starts with "EGL:" means no headless GL is available.
+  static Result<RenderCapture> create(World& world, const CaptureSettings& settings);
+  RenderCapture(RenderCapture&&) noexcept = default;
+  RenderCapture& operator=(RenderCapture&&) = delete;  // would free GL objects in the wrong order
+  ~RenderCapture();
+
+  /// The world's current state.
+  Result<RgbImage> render(const World& world);
+  /// Given positions, one (3 × n_b) matrix per body in BodyId order (e.g. stored frames).
+  Result<RgbImage> render(const std::vector<Mat3X>& positions);
+
+  /// Points the camera at the box [lo, hi] (frame_bounds with the image's aspect ratio).
+  void frame(const Vec3& lo, const Vec3& hi);
+  void set_camera(const Camera& camera) { camera_ = camera; }
+  const Camera& camera() const { return camera_; }
+  void set_ground_z(std::optional<double> z) { ground_z_ = z; }
+  std::optional<double> ground_z() const { return ground_z_; }
+  /// Per-body sRGB colour (defaults from a fixed palette by BodyId).
+  void set_body_colour(BodyId body, const Vec3& srgb);
+
+  int body_count() const { return static_cast<int>(faces_.size()); }
+  const std::vector<std::array<int, 3>>& boundary_faces(BodyId body) const { return faces_.at(body); }
+  const EglContext& context() const { return context_; }
+  const MeshRenderer& renderer() const { return renderer_; }
+
+ private:
+  RenderCapture(EglContext context, MeshRenderer renderer)
+      : context_(std::move(context)), renderer_(std::move(renderer)) {}
+
+  // Declared in this order so the renderer's GL objects go before the context.
+  EglContext context_;
+  MeshRenderer renderer_;
+  std::vector<std::vector<std::array<int, 3>>> faces_;
+  std::vector<int> vertex_counts_;
+  std::vector<Vec3> colours_;
+  Camera camera_;
+  std::optional<double> ground_z_;
+};
+
+}  // namespace quilt
