@@ -2,9 +2,14 @@
 #include "quilt/world.hpp"
 
 #include <algorithm>
+#include <filesystem>
 #include <limits>
 
+#include "components/basis.hpp"
 #include "components/body.hpp"
+#include "components/domain.hpp"
+#include "components/partition.hpp"
+#include "components/sandwich_terms.hpp"
 #include "components/fem_model.hpp"
 #include "components/full_space_state.hpp"
 #include "components/full_space_workspace.hpp"
@@ -19,6 +24,7 @@
 #include "engine/io/mesh_io.hpp"
 #include "engine/io/scene_toml.hpp"
 #include "engine/schedule/scheduler.hpp"
+#include "systems/bake/body_bake.hpp"
 #include "systems/pipeline.hpp"
 #include "systems/reference/full_space_implicit.hpp"
 
@@ -53,7 +59,13 @@ Result<TetMesh> make_mesh(const MeshSource& src, Warnings& warnings) {
 
 }  // namespace
 
-Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& warnings) {
+std::string bake_cache_path(const SceneDesc& scene, const BodyDesc& body) {
+  const std::string stem = std::filesystem::path(scene.path).stem().string();
+  return (std::filesystem::path(scene.bake_dir) / (stem + "." + body.name + ".qbake")).string();
+}
+
+Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& warnings,
+                                             const CreateOptions& options) {
   std::unique_ptr<World> world(new World());
   Impl& w = *world->impl_;
   w.settings = scene.settings;
@@ -117,6 +129,36 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
     FullSpaceWorkspace& ws = w.registry.emplace<FullSpaceWorkspace>(e);
     ws.solver = SparseCholesky(scene.settings.linear_solver);
     init_full_space_workspace(fem, pins, ws);
+    if (desc.has_domains) {
+      BodyBakeSettings bs;
+      bs.partition = desc.partition;
+      bs.basis = desc.basis;
+      if (!scene.bake_dir.empty())
+        bs.cache_path = bake_cache_path(scene, desc);
+      bs.force = options.force_bake;
+      BakeProgress progress;
+      if (options.bake_progress)
+        progress = [&](const std::string& stage, double f) { options.bake_progress(desc.name, stage, f); };
+      auto bake = bake_body(m, desc.material, fem.vertex_mass, pins.is_pinned, bs, warnings, progress);
+      if (!bake.ok()) {
+        Error err = bake.error();
+        err.key = err.key.empty() ? body_key + ".domains" : body_key + "." + err.key;
+        if (err.file.empty()) err.file = scene.path;
+        return err;
+      }
+      if (!bake->from_cache && !bake->cache_note.empty()) warnings.push_back(bake->cache_note);
+      w.registry.emplace<Partition>(e, Partition{bake->partition});
+      w.registry.emplace<BakeReport>(e, BakeReport{bake->from_cache, bake->cache_note,
+                                                   bake->partition_seconds, bake->basis_seconds});
+      for (int d = 0; d < bake->partition->domain_count(); ++d) {
+        const Entity de = w.registry.create();
+        w.registry.emplace<Domain>(de, Domain{e, d});
+        w.registry.emplace<Basis>(de, Basis{bake->domains[d].basis});
+        w.registry.emplace<SandwichTerms>(de, SandwichTerms{bake->domains[d].sandwich});
+      }
+      for (int i = 0; i < static_cast<int>(bake->partition->interfaces.size()); ++i)
+        w.registry.emplace<Coupling>(w.registry.create(), Coupling{e, i});
+    }
     w.registry.emplace<TetMesh>(e, std::move(mesh.value()));
 
     w.bodies.push_back(e);

@@ -1,7 +1,8 @@
 #include "engine/fem/modal_analysis.hpp"
 
-#include <Eigen/SparseCholesky>
 #include <Spectra/SymEigsShiftSolver.h>
+
+#include "engine/linalg/sparse_cholesky.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -29,8 +30,7 @@ class ShiftInvertOp {
   void set_shift(double sigma) {
     SparseMat I(S_.rows(), S_.cols());
     I.setIdentity();
-    solver_.compute(S_ - sigma * I);
-    ok_ = solver_.info() == Eigen::Success;
+    ok_ = solver_.factorize(S_ - sigma * I);
   }
   void perform_op(const double* x_in, double* y_out) const {
     Eigen::Map<const VecX> x(x_in, S_.rows());
@@ -41,7 +41,7 @@ class ShiftInvertOp {
 
  private:
   const SparseMat& S_;
-  Eigen::SimplicialLDLT<SparseMat> solver_;
+  SparseCholesky solver_{SparseBackend::Cholmod};  // S − σI is SPD for σ < 0
   bool ok_ = false;
 };
 

@@ -5,9 +5,11 @@
 #include <string>
 #include <vector>
 
+#include "components/basis.hpp"
 #include "components/body.hpp"
 #include "components/fem_model.hpp"
 #include "components/material.hpp"
+#include "components/partition.hpp"
 #include "quilt/world_settings.hpp"
 
 namespace quilt {
@@ -38,11 +40,15 @@ struct BodyDesc {
   RayleighDamping damping;
   std::vector<PinDesc> pins;
   std::vector<ProbeDesc> probes;
+  bool has_domains = false;        ///< [body.domains] present: the body is baked into domains
+  PartitionSettings partition;     ///< [body.domains]
+  BasisSettings basis;             ///< [body] modes, [body.basis]
 };
 
 struct SceneDesc {
   std::string path;             ///< scene file (for messages)
   WorldSettings settings;
+  std::string bake_dir;         ///< where bake caches live ([simulation] bake_dir, relative to the scene)
   std::vector<BodyDesc> bodies;
 };
 

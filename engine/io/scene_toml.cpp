@@ -147,6 +147,7 @@ Status read_simulation(Table& t, WorldSettings& s) {
   s.steps = steps;
   QUILT_TRY(g, t.vec3("gravity", s.gravity));
   s.gravity = g;
+  t.find("bake_dir");  // read by parse_scene (it needs the scene's folder)
   QUILT_TRY(ms, t.integer("max_substeps", s.max_substeps));
   if (ms < 1) return t.error(*t.find("max_substeps"), "max_substeps", "must be at least 1");
   s.max_substeps = ms;
@@ -195,6 +196,98 @@ Status read_mesh(Table& body, const std::filesystem::path& scene_dir, MeshSource
   mesh.box_cells = {int(cells[0]), int(cells[1]), int(cells[2])};
   mesh.box_origin = origin;
   return t.check_unknown();
+}
+
+Status read_domains_and_basis(Table& t, const std::filesystem::path& scene_dir, BodyDesc& b) {
+  QUILT_TRY(modes, t.integer("modes", b.basis.modes));
+  if (modes < 1) return t.error(*t.find("modes"), "modes", "must be at least 1");
+  b.basis.modes = modes;
+  QUILT_TRY(dom, t.table("domains"));
+  if (dom) {
+    b.has_domains = true;
+    PartitionSettings& p = b.partition;
+    QUILT_TRY(method, dom->string("method", "", true));
+    if (method == "metis") p.method = PartitionMethod::Metis;
+    else if (method == "planes") p.method = PartitionMethod::Planes;
+    else if (method == "boxes") p.method = PartitionMethod::Boxes;
+    else if (method == "labels") p.method = PartitionMethod::Labels;
+    else if (method == "single") p.method = PartitionMethod::Single;
+    else return dom->error(*dom->find("method"), "method", "expected \"metis\", \"planes\", \"boxes\", \"labels\" or \"single\", got \"" + method + "\"");
+    QUILT_TRY(count, dom->integer("count", p.method == PartitionMethod::Metis ? 0 : 1));
+    if (p.method == PartitionMethod::Metis && count < 1)
+      return count == 0 ? dom->error_here("method \"metis\" needs 'count' (the number of domains)")
+                        : dom->error(*dom->find("count"), "count", "must be at least 1");
+    p.count = count;
+    QUILT_TRY(seed, dom->integer("seed", p.seed));
+    p.seed = seed;
+    if (const Value* planes = dom->find("planes")) {
+      if (!planes->is_array()) return dom->error(*planes, "planes", "expected [[nx,ny,nz,d], ...]");
+      for (const auto& pl : planes->as_array()) {
+        if (!pl.is_array() || pl.as_array().size() != 4) return dom->error(pl, "planes", "each plane is [nx, ny, nz, d]");
+        Eigen::Vector4d v;
+        for (int i = 0; i < 4; ++i) {
+          const Value& e = pl.as_array()[i];
+          if (e.is_floating()) v[i] = e.as_floating();
+          else if (e.is_integer()) v[i] = static_cast<double>(e.as_integer());
+          else return dom->error(pl, "planes", "each plane is [nx, ny, nz, d] (numbers)");
+        }
+        if (v.head<3>().norm() == 0.0) return dom->error(pl, "planes", "plane normal must not be zero");
+        p.planes.push_back(v);
+      }
+    }
+    if (p.method == PartitionMethod::Planes && p.planes.empty())
+      return dom->error_here("method \"planes\" needs 'planes = [[nx,ny,nz,d], ...]'");
+    if (const Value* boxes = dom->find("boxes")) {
+      if (!boxes->is_array()) return dom->error(*boxes, "boxes", "expected [[[xmin,ymin,zmin],[xmax,ymax,zmax]], ...]");
+      for (const auto& bx : boxes->as_array()) {
+        if (!bx.is_array() || bx.as_array().size() != 2) return dom->error(bx, "boxes", "each box is [[xmin,ymin,zmin],[xmax,ymax,zmax]]");
+        QUILT_TRY(lo, dom->vec3(bx.as_array()[0], "boxes"));
+        QUILT_TRY(hi, dom->vec3(bx.as_array()[1], "boxes"));
+        p.boxes.emplace_back(lo, hi);
+      }
+    }
+    if (p.method == PartitionMethod::Boxes && p.boxes.empty())
+      return dom->error_here("method \"boxes\" needs 'boxes = [[[xmin,ymin,zmin],[xmax,ymax,zmax]], ...]'");
+    if (const Value* labels = dom->find("labels")) {
+      if (!labels->is_string()) return dom->error(*labels, "labels", "expected a file path");
+      std::filesystem::path lp = labels->as_string().str;
+      if (lp.is_relative()) lp = scene_dir / lp;
+      if (!std::filesystem::exists(lp)) return dom->error(*labels, "labels", "label file not found: " + lp.string());
+      p.labels_path = lp.lexically_normal().string();
+    }
+    if (p.method == PartitionMethod::Labels && p.labels_path.empty())
+      return dom->error_here("method \"labels\" needs 'labels = \"FILE\"' (one integer per vertex)");
+    QUILT_TRY_STATUS(dom->check_unknown());
+  }
+  QUILT_TRY(basis, t.table("basis"));
+  if (basis) {
+    BasisSettings& s = b.basis;
+    QUILT_TRY(method, basis->string("method", "interface_aware"));
+    if (method == "interface_aware") s.method = BasisMethod::InterfaceAware;
+    else if (method == "free_interface") s.method = BasisMethod::FreeInterface;
+    else if (method == "linear") s.method = BasisMethod::Linear;
+    else return basis->error(*basis->find("method"), "method", "expected \"interface_aware\", \"free_interface\" or \"linear\", got \"" + method + "\"");
+    QUILT_TRY(region, basis->string("region", "whole"));
+    if (region == "whole") s.region = BasisRegion::Whole;
+    else if (region == "neighbours") s.region = BasisRegion::Neighbours;
+    else return basis->error(*basis->find("region"), "region", "expected \"whole\" or \"neighbours\", got \"" + region + "\"");
+    if (region == "neighbours" && s.method != BasisMethod::InterfaceAware)
+      return basis->error(*basis->find("region"), "region", "region = \"neighbours\" applies to method = \"interface_aware\" only");
+    QUILT_TRY(lin, basis->integer("linear_modes", s.linear_modes));
+    if (lin < 1) return basis->error(*basis->find("linear_modes"), "linear_modes", "must be at least 1");
+    s.linear_modes = lin;
+    QUILT_TRY(overrides, basis->tables("domain"));
+    for (auto& o : overrides) {
+      QUILT_TRY(d, o.integer("domain", -1));
+      QUILT_TRY(m, o.integer("modes", -1));
+      if (d < 0) return o.error_here("missing or negative 'domain'");
+      if (m < 1) return o.error_here("missing 'modes' (at least 1)");
+      s.domain_modes.emplace_back(d, m);
+      QUILT_TRY_STATUS(o.check_unknown());
+    }
+    QUILT_TRY_STATUS(basis->check_unknown());
+  }
+  return Ok{};
 }
 
 Status read_body(Table& t, const std::filesystem::path& scene_dir, BodyDesc& b) {
@@ -248,6 +341,7 @@ Status read_body(Table& t, const std::filesystem::path& scene_dir, BodyDesc& b) 
     b.pins.push_back({lo, hi});
     QUILT_TRY_STATUS(p.check_unknown());
   }
+  QUILT_TRY_STATUS(read_domains_and_basis(t, scene_dir, b));
   QUILT_TRY(probes, t.tables("probes"));
   for (auto& p : probes) {
     QUILT_TRY(pname, p.string("name", "", true));
@@ -340,6 +434,16 @@ Result<SceneDesc> parse_scene(const std::string& text, const std::string& name,
   Table top(root, "", name);
   QUILT_TRY(sim, top.table("simulation"));
   if (sim) QUILT_TRY_STATUS(read_simulation(*sim, scene.settings));
+  {
+    std::string bake_dir = "bakes";
+    if (sim) {
+      QUILT_TRY(bd, sim->string("bake_dir", "bakes"));
+      bake_dir = bd;
+    }
+    std::filesystem::path p = bake_dir;
+    if (p.is_relative()) p = dir / p;
+    scene.bake_dir = p.lexically_normal().string();
+  }
   QUILT_TRY(solver, top.table("solver"));
   if (solver) QUILT_TRY_STATUS(read_solver(*solver, scene.settings));
   QUILT_TRY(bodies, top.tables("body"));

@@ -3,6 +3,9 @@
 #include <Eigen/CholmodSupport>
 #include <Eigen/SparseCholesky>
 
+#include "engine/error.hpp"
+#include "engine/util/hash.hpp"
+
 namespace quilt {
 
 std::string_view to_string(SparseBackend b) {
@@ -13,9 +16,18 @@ struct SparseCholesky::Impl {
   Eigen::CholmodSupernodalLLT<SparseMat, Eigen::Lower> cholmod;
   Eigen::SimplicialLDLT<SparseMat, Eigen::Lower> ldlt;
   bool analyzed = false;
-  Eigen::Index rows = -1;
-  Eigen::Index nnz = -1;
+  std::uint64_t pattern = 0;  // hash of the analysed sparsity pattern
 };
+
+namespace {
+std::uint64_t pattern_hash(const SparseMat& A) {
+  Hasher h;
+  h.value(A.rows()).value(A.nonZeros());
+  h.bytes(A.outerIndexPtr(), sizeof(int) * (A.outerSize() + 1));
+  h.bytes(A.innerIndexPtr(), sizeof(int) * A.nonZeros());
+  return h.digest();
+}
+}  // namespace
 
 SparseCholesky::SparseCholesky(SparseBackend backend)
     : backend_(backend), impl_(std::make_unique<Impl>()) {}
@@ -29,12 +41,12 @@ void SparseCholesky::analyze(const SparseMat& A) {
   else
     impl_->ldlt.analyzePattern(A);
   impl_->analyzed = true;
-  impl_->rows = A.rows();
-  impl_->nnz = A.nonZeros();
+  impl_->pattern = pattern_hash(A);
 }
 
 bool SparseCholesky::factorize(const SparseMat& A) {
-  if (!impl_->analyzed || impl_->rows != A.rows() || impl_->nnz != A.nonZeros()) analyze(A);
+  QUILT_ASSERT(A.isCompressed(), "SparseCholesky needs a compressed matrix");
+  if (!impl_->analyzed || impl_->pattern != pattern_hash(A)) analyze(A);
   if (backend_ == SparseBackend::Cholmod) {
     impl_->cholmod.factorize(A);
     return impl_->cholmod.info() == Eigen::Success;
@@ -51,12 +63,13 @@ VecX SparseCholesky::solve(const VecX& b) const {
 }
 
 long SparseCholesky::factor_nonzeros() const {
-  auto& self = const_cast<Impl&>(*impl_);
-  (void)self;
+  // Both counts include the diagonal (Eigen keeps LDLᵀ's D apart from its unit-lower L).
   if (backend_ == SparseBackend::SimplicialLdlt) {
-    return impl_->analyzed ? static_cast<long>(impl_->ldlt.matrixL().nestedExpression().nonZeros())
+    return impl_->analyzed ? static_cast<long>(impl_->ldlt.matrixL().nestedExpression().nonZeros()) +
+                                 static_cast<long>(impl_->ldlt.vectorD().size())
                            : 0;
   }
+  auto& self = const_cast<Impl&>(*impl_);  // Eigen's cholmod() accessor is non-const
   // CHOLMOD records the factor's nonzero count in its common block after analysis.
   return impl_->analyzed ? static_cast<long>(self.cholmod.cholmod().lnz) : 0;
 }

@@ -3,6 +3,7 @@
 // clock for a game loop. Forces queued between steps are consumed by the next step.
 // Not thread-safe: call from one thread (quilt parallelises inside a step).
 #pragma once
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -36,10 +37,21 @@ struct WorldStats {
   std::int64_t newton_iterations = 0;  ///< summed over bodies and successful steps
 };
 
+/// Where the bake cache of one body of a scene lives: BAKE_DIR/<scene stem>.<body>.qbake.
+std::string bake_cache_path(const SceneDesc& scene, const BodyDesc& body);
+
+/// Options for building a world.
+struct CreateOptions {
+  bool force_bake = false;  ///< rebuild bakes even when the cache is valid
+  /// Called during long bakes with (body name, stage, fraction of the body's bake done).
+  std::function<void(const std::string&, const std::string&, double)> bake_progress;
+};
+
 class World {
  public:
   /// Builds a world from a parsed scene: loads meshes, applies pins and probes, bakes.
-  static Result<std::unique_ptr<World>> create(const SceneDesc& scene, Warnings& warnings);
+  static Result<std::unique_ptr<World>> create(const SceneDesc& scene, Warnings& warnings,
+                                               const CreateOptions& options = {});
   /// load_scene + create.
   static Result<std::unique_ptr<World>> load(const std::string& scene_path,
                                              const std::vector<std::string>& overrides,

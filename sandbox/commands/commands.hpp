@@ -8,5 +8,7 @@ void add_run_command(CLI::App& app, int& exit_code);
 void add_static_command(CLI::App& app, int& exit_code);
 void add_modal_command(CLI::App& app, int& exit_code);
 void add_bench_command(CLI::App& app, int& exit_code);
+void add_bake_command(CLI::App& app, int& exit_code);
+void add_capture_command(CLI::App& app, int& exit_code);
 
 }  // namespace quilt::cli

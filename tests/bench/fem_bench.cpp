@@ -10,7 +10,9 @@
 //                                      systems/reference/full_space_implicit.cpp; the symbolic
 //                                      analysis is done once outside the timed loop.
 //
-// Meshes: generated boxes of 12³ cells (10,368 tets) and 26³ cells (105,456 tets); when the
+// Meshes: generated bars 2.4 × 0.8 × 0.9 m of 24×8×9 cells (10,368 tets) and 2.6 × 0.9 × 0.9 m
+// of 52×18×18 cells (101,088 tets), pinned at one end like `quilt bench full` (a cube of the same
+// tet count has about twice the factor fill and makes the LDLᵀ case minutes long); when the
 // environment variable QUILT_BENCH_MESH names a tet mesh file, the same benchmarks run on it.
 #include <benchmark/benchmark.h>
 
@@ -182,10 +184,10 @@ const MeshCase* get_case(const std::string& name) {
   auto it = cache.find(name);
   if (it != cache.end()) return it->second.get();
   std::unique_ptr<MeshCase> c;
-  if (name == "box12") {
-    c = build_case(make_box_tet_mesh(Vec3(1.0, 1.0, 1.0), 12, 12, 12));
-  } else if (name == "box26") {
-    c = build_case(make_box_tet_mesh(Vec3(1.0, 1.0, 1.0), 26, 26, 26));
+  if (name == "box10k") {
+    c = build_case(make_box_tet_mesh(Vec3(2.4, 0.8, 0.9), 24, 8, 9));
+  } else if (name == "box100k") {
+    c = build_case(make_box_tet_mesh(Vec3(2.6, 0.9, 0.9), 52, 18, 18));
   } else if (name == "env") {
     const char* path = std::getenv("QUILT_BENCH_MESH");
     if (!path) return nullptr;
@@ -275,8 +277,8 @@ void register_mesh_benchmarks(const std::string& label, const std::string& mesh_
 }
 
 [[maybe_unused]] const bool registered = [] {
-  register_mesh_benchmarks("box12_10k", "box12");
-  register_mesh_benchmarks("box26_105k", "box26");
+  register_mesh_benchmarks("box_10k", "box10k");
+  register_mesh_benchmarks("box_101k", "box100k");
   if (const char* path = std::getenv("QUILT_BENCH_MESH"); path && *path)
     register_mesh_benchmarks("env", "env");
   return true;

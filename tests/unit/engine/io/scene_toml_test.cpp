@@ -243,8 +243,8 @@ TEST(SceneToml, UnknownKeyInSimulation) {
 }
 
 TEST(SceneToml, UnknownKeyInBody) {
-  const std::string text = scene("", "domains = 4\n");
-  expect_error(text, {}, line_with(text, "domains"), "body.beam.domains", "unknown key");
+  const std::string text = scene("", "domans = 4\n");
+  expect_error(text, {}, line_with(text, "domans"), "body.beam.domans", "unknown key");
 }
 
 TEST(SceneToml, UnknownKeyInMaterial) {

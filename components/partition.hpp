@@ -1,0 +1,71 @@
+// Partition: a body's vertices split into domains (paper §4.1, DESIGN §2 "Partition").
+// A tet whose four vertices share a domain is that domain's element; any other tet is a
+// coupling element (it may touch two or more domains). Baked once, immutable, shared.
+#pragma once
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "engine/math/types.hpp"
+
+namespace quilt {
+
+struct DomainInfo {
+  std::vector<int> vertices;   ///< global vertex ids, ascending
+  std::vector<int> elements;   ///< own tets (all four vertices in this domain), ascending
+  double mass = 0.0;           ///< Σ m_k, kg
+  Vec3 rest_com = Vec3::Zero();       ///< c̄_i, m
+  Mat3 rest_inertia = Mat3::Zero();   ///< J_i = Σ m_k (|X̂_k|² I − X̂_k X̂_kᵀ) about c̄_i, kg m²
+  bool anchored = false;       ///< holds a pinned vertex: no rigid unknowns
+  int pieces = 1;              ///< connected pieces (via own elements); > 1 is warned about
+};
+
+/// The coupling elements shared by one pair of neighbouring domains (a < b). A coupling tet
+/// touching three domains appears in each of its three pairs.
+struct InterfaceInfo {
+  int a = 0, b = 0;
+  std::vector<int> elements;   ///< coupling tets touching both a and b, ascending
+};
+
+struct PartitionData {
+  std::vector<int> domain_of_vertex;  ///< (n) domain id of each vertex
+  std::vector<int> local_index;       ///< (n) index of the vertex inside its domain
+  std::vector<DomainInfo> domains;
+  std::vector<int> coupling_elements; ///< tets spanning ≥ 2 domains, ascending
+  std::vector<InterfaceInfo> interfaces;  ///< sorted by (a, b)
+
+  int domain_count() const { return static_cast<int>(domains.size()); }
+};
+
+enum class PartitionMethod {
+  Single,  ///< one domain holding every vertex (method "subspace", or no [body.domains])
+  Metis,   ///< METIS k-way on the vertex adjacency graph
+  Planes,  ///< cells cut by planes n·x = d: a vertex's domain is its sign pattern
+  Boxes,   ///< first box containing the vertex; the rest form one more domain
+  Labels,  ///< one integer label per vertex from a file
+};
+
+struct PartitionSettings {
+  PartitionMethod method = PartitionMethod::Single;
+  int count = 1;                       ///< Metis: number of domains k
+  int seed = 1;                        ///< Metis: random seed (same seed, same partition)
+  std::vector<Eigen::Vector4d> planes; ///< Planes: (nx, ny, nz, d), points with n·x > d on the + side
+  std::vector<std::pair<Vec3, Vec3>> boxes;  ///< Boxes: (min, max) corners, m
+  std::string labels_path;             ///< Labels: text file, one integer per vertex (any ids; renumbered densely in order of first appearance)
+};
+
+/// How a body's bake went (for `quilt bake` and messages).
+struct BakeReport {
+  bool from_cache = false;
+  std::string cache_note;
+  double partition_seconds = 0.0;
+  double basis_seconds = 0.0;
+};
+
+/// Component on a body entity.
+struct Partition {
+  std::shared_ptr<const PartitionData> data;
+};
+
+}  // namespace quilt

@@ -1,0 +1,27 @@
+// Bake cache: per-domain bases saved to a versioned binary file keyed by a content hash of
+// everything they depend on (mesh, partition, material, pins, settings, format version).
+// A file that is stale (other key), of another version, truncated or corrupt (checksum) is
+// reported as an Error; the caller rebuilds and says why. Writes are atomic.
+//
+// Layout (little-endian): "QUILTBAK" | u32 version | u64 key | u32 domains |
+//   per domain: u32 rows | u32 cols | rows·cols f64 (U, column-major) | u32 nf | nf f64 |
+//               u32 ns | ns f64 | ... | u64 FNV-1a checksum of every preceding byte.
+#pragma once
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "components/basis.hpp"
+#include "engine/error.hpp"
+
+namespace quilt {
+
+inline constexpr std::uint32_t kBakeFormatVersion = 1;
+
+Status save_bake_cache(const std::string& path, std::uint64_t key,
+                       const std::vector<BasisData>& bases);
+
+/// The bases, or an Error saying why the file cannot be trusted (missing, stale, corrupt).
+Result<std::vector<BasisData>> load_bake_cache(const std::string& path, std::uint64_t key);
+
+}  // namespace quilt

@@ -1,0 +1,99 @@
+// quilt bake SCENE.toml [--set k=v]... [--force] [--export-partition FILE.ply]
+#include <cstdio>
+
+#include "commands/commands.hpp"
+#include "components/tet_mesh.hpp"
+#include "commands/common.hpp"
+#include "components/basis.hpp"
+#include "components/domain.hpp"
+#include "components/partition.hpp"
+#include "engine/ecs/registry.hpp"
+#include "engine/io/scene_toml.hpp"
+#include "systems/bake/partition.hpp"
+
+namespace quilt::cli {
+
+void add_bake_command(CLI::App& app, int& exit_code) {
+  struct Opts {
+    std::string scene, ply;
+    std::vector<std::string> sets;
+    bool force = false;
+  };
+  auto o = std::make_shared<Opts>();
+  CLI::App* cmd = app.add_subcommand("bake", "partition bodies into domains and build their bases (cached)");
+  cmd->add_option("scene", o->scene, "scene file (TOML)")->required();
+  cmd->add_option("--set", o->sets, "override a scene key");
+  cmd->add_flag("--force", o->force, "rebuild even when the cache is valid");
+  cmd->add_option("--export-partition", o->ply, "write the first baked body's vertices coloured by domain (.ply)");
+  cmd->callback([o, &exit_code] {
+    auto scene = load_scene(o->scene, o->sets);
+    if (!scene.ok()) {
+      std::fprintf(stderr, "error: %s\n", scene.error().to_string().c_str());
+      exit_code = 2;
+      return;
+    }
+    CreateOptions opts;
+    opts.force_bake = o->force;
+    opts.bake_progress = [](const std::string& body, const std::string& stage, double f) {
+      std::fprintf(stderr, "\rbake %s: %3.0f%%  %-40s", body.c_str(), 100 * f, stage.c_str());
+      if (f >= 1.0) std::fprintf(stderr, "\n");
+    };
+    Warnings warnings;
+    auto world = World::create(scene.value(), warnings, opts);
+    print_warnings(warnings);
+    if (!world.ok()) {
+      std::fprintf(stderr, "error: %s\n", world.error().to_string().c_str());
+      exit_code = 2;
+      return;
+    }
+    Registry& reg = world.value()->registry();
+    bool any = false;
+    for (BodyId b = 0; b < world.value()->body_count(); ++b) {
+      const Entity e = world.value()->entity(b);
+      const Partition* part = reg.try_get<Partition>(e);
+      if (!part) continue;
+      any = true;
+      const PartitionData& p = *part->data;
+      const BakeReport& rep = reg.get<BakeReport>(e);
+      std::printf("body '%s': %d domains, %zu coupling elements, %zu interfaces; partition %.3f s, bases %.3f s (%s)\n",
+                  world.value()->body_name(b).c_str(), p.domain_count(), p.coupling_elements.size(),
+                  p.interfaces.size(), rep.partition_seconds, rep.basis_seconds,
+                  rep.from_cache ? "from cache" : "built");
+      std::printf("  %6s %8s %8s %9s %6s %8s  %s\n", "domain", "verts", "elems", "interface", "modes", "anchored", "lowest frequencies (Hz)");
+      std::vector<const Basis*> bases(p.domain_count(), nullptr);
+      reg.view<Domain, Basis>().each([&](Entity, Domain& d, Basis& basis) {
+        if (d.body == e) bases[d.index] = &basis;
+      });
+      for (int d = 0; d < p.domain_count(); ++d) {
+        std::size_t iface = 0;
+        for (const auto& in : p.interfaces)
+          if (in.a == d || in.b == d) iface += in.elements.size();
+        const BasisData& bd = *bases[d]->data;
+        std::string freqs;
+        for (Eigen::Index k = 0; k < std::min<Eigen::Index>(4, bd.frequencies_hz.size()); ++k) {
+          char buf[32];
+          std::snprintf(buf, sizeof buf, "%s%.4g", k ? ", " : "", bd.frequencies_hz[k]);
+          freqs += buf;
+        }
+        std::printf("  %6d %8zu %8zu %9zu %6ld %8s  %s\n", d, p.domains[d].vertices.size(),
+                    p.domains[d].elements.size(), iface, static_cast<long>(bd.U.cols()),
+                    p.domains[d].anchored ? "yes" : "no", freqs.c_str());
+      }
+      for (const auto& in : p.interfaces)
+        std::printf("  interface %d-%d: %zu elements\n", in.a, in.b, in.elements.size());
+      if (!o->ply.empty()) {
+        auto st = export_partition_ply(reg.get<TetMesh>(e), p, o->ply);
+        if (!st.ok()) {
+          std::fprintf(stderr, "error: %s\n", st.error().to_string().c_str());
+          exit_code = 4;
+          return;
+        }
+        std::printf("  partition written to %s\n", o->ply.c_str());
+        o->ply.clear();
+      }
+    }
+    if (!any) std::printf("no body has [body.domains]: nothing to bake\n");
+  });
+}
+
+}  // namespace quilt::cli

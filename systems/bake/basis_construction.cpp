@@ -1,0 +1,325 @@
+#include "systems/bake/basis_construction.hpp"
+
+#include <Eigen/Eigenvalues>
+#include <Eigen/QR>
+#include <Eigen/SVD>
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+#include <set>
+
+#include "engine/fem/fem_assembly.hpp"
+#include "engine/fem/modal_analysis.hpp"
+#include "engine/linalg/sparse_cholesky.hpp"
+
+namespace quilt {
+namespace {
+
+// Rigid modes of a vertex set about its mass centre, M-orthonormal (3n × 6).
+MatX rigid_modes(const Mat3X& X, const VecX& mass) {
+  const int n = static_cast<int>(X.cols());
+  const Vec3 com = (X * mass) / mass.sum();
+  MatX P = MatX::Zero(3 * n, 6);
+  for (int k = 0; k < n; ++k) {
+    const Vec3 r = X.col(k) - com;
+    for (int a = 0; a < 3; ++a) {
+      P(3 * k + a, a) = 1.0;
+      P.block<3, 1>(3 * k, 3 + a) = Vec3::Unit(a).cross(r);
+    }
+  }
+  // Gram–Schmidt in the M inner product (translations and rotations about the centre are
+  // already M-orthogonal; rotations among themselves only when the inertia is diagonal).
+  const VecX m3 = mass.replicate(1, 3).transpose().reshaped();
+  for (int c = 0; c < 6; ++c) {
+    for (int d = 0; d < c; ++d) P.col(c) -= P.col(d) * (P.col(d).cwiseProduct(m3).dot(P.col(c)));
+    P.col(c) /= std::sqrt(P.col(c).cwiseProduct(m3).dot(P.col(c)));
+  }
+  return P;
+}
+
+VecX dof_masses(const VecX& mass) { return mass.replicate(1, 3).transpose().reshaped(); }
+
+// A mesh made of some tets of `mesh`, with its vertices renumbered in ascending global order.
+struct SubMesh {
+  TetMesh mesh;
+  std::vector<int> global;   // local → global vertex
+  std::vector<int> local;    // global → local, −1 if absent
+};
+
+SubMesh make_submesh(const TetMesh& mesh, const std::vector<int>& tets) {
+  SubMesh s;
+  std::set<int> verts;
+  for (int t : tets)
+    for (int v : mesh.tets[t]) verts.insert(v);
+  s.global.assign(verts.begin(), verts.end());
+  s.local.assign(mesh.vertex_count(), -1);
+  for (std::size_t i = 0; i < s.global.size(); ++i) s.local[s.global[i]] = static_cast<int>(i);
+  s.mesh.rest_positions.resize(3, static_cast<Eigen::Index>(s.global.size()));
+  for (std::size_t i = 0; i < s.global.size(); ++i) s.mesh.rest_positions.col(i) = mesh.rest_positions.col(s.global[i]);
+  for (int t : tets) {
+    std::array<int, 4> e;
+    for (int a = 0; a < 4; ++a) e[a] = s.local[mesh.tets[t][a]];
+    s.mesh.tets.push_back(e);
+  }
+  s.mesh.source = mesh.source;
+  return s;
+}
+
+}  // namespace
+
+SandwichData compute_sandwich_terms(const MatX& U, const Mat3X& X_hat, const VecX& mass) {
+  const int n = static_cast<int>(X_hat.cols());
+  const int r = static_cast<int>(U.cols());
+  SandwichData sw;
+  for (int a = 0; a < 3; ++a) {
+    sw.s[a] = VecX::Zero(r);
+    sw.S[a] = MatX::Zero(r, r);
+    for (int b = 0; b < 3; ++b) {
+      sw.t[a][b] = VecX::Zero(r);
+      sw.T[a][b] = MatX::Zero(r, r);
+    }
+  }
+  for (int k = 0; k < n; ++k) {
+    const auto Uk = U.middleRows<3>(3 * k);  // 3 × r
+    const Vec3 x = X_hat.col(k);
+    const double m = mass[k];
+    for (int a = 0; a < 3; ++a) {
+      const Mat3 Ea = skew(Vec3::Unit(a));
+      sw.s[a].noalias() += m * Uk.transpose() * (Ea * x);
+      sw.S[a].noalias() += m * Uk.transpose() * (Ea * Uk);
+      for (int b = 0; b < 3; ++b) {
+        const Mat3 Eab = Ea * skew(Vec3::Unit(b));
+        sw.t[a][b].noalias() += m * Uk.transpose() * (Eab * x);
+        sw.T[a][b].noalias() += m * Uk.transpose() * (Eab * Uk);
+      }
+    }
+  }
+  return sw;
+}
+
+Result<ModePool> compute_mode_pool(const TetMesh& mesh, const Material& material,
+                                   const VecX& vertex_mass, const std::vector<char>& pinned,
+                                   int linear_modes, bool derivatives, Warnings& warnings) {
+  const int n = mesh.vertex_count();
+  const auto fem = make_fem_assembly(mesh, material);
+  auto modal = compute_modes(*fem, vertex_mass, pinned, linear_modes, warnings);
+  if (!modal.ok()) return modal.error();
+  ModePool pool;
+  pool.eigenvalues = modal->eigenvalues;
+  pool.linear_modes = modal->modes;
+  const int L = static_cast<int>(pool.eigenvalues.size());
+  const double lambda1 = pool.eigenvalues[0];
+  const int P = derivatives ? L + L * (L + 1) / 2 : L;
+  pool.Y.resize(3 * n, P);
+  for (int i = 0; i < L; ++i) pool.Y.col(i) = pool.linear_modes.col(i) * (lambda1 / pool.eigenvalues[i]);
+  if (!derivatives) return pool;
+
+  const bool free_body =
+      std::none_of(pinned.begin(), pinned.end(), [](char c) { return c != 0; });
+  const VecX m3 = dof_masses(vertex_mass);
+  VecX f;
+  SparseMat K0 = fem->pattern;
+  compute_forces_and_stiffness(*fem, fem->rest_x, f, K0, /*project_psd=*/false);
+
+  // Solver for K Φ = b. Free: K + σM with σ = 1e-6 λ₁ (SPD; the rigid components it lets in
+  // are projected out after the solve, the elastic ones are off by σ/λ ≤ 1e-6). Pinned: K with
+  // pinned rows and columns replaced by identity.
+  SparseMat A = K0;
+  std::vector<char> pinned_dof(3 * n, 0);
+  if (!free_body)
+    for (int k = 0; k < n; ++k)
+      if (pinned[k]) pinned_dof[3 * k] = pinned_dof[3 * k + 1] = pinned_dof[3 * k + 2] = 1;
+  for (int c = 0; c < A.outerSize(); ++c)
+    for (SparseMat::InnerIterator it(A, c); it; ++it) {
+      if (free_body) {
+        if (it.row() == c) it.valueRef() += 1e-6 * lambda1 * m3[c];
+      } else if (pinned_dof[it.row()] || pinned_dof[c]) {
+        it.valueRef() = it.row() == c ? 1.0 : 0.0;
+      }
+    }
+  SparseCholesky solver(SparseBackend::Cholmod);
+  if (!solver.factorize(A)) return Error{mesh.source, 0, "", "modal derivatives: stiffness could not be factored"};
+  MatX Pr;
+  if (free_body) Pr = rigid_modes(mesh.rest_positions, vertex_mass);
+
+  // ∂K/∂ψ_i by central differences of the stiffness, step so the largest vertex moves 1e-5 of
+  // the mesh diagonal (error O(ε²) against round-off O(u/ε)).
+  const double diag = (mesh.rest_positions.rowwise().maxCoeff() - mesh.rest_positions.rowwise().minCoeff()).norm();
+  SparseMat Kp = fem->pattern, Km = fem->pattern;
+  int col = L;
+  for (int i = 0; i < L; ++i) {
+    const VecX& psi = pool.linear_modes.col(i);
+    const double eps = 1e-5 * diag / psi.cwiseAbs().maxCoeff();
+    compute_forces_and_stiffness(*fem, fem->rest_x + eps * psi, f, Kp, false);
+    compute_forces_and_stiffness(*fem, fem->rest_x - eps * psi, f, Km, false);
+    for (int j = i; j < L; ++j) {
+      const VecX& psj = pool.linear_modes.col(j);
+      VecX b = -(Kp * psj - Km * psj) / (2.0 * eps);
+      if (free_body) b -= (m3.asDiagonal() * Pr) * (Pr.transpose() * b);
+      else
+        for (int d = 0; d < 3 * n; ++d)
+          if (pinned_dof[d]) b[d] = 0.0;
+      VecX x = solver.solve(b);
+      if (free_body) x -= Pr * (Pr.transpose() * m3.cwiseProduct(x));
+      pool.Y.col(col++) = x * (lambda1 * lambda1 / (pool.eigenvalues[i] * pool.eigenvalues[j]));
+    }
+  }
+  return pool;
+}
+
+Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const Material& material,
+                                                    const VecX& vertex_mass,
+                                                    const std::vector<char>& pinned,
+                                                    const PartitionData& partition,
+                                                    const BasisSettings& settings,
+                                                    Warnings& warnings,
+                                                    const BakeProgress& progress) {
+  const int d_count = partition.domain_count();
+  for (const auto& [dom, m] : settings.domain_modes)
+    if (dom >= d_count)
+      return Error{"", 0, "basis.domain", "mode override for domain " + std::to_string(dom) +
+                                              ", but the partition has " + std::to_string(d_count) + " domains"};
+  const bool derivatives = settings.method != BasisMethod::Linear;
+  auto report = [&](const std::string& what, double frac) {
+    if (progress) progress(what, frac);
+  };
+  auto modes_of = [&](int d) {
+    int r = settings.modes;
+    for (const auto& [dom, m] : settings.domain_modes)
+      if (dom == d) r = m;
+    return r;
+  };
+  const std::vector<char> no_pins(mesh.vertex_count(), 0);
+  const std::vector<char>& pins = pinned.empty() ? no_pins : pinned;
+
+  // The whole-body pool, shared by every domain (interface-aware, whole region, and linear).
+  ModePool whole;
+  const bool use_whole = settings.method == BasisMethod::Linear ||
+                         (settings.method == BasisMethod::InterfaceAware && settings.region == BasisRegion::Whole);
+  if (use_whole) {
+    report("whole-body modes and derivatives", 0.0);
+    auto pool = compute_mode_pool(mesh, material, vertex_mass, pins, settings.linear_modes, derivatives, warnings);
+    if (!pool.ok()) return pool.error();
+    whole = std::move(pool.value());
+  }
+
+  std::vector<DomainBasis> out(d_count);
+  for (int d = 0; d < d_count; ++d) {
+    const DomainInfo& dom = partition.domains[d];
+    const int nd = static_cast<int>(dom.vertices.size());
+    const std::string name = "domain " + std::to_string(d);
+    report(name, static_cast<double>(d) / d_count);
+
+    // Pool rows for this domain's vertices (zero for vertices outside the pool's mesh).
+    MatX Yd;
+    if (use_whole) {
+      Yd.resize(3 * nd, whole.Y.cols());
+      for (int k = 0; k < nd; ++k) Yd.middleRows<3>(3 * k) = whole.Y.middleRows<3>(3 * dom.vertices[k]);
+    } else {
+      std::vector<int> tets = dom.elements;
+      if (settings.method == BasisMethod::InterfaceAware) {
+        // Own elements + the coupling layer + one ring of neighbour elements.
+        std::vector<char> near(mesh.vertex_count(), 0);
+        for (int v : dom.vertices) near[v] = 1;
+        for (int t : partition.coupling_elements) {
+          bool touches = false;
+          for (int v : mesh.tets[t]) touches = touches || partition.domain_of_vertex[v] == d;
+          if (touches)
+            for (int v : mesh.tets[t]) near[v] = 1;
+        }
+        tets.clear();
+        for (int t = 0; t < mesh.tet_count(); ++t) {
+          bool touches = false;
+          for (int v : mesh.tets[t]) touches = touches || near[v];
+          if (touches) tets.push_back(t);
+        }
+      }
+      SubMesh sub = make_submesh(mesh, tets);
+      VecX sub_mass(sub.global.size());
+      std::vector<char> sub_pins(sub.global.size(), 0);
+      for (std::size_t i = 0; i < sub.global.size(); ++i) {
+        sub_mass[i] = vertex_mass[sub.global[i]];
+        sub_pins[i] = pins[sub.global[i]];
+      }
+      Warnings w;
+      auto pool = compute_mode_pool(sub.mesh, material, sub_mass, sub_pins, settings.linear_modes, derivatives, w);
+      for (auto& s : w) warnings.push_back(name + ": " + s);
+      if (!pool.ok()) {
+        Error e = pool.error();
+        e.message = name + ": " + e.message;
+        return e;
+      }
+      Yd = MatX::Zero(3 * nd, pool->Y.cols());
+      int orphans = 0;
+      for (int k = 0; k < nd; ++k) {
+        const int l = sub.local[dom.vertices[k]];
+        if (l < 0) ++orphans;
+        else Yd.middleRows<3>(3 * k) = pool->Y.middleRows<3>(3 * l);
+      }
+      if (orphans > 0)
+        warnings.push_back(name + ": " + std::to_string(orphans) +
+                           " vertices belong to no own element; they follow the frame rigidly");
+    }
+
+    // Local rest coordinates and masses.
+    Mat3X X_hat(3, nd);
+    VecX m(nd);
+    for (int k = 0; k < nd; ++k) {
+      X_hat.col(k) = mesh.rest_positions.col(dom.vertices[k]) - dom.rest_com;
+      m[k] = vertex_mass[dom.vertices[k]];
+    }
+    const VecX m3 = dof_masses(m);
+    const VecX w = m3.cwiseSqrt();
+    MatX Pr;
+    if (!dom.anchored) {
+      Pr = rigid_modes(X_hat, m);
+      Yd -= Pr * (Pr.transpose() * (m3.asDiagonal() * Yd));
+    }
+
+    // Mass-weighted PCA.
+    Eigen::BDCSVD<MatX> svd(w.asDiagonal() * Yd, Eigen::ComputeThinU);
+    const VecX sv = svd.singularValues();
+    int r = std::min<int>(modes_of(d), static_cast<int>(sv.size()));
+    int rank = 0;
+    while (rank < sv.size() && sv[rank] > 1e-10 * sv[0]) ++rank;
+    if (rank < r) {
+      warnings.push_back(name + ": the pool has rank " + std::to_string(rank) + " < " +
+                         std::to_string(r) + " requested modes; using " + std::to_string(rank) +
+                         " (raise linear_modes)");
+      r = rank;
+    }
+    if (r < 1) return Error{mesh.source, 0, "", name + ": no deformation modes could be built"};
+    MatX U = w.cwiseInverse().asDiagonal() * svd.matrixU().leftCols(r);
+    if (!dom.anchored) U -= Pr * (Pr.transpose() * (m3.asDiagonal() * U));
+    // Re-orthonormalise in the M inner product (the projection above perturbs it at round-off).
+    Eigen::HouseholderQR<MatX> qr(w.asDiagonal() * U);
+    U = w.cwiseInverse().asDiagonal() * (qr.householderQ() * MatX::Identity(3 * nd, r));
+
+    auto basis = std::make_shared<BasisData>();
+    basis->pool_singular_values = sv.head(std::min<Eigen::Index>(sv.size(), r + 1)) / sv[0];
+    {
+      // Frequencies of the reduced domain on its own elements.
+      SubMesh own = make_submesh(mesh, dom.elements);
+      const auto fem = make_fem_assembly(own.mesh, material);
+      VecX f;
+      SparseMat K = fem->pattern;
+      compute_forces_and_stiffness(*fem, fem->rest_x, f, K, false);
+      MatX Uo = MatX::Zero(3 * own.mesh.vertex_count(), r);
+      for (int k = 0; k < nd; ++k) {
+        const int l = own.local[dom.vertices[k]];
+        if (l >= 0) Uo.middleRows<3>(3 * l) = U.middleRows<3>(3 * k);
+      }
+      const MatX Kr = Uo.transpose() * (K * Uo);
+      Eigen::SelfAdjointEigenSolver<MatX> eig(0.5 * (Kr + Kr.transpose()));
+      basis->frequencies_hz = eig.eigenvalues().cwiseMax(0.0).cwiseSqrt() / (2.0 * std::numbers::pi);
+    }
+    basis->U = std::move(U);
+    out[d].sandwich = std::make_shared<SandwichData>(compute_sandwich_terms(basis->U, X_hat, m));
+    out[d].basis = std::move(basis);
+  }
+  report("done", 1.0);
+  return out;
+}
+
+}  // namespace quilt

@@ -1,0 +1,56 @@
+// Bake stage: per-domain subspace bases (DESIGN §2 "Basis") and their sandwich terms.
+//
+// interface_aware (default): linear modes ψ_i of the whole body (free, or with its pins) and
+// their modal derivatives Φ_ij = −K⁺ (∂K/∂ψ_i) ψ_j (Barbič & James 2005; for a free body the
+// right-hand side is projected off the rigid null space and the result M-orthogonally off the
+// rigid modes), scaled by λ₁/λ_i and λ₁²/(λ_iλ_j), form a pool; each domain takes its rows,
+// removes its six rigid components M-orthogonally (free domains), and keeps the r leading
+// mass-weighted principal components. region = neighbours computes the pool per domain on its
+// own elements plus the coupling layer and one ring of neighbour elements instead (for bodies
+// too large for one eigensolve). free_interface: the pool from the domain's own elements only.
+// linear: no derivatives.
+#pragma once
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "components/basis.hpp"
+#include "components/material.hpp"
+#include "components/partition.hpp"
+#include "components/sandwich_terms.hpp"
+#include "components/tet_mesh.hpp"
+#include "engine/error.hpp"
+
+namespace quilt {
+
+struct DomainBasis {
+  std::shared_ptr<const BasisData> basis;
+  std::shared_ptr<const SandwichData> sandwich;
+};
+
+/// Progress callback: (stage text, fraction done in [0,1]).
+using BakeProgress = std::function<void(const std::string&, double)>;
+
+Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const Material& material,
+                                                    const VecX& vertex_mass,
+                                                    const std::vector<char>& pinned,
+                                                    const PartitionData& partition,
+                                                    const BasisSettings& settings,
+                                                    Warnings& warnings,
+                                                    const BakeProgress& progress = {});
+
+/// Sandwich terms of one domain from its basis (rows in DomainInfo::vertices order).
+SandwichData compute_sandwich_terms(const MatX& U, const Mat3X& X_hat, const VecX& mass);
+
+/// Linear modes (+ derivatives) pool of a mesh: (3n × P) scaled columns as described above,
+/// and the linear eigenvalues. Exposed for tests.
+struct ModePool {
+  MatX Y;
+  VecX eigenvalues;
+  MatX linear_modes;  ///< (3n × L) M-orthonormal ψ
+};
+Result<ModePool> compute_mode_pool(const TetMesh& mesh, const Material& material,
+                                   const VecX& vertex_mass, const std::vector<char>& pinned,
+                                   int linear_modes, bool derivatives, Warnings& warnings);
+
+}  // namespace quilt

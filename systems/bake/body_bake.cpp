@@ -1,0 +1,82 @@
+#include "systems/bake/body_bake.hpp"
+
+#include <chrono>
+#include <filesystem>
+
+#include "engine/io/bake_cache.hpp"
+#include "engine/util/hash.hpp"
+#include "systems/bake/partition.hpp"
+
+namespace quilt {
+
+std::uint64_t compute_bake_key(const TetMesh& mesh, const Material& material,
+                               const std::vector<char>& pinned, const PartitionData& partition,
+                               const BasisSettings& basis) {
+  Hasher h;
+  h.value(kBakeFormatVersion);
+  h.matrix(mesh.rest_positions).vector(mesh.tets);
+  h.value(static_cast<int>(material.model)).value(material.youngs_modulus);
+  h.value(material.poisson_ratio).value(material.density);
+  h.vector(pinned).vector(partition.domain_of_vertex);
+  h.value(static_cast<int>(basis.method)).value(static_cast<int>(basis.region));
+  h.value(basis.modes).value(basis.linear_modes).vector(basis.domain_modes);
+  return h.digest();
+}
+
+Result<BodyBake> bake_body(const TetMesh& mesh, const Material& material, const VecX& vertex_mass,
+                           const std::vector<char>& pinned, const BodyBakeSettings& settings,
+                           Warnings& warnings, const BakeProgress& progress) {
+  using clock = std::chrono::steady_clock;
+  BodyBake out;
+  auto t0 = clock::now();
+  auto part = compute_partition(mesh, vertex_mass, pinned, settings.partition, warnings);
+  if (!part.ok()) return part.error();
+  out.partition = std::make_shared<const PartitionData>(std::move(part.value()));
+  out.partition_seconds = std::chrono::duration<double>(clock::now() - t0).count();
+  out.key = compute_bake_key(mesh, material, pinned, *out.partition, settings.basis);
+
+  t0 = clock::now();
+  std::vector<BasisData> bases;
+  if (!settings.cache_path.empty() && !settings.force) {
+    auto cached = load_bake_cache(settings.cache_path, out.key);
+    if (cached.ok() && static_cast<int>(cached->size()) == out.partition->domain_count()) {
+      bases = std::move(cached.value());
+      out.from_cache = true;
+      out.cache_note = "loaded " + settings.cache_path;
+    } else if (!cached.ok() && std::filesystem::exists(settings.cache_path)) {
+      out.cache_note = cached.error().to_string() + "; rebuilding";
+    }
+  }
+  if (!out.from_cache) {
+    auto built = build_domain_bases(mesh, material, vertex_mass, pinned, *out.partition,
+                                    settings.basis, warnings, progress);
+    if (!built.ok()) return built.error();
+    out.domains = std::move(built.value());
+    if (!settings.cache_path.empty()) {
+      std::vector<BasisData> copy;
+      for (const auto& d : out.domains) copy.push_back(*d.basis);
+      auto st = save_bake_cache(settings.cache_path, out.key, copy);
+      if (!st.ok()) warnings.push_back("bake cache not written: " + st.error().to_string());
+    }
+  } else {
+    for (int d = 0; d < out.partition->domain_count(); ++d) {
+      const DomainInfo& dom = out.partition->domains[d];
+      const int nd = static_cast<int>(dom.vertices.size());
+      if (bases[d].U.rows() != 3 * nd) return Error{settings.cache_path, 0, "", "bake does not match the partition"};
+      Mat3X X_hat(3, nd);
+      VecX m(nd);
+      for (int k = 0; k < nd; ++k) {
+        X_hat.col(k) = mesh.rest_positions.col(dom.vertices[k]) - dom.rest_com;
+        m[k] = vertex_mass[dom.vertices[k]];
+      }
+      DomainBasis db;
+      db.sandwich = std::make_shared<const SandwichData>(compute_sandwich_terms(bases[d].U, X_hat, m));
+      db.basis = std::make_shared<const BasisData>(std::move(bases[d]));
+      out.domains.push_back(std::move(db));
+    }
+  }
+  out.basis_seconds = std::chrono::duration<double>(clock::now() - t0).count();
+  return out;
+}
+
+}  // namespace quilt

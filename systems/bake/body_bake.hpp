@@ -1,0 +1,42 @@
+// The offline bake of one body: partition, then per-domain bases through the bake cache,
+// then sandwich terms (cheap, recomputed from the bases).
+#pragma once
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "components/basis.hpp"
+#include "components/material.hpp"
+#include "components/partition.hpp"
+#include "systems/bake/basis_construction.hpp"
+
+namespace quilt {
+
+struct BodyBakeSettings {
+  PartitionSettings partition;
+  BasisSettings basis;
+  std::string cache_path;   ///< empty: no cache
+  bool force = false;       ///< rebuild even when the cache is valid
+};
+
+struct BodyBake {
+  std::shared_ptr<const PartitionData> partition;
+  std::vector<DomainBasis> domains;
+  bool from_cache = false;
+  std::string cache_note;          ///< why the cache was (not) used, for messages
+  double partition_seconds = 0.0;
+  double basis_seconds = 0.0;      ///< build or load
+  std::uint64_t key = 0;
+};
+
+/// Content hash of everything the bases depend on.
+std::uint64_t compute_bake_key(const TetMesh& mesh, const Material& material,
+                               const std::vector<char>& pinned, const PartitionData& partition,
+                               const BasisSettings& basis);
+
+Result<BodyBake> bake_body(const TetMesh& mesh, const Material& material, const VecX& vertex_mass,
+                           const std::vector<char>& pinned, const BodyBakeSettings& settings,
+                           Warnings& warnings, const BakeProgress& progress = {});
+
+}  // namespace quilt
