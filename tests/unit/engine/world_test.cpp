@@ -1,9 +1,14 @@
 // The embedding API: fixed-step accumulator, buffered user forces, probes, failure rollback.
 #include <gtest/gtest.h>
 
+#include "components/basis.hpp"
+#include "components/domain.hpp"
 #include "components/fem_model.hpp"
+#include "components/partition.hpp"
+#include "components/sandwich_terms.hpp"
 #include "engine/ecs/registry.hpp"
 #include "quilt/quilt.hpp"
+#include "tests/support/test_meshes.hpp"
 
 namespace quilt {
 namespace {
@@ -107,6 +112,51 @@ TEST(World, SetStateRejectsBadInput) {
   x[0] = NAN;
   EXPECT_FALSE(world->set_state(0, x, v));
   EXPECT_FALSE(world->set_state(0, VecX::Zero(3), v));
+}
+
+}  // namespace
+}  // namespace quilt
+
+namespace quilt {
+namespace {
+
+// A body with [body.domains] is baked at load: one entity per domain (Basis, SandwichTerms)
+// and per interface (Coupling), the Partition on the body.
+TEST(World, BakedBodyGetsDomainAndCouplingEntities) {
+  SceneDesc s = free_box_scene(0.01, 4);
+  s.bake_dir = test::scratch_dir("world_bake");
+  BodyDesc& b = s.bodies[0];
+  b.mesh.box_cells = {8, 2, 2};
+  b.has_domains = true;
+  b.partition.method = PartitionMethod::Planes;
+  b.partition.planes.push_back(Eigen::Vector4d(1, 0, 0, 0.1));
+  b.basis.modes = 6;
+  b.basis.linear_modes = 4;
+  Warnings w;
+  CreateOptions opts;
+  opts.force_bake = true;
+  auto world = World::create(s, w, opts);
+  ASSERT_TRUE(world.ok()) << world.error().to_string();
+  Registry& reg = world.value()->registry();
+  const Entity body = world.value()->entity(0);
+  ASSERT_NE(reg.try_get<Partition>(body), nullptr);
+  EXPECT_EQ(reg.get<Partition>(body).data->domain_count(), 2);
+  int domains = 0, couplings = 0;
+  reg.view<Domain, Basis, SandwichTerms>().each([&](Entity, Domain& d, Basis& basis, SandwichTerms&) {
+    EXPECT_EQ(d.body, body);
+    EXPECT_EQ(basis.data->U.cols(), 6);
+    ++domains;
+  });
+  reg.view<Coupling>().each([&](Entity, Coupling& c) {
+    EXPECT_EQ(c.body, body);
+    ++couplings;
+  });
+  EXPECT_EQ(domains, 2);
+  EXPECT_EQ(couplings, 1);
+  // Loading again reuses the cache.
+  auto again = World::create(s, w);
+  ASSERT_TRUE(again.ok());
+  EXPECT_TRUE(again.value()->registry().get<BakeReport>(again.value()->entity(0)).from_cache);
 }
 
 }  // namespace

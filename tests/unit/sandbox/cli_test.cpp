@@ -236,3 +236,33 @@ TEST_F(Cli, MinimalExampleRuns) {
 
 }  // namespace
 }  // namespace quilt
+
+namespace quilt {
+namespace {
+
+// `quilt bake` on the committed two-domain beam: builds, then loads from the cache; the PLY
+// export has one vertex per mesh vertex.
+TEST(CliBake, BuildsThenLoadsFromCacheAndExportsPartition) {
+  const std::string dir = test::scratch_dir("cli/bake");
+  std::filesystem::remove_all(dir + "/bakes");
+  const std::string scene = quote(QUILT_SOURCE_DIR "/assets/scenes/beam_two_domains.toml");
+  const std::string set = "--set " + quote("simulation.bake_dir=\"" + dir + "/bakes\"") +
+                          " --set body.beam.modes=8 --set body.beam.basis.linear_modes=6";
+  ProcResult first = run_quilt("bake " + scene + " " + set + " --export-partition " + quote(dir + "/p.ply"));
+  ASSERT_EQ(first.code, 0) << first.err;
+  EXPECT_NE(first.out.find("2 domains"), std::string::npos) << first.out;
+  EXPECT_NE(first.out.find("(built)"), std::string::npos) << first.out;
+  EXPECT_NE(first.out.find("interface 0-1"), std::string::npos) << first.out;
+  ProcResult second = run_quilt("bake " + scene + " " + set);
+  ASSERT_EQ(second.code, 0) << second.err;
+  EXPECT_NE(second.out.find("(from cache)"), std::string::npos) << second.out;
+  const std::string ply = read_file(dir + "/p.ply");
+  EXPECT_EQ(ply.rfind("ply\n", 0), 0u);
+  EXPECT_NE(ply.find("element vertex 189\n"), std::string::npos);  // 21 × 3 × 3 box vertices
+  ProcResult bad = run_quilt("bake " + scene + " --set body.beam.domains.method=voronoi");
+  EXPECT_EQ(bad.code, 2);
+  EXPECT_NE(bad.err.find("body.beam.domains.method"), std::string::npos) << bad.err;
+}
+
+}  // namespace
+}  // namespace quilt
