@@ -166,6 +166,52 @@ Result<std::vector<int>> metis_labels(const TetMesh& mesh, const PartitionSettin
   return raw;
 }
 
+// METIS keeps parts connected through graph edges, not through own tets, so it leaves
+// vertices every one of whose tets is a coupling tet (measured: 1 such vertex in 4 of 11
+// armadillo_101k domains). Such a vertex has no own element: nothing in its domain resists its
+// deformation. Move each to the domain owning most of its tets' other vertices, a few passes.
+void adopt_stranded_vertices(const TetMesh& mesh, std::vector<int>& label) {
+  const int n = mesh.vertex_count();
+  std::vector<std::vector<int>> tets_of(n);
+  for (int t = 0; t < mesh.tet_count(); ++t)
+    for (int v : mesh.tets[t]) tets_of[v].push_back(t);
+  for (int pass = 0; pass < 8; ++pass) {
+    bool changed = false;
+    for (int v = 0; v < n; ++v) {
+      bool has_own = false;
+      for (int t : tets_of[v]) {
+        bool own = true;
+        for (int u : mesh.tets[t]) own = own && label[u] == label[v];
+        has_own = has_own || own;
+      }
+      if (has_own || tets_of[v].empty()) continue;
+      // Prefer a domain in which some incident tet would become an own element (its other
+      // three vertices all there); otherwise the domain owning most neighbouring vertices.
+      std::map<int, int> completes, votes;
+      for (int t : tets_of[v]) {
+        int first = -1;
+        bool same = true;
+        for (int u : mesh.tets[t]) {
+          if (u == v) continue;
+          ++votes[label[u]];
+          if (first < 0) first = label[u];
+          same = same && label[u] == first;
+        }
+        if (same) ++completes[first];
+      }
+      const auto& pick = completes.empty() ? votes : completes;
+      int best = label[v], best_votes = -1;
+      for (const auto& [dom, c] : pick)
+        if (c > best_votes) best = dom, best_votes = c;
+      if (best != label[v]) {
+        label[v] = best;
+        changed = true;
+      }
+    }
+    if (!changed) break;
+  }
+}
+
 Result<std::vector<int>> plane_labels(const TetMesh& mesh, const PartitionSettings& s) {
   if (s.planes.size() > 63)
     return settings_error("planes: " + std::to_string(s.planes.size()) +
@@ -287,7 +333,10 @@ Result<PartitionData> compute_partition(const TetMesh& mesh, const VecX& vertex_
     case PartitionMethod::Single: labels = std::vector<int>(static_cast<size_t>(n), 0); break;
     case PartitionMethod::Metis: {
       labels = metis_labels(mesh, settings, warnings);
-      if (labels.ok()) labels = renumber_dense(labels.value());
+      if (labels.ok()) {
+        adopt_stranded_vertices(mesh, labels.value());
+        labels = renumber_dense(labels.value());
+      }
       break;
     }
     case PartitionMethod::Planes: labels = plane_labels(mesh, settings); break;

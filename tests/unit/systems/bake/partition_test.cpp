@@ -539,6 +539,37 @@ TEST(PartitionMetis, Armadillo4kInto4) { check_metis("armadillo_pbd_4k/armadillo
 TEST(PartitionMetis, Armadillo4kInto11) { check_metis("armadillo_pbd_4k/armadillo_4k.node", 11); }
 TEST(PartitionMetis, Beam3Into3) { check_metis("beam3_tet/beam3_tet.veg", 3); }
 
+// METIS leaves vertices all of whose tets are coupling tets (armadillo_101k in 11: 4 of them);
+// the partition moves each to a neighbouring domain where one of its tets becomes an own
+// element. A vertex none of whose tets has its other three vertices in one domain can stay
+// stranded (1 on this coarse 4K mesh in 4 domains); multi-vertex pieces are METIS's own and are
+// only warned about.
+TEST(PartitionMetis, NoVertexIsLeftWithoutOwnElements) {
+  const auto path = test::shared_mesh_path("armadillo_pbd_4k/armadillo_4k.node");
+  if (!path) GTEST_SKIP() << "armadillo_pbd_4k/armadillo_4k.node not found";
+  Warnings lw;
+  auto mesh = load_tet_mesh(*path, lw);
+  ASSERT_TRUE(mesh.ok());
+  const VecX m = compute_lumped_masses(*mesh, kDensity);
+  for (int count : {4, 11}) {
+    PartitionSettings s;
+    s.method = PartitionMethod::Metis;
+    s.count = count;
+    Warnings w;
+    auto r = compute_partition(*mesh, m, {}, s, w);
+    ASSERT_TRUE(r.ok()) << r.error().to_string();
+    std::vector<char> has_own(mesh->vertex_count(), 0);
+    for (const auto& d : r->domains)
+      for (int t : d.elements)
+        for (int v : mesh->tets[t]) has_own[v] = 1;
+    int stranded = 0;
+    for (char c : has_own) stranded += c ? 0 : 1;
+    EXPECT_LE(stranded, 1) << count << " domains";
+    std::printf("  %d domains: %d stranded vertices\n", count, stranded);
+    for (const auto& x : w) std::printf("  %d domains: %s\n", count, x.c_str());
+  }
+}
+
 TEST(PartitionMetis, Armadillo101kBakeTime) {
   const auto path = test::shared_mesh_path("armadillo_101k/armadillo_101k.node");
   if (!path) GTEST_SKIP() << "armadillo_101k/armadillo_101k.node not found";
