@@ -16,6 +16,8 @@
 namespace quilt {
 namespace {
 
+constexpr double kShift = 1e-4;  // free-body regularisation of K, relative to λ₁ (see below)
+
 // Rigid modes of a vertex set about its mass centre, M-orthonormal (3n × 6).
 MatX rigid_modes(const Mat3X& X, const VecX& mass) {
   const int n = static_cast<int>(X.cols());
@@ -66,6 +68,32 @@ SubMesh make_submesh(const TetMesh& mesh, const std::vector<int>& tets) {
   return s;
 }
 
+
+// 6 × (free pieces − 1) for a free mesh, 6 × (pieces without a pinned vertex) when pinned.
+int count_extra_rigid_modes(const TetMesh& mesh, const std::vector<char>& pinned) {
+  const int n = mesh.vertex_count();
+  std::vector<int> parent(n);
+  for (int i = 0; i < n; ++i) parent[i] = i;
+  auto find = [&](int a) {
+    while (parent[a] != a) a = parent[a] = parent[parent[a]];
+    return a;
+  };
+  for (const auto& t : mesh.tets)
+    for (int a = 1; a < 4; ++a) parent[find(t[a])] = find(t[0]);
+  std::vector<char> is_root_used(n, 0), root_pinned(n, 0);
+  for (const auto& t : mesh.tets) is_root_used[find(t[0])] = 1;
+  bool any_pin = false;
+  for (int v = 0; v < n; ++v)
+    if (!pinned.empty() && pinned[v]) root_pinned[find(v)] = 1, any_pin = true;
+  int pieces = 0, free_pieces = 0;
+  for (int v = 0; v < n; ++v)
+    if (is_root_used[v]) {
+      ++pieces;
+      free_pieces += root_pinned[v] ? 0 : 1;
+    }
+  return any_pin ? 6 * free_pieces : 6 * std::max(0, pieces - 1);
+}
+
 }  // namespace
 
 SandwichData compute_sandwich_terms(const MatX& U, const Mat3X& X_hat, const VecX& mass) {
@@ -103,11 +131,21 @@ Result<ModePool> compute_mode_pool(const TetMesh& mesh, const Material& material
                                    int linear_modes, bool derivatives, Warnings& warnings) {
   const int n = mesh.vertex_count();
   const auto fem = make_fem_assembly(mesh, material);
-  auto modal = compute_modes(*fem, vertex_mass, pinned, linear_modes, warnings);
+  // A mesh in several pieces (a domain's own elements can be) has six more zero modes per free
+  // piece beyond the first: relative rigid motions, not deformation. Ask for that many more
+  // modes and drop them; they would also make λ₁ = 0 and the scaling λ₁/λ_i meaningless.
+  const int extra_zero = count_extra_rigid_modes(mesh, pinned);
+  auto modal = compute_modes(*fem, vertex_mass, pinned, linear_modes + extra_zero, warnings);
   if (!modal.ok()) return modal.error();
   ModePool pool;
-  pool.eigenvalues = modal->eigenvalues;
-  pool.linear_modes = modal->modes;
+  MatX null_modes;  // the dropped zero modes (M-orthonormal)
+  if (extra_zero > 0) {
+    warnings.push_back("the mesh is in several pieces: " + std::to_string(extra_zero) +
+                       " relative rigid modes are left out of the basis");
+    null_modes = modal->modes.leftCols(extra_zero);
+  }
+  pool.eigenvalues = modal->eigenvalues.tail(linear_modes);
+  pool.linear_modes = modal->modes.rightCols(linear_modes);
   const int L = static_cast<int>(pool.eigenvalues.size());
   const double lambda1 = pool.eigenvalues[0];
   const int P = derivatives ? L + L * (L + 1) / 2 : L;
@@ -122,8 +160,10 @@ Result<ModePool> compute_mode_pool(const TetMesh& mesh, const Material& material
   SparseMat K0 = fem->pattern;
   compute_forces_and_stiffness(*fem, fem->rest_x, f, K0, /*project_psd=*/false);
 
-  // Solver for K Φ = b. Free: K + σM with σ = 1e-6 λ₁ (SPD; the rigid components it lets in
-  // are projected out after the solve, the elastic ones are off by σ/λ ≤ 1e-6). Pinned: K with
+  // Solver for K Φ = b. Free: K + σM with σ = 1e-4 λ₁, then one step of iterative refinement
+  // against K itself, which leaves the elastic components off by (σ/λ)² ≤ 1e-8; the null-space
+  // components are projected out. (σ = 1e-6 λ₁ without refinement failed to factor on a domain
+  // of armadillo_4k in four pieces: 24 near-zero pivots at 1e-12 of the largest.) Pinned: K with
   // pinned rows and columns replaced by identity.
   SparseMat A = K0;
   std::vector<char> pinned_dof(3 * n, 0);
@@ -133,7 +173,7 @@ Result<ModePool> compute_mode_pool(const TetMesh& mesh, const Material& material
   for (int c = 0; c < A.outerSize(); ++c)
     for (SparseMat::InnerIterator it(A, c); it; ++it) {
       if (free_body) {
-        if (it.row() == c) it.valueRef() += 1e-6 * lambda1 * m3[c];
+        if (it.row() == c) it.valueRef() += kShift * lambda1 * m3[c];
       } else if (pinned_dof[it.row()] || pinned_dof[c]) {
         it.valueRef() = it.row() == c ? 1.0 : 0.0;
       }
@@ -160,8 +200,20 @@ Result<ModePool> compute_mode_pool(const TetMesh& mesh, const Material& material
       else
         for (int d = 0; d < 3 * n; ++d)
           if (pinned_dof[d]) b[d] = 0.0;
+      if (null_modes.cols() > 0) b -= (m3.asDiagonal() * null_modes) * (null_modes.transpose() * b);
+      auto project = [&](VecX& x) {
+        if (free_body) x -= Pr * (Pr.transpose() * m3.cwiseProduct(x));
+        if (null_modes.cols() > 0) x -= null_modes * (null_modes.transpose() * m3.cwiseProduct(x));
+      };
       VecX x = solver.solve(b);
-      if (free_body) x -= Pr * (Pr.transpose() * m3.cwiseProduct(x));
+      project(x);
+      if (free_body) {
+        VecX r = b - K0 * x;
+        r -= (m3.asDiagonal() * Pr) * (Pr.transpose() * r);
+        if (null_modes.cols() > 0) r -= (m3.asDiagonal() * null_modes) * (null_modes.transpose() * r);
+        x += solver.solve(r);
+        project(x);
+      }
       pool.Y.col(col++) = x * (lambda1 * lambda1 / (pool.eigenvalues[i] * pool.eigenvalues[j]));
     }
   }

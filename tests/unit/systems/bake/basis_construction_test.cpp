@@ -297,3 +297,48 @@ TEST(BakeCache, RoundTripStaleAndCorruptFiles) {
 
 }  // namespace
 }  // namespace quilt
+
+namespace quilt {
+namespace {
+
+// region = "neighbours" must stay closer to the whole-body interface-aware basis than the
+// free-interface basis does (DESIGN §2), by the M-weighted principal angles between subspaces.
+// Measured on armadillo_4k in 4 domains, r = 10: mean cos² 0.53–0.69 for neighbours against
+// 0.27–0.54 for free_interface (the trailing PCA modes differ most; trajectory error against
+// full space is the real measure and belongs to the dynamics tests).
+TEST(BasisConstruction, NeighboursRegionStaysCloseToWholeBody) {
+  auto path = test::shared_mesh_path("armadillo_pbd_4k/armadillo_4k.node");
+  if (!path) GTEST_SKIP() << "../shared/data/meshes/armadillo_pbd_4k not found";
+  Warnings w;
+  auto mesh = load_tet_mesh(*path, w);
+  ASSERT_TRUE(mesh.ok());
+  PartitionSettings ps;
+  ps.method = PartitionMethod::Metis;
+  ps.count = 4;
+  BasisSettings bs;
+  bs.modes = 10;
+  bs.linear_modes = 10;
+  Baked whole = bake(mesh.value(), {}, ps, bs);
+  bs.region = BasisRegion::Neighbours;
+  Baked neigh = bake(mesh.value(), {}, ps, bs);
+  bs.region = BasisRegion::Whole;
+  bs.method = BasisMethod::FreeInterface;
+  Baked free = bake(mesh.value(), {}, ps, bs);
+  auto mean_cos2 = [&](const Baked& a, const Baked& b, int d) {
+    const DomainInfo& dom = a.part.domains[d];
+    VecX m3(3 * dom.vertices.size());
+    for (std::size_t k = 0; k < dom.vertices.size(); ++k) m3.segment<3>(3 * k).setConstant(a.mass[dom.vertices[k]]);
+    const MatX C = a.bases[d].basis->U.transpose() * m3.asDiagonal() * b.bases[d].basis->U;
+    const VecX c = Eigen::JacobiSVD<MatX>(C).singularValues();
+    return c.squaredNorm() / c.size();
+  };
+  for (int d = 0; d < 4; ++d) {
+    const double cn = mean_cos2(whole, neigh, d), cf = mean_cos2(whole, free, d);
+    std::printf("domain %d: mean cos² of principal angles to the whole-body basis: neighbours %.4f, free_interface %.4f\n",
+                d, cn, cf);
+    EXPECT_GT(cn, cf);
+  }
+}
+
+}  // namespace
+}  // namespace quilt
