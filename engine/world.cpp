@@ -92,15 +92,14 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
     fem.total_mass = fem.vertex_mass.sum();
     fem.damping = desc.damping;
 
-    Pins& pins = w.registry.emplace<Pins>(e);
-    pins.is_pinned.assign(n, 0);
+    std::vector<char> pinned(n, 0);
     for (std::size_t p = 0; p < desc.pins.size(); ++p) {
       int hits = 0;
       for (int k = 0; k < n; ++k) {
         const Vec3 x = m.rest_positions.col(k);
         if ((x.array() >= desc.pins[p].box_min.array()).all() &&
             (x.array() <= desc.pins[p].box_max.array()).all()) {
-          pins.is_pinned[k] = 1;
+          pinned[k] = 1;
           ++hits;
         }
       }
@@ -108,11 +107,7 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
         warnings.push_back(scene.path + ": '" + body_key + ".pins[" + std::to_string(p) +
                            "]': the pin box contains no vertex");
     }
-    for (int k = 0; k < n; ++k)
-      if (pins.is_pinned[k]) pins.vertices.push_back(k);
-    pins.targets.resize(3, static_cast<Eigen::Index>(pins.vertices.size()));
-    for (std::size_t p = 0; p < pins.vertices.size(); ++p)
-      pins.targets.col(p) = m.rest_positions.col(pins.vertices[p]);
+    Pins& pins = w.registry.emplace<Pins>(e, make_pins(m.rest_positions, std::move(pinned)));
 
     Probes& probes = w.registry.emplace<Probes>(e);
     for (const auto& pd : desc.probes) {

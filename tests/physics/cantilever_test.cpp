@@ -36,15 +36,9 @@ Cantilever make(int nx, int nyz, MaterialModel model) {
   c.fem = make_fem_assembly(c.mesh, m);
   c.mass = compute_lumped_masses(c.mesh, kRho);
   const int n = c.mesh.vertex_count();
-  c.pins.is_pinned.assign(n, 0);
-  for (int k = 0; k < n; ++k)
-    if (c.mesh.rest_positions(0, k) < 1e-9) {
-      c.pins.is_pinned[k] = 1;
-      c.pins.vertices.push_back(k);
-    }
-  c.pins.targets.resize(3, static_cast<Eigen::Index>(c.pins.vertices.size()));
-  for (std::size_t p = 0; p < c.pins.vertices.size(); ++p)
-    c.pins.targets.col(p) = c.mesh.rest_positions.col(c.pins.vertices[p]);
+  std::vector<char> clamped(n, 0);
+  for (int k = 0; k < n; ++k) clamped[k] = c.mesh.rest_positions(0, k) < 1e-9;
+  c.pins = make_pins(c.mesh.rest_positions, clamped);
   return c;
 }
 

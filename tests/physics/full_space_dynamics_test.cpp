@@ -34,16 +34,9 @@ Bar make_bar(double E, MaterialModel model, bool clamp) {
   b.fem.vertex_mass = compute_lumped_masses(b.mesh, m.density);
   b.fem.total_mass = b.fem.vertex_mass.sum();
   const int n = b.mesh.vertex_count();
-  b.pins.is_pinned.assign(n, 0);
-  if (clamp)
-    for (int k = 0; k < n; ++k)
-      if (b.mesh.rest_positions(0, k) < 1e-9) {
-        b.pins.is_pinned[k] = 1;
-        b.pins.vertices.push_back(k);
-      }
-  b.pins.targets.resize(3, static_cast<Eigen::Index>(b.pins.vertices.size()));
-  for (std::size_t p = 0; p < b.pins.vertices.size(); ++p)
-    b.pins.targets.col(p) = b.mesh.rest_positions.col(b.pins.vertices[p]);
+  std::vector<char> clamped(n, 0);
+  for (int k = 0; k < n; ++k) clamped[k] = clamp && b.mesh.rest_positions(0, k) < 1e-9;
+  b.pins = make_pins(b.mesh.rest_positions, clamped);
   b.state.x = Eigen::Map<const VecX>(b.mesh.rest_positions.data(), 3 * n);
   b.state.v = VecX::Zero(3 * n);
   b.f_ext = VecX::Zero(3 * n);
