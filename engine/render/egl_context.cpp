@@ -50,7 +50,10 @@ Error egl_failure(const std::string& what) {
 }
 
 // eglTerminate releases a display for every user in the process at once, so displays are
-// reference-counted across EglContexts and terminated when the last one goes.
+// reference-counted across EglContexts. When the last one goes the display is left
+// initialised rather than terminated: Mesa unloads its driver on eglTerminate, which costs a
+// reload per capture and strands the driver's process-lifetime allocations (LeakSanitizer
+// reported 112 bytes in "<unknown module>" per test); resident, they stay reachable.
 struct DisplayRefs {
   std::mutex mutex;
   std::map<EGLDisplay, int> count;
@@ -67,10 +70,7 @@ void acquire_display(EGLDisplay d) {
 void release_display(EGLDisplay d) {
   auto& r = display_refs();
   std::lock_guard lock(r.mutex);
-  if (--r.count[d] <= 0) {
-    r.count.erase(d);
-    eglTerminate(d);
-  }
+  if (--r.count[d] <= 0) r.count.erase(d);
 }
 
 struct Display {
