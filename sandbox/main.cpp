@@ -1,9 +1,21 @@
 // quilt: the command-line sandbox (run, static, modal, bench).
 #include <CLI/CLI.hpp>
+#include <unistd.h>
+
+#include <cstdlib>
 
 #include "commands/commands.hpp"
 
 int main(int argc, char** argv) {
+  // libgomp reads OMP_WAIT_POLICY when it loads, before main, so the only way to choose it
+  // for ourselves is to re-run with it set. Passive waiting: idle OpenMP threads sleep instead
+  // of spinning, which on 2 shared cores is what keeps a spinning worker from stealing the
+  // core the serial factorization needs (quilt bench full, ms/step: mat40x40 1668 → 340,
+  // armadillo_101k 7000 → 2766). A user's own setting is left alone.
+  if (!std::getenv("OMP_WAIT_POLICY")) {
+    setenv("OMP_WAIT_POLICY", "passive", 1);
+    execv("/proc/self/exe", argv);  // only returns on failure: carry on as we are
+  }
   CLI::App app{"quilt: real-time multi-domain subspace simulation of elastic bodies"};
   app.require_subcommand(1);
   int exit_code = 0;

@@ -16,7 +16,7 @@ function(quilt_test_suite name label)
   target_link_libraries(${name} PRIVATE quilt_test_support GTest::gtest_main)
   quilt_set_warnings(${name})
   gtest_discover_tests(${name} PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 60
-                       ENVIRONMENT "QUILT_SHARED_DIR=${PROJECT_SOURCE_DIR}/../shared;QUILT_BINARY_DIR=${PROJECT_BINARY_DIR};OMP_NUM_THREADS=2")
+                       ENVIRONMENT "QUILT_SHARED_DIR=${PROJECT_SOURCE_DIR}/../shared;QUILT_BINARY_DIR=${PROJECT_BINARY_DIR};OMP_NUM_THREADS=2;OMP_WAIT_POLICY=passive")
 endfunction()
 
 quilt_test_suite(quilt_unit_tests unit unit/*_test.cpp)

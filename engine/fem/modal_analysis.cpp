@@ -41,7 +41,7 @@ class ShiftInvertOp {
 
  private:
   const SparseMat& S_;
-  SparseCholesky solver_{SparseBackend::Cholmod};  // S − σI is SPD for σ < 0
+  SparseCholesky solver_{SparseBackend::Auto};  // S − σI is SPD for σ < 0
   bool ok_ = false;
 };
 

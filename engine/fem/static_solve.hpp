@@ -13,7 +13,7 @@ struct StaticSettings {
   int load_steps = 1;           ///< external load applied in this many equal increments
   int max_iterations = 50;      ///< Newton iterations per load step
   double tolerance = 1e-8;      ///< ‖g_free‖ ≤ tolerance · ‖f_ext,free‖
-  SparseBackend backend = SparseBackend::Cholmod;
+  SparseBackend backend = SparseBackend::Auto;
 };
 
 struct StaticResult {

@@ -164,9 +164,10 @@ Status read_solver(Table& t, WorldSettings& s) {
   QUILT_TRY(ls, t.boolean("line_search", s.line_search));
   s.line_search = ls;
   QUILT_TRY(lin, t.string("linear_solver", std::string(to_string(s.linear_solver))));
-  if (lin == "cholmod") s.linear_solver = SparseBackend::Cholmod;
+  if (lin == "auto") s.linear_solver = SparseBackend::Auto;
+  else if (lin == "cholmod") s.linear_solver = SparseBackend::Cholmod;
   else if (lin == "ldlt") s.linear_solver = SparseBackend::SimplicialLdlt;
-  else return t.error(*t.find("linear_solver"), "linear_solver", "expected \"cholmod\" or \"ldlt\", got \"" + lin + "\"");
+  else return t.error(*t.find("linear_solver"), "linear_solver", "expected \"auto\", \"cholmod\" or \"ldlt\", got \"" + lin + "\"");
   return t.check_unknown();
 }
 

@@ -9,7 +9,12 @@
 namespace quilt {
 
 std::string_view to_string(SparseBackend b) {
-  return b == SparseBackend::Cholmod ? "cholmod" : "ldlt";
+  switch (b) {
+    case SparseBackend::Auto: return "auto";
+    case SparseBackend::Cholmod: return "cholmod";
+    case SparseBackend::SimplicialLdlt: return "ldlt";
+  }
+  return "?";
 }
 
 struct SparseCholesky::Impl {
@@ -36,6 +41,8 @@ SparseCholesky::SparseCholesky(SparseCholesky&&) noexcept = default;
 SparseCholesky& SparseCholesky::operator=(SparseCholesky&&) noexcept = default;
 
 void SparseCholesky::analyze(const SparseMat& A) {
+  if (backend_ == SparseBackend::Auto)
+    backend_ = A.rows() >= kAutoCholmodDofs ? SparseBackend::Cholmod : SparseBackend::SimplicialLdlt;
   if (backend_ == SparseBackend::Cholmod)
     impl_->cholmod.analyzePattern(A);
   else

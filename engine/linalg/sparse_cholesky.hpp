@@ -10,15 +10,24 @@
 namespace quilt {
 
 enum class SparseBackend {
-  Cholmod,        ///< SuiteSparse CHOLMOD supernodal LLᵀ (default: faster above ~5K dofs)
+  /// The faster of the two by size, from `quilt bench full` on this project's 2-core machines
+  /// (OMP_WAIT_POLICY=passive): LDLᵀ below kAutoCholmodDofs, CHOLMOD from there on.
+  /// Measured ms/step: mat40x40 (9.6K dofs) LDLᵀ 261 vs CHOLMOD 340, simple_bridge (12K dofs)
+  /// 158 vs 240; armadillo_101k (61K dofs) CHOLMOD 2.8 s while LDLᵀ did not finish 12 steps
+  /// in 600 s (factorization alone: 6× the CPU time of CHOLMOD).
+  Auto,
+  Cholmod,        ///< SuiteSparse CHOLMOD supernodal LLᵀ
   SimplicialLdlt, ///< Eigen SimplicialLDLT with AMD ordering
 };
+
+/// Auto switches to CHOLMOD at this many unknowns (between the measured 12K and 61K points).
+inline constexpr long kAutoCholmodDofs = 30000;
 
 std::string_view to_string(SparseBackend b);
 
 class SparseCholesky {
  public:
-  explicit SparseCholesky(SparseBackend backend = SparseBackend::Cholmod);
+  explicit SparseCholesky(SparseBackend backend = SparseBackend::Auto);
   ~SparseCholesky();
   SparseCholesky(SparseCholesky&&) noexcept;
   SparseCholesky& operator=(SparseCholesky&&) noexcept;
@@ -29,6 +38,7 @@ class SparseCholesky {
   bool factorize(const SparseMat& A);
   /// x = A⁻¹ b with the last successful factorization.
   VecX solve(const VecX& b) const;
+  /// The backend in use (Auto resolves at the first analyze()).
   SparseBackend backend() const { return backend_; }
   /// Nonzeros of the factor (fill-in report), 0 if unknown.
   long factor_nonzeros() const;

@@ -15,7 +15,7 @@ struct WorldSettings {
   int newton_iterations = 20;             ///< Newton cap per step (full space)  [solver] newton_iterations
   double newton_tolerance = 1e-6;         ///< relative residual ‖g‖/‖g₀‖         [solver] newton_tolerance
   bool line_search = true;                ///< backtracking on the incremental potential  [solver] line_search
-  SparseBackend linear_solver = SparseBackend::Cholmod;  ///< [solver] linear_solver = "cholmod" | "ldlt"
+  SparseBackend linear_solver = SparseBackend::Auto;  ///< [solver] linear_solver = "auto" | "cholmod" | "ldlt"
 };
 
 }  // namespace quilt

@@ -29,7 +29,7 @@ void add_bench_command(CLI::App& app, int& exit_code) {
   struct Opts {
     std::vector<std::string> meshes;
     int steps = 12;
-    std::string solver = "cholmod", csv;
+    std::string solver = "auto", csv;
     double dt = 1.0 / 60.0;
   };
   auto o = std::make_shared<Opts>();
@@ -38,7 +38,7 @@ void add_bench_command(CLI::App& app, int& exit_code) {
   CLI::App* full = bench->add_subcommand("full", "full-space backward Euler ms/step on tet meshes");
   full->add_option("meshes", o->meshes, "tet mesh files (.msh .node/.ele .veg)")->required();
   full->add_option("--steps", o->steps, "timed steps after one warm-up step (default 12)");
-  full->add_option("--solver", o->solver, "cholmod or ldlt")->check(CLI::IsMember({"cholmod", "ldlt"}));
+  full->add_option("--solver", o->solver, "auto (default), cholmod or ldlt")->check(CLI::IsMember({"auto", "cholmod", "ldlt"}));
   full->add_option("--dt", o->dt, "time step, s (default 1/60)");
   full->add_option("--csv", o->csv, "also write the table as CSV");
   full->callback([o, &exit_code] {
@@ -61,7 +61,9 @@ void add_bench_command(CLI::App& app, int& exit_code) {
       scene.settings.dt = o->dt;
       scene.settings.gravity = Vec3::Zero();
       scene.settings.gravity[(axis + 1) % 3] = -9.81;
-      scene.settings.linear_solver = o->solver == "ldlt" ? SparseBackend::SimplicialLdlt : SparseBackend::Cholmod;
+      scene.settings.linear_solver = o->solver == "ldlt"      ? SparseBackend::SimplicialLdlt
+                                     : o->solver == "cholmod" ? SparseBackend::Cholmod
+                                                              : SparseBackend::Auto;
       BodyDesc b;
       b.name = "body";
       b.mesh.path = path;

@@ -178,7 +178,7 @@ Result<ModePool> compute_mode_pool(const TetMesh& mesh, const Material& material
         it.valueRef() = it.row() == c ? 1.0 : 0.0;
       }
     }
-  SparseCholesky solver(SparseBackend::Cholmod);
+  SparseCholesky solver(SparseBackend::Auto);
   if (!solver.factorize(A)) return Error{mesh.source, 0, "", "modal derivatives: stiffness could not be factored"};
   MatX Pr;
   if (free_body) Pr = rigid_modes(mesh.rest_positions, vertex_mass);

@@ -108,7 +108,7 @@ TEST(SceneToml, BaseSceneParses) {
   EXPECT_EQ(s.settings.steps, 10);
   // Unset keys keep their defaults.
   EXPECT_EQ(s.settings.max_substeps, WorldSettings{}.max_substeps);
-  EXPECT_EQ(s.settings.linear_solver, SparseBackend::Cholmod);
+  EXPECT_EQ(s.settings.linear_solver, SparseBackend::Auto);
   ASSERT_EQ(s.bodies.size(), 1u);
   const BodyDesc& b = s.bodies[0];
   EXPECT_EQ(b.name, "beam");
@@ -354,7 +354,7 @@ TEST(SceneToml, MethodNotImplementedYet) {
 TEST(SceneToml, UnknownLinearSolver) {
   const std::string text = scene() + "[solver]\nlinear_solver = \"umfpack\"\n";
   expect_error(text, {}, line_with(text, "linear_solver"), "solver.linear_solver",
-               "expected \"cholmod\" or \"ldlt\", got \"umfpack\"");
+               "expected \"auto\", \"cholmod\" or \"ldlt\", got \"umfpack\"");
 }
 
 TEST(SceneToml, NegativeDamping) {
