@@ -530,7 +530,7 @@ TEST(SceneToml, CommittedCantileverLoads) {
   EXPECT_EQ(b.mesh.box_cells, (std::array<int, 3>{20, 2, 2}));
   EXPECT_EQ(b.method, BodyMethod::Full);
   EXPECT_EQ(b.material.model, MaterialModel::NeoHookean);
-  EXPECT_DOUBLE_EQ(b.material.youngs_modulus, 1e6);
+  EXPECT_DOUBLE_EQ(b.material.youngs_modulus, 2e7);
   EXPECT_DOUBLE_EQ(b.material.poisson_ratio, 0.3);
   EXPECT_DOUBLE_EQ(b.material.density, 1000.0);
   EXPECT_DOUBLE_EQ(b.damping.alpha, 0.0);
