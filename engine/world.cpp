@@ -15,6 +15,8 @@
 #include "components/full_space_workspace.hpp"
 #include "components/pins.hpp"
 #include "components/probe.hpp"
+#include "components/render_surface.hpp"
+#include "engine/render/boundary_faces.hpp"
 #include "components/step_forces.hpp"
 #include "components/tet_mesh.hpp"
 #include "engine/ecs/registry.hpp"
@@ -154,6 +156,21 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
       for (int i = 0; i < static_cast<int>(bake->partition->interfaces.size()); ++i)
         w.registry.emplace<Coupling>(w.registry.create(), Coupling{e, i});
     }
+    {
+      // Boundary faces, re-indexed over the vertices they use.
+      RenderSurface& surf = w.registry.emplace<RenderSurface>(e);
+      const auto faces = compute_boundary_faces(m);
+      std::vector<int> local(n, -1);
+      for (const auto& f : faces)
+        for (int v : f) local[v] = 0;
+      for (int v = 0; v < n; ++v)
+        if (local[v] == 0) {
+          local[v] = static_cast<int>(surf.vertices.size());
+          surf.vertices.push_back(v);
+        }
+      surf.triangles.reserve(faces.size());
+      for (const auto& f : faces) surf.triangles.push_back({local[f[0]], local[f[1]], local[f[2]]});
+    }
     w.registry.emplace<TetMesh>(e, std::move(mesh.value()));
 
     w.bodies.push_back(e);
@@ -234,6 +251,17 @@ Mat3X World::positions(BodyId b) const {
 Mat3X World::velocities(BodyId b) const {
   const auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies.at(b));
   return Eigen::Map<const Mat3X>(s.v.data(), 3, s.v.size() / 3);
+}
+
+const RenderSurface& World::surface(BodyId b) const {
+  return impl_->registry.get<RenderSurface>(impl_->bodies.at(b));
+}
+
+void World::surface_positions(BodyId b, Mat3X& out) const {
+  const auto& surf = surface(b);
+  const auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies.at(b));
+  out.resize(3, static_cast<Eigen::Index>(surf.vertices.size()));
+  for (std::size_t i = 0; i < surf.vertices.size(); ++i) out.col(i) = s.x.segment<3>(3 * surf.vertices[i]);
 }
 
 bool World::apply_vertex_force(BodyId b, int vertex, const Vec3& force) {

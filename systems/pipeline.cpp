@@ -5,6 +5,7 @@
 #include "components/full_space_workspace.hpp"
 #include "components/pins.hpp"
 #include "components/probe.hpp"
+#include "components/render_surface.hpp"
 #include "components/tet_mesh.hpp"
 #include "systems/reference/full_space_implicit.hpp"
 #include "systems/step/external_forces.hpp"
@@ -21,7 +22,7 @@ void build_pipeline(Scheduler& scheduler) {
 std::vector<ComponentId> loader_components() {
   return {ComponentId::of<Body>(),      ComponentId::of<TetMesh>(),   ComponentId::of<FemModel>(),
           ComponentId::of<Pins>(),      ComponentId::of<Probes>(),    ComponentId::of<FullSpaceState>(),
-          ComponentId::of<UserForces>(), ComponentId::of<FullSpaceWorkspace>(), ComponentId::of<StepForces>()};
+          ComponentId::of<UserForces>(), ComponentId::of<FullSpaceWorkspace>(), ComponentId::of<StepForces>(), ComponentId::of<RenderSurface>()};
 }
 
 }  // namespace quilt

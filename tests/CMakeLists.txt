@@ -26,7 +26,7 @@ quilt_test_suite(quilt_physics_tests physics physics/*_test.cpp)
 if(TARGET quilt_unit_tests)
   target_compile_definitions(quilt_unit_tests PRIVATE QUILT_TEST_BINARY_DIR="${PROJECT_BINARY_DIR}")
   if(TARGET quilt_cli)
-    add_dependencies(quilt_unit_tests quilt_cli example_minimal)
+    add_dependencies(quilt_unit_tests quilt_cli example_minimal example_game_loop)
   endif()
 endif()
 

@@ -19,6 +19,7 @@ namespace quilt {
 
 class Registry;
 class Scheduler;
+struct RenderSurface;
 
 /// Index of a body in the world (0-based, in scene order).
 using BodyId = int;
@@ -75,6 +76,11 @@ class World {
   Mat3X positions(BodyId) const;
   /// Current vertex velocities (3 × n), m/s.
   Mat3X velocities(BodyId) const;
+  /// The body's render surface: triangles over a subset of its vertices (boundary faces).
+  const RenderSurface& surface(BodyId) const;
+  /// Positions of the surface vertices only (3 × surface(b).vertices.size()), m; `out` is
+  /// resized once and reused, so a game loop allocates nothing per frame.
+  void surface_positions(BodyId, Mat3X& out) const;
   /// Queue a force (N) on one vertex for the next step only. False if out of range.
   bool apply_vertex_force(BodyId, int vertex, const Vec3& force);
   /// Replace a body's positions and velocities (3n each), e.g. to start from a bent shape.

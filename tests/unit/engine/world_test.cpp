@@ -5,6 +5,7 @@
 #include "components/domain.hpp"
 #include "components/fem_model.hpp"
 #include "components/partition.hpp"
+#include "components/render_surface.hpp"
 #include "components/sandwich_terms.hpp"
 #include "engine/ecs/registry.hpp"
 #include "quilt/quilt.hpp"
@@ -157,6 +158,28 @@ TEST(World, BakedBodyGetsDomainAndCouplingEntities) {
   auto again = World::create(s, w);
   ASSERT_TRUE(again.ok());
   EXPECT_TRUE(again.value()->registry().get<BakeReport>(again.value()->entity(0)).from_cache);
+}
+
+}  // namespace
+}  // namespace quilt
+
+namespace quilt {
+namespace {
+
+// The render surface of a box is its boundary: every surface vertex lies on a box face, the
+// interior vertices are left out, and surface_positions reads exactly those vertices.
+TEST(World, RenderSurfaceIsTheBoundary) {
+  SceneDesc s = free_box_scene(0.01, 4);
+  s.bodies[0].mesh.box_cells = {4, 2, 2};  // 5×3×3 vertices, one interior line of 3
+  auto world = make_world(s);
+  const RenderSurface& surf = world->surface(0);
+  EXPECT_EQ(surf.vertices.size(), 45u - 3u);
+  EXPECT_EQ(surf.triangles.size(), 2u * (2 * 4 * 2 + 2 * 2 * 2 + 2 * 4 * 2));
+  Mat3X x;
+  world->surface_positions(0, x);
+  ASSERT_EQ(x.cols(), static_cast<Eigen::Index>(surf.vertices.size()));
+  for (std::size_t i = 0; i < surf.vertices.size(); ++i)
+    EXPECT_EQ(x.col(i), world->positions(0).col(surf.vertices[i]));
 }
 
 }  // namespace

@@ -266,3 +266,16 @@ TEST(CliBake, BuildsThenLoadsFromCacheAndExportsPartition) {
 
 }  // namespace
 }  // namespace quilt
+
+namespace quilt {
+namespace {
+
+TEST(CliExamples, GameLoopRunsAndReadsTheSurface) {
+  const ProcResult r = run_program(binary_dir() + "/examples/game_loop", quote(QUILT_SOURCE_DIR "/assets/scenes/cantilever.toml") + " 40");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("surface vertices"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("40 frames"), std::string::npos) << r.out;
+}
+
+}  // namespace
+}  // namespace quilt
