@@ -3,6 +3,8 @@
 // mass / rest centre / rest inertia / pieces, validation, and a coloured PLY for inspection.
 #include "systems/bake/partition.hpp"
 
+#include "engine/render/boundary_faces.hpp"
+
 #include <metis.h>
 
 #include <algorithm>
@@ -452,35 +454,7 @@ Status export_partition_ply(const TetMesh& mesh, const PartitionData& partition,
     return Error{path, 0, "", "partition has " +
                                   std::to_string(partition.domain_of_vertex.size()) +
                                   " vertices; the mesh has " + std::to_string(n)};
-  // Boundary faces: faces used by exactly one tet, wound outward for a positive tet.
-  static constexpr int kFace[4][3] = {{1, 2, 3}, {0, 3, 2}, {0, 1, 3}, {0, 2, 1}};
-  struct Face {
-    std::array<int, 3> key;  // sorted
-    int tet, local;
-  };
-  std::vector<Face> faces;
-  faces.reserve(static_cast<size_t>(mesh.tet_count()) * 4);
-  for (int e = 0; e < mesh.tet_count(); ++e)
-    for (int f = 0; f < 4; ++f) {
-      std::array<int, 3> k = {mesh.tets[e][kFace[f][0]], mesh.tets[e][kFace[f][1]],
-                              mesh.tets[e][kFace[f][2]]};
-      std::sort(k.begin(), k.end());
-      faces.push_back({k, e, f});
-    }
-  std::sort(faces.begin(), faces.end(), [](const Face& a, const Face& b) {
-    return a.key != b.key ? a.key < b.key : (a.tet != b.tet ? a.tet < b.tet : a.local < b.local);
-  });
-  std::vector<std::array<int, 3>> boundary;
-  for (size_t i = 0; i < faces.size();) {
-    size_t j = i + 1;
-    while (j < faces.size() && faces[j].key == faces[i].key) ++j;
-    if (j - i == 1) {
-      const auto& t = mesh.tets[faces[i].tet];
-      const int f = faces[i].local;
-      boundary.push_back({t[kFace[f][0]], t[kFace[f][1]], t[kFace[f][2]]});
-    }
-    i = j;
-  }
+  const std::vector<std::array<int, 3>> boundary = compute_boundary_faces(mesh);
 
   // A fixed palette: golden-ratio hue steps, so neighbouring ids get well-separated colours.
   auto colour = [](int id) {

@@ -18,8 +18,8 @@ Result<PartitionData> compute_partition(const TetMesh& mesh, const VecX& vertex_
                                         const std::vector<char>& pinned,
                                         const PartitionSettings& settings, Warnings& warnings);
 
-/// Writes an ASCII PLY point cloud + boundary-free tet vertices coloured by domain (a user can
-/// open it in MeshLab/ParaView to see the partition). Atomic write.
+/// Writes an ASCII PLY of the mesh's boundary surface with each vertex coloured by its domain
+/// (open it in MeshLab or ParaView to see the partition). Atomic write.
 Status export_partition_ply(const TetMesh& mesh, const PartitionData& partition,
                             const std::string& path);
 
