@@ -15,6 +15,7 @@ struct FullSpaceWorkspace {
   std::vector<int> pinned_values;  ///< value indices of A in a pinned row or column
   std::vector<int> diagonal;       ///< (3n) value index of A(i,i)
   VecX force, gradient, dx, x_trial;
+  VecX x, y, scratch;  ///< Newton iterate, inertial target x + h v, x − x₀
   // Statistics of the last step.
   int newton_iterations = 0;
   double residual = 0.0;           ///< final relative residual

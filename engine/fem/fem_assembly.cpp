@@ -96,13 +96,22 @@ VecX compute_lumped_masses(const TetMesh& mesh, double density) {
 }
 
 double compute_elastic_energy(const FemAssembly& fem, const VecX& x) {
-  // Per-element energies summed sequentially, so the total does not depend on the thread count.
+  // A fixed number of contiguous chunks, each summed in order and then added in chunk order:
+  // the total does not depend on the thread count, and nothing is allocated (this runs in every
+  // line-search trial).
+  constexpr int kChunks = 64;
   const int m = static_cast<int>(fem.tets.size());
-  std::vector<double> e(m);
+  std::array<double, kChunks> partial{};
 #pragma omp parallel for schedule(static) if (m >= kParallelMin)
-  for (int t = 0; t < m; ++t)
-    e[t] = compute_element(fem.material, fem.rest[t], gather_element(fem.tets[t], x), kEnergy).energy;
-  return std::accumulate(e.begin(), e.end(), 0.0);
+  for (int c = 0; c < kChunks; ++c) {
+    const int begin = static_cast<int>(static_cast<long>(m) * c / kChunks);
+    const int end = static_cast<int>(static_cast<long>(m) * (c + 1) / kChunks);
+    double sum = 0.0;
+    for (int t = begin; t < end; ++t)
+      sum += compute_element(fem.material, fem.rest[t], gather_element(fem.tets[t], x), kEnergy).energy;
+    partial[c] = sum;
+  }
+  return std::accumulate(partial.begin(), partial.end(), 0.0);
 }
 
 namespace {

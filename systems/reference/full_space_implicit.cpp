@@ -23,6 +23,9 @@ void init_full_space_workspace(const FemModel& fem, const Pins& pins, FullSpaceW
   ws.gradient.setZero(dofs);
   ws.dx.setZero(dofs);
   ws.x_trial.setZero(dofs);
+  ws.x.setZero(dofs);
+  ws.y.setZero(dofs);
+  ws.scratch.setZero(dofs);
   ws.solver = SparseCholesky(ws.solver.backend());
   ws.solver.analyze(ws.A);
 }
@@ -33,7 +36,8 @@ bool all_finite(const VecX& v) { return v.allFinite(); }
 
 // Φ(x) of the header, without the terms constant in x.
 double incremental_potential(const FemModel& fem, const VecX& x, const VecX& y, const VecX& x0,
-                             const VecX& f_ext, const SparseMat& K_damping, double h) {
+                             const VecX& f_ext, const SparseMat& K_damping, double h,
+                             VecX& scratch) {
   const int n = static_cast<int>(fem.vertex_mass.size());
   double inertia = 0.0, damping_mass = 0.0;
   for (int k = 0; k < n; ++k) {
@@ -43,8 +47,8 @@ double incremental_potential(const FemModel& fem, const VecX& x, const VecX& y, 
   double phi = 0.5 * inertia + h * h * (compute_elastic_energy(*fem.assembly, x) - f_ext.dot(x));
   phi += 0.5 * h * fem.damping.alpha * damping_mass;
   if (fem.damping.beta != 0.0) {
-    const VecX d = x - x0;
-    phi += 0.5 * h * fem.damping.beta * d.dot(K_damping * d);
+    scratch.noalias() = x - x0;
+    phi += 0.5 * h * fem.damping.beta * scratch.dot(K_damping * scratch);
   }
   return phi;
 }
@@ -75,12 +79,15 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_
                            FullSpaceWorkspace& ws) {
   StepStatus status;
   const int n = static_cast<int>(fem.vertex_mass.size());
+  // Per-step vectors live in the workspace: nothing is allocated here once it is sized.
   const VecX& x0 = state.x;
-  const VecX y = state.x + h * state.v;
+  VecX& y = ws.y;
+  y.noalias() = state.x + h * state.v;
   const double alpha = fem.damping.alpha, beta = fem.damping.beta;
 
   // Initial guess: the current positions (so the first stiffness is K(x), reused for βK).
-  VecX x = x0;
+  VecX& x = ws.x;
+  x = x0;
   for (std::size_t p = 0; p < pins.vertices.size(); ++p)
     x.segment<3>(3 * pins.vertices[p]) = pins.targets.col(p);
 
@@ -111,7 +118,10 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_
                                       h * alpha * m * (x.segment<3>(3 * k) - x0.segment<3>(3 * k));
     }
     ws.gradient.noalias() -= h * h * (ws.force + f_ext);
-    if (beta != 0.0) ws.gradient.noalias() += (h * beta) * (ws.K_damping * (x - x0));
+    if (beta != 0.0) {
+      ws.scratch.noalias() = x - x0;
+      ws.gradient.noalias() += (h * beta) * (ws.K_damping * ws.scratch);
+    }
     for (int v : pins.vertices) ws.gradient.segment<3>(3 * v).setZero();
 
     const double gnorm = ws.gradient.norm();
@@ -148,13 +158,13 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_
     // Skip the search where Φ's round-off hides the predicted decrease (see static_solve).
     const double slope = ws.gradient.dot(ws.dx);
     const double phi0 = settings.line_search
-                            ? incremental_potential(fem, x, y, x0, f_ext, ws.K_damping, h)
+                            ? incremental_potential(fem, x, y, x0, f_ext, ws.K_damping, h, ws.scratch)
                             : 0.0;
     if (settings.line_search && -slope > 1e-11 * (std::abs(phi0) + 1e-300)) {
       // Armijo backtracking on Φ; the PSD Hessian makes dx a descent direction.
       for (int ls = 0; ls < 12; ++ls) {
         ws.x_trial = x + s * ws.dx;
-        const double phi = incremental_potential(fem, ws.x_trial, y, x0, f_ext, ws.K_damping, h);
+        const double phi = incremental_potential(fem, ws.x_trial, y, x0, f_ext, ws.K_damping, h, ws.scratch);
         if (std::isfinite(phi) && phi <= phi0 + 1e-4 * s * slope) break;
         s *= 0.5;
       }
@@ -168,8 +178,8 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_
     return status;
   }
   if (ws.clamped_elements > 0) status.set(StepFlag::ElementsClamped);
-  state.v = (x - x0) / h;
-  state.x = std::move(x);
+  state.v.noalias() = (x - x0) / h;
+  state.x = x;
   return status;
 }
 
