@@ -2,7 +2,8 @@ find_package(GTest REQUIRED CONFIG)
 include(GoogleTest)
 
 add_library(quilt_test_support STATIC
-  support/test_meshes.cpp)
+  support/test_meshes.cpp
+  support/process.cpp)
 target_link_libraries(quilt_test_support PUBLIC quilt GTest::gtest)
 quilt_set_warnings(quilt_test_support)
 
@@ -24,7 +25,7 @@ quilt_test_suite(quilt_physics_tests physics physics/*_test.cpp)
 
 # The CLI tests run the built `quilt` program and the examples.
 if(TARGET quilt_unit_tests)
-  target_compile_definitions(quilt_unit_tests PRIVATE QUILT_TEST_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  target_compile_definitions(quilt_test_support PRIVATE QUILT_TEST_BINARY_DIR="${PROJECT_BINARY_DIR}")
   if(TARGET quilt_cli)
     add_dependencies(quilt_unit_tests quilt_cli example_minimal example_game_loop)
   endif()

@@ -10,6 +10,7 @@
 #include <sstream>
 #include <string>
 
+#include "tests/support/process.hpp"
 #include "tests/support/test_meshes.hpp"
 
 namespace quilt {
@@ -17,20 +18,8 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string binary_dir() {
-  if (const char* env = std::getenv("QUILT_BINARY_DIR")) return env;
-#ifdef QUILT_TEST_BINARY_DIR
-  return QUILT_TEST_BINARY_DIR;
-#else
-  return {};
-#endif
-}
-
-std::string quote(const std::string& s) {
-  std::string q = "'";
-  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return q + "'";
-}
+using test::binary_dir;
+const auto& quote = test::shell_quote;
 
 struct CaptureRun {
   int code = -1;
@@ -38,16 +27,8 @@ struct CaptureRun {
 };
 
 CaptureRun run_quilt(const std::string& args, const std::string& dir, const std::string& env = "") {
-  const std::string err_path = (fs::path(dir) / "stderr.txt").string();
-  const std::string cmd = env + " " + quote(binary_dir() + "/quilt") + " " + args + " >/dev/null 2>" + quote(err_path);
-  const int status = std::system(cmd.c_str());
-  CaptureRun r;
-  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  std::ifstream in(err_path);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  r.err = ss.str();
-  return r;
+  const test::ProcResult r = test::run_program(binary_dir() + "/quilt", args + " >/dev/null", dir, env);
+  return {r.code, r.err};
 }
 
 // 4 × 1 × 1 cells: 20 vertices, 24 tets; dt = 0.01 s.

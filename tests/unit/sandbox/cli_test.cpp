@@ -13,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "tests/support/process.hpp"
 #include "tests/support/test_meshes.hpp"
 
 namespace quilt {
@@ -20,30 +21,10 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string binary_dir() {
-  if (const char* env = std::getenv("QUILT_BINARY_DIR")) return env;
-#ifdef QUILT_TEST_BINARY_DIR
-  return QUILT_TEST_BINARY_DIR;  // running the test executable directly, outside CTest
-#else
-  return {};
-#endif
-}
-
-std::string quote(const std::string& s) {
-  std::string q = "'";
-  for (char c : s) {
-    if (c == '\'') q += "'\\''";
-    else q += c;
-  }
-  return q + "'";
-}
-
-std::string read_file(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
+using test::binary_dir;
+using test::ProcResult;
+using test::read_file;
+const auto& quote = test::shell_quote;
 
 std::string scratch() {
   const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
@@ -57,24 +38,9 @@ std::string write_scene(const std::string& dir, const std::string& text) {
   return path;
 }
 
-struct ProcResult {
-  int code = -1;  ///< exit status; -1 if killed by a signal
-  std::string out, err;
-};
-
 /// Runs `program args` (args already quoted as needed), capturing stdout and stderr.
 ProcResult run_program(const std::string& program, const std::string& args) {
-  const std::string err_path = (fs::path(scratch()) / "stderr.txt").string();
-  const std::string cmd = quote(program) + " " + args + " 2>" + quote(err_path);
-  ProcResult r;
-  FILE* p = popen(cmd.c_str(), "r");
-  if (!p) return r;
-  char buf[4096];
-  for (std::size_t n; (n = std::fread(buf, 1, sizeof buf, p)) > 0;) r.out.append(buf, n);
-  const int status = pclose(p);
-  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  r.err = read_file(err_path);
-  return r;
+  return test::run_program(program, args, scratch());
 }
 
 ProcResult run_quilt(const std::string& args) { return run_program(binary_dir() + "/quilt", args); }
