@@ -20,7 +20,9 @@ struct BasisData {
   VecX pool_singular_values;
 };
 
-enum class BasisMethod { InterfaceAware, FreeInterface, Linear };
+/// Complete: every non-rigid motion of the domain (r = 3n_i − 6, or 3 × free vertices when
+/// anchored), a check against full space on tiny meshes, never a method for real ones.
+enum class BasisMethod { InterfaceAware, FreeInterface, Linear, Complete };
 enum class BasisRegion { Whole, Neighbours };
 
 struct BasisSettings {

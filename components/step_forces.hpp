@@ -17,7 +17,8 @@ struct UserForces {
 };
 
 struct StepForces {
-  VecX external;  ///< (3n) gravity + user forces this step, N
+  VecX external;  ///< (3n) gravity + user forces this step, N (full-space bodies only)
+  std::vector<VertexForce> point;  ///< user forces this step (every body)
 };
 
 }  // namespace quilt

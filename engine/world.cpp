@@ -29,6 +29,12 @@
 #include "systems/bake/body_bake.hpp"
 #include "systems/pipeline.hpp"
 #include "systems/reference/full_space_implicit.hpp"
+#include "systems/step/reconstruction.hpp"
+#include "systems/step/subspace_body.hpp"
+#include "components/rigid_frame.hpp"
+#include "components/reduced_state.hpp"
+#include "components/subspace_model.hpp"
+#include "components/unified_system.hpp"
 
 namespace quilt {
 
@@ -42,7 +48,15 @@ struct World::Impl {
   double alpha = 0.0;
   double time = 0.0;
   WorldStats stats;
-  std::vector<FullSpaceState> snapshot;  // step-start state, restored when a step fails
+  // Step-start state, restored when a step fails.
+  struct Snapshot {
+    FullSpaceState full;
+    std::vector<RigidFrame> frames;
+    std::vector<ReducedState> reduced;
+  };
+  std::vector<Snapshot> snapshot;
+
+  const SubspaceModel* subspace(BodyId b) const { return registry.try_get<SubspaceModel>(bodies.at(b)); }
 };
 
 World::World() : impl_(std::make_unique<Impl>()) {}
@@ -123,12 +137,17 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
     state.v = VecX::Zero(3 * n);
     w.registry.emplace<StepForces>(e).external = VecX::Zero(3 * n);
     w.registry.emplace<UserForces>(e);
-    FullSpaceWorkspace& ws = w.registry.emplace<FullSpaceWorkspace>(e);
-    ws.solver = SparseCholesky(scene.settings.linear_solver);
-    init_full_space_workspace(fem, pins, ws);
-    if (desc.has_domains) {
+    if (desc.method == BodyMethod::Full) {
+      FullSpaceWorkspace& ws = w.registry.emplace<FullSpaceWorkspace>(e);
+      ws.solver = SparseCholesky(scene.settings.linear_solver);
+      init_full_space_workspace(fem, pins, ws);
+    }
+    std::vector<Entity> domain_entities;
+    std::shared_ptr<const PartitionData> partition;
+    if (desc.has_domains || desc.method != BodyMethod::Full) {
       BodyBakeSettings bs;
       bs.partition = desc.partition;
+      if (!desc.has_domains) bs.partition.method = PartitionMethod::Single;
       bs.basis = desc.basis;
       if (!scene.bake_dir.empty())
         bs.cache_path = bake_cache_path(scene, desc);
@@ -152,7 +171,9 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
         w.registry.emplace<Domain>(de, Domain{e, d});
         w.registry.emplace<Basis>(de, Basis{bake->domains[d].basis});
         w.registry.emplace<SandwichTerms>(de, SandwichTerms{bake->domains[d].sandwich});
+        domain_entities.push_back(de);
       }
+      partition = bake->partition;
       for (int i = 0; i < static_cast<int>(bake->partition->interfaces.size()); ++i)
         w.registry.emplace<Coupling>(w.registry.create(), Coupling{e, i});
     }
@@ -170,6 +191,22 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
         }
       surf.triangles.reserve(faces.size());
       for (const auto& f : faces) surf.triangles.push_back({local[f[0]], local[f[1]], local[f[2]]});
+    }
+    if (desc.method != BodyMethod::Full) {
+      SubspaceBodyInputs in;
+      in.method = desc.method;
+      in.assembly = fem.assembly;
+      in.partition = partition;
+      in.vertex_mass = fem.vertex_mass;
+      in.domains = domain_entities;
+      in.spring_stiffness = desc.spring_stiffness;
+      std::vector<char> read(n, 0);
+      for (const auto& p : probes.list) read[p.vertex] = 1;
+      if (scene.settings.reconstruct != ReconstructMode::Probes)
+        for (int v : w.registry.get<RenderSurface>(e).vertices) read[v] = 1;
+      for (int v = 0; v < n; ++v)
+        if (read[v]) in.read_vertices.push_back(v);
+      make_subspace_body(w.registry, e, in, scene.settings);
     }
     w.registry.emplace<TetMesh>(e, std::move(mesh.value()));
 
@@ -194,18 +231,38 @@ Result<std::unique_ptr<World>> World::load(const std::string& scene_path,
 StepStatus World::step() {
   Impl& w = *impl_;
   w.snapshot.resize(w.bodies.size());
-  for (std::size_t i = 0; i < w.bodies.size(); ++i)
-    w.snapshot[i] = w.registry.get<FullSpaceState>(w.bodies[i]);
+  for (std::size_t i = 0; i < w.bodies.size(); ++i) {
+    auto& snap = w.snapshot[i];
+    snap.full = w.registry.get<FullSpaceState>(w.bodies[i]);
+    if (const SubspaceModel* m = w.subspace(static_cast<BodyId>(i))) {
+      snap.frames.resize(m->domains.size());
+      snap.reduced.resize(m->domains.size());
+      for (std::size_t d = 0; d < m->domains.size(); ++d) {
+        snap.frames[d] = w.registry.get<RigidFrame>(m->domains[d]);
+        snap.reduced[d] = w.registry.get<ReducedState>(m->domains[d]);
+      }
+    }
+  }
 
   StepContext ctx{w.settings.dt, w.stats.steps, w.time};
   StepStatus status = w.scheduler.run_step(w.registry, ctx);
   int newton = 0;
-  for (Entity e : w.bodies) newton += w.registry.get<FullSpaceWorkspace>(e).newton_iterations;
+  for (Entity e : w.bodies) {
+    if (const auto* ws = w.registry.try_get<FullSpaceWorkspace>(e)) newton += ws->newton_iterations;
+    if (const auto* sys = w.registry.try_get<UnifiedSystem>(e)) newton += sys->newton_iterations;
+  }
   w.stats.last_newton_iterations = newton;
   if (status.failed()) {
     // Roll back so the caller keeps the last valid state (and never sees NaNs).
-    for (std::size_t i = 0; i < w.bodies.size(); ++i)
-      w.registry.get<FullSpaceState>(w.bodies[i]) = w.snapshot[i];
+    for (std::size_t i = 0; i < w.bodies.size(); ++i) {
+      const auto& snap = w.snapshot[i];
+      w.registry.get<FullSpaceState>(w.bodies[i]) = snap.full;
+      if (const SubspaceModel* m = w.subspace(static_cast<BodyId>(i)))
+        for (std::size_t d = 0; d < m->domains.size(); ++d) {
+          w.registry.get<RigidFrame>(m->domains[d]) = snap.frames[d];
+          w.registry.get<ReducedState>(m->domains[d]) = snap.reduced[d];
+        }
+    }
     ++w.stats.failed_steps;
     return status;
   }
@@ -243,12 +300,33 @@ int World::vertex_count(BodyId b) const {
   return impl_->registry.get<TetMesh>(impl_->bodies.at(b)).vertex_count();
 }
 
+namespace {
+
+// Every vertex of a body in domains, reconstructed now (the step keeps only the read ones).
+FullSpaceState reconstruct_all(Registry& registry, Entity e, const SubspaceModel& m) {
+  FullSpaceState s = registry.get<FullSpaceState>(e);
+  reconstruct_body(registry, m, nullptr, s);
+  return s;
+}
+
+}  // namespace
+
 Mat3X World::positions(BodyId b) const {
+  const SubspaceModel* m = impl_->subspace(b);
+  if (m && m->reconstruct != ReconstructMode::All) {
+    const FullSpaceState s = reconstruct_all(impl_->registry, impl_->bodies[b], *m);
+    return Eigen::Map<const Mat3X>(s.x.data(), 3, s.x.size() / 3);
+  }
   const auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies.at(b));
   return Eigen::Map<const Mat3X>(s.x.data(), 3, s.x.size() / 3);
 }
 
 Mat3X World::velocities(BodyId b) const {
+  const SubspaceModel* m = impl_->subspace(b);
+  if (m && m->reconstruct != ReconstructMode::All) {
+    const FullSpaceState s = reconstruct_all(impl_->registry, impl_->bodies[b], *m);
+    return Eigen::Map<const Mat3X>(s.v.data(), 3, s.v.size() / 3);
+  }
   const auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies.at(b));
   return Eigen::Map<const Mat3X>(s.v.data(), 3, s.v.size() / 3);
 }
@@ -259,6 +337,11 @@ const RenderSurface& World::surface(BodyId b) const {
 
 void World::surface_positions(BodyId b, Mat3X& out) const {
   const auto& surf = surface(b);
+  const SubspaceModel* m = impl_->subspace(b);
+  if (m && m->reconstruct == ReconstructMode::Probes) {
+    auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies[b]);
+    reconstruct_body(impl_->registry, *m, &surf.vertices, s);
+  }
   const auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies.at(b));
   out.resize(3, static_cast<Eigen::Index>(surf.vertices.size()));
   for (std::size_t i = 0; i < surf.vertices.size(); ++i) out.col(i) = s.x.segment<3>(3 * surf.vertices[i]);
@@ -278,6 +361,10 @@ bool World::set_state(BodyId b, const VecX& x, const VecX& v) {
     return false;
   s.x = x;
   s.v = v;
+  if (const SubspaceModel* m = impl_->subspace(b)) {
+    project_state_to_domains(impl_->registry, impl_->bodies[b], x, v);
+    reconstruct_body(impl_->registry, *m, nullptr, s);  // what the domains can represent
+  }
   return true;
 }
 

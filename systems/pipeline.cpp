@@ -1,6 +1,8 @@
 #include "systems/pipeline.hpp"
 
 #include "components/body.hpp"
+#include "components/domain.hpp"
+#include "components/fem_model.hpp"
 #include "components/full_space_state.hpp"
 #include "components/full_space_workspace.hpp"
 #include "components/pins.hpp"
@@ -8,21 +10,42 @@
 #include "components/render_surface.hpp"
 #include "components/tet_mesh.hpp"
 #include "systems/reference/full_space_implicit.hpp"
+#include "systems/step/coupling_forces.hpp"
+#include "systems/step/domain_elasticity.hpp"
 #include "systems/step/external_forces.hpp"
+#include "systems/step/fictitious_forces.hpp"
+#include "systems/step/reconstruction.hpp"
+#include "systems/step/stability_check.hpp"
+#include "systems/step/state_update.hpp"
+#include "systems/step/unified_assembly.hpp"
+#include "systems/step/unified_solve.hpp"
 
 namespace quilt {
 
 void build_pipeline(Scheduler& scheduler) {
-  // 1–2 (fictitious forces, cubature evaluation) and 4–7 of the subspace pipeline arrive with
-  // the multi-domain method; full-space bodies need only these two stages.
+  scheduler.add<FictitiousForces>();   // 1. explicit fictitious forces (sandwich terms)
+  scheduler.add<DomainElasticity>();   // 2. domain internal forces and reduced stiffness
+  scheduler.add<CouplingForces>();     // 2. coupling forces and Jacobians
   scheduler.add<ExternalForces>();     // 3. gravity, user forces
-  scheduler.add<FullSpaceImplicit>();  // reference: backward Euler, Newton to tolerance
+  scheduler.add<UnifiedAssembly>();    // 4. one block system per body
+  scheduler.add<UnifiedSolve>();       // 5. factorization and solve
+  scheduler.add<ReducedNewton>();      // 5. optional further Newton iterations
+  scheduler.add<StateUpdate>();        // 6. q, c, R
+  scheduler.add<StabilityCheck>();     // 6. non-finite state or energy jump fails the step
+  scheduler.add<Reconstruction>();     // 7. the vertices someone reads
+  scheduler.add<FullSpaceImplicit>();  // reference: full-space backward Euler, Newton to tolerance
 }
 
 std::vector<ComponentId> loader_components() {
-  return {ComponentId::of<Body>(),      ComponentId::of<TetMesh>(),   ComponentId::of<FemModel>(),
-          ComponentId::of<Pins>(),      ComponentId::of<Probes>(),    ComponentId::of<FullSpaceState>(),
-          ComponentId::of<UserForces>(), ComponentId::of<FullSpaceWorkspace>(), ComponentId::of<StepForces>(), ComponentId::of<RenderSurface>()};
+  return {ComponentId::of<Body>(),          ComponentId::of<TetMesh>(),
+          ComponentId::of<FemModel>(),      ComponentId::of<Pins>(),
+          ComponentId::of<Probes>(),        ComponentId::of<FullSpaceState>(),
+          ComponentId::of<UserForces>(),    ComponentId::of<FullSpaceWorkspace>(),
+          ComponentId::of<StepForces>(),    ComponentId::of<RenderSurface>(),
+          ComponentId::of<Domain>(),        ComponentId::of<Basis>(),
+          ComponentId::of<SandwichTerms>(), ComponentId::of<RigidFrame>(),
+          ComponentId::of<ReducedState>(),  ComponentId::of<SubspaceModel>(),
+          ComponentId::of<DomainForces>(),  ComponentId::of<UnifiedSystem>()};
 }
 
 }  // namespace quilt

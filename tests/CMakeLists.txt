@@ -3,7 +3,8 @@ include(GoogleTest)
 
 add_library(quilt_test_support STATIC
   support/test_meshes.cpp
-  support/process.cpp)
+  support/process.cpp
+  support/domain_scenes.cpp)
 target_link_libraries(quilt_test_support PUBLIC quilt GTest::gtest)
 quilt_set_warnings(quilt_test_support)
 

@@ -43,6 +43,7 @@ struct BodyDesc {
   bool has_domains = false;        ///< [body.domains] present: the body is baked into domains
   PartitionSettings partition;     ///< [body.domains]
   BasisSettings basis;             ///< [body] modes, [body.basis]
+  double spring_stiffness = 0.0;   ///< [body.coupling] spring_stiffness, N/m (method springs)
 };
 
 struct SceneDesc {

@@ -151,12 +151,17 @@ Status read_simulation(Table& t, WorldSettings& s) {
   QUILT_TRY(ms, t.integer("max_substeps", s.max_substeps));
   if (ms < 1) return t.error(*t.find("max_substeps"), "max_substeps", "must be at least 1");
   s.max_substeps = ms;
+  QUILT_TRY(rec, t.string("reconstruct", "surface"));
+  if (rec == "probes") s.reconstruct = ReconstructMode::Probes;
+  else if (rec == "surface") s.reconstruct = ReconstructMode::Surface;
+  else if (rec == "all") s.reconstruct = ReconstructMode::All;
+  else return t.error(*t.find("reconstruct"), "reconstruct", "expected \"probes\", \"surface\" or \"all\", got \"" + rec + "\"");
   return t.check_unknown();
 }
 
 Status read_solver(Table& t, WorldSettings& s) {
   QUILT_TRY(it, t.integer("newton_iterations", s.newton_iterations));
-  if (it < 1) return t.error(*t.find("newton_iterations"), "newton_iterations", "must be at least 1");
+  if (it < 0) return t.error(*t.find("newton_iterations"), "newton_iterations", "must be at least 1 (or 0 for the method's default)");
   s.newton_iterations = it;
   QUILT_TRY(tol, t.number("newton_tolerance", s.newton_tolerance));
   if (!(tol > 0)) return t.error(*t.find("newton_tolerance"), "newton_tolerance", "must be positive");
@@ -168,6 +173,18 @@ Status read_solver(Table& t, WorldSettings& s) {
   else if (lin == "cholmod") s.linear_solver = SparseBackend::Cholmod;
   else if (lin == "ldlt") s.linear_solver = SparseBackend::SimplicialLdlt;
   else return t.error(*t.find("linear_solver"), "linear_solver", "expected \"auto\", \"cholmod\" or \"ldlt\", got \"" + lin + "\"");
+  QUILT_TRY(inertia, t.string("inertia", "paper"));
+  if (inertia == "paper") s.inertia = InertiaModel::Paper;
+  else if (inertia == "exact") s.inertia = InertiaModel::Exact;
+  else return t.error(*t.find("inertia"), "inertia", "expected \"paper\" or \"exact\", got \"" + inertia + "\"");
+  QUILT_TRY(rs, t.string("reduced_solver", "block"));
+  if (rs == "block") s.reduced_solver = ReducedSolver::Block;
+  else if (rs == "cholmod") s.reduced_solver = ReducedSolver::Cholmod;
+  else if (rs == "lu") s.reduced_solver = ReducedSolver::Lu;
+  else return t.error(*t.find("reduced_solver"), "reduced_solver", "expected \"block\", \"cholmod\" or \"lu\", got \"" + rs + "\"");
+  QUILT_TRY(growth, t.number("max_energy_growth", s.max_energy_growth));
+  if (!(growth >= 0)) return t.error(*t.find("max_energy_growth"), "max_energy_growth", "must be non-negative (0 disables the check)");
+  s.max_energy_growth = growth;
   return t.check_unknown();
 }
 
@@ -267,7 +284,8 @@ Status read_domains_and_basis(Table& t, const std::filesystem::path& scene_dir, 
     if (method == "interface_aware") s.method = BasisMethod::InterfaceAware;
     else if (method == "free_interface") s.method = BasisMethod::FreeInterface;
     else if (method == "linear") s.method = BasisMethod::Linear;
-    else return basis->error(*basis->find("method"), "method", "expected \"interface_aware\", \"free_interface\" or \"linear\", got \"" + method + "\"");
+    else if (method == "complete") s.method = BasisMethod::Complete;
+    else return basis->error(*basis->find("method"), "method", "expected \"interface_aware\", \"free_interface\", \"linear\" or \"complete\", got \"" + method + "\"");
     QUILT_TRY(region, basis->string("region", "whole"));
     if (region == "whole") s.region = BasisRegion::Whole;
     else if (region == "neighbours") s.region = BasisRegion::Neighbours;
@@ -297,11 +315,28 @@ Status read_body(Table& t, const std::filesystem::path& scene_dir, BodyDesc& b) 
   b.name = name;
   t.rename("body." + name);  // later messages name the body, not its index
   QUILT_TRY_STATUS(read_mesh(t, scene_dir, b.mesh));
-  QUILT_TRY(method, t.string("method", "full"));
+  QUILT_TRY(method, t.string("method", t.find("domains") ? "multidomain" : "full"));
   if (method == "full") b.method = BodyMethod::Full;
-  else if (method == "subspace" || method == "multidomain" || method == "springs" || method == "twostep")
-    return t.error(*t.find("method"), "method", "method \"" + method + "\" is not implemented yet; use \"full\"");
-  else return t.error(*t.find("method"), "method", "unknown method \"" + method + "\" (full, subspace, multidomain, springs, twostep)");
+  else if (method == "subspace") b.method = BodyMethod::Subspace;
+  else if (method == "multidomain") b.method = BodyMethod::Multidomain;
+  else if (method == "twostep") b.method = BodyMethod::TwoStep;
+  else if (method == "springs") b.method = BodyMethod::Springs;
+  else return t.error(*t.find("method"), "method", "unknown method \"" + method + "\" (full, subspace, multidomain, twostep, springs)");
+  const bool needs_domains = b.method == BodyMethod::Multidomain || b.method == BodyMethod::TwoStep ||
+                             b.method == BodyMethod::Springs;
+  if (needs_domains && !t.find("domains"))
+    return t.error(*t.find("method"), "method", "method \"" + method + "\" needs a [" + t.key("domains") + "] table (how to split the body)");
+  if (b.method == BodyMethod::Subspace && t.find("domains"))
+    return t.error(*t.find("method"), "method", "method \"subspace\" simulates the body as one domain; remove [" + t.key("domains") + "] or use \"multidomain\"");
+  QUILT_TRY(coupling, t.table("coupling"));
+  if (coupling) {
+    QUILT_TRY(ks, coupling->number("spring_stiffness", b.spring_stiffness));
+    if (!(ks > 0)) return coupling->error(*coupling->find("spring_stiffness"), "spring_stiffness", "must be positive (N/m)");
+    b.spring_stiffness = ks;
+    QUILT_TRY_STATUS(coupling->check_unknown());
+  }
+  if (b.method == BodyMethod::Springs && !(coupling && coupling->find("spring_stiffness")))
+    return t.error(*t.find("method"), "method", "method \"springs\" needs [" + t.key("coupling") + "] spring_stiffness (N/m)");
 
   QUILT_TRY(mat, t.table("material"));
   if (mat) {

@@ -1,10 +1,28 @@
 // WorldSettings: simulation and solver settings, one field per key of the scene's
 // [simulation] and [solver] tables (STYLE §8). Units are stated per field.
 #pragma once
+#include <string_view>
+
 #include "engine/linalg/sparse_cholesky.hpp"
 #include "engine/math/types.hpp"
 
 namespace quilt {
+
+enum class InertiaModel {
+  Paper,  ///< block-diagonal rest inertia, explicit Euler force (the paper's)
+  Exact,  ///< floating-frame mass GᵀMG (deformed inertia, deformation–rotation blocks)
+};
+/// Which vertices the reconstruction stage writes each step ([simulation] reconstruct).
+enum class ReconstructMode {
+  Probes,   ///< probe vertices only (headless traces)
+  Surface,  ///< probes and the render surface (what a game draws each frame)
+  All,      ///< every vertex
+};
+enum class ReducedSolver {
+  Block,    ///< block Cholesky in domain-connectivity order (engine/linalg/block_cholesky)
+  Cholmod,  ///< CHOLMOD supernodal on the same block-sparse matrix (comparison)
+  Lu,       ///< dense partial-pivot LU (ready for asymmetric A from non-uniform cubature)
+};
 
 struct WorldSettings {
   double dt = 1.0 / 60.0;                 ///< fixed step h, s               [simulation] dt
@@ -12,9 +30,17 @@ struct WorldSettings {
   Vec3 gravity = Vec3(0.0, 0.0, -9.81);   ///< m/s²                          [simulation] gravity
   int max_substeps = 4;                   ///< fixed steps per advance() at most  [simulation] max_substeps
 
-  int newton_iterations = 20;             ///< Newton cap per step (full space)  [solver] newton_iterations
+  /// Newton iterations per step [solver] newton_iterations; 0 = the method's default: full
+  /// space iterates to newton_tolerance (cap 20), subspace methods take one step (the paper's).
+  int newton_iterations = 0;
   double newton_tolerance = 1e-6;         ///< relative residual ‖g‖/‖g₀‖         [solver] newton_tolerance
   bool line_search = true;                ///< backtracking on the incremental potential  [solver] line_search
+  InertiaModel inertia = InertiaModel::Paper;        ///< [solver] inertia = "paper" | "exact"
+  ReducedSolver reduced_solver = ReducedSolver::Block;  ///< [solver] reduced_solver = "block" | "cholmod" | "lu"
+  /// Largest energy gain in one step, relative to the body's energy, beyond the work of
+  /// external forces; a step that gains more fails as unstable.  [solver] max_energy_growth (0: off)
+  double max_energy_growth = 0.5;
+  ReconstructMode reconstruct = ReconstructMode::Surface;  ///< [simulation] reconstruct = "probes" | "surface" | "all"
   SparseBackend linear_solver = SparseBackend::Auto;  ///< [solver] linear_solver = "auto" | "cholmod" | "ldlt"
 };
 

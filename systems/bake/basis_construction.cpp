@@ -265,7 +265,12 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
 
     // Pool rows for this domain's vertices (zero for vertices outside the pool's mesh).
     MatX Yd;
-    if (use_whole) {
+    if (settings.method == BasisMethod::Complete) {
+      // Every motion of the domain (pinned vertices held): the PCA below keeps all of it.
+      Yd = MatX::Identity(3 * nd, 3 * nd);
+      for (int k = 0; k < nd; ++k)
+        if (pins[dom.vertices[k]]) Yd.middleCols<3>(3 * k).setZero();
+    } else if (use_whole) {
       Yd.resize(3 * nd, whole.Y.cols());
       for (int k = 0; k < nd; ++k) Yd.middleRows<3>(3 * k) = whole.Y.middleRows<3>(3 * dom.vertices[k]);
     } else {
@@ -335,6 +340,7 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
     int r = std::min<int>(modes_of(d), static_cast<int>(sv.size()));
     int rank = 0;
     while (rank < sv.size() && sv[rank] > 1e-10 * sv[0]) ++rank;
+    if (settings.method == BasisMethod::Complete) r = rank;
     if (rank < r) {
       warnings.push_back(name + ": the pool has rank " + std::to_string(rank) + " < " +
                          std::to_string(r) + " requested modes; using " + std::to_string(rank) +

@@ -104,7 +104,8 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_
   // modes, and Newton creeps at rate ≈ 0.5 (measured: 12 iterations per step on beam3_tet
   // at h = 0.01, against 3 with this scheme).
   bool project = true;
-  for (int it = 0; it <= settings.newton_iterations; ++it) {
+  const int max_iterations = settings.newton_iterations > 0 ? settings.newton_iterations : 20;
+  for (int it = 0; it <= max_iterations; ++it) {
     const AssemblyStats st = compute_forces_and_stiffness(*fem.assembly, x, ws.force, ws.K, project);
     ws.clamped_elements = st.clamped_elements;
     ws.inverted_elements = st.inverted_elements;
@@ -133,7 +134,7 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_
     if (it == 0) g0 = gnorm;
     ws.residual = g0 > 0 ? gnorm / g0 : 0.0;
     if (gnorm <= settings.newton_tolerance * g0 || gnorm <= floor) break;
-    if (it == settings.newton_iterations) {
+    if (it == max_iterations) {
       status.set(StepFlag::NewtonNotConverged);
       break;
     }

@@ -6,13 +6,17 @@ namespace quilt {
 
 StepStatus ExternalForces::run(Registry& registry, const StepContext&) {
   const Vec3 g = registry.context<WorldSettings>().gravity;
-  registry.view<FemModel, UserForces, StepForces>().each(
-      [&](Entity, FemModel& fem, UserForces& user, StepForces& out) {
+  registry.view<Body, FemModel, UserForces, StepForces>().each(
+      [&](Entity, Body& body, FemModel& fem, UserForces& user, StepForces& out) {
+        out.point.swap(user.pending);
+        user.pending.clear();
+        // Subspace bodies take gravity per domain (m_i g) and the point forces through G_kᵀ:
+        // no per-vertex vector is needed.
+        if (body.method != BodyMethod::Full) return;
         const int n = static_cast<int>(fem.vertex_mass.size());
         out.external.resize(3 * n);
         for (int k = 0; k < n; ++k) out.external.segment<3>(3 * k) = fem.vertex_mass[k] * g;
-        for (const auto& f : user.pending) out.external.segment<3>(3 * f.vertex) += f.force;
-        user.pending.clear();
+        for (const auto& f : out.point) out.external.segment<3>(3 * f.vertex) += f.force;
       });
   return {};
 }

@@ -1,5 +1,6 @@
 // Stage 3 of DESIGN §1: external forces (gravity and queued user vertex forces).
 #pragma once
+#include "components/body.hpp"
 #include "components/fem_model.hpp"
 #include "components/step_forces.hpp"
 #include "engine/ecs/registry.hpp"
@@ -7,10 +8,10 @@
 
 namespace quilt {
 
-// reads: FemModel, UserForces, WorldSettings · writes: StepForces, UserForces (cleared)
+// reads: Body, FemModel, UserForces, WorldSettings · writes: StepForces, UserForces (cleared)
 struct ExternalForces {
   static constexpr std::string_view name = "external_forces";
-  using reads = Reads<FemModel, UserForces>;
+  using reads = Reads<Body, FemModel, UserForces>;
   using writes = Writes<StepForces, UserForces>;
   StepStatus run(Registry& registry, const StepContext& ctx);
 };

@@ -345,10 +345,39 @@ TEST(SceneToml, UnknownMethod) {
   expect_error(text, {}, line_with(text, "method"), "body.beam.method", "unknown method \"magic\"");
 }
 
-TEST(SceneToml, MethodNotImplementedYet) {
+TEST(SceneToml, MultidomainNeedsDomains) {
   const std::string text = scene("", "method = \"multidomain\"\n");
   expect_error(text, {}, line_with(text, "method"), "body.beam.method",
-               "method \"multidomain\" is not implemented yet");
+               "method \"multidomain\" needs a [body.beam.domains] table");
+}
+
+TEST(SceneToml, SpringsNeedStiffness) {
+  const std::string text = scene("", "method = \"springs\"\n[body.domains]\nmethod = \"metis\"\ncount = 2\n");
+  expect_error(text, {}, line_with(text, "method = \"springs\""), "body.beam.method",
+               "needs [body.beam.coupling] spring_stiffness");
+}
+
+TEST(SceneToml, UnknownInertia) {
+  const std::string text = scene() + "[solver]\ninertia = \"lumped\"\n";
+  expect_error(text, {}, line_with(text, "inertia"), "solver.inertia",
+               "expected \"paper\" or \"exact\", got \"lumped\"");
+}
+
+TEST(SceneToml, DomainsDefaultToMultidomainAndSubspaceParses) {
+  {
+    auto s = parse_scene(scene("", "[body.domains]\nmethod = \"metis\"\ncount = 3\n"), "s.toml", {});
+    ASSERT_TRUE(s.ok()) << s.error().to_string();
+    EXPECT_EQ(s->bodies[0].method, BodyMethod::Multidomain);
+  }
+  {
+    auto s = parse_scene(scene("", "method = \"subspace\"\nmodes = 12\n") + "[solver]\ninertia = \"exact\"\nnewton_iterations = 3\nreduced_solver = \"cholmod\"\n", "s.toml", {});
+    ASSERT_TRUE(s.ok()) << s.error().to_string();
+    EXPECT_EQ(s->bodies[0].method, BodyMethod::Subspace);
+    EXPECT_EQ(s->bodies[0].basis.modes, 12);
+    EXPECT_EQ(s->settings.inertia, InertiaModel::Exact);
+    EXPECT_EQ(s->settings.newton_iterations, 3);
+    EXPECT_EQ(s->settings.reduced_solver, ReducedSolver::Cholmod);
+  }
 }
 
 TEST(SceneToml, UnknownLinearSolver) {

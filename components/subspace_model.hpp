@@ -1,0 +1,68 @@
+// SubspaceModel: the runtime layout of a body simulated in domains (methods subspace,
+// multidomain, twostep, springs), built once at load from its Partition and Bases: where each
+// domain's unknowns Q_i = [q̇_i; v_i; ω_i] sit in the unified vector, the coupling elements
+// grouped by the set of domains they touch, and which vertices are reconstructed each step.
+#pragma once
+#include <array>
+#include <memory>
+#include <vector>
+
+#include "components/partition.hpp"
+#include "engine/ecs/entity.hpp"
+#include "engine/fem/fem_assembly.hpp"
+#include "engine/math/types.hpp"
+#include "quilt/world_settings.hpp"
+
+namespace quilt {
+
+enum class CouplingScheme {
+  OneStep,  ///< all rigid and reduced velocities from one solve (paper §4.3)
+  TwoStep,  ///< rigid velocities first with deformation frozen, then deformation (paper §4.3)
+};
+
+/// Coupling elements touching exactly the same set of domains (parallel work unit: each group
+/// owns its accumulator, so the sum is deterministic at any thread count).
+struct CouplingGroup {
+  std::vector<int> owners;                 ///< domain ids, ascending
+  std::vector<int> elements;               ///< tet ids
+  std::vector<std::array<int, 4>> slot;    ///< per element vertex: index into owners
+  std::vector<std::array<int, 4>> local;   ///< per element vertex: index inside its domain
+  /// Method springs: zero-length springs joining two copies of one vertex (Kim & James
+  /// 2011), as (slot a, local a, slot b, local b); a group holds elements or springs.
+  std::vector<std::array<int, 4>> springs;
+  std::vector<int> owner_offset;           ///< offset of each owner's Q block in the group's vector
+  int dimension = 0;                       ///< Σ nQ of the owners
+
+  int item_count() const { return static_cast<int>(elements.size() + springs.size()); }
+};
+
+struct SubspaceModel {
+  /// The mesh the domains are made of: the body's own for every method but springs, whose
+  /// domains are element-based with duplicated interface vertices (a split copy of the mesh).
+  std::shared_ptr<const FemAssembly> assembly;
+  std::shared_ptr<const PartitionData> partition;
+  VecX vertex_mass;                  ///< (n of `assembly`) lumped, kg
+  /// Body vertex → vertex of `assembly` that represents it (empty: the same ids).
+  std::vector<int> runtime_vertex;
+  /// Vertex of `assembly` → the body vertex it copies (empty: the same ids).
+  std::vector<int> body_vertex;
+  std::vector<Entity> domains;       ///< domain entities, by domain index
+  std::vector<int> offset;           ///< start of Q_i in the unified vector
+  std::vector<int> size;             ///< nQ_i = r_i (+6 when free)
+  std::vector<int> modes;            ///< r_i
+  int dimension = 0;                 ///< Σ nQ_i
+  std::vector<CouplingGroup> groups;
+  double spring_stiffness = 0.0;     ///< N/m
+  /// Per domain, Σ_k m_k U_k (3 × r): the reduced gravity of an anchored domain (zero for a
+  /// free one by the basis's mass-orthogonality).
+  std::vector<Eigen::Matrix<double, 3, Eigen::Dynamic>> mass_basis_sum;
+  std::vector<int> read_vertices;    ///< body vertices reconstructed each step (ascending)
+  InertiaModel inertia = InertiaModel::Paper;
+  ReconstructMode reconstruct = ReconstructMode::Surface;
+  ReducedSolver solver = ReducedSolver::Block;
+  CouplingScheme scheme = CouplingScheme::OneStep;
+  int newton_iterations = 1;
+  double max_energy_growth = 1.0;    ///< see StabilityCheck; 0 disables
+};
+
+}  // namespace quilt

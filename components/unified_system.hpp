@@ -1,0 +1,52 @@
+// UnifiedSystem: the one linear system of a body simulated in domains (DESIGN §2 "One-step
+// backward Euler"): A Q' = b over every domain's Q = [q̇; v; ω], its factorization, and the
+// per-group coupling accumulators. On the body entity; rebuilt every step, allocated once.
+#pragma once
+#include <vector>
+
+#include <Eigen/LU>
+
+#include "engine/linalg/block_cholesky.hpp"
+#include "engine/linalg/sparse_cholesky.hpp"
+#include "engine/math/types.hpp"
+
+namespace quilt {
+
+/// Accumulator of one fixed chunk of a CouplingGroup's elements: H = Σ h-free Gᵀ K G and
+/// f = Σ Gᵀ f_e over the group's owners (owner order), reduced in chunk order.
+struct CouplingChunk {
+  int group = 0;
+  int begin = 0, end = 0;   ///< element range inside the group
+  MatX stiffness;
+  VecX force;
+  double energy = 0.0;
+  int clamped_elements = 0;
+};
+
+struct UnifiedSystem {
+  MatX A;         ///< (N × N) M̃ + hD̃ + h²K̃, dense storage, block-sparse content
+  VecX b;         ///< (N) M̃Q + h F
+  MatX mass;      ///< (N × N) M̃ at the step start (block diagonal)
+  MatX damping;   ///< (N × N) D̃ = αM̃ + βK̃ at the step start
+  MatX stiffness; ///< (N × N) K̃: domains' Uᵀ K U and coupling Gᵀ K G (for damping and Newton)
+  VecX force;     ///< (N) generalized force F at the current iterate (elastic + external + fictitious)
+  VecX velocity;  ///< (N) Q at the step start
+  VecX solution;  ///< (N) Q'
+  VecX newton_residual;  ///< (N) scratch
+  BlockCholesky block;
+  SparseCholesky sparse{SparseBackend::Cholmod};
+  SparseMat A_sparse;                  ///< block-sparse copy for the CHOLMOD comparison
+  Eigen::PartialPivLU<MatX> lu;
+  std::vector<CouplingChunk> coupling;  ///< fixed chunks of every group's elements
+  VecX external;  ///< (N) generalized gravity and user forces (for the energy check's work)
+  VecX explicit_force;  ///< (N) fictitious and gyroscopic terms, frozen at the step start
+  double start_energy = 0.0;  ///< kinetic (exact mass) + elastic at the step start, J
+  double peak_energy = 0.0;   ///< largest start_energy seen, J
+  // Statistics of the last step.
+  int newton_iterations = 0;
+  int clamped_elements = 0;
+  double end_energy = 0.0;    ///< kinetic + elastic at the step end (when checked), J
+  double residual = 0.0;      ///< relative Newton residual after the last iteration (iterations > 1)
+};
+
+}  // namespace quilt

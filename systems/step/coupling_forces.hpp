@@ -1,0 +1,34 @@
+// Stage 2b of DESIGN §1: the coupling elements' forces and Jacobians, exact (every coupling
+// element). One coupling element e with force f_e and stiffness K_e at the world positions of
+// its vertices contributes G_eᵀ f_e to the generalized force and G_eᵀ K_e G_e to the stiffness,
+// G_e stacking the G_k of its vertices against the Q of their owners (DESIGN §2): the rows of
+// G_eᵀ f_e are the paper's reduced coupling forces F, net forces f and torques τ.
+// Method springs adds zero-length springs between duplicated vertices the same way.
+#pragma once
+#include <vector>
+
+#include "components/subspace_model.hpp"
+#include "components/unified_system.hpp"
+#include "engine/ecs/registry.hpp"
+#include "engine/schedule/system.hpp"
+#include "systems/step/domain_kinematics.hpp"
+
+namespace quilt {
+
+/// Chunks of every coupling group (and one for the springs), sized once.
+void init_coupling_chunks(const SubspaceModel& model, UnifiedSystem& sys);
+
+/// Fills every chunk's stiffness (when `stiffness`), force and energy at the domains' state.
+/// Needs DomainForces::local_positions of every domain (evaluate_domain_elasticity).
+void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>& domains,
+                       bool stiffness, UnifiedSystem& sys);
+
+// reads: SubspaceModel, RigidFrame, ReducedState, DomainForces (local positions) · writes: UnifiedSystem (coupling chunks)
+struct CouplingForces {
+  static constexpr std::string_view name = "coupling_forces";
+  using reads = Reads<SubspaceModel, RigidFrame, ReducedState, DomainForces>;
+  using writes = Writes<UnifiedSystem>;
+  StepStatus run(Registry& registry, const StepContext& ctx);
+};
+
+}  // namespace quilt

@@ -1,0 +1,92 @@
+#include "systems/step/domain_kinematics.hpp"
+
+#include <cmath>
+
+#include <Eigen/SVD>
+
+namespace quilt {
+
+Mat3 rotation_exp(const Vec3& theta) {
+  const double a = theta.norm();
+  const Mat3 K = skew(theta);
+  if (a < 1e-8) return Mat3::Identity() + K + 0.5 * K * K;
+  return Mat3::Identity() + (std::sin(a) / a) * K + ((1.0 - std::cos(a)) / (a * a)) * K * K;
+}
+
+Mat3 nearest_rotation(const Mat3& M) {
+  Eigen::JacobiSVD<Mat3> svd(M, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Mat3 U = svd.matrixU();
+  if ((U * svd.matrixV().transpose()).determinant() < 0) U.col(2) *= -1.0;
+  return U * svd.matrixV().transpose();
+}
+
+std::vector<DomainRef> gather_domains(Registry& registry, const SubspaceModel& model,
+                                      const PartitionData& partition) {
+  std::vector<DomainRef> out(model.domains.size());
+  for (std::size_t i = 0; i < model.domains.size(); ++i) {
+    const Entity e = model.domains[i];
+    DomainRef& d = out[i];
+    d.info = &partition.domains[i];
+    d.basis = registry.get<Basis>(e).data.get();
+    d.sandwich = registry.get<SandwichTerms>(e).data.get();
+    d.frame = &registry.get<RigidFrame>(e);
+    d.reduced = &registry.get<ReducedState>(e);
+    d.forces = &registry.get<DomainForces>(e);
+    d.r = model.modes[i];
+    d.nq = model.size[i];
+    d.offset = model.offset[i];
+  }
+  return out;
+}
+
+void compute_local_positions(const VecX& rest_x, const DomainInfo& info, const BasisData& basis,
+                             const VecX& q, VecX& out) {
+  const int n = static_cast<int>(info.vertices.size());
+  out.resize(3 * n);
+  out.noalias() = basis.U * q;
+  for (int k = 0; k < n; ++k) out.segment<3>(3 * k) += rest_local(rest_x, info, info.vertices[k]);
+}
+
+void velocity_map(const DomainRef& d, int k, const Vec3& local_position,
+                  Eigen::Ref<Eigen::Matrix<double, 3, Eigen::Dynamic>> G) {
+  const Mat3& R = d.frame->R;
+  G.leftCols(d.r).noalias() = R * d.basis->U.middleRows<3>(3 * k);
+  if (d.nq > d.r) {
+    G.middleCols<3>(d.r).setIdentity();
+    G.middleCols<3>(d.r + 3) = -skew(R * local_position);
+  }
+}
+
+void deformed_inertia(const DomainInfo& info, const SandwichData& s, const VecX& q, Mat3& J,
+                      Eigen::Matrix<double, 3, Eigen::Dynamic>& B) {
+  // J_ab(q) = −Σ m x̃ᵀ E_a E_b x̃ = J̄_ab − qᵀ(t_ab + t_ba) − qᵀ T_ab q, and row a of
+  // B = −Σ m [U q]× U is −(S_a q)ᵀ.
+  const int r = static_cast<int>(q.size());
+  B.resize(3, r);
+  for (int a = 0; a < 3; ++a) {
+    B.row(a) = -(s.S[a] * q).transpose();
+    for (int b = 0; b < 3; ++b)
+      J(a, b) = info.rest_inertia(a, b) - q.dot(s.t[a][b] + s.t[b][a]) - q.dot(s.T[a][b] * q);
+  }
+}
+
+void domain_mass_matrix(const DomainRef& d, InertiaModel model, MatX& M) {
+  const int r = d.r;
+  M.setZero(d.nq, d.nq);
+  M.topLeftCorner(r, r).setIdentity();
+  if (d.nq == r) return;
+  const Mat3& R = d.frame->R;
+  M.block<3, 3>(r, r) = d.info->mass * Mat3::Identity();
+  if (model == InertiaModel::Paper) {
+    M.block<3, 3>(r + 3, r + 3) = R * d.info->rest_inertia * R.transpose();
+    return;
+  }
+  Mat3 J;
+  Eigen::Matrix<double, 3, Eigen::Dynamic> B;
+  deformed_inertia(*d.info, *d.sandwich, d.reduced->q, J, B);
+  M.block<3, 3>(r + 3, r + 3) = R * J * R.transpose();
+  M.block(r + 3, 0, 3, r) = -R * B;
+  M.block(0, r + 3, r, 3) = -(R * B).transpose();
+}
+
+}  // namespace quilt

@@ -1,0 +1,62 @@
+// Kinematics of a body in domains (DESIGN §2 "Domain state"), shared by the subspace stages:
+// local positions x̃_k = X̂_k + U_k q, world positions x_k = c + R x̃_k, and the velocity map
+// G_k = [R U_k, I₃, −[R x̃_k]×] (only R U_k for an anchored domain), ẋ_k = G_k Q_i.
+#pragma once
+#include <vector>
+
+#include "components/basis.hpp"
+#include "components/domain_forces.hpp"
+#include "components/partition.hpp"
+#include "components/reduced_state.hpp"
+#include "components/rigid_frame.hpp"
+#include "components/sandwich_terms.hpp"
+#include "components/subspace_model.hpp"
+#include "engine/ecs/registry.hpp"
+
+namespace quilt {
+
+/// exp([θ]×) by Rodrigues' formula.
+Mat3 rotation_exp(const Vec3& theta);
+/// The rotation nearest M (polar factor, det +1).
+Mat3 nearest_rotation(const Mat3& M);
+
+/// One domain of a body, as the stages see it (pointers into the registry's pools; valid for
+/// the duration of one system run).
+struct DomainRef {
+  const DomainInfo* info = nullptr;
+  const BasisData* basis = nullptr;
+  const SandwichData* sandwich = nullptr;
+  RigidFrame* frame = nullptr;
+  ReducedState* reduced = nullptr;
+  DomainForces* forces = nullptr;
+  int r = 0;
+  int nq = 0;       ///< r, or r + 6 when free
+  int offset = 0;   ///< in the unified vector
+};
+
+/// The domains of one body in index order.
+std::vector<DomainRef> gather_domains(Registry& registry, const SubspaceModel& model,
+                                      const PartitionData& partition);
+
+/// Rest local coordinates X̂_k of vertex k (global id) of domain `d`.
+inline Vec3 rest_local(const VecX& rest_x, const DomainInfo& d, int vertex) {
+  return rest_x.segment<3>(3 * vertex) - d.rest_com;
+}
+
+/// x̃ = X̂ + U q for every vertex of the domain (3n_i), into `out`.
+void compute_local_positions(const VecX& rest_x, const DomainInfo& info, const BasisData& basis,
+                             const VecX& q, VecX& out);
+
+/// G_k (3 × nq) of the vertex with local index k, given its local position x̃_k.
+void velocity_map(const DomainRef& d, int k, const Vec3& local_position,
+                  Eigen::Ref<Eigen::Matrix<double, 3, Eigen::Dynamic>> G);
+
+/// Exact floating-frame mass blocks of one domain (DESIGN §2): M̃_i = G_iᵀ M G_i from the
+/// sandwich terms: B(q) (3 × r) and the deformed inertia J(q) (local frame).
+void deformed_inertia(const DomainInfo& info, const SandwichData& s, const VecX& q, Mat3& J,
+                      Eigen::Matrix<double, 3, Eigen::Dynamic>& B);
+
+/// M̃_i (nq × nq) for the chosen inertia model, at the domain's current state.
+void domain_mass_matrix(const DomainRef& d, InertiaModel model, MatX& M);
+
+}  // namespace quilt

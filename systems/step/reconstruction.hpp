@@ -1,0 +1,26 @@
+// Stage 7 of DESIGN §1: full-space positions and velocities of only the vertices someone reads
+// (SubspaceModel::read_vertices: probes, and the render surface unless reconstruct = "probes"),
+// or of every vertex with reconstruct = "all", into the body's FullSpaceState.
+#pragma once
+#include "components/full_space_state.hpp"
+#include "components/subspace_model.hpp"
+#include "engine/ecs/registry.hpp"
+#include "engine/schedule/system.hpp"
+#include "systems/step/domain_kinematics.hpp"
+
+namespace quilt {
+
+/// Positions and velocities of the body's vertices in `vertices` (body ids; every vertex when
+/// null) from its domains, into state (3n each).
+void reconstruct_body(Registry& registry, const SubspaceModel& model, const std::vector<int>* vertices,
+                      FullSpaceState& state);
+
+// reads: SubspaceModel, RigidFrame, ReducedState, Basis · writes: FullSpaceState
+struct Reconstruction {
+  static constexpr std::string_view name = "reconstruction";
+  using reads = Reads<SubspaceModel, RigidFrame, ReducedState, Basis>;
+  using writes = Writes<FullSpaceState>;
+  StepStatus run(Registry& registry, const StepContext& ctx);
+};
+
+}  // namespace quilt

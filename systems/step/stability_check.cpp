@@ -1,0 +1,71 @@
+#include "systems/step/stability_check.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+
+#include "quilt/world_settings.hpp"
+#include "systems/step/coupling_forces.hpp"
+#include "systems/step/domain_elasticity.hpp"
+#include "systems/step/unified_assembly.hpp"
+
+namespace quilt {
+
+double evaluate_body_energy(const SubspaceModel& model, std::vector<DomainRef>& domains,
+                            UnifiedSystem& sys) {
+  evaluate_domain_elasticity(model, domains, false);
+  evaluate_coupling(model, domains, false, sys);
+  double energy = 0.0;
+  MatX M;
+  VecX Q(model.dimension);
+  gather_velocity(domains, Q);
+  for (const DomainRef& d : domains) {
+    domain_mass_matrix(d, InertiaModel::Exact, M);
+    const auto Qi = Q.segment(d.offset, d.nq);
+    energy += 0.5 * Qi.dot(M * Qi) + d.forces->energy;
+  }
+  for (const CouplingChunk& c : sys.coupling) energy += c.energy;
+  return energy;
+}
+
+StepStatus StabilityCheck::run(Registry& registry, const StepContext& ctx) {
+  StepStatus status;
+  const double growth = registry.context<WorldSettings>().max_energy_growth;
+  registry.view<Body, SubspaceModel, UnifiedSystem>().each(
+      [&](Entity, Body& body, SubspaceModel& model, UnifiedSystem& sys) {
+        auto domains = gather_domains(registry, model, *model.partition);
+        for (std::size_t i = 0; i < domains.size(); ++i) {
+          const DomainRef& d = domains[i];
+          if (!d.reduced->q.allFinite() || !d.frame->c.allFinite() || !d.frame->R.allFinite()) {
+            if (status.ok()) {
+              status.set(StepFlag::NonFiniteState);
+              status.message = "stability_check: body '" + body.name + "', domain " + std::to_string(i) +
+                               ": non-finite state";
+            }
+            return;
+          }
+        }
+        if (growth <= 0.0) return;
+        sys.end_energy = evaluate_body_energy(model, domains, sys);
+        const double work = ctx.h * sys.external.dot(sys.solution);
+        const double gain = sys.end_energy - sys.start_energy - work;
+        const double scale = std::max({sys.start_energy, 1e-3 * sys.peak_energy, 1e-12});
+        if (!std::isfinite(sys.end_energy) || gain > growth * scale) {
+          // Name the domain whose elastic energy grew most (where the blow-up starts).
+          int worst = 0;
+          double worst_energy = -1.0;
+          for (std::size_t i = 0; i < domains.size(); ++i)
+            if (domains[i].forces->energy > worst_energy) worst_energy = domains[i].forces->energy, worst = static_cast<int>(i);
+          if (status.ok()) {
+            status.set(std::isfinite(sys.end_energy) ? StepFlag::EnergyJump : StepFlag::NonFiniteState);
+            char buf[256];
+            std::snprintf(buf, sizeof buf, "energy grew from %.6g J to %.6g J in one step (bound %.3g J beyond the external work %.3g J)",
+                          sys.start_energy, sys.end_energy, growth * scale, work);
+            status.message = "stability_check: body '" + body.name + "', domain " + std::to_string(worst) + ": " + buf;
+          }
+        }
+      });
+  return status;
+}
+
+}  // namespace quilt

@@ -1,0 +1,42 @@
+// Stage 6 of DESIGN §1: the new state from the solved velocities Q' (DESIGN §2):
+//   q' = q + h q̇',  c' = c + h v',  R' = exp(h[ω']×) R  (re-orthonormalised).
+// Also ReducedNewton, the optional extra Newton iterations on the same step (paper: one).
+#pragma once
+#include <vector>
+
+#include "components/body.hpp"
+#include "components/fem_model.hpp"
+#include "components/step_forces.hpp"
+#include "components/subspace_model.hpp"
+#include "components/unified_system.hpp"
+#include "engine/ecs/registry.hpp"
+#include "engine/schedule/system.hpp"
+#include "systems/step/domain_kinematics.hpp"
+
+namespace quilt {
+
+/// Moves every domain by Q' over h in place (frame and reduced coordinates).
+void advance_domains(const std::vector<DomainRef>& domains, const VecX& Q, double h);
+
+/// Extra Newton iterations k = 2..newton_iterations on the step's nonlinear equations
+///   r(Q') = (M̃ + hD̃) Q' − M̃ Q − h F(x(Q')) = 0
+/// (F elastic, coupling and external at the trial state x(Q'); fictitious and gyroscopic terms
+/// frozen at the step start), J = M̃ + hD̃ + h²K̃(x(Q')), with a backtracking line search on
+/// the mass-weighted residual. The first iteration is the one-step solve itself.
+// reads: Body, SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState, WorldSettings · writes: UnifiedSystem, DomainForces
+struct ReducedNewton {
+  static constexpr std::string_view name = "reduced_newton";
+  using reads = Reads<Body, SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState>;
+  using writes = Writes<UnifiedSystem, DomainForces>;
+  StepStatus run(Registry& registry, const StepContext& ctx);
+};
+
+// reads: Body, SubspaceModel, UnifiedSystem · writes: RigidFrame, ReducedState
+struct StateUpdate {
+  static constexpr std::string_view name = "state_update";
+  using reads = Reads<Body, SubspaceModel, UnifiedSystem>;
+  using writes = Writes<RigidFrame, ReducedState>;
+  StepStatus run(Registry& registry, const StepContext& ctx);
+};
+
+}  // namespace quilt

@@ -1,0 +1,169 @@
+#include "systems/step/subspace_body.hpp"
+
+#include <map>
+
+#include "components/unified_system.hpp"
+#include "systems/step/coupling_forces.hpp"
+#include "systems/step/domain_elasticity.hpp"
+#include "systems/step/domain_kinematics.hpp"
+#include "systems/step/unified_assembly.hpp"
+#include "systems/step/unified_solve.hpp"
+
+namespace quilt {
+
+void make_subspace_body(Registry& registry, Entity body, const SubspaceBodyInputs& in,
+                        const WorldSettings& settings) {
+  SubspaceModel& model = registry.emplace<SubspaceModel>(body);
+  model.assembly = in.assembly;
+  model.partition = in.partition;
+  model.vertex_mass = in.vertex_mass;
+  model.runtime_vertex = in.runtime_vertex;
+  model.body_vertex = in.body_vertex;
+  model.domains = in.domains;
+  model.spring_stiffness = in.spring_stiffness;
+  model.read_vertices = in.read_vertices;
+  model.inertia = settings.inertia;
+  model.reconstruct = settings.reconstruct;
+  model.solver = settings.reduced_solver;
+  model.scheme = in.method == BodyMethod::TwoStep ? CouplingScheme::TwoStep : CouplingScheme::OneStep;
+  model.newton_iterations = settings.newton_iterations > 0 ? settings.newton_iterations : 1;
+  model.max_energy_growth = settings.max_energy_growth;
+  const PartitionData& part = *in.partition;
+  const VecX& rest = in.assembly->rest_x;
+
+  int offset = 0;
+  for (std::size_t i = 0; i < in.domains.size(); ++i) {
+    const Entity de = in.domains[i];
+    const DomainInfo& info = part.domains[i];
+    const BasisData& basis = *registry.get<Basis>(de).data;
+    const int r = static_cast<int>(basis.U.cols());
+    const int nq = info.anchored ? r : r + 6;
+    model.offset.push_back(offset);
+    model.size.push_back(nq);
+    model.modes.push_back(r);
+    offset += nq;
+    Eigen::Matrix<double, 3, Eigen::Dynamic> mU = Eigen::Matrix<double, 3, Eigen::Dynamic>::Zero(3, r);
+    for (std::size_t k = 0; k < info.vertices.size(); ++k)
+      mU += in.vertex_mass[info.vertices[k]] * basis.U.middleRows<3>(3 * k);
+    model.mass_basis_sum.push_back(mU);
+
+    RigidFrame& fr = registry.emplace<RigidFrame>(de);
+    fr.c = info.rest_com;
+    fr.anchored = info.anchored;
+    ReducedState& s = registry.emplace<ReducedState>(de);
+    s.q = VecX::Zero(r);
+    s.qd = VecX::Zero(r);
+    registry.emplace<DomainForces>(de);
+  }
+  model.dimension = offset;
+
+  // Coupling groups: elements by the exact set of domains they touch.
+  std::map<std::vector<int>, int> group_of;
+  auto group_for = [&](std::vector<int> owners) -> CouplingGroup& {
+    auto [it, fresh] = group_of.try_emplace(owners, static_cast<int>(model.groups.size()));
+    if (fresh) {
+      CouplingGroup g;
+      g.owners = owners;
+      for (int o : owners) {
+        g.owner_offset.push_back(g.dimension);
+        g.dimension += model.size[o];
+      }
+      model.groups.push_back(std::move(g));
+    }
+    return model.groups[it->second];
+  };
+  auto slot_of = [](const CouplingGroup& g, int domain) {
+    return static_cast<int>(std::lower_bound(g.owners.begin(), g.owners.end(), domain) - g.owners.begin());
+  };
+  for (int t : part.coupling_elements) {
+    std::vector<int> owners;
+    for (int v : in.assembly->tets[t]) owners.push_back(part.domain_of_vertex[v]);
+    std::sort(owners.begin(), owners.end());
+    owners.erase(std::unique(owners.begin(), owners.end()), owners.end());
+    CouplingGroup& g = group_for(owners);
+    g.elements.push_back(t);
+    std::array<int, 4> slot{}, local{};
+    for (int a = 0; a < 4; ++a) {
+      const int v = in.assembly->tets[t][a];
+      slot[a] = slot_of(g, part.domain_of_vertex[v]);
+      local[a] = part.local_index[v];
+    }
+    g.slot.push_back(slot);
+    g.local.push_back(local);
+  }
+  for (const auto& [va, vb] : in.spring_pairs) {
+    const int da = part.domain_of_vertex[va], db = part.domain_of_vertex[vb];
+    std::vector<int> owners = {std::min(da, db), std::max(da, db)};
+    CouplingGroup& g = group_for(owners);
+    g.springs.push_back({slot_of(g, da), part.local_index[va], slot_of(g, db), part.local_index[vb]});
+  }
+
+  UnifiedSystem& sys = registry.emplace<UnifiedSystem>(body);
+  init_unified_system(model, sys);
+  init_coupling_chunks(model, sys);
+  analyze_unified_system(model, sys);
+  auto domains = gather_domains(registry, model, part);
+  init_domain_forces(model, domains);
+  for (DomainRef& d : domains) compute_local_positions(rest, *d.info, *d.basis, d.reduced->q, d.forces->local_positions);
+}
+
+void project_state_to_domains(Registry& registry, Entity body, const VecX& x, const VecX& v) {
+  const SubspaceModel& model = registry.get<SubspaceModel>(body);
+  const PartitionData& part = *model.partition;
+  const VecX& rest = model.assembly->rest_x;
+  const VecX& m = model.vertex_mass;
+  // Runtime vertex → body vertex whose state it takes (springs: every copy takes its original's).
+  const int n_runtime = static_cast<int>(part.domain_of_vertex.size());
+  std::vector<int> source(n_runtime);
+  for (int k = 0; k < n_runtime; ++k) source[k] = model.body_vertex.empty() ? k : model.body_vertex[k];
+  auto domains = gather_domains(registry, model, part);
+  for (std::size_t i = 0; i < domains.size(); ++i) {
+    DomainRef& d = domains[i];
+    const DomainInfo& info = *d.info;
+    const int n = static_cast<int>(info.vertices.size());
+    const auto X = [&](int k) { return x.segment<3>(3 * source[info.vertices[k]]); };
+    const auto V = [&](int k) { return v.segment<3>(3 * source[info.vertices[k]]); };
+    RigidFrame& fr = *d.frame;
+    ReducedState& s = *d.reduced;
+    if (!info.anchored) {
+      Vec3 c = Vec3::Zero(), vc = Vec3::Zero();
+      for (int k = 0; k < n; ++k) {
+        c += m[info.vertices[k]] * X(k);
+        vc += m[info.vertices[k]] * V(k);
+      }
+      c /= info.mass;
+      vc /= info.mass;
+      Mat3 A = Mat3::Zero();
+      for (int k = 0; k < n; ++k)
+        A += m[info.vertices[k]] * (X(k) - c) * rest_local(rest, info, info.vertices[k]).transpose();
+      fr.c = c;
+      fr.v = vc;
+      fr.R = nearest_rotation(A);
+    }
+    // q = Uᵀ M (Rᵀ(x − c) − X̂).
+    VecX u(3 * n);
+    for (int k = 0; k < n; ++k)
+      u.segment<3>(3 * k) = m[info.vertices[k]] * (fr.R.transpose() * (X(k) - fr.c) - rest_local(rest, info, info.vertices[k]));
+    s.q = d.basis->U.transpose() * u;
+    if (!info.anchored) {
+      // ω = I⁻¹ L about c with the deformed inertia of the current shape.
+      Vec3 L = Vec3::Zero();
+      Mat3 I = Mat3::Zero();
+      for (int k = 0; k < n; ++k) {
+        const double mk = m[info.vertices[k]];
+        const Vec3 rk = X(k) - fr.c;
+        L += mk * rk.cross(V(k) - fr.v);
+        I += mk * (rk.squaredNorm() * Mat3::Identity() - rk * rk.transpose());
+      }
+      fr.w = I.ldlt().solve(L);
+    }
+    for (int k = 0; k < n; ++k) {
+      const Vec3 rk = X(k) - fr.c;
+      u.segment<3>(3 * k) = m[info.vertices[k]] * (fr.R.transpose() * (V(k) - fr.v - fr.w.cross(rk)));
+    }
+    s.qd = d.basis->U.transpose() * u;
+    fr.w_local_prev = fr.R.transpose() * fr.w;
+  }
+}
+
+}  // namespace quilt

@@ -1,0 +1,152 @@
+#include "systems/step/unified_assembly.hpp"
+
+#include <algorithm>
+
+#include "quilt/world_settings.hpp"
+
+namespace quilt {
+
+void init_unified_system(const SubspaceModel& model, UnifiedSystem& sys) {
+  const int N = model.dimension;
+  sys.A.setZero(N, N);
+  sys.mass.setZero(N, N);
+  sys.damping.setZero(N, N);
+  sys.stiffness.setZero(N, N);
+  sys.b.setZero(N);
+  sys.force.setZero(N);
+  sys.external.setZero(N);
+  sys.velocity.setZero(N);
+  sys.solution.setZero(N);
+  sys.newton_residual.setZero(N);
+  sys.explicit_force.setZero(N);
+}
+
+void gather_velocity(const std::vector<DomainRef>& domains, VecX& Q) {
+  for (const DomainRef& d : domains) {
+    Q.segment(d.offset, d.r) = d.reduced->qd;
+    if (d.nq > d.r) {
+      Q.segment<3>(d.offset + d.r) = d.frame->v;
+      Q.segment<3>(d.offset + d.r + 3) = d.frame->w;
+    }
+  }
+}
+
+void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<DomainRef>& domains,
+                                  const StepForces& forces, const Vec3& g, bool stiffness,
+                                  UnifiedSystem& sys) {
+  VecX& F = sys.force;
+  VecX& Fe = sys.external;
+  F.setZero();
+  Fe.setZero();
+  // The explicit terms (fictitious, gyroscopic) are evaluated once, at the step start; later
+  // Newton iterations reuse them.
+  const bool explicit_terms = stiffness && sys.newton_iterations == 0;
+  if (explicit_terms) sys.explicit_force.setZero();
+  if (stiffness) sys.stiffness.setZero();
+  for (std::size_t i = 0; i < domains.size(); ++i) {
+    const DomainRef& d = domains[i];
+    const RigidFrame& fr = *d.frame;
+    const int o = d.offset, r = d.r;
+    F.segment(o, r) = d.forces->internal;
+    if (explicit_terms) sys.explicit_force.segment(o, r) = d.forces->fictitious;
+    if (stiffness) sys.stiffness.block(o, o, r, r) = d.forces->stiffness;
+    // Gravity: G_kᵀ(m_k g) summed; Σ m_k U_k vanishes for a free domain, so its deformation
+    // rows and torque are zero up to round-off, but an anchored domain's are not.
+    const auto& mU = model.mass_basis_sum[i];
+    Fe.segment(o, r) = mU.transpose() * (fr.R.transpose() * g);
+    if (d.nq > r) {
+      Fe.segment<3>(o + r) = d.info->mass * g;
+      Fe.segment<3>(o + r + 3) = (fr.R * (mU * d.reduced->q)).cross(g);
+      // Gyroscopic and velocity-dependent inertial terms of the ω rows.
+      if (!explicit_terms) {
+      } else if (model.inertia == InertiaModel::Paper) {
+        const Mat3 I = fr.R * d.info->rest_inertia * fr.R.transpose();
+        sys.explicit_force.segment<3>(o + r + 3) = -fr.w.cross(I * fr.w);
+      } else {
+        // −Σ m r × (2ω × R U q̇ + ω × (ω × r)) = −R (Σ m x̃ × (2ω̂ × u) + ω̂ × J(q) ω̂), u = U q̇.
+        const Vec3 w = fr.R.transpose() * fr.w;
+        Mat3 J;
+        Eigen::Matrix<double, 3, Eigen::Dynamic> B;
+        deformed_inertia(*d.info, *d.sandwich, d.reduced->q, J, B);
+        Vec3 coriolis = Vec3::Zero();
+        const VecX& xl = d.forces->local_positions;
+        const int n = static_cast<int>(d.info->vertices.size());
+        const VecX& m = model.vertex_mass;
+        for (int k = 0; k < n; ++k) {
+          const Vec3 u = d.basis->U.middleRows<3>(3 * k) * d.reduced->qd;
+          const Vec3 x = xl.segment<3>(3 * k);
+          coriolis += m[d.info->vertices[k]] * x.cross(w.cross(u));
+        }
+        sys.explicit_force.segment<3>(o + r + 3) = -fr.R * (2.0 * coriolis + w.cross(J * w));
+      }
+    }
+  }
+  // User point forces through G_kᵀ.
+  if (!forces.point.empty()) {
+    Eigen::Matrix<double, 3, Eigen::Dynamic> G;
+    for (const VertexForce& pf : forces.point) {
+      const int v = model.runtime_vertex.empty() ? pf.vertex : model.runtime_vertex[pf.vertex];
+      const DomainRef& d = domains[model.partition->domain_of_vertex[v]];
+      const int k = model.partition->local_index[v];
+      G.setZero(3, d.nq);
+      velocity_map(d, k, d.forces->local_positions.segment<3>(3 * k), G);
+      Fe.segment(d.offset, d.nq) += G.transpose() * pf.force;
+    }
+  }
+  F += Fe + sys.explicit_force;
+  // Coupling chunks, scattered in chunk order.
+  for (const CouplingChunk& c : sys.coupling) {
+    const CouplingGroup& grp = model.groups[c.group];
+    for (std::size_t a = 0; a < grp.owners.size(); ++a) {
+      const DomainRef& da = domains[grp.owners[a]];
+      F.segment(da.offset, da.nq) += c.force.segment(grp.owner_offset[a], da.nq);
+      if (!stiffness) continue;
+      for (std::size_t b = 0; b < grp.owners.size(); ++b) {
+        const DomainRef& db = domains[grp.owners[b]];
+        sys.stiffness.block(da.offset, db.offset, da.nq, db.nq) +=
+            c.stiffness.block(grp.owner_offset[a], grp.owner_offset[b], da.nq, db.nq);
+      }
+    }
+  }
+}
+
+void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef>& domains,
+                         const RayleighDamping& damping, double h, UnifiedSystem& sys) {
+  MatX Mi;
+  sys.mass.setZero();
+  for (const DomainRef& d : domains) {
+    domain_mass_matrix(d, model.inertia, Mi);
+    sys.mass.block(d.offset, d.offset, d.nq, d.nq) = Mi;
+  }
+  gather_velocity(domains, sys.velocity);
+  // Energy at the step start, for the stability check: exact kinetic energy ½QᵀGᵀMGQ
+  // (whatever inertia the solve uses) plus the elastic energy the stages just evaluated.
+  double kinetic = 0.0, elastic = 0.0;
+  for (const DomainRef& d : domains) {
+    domain_mass_matrix(d, InertiaModel::Exact, Mi);
+    const auto Qi = sys.velocity.segment(d.offset, d.nq);
+    kinetic += 0.5 * Qi.dot(Mi * Qi);
+    elastic += d.forces->energy;
+  }
+  for (const CouplingChunk& c : sys.coupling) elastic += c.energy;
+  sys.start_energy = kinetic + elastic;
+  sys.peak_energy = std::max(sys.peak_energy, sys.start_energy);
+  sys.damping = damping.alpha * sys.mass + damping.beta * sys.stiffness;
+  sys.A = sys.mass + h * sys.damping + (h * h) * sys.stiffness;
+  sys.b.noalias() = sys.mass * sys.velocity;
+  sys.b += h * sys.force;
+}
+
+StepStatus UnifiedAssembly::run(Registry& registry, const StepContext& ctx) {
+  const Vec3 g = registry.context<WorldSettings>().gravity;
+  registry.view<SubspaceModel, UnifiedSystem, StepForces, FemModel>().each(
+      [&](Entity, SubspaceModel& model, UnifiedSystem& sys, StepForces& forces, FemModel& fem) {
+        const auto domains = gather_domains(registry, model, *model.partition);
+        sys.newton_iterations = 0;
+        assemble_force_and_stiffness(model, domains, forces, g, true, sys);
+        assemble_step_start(model, domains, fem.damping, ctx.h, sys);
+      });
+  return {};
+}
+
+}  // namespace quilt

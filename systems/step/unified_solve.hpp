@@ -1,0 +1,34 @@
+// Stage 5 of DESIGN §1: factorization and solve of the unified system, A Q' = b.
+// Block Cholesky in an order that follows domain connectivity (default; no fill on a tree of
+// domains), CHOLMOD on the same block-sparse matrix (for comparison), or dense LU (for the
+// asymmetric A of non-uniform cubature). Method twostep solves the rigid rows first with the
+// deformation frozen, then the deformation rows with the new rigid velocities (paper §4.3).
+#pragma once
+#include "components/subspace_model.hpp"
+#include "components/unified_system.hpp"
+#include "engine/ecs/registry.hpp"
+#include "engine/schedule/system.hpp"
+
+namespace quilt {
+
+/// Symbolic analysis of the body's block pattern (domains and every coupling group).
+void analyze_unified_system(const SubspaceModel& model, UnifiedSystem& sys);
+
+/// Factorizes sys.A with the model's solver. False if it is not positive definite.
+bool factorize_unified(const SubspaceModel& model, UnifiedSystem& sys);
+/// x = A⁻¹ rhs with the last factorization.
+void solve_factorized(const SubspaceModel& model, UnifiedSystem& sys, const VecX& rhs, VecX& x);
+
+/// One linear solve of the step for the model's scheme into sys.solution. False (and a
+/// message) when A cannot be factorized.
+bool solve_step(const SubspaceModel& model, UnifiedSystem& sys, std::string& message);
+
+// reads: SubspaceModel · writes: UnifiedSystem (factorization, solution)
+struct UnifiedSolve {
+  static constexpr std::string_view name = "unified_solve";
+  using reads = Reads<SubspaceModel>;
+  using writes = Writes<UnifiedSystem>;
+  StepStatus run(Registry& registry, const StepContext& ctx);
+};
+
+}  // namespace quilt

@@ -1,0 +1,85 @@
+#include "tests/support/domain_scenes.hpp"
+
+#include "components/fem_model.hpp"
+#include "engine/ecs/registry.hpp"
+
+namespace quilt::test {
+
+BeamSpec default_beam() {
+  BeamSpec b;
+  b.material.model = MaterialModel::StVK;
+  b.material.youngs_modulus = 1e7;
+  b.material.poisson_ratio = 0.35;
+  b.material.density = 1000.0;
+  return b;
+}
+
+SceneDesc make_beam_scene(const BeamSpec& spec) {
+  SceneDesc s;
+  s.path = "beam.toml";
+  s.settings = spec.settings;
+  s.settings.dt = spec.dt;
+  s.settings.gravity = spec.gravity;
+  BodyDesc b;
+  b.name = "beam";
+  b.mesh.generated_box = true;
+  b.mesh.box_size = spec.size;
+  b.mesh.box_cells = spec.cells;
+  b.method = spec.method;
+  b.material = spec.material;
+  b.damping = spec.damping;
+  b.spring_stiffness = spec.spring_stiffness;
+  if (spec.method != BodyMethod::Full && spec.method != BodyMethod::Subspace && !spec.cuts.empty()) {
+    b.has_domains = true;
+    b.partition.method = PartitionMethod::Planes;
+    for (double c : spec.cuts) b.partition.planes.push_back(Eigen::Vector4d(1, 0, 0, c));
+  }
+  b.basis.method = spec.basis;
+  b.basis.modes = spec.modes;
+  b.basis.linear_modes = spec.linear_modes;
+  if (spec.clamped) b.pins.push_back({Vec3(-1e-6, -1, -1), Vec3(1e-6, 1, 1)});
+  b.probes.push_back({"tip", Vec3(spec.size.x(), spec.size.y() / 2, spec.size.z() / 2)});
+  s.bodies.push_back(b);
+  return s;
+}
+
+std::unique_ptr<World> make_world(const SceneDesc& scene, std::string* error) {
+  Warnings w;
+  auto r = World::create(scene, w);
+  if (!r.ok()) {
+    if (error) *error = r.error().to_string();
+    return nullptr;
+  }
+  return std::move(r.value());
+}
+
+int nearest_vertex(const World& world, const Vec3& p) {
+  const Mat3X x = world.positions(0);
+  int best = 0;
+  (x.colwise() - p).colwise().squaredNorm().minCoeff(&best);
+  return best;
+}
+
+namespace {
+const VecX& masses(World& w) { return w.registry().get<FemModel>(w.entity(0)).vertex_mass; }
+}  // namespace
+
+Vec3 linear_momentum(World& world) {
+  const Mat3X v = world.velocities(0);
+  return v * masses(world);
+}
+
+Vec3 angular_momentum(World& world) {
+  const Mat3X x = world.positions(0), v = world.velocities(0);
+  const VecX& m = masses(world);
+  Vec3 L = Vec3::Zero();
+  for (int k = 0; k < x.cols(); ++k) L += m[k] * x.col(k).cross(v.col(k));
+  return L;
+}
+
+double kinetic_energy(World& world) {
+  const Mat3X v = world.velocities(0);
+  return 0.5 * (v.colwise().squaredNorm().transpose().array() * masses(world).array()).sum();
+}
+
+}  // namespace quilt::test
