@@ -53,6 +53,7 @@ struct PartitionSettings {
   std::vector<Eigen::Vector4d> planes; ///< Planes: (nx, ny, nz, d), points with n·x > d on the + side
   std::vector<std::pair<Vec3, Vec3>> boxes;  ///< Boxes: (min, max) corners, m
   std::string labels_path;             ///< Labels: text file, one integer per vertex (any ids; renumbered densely in order of first appearance)
+  std::vector<int> label_values;       ///< Labels without a file: one label per vertex, in memory
 };
 
 /// How a body's bake went (for `quilt bake` and messages).

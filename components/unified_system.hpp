@@ -41,8 +41,13 @@ struct UnifiedSystem {
   VecX external;  ///< (N) generalized gravity and user forces (for the energy check's work)
   VecX explicit_force;  ///< (N) fictitious and gyroscopic terms, frozen at the step start
   double start_energy = 0.0;  ///< kinetic (exact mass) + elastic at the step start, J
+  double start_elastic = 0.0; ///< elastic at the step start, J
   double peak_energy = 0.0;   ///< largest start_energy seen, J
+  /// This step's element stiffnesses are PSD-projected (the exact ones made A indefinite,
+  /// or Rayleigh β needs a PSD stiffness). Reset at each step start.
+  bool project_stiffness = false;
   // Statistics of the last step.
+  int projected_steps = 0;    ///< steps that fell back to the projected stiffness
   int newton_iterations = 0;
   int clamped_elements = 0;
   double end_energy = 0.0;    ///< kinetic + elastic at the step end (when checked), J

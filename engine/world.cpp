@@ -27,6 +27,8 @@
 #include "engine/io/scene_toml.hpp"
 #include "engine/schedule/scheduler.hpp"
 #include "systems/bake/body_bake.hpp"
+#include "systems/bake/partition.hpp"
+#include "systems/bake/spring_split.hpp"
 #include "systems/pipeline.hpp"
 #include "systems/reference/full_space_implicit.hpp"
 #include "systems/step/reconstruction.hpp"
@@ -71,6 +73,35 @@ Result<TetMesh> make_mesh(const MeshSource& src, Warnings& warnings) {
   auto st = check_and_repair_tet_mesh(m, warnings);
   if (!st.ok()) return st.error();
   return m;
+}
+
+// Method springs: the vertex partition, made element-based with duplicated interface vertices
+// (systems/bake/spring_split), and bases for the split domains from the uncut body's modes.
+// Not cached: a baseline, baked on each load.
+Result<std::vector<DomainBasis>> bake_spring_body(const TetMesh& m, const BodyDesc& desc, const FemModel& fem,
+                                                  const Pins& pins, Warnings& warnings, SubspaceBodyInputs& in) {
+  auto vp = compute_partition(m, fem.vertex_mass, pins.is_pinned, desc.partition, warnings);
+  if (!vp.ok()) return vp.error();
+  SpringSplit split = make_spring_split(m, vp->domain_of_vertex);
+  const VecX split_mass = compute_lumped_masses(split.mesh, desc.material.density);
+  std::vector<char> split_pinned(split.body_vertex.size(), 0);
+  for (std::size_t k = 0; k < split.body_vertex.size(); ++k) split_pinned[k] = pins.is_pinned[split.body_vertex[k]];
+  PartitionSettings ls;
+  ls.method = PartitionMethod::Labels;
+  ls.label_values = split.label;
+  auto sp = compute_partition(split.mesh, split_mass, split_pinned, ls, warnings);
+  if (!sp.ok()) return sp.error();
+  PoolSource source{&m, &fem.vertex_mass, &pins.is_pinned, &split.body_vertex};
+  auto bases = build_domain_bases(split.mesh, desc.material, split_mass, split_pinned, sp.value(), desc.basis,
+                                  warnings, {}, &source);
+  if (!bases.ok()) return bases.error();
+  in.assembly = make_fem_assembly(split.mesh, desc.material);
+  in.partition = std::make_shared<const PartitionData>(std::move(sp.value()));
+  in.vertex_mass = split_mass;
+  in.runtime_vertex = split.primary;
+  in.body_vertex = split.body_vertex;
+  in.spring_pairs = split.springs;
+  return bases;
 }
 
 }  // namespace
@@ -144,7 +175,24 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
     }
     std::vector<Entity> domain_entities;
     std::shared_ptr<const PartitionData> partition;
-    if (desc.has_domains || desc.method != BodyMethod::Full) {
+    SubspaceBodyInputs springs;  // method springs: the split mesh and its springs
+    if (desc.method == BodyMethod::Springs) {
+      auto split = bake_spring_body(m, desc, fem, pins, warnings, springs);
+      if (!split.ok()) {
+        Error err = split.error();
+        err.key = err.key.empty() ? body_key + ".domains" : body_key + "." + err.key;
+        if (err.file.empty()) err.file = scene.path;
+        return err;
+      }
+      for (int d = 0; d < springs.partition->domain_count(); ++d) {
+        const Entity de = w.registry.create();
+        w.registry.emplace<Domain>(de, Domain{e, d});
+        w.registry.emplace<Basis>(de, Basis{split.value()[d].basis});
+        w.registry.emplace<SandwichTerms>(de, SandwichTerms{split.value()[d].sandwich});
+        domain_entities.push_back(de);
+      }
+      partition = springs.partition;
+    } else if (desc.has_domains || desc.method != BodyMethod::Full) {
       BodyBakeSettings bs;
       bs.partition = desc.partition;
       if (!desc.has_domains) bs.partition.method = PartitionMethod::Single;
@@ -193,11 +241,13 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
       for (const auto& f : faces) surf.triangles.push_back({local[f[0]], local[f[1]], local[f[2]]});
     }
     if (desc.method != BodyMethod::Full) {
-      SubspaceBodyInputs in;
+      SubspaceBodyInputs in = std::move(springs);
       in.method = desc.method;
-      in.assembly = fem.assembly;
-      in.partition = partition;
-      in.vertex_mass = fem.vertex_mass;
+      if (desc.method != BodyMethod::Springs) {
+        in.assembly = fem.assembly;
+        in.partition = partition;
+        in.vertex_mass = fem.vertex_mass;
+      }
       in.domains = domain_entities;
       in.spring_stiffness = desc.spring_stiffness;
       std::vector<char> read(n, 0);

@@ -226,7 +226,8 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
                                                     const PartitionData& partition,
                                                     const BasisSettings& settings,
                                                     Warnings& warnings,
-                                                    const BakeProgress& progress) {
+                                                    const BakeProgress& progress,
+                                                    const PoolSource* pool_source) {
   const int d_count = partition.domain_count();
   for (const auto& [dom, m] : settings.domain_modes)
     if (dom >= d_count)
@@ -251,7 +252,10 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
                          (settings.method == BasisMethod::InterfaceAware && settings.region == BasisRegion::Whole);
   if (use_whole) {
     report("whole-body modes and derivatives", 0.0);
-    auto pool = compute_mode_pool(mesh, material, vertex_mass, pins, settings.linear_modes, derivatives, warnings);
+    auto pool = pool_source
+                    ? compute_mode_pool(*pool_source->mesh, material, *pool_source->vertex_mass,
+                                        *pool_source->pinned, settings.linear_modes, derivatives, warnings)
+                    : compute_mode_pool(mesh, material, vertex_mass, pins, settings.linear_modes, derivatives, warnings);
     if (!pool.ok()) return pool.error();
     whole = std::move(pool.value());
   }
@@ -272,7 +276,10 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
         if (pins[dom.vertices[k]]) Yd.middleCols<3>(3 * k).setZero();
     } else if (use_whole) {
       Yd.resize(3 * nd, whole.Y.cols());
-      for (int k = 0; k < nd; ++k) Yd.middleRows<3>(3 * k) = whole.Y.middleRows<3>(3 * dom.vertices[k]);
+      for (int k = 0; k < nd; ++k) {
+        const int v = pool_source ? (*pool_source->vertex)[dom.vertices[k]] : dom.vertices[k];
+        Yd.middleRows<3>(3 * k) = whole.Y.middleRows<3>(3 * v);
+      }
     } else {
       std::vector<int> tets = dom.elements;
       if (settings.method == BasisMethod::InterfaceAware) {

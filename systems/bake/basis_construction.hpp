@@ -31,13 +31,24 @@ struct DomainBasis {
 /// Progress callback: (stage text, fraction done in [0,1]).
 using BakeProgress = std::function<void(const std::string&, double)>;
 
+/// Where the whole-body pool comes from when it is not the mesh being based: method springs
+/// bases its element-based domains (a split copy of the mesh) on the uncut body's modes,
+/// taking each copied vertex's rows from the original vertex `vertex[k]`.
+struct PoolSource {
+  const TetMesh* mesh = nullptr;
+  const VecX* vertex_mass = nullptr;
+  const std::vector<char>* pinned = nullptr;
+  const std::vector<int>* vertex = nullptr;
+};
+
 Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const Material& material,
                                                     const VecX& vertex_mass,
                                                     const std::vector<char>& pinned,
                                                     const PartitionData& partition,
                                                     const BasisSettings& settings,
                                                     Warnings& warnings,
-                                                    const BakeProgress& progress = {});
+                                                    const BakeProgress& progress = {},
+                                                    const PoolSource* pool_source = nullptr);
 
 /// Sandwich terms of one domain from its basis (rows in DomainInfo::vertices order).
 SandwichData compute_sandwich_terms(const MatX& U, const Mat3X& X_hat, const VecX& mass);

@@ -343,7 +343,12 @@ Result<PartitionData> compute_partition(const TetMesh& mesh, const VecX& vertex_
     }
     case PartitionMethod::Planes: labels = plane_labels(mesh, settings); break;
     case PartitionMethod::Boxes: labels = box_labels(mesh, settings); break;
-    case PartitionMethod::Labels: labels = file_labels(mesh, settings); break;
+    case PartitionMethod::Labels:
+      if (settings.labels_path.empty() && static_cast<int>(settings.label_values.size()) == n)
+        labels = renumber_dense(settings.label_values);
+      else
+        labels = file_labels(mesh, settings);
+      break;
   }
   if (!labels.ok()) return labels.error();
 

@@ -25,9 +25,9 @@ void init_coupling_chunks(const SubspaceModel& model, UnifiedSystem& sys) {
 }
 
 void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>& domains,
-                       bool stiffness, UnifiedSystem& sys) {
+                       bool stiffness, bool project, UnifiedSystem& sys) {
   const FemAssembly& fem = *model.assembly;
-  const unsigned flags = kEnergy | kForce | (stiffness ? kStiffness | kProjectPsd : 0u);
+  const unsigned flags = kEnergy | kForce | (stiffness ? kStiffness | (project ? kProjectPsd : 0u) : 0u);
   const int chunks = static_cast<int>(sys.coupling.size());
 #pragma omp parallel for schedule(dynamic, 1) if (chunks > 1)
   for (int ci = 0; ci < chunks; ++ci) {
@@ -91,7 +91,7 @@ StepStatus CouplingForces::run(Registry& registry, const StepContext&) {
   StepStatus status;
   registry.view<SubspaceModel, UnifiedSystem>().each([&](Entity, SubspaceModel& model, UnifiedSystem& sys) {
     const auto domains = gather_domains(registry, model, *model.partition);
-    evaluate_coupling(model, domains, true, sys);
+    evaluate_coupling(model, domains, true, sys.project_stiffness, sys);
     for (const auto& c : sys.coupling)
       if (c.clamped_elements > 0) status.set(StepFlag::ElementsClamped);
   });

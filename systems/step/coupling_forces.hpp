@@ -21,7 +21,7 @@ void init_coupling_chunks(const SubspaceModel& model, UnifiedSystem& sys);
 /// Fills every chunk's stiffness (when `stiffness`), force and energy at the domains' state.
 /// Needs DomainForces::local_positions of every domain (evaluate_domain_elasticity).
 void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>& domains,
-                       bool stiffness, UnifiedSystem& sys);
+                       bool stiffness, bool project, UnifiedSystem& sys);
 
 // reads: SubspaceModel, RigidFrame, ReducedState, DomainForces (local positions) · writes: UnifiedSystem (coupling chunks)
 struct CouplingForces {

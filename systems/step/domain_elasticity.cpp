@@ -1,5 +1,7 @@
 #include "systems/step/domain_elasticity.hpp"
 
+#include "components/fem_model.hpp"
+#include "components/unified_system.hpp"
 #include "engine/fem/tet_kernel.hpp"
 
 namespace quilt {
@@ -26,7 +28,7 @@ void init_domain_forces(const SubspaceModel&, std::vector<DomainRef>& domains) {
 }
 
 void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRef>& domains,
-                                bool stiffness) {
+                                bool stiffness, bool project) {
   const FemAssembly& fem = *model.assembly;
   const PartitionData& part = *model.partition;
   struct Task {
@@ -38,7 +40,7 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
     compute_local_positions(fem.rest_x, *d.info, *d.basis, d.reduced->q, d.forces->local_positions);
     for (int c = 0; c < chunk_count(*d.info); ++c) tasks.push_back({i, c});
   }
-  const unsigned flags = kEnergy | kForce | (stiffness ? kStiffness | kProjectPsd : 0u);
+  const unsigned flags = kEnergy | kForce | (stiffness ? kStiffness | (project ? kProjectPsd : 0u) : 0u);
   for (DomainRef& d : domains) d.forces->clamped_elements = d.forces->inverted_elements = 0;
 #pragma omp parallel for schedule(dynamic, 1) if (tasks.size() > 1)
   for (std::size_t ti = 0; ti < tasks.size(); ++ti) {
@@ -95,9 +97,12 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
 
 StepStatus DomainElasticity::run(Registry& registry, const StepContext&) {
   StepStatus status;
-  registry.view<SubspaceModel>().each([&](Entity, SubspaceModel& model) {
+  registry.view<SubspaceModel>().each([&](Entity e, SubspaceModel& model) {
     auto domains = gather_domains(registry, model, *model.partition);
-    evaluate_domain_elasticity(model, domains, true);
+    UnifiedSystem& sys = registry.get<UnifiedSystem>(e);
+    // Rayleigh βK must dissipate, so a body with β > 0 always uses the projected stiffness.
+    sys.project_stiffness = registry.get<FemModel>(e).damping.beta != 0.0;
+    evaluate_domain_elasticity(model, domains, true, sys.project_stiffness);
     for (const DomainRef& d : domains)
       if (d.forces->clamped_elements > 0) status.set(StepFlag::ElementsClamped);
   });

@@ -1,13 +1,20 @@
 // Stage 2a of DESIGN §1: each domain's internal elastic force and reduced stiffness, exact
 // (every own element), in the local frame where domain elements are rotation invariant:
-//   F_int = Uᵀ f(X̂ + Uq),  K̃ = Uᵀ K U  (element stiffness PSD-projected, so K̃ ⪰ 0).
+//   F_int = Uᵀ f(X̂ + Uq),  K̃ = Uᵀ K U.
+// K is the exact element stiffness while the unified matrix stays positive definite, and the
+// PSD-projected one (Teran 2005) for a step where it does not (UnifiedSolve redoes the step).
+// Deviation from DESIGN §2, which projects always: on the paper's beam (20×4×4, E = 1e7,
+// h = 1/90, 20 modes) projecting every step gave 3.9% tip error against full space, the exact
+// stiffness 0.48% — the projection changes the tangent of the one Newton step.
 // Cubature (the next stage of the project) replaces the sum over all elements.
 #pragma once
 #include <vector>
 
 #include "components/domain_forces.hpp"
+#include "components/fem_model.hpp"
 #include "components/reduced_state.hpp"
 #include "components/subspace_model.hpp"
+#include "components/unified_system.hpp"
 #include "engine/ecs/registry.hpp"
 #include "engine/schedule/system.hpp"
 #include "systems/step/domain_kinematics.hpp"
@@ -20,16 +27,16 @@ inline constexpr int kElementChunk = 256;
 /// Sizes the chunk accumulators of every domain of a body once.
 void init_domain_forces(const SubspaceModel& model, std::vector<DomainRef>& domains);
 
-/// Local positions, F_int, K̃ (when `stiffness`) and energy of every domain, at each
-/// domain's ReducedState.
+/// Local positions, F_int, K̃ (when `stiffness`; element stiffness PSD-projected when
+/// `project`) and energy of every domain, at each domain's ReducedState.
 void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRef>& domains,
-                                bool stiffness);
+                                bool stiffness, bool project);
 
-// reads: SubspaceModel, ReducedState, Basis · writes: DomainForces
+// reads: SubspaceModel, ReducedState, Basis, FemModel · writes: DomainForces, UnifiedSystem (projection flag)
 struct DomainElasticity {
   static constexpr std::string_view name = "domain_elasticity";
-  using reads = Reads<SubspaceModel, ReducedState, Basis>;
-  using writes = Writes<DomainForces>;
+  using reads = Reads<SubspaceModel, ReducedState, Basis, FemModel>;
+  using writes = Writes<DomainForces, UnifiedSystem>;
   StepStatus run(Registry& registry, const StepContext& ctx);
 };
 

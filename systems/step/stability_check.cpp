@@ -5,16 +5,11 @@
 #include <cstdio>
 
 #include "quilt/world_settings.hpp"
-#include "systems/step/coupling_forces.hpp"
-#include "systems/step/domain_elasticity.hpp"
 #include "systems/step/unified_assembly.hpp"
 
 namespace quilt {
 
-double evaluate_body_energy(const SubspaceModel& model, std::vector<DomainRef>& domains,
-                            UnifiedSystem& sys) {
-  evaluate_domain_elasticity(model, domains, false);
-  evaluate_coupling(model, domains, false, sys);
+double kinetic_energy(const SubspaceModel& model, const std::vector<DomainRef>& domains) {
   double energy = 0.0;
   MatX M;
   VecX Q(model.dimension);
@@ -22,10 +17,16 @@ double evaluate_body_energy(const SubspaceModel& model, std::vector<DomainRef>& 
   for (const DomainRef& d : domains) {
     domain_mass_matrix(d, InertiaModel::Exact, M);
     const auto Qi = Q.segment(d.offset, d.nq);
-    energy += 0.5 * Qi.dot(M * Qi) + d.forces->energy;
+    energy += 0.5 * Qi.dot(M * Qi);
   }
-  for (const CouplingChunk& c : sys.coupling) energy += c.energy;
   return energy;
+}
+
+double predicted_elastic_energy(const UnifiedSystem& sys, double h) {
+  // Ψ(x + hGQ') ≈ Ψ − h F_elᵀQ' + ½h² Q'ᵀK̃Q', F_el = F − F_ext − F_explicit.
+  const VecX& Q = sys.solution;
+  const double linear = (sys.force - sys.external - sys.explicit_force).dot(Q);
+  return sys.start_elastic - h * linear + 0.5 * h * h * Q.dot(sys.stiffness * Q);
 }
 
 StepStatus StabilityCheck::run(Registry& registry, const StepContext& ctx) {
@@ -46,16 +47,18 @@ StepStatus StabilityCheck::run(Registry& registry, const StepContext& ctx) {
           }
         }
         if (growth <= 0.0) return;
-        sys.end_energy = evaluate_body_energy(model, domains, sys);
+        sys.end_energy = kinetic_energy(model, domains) + predicted_elastic_energy(sys, ctx.h);
         const double work = ctx.h * sys.external.dot(sys.solution);
         const double gain = sys.end_energy - sys.start_energy - work;
         const double scale = std::max({sys.start_energy, 1e-3 * sys.peak_energy, 1e-12});
         if (!std::isfinite(sys.end_energy) || gain > growth * scale) {
-          // Name the domain whose elastic energy grew most (where the blow-up starts).
+          // Name the domain moving fastest (kinetic energy), where the blow-up is.
           int worst = 0;
           double worst_energy = -1.0;
-          for (std::size_t i = 0; i < domains.size(); ++i)
-            if (domains[i].forces->energy > worst_energy) worst_energy = domains[i].forces->energy, worst = static_cast<int>(i);
+          for (std::size_t i = 0; i < domains.size(); ++i) {
+            const double k = kinetic_energy(model, {domains[i]});
+            if (k > worst_energy) worst_energy = k, worst = static_cast<int>(i);
+          }
           if (status.ok()) {
             status.set(std::isfinite(sys.end_energy) ? StepFlag::EnergyJump : StepFlag::NonFiniteState);
             char buf[256];

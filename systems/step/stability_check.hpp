@@ -5,7 +5,10 @@
 //   (K' + Ψ') − (K + Ψ) − h F_extᵀ Q'  >  growth · max(K + Ψ, 10⁻³ · peak, 10⁻¹² J).
 // Backward Euler only dissipates, so growth is the explicit fictitious forces or the
 // linearization running away — where the paper reports its instabilities. K is the exact
-// kinetic energy ½ Qᵀ GᵀMG Q whichever inertia the solve uses.
+// kinetic energy ½ Qᵀ GᵀMG Q whichever inertia the solve uses; Ψ' is the step's quadratic
+// model of the elastic energy. Deviation from an exact check: evaluating every element's
+// energy again at the step end cost 30% of the step on the paper's beam (0.89 of 2.99 ms);
+// a blow-up shows in the kinetic energy, which is exact here.
 #pragma once
 #include "components/body.hpp"
 #include "components/subspace_model.hpp"
@@ -16,16 +19,18 @@
 
 namespace quilt {
 
-/// Exact kinetic + elastic energy of a body's domains at their current state (evaluates every
-/// element's energy; overwrites DomainForces and the coupling chunks' energies).
-double evaluate_body_energy(const SubspaceModel& model, std::vector<DomainRef>& domains,
-                            UnifiedSystem& sys);
+/// Exact kinetic energy ½ Qᵀ GᵀMG Q of a body's domains at their current state.
+double kinetic_energy(const SubspaceModel& model, const std::vector<DomainRef>& domains);
 
-// reads: Body, SubspaceModel, RigidFrame, ReducedState, WorldSettings · writes: UnifiedSystem (energies), DomainForces (scratch)
+/// The elastic energy at the step end from the step's own quadratic model (no element is
+/// evaluated again): Ψ − h F_elᵀQ' + ½h² Q'ᵀK̃Q'.
+double predicted_elastic_energy(const UnifiedSystem& sys, double h);
+
+// reads: Body, SubspaceModel, RigidFrame, ReducedState, WorldSettings · writes: UnifiedSystem (energies)
 struct StabilityCheck {
   static constexpr std::string_view name = "stability_check";
   using reads = Reads<Body, SubspaceModel, RigidFrame, ReducedState>;
-  using writes = Writes<UnifiedSystem, DomainForces>;
+  using writes = Writes<UnifiedSystem>;
   StepStatus run(Registry& registry, const StepContext& ctx);
 };
 

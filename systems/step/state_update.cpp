@@ -67,8 +67,8 @@ StepStatus ReducedNewton::run(Registry& registry, const StepContext& ctx) {
             reduced[i] = *domains[i].reduced;
           }
           advance_domains(trial, Q, h);
-          evaluate_domain_elasticity(model, trial, stiffness);
-          evaluate_coupling(model, trial, stiffness, sys);
+          evaluate_domain_elasticity(model, trial, stiffness, sys.project_stiffness);
+          evaluate_coupling(model, trial, stiffness, sys.project_stiffness, sys);
           assemble_force_and_stiffness(model, trial, forces, settings.gravity, stiffness, sys);
           r.noalias() = MhD * Q;
           r.noalias() -= sys.mass * sys.velocity;

@@ -129,6 +129,7 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
     elastic += d.forces->energy;
   }
   for (const CouplingChunk& c : sys.coupling) elastic += c.energy;
+  sys.start_elastic = elastic;
   sys.start_energy = kinetic + elastic;
   sys.peak_energy = std::max(sys.peak_energy, sys.start_energy);
   sys.damping = damping.alpha * sys.mass + damping.beta * sys.stiffness;

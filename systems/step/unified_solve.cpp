@@ -5,6 +5,10 @@
 #include <Eigen/Cholesky>
 
 #include "components/body.hpp"
+#include "quilt/world_settings.hpp"
+#include "systems/step/coupling_forces.hpp"
+#include "systems/step/domain_elasticity.hpp"
+#include "systems/step/unified_assembly.hpp"
 
 namespace quilt {
 
@@ -113,12 +117,26 @@ bool solve_step(const SubspaceModel& model, UnifiedSystem& sys, std::string& mes
   return true;
 }
 
-StepStatus UnifiedSolve::run(Registry& registry, const StepContext&) {
+StepStatus UnifiedSolve::run(Registry& registry, const StepContext& ctx) {
   StepStatus status;
-  registry.view<Body, SubspaceModel, UnifiedSystem>().each(
-      [&](Entity, Body& body, SubspaceModel& model, UnifiedSystem& sys) {
+  const Vec3 g = registry.context<WorldSettings>().gravity;
+  registry.view<Body, SubspaceModel, UnifiedSystem, StepForces, FemModel>().each(
+      [&](Entity, Body& body, SubspaceModel& model, UnifiedSystem& sys, StepForces& forces, FemModel& fem) {
         std::string message;
-        if (!solve_step(model, sys, message) && status.ok()) {
+        bool solved = solve_step(model, sys, message);
+        if (!solved && !sys.project_stiffness) {
+          // The exact element stiffness made A indefinite (compressed or inverted elements):
+          // redo this step's stiffness with the PSD projection, which keeps A definite.
+          sys.project_stiffness = true;
+          ++sys.projected_steps;
+          auto domains = gather_domains(registry, model, *model.partition);
+          evaluate_domain_elasticity(model, domains, true, true);
+          evaluate_coupling(model, domains, true, true, sys);
+          assemble_force_and_stiffness(model, domains, forces, g, true, sys);
+          assemble_step_start(model, domains, fem.damping, ctx.h, sys);
+          solved = solve_step(model, sys, message);
+        }
+        if (!solved && status.ok()) {
           status.set(StepFlag::FactorizationFailed);
           status.message = "unified_solve: body '" + body.name + "': " + message;
         }

@@ -1,9 +1,16 @@
 // Stage 5 of DESIGN §1: factorization and solve of the unified system, A Q' = b.
 // Block Cholesky in an order that follows domain connectivity (default; no fill on a tree of
 // domains), CHOLMOD on the same block-sparse matrix (for comparison), or dense LU (for the
-// asymmetric A of non-uniform cubature). Method twostep solves the rigid rows first with the
+// asymmetric A of non-uniform cubature). If A built from the exact element stiffness does not
+// factor, the step's stiffness is rebuilt PSD-projected and factored again. Method twostep solves the rigid rows first with the
 // deformation frozen, then the deformation rows with the new rigid velocities (paper §4.3).
 #pragma once
+#include "components/body.hpp"
+#include "components/domain_forces.hpp"
+#include "components/fem_model.hpp"
+#include "components/reduced_state.hpp"
+#include "components/rigid_frame.hpp"
+#include "components/step_forces.hpp"
 #include "components/subspace_model.hpp"
 #include "components/unified_system.hpp"
 #include "engine/ecs/registry.hpp"
@@ -23,11 +30,11 @@ void solve_factorized(const SubspaceModel& model, UnifiedSystem& sys, const VecX
 /// message) when A cannot be factorized.
 bool solve_step(const SubspaceModel& model, UnifiedSystem& sys, std::string& message);
 
-// reads: SubspaceModel · writes: UnifiedSystem (factorization, solution)
+// reads: Body, SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState · writes: UnifiedSystem (factorization, solution), DomainForces (on the projection fallback)
 struct UnifiedSolve {
   static constexpr std::string_view name = "unified_solve";
-  using reads = Reads<SubspaceModel>;
-  using writes = Writes<UnifiedSystem>;
+  using reads = Reads<Body, SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState>;
+  using writes = Writes<UnifiedSystem, DomainForces>;
   StepStatus run(Registry& registry, const StepContext& ctx);
 };
 
