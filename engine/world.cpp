@@ -432,8 +432,11 @@ std::vector<ProbeSample> World::probe_samples() const {
 const WorldSettings& World::settings() const { return impl_->settings; }
 double World::time() const { return impl_->time; }
 const WorldStats& World::stats() const { return impl_->stats; }
-std::string World::timing_table() const { return impl_->scheduler.format_table(); }
+std::string World::timing_table() const {
+  return impl_->scheduler.format_table() + "\n" + impl_->scheduler.format_stage_table();
+}
 const Scheduler& World::scheduler() const { return impl_->scheduler; }
+void World::reset_timings() { impl_->scheduler.reset_timings(); }
 Registry& World::registry() { return impl_->registry; }
 Entity World::entity(BodyId b) const { return impl_->bodies.at(b); }
 

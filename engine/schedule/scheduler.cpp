@@ -107,6 +107,7 @@ std::vector<SystemTiming> Scheduler::timings() const {
     t.name = std::string(entry.system->name());
     t.reads = join_names(entry.system->reads());
     t.writes = join_names(entry.system->writes());
+    t.stage = std::string(entry.system->stage());
     t.last_ms = smp.last_ms;
     t.mean_ms = smp.count > 0 ? smp.sum_ms / static_cast<double>(smp.count) : 0.0;
     t.median_ms = median(smp.ring);
@@ -170,6 +171,33 @@ std::string Scheduler::format_table() const {
   for (std::size_t r = 1; r + 1 < cells.size(); ++r) out += line(cells[r]);
   out += rule() + line(cells.back());
   return out;
+}
+
+std::string Scheduler::format_stage_table() const {
+  std::vector<std::pair<std::string, double>> stages;
+  double total = 0.0;
+  for (const SystemTiming& t : timings()) {
+    auto it = std::find_if(stages.begin(), stages.end(), [&](const auto& p) { return p.first == t.stage; });
+    if (it == stages.end()) stages.emplace_back(t.stage, t.median_ms);
+    else it->second += t.median_ms;
+    total += t.median_ms;
+  }
+  std::size_t w = 5;
+  for (const auto& [name, ms] : stages) w = std::max(w, name.size());
+  char buf[160];
+  std::string out;
+  std::snprintf(buf, sizeof buf, " %-*s | %10s | %7s\n", static_cast<int>(w), "stage (Table 3)", "median ms", "share %");
+  out += buf;
+  const std::string rule = std::string(w + 2, '-') + "+" + std::string(12, '-') + "+" + std::string(9, '-') + "\n";
+  out += rule;
+  for (const auto& [name, ms] : stages) {
+    std::snprintf(buf, sizeof buf, " %-*s | %10.3f | %7.1f\n", static_cast<int>(w), name.c_str(), ms,
+                  total > 0 ? 100.0 * ms / total : 0.0);
+    out += buf;
+  }
+  out += rule;
+  std::snprintf(buf, sizeof buf, " %-*s | %10.3f | %7.1f\n", static_cast<int>(w), "total", total, total > 0 ? 100.0 : 0.0);
+  return out + buf;
 }
 
 const System& Scheduler::system(std::size_t i) const {

@@ -18,6 +18,7 @@ namespace quilt {
 struct SystemTiming {
   std::string name;
   std::string reads, writes;  ///< component names, comma-separated, declaration order
+  std::string stage;          ///< Table 3 column (System::stage)
   double last_ms = 0;         ///< duration of the most recent run [ms]
   double mean_ms = 0;         ///< mean over all `count` runs [ms]
   double median_ms = 0;       ///< median over the last Scheduler::kTimingWindow runs [ms]
@@ -64,6 +65,9 @@ class Scheduler {
   /// Aligned text table: system | reads | writes | median ms | mean ms | share %, then a
   /// "total" row (sums of medians and means). Share is each median over the summed medians.
   std::string format_table() const;
+  /// The paper's Table 3 breakdown: summed medians per stage, in order of first appearance,
+  /// with shares and a total row.
+  std::string format_stage_table() const;
 
   std::size_t size() const { return entries_.size(); }
   /// i < size() (asserted).

@@ -60,6 +60,9 @@ class System {
   virtual std::vector<ComponentId> reads() const = 0;
   virtual std::vector<ComponentId> writes() const = 0;
   virtual StepStatus run(Registry& registry, const StepContext& ctx) = 0;
+  /// The column of the paper's Table 3 this system's time belongs to ("domain dynamics",
+  /// "coupling", "factorization", "reconstruction"; anything else is "other").
+  virtual std::string_view stage() const { return "other"; }
 };
 
 /// Wraps a plain struct S:
@@ -72,7 +75,8 @@ class System {
 ///     StepStatus run(Registry&, const StepContext&);   // `void run(...)` also accepted
 ///   };
 ///
-/// A missing `reads` or `writes` alias means "none". The adapter owns its S.
+/// A missing `reads` or `writes` alias means "none"; an optional `static constexpr
+/// std::string_view stage` names its Table 3 column. The adapter owns its S.
 template <class S>
 class SystemAdapter final : public System {
  public:
@@ -80,6 +84,14 @@ class SystemAdapter final : public System {
   explicit SystemAdapter(Args&&... args) : s_(std::forward<Args>(args)...) {}
 
   std::string_view name() const override { return S::name; }
+
+  std::string_view stage() const override {
+    if constexpr (requires { S::stage; }) {
+      return S::stage;
+    } else {
+      return "other";
+    }
+  }
 
   std::vector<ComponentId> reads() const override {
     if constexpr (requires { typename S::reads; }) {

@@ -93,6 +93,8 @@ class World {
   /// Per-system timing table (paper Table 3 style).
   std::string timing_table() const;
   const Scheduler& scheduler() const;
+  /// Forget the timings so far (e.g. after warm-up steps).
+  void reset_timings();
   /// Internals for systems-level code (analyses, tests): the ECS registry and body entities.
   Registry& registry();
   Entity entity(BodyId) const;

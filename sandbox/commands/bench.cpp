@@ -1,3 +1,4 @@
+// quilt bench scene SCENE.toml [--set k=v]... [--steps N] [--csv FILE]
 // quilt bench full MESH... [--steps N] [--solver cholmod|ldlt] [--csv FILE]
 // Full-space ms/step on given meshes: the longest axis's lowest 5% of vertices pinned,
 // gravity across it, E chosen so the gravity strain ρgL/E is 5% on any mesh scale.
@@ -9,7 +10,12 @@
 #include "commands/commands.hpp"
 #include "commands/common.hpp"
 #include "engine/io/mesh_io.hpp"
+#include "components/subspace_model.hpp"
+#include "components/unified_system.hpp"
+#include "engine/ecs/registry.hpp"
+#include "engine/schedule/scheduler.hpp"
 #include "engine/util/profile.hpp"
+#include "systems/step/unified_solve.hpp"
 
 namespace quilt::cli {
 
@@ -35,6 +41,67 @@ void add_bench_command(CLI::App& app, int& exit_code) {
   auto o = std::make_shared<Opts>();
   CLI::App* bench = app.add_subcommand("bench", "benchmarks (write medians; no timing asserts)");
   bench->require_subcommand(1);
+  struct SceneOpts {
+    std::string scene, csv;
+    std::vector<std::string> sets;
+    int steps = 30;
+  };
+  auto so = std::make_shared<SceneOpts>();
+  CLI::App* sc = bench->add_subcommand("scene", "ms/step of a scene with the Table 3 breakdown, and the reduced solvers compared");
+  sc->add_option("scene", so->scene, "scene file (TOML)")->required();
+  sc->add_option("--set", so->sets, "override a scene key (e.g. body.armadillo.mesh=PATH)");
+  sc->add_option("--steps", so->steps, "timed steps after one warm-up step (default 30)");
+  sc->add_option("--csv", so->csv, "also write ms/step per stage as CSV");
+  sc->callback([so, &exit_code] {
+    auto world = load_world(so->scene, so->sets);
+    if (!world) {
+      exit_code = 2;
+      return;
+    }
+    std::vector<double> ms;
+    for (int s = 0; s <= so->steps; ++s) {
+      const auto t0 = std::chrono::steady_clock::now();
+      const StepStatus st = world->step();
+      const double dt = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+      if (st.failed()) {
+        std::fprintf(stderr, "error: step %d failed: %s\n", s, st.message.c_str());
+        exit_code = 3;
+        return;
+      }
+      if (s == 0) {
+        world->reset_timings();  // warm-up: first factorization, page faults
+        continue;
+      }
+      ms.push_back(dt);
+    }
+    std::printf("%s: %d timed steps, median %.3f ms/step (min %.3f, max %.3f)\n\n", so->scene.c_str(), so->steps,
+                median(ms), *std::min_element(ms.begin(), ms.end()), *std::max_element(ms.begin(), ms.end()));
+    std::printf("%s\n", world->timing_table().c_str());
+    for (int b = 0; b < world->body_count(); ++b) {
+      auto* model = world->registry().try_get<SubspaceModel>(world->entity(b));
+      if (!model) continue;
+      auto& sys = world->registry().get<UnifiedSystem>(world->entity(b));
+      const SolverComparison c = compare_reduced_solvers(*model, sys, 21);
+      std::printf("body '%s': unified system %d unknowns in %d domain blocks\n"
+                  "  block Cholesky (domain order): %d fill blocks, %ld factor nonzeros, %.3f ms factor+solve\n"
+                  "  CHOLMOD (its own ordering):     %ld factor nonzeros, %.3f ms factor+solve\n"
+                  "  dense LU:                       %.3f ms factor+solve; max relative difference CHOLMOD vs block %.1e\n",
+                  world->body_name(b).c_str(), c.dimension, c.blocks, c.block_fill, c.block_factor_nonzeros, c.block_ms,
+                  c.cholmod_factor_nonzeros, c.cholmod_ms, c.lu_ms, c.max_difference);
+    }
+    if (!so->csv.empty()) {
+      std::ostringstream csv;
+      csv << "system,stage,median_ms,mean_ms\n";
+      for (const auto& t : world->scheduler().timings())
+        csv << t.name << ',' << t.stage << ',' << t.median_ms << ',' << t.mean_ms << '\n';
+      auto st = write_file_atomic(so->csv, csv.str());
+      if (!st.ok()) {
+        std::fprintf(stderr, "error: %s\n", st.error().to_string().c_str());
+        exit_code = 4;
+      }
+    }
+  });
+
   CLI::App* full = bench->add_subcommand("full", "full-space backward Euler ms/step on tet meshes");
   full->add_option("meshes", o->meshes, "tet mesh files (.msh .node/.ele .veg)")->required();
   full->add_option("--steps", o->steps, "timed steps after one warm-up step (default 12)");

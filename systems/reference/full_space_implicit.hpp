@@ -32,6 +32,7 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& ex
 // reads: Body, FemModel, Pins, StepForces, WorldSettings · writes: FullSpaceState, FullSpaceWorkspace
 struct FullSpaceImplicit {
   static constexpr std::string_view name = "full_space_implicit";
+  static constexpr std::string_view stage = "full space";
   using reads = Reads<Body, FemModel, Pins, StepForces>;
   using writes = Writes<FullSpaceState, FullSpaceWorkspace>;
   StepStatus run(Registry& registry, const StepContext& ctx);

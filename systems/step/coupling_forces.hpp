@@ -26,6 +26,7 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
 // reads: SubspaceModel, RigidFrame, ReducedState, DomainForces (local positions) · writes: UnifiedSystem (coupling chunks)
 struct CouplingForces {
   static constexpr std::string_view name = "coupling_forces";
+  static constexpr std::string_view stage = "coupling";
   using reads = Reads<SubspaceModel, RigidFrame, ReducedState, DomainForces>;
   using writes = Writes<UnifiedSystem>;
   StepStatus run(Registry& registry, const StepContext& ctx);

@@ -35,6 +35,7 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
 // reads: SubspaceModel, ReducedState, Basis, FemModel · writes: DomainForces, UnifiedSystem (projection flag)
 struct DomainElasticity {
   static constexpr std::string_view name = "domain_elasticity";
+  static constexpr std::string_view stage = "domain dynamics";
   using reads = Reads<SubspaceModel, ReducedState, Basis, FemModel>;
   using writes = Writes<DomainForces, UnifiedSystem>;
   StepStatus run(Registry& registry, const StepContext& ctx);

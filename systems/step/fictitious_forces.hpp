@@ -21,6 +21,7 @@ void compute_fictitious_force(const SandwichData& s, const Vec3& w_local, const 
 // reads: Domain, RigidFrame, ReducedState, SandwichTerms, WorldSettings · writes: DomainForces
 struct FictitiousForces {
   static constexpr std::string_view name = "fictitious_forces";
+  static constexpr std::string_view stage = "domain dynamics";
   using reads = Reads<Domain, RigidFrame, ReducedState, SandwichTerms>;
   using writes = Writes<DomainForces>;
   StepStatus run(Registry& registry, const StepContext& ctx);

@@ -18,6 +18,7 @@ void reconstruct_body(Registry& registry, const SubspaceModel& model, const std:
 // reads: SubspaceModel, RigidFrame, ReducedState, Basis · writes: FullSpaceState
 struct Reconstruction {
   static constexpr std::string_view name = "reconstruction";
+  static constexpr std::string_view stage = "reconstruction";
   using reads = Reads<SubspaceModel, RigidFrame, ReducedState, Basis>;
   using writes = Writes<FullSpaceState>;
   StepStatus run(Registry& registry, const StepContext& ctx);

@@ -26,6 +26,7 @@ void advance_domains(const std::vector<DomainRef>& domains, const VecX& Q, doubl
 // reads: Body, SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState, WorldSettings · writes: UnifiedSystem, DomainForces
 struct ReducedNewton {
   static constexpr std::string_view name = "reduced_newton";
+  static constexpr std::string_view stage = "newton iterations";
   using reads = Reads<Body, SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState>;
   using writes = Writes<UnifiedSystem, DomainForces>;
   StepStatus run(Registry& registry, const StepContext& ctx);

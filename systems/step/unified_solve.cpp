@@ -1,10 +1,12 @@
 #include "systems/step/unified_solve.hpp"
 
+#include <chrono>
 #include <set>
 
 #include <Eigen/Cholesky>
 
 #include "components/body.hpp"
+#include "engine/util/profile.hpp"
 #include "quilt/world_settings.hpp"
 #include "systems/step/coupling_forces.hpp"
 #include "systems/step/domain_elasticity.hpp"
@@ -115,6 +117,42 @@ bool solve_step(const SubspaceModel& model, UnifiedSystem& sys, std::string& mes
   }
   solve_factorized(model, sys, sys.b, sys.solution);
   return true;
+}
+
+SolverComparison compare_reduced_solvers(const SubspaceModel& model, UnifiedSystem& sys, int repeats) {
+  SolverComparison c;
+  c.dimension = model.dimension;
+  c.blocks = sys.block.block_count();
+  c.block_fill = sys.block.fill_blocks();
+  c.block_factor_nonzeros = static_cast<long>(sys.block.factor_nonzeros());
+  auto time_ms = [&](auto&& f) {
+    std::vector<double> ms;
+    for (int i = 0; i < repeats; ++i) {
+      const auto t0 = std::chrono::steady_clock::now();
+      f();
+      ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    }
+    return median(ms);
+  };
+  VecX xb, xc, xl;
+  c.block_ms = time_ms([&] {
+    sys.block.factorize(sys.A);
+    xb = sys.b;
+    sys.block.solve(xb);
+  });
+  SparseCholesky chol(SparseBackend::Cholmod);
+  SparseMat S = sys.A_sparse;
+  for (int col = 0; col < S.outerSize(); ++col)
+    for (SparseMat::InnerIterator it(S, col); it; ++it) it.valueRef() = sys.A(it.row(), col);
+  chol.analyze(S);
+  c.cholmod_ms = time_ms([&] {
+    chol.factorize(S);
+    xc = chol.solve(sys.b);
+  });
+  c.cholmod_factor_nonzeros = chol.factor_nonzeros();
+  c.lu_ms = time_ms([&] { xl = Eigen::PartialPivLU<MatX>(sys.A).solve(sys.b); });
+  c.max_difference = (xc - xb).cwiseAbs().maxCoeff() / std::max(xb.cwiseAbs().maxCoeff(), 1e-300);
+  return c;
 }
 
 StepStatus UnifiedSolve::run(Registry& registry, const StepContext& ctx) {

@@ -30,9 +30,20 @@ void solve_factorized(const SubspaceModel& model, UnifiedSystem& sys, const VecX
 /// message) when A cannot be factorized.
 bool solve_step(const SubspaceModel& model, UnifiedSystem& sys, std::string& message);
 
+/// Block Cholesky, CHOLMOD and dense LU on the same A (the last step's): fill-in and median
+/// factorization time over `repeats` runs each (a benchmark diagnostic; allocates).
+struct SolverComparison {
+  int dimension = 0, blocks = 0, block_fill = 0;
+  long block_factor_nonzeros = 0, cholmod_factor_nonzeros = 0;
+  double block_ms = 0, cholmod_ms = 0, lu_ms = 0;  ///< factorization + one solve, median
+  double max_difference = 0;  ///< largest |x_cholmod − x_block| / |x_block|∞
+};
+SolverComparison compare_reduced_solvers(const SubspaceModel& model, UnifiedSystem& sys, int repeats);
+
 // reads: Body, SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState · writes: UnifiedSystem (factorization, solution), DomainForces (on the projection fallback)
 struct UnifiedSolve {
   static constexpr std::string_view name = "unified_solve";
+  static constexpr std::string_view stage = "factorization";
   using reads = Reads<Body, SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState>;
   using writes = Writes<UnifiedSystem, DomainForces>;
   StepStatus run(Registry& registry, const StepContext& ctx);
