@@ -14,12 +14,12 @@ struct DomainForces {
   double energy = 0.0;  ///< elastic energy of the domain's own elements, J
   int clamped_elements = 0;
   int inverted_elements = 0;
-  // Scratch, sized once: x̃ = X̂ + Uq (3n_i), and one accumulator per fixed chunk of elements
-  // (summed in chunk order, so the result does not depend on the thread count).
+  // Scratch, sized once: x̃ = X̂ + Uq, the full-space force and stiffness of the domain's own
+  // elements at x̃ (3n_i, in DomainInfo::vertices order), and K U.
   VecX local_positions;
-  std::vector<VecX> chunk_force;
-  std::vector<MatX> chunk_stiffness;
-  std::vector<double> chunk_energy;
+  VecX vertex_force;
+  SparseMat vertex_stiffness;
+  MatX stiffness_basis;
 };
 
 }  // namespace quilt

@@ -25,13 +25,15 @@ enum class CouplingScheme {
 struct CouplingGroup {
   std::vector<int> owners;                 ///< domain ids, ascending
   std::vector<int> elements;               ///< tet ids
-  std::vector<std::array<int, 4>> slot;    ///< per element vertex: index into owners
-  std::vector<std::array<int, 4>> local;   ///< per element vertex: index inside its domain
   /// Method springs: zero-length springs joining two copies of one vertex (Kim & James
   /// 2011), as (slot a, local a, slot b, local b); a group holds elements or springs.
   std::vector<std::array<int, 4>> springs;
   std::vector<int> owner_offset;           ///< offset of each owner's Q block in the group's vector
   int dimension = 0;                       ///< Σ nQ of the owners
+  /// The group's elements as a mesh over the vertices they use (vertex i of it is the
+  /// vertex `vertex_local[i]` of owner slot `vertex_slot[i]`), for the exact coupling forces.
+  std::shared_ptr<const FemAssembly> assembly;
+  std::vector<int> vertex_slot, vertex_local;
 
   int item_count() const { return static_cast<int>(elements.size() + springs.size()); }
 };
@@ -47,6 +49,9 @@ struct SubspaceModel {
   /// Vertex of `assembly` → the body vertex it copies (empty: the same ids).
   std::vector<int> body_vertex;
   std::vector<Entity> domains;       ///< domain entities, by domain index
+  /// Per domain, its own elements as a mesh over its vertices in DomainInfo::vertices order
+  /// (rest data, colouring and stiffness pattern for the exact domain forces).
+  std::vector<std::shared_ptr<const FemAssembly>> domain_assembly;
   std::vector<int> offset;           ///< start of Q_i in the unified vector
   std::vector<int> size;             ///< nQ_i = r_i (+6 when free)
   std::vector<int> modes;            ///< r_i

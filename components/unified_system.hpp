@@ -12,15 +12,19 @@
 
 namespace quilt {
 
-/// Accumulator of one fixed chunk of a CouplingGroup's elements: H = Σ h-free Gᵀ K G and
-/// f = Σ Gᵀ f_e over the group's owners (owner order), reduced in chunk order.
-struct CouplingChunk {
+/// One CouplingGroup's terms at the current state: H = Gᵀ K G and f = Gᵀ f_e over the group's
+/// elements (and springs), in the group's owner order; plus its scratch, sized once.
+struct CouplingTerms {
   int group = 0;
-  int begin = 0, end = 0;   ///< element range inside the group
-  MatX stiffness;
-  VecX force;
+  MatX stiffness;   ///< (dim × dim) H, without the h² factor
+  VecX force;       ///< (dim)
   double energy = 0.0;
   int clamped_elements = 0;
+  VecX positions;            ///< (3 n_g) world positions of the group's vertices
+  VecX vertex_force;         ///< (3 n_g)
+  SparseMat vertex_stiffness;  ///< the group mesh's pattern
+  MatX G;                    ///< (3 n_g × dim) velocity map of the group's vertices
+  MatX KG;                   ///< (3 n_g × dim)
 };
 
 struct UnifiedSystem {
@@ -37,7 +41,7 @@ struct UnifiedSystem {
   SparseCholesky sparse{SparseBackend::Cholmod};
   SparseMat A_sparse;                  ///< block-sparse copy for the CHOLMOD comparison
   Eigen::PartialPivLU<MatX> lu;
-  std::vector<CouplingChunk> coupling;  ///< fixed chunks of every group's elements
+  std::vector<CouplingTerms> coupling;  ///< one per CouplingGroup
   VecX external;  ///< (N) generalized gravity and user forces (for the energy check's work)
   VecX explicit_force;  ///< (N) fictitious and gyroscopic terms, frozen at the step start
   double start_energy = 0.0;  ///< kinetic (exact mass) + elastic at the step start, J

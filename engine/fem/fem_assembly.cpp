@@ -120,25 +120,27 @@ template <bool kWithStiffness>
 AssemblyStats assemble(const FemAssembly& fem, const VecX& x, VecX& force, SparseMat* K,
                        bool project_psd) {
   force.setZero(3 * fem.vertex_count);
-  unsigned flags = kForce;
+  unsigned flags = kForce | kEnergy;
   if constexpr (kWithStiffness) {
     flags |= kStiffness;
     if (project_psd) flags |= kProjectPsd;
     std::fill(K->valuePtr(), K->valuePtr() + K->nonZeros(), 0.0);
   }
   int clamped = 0, inverted = 0;
+  double energy = 0.0;
   double* values = kWithStiffness ? K->valuePtr() : nullptr;
   const int* outer = kWithStiffness ? K->outerIndexPtr() : nullptr;
   for (const auto& colour : fem.colours) {
     const int count = static_cast<int>(colour.size());
     // Small colours run serially: a parallel region costs more than a few hundred elements,
     // and far more when the cores are shared (threads spin at the barrier).
-#pragma omp parallel for schedule(static) reduction(+ : clamped, inverted) if (count >= kParallelMin)
+#pragma omp parallel for schedule(static) reduction(+ : clamped, inverted, energy) if (count >= kParallelMin)
     for (int i = 0; i < count; ++i) {
       const int t = colour[i];
       const auto& tet = fem.tets[t];
       const Vec12 xe = gather_element(tet, x);
       const ElementResult r = compute_element(fem.material, fem.rest[t], xe, flags);
+      energy += r.energy;
       clamped += r.clamped ? 1 : 0;
       inverted += compute_deformation_gradient(fem.rest[t], xe).determinant() <= 0.0 ? 1 : 0;
       for (int a = 0; a < 4; ++a) force.segment<3>(3 * tet[a]) += r.force.segment<3>(3 * a);
@@ -154,7 +156,7 @@ AssemblyStats assemble(const FemAssembly& fem, const VecX& x, VecX& force, Spars
       }
     }
   }
-  return {clamped, inverted};
+  return {clamped, inverted, energy};
 }
 
 }  // namespace

@@ -42,6 +42,10 @@ inline Vec12 gather_element(const std::array<int, 4>& t, const VecX& x) {
 struct AssemblyStats {
   int clamped_elements = 0;  ///< elements whose invertibility clamp or projection was active
   int inverted_elements = 0; ///< det F <= 0
+  /// Elastic energy of the evaluated elements, J. Summed by an OpenMP reduction, so its last
+  /// bits may depend on the thread count: diagnostics only (forces and stiffness are exact
+  /// sums in a fixed order).
+  double energy = 0.0;
 };
 
 /// Total elastic energy at positions x (3n), J.

@@ -1,89 +1,97 @@
 #include "systems/step/coupling_forces.hpp"
 
-#include "engine/fem/tet_kernel.hpp"
+#include "systems/step/domain_elasticity.hpp"
 
 namespace quilt {
 
-namespace {
-constexpr int kCouplingChunk = 128;
-}
-
-void init_coupling_chunks(const SubspaceModel& model, UnifiedSystem& sys) {
+void init_coupling_terms(const SubspaceModel& model, UnifiedSystem& sys) {
   sys.coupling.clear();
   for (int g = 0; g < static_cast<int>(model.groups.size()); ++g) {
     const CouplingGroup& grp = model.groups[g];
-    for (int b = 0; b < grp.item_count(); b += kCouplingChunk) {
-      CouplingChunk c;
-      c.group = g;
-      c.begin = b;
-      c.end = std::min(b + kCouplingChunk, grp.item_count());
-      c.stiffness.setZero(grp.dimension, grp.dimension);
-      c.force.setZero(grp.dimension);
-      sys.coupling.push_back(std::move(c));
+    CouplingTerms c;
+    c.group = g;
+    c.stiffness.setZero(grp.dimension, grp.dimension);
+    c.force.setZero(grp.dimension);
+    if (grp.assembly) {
+      const int n = grp.assembly->vertex_count;
+      c.positions.setZero(3 * n);
+      c.vertex_force.setZero(3 * n);
+      c.vertex_stiffness = grp.assembly->pattern;
+      c.G.setZero(3 * n, grp.dimension);
+      c.KG.setZero(3 * n, grp.dimension);
     }
+    sys.coupling.push_back(std::move(c));
   }
 }
 
+namespace {
+
+// Zero-length springs ½κ|x_a − x_b|²: f_a = −κ(x_a − x_b) = −f_b, K = κ[I −I; −I I].
+void add_springs(const SubspaceModel& model, const CouplingGroup& grp, const std::vector<DomainRef>& domains,
+                 bool stiffness, CouplingTerms& c) {
+  Eigen::Matrix<double, 3, Eigen::Dynamic> Ga, Gb, D(3, grp.dimension);
+  for (const auto& sp : grp.springs) {
+    const DomainRef& da = domains[grp.owners[sp[0]]];
+    const DomainRef& db = domains[grp.owners[sp[2]]];
+    const Vec3 la = da.forces->local_positions.segment<3>(3 * sp[1]);
+    const Vec3 lb = db.forces->local_positions.segment<3>(3 * sp[3]);
+    const Vec3 gap = (da.frame->c + da.frame->R * la) - (db.frame->c + db.frame->R * lb);
+    Ga.setZero(3, da.nq);
+    Gb.setZero(3, db.nq);
+    velocity_map(da, sp[1], la, Ga);
+    velocity_map(db, sp[3], lb, Gb);
+    D.setZero();
+    D.middleCols(grp.owner_offset[sp[0]], da.nq) += Ga;
+    D.middleCols(grp.owner_offset[sp[2]], db.nq) -= Gb;  // d(gap)/dQ
+    const double kappa = model.spring_stiffness;
+    c.energy += 0.5 * kappa * gap.squaredNorm();
+    c.force.noalias() -= kappa * (D.transpose() * gap);
+    if (stiffness) c.stiffness.noalias() += kappa * (D.transpose() * D);
+  }
+}
+
+}  // namespace
+
 void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>& domains,
                        bool stiffness, bool project, UnifiedSystem& sys) {
-  const FemAssembly& fem = *model.assembly;
-  const unsigned flags = kEnergy | kForce | (stiffness ? kStiffness | (project ? kProjectPsd : 0u) : 0u);
-  const int chunks = static_cast<int>(sys.coupling.size());
-#pragma omp parallel for schedule(dynamic, 1) if (chunks > 1)
-  for (int ci = 0; ci < chunks; ++ci) {
-    CouplingChunk& chunk = sys.coupling[ci];
-    const CouplingGroup& grp = model.groups[chunk.group];
-    chunk.force.setZero();
-    if (stiffness) chunk.stiffness.setZero();
-    chunk.energy = 0.0;
-    chunk.clamped_elements = 0;
-    MatX Ge = MatX::Zero(12, grp.dimension), KG(12, grp.dimension);
-    auto local_pos = [&](int slot, int k) -> Vec3 {
-      return domains[grp.owners[slot]].forces->local_positions.segment<3>(3 * k);
-    };
-    auto fill_rows = [&](int row, int slot, int k, const Vec3& xl) {
-      const DomainRef& d = domains[grp.owners[slot]];
-      velocity_map(d, k, xl, Ge.block(row, grp.owner_offset[slot], 3, d.nq));
-    };
-    const int n_elem = static_cast<int>(grp.elements.size());
-    for (int item = chunk.begin; item < chunk.end; ++item) {
-      if (item < n_elem) {
-        const int t = grp.elements[item];
-        Vec12 xe;
-        Ge.setZero();
-        for (int a = 0; a < 4; ++a) {
-          const int slot = grp.slot[item][a], k = grp.local[item][a];
-          const RigidFrame& fr = *domains[grp.owners[slot]].frame;
-          const Vec3 xl = local_pos(slot, k);
-          xe.segment<3>(3 * a) = fr.c + fr.R * xl;
-          fill_rows(3 * a, slot, k, xl);
-        }
-        const ElementResult r = compute_element(fem.material, fem.rest[t], xe, flags);
-        chunk.energy += r.energy;
-        chunk.clamped_elements += r.clamped ? 1 : 0;
-        chunk.force.noalias() += Ge.transpose() * r.force;
-        if (stiffness) {
-          KG.noalias() = r.stiffness * Ge;
-          chunk.stiffness.noalias() += Ge.transpose() * KG;
-        }
-      } else {
-        // Zero-length spring ½κ|x_a − x_b|²: f_a = −κ(x_a − x_b) = −f_b, K = κ[I −I; −I I].
-        const auto& sp = grp.springs[item - n_elem];
-        const RigidFrame& fa = *domains[grp.owners[sp[0]]].frame;
-        const RigidFrame& fb = *domains[grp.owners[sp[2]]].frame;
-        const Vec3 la = local_pos(sp[0], sp[1]), lb = local_pos(sp[2], sp[3]);
-        const Vec3 gap = (fa.c + fa.R * la) - (fb.c + fb.R * lb);
-        const double kappa = model.spring_stiffness;
-        auto Gs = Ge.topRows<6>();
-        Gs.setZero();
-        fill_rows(0, sp[0], sp[1], la);
-        fill_rows(3, sp[2], sp[3], lb);
-        chunk.energy += 0.5 * kappa * gap.squaredNorm();
-        const auto D = Gs.topRows<3>() - Gs.bottomRows<3>();  // d(gap)/dQ
-        chunk.force.noalias() -= kappa * (D.transpose() * gap);
-        if (stiffness) chunk.stiffness.noalias() += kappa * (D.transpose() * D);
+  const int groups = static_cast<int>(sys.coupling.size());
+  std::size_t elements = 0;
+  for (const CouplingGroup& g : model.groups) elements += g.elements.size() + g.springs.size();
+  // Across groups when there are several (each group's assembly then runs on one thread),
+  // inside the one group's assembly otherwise; small layers on one thread (as for domains).
+#pragma omp parallel for schedule(dynamic, 1) if (groups > 1 && elements >= kParallelBodyElements / 4)
+  for (int gi = 0; gi < groups; ++gi) {
+    CouplingTerms& c = sys.coupling[gi];
+    const CouplingGroup& grp = model.groups[c.group];
+    c.force.setZero();
+    if (stiffness) c.stiffness.setZero();
+    c.energy = 0.0;
+    c.clamped_elements = 0;
+    if (grp.assembly) {
+      const int n = grp.assembly->vertex_count;
+      // World positions and G of the group's vertices.
+      for (int i = 0; i < n; ++i) {
+        const int slot = grp.vertex_slot[i], k = grp.vertex_local[i];
+        const DomainRef& d = domains[grp.owners[slot]];
+        const Vec3 xl = d.forces->local_positions.segment<3>(3 * k);
+        c.positions.segment<3>(3 * i) = d.frame->c + d.frame->R * xl;
+        velocity_map(d, k, xl, c.G.block(3 * i, grp.owner_offset[slot], 3, d.nq));
+      }
+      const AssemblyStats st =
+          stiffness ? compute_forces_and_stiffness(*grp.assembly, c.positions, c.vertex_force, c.vertex_stiffness, project)
+                    : compute_elastic_forces(*grp.assembly, c.positions, c.vertex_force);
+      c.energy = st.energy;
+      c.clamped_elements = st.clamped_elements;
+      c.force.noalias() = c.G.transpose() * c.vertex_force;
+      if (stiffness) {
+        // The vertex-pair blocks summed over the group's elements (sparse K), then Gᵀ K G
+        // once, instead of G_eᵀ K_e G_e per element (DESIGN §5).
+        c.KG.noalias() = c.vertex_stiffness * c.G;
+        c.stiffness.noalias() = c.G.transpose() * c.KG;
+        c.stiffness = 0.5 * (c.stiffness + c.stiffness.transpose()).eval();
       }
     }
+    add_springs(model, grp, domains, stiffness, c);
   }
 }
 

@@ -15,10 +15,10 @@
 
 namespace quilt {
 
-/// Chunks of every coupling group (and one for the springs), sized once.
-void init_coupling_chunks(const SubspaceModel& model, UnifiedSystem& sys);
+/// One CouplingTerms per coupling group, sized once.
+void init_coupling_terms(const SubspaceModel& model, UnifiedSystem& sys);
 
-/// Fills every chunk's stiffness (when `stiffness`), force and energy at the domains' state.
+/// Fills every group's stiffness (when `stiffness`; PSD-projected elements when `project`), force and energy at the domains' state.
 /// Needs DomainForces::local_positions of every domain (evaluate_domain_elasticity).
 void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>& domains,
                        bool stiffness, bool project, UnifiedSystem& sys);

@@ -21,10 +21,10 @@
 
 namespace quilt {
 
-/// Elements per accumulator chunk (fixed, so sums are identical at any thread count).
-inline constexpr int kElementChunk = 256;
+/// Below this many elements a body's domains are evaluated on one thread.
+inline constexpr std::size_t kParallelBodyElements = 1024;
 
-/// Sizes the chunk accumulators of every domain of a body once.
+/// Sizes every domain's force vector, stiffness pattern and products once.
 void init_domain_forces(const SubspaceModel& model, std::vector<DomainRef>& domains);
 
 /// Local positions, F_int, K̃ (when `stiffness`; element stiffness PSD-projected when

@@ -47,6 +47,16 @@ void make_subspace_body(Registry& registry, Entity body, const SubspaceBodyInput
       mU += in.vertex_mass[info.vertices[k]] * basis.U.middleRows<3>(3 * k);
     model.mass_basis_sum.push_back(mU);
 
+    TetMesh own;
+    own.rest_positions.resize(3, static_cast<Eigen::Index>(info.vertices.size()));
+    for (std::size_t k = 0; k < info.vertices.size(); ++k) own.rest_positions.col(k) = rest.segment<3>(3 * info.vertices[k]);
+    for (int t : info.elements) {
+      std::array<int, 4> tet;
+      for (int a = 0; a < 4; ++a) tet[a] = part.local_index[in.assembly->tets[t][a]];
+      own.tets.push_back(tet);
+    }
+    model.domain_assembly.push_back(make_fem_assembly(own, in.assembly->material));
+
     RigidFrame& fr = registry.emplace<RigidFrame>(de);
     fr.c = info.rest_com;
     fr.anchored = info.anchored;
@@ -80,16 +90,28 @@ void make_subspace_body(Registry& registry, Entity body, const SubspaceBodyInput
     for (int v : in.assembly->tets[t]) owners.push_back(part.domain_of_vertex[v]);
     std::sort(owners.begin(), owners.end());
     owners.erase(std::unique(owners.begin(), owners.end()), owners.end());
-    CouplingGroup& g = group_for(owners);
-    g.elements.push_back(t);
-    std::array<int, 4> slot{}, local{};
-    for (int a = 0; a < 4; ++a) {
-      const int v = in.assembly->tets[t][a];
-      slot[a] = slot_of(g, part.domain_of_vertex[v]);
-      local[a] = part.local_index[v];
+    group_for(owners).elements.push_back(t);
+  }
+  for (CouplingGroup& g : model.groups) {
+    if (g.elements.empty()) continue;
+    std::map<int, int> index;  // runtime vertex → group vertex
+    TetMesh mesh;
+    for (int t : g.elements) {
+      std::array<int, 4> tet;
+      for (int a = 0; a < 4; ++a) {
+        const int v = in.assembly->tets[t][a];
+        auto [it, fresh] = index.try_emplace(v, static_cast<int>(g.vertex_slot.size()));
+        if (fresh) {
+          g.vertex_slot.push_back(slot_of(g, part.domain_of_vertex[v]));
+          g.vertex_local.push_back(part.local_index[v]);
+        }
+        tet[a] = it->second;
+      }
+      mesh.tets.push_back(tet);
     }
-    g.slot.push_back(slot);
-    g.local.push_back(local);
+    mesh.rest_positions.resize(3, static_cast<Eigen::Index>(index.size()));
+    for (const auto& [v, i] : index) mesh.rest_positions.col(i) = rest.segment<3>(3 * v);
+    g.assembly = make_fem_assembly(mesh, in.assembly->material);
   }
   for (const auto& [va, vb] : in.spring_pairs) {
     const int da = part.domain_of_vertex[va], db = part.domain_of_vertex[vb];
@@ -100,7 +122,7 @@ void make_subspace_body(Registry& registry, Entity body, const SubspaceBodyInput
 
   UnifiedSystem& sys = registry.emplace<UnifiedSystem>(body);
   init_unified_system(model, sys);
-  init_coupling_chunks(model, sys);
+  init_coupling_terms(model, sys);
   analyze_unified_system(model, sys);
   auto domains = gather_domains(registry, model, part);
   init_domain_forces(model, domains);

@@ -95,7 +95,7 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
   }
   F += Fe + sys.explicit_force;
   // Coupling chunks, scattered in chunk order.
-  for (const CouplingChunk& c : sys.coupling) {
+  for (const CouplingTerms& c : sys.coupling) {
     const CouplingGroup& grp = model.groups[c.group];
     for (std::size_t a = 0; a < grp.owners.size(); ++a) {
       const DomainRef& da = domains[grp.owners[a]];
@@ -128,7 +128,7 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
     kinetic += 0.5 * Qi.dot(Mi * Qi);
     elastic += d.forces->energy;
   }
-  for (const CouplingChunk& c : sys.coupling) elastic += c.energy;
+  for (const CouplingTerms& c : sys.coupling) elastic += c.energy;
   sys.start_elastic = elastic;
   sys.start_energy = kinetic + elastic;
   sys.peak_energy = std::max(sys.peak_energy, sys.start_energy);

@@ -136,14 +136,17 @@ TEST(MultidomainAccuracy, SoftBeamLargeRotationWithOneAndThreeNewtonSteps) {
   ASSERT_TRUE(ref.ok) << ref.failure;
   double peak = 0.0;
   for (const Vec3& p : ref.tip) peak = std::max(peak, (p - ref.tip.front()).norm());
-  for (int newton : {1, 3}) {
-    BeamSpec b = beam(20, BasisMethod::InterfaceAware, 1e6);
-    b.settings.newton_iterations = newton;
+  struct Case {
+    int modes, newton;
+  };
+  for (const Case c : {Case{20, 1}, Case{20, 3}, Case{40, 3}}) {
+    BeamSpec b = beam(c.modes, BasisMethod::InterfaceAware, 1e6);
+    b.settings.newton_iterations = c.newton;
     const SimRun run = simulate(b);
     ASSERT_TRUE(run.ok) << run.failure;
     const double e = tip_error(run, ref);
-    std::printf("E = 1e6 (peak tip displacement %.3f m), 20 modes, %d Newton iteration(s): max tip error %.2f%% of the peak\n",
-                peak, newton, 100 * e);
+    std::printf("E = 1e6 (peak tip displacement %.3f m), %d modes, %d Newton iteration(s): max tip error %.2f%% of the peak\n",
+                peak, c.modes, c.newton, 100 * e);
     EXPECT_LT(e, 0.25);  // bounded; the issue asks for the numbers, reported above
   }
 }
