@@ -7,6 +7,7 @@
 #include <memory>
 #include <vector>
 
+#include "components/cubature.hpp"
 #include "components/partition.hpp"
 #include "engine/ecs/entity.hpp"
 #include "engine/fem/fem_assembly.hpp"
@@ -52,6 +53,8 @@ struct SubspaceModel {
   /// Per domain, its own elements as a mesh over its vertices in DomainInfo::vertices order
   /// (rest data, colouring and stiffness pattern for the exact domain forces).
   std::vector<std::shared_ptr<const FemAssembly>> domain_assembly;
+  /// Cubature rules (null, or empty rule lists: every element is evaluated).
+  std::shared_ptr<const CubatureData> cubature;
   std::vector<int> offset;           ///< start of Q_i in the unified vector
   std::vector<int> size;             ///< nQ_i = r_i (+6 when free)
   std::vector<int> modes;            ///< r_i

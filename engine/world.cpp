@@ -27,6 +27,7 @@
 #include "engine/io/scene_toml.hpp"
 #include "engine/schedule/scheduler.hpp"
 #include "systems/bake/body_bake.hpp"
+#include "systems/bake/cubature_bake.hpp"
 #include "systems/bake/partition.hpp"
 #include "systems/bake/spring_split.hpp"
 #include "systems/pipeline.hpp"
@@ -257,6 +258,14 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
       for (int v = 0; v < n; ++v)
         if (read[v]) in.read_vertices.push_back(v);
       make_subspace_body(w.registry, e, in, scene.settings);
+      auto cub = bake_cubature(w.registry, e, desc.cubature);
+      if (!cub.ok()) {
+        Error err = cub.error();
+        err.key = body_key + ".cubature";
+        if (err.file.empty()) err.file = scene.path;
+        return err;
+      }
+      w.registry.get<SubspaceModel>(e).cubature = std::make_shared<const CubatureData>(std::move(cub.value()));
     }
     w.registry.emplace<TetMesh>(e, std::move(mesh.value()));
 

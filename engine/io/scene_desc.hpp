@@ -7,6 +7,7 @@
 
 #include "components/basis.hpp"
 #include "components/body.hpp"
+#include "components/cubature.hpp"
 #include "components/fem_model.hpp"
 #include "components/material.hpp"
 #include "components/partition.hpp"
@@ -44,6 +45,7 @@ struct BodyDesc {
   PartitionSettings partition;     ///< [body.domains]
   BasisSettings basis;             ///< [body] modes, [body.basis]
   double spring_stiffness = 0.0;   ///< [body.coupling] spring_stiffness, N/m (method springs)
+  CubatureSettingsDesc cubature;   ///< [body.cubature]
 };
 
 struct SceneDesc {

@@ -335,6 +335,33 @@ Status read_body(Table& t, const std::filesystem::path& scene_dir, BodyDesc& b) 
     b.spring_stiffness = ks;
     QUILT_TRY_STATUS(coupling->check_unknown());
   }
+  QUILT_TRY(cub, t.table("cubature"));
+  if (cub) {
+    CubatureSettingsDesc& c = b.cubature;
+    QUILT_TRY(dom, cub->string("domain", "exact"));
+    if (dom == "exact") c.domain = DomainCubature::Exact;
+    else if (dom == "optimized") c.domain = DomainCubature::Optimized;
+    else return cub->error(*cub->find("domain"), "domain", "expected \"exact\" or \"optimized\", got \"" + dom + "\"");
+    QUILT_TRY(itf, cub->string("interface", "exact"));
+    if (itf == "exact") c.interface = InterfaceCubature::Exact;
+    else if (itf == "uniform") c.interface = InterfaceCubature::Uniform;
+    else if (itf == "nonuniform") return cub->error(*cub->find("interface"), "interface", "interface = \"nonuniform\" is not implemented yet; use \"uniform\" or \"exact\"");
+    else return cub->error(*cub->find("interface"), "interface", "expected \"exact\", \"uniform\" or \"nonuniform\", got \"" + itf + "\"");
+    QUILT_TRY(samples, cub->integer("samples", c.samples));
+    if (samples < 1) return cub->error(*cub->find("samples"), "samples", "must be at least 1");
+    c.samples = samples;
+    QUILT_TRY(tol, cub->number("tolerance", c.tolerance));
+    if (!(tol >= 0 && tol < 1)) return cub->error(*cub->find("tolerance"), "tolerance", "must lie in [0, 1) (relative training error)");
+    c.tolerance = tol;
+    QUILT_TRY(poses, cub->integer("training_poses", c.training_poses));
+    if (poses < 1) return cub->error(*cub->find("training_poses"), "training_poses", "must be at least 1");
+    c.training_poses = poses;
+    QUILT_TRY(seed, cub->integer("seed", c.seed));
+    c.seed = seed;
+    QUILT_TRY_STATUS(cub->check_unknown());
+    if (b.method == BodyMethod::Full || b.method == BodyMethod::Springs)
+      return cub->error_here("cubature applies to methods subspace, multidomain and twostep");
+  }
   if (b.method == BodyMethod::Springs && !(coupling && coupling->find("spring_stiffness")))
     return t.error(*t.find("method"), "method", "method \"springs\" needs [" + t.key("coupling") + "] spring_stiffness (N/m)");
 

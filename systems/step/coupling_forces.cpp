@@ -1,5 +1,6 @@
 #include "systems/step/coupling_forces.hpp"
 
+#include "systems/step/cubature_evaluation.hpp"
 #include "systems/step/domain_elasticity.hpp"
 
 namespace quilt {
@@ -67,16 +68,10 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
     if (stiffness) c.stiffness.setZero();
     c.energy = 0.0;
     c.clamped_elements = 0;
-    if (grp.assembly) {
-      const int n = grp.assembly->vertex_count;
-      // World positions and G of the group's vertices.
-      for (int i = 0; i < n; ++i) {
-        const int slot = grp.vertex_slot[i], k = grp.vertex_local[i];
-        const DomainRef& d = domains[grp.owners[slot]];
-        const Vec3 xl = d.forces->local_positions.segment<3>(3 * k);
-        c.positions.segment<3>(3 * i) = d.frame->c + d.frame->R * xl;
-        velocity_map(d, k, xl, c.G.block(3 * i, grp.owner_offset[slot], 3, d.nq));
-      }
+    if (grp.assembly && model.cubature && !model.cubature->group.empty()) {
+      evaluate_group_rule(model, domains, model.cubature->group[c.group], stiffness, project, c);
+    } else if (grp.assembly) {
+      fill_group_kinematics(grp, domains, c);
       const AssemblyStats st =
           stiffness ? compute_forces_and_stiffness(*grp.assembly, c.positions, c.vertex_force, c.vertex_stiffness, project)
                     : compute_elastic_forces(*grp.assembly, c.positions, c.vertex_force);

@@ -2,6 +2,7 @@
 
 #include "components/fem_model.hpp"
 #include "components/unified_system.hpp"
+#include "systems/step/cubature_evaluation.hpp"
 
 namespace quilt {
 
@@ -23,7 +24,9 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
                                 bool stiffness, bool project) {
   const int count = static_cast<int>(domains.size());
   std::size_t elements = 0;
-  for (const DomainRef& d : domains) elements += d.info->elements.size();
+  for (std::size_t i = 0; i < domains.size(); ++i)
+    elements += model.cubature && !model.cubature->domain.empty() ? 8 * model.cubature->domain[i].elements.size()
+                                                                  : domains[i].info->elements.size();
   // Across domains when there are several (each domain's assembly then runs on one thread:
   // OpenMP does not nest), inside the one domain's assembly otherwise. Small bodies stay on
   // one thread: a parallel region costs more than their whole evaluation, and far more on
@@ -34,6 +37,10 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
     DomainForces& out = *d.forces;
     const FemAssembly& fem = *model.domain_assembly[i];
     compute_local_positions(model.assembly->rest_x, *d.info, *d.basis, d.reduced->q, out.local_positions);
+    if (model.cubature && !model.cubature->domain.empty()) {
+      evaluate_domain_rule(model, d, model.cubature->domain[i], stiffness, project);
+      continue;
+    }
     const AssemblyStats st =
         stiffness ? compute_forces_and_stiffness(fem, out.local_positions, out.vertex_force, out.vertex_stiffness, project)
                   : compute_elastic_forces(fem, out.local_positions, out.vertex_force);

@@ -1,0 +1,37 @@
+// Cubature: per domain and per coupling group, the elements and non-negative weights whose
+// weighted sum stands in for the exact reduced forces and stiffness (An et al. 2008; paper §5).
+// Held by the body's SubspaceModel; baked, immutable, shared. Element ids index the domain's own elements
+// (DomainInfo::elements) or the group's elements (CouplingGroup::elements).
+#pragma once
+#include <memory>
+#include <vector>
+
+#include "engine/math/types.hpp"
+
+namespace quilt {
+
+enum class DomainCubature { Exact, Optimized };
+enum class InterfaceCubature { Exact, Uniform };
+
+struct CubatureSettingsDesc {
+  DomainCubature domain = DomainCubature::Exact;        ///< [body.cubature] domain
+  InterfaceCubature interface = InterfaceCubature::Exact;  ///< [body.cubature] interface
+  int samples = 200;            ///< most elements per domain or group   [body.cubature] samples
+  double tolerance = 0.02;      ///< target relative training error        [body.cubature] tolerance
+  int training_poses = 40;      ///< full-space poses sampled              [body.cubature] training_poses
+  int seed = 1;                 ///< random forces and candidate subsets   [body.cubature] seed
+};
+
+struct ElementRule {
+  std::vector<int> elements;    ///< indices into the domain's or group's element list
+  VecX weights;                 ///< ≥ 0
+  double training_error = 0.0;  ///< relative, on the training poses
+};
+
+struct CubatureData {
+  std::vector<ElementRule> domain;  ///< per domain; empty: exact evaluation
+  std::vector<ElementRule> group;   ///< per coupling group; empty: exact evaluation
+  double training_seconds = 0.0, optimization_seconds = 0.0;
+};
+
+}  // namespace quilt

@@ -1,0 +1,325 @@
+#include "systems/bake/cubature_bake.hpp"
+
+#include <chrono>
+#include <random>
+
+#include "components/full_space_state.hpp"
+#include "components/full_space_workspace.hpp"
+#include "engine/fem/tet_kernel.hpp"
+#include "systems/bake/cubature_optimization.hpp"
+#include "systems/reference/full_space_implicit.hpp"
+#include "systems/step/cubature_evaluation.hpp"
+#include "systems/step/domain_kinematics.hpp"
+
+namespace quilt {
+
+namespace {
+
+constexpr double kTrainingDt = 1.0 / 60.0;
+constexpr int kStepsPerPose = 4;
+constexpr int kStepsPerForce = 12;
+
+// A body's domains with their state taken from one pose (frames and q live in `frames`/`reduced`).
+struct PoseDomains {
+  std::vector<RigidFrame> frames;
+  std::vector<ReducedState> reduced;
+  std::vector<DomainForces> forces;  // only local_positions is used
+  std::vector<DomainRef> refs;
+
+  PoseDomains(Registry& registry, const SubspaceModel& model) {
+    refs = gather_domains(registry, model, *model.partition);
+    frames.resize(refs.size());
+    reduced.resize(refs.size());
+    forces.resize(refs.size());
+    for (std::size_t i = 0; i < refs.size(); ++i) {
+      frames[i] = *refs[i].frame;
+      reduced[i] = *refs[i].reduced;
+      refs[i].frame = &frames[i];
+      refs[i].reduced = &reduced[i];
+      refs[i].forces = &forces[i];
+    }
+  }
+  void set(const SubspaceModel& model, const TrainingPose& p) {
+    for (std::size_t i = 0; i < refs.size(); ++i) {
+      frames[i].c = p.c[i];
+      frames[i].R = p.R[i];
+      reduced[i].q = p.q[i];
+      compute_local_positions(model.assembly->rest_x, *refs[i].info, *refs[i].basis, p.q[i], forces[i].local_positions);
+    }
+  }
+};
+
+// Column of element j of domain d over the poses: U_eᵀ f_e(x̃_p) / ‖b_p‖, stacked.
+struct DomainTraining {
+  const SubspaceModel* model;
+  const FemAssembly* fem;
+  const BasisData* basis;
+  int r = 0;
+  std::vector<VecX> local;  // per pose
+  VecX scale;               // per pose 1/‖b_p‖
+  VecX target;              // stacked, normalised
+
+  void element(int j, int p, Eigen::Ref<VecX> out) const {
+    const auto& tet = fem->tets[j];
+    Vec12 xe;
+    Eigen::Matrix<double, 12, Eigen::Dynamic> Ue(12, r);
+    for (int a = 0; a < 4; ++a) {
+      xe.segment<3>(3 * a) = local[p].segment<3>(3 * tet[a]);
+      Ue.middleRows<3>(3 * a) = basis->U.middleRows<3>(3 * tet[a]);
+    }
+    out = Ue.transpose() * compute_element(fem->material, fem->rest[j], xe, kForce).force;
+  }
+};
+
+DomainTraining domain_training(const SubspaceModel& model, PoseDomains& pd, int d,
+                               const std::vector<TrainingPose>& poses) {
+  DomainTraining t;
+  t.model = &model;
+  t.fem = model.domain_assembly[d].get();
+  t.basis = pd.refs[d].basis;
+  t.r = pd.refs[d].r;
+  const int P = static_cast<int>(poses.size());
+  t.target.setZero(P * t.r);
+  t.scale.setZero(P);
+  VecX g(t.r);
+  for (int p = 0; p < P; ++p) {
+    pd.set(model, poses[p]);
+    t.local.push_back(pd.forces[d].local_positions);
+    auto b = t.target.segment(p * t.r, t.r);
+    for (int j = 0; j < static_cast<int>(t.fem->tets.size()); ++j) {
+      t.element(j, p, g);
+      b += g;
+    }
+    const double n = b.norm();
+    t.scale[p] = n > 0 ? 1.0 / n : 0.0;
+    b *= t.scale[p];
+  }
+  return t;
+}
+
+// Column of element j of a group over the poses: G_eᵀ f_e with each owner's F, f, τ rows
+// normalised by that component's norm in the exact sum at the pose (paper Eq. 11).
+struct GroupTraining {
+  const CouplingGroup* grp;
+  std::vector<VecX> positions;  // per pose, group vertices
+  std::vector<MatX> G;          // per pose
+  std::vector<VecX> scale;      // per pose, per row
+  VecX target;
+  int dim = 0;
+
+  void element(int j, int p, Eigen::Ref<VecX> out) const {
+    const FemAssembly& fem = *grp->assembly;
+    const auto& tet = fem.tets[j];
+    Vec12 xe;
+    MatX Ge(12, dim);
+    for (int a = 0; a < 4; ++a) {
+      xe.segment<3>(3 * a) = positions[p].segment<3>(3 * tet[a]);
+      Ge.middleRows<3>(3 * a) = G[p].middleRows<3>(3 * tet[a]);
+    }
+    out = Ge.transpose() * compute_element(fem.material, fem.rest[j], xe, kForce).force;
+  }
+};
+
+GroupTraining group_training(const SubspaceModel& model, PoseDomains& pd, int g,
+                             const std::vector<TrainingPose>& poses) {
+  GroupTraining t;
+  t.grp = &model.groups[g];
+  t.dim = t.grp->dimension;
+  const int P = static_cast<int>(poses.size());
+  t.target.setZero(P * t.dim);
+  CouplingTerms c;
+  c.group = g;
+  c.positions.setZero(3 * t.grp->assembly->vertex_count);
+  c.G.setZero(3 * t.grp->assembly->vertex_count, t.dim);
+  VecX e(t.dim);
+  for (int p = 0; p < P; ++p) {
+    pd.set(model, poses[p]);
+    fill_group_kinematics(*t.grp, pd.refs, c);
+    t.positions.push_back(c.positions);
+    t.G.push_back(c.G);
+    auto b = t.target.segment(p * t.dim, t.dim);
+    for (int j = 0; j < static_cast<int>(t.grp->assembly->tets.size()); ++j) {
+      t.element(j, p, e);
+      b += e;
+    }
+    VecX s = VecX::Zero(t.dim);
+    for (std::size_t o = 0; o < t.grp->owners.size(); ++o) {
+      const DomainRef& d = pd.refs[t.grp->owners[o]];
+      const int off = t.grp->owner_offset[o];
+      auto norm_block = [&](int begin, int size) {
+        const double n = b.segment(begin, size).norm();
+        s.segment(begin, size).setConstant(n > 0 ? 1.0 / n : 0.0);
+      };
+      norm_block(off, d.r);
+      if (d.nq > d.r) {
+        norm_block(off + d.r, 3);
+        norm_block(off + d.r + 3, 3);
+      }
+    }
+    b.array() *= s.array();
+    t.scale.push_back(s);
+  }
+  return t;
+}
+
+template <class Training>
+double rule_error(const Training& t, int rows, const ElementRule& rule, int poses,
+                  const std::function<void(int, int, Eigen::Ref<VecX>)>& element_scaled) {
+  VecX approx = VecX::Zero(t.target.size()), g(rows);
+  for (int p = 0; p < poses; ++p)
+    for (std::size_t j = 0; j < rule.elements.size(); ++j) {
+      element_scaled(rule.elements[j], p, g);
+      approx.segment(p * rows, rows) += rule.weights[static_cast<Eigen::Index>(j)] * g;
+    }
+  const double n = t.target.norm();
+  return n > 0 ? (approx - t.target).norm() / n : 0.0;
+}
+
+}  // namespace
+
+std::vector<TrainingPose> sample_training_poses(Registry& registry, Entity body, int count, int seed) {
+  const SubspaceModel& model = registry.get<SubspaceModel>(body);
+  const FemModel& fem = registry.get<FemModel>(body);
+  const Pins& pins = registry.get<Pins>(body);
+  const PartitionData& part = *model.partition;
+  const int n = static_cast<int>(fem.vertex_mass.size());
+  FullSpaceState state;
+  state.x = fem.assembly->rest_x;
+  state.v = VecX::Zero(3 * n);
+  FullSpaceWorkspace ws;
+  init_full_space_workspace(fem, pins, ws);
+  WorldSettings settings;
+  settings.newton_iterations = 8;
+  std::mt19937_64 rng(static_cast<std::uint64_t>(seed));
+  auto uniform = [&] { return static_cast<double>(rng() >> 11) * 0x1.0p-53; };  // [0, 1), portable
+  VecX f_ext = VecX::Zero(3 * n);
+  const auto domains = gather_domains(registry, model, part);
+  std::vector<TrainingPose> poses;
+  for (int step = 0; static_cast<int>(poses.size()) < count; ++step) {
+    if (step % kStepsPerForce == 0) {
+      // A random acceleration of up to 2 g per domain, so neighbours push against each other.
+      for (std::size_t d = 0; d < domains.size(); ++d) {
+        Vec3 a(uniform() - 0.5, uniform() - 0.5, uniform() - 0.5);
+        a *= 2.0 * 9.81 * uniform() / std::max(a.norm(), 1e-12);
+        for (int v : domains[d].info->vertices) f_ext.segment<3>(3 * v) = fem.vertex_mass[v] * a;
+      }
+    }
+    const StepStatus st = step_full_space(fem, pins, f_ext, settings, kTrainingDt, state, ws);
+    if (st.failed()) {
+      state.v.setZero();  // keep sampling from the last valid pose
+      continue;
+    }
+    if ((step + 1) % kStepsPerPose != 0) continue;
+    TrainingPose pose;
+    for (const DomainRef& d : domains) {
+      const DomainInfo& info = *d.info;
+      const int nv = static_cast<int>(info.vertices.size());
+      Vec3 c = info.rest_com;
+      Mat3 R = Mat3::Identity();
+      if (!info.anchored) {
+        c.setZero();
+        for (int v : info.vertices) c += fem.vertex_mass[v] * state.x.segment<3>(3 * v);
+        c /= info.mass;
+        Mat3 A = Mat3::Zero();
+        for (int v : info.vertices)
+          A += fem.vertex_mass[v] * (state.x.segment<3>(3 * v) - c) * rest_local(fem.assembly->rest_x, info, v).transpose();
+        R = nearest_rotation(A);
+      }
+      VecX u(3 * nv);
+      for (int k = 0; k < nv; ++k) {
+        const int v = info.vertices[k];
+        u.segment<3>(3 * k) = fem.vertex_mass[v] * (R.transpose() * (state.x.segment<3>(3 * v) - c) - rest_local(fem.assembly->rest_x, info, v));
+      }
+      pose.c.push_back(c);
+      pose.R.push_back(R);
+      pose.q.push_back(d.basis->U.transpose() * u);
+    }
+    poses.push_back(std::move(pose));
+  }
+  return poses;
+}
+
+double domain_rule_error(Registry& registry, Entity body, int d, const ElementRule& rule,
+                         const std::vector<TrainingPose>& poses) {
+  const SubspaceModel& model = registry.get<SubspaceModel>(body);
+  PoseDomains pd(registry, model);
+  const DomainTraining t = domain_training(model, pd, d, poses);
+  return rule_error(t, t.r, rule, static_cast<int>(poses.size()), [&](int j, int p, Eigen::Ref<VecX> out) {
+    t.element(j, p, out);
+    out *= t.scale[p];
+  });
+}
+
+double group_rule_error(Registry& registry, Entity body, int g, const ElementRule& rule,
+                        const std::vector<TrainingPose>& poses) {
+  const SubspaceModel& model = registry.get<SubspaceModel>(body);
+  PoseDomains pd(registry, model);
+  const GroupTraining t = group_training(model, pd, g, poses);
+  return rule_error(t, t.dim, rule, static_cast<int>(poses.size()), [&](int j, int p, Eigen::Ref<VecX> out) {
+    t.element(j, p, out);
+    out.array() *= t.scale[p].array();
+  });
+}
+
+Result<CubatureData> bake_cubature(Registry& registry, Entity body, const CubatureSettingsDesc& s) {
+  using clock = std::chrono::steady_clock;
+  CubatureData out;
+  const SubspaceModel& model = registry.get<SubspaceModel>(body);
+  if (s.domain == DomainCubature::Exact && s.interface == InterfaceCubature::Exact) return out;
+  if (!model.body_vertex.empty())
+    return Error{"", 0, "cubature", "cubature is not available for method \"springs\""};
+  auto t0 = clock::now();
+  const std::vector<TrainingPose> poses = sample_training_poses(registry, body, s.training_poses, s.seed);
+  out.training_seconds = std::chrono::duration<double>(clock::now() - t0).count();
+  t0 = clock::now();
+  PoseDomains pd(registry, model);
+  CubatureSettings cs;
+  cs.tolerance = s.tolerance;
+  cs.max_samples = s.samples;
+  cs.seed = static_cast<std::uint64_t>(s.seed);
+  const int P = static_cast<int>(poses.size());
+  if (s.domain == DomainCubature::Optimized) {
+    for (std::size_t d = 0; d < pd.refs.size(); ++d) {
+      const DomainTraining t = domain_training(model, pd, static_cast<int>(d), poses);
+      VecX g(t.r);
+      auto column = [&](int j, Eigen::Ref<VecX> col) {
+        for (int p = 0; p < P; ++p) {
+          t.element(j, p, g);
+          col.segment(p * t.r, t.r) = t.scale[p] * g;
+        }
+      };
+      const CubatureResult r = optimize_cubature(column, static_cast<int>(t.fem->tets.size()), t.target, cs);
+      ElementRule rule;
+      rule.elements = r.elements;
+      rule.weights = r.weights;
+      rule.training_error = r.relative_error;
+      out.domain.push_back(std::move(rule));
+    }
+  }
+  if (s.interface == InterfaceCubature::Uniform) {
+    for (std::size_t g = 0; g < model.groups.size(); ++g) {
+      if (!model.groups[g].assembly) {
+        out.group.emplace_back();
+        continue;
+      }
+      const GroupTraining t = group_training(model, pd, static_cast<int>(g), poses);
+      VecX e(t.dim);
+      auto column = [&](int j, Eigen::Ref<VecX> col) {
+        for (int p = 0; p < P; ++p) {
+          t.element(j, p, e);
+          col.segment(p * t.dim, t.dim) = t.scale[p].cwiseProduct(e);
+        }
+      };
+      const CubatureResult r = optimize_cubature(column, static_cast<int>(t.grp->assembly->tets.size()), t.target, cs);
+      ElementRule rule;
+      rule.elements = r.elements;
+      rule.weights = r.weights;
+      rule.training_error = r.relative_error;
+      out.group.push_back(std::move(rule));
+    }
+  }
+  out.optimization_seconds = std::chrono::duration<double>(clock::now() - t0).count();
+  return out;
+}
+
+}  // namespace quilt

@@ -1,0 +1,41 @@
+// Bake stage: training poses and cubature rules for a body in domains (DESIGN §2 "Cubature").
+// Training poses come from a full-space simulation of the body under random forces on its
+// domains (so neighbouring domains rotate against each other, as a bending body does), each
+// projected onto every domain's frame (best-fit rotation) and basis. Domain rules fit
+// Uᵀf per domain; interface rules (uniform: one weight per element) fit the stacked
+// generalized coupling force G_eᵀf_e of each group, each component (F, f, τ of every owner)
+// normalised per pose as in the paper's Eq. 11. One weight per whole element keeps Σf = 0,
+// so momentum is conserved.
+#pragma once
+#include <vector>
+
+#include "components/cubature.hpp"
+#include "components/fem_model.hpp"
+#include "components/pins.hpp"
+#include "components/subspace_model.hpp"
+#include "engine/ecs/registry.hpp"
+#include "engine/error.hpp"
+
+namespace quilt {
+
+/// One training pose: every domain's frame and reduced coordinates.
+struct TrainingPose {
+  std::vector<Vec3> c;
+  std::vector<Mat3> R;
+  std::vector<VecX> q;
+};
+
+/// Full-space simulation under random per-domain forces; `count` poses, one every few steps.
+std::vector<TrainingPose> sample_training_poses(Registry& registry, Entity body, int count, int seed);
+
+/// Relative error ‖Σ w g − Σ g‖/‖Σ g‖ of a rule on given poses, for domain d (its Uᵀf) or,
+/// with `group` ≥ 0, for that coupling group (normalised stacked vector).
+double domain_rule_error(Registry& registry, Entity body, int d, const ElementRule& rule,
+                         const std::vector<TrainingPose>& poses);
+double group_rule_error(Registry& registry, Entity body, int group, const ElementRule& rule,
+                        const std::vector<TrainingPose>& poses);
+
+/// Rules for every domain and group the settings ask for.
+Result<CubatureData> bake_cubature(Registry& registry, Entity body, const CubatureSettingsDesc& settings);
+
+}  // namespace quilt

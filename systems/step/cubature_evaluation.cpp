@@ -1,0 +1,78 @@
+#include "systems/step/cubature_evaluation.hpp"
+
+#include "engine/fem/tet_kernel.hpp"
+
+namespace quilt {
+
+void evaluate_domain_rule(const SubspaceModel& model, const DomainRef& d, const ElementRule& rule,
+                          bool stiffness, bool project) {
+  DomainForces& out = *d.forces;
+  const std::size_t di = static_cast<std::size_t>(d.info - model.partition->domains.data());
+  const FemAssembly& fem = *model.domain_assembly[di];
+  const unsigned flags = kEnergy | kForce | (stiffness ? kStiffness | (project ? kProjectPsd : 0u) : 0u);
+  out.internal.setZero(d.r);
+  if (stiffness) out.stiffness.setZero(d.r, d.r);
+  out.energy = 0.0;
+  out.clamped_elements = out.inverted_elements = 0;
+  Eigen::Matrix<double, 12, Eigen::Dynamic> Ue(12, d.r), KU(12, d.r);
+  for (std::size_t j = 0; j < rule.elements.size(); ++j) {
+    const int e = rule.elements[j];
+    const double w = rule.weights[static_cast<Eigen::Index>(j)];
+    const auto& tet = fem.tets[e];
+    Vec12 xe;
+    for (int a = 0; a < 4; ++a) {
+      xe.segment<3>(3 * a) = out.local_positions.segment<3>(3 * tet[a]);
+      Ue.middleRows<3>(3 * a) = d.basis->U.middleRows<3>(3 * tet[a]);
+    }
+    const ElementResult r = compute_element(fem.material, fem.rest[e], xe, flags);
+    out.energy += w * r.energy;
+    out.clamped_elements += r.clamped ? 1 : 0;
+    out.internal.noalias() += w * (Ue.transpose() * r.force);
+    if (stiffness) {
+      KU.noalias() = r.stiffness * Ue;
+      out.stiffness.noalias() += w * (Ue.transpose() * KU);
+    }
+  }
+  if (stiffness) out.stiffness = 0.5 * (out.stiffness + out.stiffness.transpose()).eval();
+}
+
+void fill_group_kinematics(const CouplingGroup& grp, const std::vector<DomainRef>& domains, CouplingTerms& c) {
+  const int n = grp.assembly->vertex_count;
+  for (int i = 0; i < n; ++i) {
+    const int slot = grp.vertex_slot[i], k = grp.vertex_local[i];
+    const DomainRef& d = domains[grp.owners[slot]];
+    const Vec3 xl = d.forces->local_positions.segment<3>(3 * k);
+    c.positions.segment<3>(3 * i) = d.frame->c + d.frame->R * xl;
+    velocity_map(d, k, xl, c.G.block(3 * i, grp.owner_offset[slot], 3, d.nq));
+  }
+}
+
+void evaluate_group_rule(const SubspaceModel& model, const std::vector<DomainRef>& domains,
+                         const ElementRule& rule, bool stiffness, bool project, CouplingTerms& c) {
+  const CouplingGroup& grp = model.groups[c.group];
+  const FemAssembly& fem = *grp.assembly;
+  fill_group_kinematics(grp, domains, c);
+  const unsigned flags = kEnergy | kForce | (stiffness ? kStiffness | (project ? kProjectPsd : 0u) : 0u);
+  MatX Ge(12, grp.dimension), KG(12, grp.dimension);
+  for (std::size_t j = 0; j < rule.elements.size(); ++j) {
+    const int e = rule.elements[j];
+    const double w = rule.weights[static_cast<Eigen::Index>(j)];
+    const auto& tet = fem.tets[e];
+    Vec12 xe;
+    for (int a = 0; a < 4; ++a) {
+      xe.segment<3>(3 * a) = c.positions.segment<3>(3 * tet[a]);
+      Ge.middleRows<3>(3 * a) = c.G.middleRows<3>(3 * tet[a]);
+    }
+    const ElementResult r = compute_element(fem.material, fem.rest[e], xe, flags);
+    c.energy += w * r.energy;
+    c.clamped_elements += r.clamped ? 1 : 0;
+    c.force.noalias() += w * (Ge.transpose() * r.force);
+    if (stiffness) {
+      KG.noalias() = r.stiffness * Ge;
+      c.stiffness.noalias() += w * (Ge.transpose() * KG);
+    }
+  }
+  if (stiffness) c.stiffness = 0.5 * (c.stiffness + c.stiffness.transpose()).eval();
+}
+
+}  // namespace quilt

@@ -1,0 +1,26 @@
+// Reduced forces and stiffness from a cubature rule (a few weighted elements) instead of every
+// element: F ≈ Σ_e w_e U_eᵀ f_e, K̃ ≈ Σ_e w_e U_eᵀ K_e U_e for a domain, and Σ_e w_e G_eᵀ f_e,
+// Σ_e w_e G_eᵀ K_e G_e for a coupling group. With few elements the per-element products are
+// cheaper than assembling the vertex-pair stiffness first.
+#pragma once
+#include "components/cubature.hpp"
+#include "components/domain_forces.hpp"
+#include "components/subspace_model.hpp"
+#include "components/unified_system.hpp"
+#include "systems/step/domain_kinematics.hpp"
+
+namespace quilt {
+
+/// Domain `d` (DomainForces::local_positions must be current): internal, stiffness (when
+/// `stiffness`), energy and clamp counts from `rule`.
+void evaluate_domain_rule(const SubspaceModel& model, const DomainRef& d, const ElementRule& rule,
+                          bool stiffness, bool project);
+
+/// One coupling group's terms from `rule` (positions and G of its vertices are filled first).
+void evaluate_group_rule(const SubspaceModel& model, const std::vector<DomainRef>& domains,
+                         const ElementRule& rule, bool stiffness, bool project, CouplingTerms& c);
+
+/// World positions and velocity maps of a group's vertices into c.positions and c.G.
+void fill_group_kinematics(const CouplingGroup& grp, const std::vector<DomainRef>& domains, CouplingTerms& c);
+
+}  // namespace quilt
