@@ -1,0 +1,196 @@
+// Cubature (An et al. 2008) for domain and interface forces: exactness with every element at
+// weight 1, held-out error against the sample count, momentum with interface cubature,
+// determinism, and trajectory error against the exact evaluation.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+
+#include "components/domain_forces.hpp"
+#include "components/subspace_model.hpp"
+#include "components/unified_system.hpp"
+#include "engine/ecs/registry.hpp"
+#include "systems/bake/cubature_bake.hpp"
+#include "systems/step/coupling_forces.hpp"
+#include "systems/step/domain_elasticity.hpp"
+#include "tests/support/domain_scenes.hpp"
+
+namespace quilt {
+namespace {
+
+test::BeamSpec small_beam() {
+  test::BeamSpec b = test::default_beam();
+  b.cells = {10, 2, 2};
+  b.modes = 12;
+  b.cuts = {0.5};
+  return b;
+}
+
+std::unique_ptr<World> make(const test::BeamSpec& spec) {
+  std::string err;
+  auto w = test::make_world(test::make_beam_scene(spec), &err);
+  EXPECT_TRUE(w) << err;
+  return w;
+}
+
+TEST(Cubature, EveryElementAtWeightOneIsExact) {
+  auto w = make(small_beam());
+  ASSERT_TRUE(w);
+  for (int s = 0; s < 15; ++s) ASSERT_TRUE(w->step().ok());  // a bent, moving state
+  Registry& reg = w->registry();
+  SubspaceModel& model = reg.get<SubspaceModel>(w->entity(0));
+  UnifiedSystem& sys = reg.get<UnifiedSystem>(w->entity(0));
+  auto domains = gather_domains(reg, model, *model.partition);
+  evaluate_domain_elasticity(model, domains, true, false);
+  evaluate_coupling(model, domains, true, false, sys);
+  std::vector<VecX> f;
+  std::vector<MatX> K;
+  for (const auto& d : domains) f.push_back(d.forces->internal), K.push_back(d.forces->stiffness);
+  std::vector<VecX> cf;
+  std::vector<MatX> cK;
+  for (const auto& c : sys.coupling) cf.push_back(c.force), cK.push_back(c.stiffness);
+
+  auto all = std::make_shared<CubatureData>();
+  for (std::size_t d = 0; d < domains.size(); ++d) {
+    ElementRule r;
+    for (std::size_t e = 0; e < domains[d].info->elements.size(); ++e) r.elements.push_back(static_cast<int>(e));
+    r.weights = VecX::Ones(static_cast<Eigen::Index>(r.elements.size()));
+    all->domain.push_back(r);
+  }
+  for (const auto& g : model.groups) {
+    ElementRule r;
+    for (std::size_t e = 0; e < g.elements.size(); ++e) r.elements.push_back(static_cast<int>(e));
+    r.weights = VecX::Ones(static_cast<Eigen::Index>(r.elements.size()));
+    all->group.push_back(r);
+  }
+  model.cubature = all;
+  evaluate_domain_elasticity(model, domains, true, false);
+  evaluate_coupling(model, domains, true, false, sys);
+  double worst = 0.0;
+  for (std::size_t d = 0; d < domains.size(); ++d) {
+    worst = std::max(worst, (domains[d].forces->internal - f[d]).norm() / f[d].norm());
+    worst = std::max(worst, (domains[d].forces->stiffness - K[d]).norm() / K[d].norm());
+  }
+  for (std::size_t g = 0; g < sys.coupling.size(); ++g) {
+    worst = std::max(worst, (sys.coupling[g].force - cf[g]).norm() / cf[g].norm());
+    worst = std::max(worst, (sys.coupling[g].stiffness - cK[g]).norm() / cK[g].norm());
+  }
+  std::printf("all elements at weight 1: largest relative difference from the exact terms %.2e\n", worst);
+  EXPECT_LT(worst, 1e-12);
+}
+
+TEST(Cubature, HeldOutErrorFallsWithSampleCountAndSeedsRepeat) {
+  auto w = make(small_beam());
+  ASSERT_TRUE(w);
+  Registry& reg = w->registry();
+  const Entity body = w->entity(0);
+  const auto held_out = sample_training_poses(reg, body, 15, 99);
+  std::vector<double> dom_err, grp_err;
+  CubatureData first;
+  for (int samples : {4, 16, 64}) {
+    CubatureSettingsDesc s;
+    s.domain = DomainCubature::Optimized;
+    s.interface = InterfaceCubature::Uniform;
+    s.samples = samples;
+    s.tolerance = 0.0;
+    s.training_poses = 20;
+    auto cub = bake_cubature(reg, body, s);
+    ASSERT_TRUE(cub.ok()) << cub.error().to_string();
+    double de = 0, ge = 0;
+    for (std::size_t d = 0; d < cub->domain.size(); ++d) de = std::max(de, domain_rule_error(reg, body, static_cast<int>(d), cub->domain[d], held_out));
+    for (std::size_t g = 0; g < cub->group.size(); ++g) ge = std::max(ge, group_rule_error(reg, body, static_cast<int>(g), cub->group[g], held_out));
+    dom_err.push_back(de);
+    grp_err.push_back(ge);
+    std::printf("%2d samples: held-out relative error, worst domain %.4f, worst interface %.4f (training %.1f s, optimization %.1f s)\n",
+                samples, de, ge, cub->training_seconds, cub->optimization_seconds);
+    if (samples == 16) {
+      auto again = bake_cubature(reg, body, s);
+      ASSERT_TRUE(again.ok());
+      for (std::size_t d = 0; d < cub->domain.size(); ++d) {
+        EXPECT_EQ(again->domain[d].elements, cub->domain[d].elements);
+        EXPECT_EQ(again->domain[d].weights, cub->domain[d].weights);
+      }
+    }
+  }
+  EXPECT_LT(dom_err[1], dom_err[0]);
+  EXPECT_LT(dom_err[2], dom_err[1]);
+  EXPECT_LT(grp_err[2], grp_err[0]);
+}
+
+TEST(Cubature, InterfaceCubatureConservesLinearMomentum) {
+  test::BeamSpec b = small_beam();
+  b.clamped = false;
+  b.gravity = Vec3::Zero();
+  b.dt = 0.01;
+  double L_drift[2] = {0, 0};
+  for (int use : {0, 1}) {
+    SceneDesc scene = test::make_beam_scene(b);
+    if (use) {
+      scene.bodies[0].cubature.domain = DomainCubature::Optimized;
+      scene.bodies[0].cubature.interface = InterfaceCubature::Uniform;
+      scene.bodies[0].cubature.samples = 30;
+      scene.bodies[0].cubature.training_poses = 20;
+    }
+    std::string err;
+    auto w = test::make_world(scene, &err);
+    ASSERT_TRUE(w) << err;
+    const int n = w->vertex_count(0);
+    const Mat3X X0 = w->positions(0);
+    VecX x = Eigen::Map<const VecX>(X0.data(), 3 * n), v(3 * n);
+    for (int k = 0; k < n; ++k) {
+      x[3 * k + 2] += 0.05 * (X0(0, k) - 0.5) * (X0(0, k) - 0.5);
+      v.segment<3>(3 * k) = Vec3(0.2, 0.0, 0.1) + Vec3(0.0, 0.5, 2.0).cross(X0.col(k) - Vec3(0.5, 0.05, 0.05));
+    }
+    ASSERT_TRUE(w->set_state(0, x, v));
+    const Vec3 p0 = test::linear_momentum(*w), L0 = test::angular_momentum(*w);
+    double p_drift = 0;
+    for (int s = 0; s < 100; ++s) {
+      ASSERT_TRUE(w->step().ok());
+      p_drift = std::max(p_drift, (test::linear_momentum(*w) - p0).norm() / p0.norm());
+    }
+    L_drift[use] = (test::angular_momentum(*w) - L0).norm() / L0.norm();
+    std::printf("%s: linear momentum drift %.2e, angular momentum change over 1 s %.3f\n",
+                use ? "cubature (domain + uniform interface)" : "exact", p_drift, L_drift[use]);
+    EXPECT_LT(p_drift, 1e-10);
+  }
+  EXPECT_LT(L_drift[1], 1.5 * L_drift[0] + 0.01);
+}
+
+TEST(Cubature, TrajectoryErrorAgainstExactEvaluation) {
+  test::BeamSpec b = test::default_beam();  // 20×4×4, the paper's beam
+  b.settings.reconstruct = ReconstructMode::Probes;
+  SceneDesc exact_scene = test::make_beam_scene(b), cub_scene = exact_scene;
+  cub_scene.bodies[0].cubature.domain = DomainCubature::Optimized;
+  cub_scene.bodies[0].cubature.interface = InterfaceCubature::Uniform;
+  cub_scene.bodies[0].cubature.samples = 120;
+  cub_scene.bodies[0].cubature.tolerance = 0.01;
+  test::BeamSpec f = b;
+  f.method = BodyMethod::Full;
+  f.settings.newton_tolerance = 1e-9;
+  SceneDesc full_scene = test::make_beam_scene(f);
+  std::vector<std::vector<Vec3>> tips(3);
+  const SceneDesc* scenes[3] = {&full_scene, &exact_scene, &cub_scene};
+  for (int i = 0; i < 3; ++i) {
+    std::string err;
+    auto w = test::make_world(*scenes[i], &err);
+    ASSERT_TRUE(w) << err;
+    tips[i].push_back(w->probe_samples()[0].position);
+    for (int s = 0; s < 180; ++s) {
+      const StepStatus st = w->step();
+      ASSERT_TRUE(st.ok()) << st.message;
+      tips[i].push_back(w->probe_samples()[0].position);
+    }
+  }
+  double peak = 0, e_exact = 0, e_cub = 0;
+  for (std::size_t k = 0; k < tips[0].size(); ++k) {
+    peak = std::max(peak, (tips[0][k] - tips[0][0]).norm());
+    e_exact = std::max(e_exact, (tips[1][k] - tips[0][k]).norm());
+    e_cub = std::max(e_cub, (tips[2][k] - tips[0][k]).norm());
+  }
+  std::printf("paper's beam, 2 s: tip error against full space, exact evaluation %.3f%%, cubature %.3f%% of the peak\n",
+              100 * e_exact / peak, 100 * e_cub / peak);
+  EXPECT_LT(e_cub / peak - e_exact / peak, 0.02);  // the bound on the added error
+}
+
+}  // namespace
+}  // namespace quilt
