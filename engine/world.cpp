@@ -28,6 +28,8 @@
 #include "engine/schedule/scheduler.hpp"
 #include "systems/bake/body_bake.hpp"
 #include "systems/bake/cubature_bake.hpp"
+#include "engine/io/cubature_cache.hpp"
+#include "engine/util/hash.hpp"
 #include "systems/bake/partition.hpp"
 #include "systems/bake/spring_split.hpp"
 #include "systems/pipeline.hpp"
@@ -258,7 +260,36 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
       for (int v = 0; v < n; ++v)
         if (read[v]) in.read_vertices.push_back(v);
       make_subspace_body(w.registry, e, in, scene.settings);
-      auto cub = bake_cubature(w.registry, e, desc.cubature);
+      // Cubature rules through their cache: keyed by the bases themselves and the settings.
+      const bool wants_cubature = desc.cubature.domain != DomainCubature::Exact ||
+                                  desc.cubature.interface != InterfaceCubature::Exact;
+      std::string cub_path;
+      std::uint64_t cub_key = 0;
+      if (wants_cubature && !scene.bake_dir.empty()) {
+        cub_path = std::filesystem::path(bake_cache_path(scene, desc)).replace_extension(".qcub").string();
+        Hasher hk;
+        hk.value(kCubatureFormatVersion).matrix(m.rest_positions).vector(m.tets).vector(pins.is_pinned);
+        hk.value(static_cast<int>(desc.material.model)).value(desc.material.youngs_modulus);
+        hk.value(desc.material.poisson_ratio).value(desc.material.density);
+        hk.vector(partition->domain_of_vertex);
+        for (Entity de : domain_entities) hk.matrix(w.registry.get<Basis>(de).data->U);
+        const auto& c = desc.cubature;
+        hk.value(static_cast<int>(c.domain)).value(static_cast<int>(c.interface)).value(c.samples);
+        hk.value(c.tolerance).value(c.training_poses).value(c.seed);
+        cub_key = hk.digest();
+      }
+      Result<CubatureData> cub = Error{"", 0, "", "not loaded"};
+      if (!cub_path.empty() && !options.force_bake) {
+        cub = load_cubature_cache(cub_path, cub_key);
+        if (!cub.ok() && std::filesystem::exists(cub_path)) warnings.push_back(cub.error().to_string() + "; rebaking");
+      }
+      if (!cub.ok()) {
+        cub = bake_cubature(w.registry, e, desc.cubature);
+        if (cub.ok() && !cub_path.empty()) {
+          auto st = save_cubature_cache(cub_path, cub_key, cub.value());
+          if (!st.ok()) warnings.push_back("cubature cache not written: " + st.error().to_string());
+        }
+      }
       if (!cub.ok()) {
         Error err = cub.error();
         err.key = body_key + ".cubature";

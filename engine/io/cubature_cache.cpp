@@ -1,0 +1,104 @@
+#include "engine/io/cubature_cache.hpp"
+
+#include <cstring>
+#include <fstream>
+#include <sstream>
+
+#include "engine/io/atomic_file.hpp"
+#include "engine/util/hash.hpp"
+
+namespace quilt {
+namespace {
+
+constexpr char kMagic[8] = {'Q', 'U', 'I', 'L', 'T', 'C', 'U', 'B'};
+
+template <class T>
+void put(std::string& out, const T& v) {
+  out.append(reinterpret_cast<const char*>(&v), sizeof(T));
+}
+
+void put_rules(std::string& out, const std::vector<ElementRule>& rules) {
+  put(out, static_cast<std::uint32_t>(rules.size()));
+  for (const auto& r : rules) {
+    put(out, static_cast<std::uint32_t>(r.elements.size()));
+    for (int e : r.elements) put(out, static_cast<std::int32_t>(e));
+    for (Eigen::Index i = 0; i < r.weights.size(); ++i) put(out, r.weights[i]);
+    put(out, r.training_error);
+  }
+}
+
+struct Reader {
+  const std::string& s;
+  std::size_t pos = 0;
+  template <class T>
+  bool get(T& v) {
+    if (pos + sizeof(T) > s.size()) return false;
+    std::memcpy(&v, s.data() + pos, sizeof(T));
+    pos += sizeof(T);
+    return true;
+  }
+  bool rules(std::vector<ElementRule>& out) {
+    std::uint32_t count;
+    if (!get(count) || count > s.size()) return false;
+    out.resize(count);
+    for (auto& r : out) {
+      std::uint32_t n;
+      if (!get(n) || n > s.size()) return false;
+      r.elements.resize(n);
+      r.weights.resize(n);
+      for (auto& e : r.elements) {
+        std::int32_t v;
+        if (!get(v) || v < 0) return false;
+        e = v;
+      }
+      for (std::uint32_t i = 0; i < n; ++i)
+        if (!get(r.weights[i]) || !(r.weights[i] >= 0.0)) return false;
+      if (!get(r.training_error)) return false;
+    }
+    return true;
+  }
+};
+
+}  // namespace
+
+Status save_cubature_cache(const std::string& path, std::uint64_t key, const CubatureData& data) {
+  std::string out(kMagic, 8);
+  put(out, kCubatureFormatVersion);
+  put(out, key);
+  put(out, data.training_seconds);
+  put(out, data.optimization_seconds);
+  put_rules(out, data.domain);
+  put_rules(out, data.group);
+  put(out, Hasher().bytes(out.data(), out.size()).digest());
+  return write_file_atomic(path, out);
+}
+
+Result<CubatureData> load_cubature_cache(const std::string& path, std::uint64_t key) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return Error{path, 0, "", "no cached cubature"};
+  std::stringstream ss;
+  ss << in.rdbuf();
+  const std::string s = ss.str();
+  auto bad = [&](const std::string& why) { return Error{path, 0, "", why}; };
+  if (s.size() < 8 + 4 + 8 + 16 + 8 || std::memcmp(s.data(), kMagic, 8) != 0)
+    return bad("not a quilt cubature file (or truncated)");
+  std::uint64_t stored;
+  std::memcpy(&stored, s.data() + s.size() - 8, 8);
+  if (Hasher().bytes(s.data(), s.size() - 8).digest() != stored)
+    return bad("cubature file is truncated or corrupt (checksum mismatch)");
+  Reader r{s, 8};
+  std::uint32_t version;
+  std::uint64_t file_key;
+  CubatureData data;
+  r.get(version);
+  r.get(file_key);
+  if (version != kCubatureFormatVersion)
+    return bad("cubature format version " + std::to_string(version) + ", expected " + std::to_string(kCubatureFormatVersion));
+  if (file_key != key) return bad("cubature is stale (bases, mesh or cubature settings changed)");
+  if (!r.get(data.training_seconds) || !r.get(data.optimization_seconds) || !r.rules(data.domain) ||
+      !r.rules(data.group) || r.pos != s.size() - 8)
+    return bad("cubature file is malformed");
+  return data;
+}
+
+}  // namespace quilt

@@ -1,0 +1,22 @@
+// Cubature cache: a body's cubature rules in a versioned binary file keyed by a content hash
+// of what they depend on (the bases themselves, the mesh, material, pins, partition and the
+// cubature settings). Stale, truncated or corrupt files are reported; the caller rebakes.
+//
+// Layout (little-endian): "QUILTCUB" | u32 version | u64 key | f64 training s | f64 opt. s |
+//   u32 domain rules | rules | u32 group rules | rules | u64 FNV-1a checksum, where a rule is
+//   u32 n | n i32 elements | n f64 weights | f64 training error.
+#pragma once
+#include <cstdint>
+#include <string>
+
+#include "components/cubature.hpp"
+#include "engine/error.hpp"
+
+namespace quilt {
+
+inline constexpr std::uint32_t kCubatureFormatVersion = 1;
+
+Status save_cubature_cache(const std::string& path, std::uint64_t key, const CubatureData& data);
+Result<CubatureData> load_cubature_cache(const std::string& path, std::uint64_t key);
+
+}  // namespace quilt
