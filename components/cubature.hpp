@@ -11,7 +11,7 @@
 namespace quilt {
 
 enum class DomainCubature { Exact, Optimized };
-enum class InterfaceCubature { Exact, Uniform };
+enum class InterfaceCubature { Exact, Uniform, Nonuniform };
 
 struct CubatureSettingsDesc {
   DomainCubature domain = DomainCubature::Exact;        ///< [body.cubature] domain
@@ -24,8 +24,13 @@ struct CubatureSettingsDesc {
 
 struct ElementRule {
   std::vector<int> elements;    ///< indices into the domain's or group's element list
-  VecX weights;                 ///< ≥ 0
+  VecX weights;                 ///< ≥ 0 (uniform: every row of the element's contribution)
   double training_error = 0.0;  ///< relative, on the training poses
+  /// Non-uniform interface rules: the same elements, one weight set per component (each
+  /// owner's F rows; all f rows; all τ rows — shared by the owners so momentum is kept), and
+  /// the component of every row of the group's vector. Empty: uniform.
+  std::vector<VecX> component_weights;
+  std::vector<int> row_component;
 };
 
 struct CubatureData {

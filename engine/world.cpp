@@ -296,7 +296,10 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
         if (err.file.empty()) err.file = scene.path;
         return err;
       }
-      w.registry.get<SubspaceModel>(e).cubature = std::make_shared<const CubatureData>(std::move(cub.value()));
+      SubspaceModel& sm = w.registry.get<SubspaceModel>(e);
+      sm.cubature = std::make_shared<const CubatureData>(std::move(cub.value()));
+      // Non-uniform interface weights make A asymmetric: Cholesky no longer applies.
+      if (desc.cubature.interface == InterfaceCubature::Nonuniform) sm.solver = ReducedSolver::Lu;
     }
     w.registry.emplace<TetMesh>(e, std::move(mesh.value()));
 

@@ -24,6 +24,11 @@ void put_rules(std::string& out, const std::vector<ElementRule>& rules) {
     for (int e : r.elements) put(out, static_cast<std::int32_t>(e));
     for (Eigen::Index i = 0; i < r.weights.size(); ++i) put(out, r.weights[i]);
     put(out, r.training_error);
+    put(out, static_cast<std::uint32_t>(r.component_weights.size()));
+    for (const VecX& cw : r.component_weights)
+      for (Eigen::Index i = 0; i < cw.size(); ++i) put(out, cw[i]);
+    put(out, static_cast<std::uint32_t>(r.row_component.size()));
+    for (int c : r.row_component) put(out, static_cast<std::int32_t>(c));
   }
 }
 
@@ -54,6 +59,19 @@ struct Reader {
       for (std::uint32_t i = 0; i < n; ++i)
         if (!get(r.weights[i]) || !(r.weights[i] >= 0.0)) return false;
       if (!get(r.training_error)) return false;
+      std::uint32_t sets, rows;
+      if (!get(sets) || sets > s.size()) return false;
+      r.component_weights.assign(sets, VecX(n));
+      for (auto& cw : r.component_weights)
+        for (std::uint32_t i = 0; i < n; ++i)
+          if (!get(cw[i]) || !(cw[i] >= 0.0)) return false;
+      if (!get(rows) || rows > s.size()) return false;
+      r.row_component.resize(rows);
+      for (auto& c : r.row_component) {
+        std::int32_t v;
+        if (!get(v) || v < 0 || v >= static_cast<std::int32_t>(sets)) return false;
+        c = v;
+      }
     }
     return true;
   }

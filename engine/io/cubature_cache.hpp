@@ -4,7 +4,8 @@
 //
 // Layout (little-endian): "QUILTCUB" | u32 version | u64 key | f64 training s | f64 opt. s |
 //   u32 domain rules | rules | u32 group rules | rules | u64 FNV-1a checksum, where a rule is
-//   u32 n | n i32 elements | n f64 weights | f64 training error.
+//   u32 n | n i32 elements | n f64 weights | f64 training error | u32 sets | sets·n f64
+//   component weights | u32 rows | rows i32 row components.
 #pragma once
 #include <cstdint>
 #include <string>
@@ -14,7 +15,7 @@
 
 namespace quilt {
 
-inline constexpr std::uint32_t kCubatureFormatVersion = 1;
+inline constexpr std::uint32_t kCubatureFormatVersion = 2;
 
 Status save_cubature_cache(const std::string& path, std::uint64_t key, const CubatureData& data);
 Result<CubatureData> load_cubature_cache(const std::string& path, std::uint64_t key);

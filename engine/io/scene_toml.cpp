@@ -345,7 +345,7 @@ Status read_body(Table& t, const std::filesystem::path& scene_dir, BodyDesc& b) 
     QUILT_TRY(itf, cub->string("interface", "exact"));
     if (itf == "exact") c.interface = InterfaceCubature::Exact;
     else if (itf == "uniform") c.interface = InterfaceCubature::Uniform;
-    else if (itf == "nonuniform") return cub->error(*cub->find("interface"), "interface", "interface = \"nonuniform\" is not implemented yet; use \"uniform\" or \"exact\"");
+    else if (itf == "nonuniform") c.interface = InterfaceCubature::Nonuniform;
     else return cub->error(*cub->find("interface"), "interface", "expected \"exact\", \"uniform\" or \"nonuniform\", got \"" + itf + "\"");
     QUILT_TRY(samples, cub->integer("samples", c.samples));
     if (samples < 1) return cub->error(*cub->find("samples"), "samples", "must be at least 1");

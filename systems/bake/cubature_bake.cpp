@@ -6,6 +6,7 @@
 #include "components/full_space_state.hpp"
 #include "components/full_space_workspace.hpp"
 #include "engine/fem/tet_kernel.hpp"
+#include "engine/linalg/nnls.hpp"
 #include "systems/bake/cubature_optimization.hpp"
 #include "systems/reference/full_space_implicit.hpp"
 #include "systems/step/cubature_evaluation.hpp"
@@ -101,6 +102,7 @@ DomainTraining domain_training(const SubspaceModel& model, PoseDomains& pd, int 
 // normalised by that component's norm in the exact sum at the pose (paper Eq. 11).
 struct GroupTraining {
   const CouplingGroup* grp;
+  std::vector<char> free;       // per owner: has rigid rows
   std::vector<VecX> positions;  // per pose, group vertices
   std::vector<MatX> G;          // per pose
   std::vector<VecX> scale;      // per pose, per row
@@ -125,6 +127,7 @@ GroupTraining group_training(const SubspaceModel& model, PoseDomains& pd, int g,
   GroupTraining t;
   t.grp = &model.groups[g];
   t.dim = t.grp->dimension;
+  for (int o : t.grp->owners) t.free.push_back(pd.refs[o].nq > pd.refs[o].r ? 1 : 0);
   const int P = static_cast<int>(poses.size());
   t.target.setZero(P * t.dim);
   CouplingTerms c;
@@ -162,14 +165,65 @@ GroupTraining group_training(const SubspaceModel& model, PoseDomains& pd, int g,
   return t;
 }
 
+// Non-uniform weights on the uniform rule's elements: one NNLS per component (each owner's F
+// rows; all f rows together; all τ rows together), so the pairs (f_i, f_j), (τ_i, τ_j) share
+// weights and an element's net force stays zero.
+void add_component_weights(const GroupTraining& t, const std::function<void(int, Eigen::Ref<VecX>)>& column,
+                           ElementRule& rule) {
+  const CouplingGroup& grp = *t.grp;
+  const int dim = t.dim;
+  rule.row_component.assign(dim, 0);
+  int components = static_cast<int>(grp.owners.size());
+  const int f_comp = components, tau_comp = components + 1;
+  bool any_free = false;
+  for (std::size_t o = 0; o < grp.owners.size(); ++o) {
+    const int off = grp.owner_offset[o];
+    const int nq = (o + 1 < grp.owners.size() ? grp.owner_offset[o + 1] : dim) - off;
+    // An owner's block is [F (r); f (3); τ (3)] when free, [F] when anchored.
+    const bool free_owner = t.free[o];
+    const int rr = free_owner ? nq - 6 : nq;
+    for (int k = 0; k < rr; ++k) rule.row_component[off + k] = static_cast<int>(o);
+    if (free_owner) {
+      any_free = true;
+      for (int k = 0; k < 3; ++k) rule.row_component[off + rr + k] = f_comp, rule.row_component[off + rr + 3 + k] = tau_comp;
+    }
+  }
+  if (any_free) components += 2;
+  const int P = static_cast<int>(t.target.size()) / dim;
+  const int n = static_cast<int>(rule.elements.size());
+  MatX A(t.target.size(), n);
+  for (int j = 0; j < n; ++j) column(rule.elements[j], A.col(j));
+  rule.component_weights.assign(components, rule.weights);
+  for (int comp = 0; comp < components; ++comp) {
+    std::vector<Eigen::Index> rows;
+    for (int p = 0; p < P; ++p)
+      for (int row = 0; row < dim; ++row)
+        if (rule.row_component[row] == comp) rows.push_back(static_cast<Eigen::Index>(p) * dim + row);
+    if (rows.empty()) continue;
+    MatX Ac(rows.size(), n);
+    VecX bc(rows.size());
+    for (std::size_t i = 0; i < rows.size(); ++i) {
+      Ac.row(static_cast<Eigen::Index>(i)) = A.row(rows[i]);
+      bc[static_cast<Eigen::Index>(i)] = t.target[rows[i]];
+    }
+    rule.component_weights[comp] = solve_nnls(Ac, bc).x;
+  }
+}
+
 template <class Training>
 double rule_error(const Training& t, int rows, const ElementRule& rule, int poses,
                   const std::function<void(int, int, Eigen::Ref<VecX>)>& element_scaled) {
-  VecX approx = VecX::Zero(t.target.size()), g(rows);
+  VecX approx = VecX::Zero(t.target.size()), g(rows), w(rows);
   for (int p = 0; p < poses; ++p)
     for (std::size_t j = 0; j < rule.elements.size(); ++j) {
       element_scaled(rule.elements[j], p, g);
-      approx.segment(p * rows, rows) += rule.weights[static_cast<Eigen::Index>(j)] * g;
+      if (rule.component_weights.empty()) {
+        w.setConstant(rule.weights[static_cast<Eigen::Index>(j)]);
+      } else {
+        for (int row = 0; row < rows; ++row)
+          w[row] = rule.component_weights[rule.row_component[row]][static_cast<Eigen::Index>(j)];
+      }
+      approx.segment(p * rows, rows) += w.cwiseProduct(g);
     }
   const double n = t.target.norm();
   return n > 0 ? (approx - t.target).norm() / n : 0.0;
@@ -296,7 +350,7 @@ Result<CubatureData> bake_cubature(Registry& registry, Entity body, const Cubatu
       out.domain.push_back(std::move(rule));
     }
   }
-  if (s.interface == InterfaceCubature::Uniform) {
+  if (s.interface != InterfaceCubature::Exact) {
     for (std::size_t g = 0; g < model.groups.size(); ++g) {
       if (!model.groups[g].assembly) {
         out.group.emplace_back();
@@ -315,6 +369,7 @@ Result<CubatureData> bake_cubature(Registry& registry, Entity body, const Cubatu
       rule.elements = r.elements;
       rule.weights = r.weights;
       rule.training_error = r.relative_error;
+      if (s.interface == InterfaceCubature::Nonuniform && !r.elements.empty()) add_component_weights(t, column, rule);
       out.group.push_back(std::move(rule));
     }
   }

@@ -54,6 +54,9 @@ void evaluate_group_rule(const SubspaceModel& model, const std::vector<DomainRef
   fill_group_kinematics(grp, domains, c);
   const unsigned flags = kEnergy | kForce | (stiffness ? kStiffness | (project ? kProjectPsd : 0u) : 0u);
   MatX Ge(12, grp.dimension), KG(12, grp.dimension);
+  const bool nonuniform = !rule.component_weights.empty();
+  VecX row_weight(grp.dimension);
+  MatX He(grp.dimension, grp.dimension);
   for (std::size_t j = 0; j < rule.elements.size(); ++j) {
     const int e = rule.elements[j];
     const double w = rule.weights[static_cast<Eigen::Index>(j)];
@@ -66,13 +69,26 @@ void evaluate_group_rule(const SubspaceModel& model, const std::vector<DomainRef
     const ElementResult r = compute_element(fem.material, fem.rest[e], xe, flags);
     c.energy += w * r.energy;
     c.clamped_elements += r.clamped ? 1 : 0;
+    if (nonuniform) {
+      // Row block of each component weighted by its own set: the stiffness is no longer
+      // symmetric (the unified solve uses LU).
+      for (int row = 0; row < grp.dimension; ++row)
+        row_weight[row] = rule.component_weights[rule.row_component[row]][static_cast<Eigen::Index>(j)];
+      c.force.noalias() += row_weight.cwiseProduct(Ge.transpose() * r.force);
+      if (stiffness) {
+        KG.noalias() = r.stiffness * Ge;
+        He.noalias() = Ge.transpose() * KG;
+        c.stiffness.noalias() += row_weight.asDiagonal() * He;
+      }
+      continue;
+    }
     c.force.noalias() += w * (Ge.transpose() * r.force);
     if (stiffness) {
       KG.noalias() = r.stiffness * Ge;
       c.stiffness.noalias() += w * (Ge.transpose() * KG);
     }
   }
-  if (stiffness) c.stiffness = 0.5 * (c.stiffness + c.stiffness.transpose()).eval();
+  if (stiffness && !nonuniform) c.stiffness = 0.5 * (c.stiffness + c.stiffness.transpose()).eval();
 }
 
 }  // namespace quilt

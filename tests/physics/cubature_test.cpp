@@ -101,8 +101,23 @@ TEST(Cubature, HeldOutErrorFallsWithSampleCountAndSeedsRepeat) {
     for (std::size_t g = 0; g < cub->group.size(); ++g) ge = std::max(ge, group_rule_error(reg, body, static_cast<int>(g), cub->group[g], held_out));
     dom_err.push_back(de);
     grp_err.push_back(ge);
-    std::printf("%2d samples: held-out relative error, worst domain %.4f, worst interface %.4f (training %.1f s, optimization %.1f s)\n",
-                samples, de, ge, cub->training_seconds, cub->optimization_seconds);
+    // Non-uniform weights on the same samples: never worse on the training poses (the uniform
+    // weights are feasible for every component's NNLS); on held-out poses, reported.
+    s.interface = InterfaceCubature::Nonuniform;
+    auto non = bake_cubature(reg, body, s);
+    ASSERT_TRUE(non.ok()) << non.error().to_string();
+    const auto training = sample_training_poses(reg, body, s.training_poses, s.seed);
+    double nu_held = 0, nu_train = 0, u_train = 0;
+    for (std::size_t g = 0; g < non->group.size(); ++g) {
+      EXPECT_EQ(non->group[g].elements, cub->group[g].elements);
+      nu_held = std::max(nu_held, group_rule_error(reg, body, static_cast<int>(g), non->group[g], held_out));
+      nu_train = std::max(nu_train, group_rule_error(reg, body, static_cast<int>(g), non->group[g], training));
+      u_train = std::max(u_train, group_rule_error(reg, body, static_cast<int>(g), cub->group[g], training));
+    }
+    EXPECT_LE(nu_train, u_train + 1e-12);
+    std::printf("%2d samples: held-out relative error, worst domain %.4f, worst interface uniform %.4f / non-uniform %.4f"
+                " (training: %.4f / %.4f; bake %.1f s training, %.1f s optimization)\n",
+                samples, de, ge, nu_held, u_train, nu_train, cub->training_seconds, cub->optimization_seconds);
     if (samples == 16) {
       auto again = bake_cubature(reg, body, s);
       ASSERT_TRUE(again.ok());
@@ -122,13 +137,13 @@ TEST(Cubature, InterfaceCubatureConservesLinearMomentum) {
   b.clamped = false;
   b.gravity = Vec3::Zero();
   b.dt = 0.01;
-  double L_drift[2] = {0, 0};
-  for (int use : {0, 1}) {
+  double L_drift[3] = {0, 0, 0};
+  for (int use : {0, 1, 2}) {
     SceneDesc scene = test::make_beam_scene(b);
     if (use) {
       scene.bodies[0].cubature.domain = DomainCubature::Optimized;
-      scene.bodies[0].cubature.interface = InterfaceCubature::Uniform;
-      scene.bodies[0].cubature.samples = 30;
+      scene.bodies[0].cubature.interface = use == 1 ? InterfaceCubature::Uniform : InterfaceCubature::Nonuniform;
+      scene.bodies[0].cubature.samples = 12;
       scene.bodies[0].cubature.training_poses = 20;
     }
     std::string err;
@@ -150,7 +165,8 @@ TEST(Cubature, InterfaceCubatureConservesLinearMomentum) {
     }
     L_drift[use] = (test::angular_momentum(*w) - L0).norm() / L0.norm();
     std::printf("%s: linear momentum drift %.2e, angular momentum change over 1 s %.3f\n",
-                use ? "cubature (domain + uniform interface)" : "exact", p_drift, L_drift[use]);
+                use == 0 ? "exact" : use == 1 ? "cubature (domain + uniform interface)" : "cubature (domain + non-uniform interface, LU)",
+                p_drift, L_drift[use]);
     EXPECT_LT(p_drift, 1e-10);
   }
   EXPECT_LT(L_drift[1], 1.5 * L_drift[0] + 0.01);
