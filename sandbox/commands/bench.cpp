@@ -1,9 +1,11 @@
 // quilt bench scene SCENE.toml [--set k=v]... [--steps N] [--csv FILE]
+// quilt bench cubature SCENE.toml [--samples N...] [--held-out N] [--csv FILE] [--png FILE]
 // quilt bench full MESH... [--steps N] [--solver cholmod|ldlt] [--csv FILE]
 // Full-space ms/step on given meshes: the longest axis's lowest 5% of vertices pinned,
 // gravity across it, E chosen so the gravity strain ρgL/E is 5% on any mesh scale.
 #include <algorithm>
 #include <chrono>
+#include <cstdlib>
 #include <cstdio>
 #include <sstream>
 
@@ -15,6 +17,8 @@
 #include "engine/ecs/registry.hpp"
 #include "engine/schedule/scheduler.hpp"
 #include "engine/util/profile.hpp"
+#include "engine/io/scene_toml.hpp"
+#include "systems/bake/cubature_bake.hpp"
 #include "systems/step/unified_solve.hpp"
 
 namespace quilt::cli {
@@ -97,6 +101,102 @@ void add_bench_command(CLI::App& app, int& exit_code) {
       auto st = write_file_atomic(so->csv, csv.str());
       if (!st.ok()) {
         std::fprintf(stderr, "error: %s\n", st.error().to_string().c_str());
+        exit_code = 4;
+      }
+    }
+  });
+
+  struct CubOpts {
+    std::string scene, csv, png;
+    std::vector<std::string> sets;
+    std::vector<int> samples = {5, 10, 20, 40, 80, 160};
+    int held_out = 20;
+  };
+  auto co = std::make_shared<CubOpts>();
+  CLI::App* cb = bench->add_subcommand("cubature", "held-out cubature error against sample count, uniform vs non-uniform (paper Fig. 5)");
+  cb->add_option("scene", co->scene, "scene file (TOML) with a body in domains")->required();
+  cb->add_option("--set", co->sets, "override a scene key");
+  cb->add_option("--samples", co->samples, "sample budgets per rule (default 5 10 20 40 80 160)");
+  cb->add_option("--held-out", co->held_out, "held-out poses (another seed), default 20");
+  cb->add_option("--csv", co->csv, "write the table as CSV");
+  cb->add_option("--png", co->png, "draw the chart with gnuplot");
+  cb->callback([co, &exit_code] {
+    auto world = load_world(co->scene, co->sets);
+    if (!world) {
+      exit_code = 2;
+      return;
+    }
+    int body = -1;
+    for (int b = 0; b < world->body_count() && body < 0; ++b)
+      if (world->registry().try_get<SubspaceModel>(world->entity(b))) body = b;
+    if (body < 0) {
+      std::fprintf(stderr, "error: %s: no body is simulated in domains (method subspace, multidomain or twostep)\n", co->scene.c_str());
+      exit_code = 2;
+      return;
+    }
+    Registry& reg = world->registry();
+    const Entity e = world->entity(body);
+    auto load = load_scene(co->scene, co->sets);
+    CubatureSettingsDesc base = load.ok() ? load->bodies[body].cubature : CubatureSettingsDesc{};
+    const auto held = sample_training_poses(reg, e, co->held_out, base.seed + 1000);
+    std::ostringstream csv;
+    csv << "samples,domain_max,domain_mean,uniform_max,uniform_mean,nonuniform_max,nonuniform_mean,training_s,optimization_s\n";
+    std::printf("%8s %12s %12s %12s %12s %12s %12s\n", "samples", "domain max", "domain mean", "uniform max", "uniform mean", "nonunif max", "nonunif mean");
+    for (int n : co->samples) {
+      CubatureSettingsDesc s = base;
+      s.domain = DomainCubature::Optimized;
+      s.interface = InterfaceCubature::Nonuniform;
+      s.samples = n;
+      s.tolerance = 0.0;
+      auto cub = bake_cubature(reg, e, s);
+      if (!cub.ok()) {
+        std::fprintf(stderr, "error: %s\n", cub.error().to_string().c_str());
+        exit_code = 3;
+        return;
+      }
+      double dmax = 0, dsum = 0, umax = 0, usum = 0, nmax = 0, nsum = 0;
+      for (std::size_t d = 0; d < cub->domain.size(); ++d) {
+        const double err = domain_rule_error(reg, e, static_cast<int>(d), cub->domain[d], held);
+        dmax = std::max(dmax, err), dsum += err;
+      }
+      int groups = 0;
+      for (std::size_t g = 0; g < cub->group.size(); ++g) {
+        if (cub->group[g].elements.empty()) continue;
+        ElementRule uniform = cub->group[g];
+        uniform.component_weights.clear();
+        const double eu = group_rule_error(reg, e, static_cast<int>(g), uniform, held);
+        const double en = group_rule_error(reg, e, static_cast<int>(g), cub->group[g], held);
+        umax = std::max(umax, eu), usum += eu, nmax = std::max(nmax, en), nsum += en, ++groups;
+      }
+      const double nd = std::max<double>(1, cub->domain.size()), ng = std::max(1, groups);
+      std::printf("%8d %12.5f %12.5f %12.5f %12.5f %12.5f %12.5f\n", n, dmax, dsum / nd, umax, usum / ng, nmax, nsum / ng);
+      csv << n << ',' << dmax << ',' << dsum / nd << ',' << umax << ',' << usum / ng << ',' << nmax << ',' << nsum / ng
+          << ',' << cub->training_seconds << ',' << cub->optimization_seconds << '\n';
+    }
+    std::string csv_path = co->csv;
+    if (csv_path.empty() && !co->png.empty()) csv_path = co->png + ".csv";
+    if (!csv_path.empty()) {
+      auto st = write_file_atomic(csv_path, csv.str());
+      if (!st.ok()) {
+        std::fprintf(stderr, "error: %s\n", st.error().to_string().c_str());
+        exit_code = 4;
+        return;
+      }
+    }
+    if (!co->png.empty()) {
+      // gnuplot draws into a temporary file that is renamed only when it succeeded.
+      const std::string tmp = co->png + ".tmp.png";
+      const std::string script =
+          "set terminal png size 800,500; set output '" + tmp + "'; set logscale xy; set grid;"
+          "set key bottom left; set datafile separator ','; set xlabel 'samples per rule';"
+          "set ylabel 'held-out relative error'; set title 'cubature error (paper Fig. 5)';"
+          "plot '" + csv_path + "' using 1:2 skip 1 with linespoints title 'domain (worst)',"
+          " '' using 1:4 skip 1 with linespoints title 'interface uniform (worst)',"
+          " '' using 1:6 skip 1 with linespoints title 'interface non-uniform (worst)'";
+      const std::string cmd = "gnuplot -e \"" + script + "\" 2>&1";
+      if (std::system(cmd.c_str()) != 0 || std::rename(tmp.c_str(), co->png.c_str()) != 0) {
+        std::remove(tmp.c_str());
+        std::fprintf(stderr, "error: gnuplot could not draw %s (is gnuplot installed?)\n", co->png.c_str());
         exit_code = 4;
       }
     }

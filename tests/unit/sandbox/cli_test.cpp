@@ -1,6 +1,8 @@
 // Tests for the `quilt` program (sandbox/): runs the built binary on small scenes written to
 // scratch directories and checks exit codes, stdout, stderr and the files it writes.
 #include <gtest/gtest.h>
+
+#include <algorithm>
 #include <sys/wait.h>
 
 #include <cmath>
@@ -208,6 +210,26 @@ namespace {
 
 // `quilt bake` on the committed two-domain beam: builds, then loads from the cache; the PLY
 // export has one vertex per mesh vertex.
+TEST(CliBench, SceneTableAndCubatureCurve) {
+  const std::string dir = test::scratch_dir("cli/bench");
+  const std::string scene = quote(QUILT_SOURCE_DIR "/assets/scenes/beam_two_domains.toml");
+  const std::string set = "--set " + quote("simulation.bake_dir=\"" + dir + "/bakes\"") +
+                          " --set body.beam.modes=8 --set body.beam.basis.linear_modes=6";
+  ProcResult run = run_quilt("bench scene " + scene + " " + set + " --steps 3");
+  ASSERT_EQ(run.code, 0) << run.err;
+  EXPECT_NE(run.out.find("stage (Table 3)"), std::string::npos) << run.out;
+  EXPECT_NE(run.out.find("domain dynamics"), std::string::npos) << run.out;
+  EXPECT_NE(run.out.find("block Cholesky (domain order): 0 fill blocks"), std::string::npos) << run.out;
+  const std::string csv = dir + "/fig5.csv";
+  std::filesystem::remove(csv);
+  ProcResult cub = run_quilt("bench cubature " + scene + " " + set +
+                             " --set body.beam.cubature.training_poses=6 --samples 4 8 --held-out 3 --csv " + quote(csv));
+  ASSERT_EQ(cub.code, 0) << cub.err;
+  const std::string table = read_file(csv);
+  EXPECT_EQ(table.rfind("samples,domain_max", 0), 0u) << table;
+  EXPECT_EQ(std::count(table.begin(), table.end(), '\n'), 3);
+}
+
 TEST(CliBake, BuildsThenLoadsFromCacheAndExportsPartition) {
   const std::string dir = test::scratch_dir("cli/bake");
   std::filesystem::remove_all(dir + "/bakes");
