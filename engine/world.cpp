@@ -284,7 +284,10 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
         if (!cub.ok() && std::filesystem::exists(cub_path)) warnings.push_back(cub.error().to_string() + "; rebaking");
       }
       if (!cub.ok()) {
-        cub = bake_cubature(w.registry, e, desc.cubature);
+        std::function<void(const std::string&, double)> cub_progress;
+        if (options.bake_progress)
+          cub_progress = [&](const std::string& stage, double f) { options.bake_progress(desc.name, stage, f); };
+        cub = bake_cubature(w.registry, e, desc.cubature, cub_progress);
         if (cub.ok() && !cub_path.empty()) {
           auto st = save_cubature_cache(cub_path, cub_key, cub.value());
           if (!st.ok()) warnings.push_back("cubature cache not written: " + st.error().to_string());

@@ -4,6 +4,7 @@
 #include "commands/commands.hpp"
 #include "components/tet_mesh.hpp"
 #include "commands/common.hpp"
+#include "components/subspace_model.hpp"
 #include "components/basis.hpp"
 #include "components/domain.hpp"
 #include "components/partition.hpp"
@@ -81,6 +82,21 @@ void add_bake_command(CLI::App& app, int& exit_code) {
       }
       for (const auto& in : p.interfaces)
         std::printf("  interface %d-%d: %zu elements\n", in.a, in.b, in.elements.size());
+      if (const auto* model = reg.try_get<SubspaceModel>(e); model && model->cubature &&
+          (!model->cubature->domain.empty() || !model->cubature->group.empty())) {
+        const CubatureData& c = *model->cubature;
+        std::printf("  cubature: training %.1f s, optimization %.1f s\n", c.training_seconds, c.optimization_seconds);
+        for (std::size_t d = 0; d < c.domain.size(); ++d)
+          std::printf("    domain %zu: %zu of %zu elements, training error %.4f\n", d, c.domain[d].elements.size(),
+                      p.domains[d].elements.size(), c.domain[d].training_error);
+        for (std::size_t g = 0; g < c.group.size(); ++g) {
+          std::string owners;
+          for (int o : model->groups[g].owners) owners += (owners.empty() ? "" : "-") + std::to_string(o);
+          std::printf("    interface %s: %zu of %zu elements, training error %.4f%s\n", owners.c_str(), c.group[g].elements.size(),
+                      model->groups[g].elements.size(), c.group[g].training_error,
+                      c.group[g].component_weights.empty() ? "" : " (uniform; non-uniform weights per component)");
+        }
+      }
       if (!o->ply.empty()) {
         auto st = export_partition_ply(reg.get<TetMesh>(e), p, o->ply);
         if (!st.ok()) {

@@ -315,7 +315,11 @@ double group_rule_error(Registry& registry, Entity body, int g, const ElementRul
   });
 }
 
-Result<CubatureData> bake_cubature(Registry& registry, Entity body, const CubatureSettingsDesc& s) {
+Result<CubatureData> bake_cubature(Registry& registry, Entity body, const CubatureSettingsDesc& s,
+                                   const std::function<void(const std::string&, double)>& progress) {
+  auto report = [&](const std::string& what, double f) {
+    if (progress) progress(what, f);
+  };
   using clock = std::chrono::steady_clock;
   CubatureData out;
   const SubspaceModel& model = registry.get<SubspaceModel>(body);
@@ -323,6 +327,7 @@ Result<CubatureData> bake_cubature(Registry& registry, Entity body, const Cubatu
   if (!model.body_vertex.empty())
     return Error{"", 0, "cubature", "cubature is not available for method \"springs\""};
   auto t0 = clock::now();
+  report("cubature: " + std::to_string(s.training_poses) + " full-space training poses", 0.0);
   const std::vector<TrainingPose> poses = sample_training_poses(registry, body, s.training_poses, s.seed);
   out.training_seconds = std::chrono::duration<double>(clock::now() - t0).count();
   t0 = clock::now();
@@ -334,6 +339,7 @@ Result<CubatureData> bake_cubature(Registry& registry, Entity body, const Cubatu
   const int P = static_cast<int>(poses.size());
   if (s.domain == DomainCubature::Optimized) {
     for (std::size_t d = 0; d < pd.refs.size(); ++d) {
+      report("cubature: domain " + std::to_string(d), 0.5 * static_cast<double>(d) / pd.refs.size());
       const DomainTraining t = domain_training(model, pd, static_cast<int>(d), poses);
       VecX g(t.r);
       auto column = [&](int j, Eigen::Ref<VecX> col) {
@@ -356,6 +362,7 @@ Result<CubatureData> bake_cubature(Registry& registry, Entity body, const Cubatu
         out.group.emplace_back();
         continue;
       }
+      report("cubature: interface group " + std::to_string(g), 0.5 + 0.5 * static_cast<double>(g) / model.groups.size());
       const GroupTraining t = group_training(model, pd, static_cast<int>(g), poses);
       VecX e(t.dim);
       auto column = [&](int j, Eigen::Ref<VecX> col) {
@@ -374,6 +381,7 @@ Result<CubatureData> bake_cubature(Registry& registry, Entity body, const Cubatu
     }
   }
   out.optimization_seconds = std::chrono::duration<double>(clock::now() - t0).count();
+  report("cubature: done", 1.0);
   return out;
 }
 

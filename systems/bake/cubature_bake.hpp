@@ -7,6 +7,8 @@
 // normalised per pose as in the paper's Eq. 11. One weight per whole element keeps Σf = 0,
 // so momentum is conserved.
 #pragma once
+#include <functional>
+#include <string>
 #include <vector>
 
 #include "components/cubature.hpp"
@@ -35,7 +37,9 @@ double domain_rule_error(Registry& registry, Entity body, int d, const ElementRu
 double group_rule_error(Registry& registry, Entity body, int group, const ElementRule& rule,
                         const std::vector<TrainingPose>& poses);
 
-/// Rules for every domain and group the settings ask for.
-Result<CubatureData> bake_cubature(Registry& registry, Entity body, const CubatureSettingsDesc& settings);
+/// Rules for every domain and group the settings ask for; `progress` (may be empty) gets
+/// (stage, fraction done).
+Result<CubatureData> bake_cubature(Registry& registry, Entity body, const CubatureSettingsDesc& settings,
+                                   const std::function<void(const std::string&, double)>& progress = {});
 
 }  // namespace quilt
