@@ -70,7 +70,6 @@ struct SubspaceModel {
   ReducedSolver solver = ReducedSolver::Block;
   CouplingScheme scheme = CouplingScheme::OneStep;
   int newton_iterations = 1;
-  double max_energy_growth = 1.0;    ///< see StabilityCheck; 0 disables
 };
 
 }  // namespace quilt

@@ -25,6 +25,10 @@ struct CouplingTerms {
   SparseMat vertex_stiffness;  ///< the group mesh's pattern
   MatX G;                    ///< (3 n_g × dim) velocity map of the group's vertices
   MatX KG;                   ///< (3 n_g × dim)
+  /// With a cubature rule: the group vertices its elements use (the only ones whose
+  /// position and G are needed), and the rule they were gathered for.
+  std::vector<int> rule_vertices;
+  const void* rule_of_vertices = nullptr;
 };
 
 struct UnifiedSystem {
@@ -36,7 +40,6 @@ struct UnifiedSystem {
   VecX force;     ///< (N) generalized force F at the current iterate (elastic + external + fictitious)
   VecX velocity;  ///< (N) Q at the step start
   VecX solution;  ///< (N) Q'
-  VecX newton_residual;  ///< (N) scratch
   BlockCholesky block;
   SparseCholesky sparse{SparseBackend::Cholmod};
   SparseMat A_sparse;                  ///< block-sparse copy for the CHOLMOD comparison

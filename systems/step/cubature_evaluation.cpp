@@ -4,11 +4,10 @@
 
 namespace quilt {
 
-void evaluate_domain_rule(const SubspaceModel& model, const DomainRef& d, const ElementRule& rule,
+void evaluate_domain_rule(const SubspaceModel& model, int domain, const DomainRef& d, const ElementRule& rule,
                           bool stiffness, bool project) {
   DomainForces& out = *d.forces;
-  const std::size_t di = static_cast<std::size_t>(d.info - model.partition->domains.data());
-  const FemAssembly& fem = *model.domain_assembly[di];
+  const FemAssembly& fem = *model.domain_assembly[domain];
   const unsigned flags = kEnergy | kForce | (stiffness ? kStiffness | (project ? kProjectPsd : 0u) : 0u);
   out.internal.setZero(d.r);
   if (stiffness) out.stiffness.setZero(d.r, d.r);
@@ -36,9 +35,11 @@ void evaluate_domain_rule(const SubspaceModel& model, const DomainRef& d, const 
   if (stiffness) out.stiffness = 0.5 * (out.stiffness + out.stiffness.transpose()).eval();
 }
 
-void fill_group_kinematics(const CouplingGroup& grp, const std::vector<DomainRef>& domains, CouplingTerms& c) {
-  const int n = grp.assembly->vertex_count;
-  for (int i = 0; i < n; ++i) {
+void fill_group_kinematics(const CouplingGroup& grp, const std::vector<DomainRef>& domains, CouplingTerms& c,
+                           const std::vector<int>* vertices) {
+  const int n = vertices ? static_cast<int>(vertices->size()) : grp.assembly->vertex_count;
+  for (int j = 0; j < n; ++j) {
+    const int i = vertices ? (*vertices)[j] : j;
     const int slot = grp.vertex_slot[i], k = grp.vertex_local[i];
     const DomainRef& d = domains[grp.owners[slot]];
     const Vec3 xl = d.forces->local_positions.segment<3>(3 * k);
@@ -51,7 +52,17 @@ void evaluate_group_rule(const SubspaceModel& model, const std::vector<DomainRef
                          const ElementRule& rule, bool stiffness, bool project, CouplingTerms& c) {
   const CouplingGroup& grp = model.groups[c.group];
   const FemAssembly& fem = *grp.assembly;
-  fill_group_kinematics(grp, domains, c);
+  if (c.rule_of_vertices != &rule) {
+    // Gathered once per rule (not per step): a rule touches a few of the group's vertices.
+    std::vector<char> used(grp.assembly->vertex_count, 0);
+    for (int e : rule.elements)
+      for (int v : fem.tets[e]) used[v] = 1;
+    c.rule_vertices.clear();
+    for (int v = 0; v < grp.assembly->vertex_count; ++v)
+      if (used[v]) c.rule_vertices.push_back(v);
+    c.rule_of_vertices = &rule;
+  }
+  fill_group_kinematics(grp, domains, c, &c.rule_vertices);
   const unsigned flags = kEnergy | kForce | (stiffness ? kStiffness | (project ? kProjectPsd : 0u) : 0u);
   MatX Ge(12, grp.dimension), KG(12, grp.dimension);
   const bool nonuniform = !rule.component_weights.empty();

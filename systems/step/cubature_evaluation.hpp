@@ -13,14 +13,16 @@ namespace quilt {
 
 /// Domain `d` (DomainForces::local_positions must be current): internal, stiffness (when
 /// `stiffness`), energy and clamp counts from `rule`.
-void evaluate_domain_rule(const SubspaceModel& model, const DomainRef& d, const ElementRule& rule,
+void evaluate_domain_rule(const SubspaceModel& model, int domain, const DomainRef& d, const ElementRule& rule,
                           bool stiffness, bool project);
 
 /// One coupling group's terms from `rule` (positions and G of its vertices are filled first).
 void evaluate_group_rule(const SubspaceModel& model, const std::vector<DomainRef>& domains,
                          const ElementRule& rule, bool stiffness, bool project, CouplingTerms& c);
 
-/// World positions and velocity maps of a group's vertices into c.positions and c.G.
-void fill_group_kinematics(const CouplingGroup& grp, const std::vector<DomainRef>& domains, CouplingTerms& c);
+/// World positions and velocity maps of a group's vertices into c.positions and c.G: all of
+/// them, or only those listed in `vertices`.
+void fill_group_kinematics(const CouplingGroup& grp, const std::vector<DomainRef>& domains, CouplingTerms& c,
+                           const std::vector<int>* vertices = nullptr);
 
 }  // namespace quilt

@@ -27,7 +27,6 @@ void make_subspace_body(Registry& registry, Entity body, const SubspaceBodyInput
   model.solver = settings.reduced_solver;
   model.scheme = in.method == BodyMethod::TwoStep ? CouplingScheme::TwoStep : CouplingScheme::OneStep;
   model.newton_iterations = settings.newton_iterations > 0 ? settings.newton_iterations : 1;
-  model.max_energy_growth = settings.max_energy_growth;
   const PartitionData& part = *in.partition;
   const VecX& rest = in.assembly->rest_x;
 

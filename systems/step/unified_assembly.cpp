@@ -17,7 +17,6 @@ void init_unified_system(const SubspaceModel& model, UnifiedSystem& sys) {
   sys.external.setZero(N);
   sys.velocity.setZero(N);
   sys.solution.setZero(N);
-  sys.newton_residual.setZero(N);
   sys.explicit_force.setZero(N);
 }
 
