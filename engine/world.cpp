@@ -24,6 +24,7 @@
 #include "engine/fixed_step_clock.hpp"
 #include "engine/io/mesh_check.hpp"
 #include "engine/io/mesh_io.hpp"
+#include "engine/math/euler.hpp"
 #include "engine/io/scene_toml.hpp"
 #include "engine/schedule/scheduler.hpp"
 #include "systems/bake/body_bake.hpp"
@@ -49,6 +50,7 @@ struct World::Impl {
   std::vector<Entity> bodies;
   std::vector<std::string> names;
   WorldSettings settings;
+  SceneDesc scene;
   FixedStepClock clock{1.0 / 60.0, 4};
   double alpha = 0.0;
   double time = 0.0;
@@ -107,6 +109,12 @@ Result<std::vector<DomainBasis>> bake_spring_body(const TetMesh& m, const BodyDe
   return bases;
 }
 
+void place_rest_shape(const BodyInitial& initial, TetMesh& mesh) {
+  if (initial.rotation_deg != Vec3::Zero())
+    mesh.rest_positions = euler_xyz_deg(initial.rotation_deg) * mesh.rest_positions;
+  mesh.rest_positions.colwise() += initial.translation;
+}
+
 }  // namespace
 
 std::string bake_cache_path(const SceneDesc& scene, const BodyDesc& body) {
@@ -119,18 +127,25 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
   std::unique_ptr<World> world(new World());
   Impl& w = *world->impl_;
   w.settings = scene.settings;
+  w.scene = scene;
   w.clock = FixedStepClock(scene.settings.dt, scene.settings.max_substeps);
   w.registry.set_context<WorldSettings>(scene.settings);
 
+  if (!scene.rigids.empty())
+    return Error{scene.path, 0, "rigid." + scene.rigids[0].name, "rigid scenery is parsed but not simulated yet"};
   for (std::size_t bi = 0; bi < scene.bodies.size(); ++bi) {
     const BodyDesc& desc = scene.bodies[bi];
     const std::string body_key = "body." + desc.name;
+    if (desc.mesh.surface || !desc.render_surface.empty())
+      return Error{scene.path, 0, body_key + (desc.mesh.surface ? ".mesh" : ".surface"),
+                   "triangle surfaces are parsed but not loaded yet"};
     auto mesh = make_mesh(desc.mesh, warnings);
     if (!mesh.ok()) {
       Error e = mesh.error();
       if (e.key.empty()) e.key = body_key + ".mesh";
       return e;
     }
+    place_rest_shape(desc.initial, mesh.value());
     const TetMesh& m = mesh.value();
     const int n = m.vertex_count();
 
@@ -231,7 +246,8 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
     {
       // Boundary faces, re-indexed over the vertices they use.
       RenderSurface& surf = w.registry.emplace<RenderSurface>(e);
-      const auto faces = compute_boundary_faces(m);
+      std::vector<int> owner;
+      const auto faces = compute_boundary_faces(m, &owner);
       std::vector<int> local(n, -1);
       for (const auto& f : faces)
         for (int v : f) local[v] = 0;
@@ -240,8 +256,23 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
           local[v] = static_cast<int>(surf.vertices.size());
           surf.vertices.push_back(v);
         }
+      surf.point_count = static_cast<int>(surf.vertices.size());
       surf.triangles.reserve(faces.size());
       for (const auto& f : faces) surf.triangles.push_back({local[f[0]], local[f[1]], local[f[2]]});
+      if (partition) {
+        // Domains of the surface vertices and the faces of coupling elements (paper Fig. 4a).
+        auto domain_of = [&](int v) {
+          return partition->domain_of_vertex[springs.runtime_vertex.empty() ? v : springs.runtime_vertex[v]];
+        };
+        for (int v : surf.vertices) surf.vertex_domain.push_back(domain_of(v));
+        surf.coupling_triangle.assign(faces.size(), 0);
+        if (desc.method != BodyMethod::Springs)
+          for (std::size_t f = 0; f < faces.size(); ++f) {
+            const auto& t = m.tets[owner[f]];
+            const int d0 = domain_of(t[0]);
+            surf.coupling_triangle[f] = domain_of(t[1]) != d0 || domain_of(t[2]) != d0 || domain_of(t[3]) != d0;
+          }
+      }
     }
     if (desc.method != BodyMethod::Full) {
       SubspaceBodyInputs in = std::move(springs);
@@ -313,6 +344,28 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
   build_pipeline(w.scheduler);
   auto valid = w.scheduler.validate(loader_components());
   if (!valid.ok()) return valid.error();
+
+  // Initial rigid velocity v + ω × (x − c) about the centre of mass of the free vertices.
+  for (std::size_t bi = 0; bi < scene.bodies.size(); ++bi) {
+    const BodyInitial& init = scene.bodies[bi].initial;
+    if (init.velocity == Vec3::Zero() && init.angular_velocity == Vec3::Zero()) continue;
+    const Entity e = w.bodies[bi];
+    const VecX& mass = w.registry.get<FemModel>(e).vertex_mass;
+    const auto& pinned = w.registry.get<Pins>(e).is_pinned;
+    const VecX x = w.registry.get<FullSpaceState>(e).x;
+    Vec3 c = Vec3::Zero();
+    double total = 0.0;
+    for (Eigen::Index k = 0; k < mass.size(); ++k)
+      if (!pinned[k]) {
+        c += mass[k] * x.segment<3>(3 * k);
+        total += mass[k];
+      }
+    if (total > 0.0) c /= total;
+    VecX v = VecX::Zero(x.size());
+    for (Eigen::Index k = 0; k < mass.size(); ++k)
+      if (!pinned[k]) v.segment<3>(3 * k) = init.velocity + init.angular_velocity.cross(x.segment<3>(3 * k) - c);
+    world->set_state(static_cast<BodyId>(bi), x, v);
+  }
   return world;
 }
 
@@ -463,6 +516,90 @@ bool World::set_state(BodyId b, const VecX& x, const VecX& v) {
   }
   return true;
 }
+
+WorldState World::state() const {
+  const Impl& w = *impl_;
+  WorldState out;
+  out.step = w.stats.steps;
+  out.time = w.time;
+  out.bodies.resize(w.bodies.size());
+  for (std::size_t i = 0; i < w.bodies.size(); ++i) {
+    BodyStateRecord& rec = out.bodies[i];
+    if (const SubspaceModel* m = w.subspace(static_cast<BodyId>(i))) {
+      rec.domains.resize(m->domains.size());
+      for (std::size_t d = 0; d < m->domains.size(); ++d) {
+        const auto& f = w.registry.get<RigidFrame>(m->domains[d]);
+        const auto& r = w.registry.get<ReducedState>(m->domains[d]);
+        rec.domains[d] = {f.c, f.R, f.v, f.w, f.w_local_prev, r.q, r.qd};
+      }
+    } else {
+      const auto& s = w.registry.get<FullSpaceState>(w.bodies[i]);
+      rec.x = s.x;
+      rec.v = s.v;
+    }
+  }
+  return out;
+}
+
+Status World::restore(const WorldState& state) {
+  Impl& w = *impl_;
+  auto mismatch = [](const std::string& what) { return Error{"", 0, "", "state does not fit this world: " + what}; };
+  if (state.bodies.size() != w.bodies.size())
+    return mismatch(std::to_string(state.bodies.size()) + " bodies for " + std::to_string(w.bodies.size()));
+  // Validate everything first, so a bad state changes nothing.
+  for (std::size_t i = 0; i < w.bodies.size(); ++i) {
+    const BodyStateRecord& rec = state.bodies[i];
+    const std::string& name = w.names[i];
+    if (const SubspaceModel* m = w.subspace(static_cast<BodyId>(i))) {
+      if (rec.domains.size() != m->domains.size())
+        return mismatch("body '" + name + "' has " + std::to_string(m->domains.size()) + " domains, the state " +
+                        std::to_string(rec.domains.size()));
+      for (std::size_t d = 0; d < m->domains.size(); ++d) {
+        const auto& r = w.registry.get<ReducedState>(m->domains[d]);
+        const auto& dr = rec.domains[d];
+        if (dr.q.size() != r.q.size() || dr.qd.size() != r.qd.size())
+          return mismatch("body '" + name + "' domain " + std::to_string(d) + " has " + std::to_string(r.q.size()) +
+                          " modes, the state " + std::to_string(dr.q.size()));
+        if (!dr.q.allFinite() || !dr.qd.allFinite() || !dr.c.allFinite() || !dr.R.allFinite() ||
+            !dr.v.allFinite() || !dr.w.allFinite() || !dr.w_local_prev.allFinite())
+          return mismatch("body '" + name + "' domain " + std::to_string(d) + " is not finite");
+      }
+    } else {
+      const auto& s = w.registry.get<FullSpaceState>(w.bodies[i]);
+      if (rec.x.size() != s.x.size() || rec.v.size() != s.v.size())
+        return mismatch("body '" + name + "' has " + std::to_string(s.x.size() / 3) + " vertices, the state " +
+                        std::to_string(rec.x.size() / 3));
+      if (!rec.x.allFinite() || !rec.v.allFinite()) return mismatch("body '" + name + "' is not finite");
+    }
+  }
+  for (std::size_t i = 0; i < w.bodies.size(); ++i) {
+    const BodyStateRecord& rec = state.bodies[i];
+    auto& s = w.registry.get<FullSpaceState>(w.bodies[i]);
+    if (const SubspaceModel* m = w.subspace(static_cast<BodyId>(i))) {
+      for (std::size_t d = 0; d < m->domains.size(); ++d) {
+        auto& f = w.registry.get<RigidFrame>(m->domains[d]);
+        auto& r = w.registry.get<ReducedState>(m->domains[d]);
+        const auto& dr = rec.domains[d];
+        f.c = dr.c;
+        f.R = dr.R;
+        f.v = dr.v;
+        f.w = dr.w;
+        f.w_local_prev = dr.w_local_prev;
+        r.q = dr.q;
+        r.qd = dr.qd;
+      }
+      reconstruct_body(w.registry, *m, m->reconstruct == ReconstructMode::All ? nullptr : &m->read_vertices, s);
+    } else {
+      s.x = rec.x;
+      s.v = rec.v;
+    }
+  }
+  w.stats.steps = state.step;
+  w.time = state.time;
+  return Ok{};
+}
+
+const SceneDesc& World::scene() const { return impl_->scene; }
 
 std::vector<ProbeSample> World::probe_samples() const {
   std::vector<ProbeSample> out;

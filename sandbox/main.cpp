@@ -25,6 +25,7 @@ int main(int argc, char** argv) {
   quilt::cli::add_bake_command(app, exit_code);
   quilt::cli::add_bench_command(app, exit_code);
   quilt::cli::add_capture_command(app, exit_code);
+  quilt::cli::add_replay_command(app, exit_code);
   CLI11_PARSE(app, argc, argv);
   return exit_code;
 }

@@ -2,6 +2,7 @@
 // The TOML schema is documented key by key in assets/README.md.
 #pragma once
 #include <array>
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -11,6 +12,7 @@
 #include "components/fem_model.hpp"
 #include "components/material.hpp"
 #include "components/partition.hpp"
+#include "engine/io/rigid_desc.hpp"
 #include "quilt/world_settings.hpp"
 
 namespace quilt {
@@ -21,6 +23,25 @@ struct MeshSource {
   Vec3 box_size = Vec3::Ones();        ///< m
   std::array<int, 3> box_cells = {1, 1, 1};
   Vec3 box_origin = Vec3::Zero();      ///< m, where the box's low corner sits
+  /// The file is a triangle surface (.obj .ply .stl .off .gltf .glb ...): tetrahedralized at
+  /// load by the tetgen program with these settings, the result cached in the bake folder.
+  bool surface = false;
+  double max_radius_edge = 1.5;        ///< tetgen -q radius-edge bound; ≥ 1
+  double min_dihedral_deg = 0.0;       ///< tetgen -q dihedral bound, degrees; 0 = tetgen's default
+  double max_volume = 0.0;             ///< tetgen -a, m³; 0 = unbounded
+};
+
+/// File extensions read as triangle surfaces (assimp) rather than tet meshes.
+bool is_surface_mesh_path(const std::string& path);
+
+/// `[body.initial]`: where the body starts. The rest shape is moved by the rotation (about
+/// the mesh's origin) and then the translation before pins, probes and domains are applied,
+/// so those are given in world coordinates. The initial velocity is rigid: v + ω × (x − c).
+struct BodyInitial {
+  Vec3 translation = Vec3::Zero();       ///< m
+  Vec3 rotation_deg = Vec3::Zero();      ///< XYZ Euler angles, degrees: R = Rz·Ry·Rx
+  Vec3 velocity = Vec3::Zero();          ///< m/s, of the centre of mass
+  Vec3 angular_velocity = Vec3::Zero();  ///< rad/s, about the centre of mass
 };
 
 struct PinDesc {
@@ -46,6 +67,37 @@ struct BodyDesc {
   BasisSettings basis;             ///< [body] modes, [body.basis]
   double spring_stiffness = 0.0;   ///< [body.coupling] spring_stiffness, N/m (method springs)
   CubatureSettingsDesc cubature;   ///< [body.cubature]
+  BodyInitial initial;             ///< [body.initial]
+  std::string render_surface;      ///< [body] surface: detailed triangle mesh embedded in the tets
+};
+
+/// `[camera]`: absent → the capture frames the whole motion.
+struct CameraDesc {
+  bool given = false;
+  Vec3 position = Vec3(2.0, -3.0, 1.5);  ///< m
+  Vec3 target = Vec3::Zero();            ///< m
+  Vec3 up = Vec3::UnitZ();
+  double fov_deg = 35.0;                 ///< vertical field of view
+};
+
+/// `[light]`: the key light. Without `direction` it sits above left of the camera and
+/// follows it.
+struct LightDesc {
+  bool has_direction = false;
+  Vec3 direction = Vec3(0.3, -0.5, 1.0);  ///< world space, towards the light (normalised)
+  double ambient = 0.22;                  ///< ambient strength relative to the key light
+};
+
+/// `[capture]`: defaults of `quilt capture` (its command-line options win).
+struct CaptureDesc {
+  int width = 640, height = 360;  ///< pixels
+  double fps = 30.0;              ///< frames per simulated second
+  int msaa = 4;                   ///< samples; 1 = none
+  bool domain_colours = false;    ///< colour each domain (paper Fig. 4a)
+  bool highlight_coupling = false;  ///< draw faces of coupling elements in yellow
+  bool ground = true;
+  bool has_ground_z = false;
+  double ground_z = 0.0;          ///< m; default: lowest point reached
 };
 
 struct SceneDesc {
@@ -53,6 +105,12 @@ struct SceneDesc {
   WorldSettings settings;
   std::string bake_dir;         ///< where bake caches live ([simulation] bake_dir, relative to the scene)
   std::vector<BodyDesc> bodies;
+  std::vector<RigidDesc> rigids;  ///< [[rigid]]
+  CameraDesc camera;
+  LightDesc light;
+  CaptureDesc capture;
+  std::uint64_t source_hash = 0;  ///< hash of the scene text and overrides (replays check it)
+  std::vector<std::string> overrides;  ///< the --set strings it was parsed with
 };
 
 }  // namespace quilt

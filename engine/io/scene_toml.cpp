@@ -2,6 +2,9 @@
 
 #include <toml.hpp>
 
+#include "engine/util/hash.hpp"
+
+#include <cctype>
 #include <cmath>
 #include <filesystem>
 #include <optional>
@@ -197,6 +200,7 @@ Status read_mesh(Table& body, const std::filesystem::path& scene_dir, MeshSource
     if (!std::filesystem::exists(p))
       return body.error(*v, "mesh", "mesh file not found: " + p.string());
     mesh.path = p.lexically_normal().string();
+    mesh.surface = is_surface_mesh_path(mesh.path);
     return Ok{};
   }
   if (!v->is_table()) return body.error(*v, "mesh", "expected a file path or { box = [x,y,z], cells = [nx,ny,nz] }");
@@ -213,6 +217,175 @@ Status read_mesh(Table& body, const std::filesystem::path& scene_dir, MeshSource
   mesh.box_size = size;
   mesh.box_cells = {int(cells[0]), int(cells[1]), int(cells[2])};
   mesh.box_origin = origin;
+  return t.check_unknown();
+}
+
+Status read_tetrahedralize(Table& body, MeshSource& mesh) {
+  QUILT_TRY(tt, body.table("tetrahedralize"));
+  if (!tt) return Ok{};
+  if (!mesh.surface)
+    return tt->error_here("applies only when 'mesh' is a triangle surface (.obj .ply .stl .off .gltf ...)");
+  QUILT_TRY(q, tt->number("max_radius_edge", mesh.max_radius_edge));
+  if (!(q >= 1.0)) return tt->error(*tt->find("max_radius_edge"), "max_radius_edge", "must be at least 1 (tetgen -q)");
+  QUILT_TRY(d, tt->number("min_dihedral_deg", mesh.min_dihedral_deg));
+  if (!(d >= 0.0 && d < 70.0)) return tt->error(*tt->find("min_dihedral_deg"), "min_dihedral_deg", "must lie in [0, 70) degrees");
+  QUILT_TRY(a, tt->number("max_volume", mesh.max_volume));
+  if (!(a >= 0.0)) return tt->error(*tt->find("max_volume"), "max_volume", "must be non-negative (m³; 0 = unbounded)");
+  mesh.max_radius_edge = q;
+  mesh.min_dihedral_deg = d;
+  mesh.max_volume = a;
+  return tt->check_unknown();
+}
+
+Status read_initial(Table& body, BodyInitial& init) {
+  QUILT_TRY(it, body.table("initial"));
+  if (!it) return Ok{};
+  QUILT_TRY(tr, it->vec3("translation", init.translation));
+  QUILT_TRY(rot, it->vec3("rotation_deg", init.rotation_deg));
+  QUILT_TRY(v, it->vec3("velocity", init.velocity));
+  QUILT_TRY(w, it->vec3("angular_velocity", init.angular_velocity));
+  for (const auto& [k, x] : {std::pair<const char*, Vec3>{"translation", tr}, {"rotation_deg", rot}, {"velocity", v}, {"angular_velocity", w}})
+    if (!x.allFinite()) return it->error(*it->find(k), k, "must be finite");
+  init = {tr, rot, v, w};
+  return it->check_unknown();
+}
+
+Status read_camera(Table& t, CameraDesc& c) {
+  c.given = true;
+  QUILT_TRY(pos, t.vec3("position", c.position, true));
+  QUILT_TRY(target, t.vec3("target", c.target, true));
+  QUILT_TRY(up, t.vec3("up", c.up));
+  QUILT_TRY(fov, t.number("fov_deg", c.fov_deg));
+  if (!pos.allFinite() || !target.allFinite()) return t.error_here("position and target must be finite");
+  if ((pos - target).norm() == 0.0) return t.error(*t.find("target"), "target", "must differ from 'position'");
+  if (!(up.norm() > 0.0) || up.normalized().cross((target - pos).normalized()).norm() < 1e-6)
+    return t.error(t.find("up") ? *t.find("up") : t.value(), "up", "must be non-zero and not parallel to the view direction");
+  if (!(fov > 1.0 && fov < 170.0)) return t.error(*t.find("fov_deg"), "fov_deg", "must lie in (1, 170) degrees");
+  c.position = pos;
+  c.target = target;
+  c.up = up.normalized();
+  c.fov_deg = fov;
+  return t.check_unknown();
+}
+
+Status read_light(Table& t, LightDesc& l) {
+  if (const Value* d = t.find("direction")) {
+    QUILT_TRY(dir, t.vec3(*d, "direction"));
+    if (!(dir.norm() > 0.0) || !dir.allFinite()) return t.error(*d, "direction", "must be a non-zero vector (towards the light)");
+    l.has_direction = true;
+    l.direction = dir.normalized();
+  }
+  QUILT_TRY(amb, t.number("ambient", l.ambient));
+  if (!(amb >= 0.0 && amb <= 1.0)) return t.error(*t.find("ambient"), "ambient", "must lie in [0, 1]");
+  l.ambient = amb;
+  return t.check_unknown();
+}
+
+Status read_capture(Table& t, CaptureDesc& c) {
+  QUILT_TRY(w, t.integer("width", c.width));
+  QUILT_TRY(h, t.integer("height", c.height));
+  if (w < 1 || w > 16384) return t.error(*t.find("width"), "width", "must lie in 1..16384 pixels");
+  if (h < 1 || h > 16384) return t.error(*t.find("height"), "height", "must lie in 1..16384 pixels");
+  QUILT_TRY(fps, t.number("fps", c.fps));
+  if (!(fps > 0.0 && std::isfinite(fps))) return t.error(*t.find("fps"), "fps", "must be positive (frames per simulated second)");
+  QUILT_TRY(msaa, t.integer("msaa", c.msaa));
+  if (msaa < 1 || msaa > 16) return t.error(*t.find("msaa"), "msaa", "must lie in 1..16 samples");
+  QUILT_TRY(dc, t.boolean("domain_colours", c.domain_colours));
+  QUILT_TRY(hc, t.boolean("highlight_coupling", c.highlight_coupling));
+  QUILT_TRY(ground, t.boolean("ground", c.ground));
+  if (const Value* gz = t.find("ground_z")) {
+    QUILT_TRY(z, t.number("ground_z", 0.0));
+    if (!std::isfinite(z)) return t.error(*gz, "ground_z", "must be finite (m)");
+    c.has_ground_z = true;
+    c.ground_z = z;
+  }
+  c.width = w;
+  c.height = h;
+  c.fps = fps;
+  c.msaa = msaa;
+  c.domain_colours = dc;
+  c.highlight_coupling = hc;
+  c.ground = ground;
+  return t.check_unknown();
+}
+
+Status read_rigid(Table& t, const std::filesystem::path& scene_dir, RigidDesc& r) {
+  QUILT_TRY(name, t.string("name", "", true));
+  if (name.empty()) return t.error(*t.find("name"), "name", "must not be empty");
+  r.name = name;
+  t.rename("rigid." + name);
+  QUILT_TRY(shape, t.string("shape", "", true));
+  if (shape == "plane") r.shape = RigidShape::Plane;
+  else if (shape == "box") r.shape = RigidShape::Box;
+  else if (shape == "sphere") r.shape = RigidShape::Sphere;
+  else if (shape == "capsule") r.shape = RigidShape::Capsule;
+  else if (shape == "mesh") r.shape = RigidShape::Mesh;
+  else return t.error(*t.find("shape"), "shape", "expected \"plane\", \"box\", \"sphere\", \"capsule\" or \"mesh\", got \"" + shape + "\"");
+  // Only the keys of the chosen shape are read, so the others are reported as unknown.
+  auto positive = [&](const char* k, double def, double& out) -> Status {
+    QUILT_TRY(x, t.number(k, def, true));
+    if (!(x > 0.0) || !std::isfinite(x)) return t.error(*t.find(k), k, "must be positive (m)");
+    out = x;
+    return Ok{};
+  };
+  switch (r.shape) {
+    case RigidShape::Plane: {
+      QUILT_TRY(n, t.vec3("normal", r.normal, true));
+      if (!(n.norm() > 0.0) || !n.allFinite()) return t.error(*t.find("normal"), "normal", "must be a non-zero vector");
+      r.normal = n.normalized();
+      QUILT_TRY(off, t.number("offset", 0.0));
+      if (!std::isfinite(off)) return t.error(*t.find("offset"), "offset", "must be finite (m)");
+      r.offset = off;
+      break;
+    }
+    case RigidShape::Box: {
+      QUILT_TRY(he, t.vec3("half_extents", r.half_extents, true));
+      if (!((he.array() > 0.0).all()) || !he.allFinite()) return t.error(*t.find("half_extents"), "half_extents", "must be positive (m)");
+      r.half_extents = he;
+      break;
+    }
+    case RigidShape::Sphere: QUILT_TRY_STATUS(positive("radius", r.radius, r.radius)); break;
+    case RigidShape::Capsule:
+      QUILT_TRY_STATUS(positive("radius", r.radius, r.radius));
+      QUILT_TRY_STATUS(positive("height", r.height, r.height));
+      break;
+    case RigidShape::Mesh: {
+      QUILT_TRY(m, t.string("mesh", "", true));
+      std::filesystem::path p = m;
+      if (p.is_relative()) p = scene_dir / p;
+      if (!std::filesystem::exists(p)) return t.error(*t.find("mesh"), "mesh", "mesh file not found: " + p.string());
+      r.mesh = p.lexically_normal().string();
+      break;
+    }
+  }
+  if (r.shape != RigidShape::Plane) {
+    QUILT_TRY(pos, t.vec3("position", r.position));
+    QUILT_TRY(rot, t.vec3("rotation_deg", r.rotation_deg));
+    if (!pos.allFinite() || !rot.allFinite()) return t.error_here("position and rotation_deg must be finite");
+    r.position = pos;
+    r.rotation_deg = rot;
+  }
+  QUILT_TRY(mass, t.number("mass", 0.0));
+  if (!(mass >= 0.0) || !std::isfinite(mass)) return t.error(*t.find("mass"), "mass", "must be non-negative (kg; 0 = static)");
+  if (mass > 0.0 && (r.shape == RigidShape::Plane || r.shape == RigidShape::Mesh))
+    return t.error(*t.find("mass"), "mass", "planes and triangle meshes are static scenery (mass 0)");
+  r.mass = mass;
+  QUILT_TRY(mu, t.number("friction", r.friction));
+  if (!(mu >= 0.0) || !std::isfinite(mu)) return t.error(*t.find("friction"), "friction", "must be non-negative");
+  r.friction = mu;
+  QUILT_TRY(e, t.number("restitution", r.restitution));
+  if (!(e >= 0.0 && e <= 1.0)) return t.error(*t.find("restitution"), "restitution", "must lie in [0, 1]");
+  r.restitution = e;
+  if (mass > 0.0) {
+    QUILT_TRY(v, t.vec3("velocity", r.velocity));
+    QUILT_TRY(w, t.vec3("angular_velocity", r.angular_velocity));
+    if (!v.allFinite() || !w.allFinite()) return t.error_here("velocity and angular_velocity must be finite");
+    r.velocity = v;
+    r.angular_velocity = w;
+  } else if (t.has("velocity") || t.has("angular_velocity")) {
+    return t.error(t.has("velocity") ? *t.find("velocity") : *t.find("angular_velocity"),
+                   t.has("velocity") ? "velocity" : "angular_velocity", "a static body (mass 0) cannot move; give it a mass");
+  }
   return t.check_unknown();
 }
 
@@ -315,6 +488,17 @@ Status read_body(Table& t, const std::filesystem::path& scene_dir, BodyDesc& b) 
   b.name = name;
   t.rename("body." + name);  // later messages name the body, not its index
   QUILT_TRY_STATUS(read_mesh(t, scene_dir, b.mesh));
+  QUILT_TRY_STATUS(read_tetrahedralize(t, b.mesh));
+  QUILT_TRY_STATUS(read_initial(t, b.initial));
+  if (const Value* sv = t.find("surface")) {
+    if (!sv->is_string()) return t.error(*sv, "surface", "expected a file path (a triangle surface)");
+    std::filesystem::path p = sv->as_string().str;
+    if (p.is_relative()) p = scene_dir / p;
+    if (!std::filesystem::exists(p)) return t.error(*sv, "surface", "surface file not found: " + p.string());
+    if (!is_surface_mesh_path(p.string()))
+      return t.error(*sv, "surface", "expected a triangle surface (.obj .ply .stl .off .gltf .glb ...), got " + p.filename().string());
+    b.render_surface = p.lexically_normal().string();
+  }
   QUILT_TRY(method, t.string("method", t.find("domains") ? "multidomain" : "full"));
   if (method == "full") b.method = BodyMethod::Full;
   else if (method == "subspace") b.method = BodyMethod::Subspace;
@@ -451,16 +635,16 @@ Status apply_override(Value& root, const std::string& ov) {
   }
   Value* node = &root;
   std::size_t i = 0;
-  if (parts.size() >= 3 && parts[0] == "body") {
+  if (parts.size() >= 3 && (parts[0] == "body" || parts[0] == "rigid")) {
     Value* bodies = nullptr;
-    if (root.is_table() && root.as_table().count("body")) bodies = &root.as_table().at("body");
-    if (!bodies || !bodies->is_array()) return Error{"--set", 0, key, "the scene has no [[body]]"};
+    if (root.is_table() && root.as_table().count(parts[0])) bodies = &root.as_table().at(parts[0]);
+    if (!bodies || !bodies->is_array()) return Error{"--set", 0, key, "the scene has no [[" + parts[0] + "]]"};
     Value* found = nullptr;
     for (auto& b : bodies->as_array())
       if (b.is_table() && b.as_table().count("name") && b.as_table().at("name").is_string() &&
           b.as_table().at("name").as_string().str == parts[1])
         found = &b;
-    if (!found) return Error{"--set", 0, key, "no body named \"" + parts[1] + "\""};
+    if (!found) return Error{"--set", 0, key, "no " + parts[0] + " named \"" + parts[1] + "\""};
     node = found;
     i = 2;
   }
@@ -476,6 +660,15 @@ Status apply_override(Value& root, const std::string& ov) {
 }
 
 }  // namespace
+
+bool is_surface_mesh_path(const std::string& path) {
+  std::string ext = std::filesystem::path(path).extension().string();
+  for (char& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  static const char* const kSurface[] = {".obj", ".ply", ".stl", ".off", ".gltf", ".glb", ".dae", ".fbx", ".3ds"};
+  for (const char* e : kSurface)
+    if (ext == e) return true;
+  return false;
+}
 
 Result<SceneDesc> parse_scene(const std::string& text, const std::string& name,
                               const std::vector<std::string>& overrides) {
@@ -518,7 +711,26 @@ Result<SceneDesc> parse_scene(const std::string& text, const std::string& name,
       if (other.name == b.name) return bt.error(*bt.find("name"), "name", "duplicate body name \"" + b.name + "\"");
     scene.bodies.push_back(std::move(b));
   }
+  QUILT_TRY(rigids, top.tables("rigid"));
+  for (auto& rt : rigids) {
+    RigidDesc r;
+    QUILT_TRY_STATUS(read_rigid(rt, dir, r));
+    for (const auto& other : scene.rigids)
+      if (other.name == r.name) return rt.error(*rt.find("name"), "name", "duplicate rigid name \"" + r.name + "\"");
+    scene.rigids.push_back(std::move(r));
+  }
+  QUILT_TRY(camera, top.table("camera"));
+  if (camera) QUILT_TRY_STATUS(read_camera(*camera, scene.camera));
+  QUILT_TRY(light, top.table("light"));
+  if (light) QUILT_TRY_STATUS(read_light(*light, scene.light));
+  QUILT_TRY(capture, top.table("capture"));
+  if (capture) QUILT_TRY_STATUS(read_capture(*capture, scene.capture));
   QUILT_TRY_STATUS(top.check_unknown());
+  Hasher h;
+  h.string(text);
+  for (const auto& ov : overrides) h.string(ov);
+  scene.source_hash = h.digest();
+  scene.overrides = overrides;
   return scene;
 }
 

@@ -31,29 +31,33 @@ std::array<std::array<int, 3>, 4> tet_faces(const std::array<int, 4>& t) {
 }
 
 template <class Key, class Map, class KeyFn>
-std::vector<std::array<int, 3>> collect(const TetMesh& mesh, Map& count, KeyFn key) {
+std::vector<std::array<int, 3>> collect(const TetMesh& mesh, Map& count, KeyFn key, std::vector<int>* owner) {
   count.reserve(mesh.tets.size() * 4);
   for (const auto& t : mesh.tets)
     for (const auto& f : tet_faces(t)) ++count[key(f)];
   std::vector<std::array<int, 3>> out;
-  for (const auto& t : mesh.tets)
-    for (const auto& f : tet_faces(t))
-      if (count[key(f)] == 1) out.push_back(f);
+  if (owner) owner->clear();
+  for (std::size_t e = 0; e < mesh.tets.size(); ++e)
+    for (const auto& f : tet_faces(mesh.tets[e]))
+      if (count[key(f)] == 1) {
+        out.push_back(f);
+        if (owner) owner->push_back(static_cast<int>(e));
+      }
   return out;
 }
 
 }  // namespace
 
-std::vector<std::array<int, 3>> compute_boundary_faces(const TetMesh& mesh) {
+std::vector<std::array<int, 3>> compute_boundary_faces(const TetMesh& mesh, std::vector<int>* owner_tet) {
   if (mesh.vertex_count() < (1 << 21)) {
     std::unordered_map<std::uint64_t, int> count;
-    return collect<std::uint64_t>(mesh, count, [](const std::array<int, 3>& f) { return pack(f); });
+    return collect<std::uint64_t>(mesh, count, [](const std::array<int, 3>& f) { return pack(f); }, owner_tet);
   }
   std::unordered_map<std::array<int, 3>, int, TripleHash> count;
   return collect<std::array<int, 3>>(mesh, count, [](std::array<int, 3> f) {
     std::sort(f.begin(), f.end());
     return f;
-  });
+  }, owner_tet);
 }
 
 }  // namespace quilt

@@ -12,6 +12,7 @@ namespace quilt {
 /// from outside ((b−a)×(c−a) points outward for a positively oriented tet). Faces shared by
 /// two tets are interior and dropped; a face used by three or more tets (a non-manifold mesh)
 /// is dropped too. Order: by tet, then by the tet's local face, so it is deterministic.
-std::vector<std::array<int, 3>> compute_boundary_faces(const TetMesh& mesh);
+/// `owner_tet`, when given, receives the tet of each face.
+std::vector<std::array<int, 3>> compute_boundary_faces(const TetMesh& mesh, std::vector<int>* owner_tet = nullptr);
 
 }  // namespace quilt

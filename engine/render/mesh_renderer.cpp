@@ -491,7 +491,8 @@ Result<RgbImage> MeshRenderer::render(const FrameDesc& frame) {
   const Mat4f inv_vp = vp.inverse();
   // Key light: fixed relative to the camera (camera-space x right, y up, z back).
   const Eigen::Matrix3d cam_to_world = view.block<3, 3>(0, 0).cast<double>().transpose();
-  const Vec3 light = (cam_to_world * settings_.light_dir_camera).normalized();
+  const Vec3 light = settings_.light_dir_world ? settings_.light_dir_world->normalized()
+                                               : (cam_to_world * settings_.light_dir_camera).normalized();
 
   glBindFramebuffer(GL_FRAMEBUFFER, draw_fbo_);
   glViewport(0, 0, w, h);

@@ -58,6 +58,8 @@ struct RenderSettings {
   /// Direction towards the key light in camera space (x right, y up, z towards the viewer),
   /// so lighting follows the camera: upper left, in front.
   Vec3 light_dir_camera = Vec3(-0.4, 0.85, 0.35);
+  /// When set, the key light is fixed in the world instead (direction towards the light).
+  std::optional<Vec3> light_dir_world;
   double ambient = 0.22;  ///< ambient strength relative to the key light
 };
 

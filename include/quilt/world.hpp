@@ -14,6 +14,7 @@
 #include "engine/math/types.hpp"
 #include "engine/step_status.hpp"
 #include "quilt/world_settings.hpp"
+#include "quilt/world_state.hpp"
 
 namespace quilt {
 
@@ -85,6 +86,15 @@ class World {
   bool apply_vertex_force(BodyId, int vertex, const Vec3& force);
   /// Replace a body's positions and velocities (3n each), e.g. to start from a bent shape.
   bool set_state(BodyId, const VecX& x, const VecX& v);
+
+  /// The dynamic state (time, every domain's frame and q, full-space x and v). Restoring it
+  /// and stepping gives bit-identical results to never having left it.
+  WorldState state() const;
+  /// Restores a state() of this world (or of a world built from the same scene). Rebuilds the
+  /// vertices that are read (probes, surface). Fails, changing nothing, on a layout mismatch.
+  Status restore(const WorldState& state);
+  /// The scene this world was built from (paths, overrides, source hash).
+  const SceneDesc& scene() const;
 
   std::vector<ProbeSample> probe_samples() const;
   const WorldSettings& settings() const;

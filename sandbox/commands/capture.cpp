@@ -1,7 +1,8 @@
-// quilt capture SCENE.toml --out DIR [--mp4 FILE.mp4] [--width W] [--height H] [--fps F]
-//                          [--steps N] [--set k=v]... [--ground-z Z] [-q]
-// Simulates the scene, then renders DIR/frame_00000.png … headless (EGL) and optionally
-// encodes them with ffmpeg. Exit codes: 0 ok, 2 bad input, 3 simulation failed (the frames
+// quilt capture (SCENE.toml | FILE.qrp) --out DIR [--mp4 FILE.mp4] [--width W] [--height H]
+//               [--fps F] [--steps N] [--set k=v]... [--ground-z Z] [--domains] [--coupling] [-q]
+// Simulates the scene (or reads a recorded replay), then renders DIR/frame_00000.png …
+// headless (EGL) and optionally encodes them with ffmpeg. Image size, fps, camera, light and
+// colouring default to the scene's [capture], [camera] and [light] tables. Exit codes: 0 ok, 2 bad input, 3 simulation failed (the frames
 // simulated so far are still written), 4 output failed, 5 no headless GL (EGL).
 #include <spawn.h>
 #include <sys/wait.h>
@@ -13,12 +14,14 @@
 #include <cstring>
 #include <filesystem>
 #include <limits>
+#include <optional>
 #include <regex>
 
 #include "commands/commands.hpp"
 #include "commands/common.hpp"
 #include "engine/io/png_writer.hpp"
 #include "systems/output/render_capture.hpp"
+#include "systems/output/replay.hpp"
 
 extern char** environ;
 
@@ -85,47 +88,83 @@ void add_capture_command(CLI::App& app, int& exit_code) {
   struct Opts {
     std::string scene, out, mp4;
     std::vector<std::string> sets;
-    int width = 640, height = 360, steps = -1;
-    double fps = 30.0;
+    int width = -1, height = -1, steps = -1;  // -1: the scene's [capture]
+    double fps = -1.0;
     double ground_z = std::numeric_limits<double>::quiet_NaN();  // NaN: automatic
-    bool quiet = false;
+    bool quiet = false, domains = false, coupling = false;
   };
   auto o = std::make_shared<Opts>();
   CLI::App* cmd = app.add_subcommand("capture", "simulate a scene and render it to PNG frames (and MP4)");
-  cmd->add_option("scene", o->scene, "scene file (TOML)")->required();
+  cmd->add_option("scene", o->scene, "scene file (TOML) or replay (.qrp, from quilt run --record)")->required();
   cmd->add_option("--out", o->out, "directory for frame_00000.png ...")->required();
   cmd->add_option("--mp4", o->mp4, "also encode the frames to this MP4 file with ffmpeg");
-  cmd->add_option("--width", o->width, "image width in pixels (default 640)");
-  cmd->add_option("--height", o->height, "image height in pixels (default 360)");
-  cmd->add_option("--fps", o->fps, "frames per simulated second (default 30)");
-  cmd->add_option("--steps", o->steps, "number of steps (default: [simulation] steps)");
+  cmd->add_option("--width", o->width, "image width in pixels (default: [capture] width, 640)");
+  cmd->add_option("--height", o->height, "image height in pixels (default: [capture] height, 360)");
+  cmd->add_option("--fps", o->fps, "frames per simulated second (default: [capture] fps, 30)");
+  cmd->add_option("--steps", o->steps, "number of steps (default: [simulation] steps; a replay: all)");
+  cmd->add_flag("--domains", o->domains, "colour subspace bodies by domain");
+  cmd->add_flag("--coupling", o->coupling, "highlight the faces of coupling elements");
   cmd->add_option("--set", o->sets, "override a scene key, e.g. body.beam.material.youngs_modulus=2e6");
   cmd->add_option("--ground-z", o->ground_z, "ground grid height in m (default: lowest point reached)");
   cmd->add_flag("--quiet,-q", o->quiet, "no progress output");
   cmd->callback([o, &exit_code] {
-    if (o->width <= 0 || o->height <= 0 || o->width > 16384 || o->height > 16384) {
+    const bool bad_w = o->width != -1 && (o->width < 1 || o->width > 16384);
+    const bool bad_h = o->height != -1 && (o->height < 1 || o->height > 16384);
+    if (bad_w || bad_h) {
       std::fprintf(stderr, "error: --width and --height must be in 1..16384, got %d × %d\n", o->width, o->height);
       exit_code = 2;
       return;
     }
-    if (!(o->fps > 0.0) || !std::isfinite(o->fps)) {
+    if (o->fps != -1.0 && (!(o->fps > 0.0) || !std::isfinite(o->fps))) {
       std::fprintf(stderr, "error: --fps must be positive, got %g\n", o->fps);
       exit_code = 2;
       return;
     }
-    auto world = load_world(o->scene, o->sets);
-    if (!world) {
-      exit_code = 2;
-      return;
+    // A replay, told by its extension, or a scene.
+    const bool from_replay = fs::path(o->scene).extension() == ".qrp";
+    std::optional<Replay> replay;
+    std::unique_ptr<World> world;
+    if (from_replay) {
+      if (!o->sets.empty()) {
+        std::fprintf(stderr, "error: --set does not apply to a replay (it replays what was recorded)\n");
+        exit_code = 2;
+        return;
+      }
+      auto r = read_replay(o->scene);
+      if (!r.ok()) {
+        std::fprintf(stderr, "error: %s\n", r.error().to_string().c_str());
+        exit_code = 2;
+        return;
+      }
+      Warnings warnings;
+      auto w = load_replay_world(r->header, warnings);
+      print_warnings(warnings);
+      if (!w.ok()) {
+        std::fprintf(stderr, "error: %s: %s\n", o->scene.c_str(), w.error().to_string().c_str());
+        exit_code = 2;
+        return;
+      }
+      world = std::move(w.value());
+      replay.emplace(std::move(r.value()));
+    } else {
+      world = load_world(o->scene, o->sets);
+      if (!world) {
+        exit_code = 2;
+        return;
+      }
     }
-    const int steps = o->steps >= 0 ? o->steps : world->settings().steps;
+    CaptureSettings cs = capture_settings_from_scene(world->scene());
+    if (o->width > 0) cs.render.width = o->width;
+    if (o->height > 0) cs.render.height = o->height;
+    if (o->domains) cs.domain_colours = true;
+    if (o->coupling) cs.highlight_coupling = true;
+    const double fps = o->fps > 0.0 ? o->fps : world->scene().capture.fps;
+    const int steps = from_replay ? static_cast<int>(replay->frames.size()) - 1
+                                  : (o->steps >= 0 ? o->steps : world->settings().steps);
     const double dt = world->settings().dt;
-    const long stride = std::max(1L, std::lround(1.0 / (o->fps * dt)));
+    const long stride = std::max(1L, std::lround(1.0 / (fps * dt)));
 
     // Headless GL first: no point simulating if nothing can be drawn.
-    CaptureSettings cs;
-    cs.render.width = o->width;
-    cs.render.height = o->height;
     auto capture = RenderCapture::create(*world, cs);
     if (!capture.ok()) {
       std::fprintf(stderr, "error: cannot render headless: %s\n", capture.error().to_string().c_str());
@@ -135,8 +174,8 @@ void add_capture_command(CLI::App& app, int& exit_code) {
     if (!o->quiet)
       std::fprintf(stderr, "renderer: %s (%s, %s display, %d× MSAA), %d × %d, a frame every %ld steps\n",
                    capture->context().renderer().c_str(), capture->context().gl_version().c_str(),
-                   capture->context().platform().c_str(), capture->renderer().samples(), o->width,
-                   o->height, stride);
+                   capture->context().platform().c_str(), capture->renderer().samples(), cs.render.width,
+                   cs.render.height, stride);
 
     // Output directory, without frames from an earlier, longer capture (ffmpeg would pick
     // them up as a continuation of the numbered sequence).
@@ -152,18 +191,20 @@ void add_capture_command(CLI::App& app, int& exit_code) {
       if (entry.is_regular_file() && std::regex_match(entry.path().filename().string(), kFrameName))
         fs::remove(entry.path(), ec);
 
-    // Simulate, keeping the positions of every captured step (floats: 12 bytes per vertex
-    // and frame), so the camera and ground can be fitted to the whole motion.
+    // Simulate (or restore recorded states), keeping the surface positions of every captured
+    // step (floats: 12 bytes per surface vertex and frame), so the camera and ground can be
+    // fitted to the whole motion.
     // DEVIATION(brief: ground at the lowest rest z): a clamped beam sags below its rest
     // shape, and a ground it passes through reads as a collision; the ground goes at the
     // lowest z any body reaches during the capture (the rest z when nothing falls).
     const int bodies = world->body_count();
     std::vector<std::vector<Eigen::Matrix3Xf>> frames;
     Vec3 lo = Vec3::Constant(std::numeric_limits<double>::infinity()), hi = -lo;
+    Mat3X x;
     auto keep = [&] {
       std::vector<Eigen::Matrix3Xf> f;
       for (BodyId b = 0; b < bodies; ++b) {
-        const Mat3X x = world->positions(b);
+        world->surface_positions(b, x);
         if (x.cols() > 0) {
           lo = lo.cwiseMin(x.rowwise().minCoeff());
           hi = hi.cwiseMax(x.rowwise().maxCoeff());
@@ -173,25 +214,39 @@ void add_capture_command(CLI::App& app, int& exit_code) {
       frames.push_back(std::move(f));
     };
     const auto t_sim = Clock::now();
-    keep();
-    ProgressBar sim_bar("simulating", steps, o->quiet);
-    for (int s = 1; s <= steps; ++s) {
-      const StepStatus st = world->step();
-      if (st.failed()) {
-        sim_bar.finish_early();
-        std::fprintf(stderr, "error: step %d (t = %.6g s) failed: %s; rendering the %zu frames before it\n",
-                     s, world->time(), st.message.c_str(), frames.size());
-        exit_code = 3;
-        break;
+    ProgressBar sim_bar(from_replay ? "replaying" : "simulating", steps, o->quiet);
+    if (from_replay) {
+      for (int s = 0; s <= steps; ++s) {
+        if (s % stride != 0) continue;
+        if (auto st = world->restore(replay->frames[static_cast<std::size_t>(s)]); !st.ok()) {
+          sim_bar.finish_early();
+          std::fprintf(stderr, "error: %s: frame %d: %s\n", o->scene.c_str(), s, st.error().to_string().c_str());
+          exit_code = 2;
+          return;
+        }
+        keep();
+        sim_bar.update(s);
       }
-      if (s % stride == 0) keep();
-      sim_bar.update(s);
+    } else {
+      keep();
+      for (int s = 1; s <= steps; ++s) {
+        const StepStatus st = world->step();
+        if (st.failed()) {
+          sim_bar.finish_early();
+          std::fprintf(stderr, "error: step %d (t = %.6g s) failed: %s; rendering the %zu frames before it\n",
+                       s, world->time(), st.message.c_str(), frames.size());
+          exit_code = 3;
+          break;
+        }
+        if (s % stride == 0) keep();
+        sim_bar.update(s);
+      }
     }
     const double sim_s = seconds_since(t_sim);
     if (!(lo.x() <= hi.x())) lo = hi = Vec3::Zero();
-    capture->frame(lo, hi);
+    if (!cs.camera) capture->frame(lo, hi);
     if (!std::isnan(o->ground_z)) capture->set_ground_z(o->ground_z);
-    else if (capture->ground_z()) capture->set_ground_z(std::min(*capture->ground_z(), lo.z()));
+    else if (capture->ground_z() && !cs.ground_z) capture->set_ground_z(std::min(*capture->ground_z(), lo.z()));
 
     // Render and write the frames.
     const auto t_render = Clock::now();
@@ -230,7 +285,7 @@ void add_capture_command(CLI::App& app, int& exit_code) {
       // renamed, like every other output.
       char in_rate[32], out_rate[32];
       std::snprintf(in_rate, sizeof in_rate, "%.9g", 1.0 / (static_cast<double>(stride) * dt));
-      std::snprintf(out_rate, sizeof out_rate, "%.9g", o->fps);
+      std::snprintf(out_rate, sizeof out_rate, "%.9g", fps);
       const std::string tmp = o->mp4 + ".tmp";
       const std::string pattern = (fs::path(o->out) / "frame_%05d.png").string();
       const std::vector<std::string> args = {

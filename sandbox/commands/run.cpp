@@ -1,14 +1,16 @@
-// quilt run SCENE.toml [--steps N] [--set k=v]... [--trace FILE.csv] [--profile]
+// quilt run SCENE.toml [--steps N] [--set k=v]... [--trace FILE.csv] [--record FILE.qrp] [--profile]
 #include <cstdio>
+#include <optional>
 
 #include "commands/commands.hpp"
 #include "commands/common.hpp"
+#include "systems/output/replay.hpp"
 
 namespace quilt::cli {
 
 void add_run_command(CLI::App& app, int& exit_code) {
   struct Opts {
-    std::string scene, trace;
+    std::string scene, trace, record;
     std::vector<std::string> sets;
     int steps = -1;
     bool profile = false, quiet = false;
@@ -19,6 +21,7 @@ void add_run_command(CLI::App& app, int& exit_code) {
   cmd->add_option("--steps", o->steps, "number of steps (default: [simulation] steps)");
   cmd->add_option("--set", o->sets, "override a scene key, e.g. body.beam.material.youngs_modulus=2e6");
   cmd->add_option("--trace", o->trace, "write every probe's position at every step as CSV");
+  cmd->add_option("--record", o->record, "write every step's state to a replay file (.qrp)");
   cmd->add_flag("--profile", o->profile, "print the per-system timing table");
   cmd->add_flag("--quiet,-q", o->quiet, "no progress output");
   cmd->callback([o, &exit_code] {
@@ -30,16 +33,45 @@ void add_run_command(CLI::App& app, int& exit_code) {
     const int steps = o->steps >= 0 ? o->steps : world->settings().steps;
     TraceWriter trace(world->body_count());
     trace.add(0, 0.0, world->probe_samples());
+    std::optional<ReplayWriter> replay;
+    if (!o->record.empty()) {
+      auto rw = ReplayWriter::open(o->record, make_replay_header(*world));
+      if (!rw.ok() || !rw->append(world->state()).ok()) {
+        std::fprintf(stderr, "error: %s\n", rw.ok() ? "cannot write the first replay frame" : rw.error().to_string().c_str());
+        exit_code = 4;
+        return;
+      }
+      replay.emplace(std::move(rw.value()));
+    }
+    // What was simulated is kept: trace and replay are written up to the last good step.
+    auto finish_outputs = [&]() -> bool {
+      bool ok = true;
+      if (!o->trace.empty()) ok = trace.write(o->trace) && ok;
+      if (replay) {
+        if (auto st = replay->close(); !st.ok()) {
+          std::fprintf(stderr, "error: %s\n", st.error().to_string().c_str());
+          ok = false;
+        }
+      }
+      return ok;
+    };
     for (int s = 1; s <= steps; ++s) {
       StepStatus st = world->step();
       if (st.failed()) {
         std::fprintf(stderr, "error: step %d (t = %.6g s) failed: %s\n", s, world->time(),
                      st.message.c_str());
-        if (!o->trace.empty()) trace.write(o->trace);  // what was simulated is kept
+        finish_outputs();
         exit_code = 3;
         return;
       }
       trace.add(s, world->time(), world->probe_samples());
+      if (replay) {
+        if (auto st = replay->append(world->state()); !st.ok()) {
+          std::fprintf(stderr, "error: %s\n", st.error().to_string().c_str());
+          exit_code = 4;
+          return;
+        }
+      }
       if (!o->quiet && (s % std::max(1, steps / 10) == 0 || s == steps))
         std::fprintf(stderr, "\rstep %d/%d  t = %.4f s", s, steps, world->time());
     }
@@ -59,7 +91,7 @@ void add_run_command(CLI::App& app, int& exit_code) {
       std::printf("%s.%s: %.9g %.9g %.9g\n", p.body.c_str(), p.probe.c_str(), p.position.x(),
                   p.position.y(), p.position.z());
     if (o->profile) std::printf("%s", world->timing_table().c_str());
-    if (!o->trace.empty() && !trace.write(o->trace)) exit_code = 4;
+    if (!finish_outputs()) exit_code = 4;
   });
 }
 

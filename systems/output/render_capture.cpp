@@ -2,9 +2,7 @@
 
 #include <limits>
 
-#include "components/tet_mesh.hpp"
-#include "engine/ecs/registry.hpp"
-#include "engine/render/boundary_faces.hpp"
+#include "components/render_surface.hpp"
 
 namespace quilt {
 
@@ -16,6 +14,44 @@ const Vec3 kPalette[] = {Vec3(0.86, 0.45, 0.25), Vec3(0.20, 0.62, 0.62), Vec3(0.
 
 }  // namespace
 
+Vec3 RenderCapture::domain_colour(int d) {
+  // Golden-angle hues: neighbouring ids get distant hues, and any count stays distinct.
+  const double h = std::fmod(0.08 + 0.381966 * d, 1.0) * 6.0;
+  const double s = d % 2 == 0 ? 0.55 : 0.40, v = d % 3 == 2 ? 0.70 : 0.85;
+  const int i = static_cast<int>(h);
+  const double f = h - i, p = v * (1 - s), q = v * (1 - s * f), t = v * (1 - s * (1 - f));
+  switch (i % 6) {
+    case 0: return {v, t, p};
+    case 1: return {q, v, p};
+    case 2: return {p, v, t};
+    case 3: return {p, q, v};
+    case 4: return {t, p, v};
+    default: return {v, p, q};
+  }
+}
+
+CaptureSettings capture_settings_from_scene(const SceneDesc& scene) {
+  CaptureSettings cs;
+  cs.render.width = scene.capture.width;
+  cs.render.height = scene.capture.height;
+  cs.render.msaa_samples = scene.capture.msaa;
+  cs.render.ambient = scene.light.ambient;
+  if (scene.light.has_direction) cs.render.light_dir_world = scene.light.direction;
+  cs.ground = scene.capture.ground;
+  if (scene.capture.has_ground_z) cs.ground_z = scene.capture.ground_z;
+  cs.domain_colours = scene.capture.domain_colours;
+  cs.highlight_coupling = scene.capture.highlight_coupling;
+  if (scene.camera.given) {
+    Camera c;
+    c.position = scene.camera.position;
+    c.target = scene.camera.target;
+    c.up = scene.camera.up;
+    c.fov_y_deg = scene.camera.fov_deg;
+    cs.camera = c;
+  }
+  return cs;
+}
+
 Result<RenderCapture> RenderCapture::create(World& world, const CaptureSettings& settings) {
   auto context = EglContext::create(settings.render.width, settings.render.height);
   if (!context.ok()) return context.error();
@@ -25,14 +61,27 @@ Result<RenderCapture> RenderCapture::create(World& world, const CaptureSettings&
 
   Vec3 lo = Vec3::Constant(std::numeric_limits<double>::infinity());
   Vec3 hi = -lo;
+  Mat3X x;
   for (BodyId b = 0; b < world.body_count(); ++b) {
-    const TetMesh& mesh = world.registry().get<TetMesh>(world.entity(b));
-    cap.faces_.push_back(compute_boundary_faces(mesh));
-    cap.vertex_counts_.push_back(mesh.vertex_count());
+    const RenderSurface& surf = world.surface(b);
+    cap.faces_.push_back(surf.triangles);
+    cap.point_counts_.push_back(surf.point_count);
     cap.colours_.push_back(kPalette[static_cast<std::size_t>(b) % std::size(kPalette)]);
-    if (mesh.vertex_count() > 0) {
-      lo = lo.cwiseMin(mesh.rest_positions.rowwise().minCoeff());
-      hi = hi.cwiseMax(mesh.rest_positions.rowwise().maxCoeff());
+    Mat3X vc;
+    if (settings.domain_colours && !surf.vertex_domain.empty()) {
+      vc.resize(3, surf.point_count);
+      for (int i = 0; i < surf.point_count; ++i) vc.col(i) = domain_colour(surf.vertex_domain[i]);
+    }
+    cap.vertex_colours_.push_back(std::move(vc));
+    std::vector<int> hl;
+    if (settings.highlight_coupling)
+      for (std::size_t f = 0; f < surf.coupling_triangle.size(); ++f)
+        if (surf.coupling_triangle[f]) hl.push_back(static_cast<int>(f));
+    cap.highlighted_.push_back(std::move(hl));
+    world.surface_positions(b, x);
+    if (x.cols() > 0) {
+      lo = lo.cwiseMin(x.rowwise().minCoeff());
+      hi = hi.cwiseMax(x.rowwise().maxCoeff());
     }
   }
   if (!(lo.x() <= hi.x())) lo = hi = Vec3::Zero();
@@ -55,9 +104,8 @@ void RenderCapture::frame(const Vec3& lo, const Vec3& hi) {
 void RenderCapture::set_body_colour(BodyId body, const Vec3& srgb) { colours_.at(body) = srgb; }
 
 Result<RgbImage> RenderCapture::render(const World& world) {
-  std::vector<Mat3X> positions;
-  positions.reserve(static_cast<std::size_t>(world.body_count()));
-  for (BodyId b = 0; b < world.body_count(); ++b) positions.push_back(world.positions(b));
+  std::vector<Mat3X> positions(static_cast<std::size_t>(world.body_count()));
+  for (BodyId b = 0; b < world.body_count(); ++b) world.surface_positions(b, positions[b]);
   return render(positions);
 }
 
@@ -70,14 +118,16 @@ Result<RgbImage> RenderCapture::render(const std::vector<Mat3X>& positions) {
   frame.camera = camera_;
   frame.ground_z = ground_z_;
   for (std::size_t b = 0; b < faces_.size(); ++b) {
-    if (positions[b].cols() != vertex_counts_[b])
+    if (positions[b].cols() != point_counts_[b])
       return Error{"", 0, "", "capture: body " + std::to_string(b) + " has " +
-                                  std::to_string(positions[b].cols()) + " positions for " +
-                                  std::to_string(vertex_counts_[b]) + " vertices"};
+                                  std::to_string(positions[b].cols()) + " surface positions for " +
+                                  std::to_string(point_counts_[b]) + " surface vertices"};
     SurfaceView view;
     view.positions = &positions[b];
     view.faces = &faces_[b];
     view.colour = colours_[b];
+    if (vertex_colours_[b].cols() > 0) view.vertex_colours = &vertex_colours_[b];
+    if (!highlighted_[b].empty()) view.highlighted = &highlighted_[b];
     frame.surfaces.push_back(view);
   }
   return renderer_.render(frame);

@@ -1,4 +1,4 @@
-// RenderCapture: renders a World's bodies (each body's boundary surface at its current
+// RenderCapture: renders a World's bodies (each body's render surface at its current
 // positions) headless to RGB8 images (DESIGN §3 capture). Owns the EGL context and renderer.
 // Not a pipeline stage: it reads World state between steps and never writes it.
 #pragma once
@@ -19,13 +19,18 @@ struct CaptureSettings {
   std::optional<double> ground_z;   ///< ground grid height (m); default: lowest rest z
   bool ground = true;               ///< draw the ground grid at all
   std::optional<Camera> camera;     ///< default: frame_bounds of the rest meshes
+  bool domain_colours = false;      ///< colour subspace bodies by domain (paper Fig. 4a)
+  bool highlight_coupling = false;  ///< draw the faces of coupling elements in the highlight colour
 };
+
+/// The capture settings a scene's [camera], [light] and [capture] tables ask for.
+CaptureSettings capture_settings_from_scene(const SceneDesc& scene);
 
 /// Move-only. Thread-safety: create, render and destroy on one thread (the GL context's).
 class RenderCapture {
  public:
-  /// Creates the EGL context and renderer and computes each body's boundary faces once.
-  /// An Error whose message starts with "EGL:" means no headless GL is available.
+  /// Creates the EGL context and renderer. An Error whose message starts with "EGL:" means no
+  /// headless GL is available.
   static Result<RenderCapture> create(World& world, const CaptureSettings& settings);
   RenderCapture(RenderCapture&&) noexcept = default;
   RenderCapture& operator=(RenderCapture&&) = delete;  // would free GL objects in the wrong order
@@ -33,8 +38,9 @@ class RenderCapture {
 
   /// The world's current state.
   Result<RgbImage> render(const World& world);
-  /// Given positions, one (3 × n_b) matrix per body in BodyId order (e.g. stored frames).
-  Result<RgbImage> render(const std::vector<Mat3X>& positions);
+  /// Given surface positions, one (3 × World::surface(b).point_count) matrix per body in
+  /// BodyId order (e.g. stored frames from World::surface_positions).
+  Result<RgbImage> render(const std::vector<Mat3X>& surface_positions);
 
   /// Points the camera at the box [lo, hi] (frame_bounds with the image's aspect ratio).
   void frame(const Vec3& lo, const Vec3& hi);
@@ -44,9 +50,11 @@ class RenderCapture {
   std::optional<double> ground_z() const { return ground_z_; }
   /// Per-body sRGB colour (defaults from a fixed palette by BodyId).
   void set_body_colour(BodyId body, const Vec3& srgb);
+  /// The sRGB colour of domain d under domain_colours.
+  static Vec3 domain_colour(int d);
 
   int body_count() const { return static_cast<int>(faces_.size()); }
-  const std::vector<std::array<int, 3>>& boundary_faces(BodyId body) const { return faces_.at(body); }
+  const std::vector<std::array<int, 3>>& faces(BodyId body) const { return faces_.at(body); }
   const EglContext& context() const { return context_; }
   const MeshRenderer& renderer() const { return renderer_; }
 
@@ -58,8 +66,10 @@ class RenderCapture {
   EglContext context_;
   MeshRenderer renderer_;
   std::vector<std::vector<std::array<int, 3>>> faces_;
-  std::vector<int> vertex_counts_;
+  std::vector<int> point_counts_;
   std::vector<Vec3> colours_;
+  std::vector<Mat3X> vertex_colours_;       // per body; empty: uniform colour
+  std::vector<std::vector<int>> highlighted_;
   Camera camera_;
   std::optional<double> ground_z_;
 };

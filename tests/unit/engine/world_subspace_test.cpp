@@ -2,6 +2,7 @@
 // rollback, and the committed two-domain scene.
 #include <gtest/gtest.h>
 
+#include <cstring>
 #include <filesystem>
 
 #include <Eigen/Geometry>
@@ -99,6 +100,50 @@ TEST(WorldSubspace, CommittedTwoDomainSceneRuns) {
   EXPECT_TRUE(w.value()->registry().try_get<SubspaceModel>(w.value()->entity(0)) != nullptr);
   for (int s = 0; s < 20; ++s) ASSERT_TRUE(w.value()->step().ok());
   EXPECT_LT(w.value()->probe_samples()[0].position.z(), 0.05);  // it sags
+}
+
+}  // namespace
+}  // namespace quilt
+
+namespace quilt {
+namespace {
+
+// state() and restore(): continuing from a restored state is the same computation, so it must
+// give the same bits as never having stopped — for full space and for domains.
+TEST(WorldState, RestoreThenStepIsBitIdentical) {
+  for (BodyMethod method : {BodyMethod::Full, BodyMethod::Multidomain}) {
+    test::BeamSpec b = free_box(method);
+    b.clamped = true;
+    b.gravity = Vec3(0, 0, -9.81);
+    std::string err;
+    auto a = test::make_world(test::make_beam_scene(b), &err);
+    auto c = test::make_world(test::make_beam_scene(b), &err);
+    ASSERT_TRUE(a && c) << err;
+    for (int i = 0; i < 5; ++i) ASSERT_TRUE(a->step().ok());
+    const WorldState mid = a->state();
+    for (int i = 0; i < 5; ++i) ASSERT_TRUE(a->step().ok());
+    ASSERT_TRUE(c->restore(mid).ok());
+    for (int i = 0; i < 5; ++i) ASSERT_TRUE(c->step().ok());
+    const Mat3X xa = a->positions(0), xc = c->positions(0);
+    ASSERT_EQ(xa.size(), xc.size());
+    EXPECT_EQ(std::memcmp(xa.data(), xc.data(), sizeof(double) * xa.size()), 0) << to_string(method);
+    EXPECT_EQ(a->time(), c->time());
+  }
+}
+
+TEST(WorldState, RestoreOfAnotherLayoutChangesNothing) {
+  std::string err;
+  auto a = test::make_world(test::make_beam_scene(free_box(BodyMethod::Multidomain)), &err);
+  ASSERT_TRUE(a) << err;
+  ASSERT_TRUE(a->step().ok());
+  const Mat3X before = a->positions(0);
+  WorldState s = a->state();
+  s.bodies[0].domains[1].q.resize(s.bodies[0].domains[1].q.size() + 1);
+  s.bodies[0].domains[0].c += Vec3(1, 0, 0);  // would move the body if half-applied
+  const Status st = a->restore(s);
+  ASSERT_FALSE(st.ok());
+  EXPECT_NE(st.error().message.find("domain 1 has"), std::string::npos) << st.error().to_string();
+  EXPECT_EQ((a->positions(0) - before).norm(), 0.0);
 }
 
 }  // namespace

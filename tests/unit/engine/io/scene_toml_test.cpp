@@ -581,3 +581,154 @@ TEST(SceneToml, MissingSceneFile) {
 
 }  // namespace
 }  // namespace quilt
+
+// --- placement, camera, light, capture, rigid scenery (issue 6) --------------------------------
+
+namespace quilt {
+namespace {
+
+TEST(SceneTomlScenery, InitialCameraLightCaptureAndRigidsParse) {
+  const std::string text = scene("", "[body.initial]\ntranslation = [0, 0, 1]\nrotation_deg = [90, 0, 0]\n"
+                                     "velocity = [1, 2, 3]\nangular_velocity = [0, 0, 2]\n") +
+                           "\n[camera]\nposition = [3, -4, 2]\ntarget = [0.5, 0, 0]\nfov_deg = 40\n"
+                           "\n[light]\ndirection = [0, 0, 2]\nambient = 0.3\n"
+                           "\n[capture]\nwidth = 320\nheight = 200\nfps = 24\ndomain_colours = true\n"
+                           "highlight_coupling = true\nground_z = -0.5\n"
+                           "\n[[rigid]]\nname = \"floor\"\nshape = \"plane\"\nnormal = [0, 0, 2]\noffset = -0.1\n"
+                           "\n[[rigid]]\nname = \"crate\"\nshape = \"box\"\nhalf_extents = [0.1, 0.2, 0.3]\n"
+                           "position = [0, 0, 1]\nrotation_deg = [0, 0, 45]\nmass = 2\nfriction = 0.8\n"
+                           "restitution = 0.1\nvelocity = [0, 0, -1]\n"
+                           "\n[[rigid]]\nname = \"pill\"\nshape = \"capsule\"\nradius = 0.05\nheight = 0.2\n";
+  const SceneDesc s = parse_ok(text);
+  const BodyInitial& in = s.bodies[0].initial;
+  EXPECT_EQ(in.translation, Vec3(0, 0, 1));
+  EXPECT_EQ(in.rotation_deg, Vec3(90, 0, 0));
+  EXPECT_EQ(in.velocity, Vec3(1, 2, 3));
+  EXPECT_EQ(in.angular_velocity, Vec3(0, 0, 2));
+  EXPECT_TRUE(s.camera.given);
+  EXPECT_EQ(s.camera.position, Vec3(3, -4, 2));
+  EXPECT_DOUBLE_EQ(s.camera.fov_deg, 40.0);
+  EXPECT_TRUE(s.light.has_direction);
+  EXPECT_EQ(s.light.direction, Vec3(0, 0, 1));  // normalised
+  EXPECT_DOUBLE_EQ(s.light.ambient, 0.3);
+  EXPECT_EQ(s.capture.width, 320);
+  EXPECT_EQ(s.capture.height, 200);
+  EXPECT_DOUBLE_EQ(s.capture.fps, 24.0);
+  EXPECT_TRUE(s.capture.domain_colours && s.capture.highlight_coupling && s.capture.has_ground_z);
+  ASSERT_EQ(s.rigids.size(), 3u);
+  EXPECT_EQ(s.rigids[0].shape, RigidShape::Plane);
+  EXPECT_EQ(s.rigids[0].normal, Vec3(0, 0, 1));
+  EXPECT_DOUBLE_EQ(s.rigids[0].offset, -0.1);
+  EXPECT_EQ(s.rigids[1].shape, RigidShape::Box);
+  EXPECT_EQ(s.rigids[1].half_extents, Vec3(0.1, 0.2, 0.3));
+  EXPECT_DOUBLE_EQ(s.rigids[1].mass, 2.0);
+  EXPECT_EQ(s.rigids[1].velocity, Vec3(0, 0, -1));
+  EXPECT_EQ(s.rigids[2].shape, RigidShape::Capsule);
+  EXPECT_DOUBLE_EQ(s.rigids[2].mass, 0.0);
+  // Defaults when the tables are absent.
+  const SceneDesc d = parse_ok(scene());
+  EXPECT_FALSE(d.camera.given);
+  EXPECT_EQ(d.capture.width, 640);
+  EXPECT_TRUE(d.rigids.empty());
+  EXPECT_NE(d.source_hash, s.source_hash);
+}
+
+TEST(SceneTomlScenery, SourceHashCoversOverrides) {
+  EXPECT_EQ(parse_ok(scene()).source_hash, parse_ok(scene()).source_hash);
+  EXPECT_NE(parse_ok(scene()).source_hash, parse_ok(scene(), {"simulation.dt=0.02"}).source_hash);
+}
+
+TEST(SceneTomlScenery, UnknownKeyInInitial) {
+  const std::string text = scene("", "[body.initial]\nrotation = [0, 0, 1]\n");
+  expect_error(text, {}, line_with(text, "rotation ="), "body.beam.initial.rotation", "unknown key");
+}
+
+TEST(SceneTomlScenery, InitialVelocityWrongType) {
+  const std::string text = scene("", "[body.initial]\nvelocity = 3\n");
+  expect_error(text, {}, line_with(text, "velocity ="), "body.beam.initial.velocity", "expected an array of 3 numbers");
+}
+
+TEST(SceneTomlScenery, CameraNeedsTarget) {
+  const std::string text = scene() + "\n[camera]\nposition = [1, 2, 3]\n";
+  expect_error(text, {}, line_with(text, "[camera]"), "camera", "missing required key 'camera.target'");
+}
+
+TEST(SceneTomlScenery, CameraUpParallelToView) {
+  const std::string text = scene() + "\n[camera]\nposition = [0, 0, 3]\ntarget = [0, 0, 0]\n";
+  expect_error(text, {}, -1, "camera.up", "not parallel to the view direction");
+}
+
+TEST(SceneTomlScenery, CaptureWidthWrongType) {
+  const std::string text = scene() + "\n[capture]\nwidth = 320.5\n";
+  expect_error(text, {}, line_with(text, "width ="), "capture.width", "expected an integer");
+}
+
+TEST(SceneTomlScenery, UnknownKeyInLight) {
+  const std::string text = scene() + "\n[light]\ncolour = [1, 1, 1]\n";
+  expect_error(text, {}, line_with(text, "colour ="), "light.colour", "unknown key");
+}
+
+TEST(SceneTomlScenery, RigidNeedsShape) {
+  const std::string text = scene() + "\n[[rigid]]\nname = \"floor\"\n";
+  expect_error(text, {}, line_with(text, "[[rigid]]"), "rigid.floor", "missing required key 'rigid.floor.shape'");
+}
+
+TEST(SceneTomlScenery, RigidUnknownShape) {
+  const std::string text = scene() + "\n[[rigid]]\nname = \"x\"\nshape = \"cone\"\n";
+  expect_error(text, {}, line_with(text, "shape ="), "rigid.x.shape", "expected \"plane\", \"box\"");
+}
+
+TEST(SceneTomlScenery, KeyOfAnotherShapeIsUnknown) {
+  // A sphere has no half extents: the typo-like mistake must not pass silently.
+  const std::string text = scene() + "\n[[rigid]]\nname = \"ball\"\nshape = \"sphere\"\nradius = 0.1\nhalf_extents = [1, 1, 1]\n";
+  expect_error(text, {}, line_with(text, "half_extents"), "rigid.ball.half_extents", "unknown key");
+}
+
+TEST(SceneTomlScenery, MassOnAPlaneIsAnError) {
+  const std::string text = scene() + "\n[[rigid]]\nname = \"floor\"\nshape = \"plane\"\nnormal = [0, 0, 1]\nmass = 1\n";
+  expect_error(text, {}, line_with(text, "mass ="), "rigid.floor.mass", "static scenery");
+}
+
+TEST(SceneTomlScenery, StaticBodyWithVelocity) {
+  const std::string text = scene() + "\n[[rigid]]\nname = \"b\"\nshape = \"box\"\nhalf_extents = [1, 1, 1]\nvelocity = [1, 0, 0]\n";
+  expect_error(text, {}, line_with(text, "velocity ="), "rigid.b.velocity", "cannot move");
+}
+
+TEST(SceneTomlScenery, RigidMeshNotFound) {
+  const std::string text = scene() + "\n[[rigid]]\nname = \"rock\"\nshape = \"mesh\"\nmesh = \"nosuch.obj\"\n";
+  expect_error(text, {}, line_with(text, "mesh = \"nosuch"), "rigid.rock.mesh", "mesh file not found");
+}
+
+TEST(SceneTomlScenery, DuplicateRigidNames) {
+  const std::string text = scene() + "\n[[rigid]]\nname = \"a\"\nshape = \"sphere\"\nradius = 1\n" +
+                           "\n[[rigid]]\nname = \"a\"\nshape = \"sphere\"\nradius = 1\n";
+  expect_error(text, {}, line_with(text, "name = \"a\"", 2), "rigid.a.name", "duplicate rigid name");
+}
+
+TEST(SceneTomlScenery, OverrideAddressesRigidByName) {
+  const std::string text = scene() + "\n[[rigid]]\nname = \"ball\"\nshape = \"sphere\"\nradius = 0.1\nmass = 1\n";
+  const SceneDesc s = parse_ok(text, {"rigid.ball.radius=0.25", "rigid.ball.position=[0,0,2]"});
+  EXPECT_DOUBLE_EQ(s.rigids[0].radius, 0.25);
+  EXPECT_EQ(s.rigids[0].position, Vec3(0, 0, 2));
+  auto r = parse_scene(text, kName, {"rigid.rock.radius=1"});
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.error().message.find("no rigid named \"rock\""), std::string::npos) << r.error().to_string();
+}
+
+TEST(SceneTomlScenery, TetrahedralizeNeedsASurfaceMesh) {
+  const std::string text = scene("", "[body.tetrahedralize]\nmax_volume = 0.1\n");
+  expect_error(text, {}, line_with(text, "[body.tetrahedralize]"), "body.beam.tetrahedralize", "triangle surface");
+}
+
+TEST(SceneTomlScenery, RenderSurfaceMustBeATriangleMesh) {
+  const std::string dir = test::scratch_dir("scene_toml/surface");
+  std::ofstream(fs::path(dir) / "skin.msh") << "placeholder\n";
+  const std::string text = scene("", "surface = \"skin.msh\"\n");
+  auto r = parse_scene(text, (fs::path(dir) / "scene.toml").string());
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.error().key, "body.beam.surface");
+  EXPECT_NE(r.error().message.find("expected a triangle surface"), std::string::npos) << r.error().to_string();
+}
+
+}  // namespace
+}  // namespace quilt

@@ -1,0 +1,307 @@
+#include "engine/io/replay_file.hpp"
+
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+namespace quilt {
+
+namespace {
+
+constexpr char kMagic[4] = {'Q', 'R', 'P', '\0'};
+constexpr char kFooter[4] = {'Q', 'E', 'N', 'D'};
+constexpr std::size_t kFooterSize = 4 + 8 + 8;
+
+std::uint64_t fnv(std::uint64_t h, const char* p, std::size_t n) {
+  for (std::size_t i = 0; i < n; ++i) {
+    h ^= static_cast<unsigned char>(p[i]);
+    h *= 0x100000001b3ull;
+  }
+  return h;
+}
+
+class Out {
+ public:
+  template <class T>
+  void pod(const T& v) {
+    static_assert(std::is_trivially_copyable_v<T>);
+    s_.append(reinterpret_cast<const char*>(&v), sizeof(T));
+  }
+  void str(const std::string& v) {
+    pod(static_cast<std::uint32_t>(v.size()));
+    s_.append(v);
+  }
+  void doubles(const double* p, std::size_t n) { s_.append(reinterpret_cast<const char*>(p), n * sizeof(double)); }
+  void vec(const VecX& v) { doubles(v.data(), static_cast<std::size_t>(v.size())); }
+  void v3(const Vec3& v) { doubles(v.data(), 3); }
+  std::string& bytes() { return s_; }
+
+ private:
+  std::string s_;
+};
+
+class In {
+ public:
+  In(const char* p, std::size_t n) : p_(p), end_(p + n) {}
+  template <class T>
+  bool pod(T& v) {
+    if (static_cast<std::size_t>(end_ - p_) < sizeof(T)) return false;
+    std::memcpy(&v, p_, sizeof(T));
+    p_ += sizeof(T);
+    return true;
+  }
+  bool str(std::string& v) {
+    std::uint32_t n = 0;
+    if (!pod(n) || static_cast<std::size_t>(end_ - p_) < n) return false;
+    v.assign(p_, n);
+    p_ += n;
+    return true;
+  }
+  bool doubles(double* out, std::size_t n) {
+    if (static_cast<std::size_t>(end_ - p_) / sizeof(double) < n) return false;
+    std::memcpy(out, p_, n * sizeof(double));
+    p_ += n * sizeof(double);
+    return true;
+  }
+  bool vec(VecX& v, Eigen::Index n) {
+    v.resize(n);
+    return doubles(v.data(), static_cast<std::size_t>(n));
+  }
+  bool v3(Vec3& v) { return doubles(v.data(), 3); }
+  bool done() const { return p_ == end_; }
+
+ private:
+  const char* p_;
+  const char* end_;
+};
+
+std::string encode_header(const ReplayHeader& h) {
+  Out o;
+  o.bytes().append(kMagic, 4);
+  o.pod(kReplayFormatVersion);
+  o.str(h.scene_path);
+  o.pod(static_cast<std::uint32_t>(h.overrides.size()));
+  for (const auto& s : h.overrides) o.str(s);
+  o.pod(h.scene_hash);
+  o.pod(h.dt);
+  o.pod(static_cast<std::int32_t>(h.threads));
+  o.pod(static_cast<std::uint32_t>(h.bodies.size()));
+  for (const auto& b : h.bodies) {
+    o.str(b.name);
+    o.pod(static_cast<std::uint8_t>(b.subspace));
+    o.pod(static_cast<std::int32_t>(b.vertices));
+    o.pod(static_cast<std::uint32_t>(b.domain_modes.size()));
+    for (int r : b.domain_modes) o.pod(static_cast<std::int32_t>(r));
+  }
+  o.pod(static_cast<std::int32_t>(h.rigid_count));
+  return std::move(o.bytes());
+}
+
+std::string layout_mismatch(const ReplayHeader& h, const WorldState& s) {
+  if (s.bodies.size() != h.bodies.size()) return "frame has " + std::to_string(s.bodies.size()) + " bodies";
+  if (static_cast<int>(s.rigids.size()) != h.rigid_count) return "frame has " + std::to_string(s.rigids.size()) + " rigid bodies";
+  for (std::size_t i = 0; i < h.bodies.size(); ++i) {
+    const auto& L = h.bodies[i];
+    const auto& b = s.bodies[i];
+    if (L.subspace) {
+      if (b.domains.size() != L.domain_modes.size()) return "body '" + L.name + "': domain count differs";
+      for (std::size_t d = 0; d < b.domains.size(); ++d)
+        if (b.domains[d].q.size() != L.domain_modes[d] || b.domains[d].qd.size() != L.domain_modes[d])
+          return "body '" + L.name + "' domain " + std::to_string(d) + ": mode count differs";
+    } else if (b.x.size() != 3 * L.vertices || b.v.size() != 3 * L.vertices) {
+      return "body '" + L.name + "': vertex count differs";
+    }
+  }
+  return {};
+}
+
+}  // namespace
+
+Result<ReplayWriter> ReplayWriter::open(const std::string& path, const ReplayHeader& header) {
+  ReplayWriter w;
+  w.path_ = path;
+  w.tmp_ = path + ".tmp";
+  w.header_ = header;
+  w.file_ = std::fopen(w.tmp_.c_str(), "wb");
+  if (!w.file_) return Error{path, 0, "", std::string("cannot write replay: ") + std::strerror(errno)};
+  if (auto st = w.write(encode_header(header)); !st.ok()) return st.error();
+  return w;
+}
+
+ReplayWriter::ReplayWriter(ReplayWriter&& o) noexcept { *this = std::move(o); }
+
+ReplayWriter& ReplayWriter::operator=(ReplayWriter&& o) noexcept {
+  if (this != &o) {
+    if (file_) {
+      std::fclose(file_);
+      std::remove(tmp_.c_str());
+    }
+    file_ = o.file_;
+    o.file_ = nullptr;
+    path_ = std::move(o.path_);
+    tmp_ = std::move(o.tmp_);
+    header_ = std::move(o.header_);
+    hash_ = o.hash_;
+    frames_ = o.frames_;
+  }
+  return *this;
+}
+
+ReplayWriter::~ReplayWriter() {
+  if (file_) {
+    std::fclose(file_);
+    std::remove(tmp_.c_str());
+  }
+}
+
+Status ReplayWriter::write(const std::string& bytes) {
+  if (!file_) return Error{path_, 0, "", "replay is closed"};
+  hash_ = fnv(hash_, bytes.data(), bytes.size());
+  if (std::fwrite(bytes.data(), 1, bytes.size(), file_) != bytes.size())
+    return Error{path_, 0, "", std::string("cannot write replay: ") + std::strerror(errno)};
+  return Ok{};
+}
+
+Status ReplayWriter::append(const WorldState& s) {
+  if (const std::string bad = layout_mismatch(header_, s); !bad.empty())
+    return Error{path_, 0, "", "replay frame does not fit the header: " + bad};
+  Out o;
+  o.pod(static_cast<std::int64_t>(s.step));
+  o.pod(s.time);
+  for (const auto& b : s.bodies) {
+    if (b.domains.empty()) {
+      o.vec(b.x);
+      o.vec(b.v);
+    }
+    for (const auto& d : b.domains) {
+      o.v3(d.c);
+      o.doubles(d.R.data(), 9);
+      o.v3(d.v);
+      o.v3(d.w);
+      o.v3(d.w_local_prev);
+      o.vec(d.q);
+      o.vec(d.qd);
+    }
+  }
+  for (const auto& r : s.rigids) {
+    o.v3(r.position);
+    const double q[4] = {r.orientation.w(), r.orientation.x(), r.orientation.y(), r.orientation.z()};
+    o.doubles(q, 4);
+    o.v3(r.velocity);
+    o.v3(r.angular_velocity);
+  }
+  if (auto st = write(o.bytes()); !st.ok()) return st;
+  ++frames_;
+  return Ok{};
+}
+
+Status ReplayWriter::close() {
+  if (!file_) return Error{path_, 0, "", "replay is closed"};
+  Out o;
+  o.bytes().append(kFooter, 4);
+  o.pod(static_cast<std::uint64_t>(frames_));
+  o.pod(hash_);
+  const bool ok = std::fwrite(o.bytes().data(), 1, o.bytes().size(), file_) == o.bytes().size();
+  const bool closed = std::fclose(file_) == 0;
+  file_ = nullptr;
+  if (!ok || !closed) {
+    std::remove(tmp_.c_str());
+    return Error{path_, 0, "", "cannot write replay"};
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp_, path_, ec);
+  if (ec) {
+    std::remove(tmp_.c_str());
+    return Error{path_, 0, "", "cannot rename the temporary replay: " + ec.message()};
+  }
+  return Ok{};
+}
+
+Result<Replay> read_replay(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) return Error{path, 0, "", "cannot open replay"};
+  std::stringstream ss;
+  ss << f.rdbuf();
+  const std::string data = ss.str();
+  auto bad = [&](const std::string& why) { return Error{path, 0, "", "not a valid quilt replay: " + why}; };
+  if (data.size() < 8 + kFooterSize || std::memcmp(data.data(), kMagic, 4) != 0) return bad("wrong magic or too short");
+  std::uint32_t version = 0;
+  std::memcpy(&version, data.data() + 4, 4);
+  if (version != kReplayFormatVersion)
+    return bad("format version " + std::to_string(version) + ", this quilt reads version " +
+               std::to_string(kReplayFormatVersion) + "; record it again");
+  const std::size_t body_end = data.size() - kFooterSize;
+  if (std::memcmp(data.data() + body_end, kFooter, 4) != 0) return bad("no footer (truncated?)");
+  std::uint64_t frame_count = 0, checksum = 0;
+  std::memcpy(&frame_count, data.data() + body_end + 4, 8);
+  std::memcpy(&checksum, data.data() + body_end + 12, 8);
+  if (fnv(0xcbf29ce484222325ull, data.data(), body_end) != checksum) return bad("checksum mismatch (corrupted)");
+
+  Replay r;
+  In in(data.data() + 8, body_end - 8);
+  ReplayHeader& h = r.header;
+  std::uint32_t n_over = 0, n_bodies = 0;
+  std::int32_t threads = 0, rigid_count = 0;
+  if (!in.str(h.scene_path) || !in.pod(n_over)) return bad("truncated header");
+  h.overrides.resize(n_over);
+  for (auto& s : h.overrides)
+    if (!in.str(s)) return bad("truncated header");
+  if (!in.pod(h.scene_hash) || !in.pod(h.dt) || !in.pod(threads) || !in.pod(n_bodies)) return bad("truncated header");
+  h.threads = threads;
+  h.bodies.resize(n_bodies);
+  for (auto& b : h.bodies) {
+    std::uint8_t sub = 0;
+    std::int32_t verts = 0;
+    std::uint32_t nd = 0;
+    if (!in.str(b.name) || !in.pod(sub) || !in.pod(verts) || !in.pod(nd)) return bad("truncated header");
+    b.subspace = sub != 0;
+    b.vertices = verts;
+    b.domain_modes.resize(nd);
+    for (int& m : b.domain_modes) {
+      std::int32_t x = 0;
+      if (!in.pod(x) || x < 0) return bad("bad domain layout");
+      m = x;
+    }
+    if (verts < 0) return bad("bad body layout");
+  }
+  if (!in.pod(rigid_count) || rigid_count < 0) return bad("truncated header");
+  h.rigid_count = rigid_count;
+
+  r.frames.reserve(static_cast<std::size_t>(std::min<std::uint64_t>(frame_count, 1u << 20)));
+  for (std::uint64_t i = 0; i < frame_count; ++i) {
+    WorldState s;
+    std::int64_t step = 0;
+    if (!in.pod(step) || !in.pod(s.time)) return bad("truncated frame " + std::to_string(i));
+    s.step = step;
+    s.bodies.resize(h.bodies.size());
+    for (std::size_t b = 0; b < h.bodies.size(); ++b) {
+      const auto& L = h.bodies[b];
+      auto& B = s.bodies[b];
+      bool ok = true;
+      if (!L.subspace) {
+        ok = in.vec(B.x, 3 * L.vertices) && in.vec(B.v, 3 * L.vertices);
+      } else {
+        B.domains.resize(L.domain_modes.size());
+        for (std::size_t d = 0; d < B.domains.size() && ok; ++d) {
+          auto& D = B.domains[d];
+          ok = in.v3(D.c) && in.doubles(D.R.data(), 9) && in.v3(D.v) && in.v3(D.w) && in.v3(D.w_local_prev) &&
+               in.vec(D.q, L.domain_modes[d]) && in.vec(D.qd, L.domain_modes[d]);
+        }
+      }
+      if (!ok) return bad("truncated frame " + std::to_string(i));
+    }
+    s.rigids.resize(static_cast<std::size_t>(h.rigid_count));
+    for (auto& rg : s.rigids) {
+      double q[4];
+      if (!in.v3(rg.position) || !in.doubles(q, 4) || !in.v3(rg.velocity) || !in.v3(rg.angular_velocity))
+        return bad("truncated frame " + std::to_string(i));
+      rg.orientation = Eigen::Quaterniond(q[0], q[1], q[2], q[3]);
+    }
+    r.frames.push_back(std::move(s));
+  }
+  if (!in.done()) return bad("trailing bytes after " + std::to_string(frame_count) + " frames");
+  return r;
+}
+
+}  // namespace quilt

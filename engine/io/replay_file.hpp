@@ -1,0 +1,76 @@
+// Replay files (.qrp): every recorded step's WorldState, so `quilt replay` and `quilt capture`
+// can redraw a run without simulating it.
+//
+//   "QRP\0" u32 version | header: scene path, overrides, scene hash, dt, threads,
+//                          per body: name, kind, vertices, modes per domain; rigid count
+//   frames: u64 step, f64 time, per body (x, v) or per domain (c, R, v, ω, ω̂_prev, q, q̇),
+//           per rigid (position, quaternion wxyz, v, ω)
+//   footer: "QEND" u64 frame count, u64 FNV-1a of every byte before the footer
+//
+// Little-endian doubles as stored in memory (x86-64, aarch64). The writer streams to
+// FILE.tmp and renames it on close(), so an interrupted run never leaves a half-written
+// replay under the real name.
+#pragma once
+#include <cstdint>
+#include <cstdio>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "engine/error.hpp"
+#include "quilt/world_state.hpp"
+
+namespace quilt {
+
+inline constexpr std::uint32_t kReplayFormatVersion = 1;
+
+struct ReplayBodyLayout {
+  std::string name;
+  bool subspace = false;
+  int vertices = 0;               ///< full-space bodies: n (x and v are 3n)
+  std::vector<int> domain_modes;  ///< subspace bodies: r per domain
+};
+
+struct ReplayHeader {
+  std::string scene_path;               ///< absolute path of the scene file at record time
+  std::vector<std::string> overrides;   ///< --set strings
+  std::uint64_t scene_hash = 0;         ///< SceneDesc::source_hash
+  double dt = 0.0;                      ///< s
+  int threads = 0;                      ///< OpenMP threads of the recording run
+  std::vector<ReplayBodyLayout> bodies;
+  int rigid_count = 0;
+};
+
+struct Replay {
+  ReplayHeader header;
+  std::vector<WorldState> frames;
+};
+
+class ReplayWriter {
+ public:
+  static Result<ReplayWriter> open(const std::string& path, const ReplayHeader& header);
+  ReplayWriter(ReplayWriter&&) noexcept;
+  ReplayWriter& operator=(ReplayWriter&&) noexcept;
+  ~ReplayWriter();  ///< without close(): removes the temporary file
+
+  /// Appends one frame; it must match the header's layout.
+  Status append(const WorldState& state);
+  /// Writes the footer and renames FILE.tmp to FILE.
+  Status close();
+  std::int64_t frames() const { return frames_; }
+
+ private:
+  ReplayWriter() = default;
+  Status write(const std::string& bytes);
+
+  std::FILE* file_ = nullptr;
+  std::string path_, tmp_;
+  ReplayHeader header_;
+  std::uint64_t hash_ = 0xcbf29ce484222325ull;
+  std::int64_t frames_ = 0;
+};
+
+/// Reads and verifies a replay (magic, version, checksum, layout of every frame).
+Result<Replay> read_replay(const std::string& path);
+
+}  // namespace quilt

@@ -1,0 +1,44 @@
+// WorldState: the dynamic state of a World between steps — everything a step reads from the
+// previous one — so it can be recorded, replayed, or restored bit for bit. Plain data.
+#pragma once
+#include <cstdint>
+#include <vector>
+
+#include <Eigen/Geometry>
+
+#include "engine/math/types.hpp"
+
+namespace quilt {
+
+/// One domain of a subspace body: its rigid frame and reduced coordinates.
+struct DomainStateRecord {
+  Vec3 c = Vec3::Zero();             ///< centre of mass, m
+  Mat3 R = Mat3::Identity();         ///< rotation, local → world
+  Vec3 v = Vec3::Zero();             ///< m/s
+  Vec3 w = Vec3::Zero();             ///< rad/s
+  Vec3 w_local_prev = Vec3::Zero();  ///< Rᵀω at the previous step start (the Euler force reads it)
+  VecX q, qd;                        ///< (r) reduced coordinates and their rates
+};
+
+/// A body: full-space bodies carry x and v (3n); subspace bodies carry their domains.
+struct BodyStateRecord {
+  VecX x, v;
+  std::vector<DomainStateRecord> domains;
+};
+
+/// A Bullet rigid body's pose and velocity.
+struct RigidStateRecord {
+  Vec3 position = Vec3::Zero();
+  Eigen::Quaterniond orientation = Eigen::Quaterniond::Identity();
+  Vec3 velocity = Vec3::Zero();
+  Vec3 angular_velocity = Vec3::Zero();
+};
+
+struct WorldState {
+  std::int64_t step = 0;  ///< steps taken
+  double time = 0.0;      ///< s
+  std::vector<BodyStateRecord> bodies;    ///< BodyId order
+  std::vector<RigidStateRecord> rigids;   ///< scene order of [[rigid]]
+};
+
+}  // namespace quilt

@@ -1,0 +1,59 @@
+#include "systems/output/replay.hpp"
+
+#include <omp.h>
+
+#include <filesystem>
+
+#include "engine/io/scene_toml.hpp"
+
+namespace quilt {
+
+ReplayHeader make_replay_header(const World& world) {
+  ReplayHeader h;
+  const SceneDesc& scene = world.scene();
+  std::error_code ec;
+  const auto abs = std::filesystem::absolute(scene.path, ec);
+  h.scene_path = ec ? scene.path : abs.lexically_normal().string();
+  h.overrides = scene.overrides;
+  h.scene_hash = scene.source_hash;
+  h.dt = world.settings().dt;
+  h.threads = omp_get_max_threads();
+  const WorldState s = world.state();
+  for (BodyId b = 0; b < world.body_count(); ++b) {
+    ReplayBodyLayout L;
+    L.name = world.body_name(b);
+    const auto& rec = s.bodies[static_cast<std::size_t>(b)];
+    L.subspace = !rec.domains.empty();
+    L.vertices = L.subspace ? 0 : static_cast<int>(rec.x.size() / 3);
+    for (const auto& d : rec.domains) L.domain_modes.push_back(static_cast<int>(d.q.size()));
+    h.bodies.push_back(std::move(L));
+  }
+  h.rigid_count = static_cast<int>(s.rigids.size());
+  return h;
+}
+
+Result<std::unique_ptr<World>> load_replay_world(const ReplayHeader& header, Warnings& warnings) {
+  auto scene = load_scene(header.scene_path, header.overrides);
+  if (!scene.ok()) {
+    Error e = scene.error();
+    e.message = "replay's scene: " + e.message;
+    return e;
+  }
+  if (scene->source_hash != header.scene_hash)
+    return Error{header.scene_path, 0, "",
+                 "the scene file changed since the replay was recorded; record it again (a replay is "
+                 "only meaningful with the scene, bases and cubature it was made with)"};
+  auto world = World::create(scene.value(), warnings);
+  if (!world.ok()) return world.error();
+  const ReplayHeader now = make_replay_header(*world.value());
+  bool same = now.bodies.size() == header.bodies.size() && now.rigid_count == header.rigid_count;
+  for (std::size_t i = 0; same && i < now.bodies.size(); ++i)
+    same = now.bodies[i].name == header.bodies[i].name && now.bodies[i].subspace == header.bodies[i].subspace &&
+           now.bodies[i].vertices == header.bodies[i].vertices &&
+           now.bodies[i].domain_modes == header.bodies[i].domain_modes;
+  if (!same)
+    return Error{header.scene_path, 0, "", "the scene now builds bodies of another layout than the replay's"};
+  return std::move(world.value());
+}
+
+}  // namespace quilt

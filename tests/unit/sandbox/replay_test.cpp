@@ -1,0 +1,124 @@
+// `quilt run --record`, `quilt replay` and `quilt capture FILE.qrp`: re-simulating a scene with
+// the same settings and thread count writes a bit-identical replay (the determinism test); the
+// replay's probe trace equals the simulated one exactly; a changed scene or corrupted replay is
+// refused with a message.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <string>
+
+#include "tests/support/process.hpp"
+#include "tests/support/test_meshes.hpp"
+
+namespace quilt {
+namespace {
+
+namespace fs = std::filesystem;
+using test::binary_dir;
+const auto& quote = test::shell_quote;
+
+// A full-space body and a two-domain body in one scene, both moving (gravity, one pinned end).
+const char* kScene = R"(
+[simulation]
+dt = 0.01
+steps = 25
+
+[[body]]
+name = "ref"
+mesh = { box = [0.4, 0.1, 0.1], cells = [4, 1, 1] }
+[body.material]
+youngs_modulus = 2e5
+[[body.pins]]
+box = [[-0.001, -1, -1], [0.001, 1, 1]]
+[[body.probes]]
+name = "tip"
+point = [0.4, 0.05, 0.05]
+
+[[body]]
+name = "split"
+mesh = { box = [0.4, 0.1, 0.1], cells = [4, 1, 1], origin = [0, 0.5, 0] }
+modes = 5
+[body.material]
+youngs_modulus = 2e5
+[body.domains]
+method = "planes"
+planes = [[1, 0, 0, 0.2]]
+[body.initial]
+angular_velocity = [0, 0, 1]
+[[body.probes]]
+name = "tip"
+point = [0.4, 0.55, 0.05]
+)";
+
+class Replay : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    ASSERT_TRUE(fs::exists(binary_dir() + "/quilt")) << binary_dir() << "/quilt not built";
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    dir_ = test::scratch_dir(std::string("replay/") + info->name());
+    scene_ = (fs::path(dir_) / "scene.toml").string();
+    std::ofstream(scene_) << kScene;
+  }
+  test::ProcResult quilt(const std::string& args) {
+    return test::run_program(binary_dir() + "/quilt", args, dir_, "OMP_NUM_THREADS=2");
+  }
+  std::string path(const std::string& name) const { return (fs::path(dir_) / name).string(); }
+  std::string dir_, scene_;
+};
+
+TEST_F(Replay, SameSceneSameThreadsGivesBitIdenticalReplays) {
+  ASSERT_EQ(quilt("run " + quote(scene_) + " -q --record " + quote(path("a.qrp"))).code, 0);
+  ASSERT_EQ(quilt("run " + quote(scene_) + " -q --record " + quote(path("b.qrp"))).code, 0);
+  const std::string a = test::read_file(path("a.qrp")), b = test::read_file(path("b.qrp"));
+  ASSERT_GT(a.size(), 1000u);
+  EXPECT_TRUE(a == b) << "two runs of the same scene differ";
+  // And the replay really moved: a different setting gives different bytes.
+  ASSERT_EQ(quilt("run " + quote(scene_) + " -q --set simulation.gravity=[0,0,-5] --record " + quote(path("c.qrp"))).code, 0);
+  EXPECT_FALSE(a == test::read_file(path("c.qrp")));
+}
+
+TEST_F(Replay, ReplayTraceEqualsTheSimulatedTrace) {
+  ASSERT_EQ(quilt("run " + quote(scene_) + " -q --trace " + quote(path("sim.csv")) + " --record " + quote(path("a.qrp"))).code, 0);
+  const test::ProcResult r = quilt("replay " + quote(path("a.qrp")) + " --info --trace " + quote(path("replay.csv")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("26 frames"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("body split: 2 domains, 10 modes"), std::string::npos) << r.out;
+  const std::string sim = test::read_file(path("sim.csv"));
+  ASSERT_GT(sim.size(), 100u);
+  EXPECT_EQ(sim, test::read_file(path("replay.csv")));
+}
+
+TEST_F(Replay, ChangedSceneIsRefused) {
+  ASSERT_EQ(quilt("run " + quote(scene_) + " -q --steps 3 --record " + quote(path("a.qrp"))).code, 0);
+  std::ofstream(scene_, std::ios::app) << "\n# edited\n";
+  const test::ProcResult r = quilt("replay " + quote(path("a.qrp")) + " --trace " + quote(path("t.csv")));
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("scene file changed since the replay was recorded"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(path("t.csv")));
+}
+
+TEST_F(Replay, CorruptedReplayIsRefused) {
+  ASSERT_EQ(quilt("run " + quote(scene_) + " -q --steps 3 --record " + quote(path("a.qrp"))).code, 0);
+  std::string bytes = test::read_file(path("a.qrp"));
+  bytes[bytes.size() / 2] = static_cast<char>(bytes[bytes.size() / 2] ^ 1);
+  std::ofstream(path("a.qrp"), std::ios::binary) << bytes;
+  const test::ProcResult r = quilt("replay " + quote(path("a.qrp")) + " --trace " + quote(path("t.csv")));
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("checksum mismatch"), std::string::npos) << r.err;
+}
+
+TEST_F(Replay, CaptureRendersAReplay) {
+  ASSERT_EQ(quilt("run " + quote(scene_) + " -q --steps 6 --record " + quote(path("a.qrp"))).code, 0);
+  const test::ProcResult r = quilt("capture " + quote(path("a.qrp")) + " --out " + quote(path("frames")) +
+                                   " --fps 50 --width 64 --height 48 --domains -q");
+  if (r.code == 5) GTEST_SKIP() << "no headless GL: " << r.err;
+  ASSERT_EQ(r.code, 0) << r.err;
+  int pngs = 0;
+  for (const auto& e : fs::directory_iterator(path("frames"))) pngs += e.path().extension() == ".png";
+  EXPECT_EQ(pngs, 4);  // steps 0, 2, 4, 6
+  EXPECT_EQ(quilt("capture " + quote(path("a.qrp")) + " --out " + quote(path("f2")) + " --set simulation.dt=1").code, 2);
+}
+
+}  // namespace
+}  // namespace quilt
