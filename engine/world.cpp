@@ -24,6 +24,10 @@
 #include "engine/fixed_step_clock.hpp"
 #include "engine/io/mesh_check.hpp"
 #include "engine/io/mesh_io.hpp"
+#include "engine/io/surface_io.hpp"
+#include "engine/io/tetrahedralize.hpp"
+#include "engine/fem/surface_embedding.hpp"
+#include "components/surface_embedding.hpp"
 #include "engine/math/euler.hpp"
 #include "engine/io/scene_toml.hpp"
 #include "engine/schedule/scheduler.hpp"
@@ -71,7 +75,18 @@ World::~World() = default;
 
 namespace {
 
-Result<TetMesh> make_mesh(const MeshSource& src, Warnings& warnings) {
+Result<TetMesh> make_mesh(const MeshSource& src, const std::string& bake_dir, Warnings& warnings) {
+  if (src.surface) {
+    // A triangle surface: tetrahedralized by tetgen, cached next to the other bakes.
+    auto surface = load_surface_mesh(src.path, warnings);
+    if (!surface.ok()) return surface.error();
+    TetrahedralizeSettings ts;
+    ts.max_radius_edge = src.max_radius_edge;
+    ts.min_dihedral_deg = src.min_dihedral_deg;
+    ts.max_volume = src.max_volume;
+    const std::string cache = bake_dir.empty() ? "" : (std::filesystem::path(bake_dir) / "tetgen").string();
+    return tetrahedralize_surface(surface.value(), ts, cache, warnings);
+  }
   if (!src.generated_box) return load_tet_mesh(src.path, warnings);
   TetMesh m = make_box_tet_mesh(src.box_size, src.box_cells[0], src.box_cells[1], src.box_cells[2]);
   m.rest_positions.colwise() += src.box_origin;
@@ -110,6 +125,7 @@ Result<std::vector<DomainBasis>> bake_spring_body(const TetMesh& m, const BodyDe
 }
 
 void place_rest_shape(const BodyInitial& initial, TetMesh& mesh) {
+  if (initial.scale != 1.0) mesh.rest_positions *= initial.scale;
   if (initial.rotation_deg != Vec3::Zero())
     mesh.rest_positions = euler_xyz_deg(initial.rotation_deg) * mesh.rest_positions;
   mesh.rest_positions.colwise() += initial.translation;
@@ -136,10 +152,7 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
   for (std::size_t bi = 0; bi < scene.bodies.size(); ++bi) {
     const BodyDesc& desc = scene.bodies[bi];
     const std::string body_key = "body." + desc.name;
-    if (desc.mesh.surface || !desc.render_surface.empty())
-      return Error{scene.path, 0, body_key + (desc.mesh.surface ? ".mesh" : ".surface"),
-                   "triangle surfaces are parsed but not loaded yet"};
-    auto mesh = make_mesh(desc.mesh, warnings);
+    auto mesh = make_mesh(desc.mesh, scene.bake_dir, warnings);
     if (!mesh.ok()) {
       Error e = mesh.error();
       if (e.key.empty()) e.key = body_key + ".mesh";
@@ -244,34 +257,78 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
         w.registry.emplace<Coupling>(w.registry.create(), Coupling{e, i});
     }
     {
-      // Boundary faces, re-indexed over the vertices they use.
+      auto domain_of = [&](int v) {
+        return partition->domain_of_vertex[springs.runtime_vertex.empty() ? v : springs.runtime_vertex[v]];
+      };
+      auto coupling_tet = [&](int t) {
+        if (!partition || desc.method == BodyMethod::Springs) return false;
+        const auto& tet = m.tets[static_cast<std::size_t>(t)];
+        const int d0 = domain_of(tet[0]);
+        return domain_of(tet[1]) != d0 || domain_of(tet[2]) != d0 || domain_of(tet[3]) != d0;
+      };
       RenderSurface& surf = w.registry.emplace<RenderSurface>(e);
-      std::vector<int> owner;
-      const auto faces = compute_boundary_faces(m, &owner);
-      std::vector<int> local(n, -1);
-      for (const auto& f : faces)
-        for (int v : f) local[v] = 0;
-      for (int v = 0; v < n; ++v)
-        if (local[v] == 0) {
-          local[v] = static_cast<int>(surf.vertices.size());
-          surf.vertices.push_back(v);
+      if (!desc.render_surface.empty()) {
+        // A detailed surface riding the tets: each of its vertices a fixed barycentric
+        // combination of its containing (or nearest) tet's vertices.
+        auto skin = load_surface_mesh(desc.render_surface, warnings);
+        if (!skin.ok()) {
+          Error err = skin.error();
+          err.key = body_key + ".surface";
+          return err;
         }
-      surf.point_count = static_cast<int>(surf.vertices.size());
-      surf.triangles.reserve(faces.size());
-      for (const auto& f : faces) surf.triangles.push_back({local[f[0]], local[f[1]], local[f[2]]});
-      if (partition) {
-        // Domains of the surface vertices and the faces of coupling elements (paper Fig. 4a).
-        auto domain_of = [&](int v) {
-          return partition->domain_of_vertex[springs.runtime_vertex.empty() ? v : springs.runtime_vertex[v]];
-        };
-        for (int v : surf.vertices) surf.vertex_domain.push_back(domain_of(v));
-        surf.coupling_triangle.assign(faces.size(), 0);
-        if (desc.method != BodyMethod::Springs)
-          for (std::size_t f = 0; f < faces.size(); ++f) {
-            const auto& t = m.tets[owner[f]];
-            const int d0 = domain_of(t[0]);
-            surf.coupling_triangle[f] = domain_of(t[1]) != d0 || domain_of(t[2]) != d0 || domain_of(t[3]) != d0;
+        SurfaceMesh& sm = skin.value();
+        TetMesh placed_frame;  // the same placement as the tets
+        placed_frame.rest_positions = std::move(sm.positions);
+        place_rest_shape(desc.initial, placed_frame);
+        auto emb = std::make_shared<SurfaceEmbedding>(embed_points(m, placed_frame.rest_positions));
+        if (emb->outside > 0)
+          warnings.push_back(desc.render_surface + ": " + std::to_string(emb->outside) + " of " +
+                             std::to_string(placed_frame.rest_positions.cols()) +
+                             " surface vertices lie outside the tet mesh (up to " +
+                             std::to_string(emb->max_outside_distance) + " m); they follow their nearest tet");
+        std::vector<char> used(n, 0);
+        for (int t : emb->tet)
+          if (t >= 0)
+            for (int v : m.tets[static_cast<std::size_t>(t)]) used[v] = 1;
+        for (int v = 0; v < n; ++v)
+          if (used[v]) surf.vertices.push_back(v);
+        surf.triangles = std::move(sm.triangles);
+        surf.point_count = static_cast<int>(emb->tet.size());
+        if (partition) {
+          for (std::size_t i = 0; i < emb->tet.size(); ++i) {
+            const int t = std::max(emb->tet[i], 0);
+            Eigen::Index j = 0;
+            emb->weights.col(static_cast<Eigen::Index>(i)).maxCoeff(&j);
+            surf.vertex_domain.push_back(domain_of(m.tets[static_cast<std::size_t>(t)][static_cast<std::size_t>(j)]));
           }
+          surf.coupling_triangle.assign(surf.triangles.size(), 0);
+          for (std::size_t f = 0; f < surf.triangles.size(); ++f)
+            for (int v : surf.triangles[f])
+              if (emb->tet[static_cast<std::size_t>(v)] >= 0 && coupling_tet(emb->tet[static_cast<std::size_t>(v)]))
+                surf.coupling_triangle[f] = 1;
+        }
+        surf.embedding = std::move(emb);
+      } else {
+        // Boundary faces, re-indexed over the vertices they use.
+        std::vector<int> owner;
+        const auto faces = compute_boundary_faces(m, &owner);
+        std::vector<int> local(n, -1);
+        for (const auto& f : faces)
+          for (int v : f) local[v] = 0;
+        for (int v = 0; v < n; ++v)
+          if (local[v] == 0) {
+            local[v] = static_cast<int>(surf.vertices.size());
+            surf.vertices.push_back(v);
+          }
+        surf.point_count = static_cast<int>(surf.vertices.size());
+        surf.triangles.reserve(faces.size());
+        for (const auto& f : faces) surf.triangles.push_back({local[f[0]], local[f[1]], local[f[2]]});
+        if (partition) {
+          // Domains of the surface vertices and the faces of coupling elements (paper Fig. 4a).
+          for (int v : surf.vertices) surf.vertex_domain.push_back(domain_of(v));
+          surf.coupling_triangle.assign(faces.size(), 0);
+          for (std::size_t f = 0; f < faces.size(); ++f) surf.coupling_triangle[f] = coupling_tet(owner[f]);
+        }
       }
     }
     if (desc.method != BodyMethod::Full) {
@@ -492,6 +549,10 @@ void World::surface_positions(BodyId b, Mat3X& out) const {
     reconstruct_body(impl_->registry, *m, &surf.vertices, s);
   }
   const auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies.at(b));
+  if (surf.embedding) {
+    apply_embedding(*surf.embedding, impl_->registry.get<TetMesh>(impl_->bodies[b]), s.x, out);
+    return;
+  }
   out.resize(3, static_cast<Eigen::Index>(surf.vertices.size()));
   for (std::size_t i = 0; i < surf.vertices.size(); ++i) out.col(i) = s.x.segment<3>(3 * surf.vertices[i]);
 }

@@ -34,10 +34,11 @@ struct MeshSource {
 /// File extensions read as triangle surfaces (assimp) rather than tet meshes.
 bool is_surface_mesh_path(const std::string& path);
 
-/// `[body.initial]`: where the body starts. The rest shape is moved by the rotation (about
-/// the mesh's origin) and then the translation before pins, probes and domains are applied,
+/// `[body.initial]`: where the body starts. The rest shape is scaled and rotated about the
+/// mesh's origin, then translated, before pins, probes and domains are applied,
 /// so those are given in world coordinates. The initial velocity is rigid: v + ω × (x − c).
 struct BodyInitial {
+  double scale = 1.0;                    ///< uniform scale of the mesh file's coordinates
   Vec3 translation = Vec3::Zero();       ///< m
   Vec3 rotation_deg = Vec3::Zero();      ///< XYZ Euler angles, degrees: R = Rz·Ry·Rx
   Vec3 velocity = Vec3::Zero();          ///< m/s, of the centre of mass

@@ -240,13 +240,15 @@ Status read_tetrahedralize(Table& body, MeshSource& mesh) {
 Status read_initial(Table& body, BodyInitial& init) {
   QUILT_TRY(it, body.table("initial"));
   if (!it) return Ok{};
+  QUILT_TRY(scale, it->number("scale", init.scale));
+  if (!(scale > 0.0) || !std::isfinite(scale)) return it->error(*it->find("scale"), "scale", "must be positive");
   QUILT_TRY(tr, it->vec3("translation", init.translation));
   QUILT_TRY(rot, it->vec3("rotation_deg", init.rotation_deg));
   QUILT_TRY(v, it->vec3("velocity", init.velocity));
   QUILT_TRY(w, it->vec3("angular_velocity", init.angular_velocity));
   for (const auto& [k, x] : {std::pair<const char*, Vec3>{"translation", tr}, {"rotation_deg", rot}, {"velocity", v}, {"angular_velocity", w}})
     if (!x.allFinite()) return it->error(*it->find(k), k, "must be finite");
-  init = {tr, rot, v, w};
+  init = {scale, tr, rot, v, w};
   return it->check_unknown();
 }
 
