@@ -2,6 +2,7 @@
 #pragma once
 #include <vector>
 
+#include "components/contact.hpp"
 #include "engine/math/types.hpp"
 
 namespace quilt {
@@ -19,6 +20,7 @@ struct UserForces {
 struct StepForces {
   VecX external;  ///< (3n) gravity + user forces this step, N (full-space bodies only)
   std::vector<VertexForce> point;  ///< user forces this step (every body)
+  std::vector<VertexContact> contacts;  ///< rigid contacts found at the step start
 };
 
 }  // namespace quilt

@@ -35,7 +35,9 @@ struct UnifiedSystem {
   MatX A;         ///< (N × N) M̃ + hD̃ + h²K̃, dense storage, block-sparse content
   VecX b;         ///< (N) M̃Q + h F
   MatX mass;      ///< (N × N) M̃ at the step start (block diagonal)
-  MatX damping;   ///< (N × N) D̃ = αM̃ + βK̃ at the step start
+  MatX damping;   ///< (N × N) D̃ = αM̃ + βK̃ + Σ G_kᵀ D_k G_k (contacts) at the step start
+  MatX contact_damping;  ///< (N × N) Σ G_kᵀ D_k G_k of this step's contacts
+  MatX contact_stiffness;  ///< (N × N) Σ G_kᵀ kₙ n nᵀ G_k (part of `stiffness`; the energy check leaves it out)
   MatX stiffness; ///< (N × N) K̃: domains' Uᵀ K U and coupling Gᵀ K G (for damping and Newton)
   VecX force;     ///< (N) generalized force F at the current iterate (elastic + external + fictitious)
   VecX velocity;  ///< (N) Q at the step start

@@ -45,6 +45,8 @@
 #include "components/reduced_state.hpp"
 #include "components/subspace_model.hpp"
 #include "components/unified_system.hpp"
+#include "components/contact.hpp"
+#include "engine/contact/rigid_world.hpp"
 
 namespace quilt {
 
@@ -147,8 +149,15 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
   w.clock = FixedStepClock(scene.settings.dt, scene.settings.max_substeps);
   w.registry.set_context<WorldSettings>(scene.settings);
 
-  if (!scene.rigids.empty())
-    return Error{scene.path, 0, "rigid." + scene.rigids[0].name, "rigid scenery is parsed but not simulated yet"};
+  if (!scene.rigids.empty()) {
+    auto rigid = RigidWorld::create(scene.rigids, scene.settings.gravity, warnings);
+    if (!rigid.ok()) {
+      Error err = rigid.error();
+      if (err.file.empty()) err.file = scene.path;
+      return err;
+    }
+    w.registry.set_context<RigidScenery>(RigidScenery{std::make_shared<RigidWorld>(std::move(rigid.value())), 0.0});
+  }
   for (std::size_t bi = 0; bi < scene.bodies.size(); ++bi) {
     const BodyDesc& desc = scene.bodies[bi];
     const std::string body_key = "body." + desc.name;
@@ -330,6 +339,32 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
           for (std::size_t f = 0; f < faces.size(); ++f) surf.coupling_triangle[f] = coupling_tet(owner[f]);
         }
       }
+    }
+    if (!scene.rigids.empty() && desc.contact_enabled) {
+      // Contact proxies: the free boundary vertices, grouped by domain for culling.
+      ContactProxies& cp = w.registry.emplace<ContactProxies>(e);
+      const auto faces = compute_boundary_faces(m);
+      std::vector<char> on(n, 0);
+      double edges = 0.0;
+      for (const auto& f : faces)
+        for (int a = 0; a < 3; ++a) {
+          on[f[a]] = 1;
+          edges += (m.rest_positions.col(f[a]) - m.rest_positions.col(f[(a + 1) % 3])).norm();
+        }
+      cp.mean_edge = faces.empty() ? 0.0 : edges / (3.0 * faces.size());
+      cp.settings = desc.contact;
+      // Automatic stiffness: a hundred times the material's over one boundary edge (E·l̄), so
+      // a resting body sinks by about a hundredth of its local elastic strain. 10·E·l̄ let a
+      // 2 kg box dropped 15 cm onto the hammock push sheet vertices 16.5 mm into it; 100·E·l̄,
+      // 2.8 mm (tests/physics/contact_test.cpp).
+      if (cp.settings.stiffness == 0.0) cp.settings.stiffness = 100.0 * desc.material.youngs_modulus * cp.mean_edge;
+      cp.by_domain.resize(partition ? static_cast<std::size_t>(partition->domain_count()) : 1);
+      for (int v = 0; v < n; ++v)
+        if (on[v] && !pins.is_pinned[v]) {
+          const int g = partition ? partition->domain_of_vertex[springs.runtime_vertex.empty() ? v : springs.runtime_vertex[v]] : 0;
+          cp.by_domain[static_cast<std::size_t>(g)].push_back(static_cast<int>(cp.vertices.size()));
+          cp.vertices.push_back(v);
+        }
     }
     if (desc.method != BodyMethod::Full) {
       SubspaceBodyInputs in = std::move(springs);
@@ -599,6 +634,11 @@ WorldState World::state() const {
       rec.v = s.v;
     }
   }
+  if (const RigidScenery* rs = w.registry.try_context<RigidScenery>(); rs && rs->world)
+    for (int i = 0; i < rs->world->body_count(); ++i) {
+      const RigidPose p = rs->world->pose(i);
+      out.rigids.push_back({p.position, p.orientation, p.velocity, p.angular_velocity});
+    }
   return out;
 }
 
@@ -607,6 +647,14 @@ Status World::restore(const WorldState& state) {
   auto mismatch = [](const std::string& what) { return Error{"", 0, "", "state does not fit this world: " + what}; };
   if (state.bodies.size() != w.bodies.size())
     return mismatch(std::to_string(state.bodies.size()) + " bodies for " + std::to_string(w.bodies.size()));
+  RigidScenery* scenery = w.registry.try_context<RigidScenery>();
+  const std::size_t rigid_count = scenery && scenery->world ? static_cast<std::size_t>(scenery->world->body_count()) : 0;
+  if (state.rigids.size() != rigid_count)
+    return mismatch(std::to_string(state.rigids.size()) + " rigid bodies for " + std::to_string(rigid_count));
+  for (const auto& r : state.rigids)
+    if (!r.position.allFinite() || !r.orientation.coeffs().allFinite() || !r.velocity.allFinite() ||
+        !r.angular_velocity.allFinite() || r.orientation.norm() == 0.0)
+      return mismatch("a rigid body's state is not finite");
   // Validate everything first, so a bad state changes nothing.
   for (std::size_t i = 0; i < w.bodies.size(); ++i) {
     const BodyStateRecord& rec = state.bodies[i];
@@ -655,12 +703,47 @@ Status World::restore(const WorldState& state) {
       s.v = rec.v;
     }
   }
+  for (std::size_t i = 0; i < rigid_count; ++i) {
+    const auto& r = state.rigids[i];
+    scenery->world->set_pose(static_cast<int>(i), {r.position, r.orientation, r.velocity, r.angular_velocity});
+  }
   w.stats.steps = state.step;
   w.time = state.time;
   return Ok{};
 }
 
 const SceneDesc& World::scene() const { return impl_->scene; }
+
+namespace {
+const RigidWorld* rigid_world(const Registry& registry) {
+  const RigidScenery* rs = registry.try_context<RigidScenery>();
+  return rs ? rs->world.get() : nullptr;
+}
+}  // namespace
+
+int World::rigid_count() const {
+  const RigidWorld* rw = rigid_world(impl_->registry);
+  return rw ? rw->body_count() : 0;
+}
+
+int World::find_rigid(const std::string& name) const {
+  const RigidWorld* rw = rigid_world(impl_->registry);
+  return rw ? rw->find(name) : -1;
+}
+
+RigidStateRecord World::rigid_state(int rigid) const {
+  const RigidPose p = rigid_world(impl_->registry)->pose(rigid);
+  return {p.position, p.orientation, p.velocity, p.angular_velocity};
+}
+
+void World::rigid_surface(int rigid, Mat3X& positions, std::vector<std::array<int, 3>>& triangles,
+                          double plane_extent, const Vec3& plane_centre) const {
+  rigid_world(impl_->registry)->surface_triangles(rigid, positions, triangles, plane_extent, plane_centre);
+}
+
+int World::contact_count(BodyId b) const {
+  return static_cast<int>(impl_->registry.get<StepForces>(impl_->bodies.at(b)).contacts.size());
+}
 
 std::vector<ProbeSample> World::probe_samples() const {
   std::vector<ProbeSample> out;

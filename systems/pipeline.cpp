@@ -10,7 +10,10 @@
 #include "components/render_surface.hpp"
 #include "components/tet_mesh.hpp"
 #include "systems/reference/full_space_implicit.hpp"
+#include "components/contact.hpp"
+#include "systems/step/contact_detection.hpp"
 #include "systems/step/coupling_forces.hpp"
+#include "systems/step/rigid_dynamics.hpp"
 #include "systems/step/domain_elasticity.hpp"
 #include "systems/step/external_forces.hpp"
 #include "systems/step/fictitious_forces.hpp"
@@ -27,6 +30,7 @@ void build_pipeline(Scheduler& scheduler) {
   scheduler.add<DomainElasticity>();   // 2. domain internal forces and reduced stiffness
   scheduler.add<CouplingForces>();     // 2. coupling forces and Jacobians
   scheduler.add<ExternalForces>();     // 3. gravity, user forces
+  scheduler.add<ContactDetection>();   // 3. Bullet contacts of the boundary vertices
   scheduler.add<UnifiedAssembly>();    // 4. one block system per body
   scheduler.add<UnifiedSolve>();       // 5. factorization and solve
   scheduler.add<ReducedNewton>();      // 5. optional further Newton iterations
@@ -34,6 +38,7 @@ void build_pipeline(Scheduler& scheduler) {
   scheduler.add<StabilityCheck>();     // 6. non-finite state or energy jump fails the step
   scheduler.add<Reconstruction>();     // 7. the vertices someone reads
   scheduler.add<FullSpaceImplicit>();  // reference: full-space backward Euler, Newton to tolerance
+  scheduler.add<RigidDynamics>();      // contact reactions on Bullet bodies, one Bullet step
 }
 
 std::vector<ComponentId> loader_components() {
@@ -45,7 +50,8 @@ std::vector<ComponentId> loader_components() {
           ComponentId::of<Domain>(),        ComponentId::of<Basis>(),
           ComponentId::of<SandwichTerms>(), ComponentId::of<RigidFrame>(),
           ComponentId::of<ReducedState>(),  ComponentId::of<SubspaceModel>(),
-          ComponentId::of<DomainForces>(),  ComponentId::of<UnifiedSystem>()};
+          ComponentId::of<DomainForces>(),  ComponentId::of<UnifiedSystem>(),
+          ComponentId::of<ContactProxies>()};
 }
 
 }  // namespace quilt

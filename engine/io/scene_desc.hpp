@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "components/basis.hpp"
+#include "components/contact.hpp"
 #include "components/body.hpp"
 #include "components/cubature.hpp"
 #include "components/fem_model.hpp"
@@ -69,6 +70,8 @@ struct BodyDesc {
   double spring_stiffness = 0.0;   ///< [body.coupling] spring_stiffness, N/m (method springs)
   CubatureSettingsDesc cubature;   ///< [body.cubature]
   BodyInitial initial;             ///< [body.initial]
+  ContactSettings contact;         ///< [body.contact] (used when the scene has [[rigid]])
+  bool contact_enabled = true;     ///< [body.contact] enabled
   std::string render_surface;      ///< [body] surface: detailed triangle mesh embedded in the tets
 };
 

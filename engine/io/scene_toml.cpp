@@ -237,6 +237,26 @@ Status read_tetrahedralize(Table& body, MeshSource& mesh) {
   return tt->check_unknown();
 }
 
+Status read_contact(Table& body, BodyDesc& b) {
+  QUILT_TRY(ct, body.table("contact"));
+  if (!ct) return Ok{};
+  ContactSettings& c = b.contact;
+  QUILT_TRY(enabled, ct->boolean("enabled", b.contact_enabled));
+  b.contact_enabled = enabled;
+  QUILT_TRY(k, ct->number("stiffness", c.stiffness));
+  if (!(k >= 0.0) || !std::isfinite(k)) return ct->error(*ct->find("stiffness"), "stiffness", "must be non-negative (N/m per vertex; 0 = automatic)");
+  QUILT_TRY(z, ct->number("damping_ratio", c.damping_ratio));
+  if (!(z >= 0.0) || !std::isfinite(z)) return ct->error(*ct->find("damping_ratio"), "damping_ratio", "must be non-negative");
+  QUILT_TRY(mu, ct->number("friction", c.friction));
+  if (!(mu >= 0.0) || !std::isfinite(mu)) return ct->error(*ct->find("friction"), "friction", "must be non-negative");
+  QUILT_TRY(vs, ct->number("friction_velocity", c.friction_velocity));
+  if (!(vs > 0.0) || !std::isfinite(vs)) return ct->error(*ct->find("friction_velocity"), "friction_velocity", "must be positive (m/s)");
+  QUILT_TRY(margin, ct->number("margin", c.margin));
+  if (!(margin >= 0.0) || !std::isfinite(margin)) return ct->error(*ct->find("margin"), "margin", "must be non-negative (m)");
+  c = {k, z, mu, vs, margin};
+  return ct->check_unknown();
+}
+
 Status read_initial(Table& body, BodyInitial& init) {
   QUILT_TRY(it, body.table("initial"));
   if (!it) return Ok{};
@@ -492,6 +512,7 @@ Status read_body(Table& t, const std::filesystem::path& scene_dir, BodyDesc& b) 
   QUILT_TRY_STATUS(read_mesh(t, scene_dir, b.mesh));
   QUILT_TRY_STATUS(read_tetrahedralize(t, b.mesh));
   QUILT_TRY_STATUS(read_initial(t, b.initial));
+  QUILT_TRY_STATUS(read_contact(t, b));
   if (const Value* sv = t.find("surface")) {
     if (!sv->is_string()) return t.error(*sv, "surface", "expected a file path (a triangle surface)");
     std::filesystem::path p = sv->as_string().str;

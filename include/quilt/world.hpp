@@ -3,6 +3,7 @@
 // clock for a game loop. Forces queued between steps are consumed by the next step.
 // Not thread-safe: call from one thread (quilt parallelises inside a step).
 #pragma once
+#include <array>
 #include <functional>
 #include <memory>
 #include <string>
@@ -95,6 +96,17 @@ class World {
   Status restore(const WorldState& state);
   /// The scene this world was built from (paths, overrides, source hash).
   const SceneDesc& scene() const;
+
+  /// Bullet rigid bodies of the scene's [[rigid]] entries, in scene order.
+  int rigid_count() const;
+  int find_rigid(const std::string& name) const;  ///< -1 if absent
+  RigidStateRecord rigid_state(int rigid) const;
+  /// The rigid body's shape as outward triangles at its current pose (a plane: a square of side
+  /// `plane_extent` around the point of the plane nearest `plane_centre`).
+  void rigid_surface(int rigid, Mat3X& positions, std::vector<std::array<int, 3>>& triangles,
+                     double plane_extent = 10.0, const Vec3& plane_centre = Vec3::Zero()) const;
+  /// Contacts of body b found at the last step's start (for tests and diagnostics).
+  int contact_count(BodyId b) const;
 
   std::vector<ProbeSample> probe_samples() const;
   const WorldSettings& settings() const;

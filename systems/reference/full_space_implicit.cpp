@@ -34,10 +34,22 @@ namespace {
 
 bool all_finite(const VecX& v) { return v.allFinite(); }
 
+double contact_potential(const std::vector<VertexContact>* contacts, const VecX& x, double h) {
+  if (!contacts) return 0.0;
+  double phi = 0.0;
+  for (const VertexContact& c : *contacts) {
+    const Vec3 dx = x.segment<3>(3 * c.vertex) - c.x0;
+    const double p = c.depth - c.normal.dot(dx);
+    phi += h * h * 0.5 * c.kn * p * p;
+    phi += 0.5 * h * dx.dot(c.D * dx) - h * h * (c.D * c.rigid_velocity).dot(dx);
+  }
+  return phi;
+}
+
 // Φ(x) of the header, without the terms constant in x.
 double incremental_potential(const FemModel& fem, const VecX& x, const VecX& y, const VecX& x0,
                              const VecX& f_ext, const SparseMat& K_damping, double h,
-                             VecX& scratch) {
+                             VecX& scratch, const std::vector<VertexContact>* contacts) {
   const int n = static_cast<int>(fem.vertex_mass.size());
   double inertia = 0.0, damping_mass = 0.0;
   for (int k = 0; k < n; ++k) {
@@ -50,11 +62,12 @@ double incremental_potential(const FemModel& fem, const VecX& x, const VecX& y, 
     scratch.noalias() = x - x0;
     phi += 0.5 * h * fem.damping.beta * scratch.dot(K_damping * scratch);
   }
-  return phi;
+  return phi + contact_potential(contacts, x, h);
 }
 
 // A = M + hD + h²K (D = αM + βK₀), pinned rows and columns replaced by identity; factorized.
-bool build_and_factorize(const FemModel& fem, const Pins& pins, double h, FullSpaceWorkspace& ws) {
+bool build_and_factorize(const FemModel& fem, const Pins& pins, double h, FullSpaceWorkspace& ws,
+                         const std::vector<VertexContact>* contacts, const VecX& x) {
   const double alpha = fem.damping.alpha, beta = fem.damping.beta;
   const int n = static_cast<int>(fem.vertex_mass.size());
   double* a = ws.A.valuePtr();
@@ -66,6 +79,18 @@ bool build_and_factorize(const FemModel& fem, const Pins& pins, double h, FullSp
   else
     for (int i = 0; i < nnz; ++i) a[i] = h * h * k[i];
   for (int d = 0; d < 3 * n; ++d) a[ws.diagonal[d]] += (1.0 + h * alpha) * fem.vertex_mass[d / 3];
+  if (contacts)
+    for (const VertexContact& c : *contacts) {
+      // The vertex's own 3 × 3 block is in the pattern (its elements couple its dofs).
+      const Mat3 H = h * c.D + h * h * c.kn * c.normal * c.normal.transpose();
+      for (int j = 0; j < 3; ++j) {
+        const int col = 3 * c.vertex + j;
+        for (int k = ws.A.outerIndexPtr()[col]; k < ws.A.outerIndexPtr()[col + 1]; ++k) {
+          const int row = ws.A.innerIndexPtr()[k];
+          if (row >= 3 * c.vertex && row < 3 * c.vertex + 3) a[k] += H(row - 3 * c.vertex, j);
+        }
+      }
+    }
   for (int i : ws.pinned_values) a[i] = 0.0;
   for (int v : pins.vertices)
     for (int c = 0; c < 3; ++c) a[ws.diagonal[3 * v + c]] = 1.0;
@@ -76,7 +101,8 @@ bool build_and_factorize(const FemModel& fem, const Pins& pins, double h, FullSp
 
 StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_ext,
                            const WorldSettings& settings, double h, FullSpaceState& state,
-                           FullSpaceWorkspace& ws) {
+                           FullSpaceWorkspace& ws, std::vector<VertexContact>* contacts) {
+  if (contacts && contacts->empty()) contacts = nullptr;
   StepStatus status;
   const int n = static_cast<int>(fem.vertex_mass.size());
   // Per-step vectors live in the workspace: nothing is allocated here once it is sized.
@@ -123,6 +149,13 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_
       ws.scratch.noalias() = x - x0;
       ws.gradient.noalias() += (h * beta) * (ws.K_damping * ws.scratch);
     }
+    if (contacts)
+      for (const VertexContact& c : *contacts) {
+        const Vec3 dx = x.segment<3>(3 * c.vertex) - c.x0;
+        const double p = c.depth - c.normal.dot(dx);
+        const Vec3 g = h * (c.D * dx) - h * h * (c.D * c.rigid_velocity) - h * h * c.kn * p * c.normal;
+        ws.gradient.segment<3>(3 * c.vertex) += g;
+      }
     for (int v : pins.vertices) ws.gradient.segment<3>(3 * v).setZero();
 
     const double gnorm = ws.gradient.norm();
@@ -139,12 +172,12 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_
       break;
     }
 
-    bool factored = build_and_factorize(fem, pins, h, ws);
+    bool factored = build_and_factorize(fem, pins, h, ws, contacts, x);
     if (!factored && !project) {
       // Indefinite: redo this iteration with the projected stiffness (same x, same g).
       project = true;
       compute_forces_and_stiffness(*fem.assembly, x, ws.force, ws.K, true);
-      factored = build_and_factorize(fem, pins, h, ws);
+      factored = build_and_factorize(fem, pins, h, ws, contacts, x);
     }
     if (!factored) {
       status.set(StepFlag::FactorizationFailed);
@@ -159,13 +192,13 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_
     // Skip the search where Φ's round-off hides the predicted decrease (see static_solve).
     const double slope = ws.gradient.dot(ws.dx);
     const double phi0 = settings.line_search
-                            ? incremental_potential(fem, x, y, x0, f_ext, ws.K_damping, h, ws.scratch)
+                            ? incremental_potential(fem, x, y, x0, f_ext, ws.K_damping, h, ws.scratch, contacts)
                             : 0.0;
     if (settings.line_search && -slope > 1e-11 * (std::abs(phi0) + 1e-300)) {
       // Armijo backtracking on Φ; the PSD Hessian makes dx a descent direction.
       for (int ls = 0; ls < 12; ++ls) {
         ws.x_trial = x + s * ws.dx;
-        const double phi = incremental_potential(fem, ws.x_trial, y, x0, f_ext, ws.K_damping, h, ws.scratch);
+        const double phi = incremental_potential(fem, ws.x_trial, y, x0, f_ext, ws.K_damping, h, ws.scratch, contacts);
         if (std::isfinite(phi) && phi <= phi0 + 1e-4 * s * slope) break;
         s *= 0.5;
       }
@@ -179,6 +212,12 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_
     return status;
   }
   if (ws.clamped_elements > 0) status.set(StepFlag::ElementsClamped);
+  if (contacts)
+    for (VertexContact& c : *contacts) {
+      const Vec3 dx = x.segment<3>(3 * c.vertex) - c.x0;
+      const double p = c.depth - c.normal.dot(dx);
+      c.force = c.D * (c.rigid_velocity - dx / h) + c.kn * p * c.normal;
+    }
   state.v.noalias() = (x - x0) / h;
   state.x = x;
   return status;
@@ -191,7 +230,7 @@ StepStatus FullSpaceImplicit::run(Registry& registry, const StepContext& ctx) {
       [&](Entity, Body& body, FemModel& fem, Pins& pins, StepForces& forces,
           FullSpaceState& state, FullSpaceWorkspace& ws) {
         if (body.method != BodyMethod::Full || all.failed()) return;
-        StepStatus s = step_full_space(fem, pins, forces.external, settings, ctx.h, state, ws);
+        StepStatus s = step_full_space(fem, pins, forces.external, settings, ctx.h, state, ws, &forces.contacts);
         if (!s.message.empty()) s.message = "body '" + body.name + "': " + s.message;
         all.merge(s);
       });

@@ -25,9 +25,14 @@ namespace quilt {
 void init_full_space_workspace(const FemModel& fem, const Pins& pins, FullSpaceWorkspace& ws);
 
 /// One backward Euler step of one body in place. On failure the state is left unchanged.
+/// `contacts` add their penalty terms to Φ: h²·½kₙ(d₀ − n·(x'−x₀))² for the normal spring (on
+/// the surface linearized at the step start, for the contacts contact_detection found active:
+/// the same model as the subspace solve) and
+/// (h/2)(x'−x)ᵀD(x'−x) − h²(D v_rigid)ᵀ(x'−x) for contact damping and friction; each
+/// contact's `force` is set to what the step applied.
 StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& external_force,
                            const WorldSettings& settings, double h, FullSpaceState& state,
-                           FullSpaceWorkspace& ws);
+                           FullSpaceWorkspace& ws, std::vector<VertexContact>* contacts = nullptr);
 
 // reads: Body, FemModel, Pins, StepForces, WorldSettings · writes: FullSpaceState, FullSpaceWorkspace
 struct FullSpaceImplicit {

@@ -26,7 +26,10 @@ double predicted_elastic_energy(const UnifiedSystem& sys, double h) {
   // Ψ(x + hGQ') ≈ Ψ − h F_elᵀQ' + ½h² Q'ᵀK̃Q', F_el = F − F_ext − F_explicit.
   const VecX& Q = sys.solution;
   const double linear = (sys.force - sys.external - sys.explicit_force).dot(Q);
-  return sys.start_elastic - h * linear + 0.5 * h * h * Q.dot(sys.stiffness * Q);
+  double quadratic = Q.dot(sys.stiffness * Q);
+  // Contact springs are external (their force is in F_ext, their work counted as such).
+  if (sys.contact_stiffness.size() != 0) quadratic -= Q.dot(sys.contact_stiffness * Q);
+  return sys.start_elastic - h * linear + 0.5 * h * h * quadratic;
 }
 
 StepStatus StabilityCheck::run(Registry& registry, const StepContext& ctx) {

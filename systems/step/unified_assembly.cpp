@@ -92,6 +92,41 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
       Fe.segment(d.offset, d.nq) += G.transpose() * pf.force;
     }
   }
+  // Rigid contacts through G_k (DESIGN §2 "contact terms"): the normal spring on the surface
+  // linearized at the step start, kₙ(d₀ − n·(x_k − x₀))n, plus D_k v_rigid, whose −D_k v_k part
+  // is implicit in A through the damping. Counted as external work for the energy check.
+  if (!forces.contacts.empty()) {
+    Eigen::Matrix<double, 3, Eigen::Dynamic> G;
+    if (explicit_terms) sys.contact_damping.setZero(model.dimension, model.dimension);
+    if (stiffness) sys.contact_stiffness.setZero(model.dimension, model.dimension);
+    const VecX& rest = model.assembly->rest_x;
+    for (const VertexContact& c : forces.contacts) {
+      const DomainRef& d = domains[static_cast<std::size_t>(c.domain)];
+      const int v = model.runtime_vertex.empty() ? c.vertex : model.runtime_vertex[c.vertex];
+      const Vec3 local = rest_local(rest, *d.info, v) + d.basis->U.middleRows<3>(3 * c.local) * d.reduced->q;
+      const Vec3 x = d.frame->c + d.frame->R * local;
+      // At the step start the spring is linear even for a speculative contact (d₀ < 0): the
+      // solve then lands the point on the surface instead of letting it pass. A later Newton
+      // trial that left the surface drops it.
+      const double p = c.depth - c.normal.dot(x - c.x0);
+      if (p <= 0 && !explicit_terms) continue;
+      G.setZero(3, d.nq);
+      velocity_map(d, c.local, local, G);
+      // A coupled rigid body's velocity is an unknown of the solve: its D u' term is there.
+      const Vec3 f = c.kn * p * c.normal + (c.coupled ? Vec3::Zero() : Vec3(c.D * c.rigid_velocity));
+      Fe.segment(d.offset, d.nq) += G.transpose() * f;
+      if (stiffness) {
+        const MatX Kc = G.transpose() * (c.kn * c.normal * c.normal.transpose()) * G;
+        sys.stiffness.block(d.offset, d.offset, d.nq, d.nq) += Kc;
+        sys.contact_stiffness.block(d.offset, d.offset, d.nq, d.nq) += Kc;
+      }
+      if (explicit_terms)
+        sys.contact_damping.block(d.offset, d.offset, d.nq, d.nq) += G.transpose() * c.D * G;
+    }
+  } else if (explicit_terms) {
+    sys.contact_damping.resize(0, 0);
+    sys.contact_stiffness.resize(0, 0);
+  }
   F += Fe + sys.explicit_force;
   // Coupling chunks, scattered in chunk order.
   for (const CouplingTerms& c : sys.coupling) {
@@ -132,6 +167,7 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
   sys.start_energy = kinetic + elastic;
   sys.peak_energy = std::max(sys.peak_energy, sys.start_energy);
   sys.damping = damping.alpha * sys.mass + damping.beta * sys.stiffness;
+  if (sys.contact_damping.size() != 0) sys.damping += sys.contact_damping;
   sys.A = sys.mass + h * sys.damping + (h * h) * sys.stiffness;
   sys.b.noalias() = sys.mass * sys.velocity;
   sys.b += h * sys.force;

@@ -1,5 +1,8 @@
 #include "systems/step/unified_solve.hpp"
 
+#include "components/contact.hpp"
+#include "engine/contact/rigid_world.hpp"
+
 #include <chrono>
 #include <set>
 
@@ -105,6 +108,138 @@ bool solve_two_step(const SubspaceModel& model, UnifiedSystem& sys) {
 
 }  // namespace
 
+void couple_rigid_bodies(const SubspaceModel& model, const std::vector<DomainRef>& domains,
+                         const RigidWorld& world, const Vec3& g, double h, UnifiedSystem& sys,
+                         std::vector<VertexContact>& contacts) {
+  // The rigid bodies' velocities y = (v, ω) join the body's unknowns:
+  //   [A  B] [Q']   [b]      B = −h Σ G_kᵀ S_k J_k,  S_k = h kₙ n nᵀ + D_k,  J_k = [I, −[x₀ − c]×],
+  //   [Bᵀ C] [y'] = [c],     C = M_r + h Σ J_kᵀ S_k J_k,  c = M_r y + h(m g, 0) − h Σ J_kᵀ kₙ d₀ n,
+  // solved by the Schur complement on the already factorized A: y' from (C − BᵀA⁻¹B) y' =
+  // c − BᵀA⁻¹b, then Q' = A⁻¹b − A⁻¹B y'. Gyroscopic terms of the rigid bodies are left out.
+  std::vector<int> slot(static_cast<std::size_t>(world.body_count()), -1);
+  std::vector<int> rigid;
+  for (const VertexContact& c : contacts)
+    if (c.coupled && slot[static_cast<std::size_t>(c.rigid)] < 0) {
+      slot[static_cast<std::size_t>(c.rigid)] = static_cast<int>(rigid.size());
+      rigid.push_back(c.rigid);
+    }
+  if (rigid.empty()) return;
+  const int m = 6 * static_cast<int>(rigid.size());
+  const int N = model.dimension;
+  MatX B = MatX::Zero(N, m), C = MatX::Zero(m, m);
+  VecX c_rhs = VecX::Zero(m);
+  for (std::size_t j = 0; j < rigid.size(); ++j) {
+    const RigidPose p = world.pose(rigid[j]);
+    const double mass = world.mass(rigid[j]);
+    const Mat3 I = world.world_inertia(rigid[j]);
+    const int o = 6 * static_cast<int>(j);
+    C.block<3, 3>(o, o) = mass * Mat3::Identity();
+    C.block<3, 3>(o + 3, o + 3) = I;
+    c_rhs.segment<3>(o) = mass * p.velocity + h * mass * g;
+    c_rhs.segment<3>(o + 3) = I * p.angular_velocity;
+  }
+  Eigen::Matrix<double, 3, Eigen::Dynamic> G;
+  Eigen::Matrix<double, 3, 6> J;
+  const VecX& rest = model.assembly->rest_x;
+  for (const VertexContact& c : contacts) {
+    if (!c.coupled) continue;
+    const DomainRef& d = domains[static_cast<std::size_t>(c.domain)];
+    const int v = model.runtime_vertex.empty() ? c.vertex : model.runtime_vertex[c.vertex];
+    const Vec3 local = rest_local(rest, *d.info, v) + d.basis->U.middleRows<3>(3 * c.local) * d.reduced->q;
+    G.setZero(3, d.nq);
+    velocity_map(d, c.local, local, G);
+    J.leftCols<3>().setIdentity();
+    J.rightCols<3>() = -skew(c.rigid_arm);
+    const Mat3 S = h * c.kn * c.normal * c.normal.transpose() + c.D;
+    const int o = 6 * slot[static_cast<std::size_t>(c.rigid)];
+    B.block(d.offset, o, d.nq, 6) -= h * G.transpose() * S * J;
+    C.block<6, 6>(o, o) += h * J.transpose() * S * J;
+    c_rhs.segment<6>(o) -= h * J.transpose() * (c.kn * c.depth * c.normal);
+  }
+  MatX X(N, m);
+  VecX col(N);
+  for (int k = 0; k < m; ++k) {
+    solve_factorized(model, sys, B.col(k), col);
+    X.col(k) = col;
+  }
+  const MatX schur = C - B.transpose() * X;
+  const VecX y = schur.ldlt().solve(c_rhs - B.transpose() * sys.solution);
+  sys.solution -= X * y;
+  // The contact terms that moved with the rigid bodies are external work for the energy check.
+  // (Added to F as well, so F − F_ext stays the elastic force the check's energy model needs.)
+  const VecX coupled_force = -(B * y) / h;
+  sys.external += coupled_force;
+  sys.force += coupled_force;
+  for (VertexContact& c : contacts) {
+    if (!c.coupled) continue;
+    const auto yj = y.segment<6>(6 * slot[static_cast<std::size_t>(c.rigid)]);
+    c.rigid_velocity_end = yj.head<3>() + yj.tail<3>().cross(c.rigid_arm);
+  }
+}
+
+// One pass over the solved contacts (an active-set and Picard step):
+//  * a contact whose solved normal force pulls (f_n < 0) is dropped: the linear spring would
+//    otherwise yank the point onto a shape it does not reach, e.g. a sphere slowed by the
+//    impact — measured: the kinetic energy of a bar and a 4.5 J sphere rose to 10 J;
+//  * the others take η from the solved normal force and slip instead of the step-start
+//    estimate kₙd₀, which misjudges the load of a point that is landing or bouncing.
+// A and b are updated in place; returns whether anything changed.
+bool refine_contacts(const SubspaceModel& model, const std::vector<DomainRef>& domains, double h,
+                     UnifiedSystem& sys, std::vector<VertexContact>& contacts, double v_stick) {
+  Eigen::Matrix<double, 3, Eigen::Dynamic> G;
+  const VecX& rest = model.assembly->rest_x;
+  bool changed = false;
+  for (VertexContact& c : contacts) {
+    if (c.kn == 0.0) continue;  // dropped in an earlier pass
+    const DomainRef& d = domains[static_cast<std::size_t>(c.domain)];
+    const int v = model.runtime_vertex.empty() ? c.vertex : model.runtime_vertex[c.vertex];
+    const Vec3 local = rest_local(rest, *d.info, v) + d.basis->U.middleRows<3>(3 * c.local) * d.reduced->q;
+    G.setZero(3, d.nq);
+    velocity_map(d, c.local, local, G);
+    const Vec3 vrel = G * sys.solution.segment(d.offset, d.nq) - c.rigid_velocity_end;
+    const double fn = c.kn * (c.depth - h * c.normal.dot(vrel)) - c.cn * c.normal.dot(vrel);
+    const Mat3 nn = c.normal * c.normal.transpose();
+    if (fn < 0.0) {
+      const MatX Kc = G.transpose() * (c.kn * nn) * G;
+      const MatX Dc = G.transpose() * c.D * G;
+      sys.A.block(d.offset, d.offset, d.nq, d.nq) -= (h * h) * Kc + h * Dc;
+      sys.stiffness.block(d.offset, d.offset, d.nq, d.nq) -= Kc;
+      sys.contact_stiffness.block(d.offset, d.offset, d.nq, d.nq) -= Kc;
+      sys.damping.block(d.offset, d.offset, d.nq, d.nq) -= Dc;
+      const Vec3 f0 = c.kn * c.depth * c.normal + (c.coupled ? Vec3::Zero() : Vec3(c.D * c.rigid_velocity));
+      const VecX df = G.transpose() * f0;
+      sys.b.segment(d.offset, d.nq) -= h * df;
+      sys.force.segment(d.offset, d.nq) -= df;
+      sys.external.segment(d.offset, d.nq) -= df;
+      c.kn = c.cn = c.mu = c.eta = 0.0;
+      c.D.setZero();
+      c.coupled = false;
+      c.rigid_velocity_end = c.rigid_velocity;
+      changed = true;
+      continue;
+    }
+    if (c.mu == 0.0) continue;
+    const Vec3 vt = vrel - c.normal * c.normal.dot(vrel);
+    const double eta = c.mu * fn / std::max(vt.norm(), v_stick);
+    const double de = eta - c.eta;
+    if (std::abs(de) <= 1e-12 * std::max(eta, c.eta)) continue;
+    const Mat3 P = Mat3::Identity() - nn;
+    const MatX dD = G.transpose() * (de * P) * G;
+    sys.A.block(d.offset, d.offset, d.nq, d.nq) += h * dD;
+    sys.damping.block(d.offset, d.offset, d.nq, d.nq) += dD;
+    if (!c.coupled) {
+      const VecX df = G.transpose() * (de * (P * c.rigid_velocity));
+      sys.b.segment(d.offset, d.nq) += h * df;
+      sys.force.segment(d.offset, d.nq) += df;
+      sys.external.segment(d.offset, d.nq) += df;
+    }
+    c.eta = eta;
+    c.D += de * P;
+    changed = true;
+  }
+  return changed;
+}
+
 bool solve_step(const SubspaceModel& model, UnifiedSystem& sys, std::string& message) {
   if (model.scheme == CouplingScheme::TwoStep) {
     if (solve_two_step(model, sys)) return true;
@@ -158,10 +293,38 @@ SolverComparison compare_reduced_solvers(const SubspaceModel& model, UnifiedSyst
 StepStatus UnifiedSolve::run(Registry& registry, const StepContext& ctx) {
   StepStatus status;
   const Vec3 g = registry.context<WorldSettings>().gravity;
+  const RigidScenery* scenery = registry.try_context<RigidScenery>();
   registry.view<Body, SubspaceModel, UnifiedSystem, StepForces, FemModel>().each(
-      [&](Entity, Body& body, SubspaceModel& model, UnifiedSystem& sys, StepForces& forces, FemModel& fem) {
+      [&](Entity entity, Body& body, SubspaceModel& model, UnifiedSystem& sys, StepForces& forces, FemModel& fem) {
         std::string message;
         bool solved = solve_step(model, sys, message);
+        auto couple = [&] {
+          if (!solved || forces.contacts.empty()) return;
+          const auto domains = gather_domains(registry, model, *model.partition);
+          const RigidWorld* rigid = scenery ? scenery->world.get() : nullptr;
+          if (!rigid) return;
+          if (model.scheme == CouplingScheme::TwoStep) {
+            couple_rigid_bodies(model, domains, *rigid, g, ctx.h, sys, forces.contacts);
+            return;
+          }
+          const double v_stick = registry.get<ContactProxies>(entity).settings.friction_velocity;
+          // Up to three passes of solve → drop pulling contacts, update friction → re-solve.
+          for (int pass = 0;; ++pass) {
+            const VecX external0 = sys.external, force0 = sys.force;
+            couple_rigid_bodies(model, domains, *rigid, g, ctx.h, sys, forces.contacts);
+            if (pass == 3) return;
+            const VecX external1 = sys.external, force1 = sys.force;
+            sys.external = external0;  // the coupled-force terms are rebuilt after a change
+            sys.force = force0;
+            if (!refine_contacts(model, domains, ctx.h, sys, forces.contacts, v_stick)) {
+              sys.external = external1;
+              sys.force = force1;
+              return;
+            }
+            solved = solve_step(model, sys, message);
+            if (!solved) return;
+          }
+        };
         if (!solved && !sys.project_stiffness) {
           // The exact element stiffness made A indefinite (compressed or inverted elements):
           // redo this step's stiffness with the PSD projection, which keeps A definite.
@@ -174,6 +337,7 @@ StepStatus UnifiedSolve::run(Registry& registry, const StepContext& ctx) {
           assemble_step_start(model, domains, fem.damping, ctx.h, sys);
           solved = solve_step(model, sys, message);
         }
+        couple();
         if (!solved && status.ok()) {
           status.set(StepFlag::FactorizationFailed);
           status.message = "unified_solve: body '" + body.name + "': " + message;

@@ -1,0 +1,94 @@
+// RigidWorld: the Bullet side of rigid–deformable coupling. Owns a btDiscreteDynamicsWorld
+// built from the scene's `[[rigid]]` entries; quilt's contact stage asks it where its points
+// touch rigid shapes (query_points), pushes back with apply_force, and steps it once per quilt
+// step. Bullet stays out of this header so only rigid_world.cpp needs its include paths.
+#pragma once
+#include <Eigen/Geometry>
+#include <array>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "engine/error.hpp"
+#include "engine/io/rigid_desc.hpp"
+#include "engine/math/types.hpp"
+
+namespace quilt {
+
+/// Where a body is and how it moves: `position` is the centre of mass (the shape's centre).
+struct RigidPose {
+  Vec3 position = Vec3::Zero();
+  Eigen::Quaterniond orientation = Eigen::Quaterniond::Identity();
+  Vec3 velocity = Vec3::Zero();          ///< m/s, of the centre of mass
+  Vec3 angular_velocity = Vec3::Zero();  ///< rad/s, world frame
+};
+
+/// A query point penetrating a rigid shape, or outside it by less than the query's margin.
+struct PointContact {
+  int point = -1;  ///< column of the queried points
+  int rigid = -1;  ///< RigidWorld body index (scene order)
+  Vec3 normal =
+      Vec3::UnitZ();   ///< unit outward normal of the shape (gradient of its signed distance)
+  double depth = 0.0;  ///< −signed distance: > 0 inside by that much, < 0 outside
+  Vec3 rigid_point = Vec3::Zero();     ///< closest point on the shape's surface, world
+  Vec3 rigid_velocity = Vec3::Zero();  ///< velocity of the body's material at rigid_point
+};
+
+class RigidWorld {
+ public:
+  /// Builds the bodies in `bodies` order (that order is the body index). Static: mass 0, and
+  /// every plane and mesh. Errors name `rigid.<name>.<key>` (`simulation.gravity` for gravity);
+  /// notes about meshes (open, re-oriented, degenerate triangles) go to `warnings`.
+  static Result<RigidWorld> create(const std::vector<RigidDesc>& bodies, const Vec3& gravity,
+                                   Warnings& warnings);
+
+  RigidWorld(RigidWorld&&) noexcept;
+  RigidWorld& operator=(RigidWorld&&) noexcept;
+  RigidWorld(const RigidWorld&) = delete;
+  RigidWorld& operator=(const RigidWorld&) = delete;
+  ~RigidWorld();
+
+  int body_count() const;
+  int find(const std::string& name) const;  ///< body index, or -1
+  const RigidDesc& desc(int body) const;    ///< as given to create (plane normal normalised)
+  bool is_dynamic(int body) const;
+
+  RigidPose pose(int body) const;
+  double mass(int body) const;           ///< kg; 0 for static bodies
+  Mat3 world_inertia(int body) const;    ///< kg·m² about the centre, world axes, at the current pose
+  /// Teleports a body (replays, rollback). The body's cached contacts are dropped, so the next
+  /// step does not warm-start from the old configuration. Static bodies keep zero velocity;
+  /// a pose with non-finite values or a zero quaternion is ignored.
+  void set_pose(int body, const RigidPose& pose);
+
+  /// Adds `force` (N) acting at `world_point` (both force and torque about the centre of mass)
+  /// until the next step. Ignored for static bodies and for non-finite input.
+  void apply_force(int body, const Vec3& force, const Vec3& world_point);
+
+  /// Exactly one Bullet step of `dt` (symplectic Euler: v += a·dt, then x += v·dt), then
+  /// clears the applied forces. A non-positive or non-finite `dt` does nothing.
+  void step(double dt);
+
+  /// Every (point, body) pair whose signed distance is below `margin`, ordered by body then
+  /// point; `out` is cleared first and is the only allocation once its capacity suffices.
+  /// Non-finite points and a non-finite margin give no contacts. Meshes use their nearest
+  /// triangle; inside/outside comes from angle-weighted pseudo-normals, exact for closed meshes.
+  void query_points(const Mat3X& points, double margin, std::vector<PointContact>& out) const;
+
+  /// The shape as outward-wound triangles at its current pose, for rendering. A plane is a
+  /// square of side `plane_extent` centred at the point of the plane nearest `plane_center`.
+  void surface_triangles(int body, Mat3X& positions, std::vector<std::array<int, 3>>& triangles,
+                         double plane_extent, const Vec3& plane_center) const;
+
+  // Totals over the dynamic bodies.
+  double kinetic_energy() const;  ///< J, translation and rotation
+  Vec3 linear_momentum() const;   ///< kg·m/s
+  Vec3 angular_momentum() const;  ///< kg·m²/s, about the world origin
+
+ private:
+  struct Impl;
+  explicit RigidWorld(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace quilt

@@ -1,0 +1,116 @@
+#include "systems/step/contact_detection.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include "engine/contact/rigid_world.hpp"
+#include "systems/step/domain_kinematics.hpp"
+
+namespace quilt {
+
+namespace {
+
+// How far a rigid surface point can move in one step: |v| + |ω|·(the body's half-diagonal).
+double fastest_rigid_motion(const RigidWorld& world, double reach) {
+  double s = 0.0;
+  for (int i = 0; i < world.body_count(); ++i)
+    if (world.is_dynamic(i)) {
+      const RigidPose p = world.pose(i);
+      s = std::max(s, p.velocity.norm() + p.angular_velocity.norm() * reach);
+    }
+  return s;
+}
+
+}  // namespace
+
+StepStatus ContactDetection::run(Registry& registry, const StepContext& ctx) {
+  const RigidScenery* scenery = registry.try_context<RigidScenery>();
+  registry.view<ContactProxies, StepForces, FullSpaceState, FemModel>().each(
+      [&](Entity e, ContactProxies& proxies, StepForces& forces, FullSpaceState& state, FemModel& fem) {
+        forces.contacts.clear();
+        if (!scenery || !scenery->world || proxies.vertices.empty()) return;
+        const RigidWorld& world = *scenery->world;
+        const SubspaceModel* model = registry.try_get<SubspaceModel>(e);
+        std::vector<DomainRef> domains;
+        if (model) domains = gather_domains(registry, *model, *model->partition);
+        const ContactSettings& cs = proxies.settings;
+        const double h = ctx.h;
+        const double rigid_motion = fastest_rigid_motion(world, 1.0);
+        const double shell = 0.01 * proxies.mean_edge;
+        Mat3X points, velocities;
+        std::vector<PointContact> hits;
+        for (std::size_t g = 0; g < proxies.by_domain.size(); ++g) {
+          const auto& group = proxies.by_domain[g];
+          if (group.empty()) continue;
+          const int m = static_cast<int>(group.size());
+          points.resize(3, m);
+          velocities.resize(3, m);
+          std::vector<int> locals(static_cast<std::size_t>(m), 0);
+          const DomainRef* d = model ? &domains[g] : nullptr;
+          for (int i = 0; i < m; ++i) {
+            const int v = proxies.vertices[static_cast<std::size_t>(group[i])];
+            if (d) {
+              const int rv = model->runtime_vertex.empty() ? v : model->runtime_vertex[v];
+              const int k = model->partition->local_index[rv];
+              locals[static_cast<std::size_t>(i)] = k;
+              const auto Uk = d->basis->U.middleRows<3>(3 * k);
+              const Vec3 rl = d->frame->R * (rest_local(model->assembly->rest_x, *d->info, rv) + Uk * d->reduced->q);
+              points.col(i) = d->frame->c + rl;
+              velocities.col(i) = d->frame->R * (Uk * d->reduced->qd) + d->frame->v + d->frame->w.cross(rl);
+            } else {
+              points.col(i) = state.x.segment<3>(3 * v);
+              velocities.col(i) = state.v.segment<3>(3 * v);
+            }
+          }
+          // Speculative: a point that can reach a shape within this step is tested now.
+          const double margin = cs.margin + shell + h * (velocities.colwise().norm().maxCoeff() + rigid_motion);
+          world.query_points(points, margin, hits);
+          for (const PointContact& pc : hits) {
+            const int i = pc.point;
+            const int v = proxies.vertices[static_cast<std::size_t>(group[i])];
+            const Vec3 n = pc.normal;
+            const Vec3 vrel = velocities.col(i) - pc.rigid_velocity;
+            // Active when the point, moving as it does now, ends the step inside, or within a
+            // thin shell outside (a hundredth of an edge): without the shell a resting point
+            // would leave the set whenever its velocity points out, fall back in the next step,
+            // and chatter with period two.
+            if (pc.depth - h * n.dot(vrel) <= -shell) continue;
+            VertexContact c;
+            c.vertex = v;
+            c.rigid = pc.rigid;
+            c.normal = n;
+            c.depth = pc.depth;
+            c.x0 = points.col(i);
+            c.rigid_velocity = pc.rigid_velocity;
+            c.kn = cs.stiffness;
+            const double mass = fem.vertex_mass[v];
+            const double cn = 2.0 * cs.damping_ratio * std::sqrt(cs.stiffness * mass);
+            const double mu = cs.friction * world.desc(pc.rigid).friction;
+            const Vec3 vt = vrel - n * n.dot(vrel);
+            // Normal load estimate: the spring's, or at least the point's share of holding itself.
+            const double fn = cs.stiffness * std::max(pc.depth, 0.0);
+            const double eta = mu * fn / std::max(vt.norm(), cs.friction_velocity);
+            const Mat3 nn = n * n.transpose();
+            c.D = cn * nn + eta * (Mat3::Identity() - nn);
+            c.cn = cn;
+            c.mu = mu;
+            c.eta = eta;
+            c.rigid_velocity_end = pc.rigid_velocity;
+            // A dynamic body against a body in domains is solved with it (unified_solve), so a
+            // stiff contact cannot make the explicit Bullet side unstable.
+            c.coupled = d && model->scheme != CouplingScheme::TwoStep && world.is_dynamic(pc.rigid);
+            c.rigid_arm = c.x0 - world.pose(pc.rigid).position;
+            if (d) {
+              c.domain = static_cast<int>(g);
+              c.local = locals[static_cast<std::size_t>(i)];
+              c.R = d->frame->R;
+              c.r = c.x0 - d->frame->c;
+            }
+            forces.contacts.push_back(c);
+          }
+        }
+      });
+  return {};
+}
+
+}  // namespace quilt

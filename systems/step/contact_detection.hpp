@@ -1,0 +1,29 @@
+// Stage 3 of DESIGN §1 (contacts): which contact proxies (boundary vertices) of each body are
+// inside, or will reach within this step, a Bullet rigid shape, with the implicit contact terms
+// of each (normal spring, damping, regularized Coulomb friction). The solvers read them from
+// StepForces: unified_assembly through G_k, full_space_implicit in its incremental potential.
+// Culling: one Bullet query per domain, whose points' bounding box is tested against each
+// shape's first.
+#pragma once
+#include "components/body.hpp"
+#include "components/contact.hpp"
+#include "components/fem_model.hpp"
+#include "components/full_space_state.hpp"
+#include "components/step_forces.hpp"
+#include "components/subspace_model.hpp"
+#include "engine/ecs/registry.hpp"
+#include "engine/schedule/system.hpp"
+#include "systems/step/domain_kinematics.hpp"
+
+namespace quilt {
+
+// reads: ContactProxies, FullSpaceState, FemModel, SubspaceModel, RigidFrame, ReducedState, Basis, RigidScenery · writes: StepForces (contacts)
+struct ContactDetection {
+  static constexpr std::string_view name = "contact_detection";
+  static constexpr std::string_view stage = "contact";
+  using reads = Reads<ContactProxies, FullSpaceState, FemModel, SubspaceModel, RigidFrame, ReducedState, Basis>;
+  using writes = Writes<StepForces>;
+  StepStatus run(Registry& registry, const StepContext& ctx);
+};
+
+}  // namespace quilt

@@ -1,0 +1,203 @@
+// Contact between deformable bodies and Bullet rigid bodies (issue 7), each test against an
+// independent expectation: a dropped body comes to rest on the ground without sinking; a box
+// dropped on the pinned hammock rests on it and never passes through; a free body hit by a
+// sphere keeps the total momentum; on an incline, Coulomb friction holds below the friction
+// angle and lets the body slide above it with the analytic acceleration g(sin θ − μ cos θ).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+
+#include "components/fem_model.hpp"
+#include "engine/ecs/registry.hpp"
+#include "engine/io/scene_toml.hpp"
+#include "quilt/world.hpp"
+#include "tests/support/domain_scenes.hpp"
+#include "tests/support/test_meshes.hpp"
+
+namespace quilt {
+namespace {
+
+std::unique_ptr<World> world_from(const std::string& text, const std::string& name) {
+  const std::string dir = test::scratch_dir("contact/" + name);
+  auto scene = parse_scene(text, dir + "/" + name + ".toml");
+  EXPECT_TRUE(scene.ok()) << (scene.ok() ? "" : scene.error().to_string());
+  if (!scene.ok()) return nullptr;
+  Warnings warnings;
+  auto w = World::create(scene.value(), warnings);
+  EXPECT_TRUE(w.ok()) << (w.ok() ? "" : w.error().to_string());
+  return w.ok() ? std::move(w.value()) : nullptr;
+}
+
+double kinetic(World& w) { return test::kinetic_energy(w); }
+
+Vec3 deformable_momentum(World& w) {
+  Vec3 p = Vec3::Zero();
+  for (BodyId b = 0; b < w.body_count(); ++b) {
+    const VecX& m = w.registry().get<FemModel>(w.entity(b)).vertex_mass;
+    const Mat3X v = w.velocities(b);
+    for (int k = 0; k < v.cols(); ++k) p += m[k] * v.col(k);
+  }
+  return p;
+}
+
+// A 0.4 × 0.2 × 0.2 m block in two domains, released tilted 10° with its low corner 0.27 m up.
+std::string drop_scene(const std::string& method) {
+  return "[simulation]\ndt = 0.011111111111111112\n"
+         "[[body]]\nname = \"block\"\nmethod = \"" + method + "\"\n"
+         "mesh = { box = [0.4, 0.2, 0.2], cells = [8, 4, 4], origin = [-0.2, -0.1, 0.3] }\nmodes = 12\n"
+         "[body.material]\nyoungs_modulus = 1e5\npoisson_ratio = 0.3\n"
+         "[body.domains]\nmethod = \"planes\"\nplanes = [[1, 0, 0, 0.0]]\n"
+         "[body.initial]\nrotation_deg = [0, 10, 0]\n"
+         "[[rigid]]\nname = \"ground\"\nshape = \"plane\"\nnormal = [0, 0, 1]\n";
+}
+
+TEST(Contact, DroppedBodyComesToRestOnTheGround) {
+  for (const std::string method : {"multidomain", "full"}) {
+    std::string text = drop_scene(method);
+    if (method == "full") text.replace(text.find("[body.domains]"), std::string("[body.domains]\nmethod = \"planes\"\nplanes = [[1, 0, 0, 0.0]]\n").size(), "");
+    auto w = world_from(text, "drop_" + method);
+    ASSERT_TRUE(w);
+    const double size = 0.4;
+    double deepest = 0.0, peak_ke = 0.0;
+    std::vector<double> ke;
+    for (int s = 0; s < 270; ++s) {  // 3 s
+      const StepStatus st = w->step();
+      ASSERT_TRUE(st.ok()) << method << " step " << s << ": " << st.message;
+      const Mat3X x = w->positions(0);
+      deepest = std::max(deepest, -x.row(2).minCoeff());
+      ke.push_back(kinetic(*w));
+      peak_ke = std::max(peak_ke, ke.back());
+    }
+    std::printf("[ %s ] deepest penetration %.3g m (%.3g%% of %.1f m), KE peak %.3g J, at 2 s %.3g J, at 3 s %.3g J\n",
+                method.c_str(), deepest, 100 * deepest / size, size, peak_ke, ke[179], ke.back());
+    EXPECT_LT(deepest, 0.01 * size) << method;
+    // It landed (the contact set is not empty) and came to rest: the kinetic energy decays.
+    EXPECT_GT(w->contact_count(0), 10) << method;
+    EXPECT_LT(ke[179], 1e-3 * peak_ke) << method;
+    EXPECT_LT(ke.back(), 1e-4 * peak_ke) << method;
+    // Resting on the ground: the lowest point is at the surface (within the penetration bound).
+    const Mat3X x = w->positions(0);
+    EXPECT_NEAR(x.row(2).minCoeff(), 0.0, 0.01 * size) << method;
+  }
+}
+
+TEST(Contact, BoxOnThePinnedHammockRestsOnItAndNeverPassesThrough) {
+  const std::string mesh = std::string(QUILT_SOURCE_DIR) + "/assets/meshes/mat40x40/mat40x40.msh";
+  const std::string text =
+      "[simulation]\ndt = 0.011111111111111112\nbake_dir = \"bakes\"\n"
+      "[[body]]\nname = \"hammock\"\nmesh = \"" + mesh + "\"\nmodes = 20\n"
+      "[body.initial]\nrotation_deg = [90, 0, 0]\ntranslation = [0, 0, 0.6]\n"
+      "[body.material]\nyoungs_modulus = 3e5\npoisson_ratio = 0.3\n"
+      "[body.damping]\nalpha = 0.5\n"
+      "[body.domains]\nmethod = \"planes\"\nplanes = [[1, 0, 0, -0.3], [1, 0, 0, -0.1], [1, 0, 0, 0.1], [1, 0, 0, 0.3]]\n"
+      "[[body.pins]]\nbox = [[-0.501, -1, -1], [-0.49, 1, 2]]\n"
+      "[[body.pins]]\nbox = [[0.49, -1, -1], [0.501, 1, 2]]\n"
+      "[[body.probes]]\nname = \"centre\"\npoint = [0, 0, 0.6]\n"
+      "[[rigid]]\nname = \"box\"\nshape = \"box\"\nhalf_extents = [0.1, 0.1, 0.05]\nposition = [0, 0, 0.8]\nmass = 2.0\n";
+  auto w = world_from(text, "hammock_box");
+  ASSERT_TRUE(w);
+  const int box = w->find_rigid("box");
+  ASSERT_EQ(box, 0);
+  const Vec3 half(0.1, 0.1, 0.05);
+  double deepest = 0.0, rest_z = 0.6;
+  for (int s = 0; s < 360; ++s) {  // 4 s
+    const StepStatus st = w->step();
+    ASSERT_TRUE(st.ok()) << "step " << s << ": " << st.message;
+    // How deep any sheet vertex is inside the box (in the box's frame: it may tilt).
+    const RigidStateRecord b = w->rigid_state(box);
+    const Mat3 R = b.orientation.toRotationMatrix();
+    const Mat3X x = w->positions(0);
+    for (int k = 0; k < x.cols(); ++k) {
+      const Vec3 l = R.transpose() * (x.col(k) - b.position);
+      deepest = std::max(deepest, (half - l.cwiseAbs()).minCoeff());
+    }
+  }
+  const RigidStateRecord r = w->rigid_state(box);
+  const double centre = w->probe_samples()[0].position.z();
+  std::printf("[ hammock ] box at z = %.4f m, speed %.2g m/s; hammock centre %.4f m (rest %.4f); deepest sheet vertex inside the box %.3g m\n",
+              r.position.z(), r.velocity.norm(), centre, rest_z, deepest);
+  EXPECT_LT(centre, rest_z - 0.02) << "the hammock does not sag under the box";
+  EXPECT_LT(deepest, 0.01) << "a sheet vertex went more than 1 cm into the box";
+  EXPECT_LT(r.velocity.norm(), 0.02) << "the box is not at rest";
+  EXPECT_LT(r.position.z(), 0.6) << "the box did not come down onto the sheet";
+  EXPECT_GT(r.position.z() - 0.05, centre - 0.02) << "the box is below the sheet";
+}
+
+TEST(Contact, SphereHittingAFreeBodyConservesMomentum) {
+  const std::string text =
+      "[simulation]\ndt = 0.011111111111111112\ngravity = [0, 0, 0]\n"
+      "[[body]]\nname = \"bar\"\nmesh = { box = [0.4, 0.1, 0.1], cells = [8, 2, 2], origin = [-0.2, -0.05, -0.05] }\nmodes = 10\n"
+      "[body.material]\nyoungs_modulus = 2e5\npoisson_ratio = 0.3\ndensity = 500\n"
+      "[body.domains]\nmethod = \"planes\"\nplanes = [[1, 0, 0, 0.0]]\n"
+      "[[rigid]]\nname = \"ball\"\nshape = \"sphere\"\nradius = 0.05\nposition = [0.1, 0, 0.3]\nmass = 1.0\nvelocity = [0, 0, -3]\n";
+  auto w = world_from(text, "sphere_hit");
+  ASSERT_TRUE(w);
+  const Vec3 p0 = deformable_momentum(*w) + 1.0 * w->rigid_state(0).velocity;
+  int contact_steps = 0;
+  double worst = 0.0, e_max = 0.0;
+  const double e0 = kinetic(*w) + 0.5 * 1.0 * w->rigid_state(0).velocity.squaredNorm();
+  for (int s = 0; s < 90; ++s) {
+    { const StepStatus st = w->step(); ASSERT_TRUE(st.ok()) << "step " << s << ": " << st.message; }
+    contact_steps += w->contact_count(0) > 0;
+    const Vec3 p = deformable_momentum(*w) + 1.0 * w->rigid_state(0).velocity;
+    worst = std::max(worst, (p - p0).norm() / p0.norm());
+    const RigidStateRecord r = w->rigid_state(0);
+    e_max = std::max(e_max, kinetic(*w) + 0.5 * r.velocity.squaredNorm() + 0.5 * 0.001 * r.angular_velocity.squaredNorm());
+  }
+  // Contact only dissipates: the kinetic energy of bar and sphere never exceeds the sphere's.
+  std::printf("[ sphere ] kinetic energy %.4f J at the start, at most %.4f J\n", e0, e_max);
+  EXPECT_LT(e_max, e0 * (1 + 1e-6));
+  const Vec3 pb = deformable_momentum(*w);
+  std::printf("[ sphere ] %d steps in contact; bar momentum %.3f %.3f %.3f (of %.3f); worst |ΔP|/|P0| = %.2e\n",
+              contact_steps, pb.x(), pb.y(), pb.z(), p0.norm(), worst);
+  EXPECT_GT(contact_steps, 0) << "the sphere never touched the bar";
+  EXPECT_GT(-pb.z(), 0.3 * p0.norm()) << "the bar was not pushed";
+  EXPECT_LT(worst, 0.01);
+}
+
+// A block on a plane tilted by θ about y, with μ = 0.5·1.0 (friction angle 26.6°): R_y(θ) takes
+// the block's bottom face onto the plane n·x = 0.0005·… (it starts 0.5 mm above it).
+std::string incline_scene(double theta_deg) {
+  const double t = theta_deg * EIGEN_PI / 180.0;
+  char buf[1024];
+  std::snprintf(buf, sizeof buf,
+                "[simulation]\ndt = 0.011111111111111112\n"
+                "[[body]]\nname = \"block\"\nmesh = { box = [0.2, 0.2, 0.1], cells = [4, 4, 2], origin = [-0.1, -0.1, 0.0005] }\nmodes = 8\n"
+                "[body.material]\nyoungs_modulus = 1e6\npoisson_ratio = 0.3\n"
+                "[body.domains]\nmethod = \"planes\"\nplanes = [[1, 0, 0, 0.0]]\n"
+                "[body.initial]\nrotation_deg = [0, %.17g, 0]\n"
+                "[body.contact]\nfriction = 0.5\n"
+                "[[rigid]]\nname = \"slope\"\nshape = \"plane\"\nnormal = [%.17g, 0, %.17g]\nfriction = 1.0\n",
+                theta_deg, std::sin(t), std::cos(t));
+  return buf;
+}
+
+TEST(Contact, FrictionHoldsBelowTheFrictionAngleAndSlidesAbove) {
+  const double mu = 0.5, g = 9.81, T = 1.0;
+  for (double theta : {15.0, 40.0}) {
+    auto w = world_from(incline_scene(theta), "incline_" + std::to_string(static_cast<int>(theta)));
+    ASSERT_TRUE(w);
+    const double t = theta * EIGEN_PI / 180.0;
+    const Vec3 down_slope(std::cos(t), 0, -std::sin(t));  // the plane's normal is (sin, 0, cos)
+    auto centre = [&] { return Vec3(w->positions(0).rowwise().mean()); };
+    // Settle for 0.2 s, then measure the slide over 1 s.
+    for (int s = 0; s < 18; ++s) ASSERT_TRUE(w->step().ok());
+    const Vec3 c0 = centre();
+    const double v0 = test::linear_momentum(*w).dot(down_slope) / w->registry().get<FemModel>(w->entity(0)).total_mass;
+    for (int s = 0; s < 90; ++s) ASSERT_TRUE(w->step().ok()) << theta << "° step " << s;
+    const double slid = (centre() - c0).dot(down_slope);
+    const double a = std::max(0.0, g * (std::sin(t) - mu * std::cos(t)));
+    const double expected = v0 * T + 0.5 * a * T * T;
+    std::printf("[ incline %2.0f° ] slid %.4f m in 1 s (Coulomb: %.4f m)\n", theta, slid, expected);
+    if (theta < 26.0) {
+      EXPECT_LT(std::abs(slid), 0.005) << "the block slides below the friction angle";
+    } else {
+      EXPECT_NEAR(slid, expected, 0.15 * expected) << "sliding does not follow g(sin θ − μ cos θ)";
+    }
+  }
+}
+
+}  // namespace
+}  // namespace quilt
