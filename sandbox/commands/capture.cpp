@@ -201,6 +201,7 @@ void add_capture_command(CLI::App& app, int& exit_code) {
     std::vector<std::vector<Eigen::Matrix3Xf>> frames;
     Vec3 lo = Vec3::Constant(std::numeric_limits<double>::infinity()), hi = -lo;
     Mat3X x;
+    std::vector<Mat3X> rigid;
     auto keep = [&] {
       std::vector<Eigen::Matrix3Xf> f;
       for (BodyId b = 0; b < bodies; ++b) {
@@ -211,6 +212,9 @@ void add_capture_command(CLI::App& app, int& exit_code) {
         }
         f.push_back(x.cast<float>());
       }
+      rigid.clear();
+      capture->rigid_positions(*world, rigid);
+      for (const Mat3X& r : rigid) f.push_back(r.cast<float>());
       frames.push_back(std::move(f));
     };
     const auto t_sim = Clock::now();
@@ -252,9 +256,9 @@ void add_capture_command(CLI::App& app, int& exit_code) {
     const auto t_render = Clock::now();
     double render_s = 0.0;
     ProgressBar render_bar("rendering", static_cast<long>(frames.size()), o->quiet);
-    std::vector<Mat3X> positions(static_cast<std::size_t>(bodies));
+    std::vector<Mat3X> positions(frames.empty() ? 0 : frames[0].size());
     for (std::size_t i = 0; i < frames.size(); ++i) {
-      for (int b = 0; b < bodies; ++b) positions[b] = frames[i][b].cast<double>();
+      for (std::size_t b = 0; b < positions.size(); ++b) positions[b] = frames[i][b].cast<double>();
       const auto t0 = Clock::now();
       auto image = capture->render(positions);
       render_s += seconds_since(t0);

@@ -1,5 +1,6 @@
 #include "systems/output/render_capture.hpp"
 
+#include <algorithm>
 #include <limits>
 
 #include "components/render_surface.hpp"
@@ -85,7 +86,28 @@ Result<RenderCapture> RenderCapture::create(World& world, const CaptureSettings&
     }
   }
   if (!(lo.x() <= hi.x())) lo = hi = Vec3::Zero();
-  if (settings.ground) cap.ground_z_ = settings.ground_z ? *settings.ground_z : lo.z();
+  // Rigid scenery: a horizontal plane becomes the ground (its grid and shadows); the rest are
+  // drawn as grey meshes. Planes are squares a few scene sizes across.
+  std::optional<double> plane_ground;
+  cap.plane_extent_ = std::max(4.0 * (hi - lo).norm(), 1.0);
+  cap.plane_centre_ = 0.5 * (lo + hi);
+  std::vector<std::array<int, 3>> tris;
+  for (int r = 0; r < world.rigid_count(); ++r) {
+    world.rigid_surface(r, x, tris, cap.plane_extent_, cap.plane_centre_);
+    const RigidDesc& d = world.scene().rigids[static_cast<std::size_t>(r)];
+    if (d.shape == RigidShape::Plane && d.normal.z() > 1.0 - 1e-9) {
+      if (!plane_ground) plane_ground = d.offset;
+      continue;
+    }
+    cap.rigid_ids_.push_back(r);
+    cap.rigid_faces_.push_back(tris);
+    cap.rigid_point_counts_.push_back(static_cast<int>(x.cols()));
+    if (d.shape != RigidShape::Plane && x.cols() > 0) {
+      lo = lo.cwiseMin(x.rowwise().minCoeff());
+      hi = hi.cwiseMax(x.rowwise().maxCoeff());
+    }
+  }
+  if (settings.ground) cap.ground_z_ = settings.ground_z ? *settings.ground_z : plane_ground ? *plane_ground : lo.z();
   if (settings.camera) cap.camera_ = *settings.camera;
   else cap.frame(lo, hi);
   return cap;
@@ -103,16 +125,26 @@ void RenderCapture::frame(const Vec3& lo, const Vec3& hi) {
 
 void RenderCapture::set_body_colour(BodyId body, const Vec3& srgb) { colours_.at(body) = srgb; }
 
+void RenderCapture::rigid_positions(const World& world, std::vector<Mat3X>& out) const {
+  std::vector<std::array<int, 3>> tris;
+  for (int r : rigid_ids_) {
+    out.emplace_back();
+    world.rigid_surface(r, out.back(), tris, plane_extent_, plane_centre_);
+  }
+}
+
 Result<RgbImage> RenderCapture::render(const World& world) {
   std::vector<Mat3X> positions(static_cast<std::size_t>(world.body_count()));
   for (BodyId b = 0; b < world.body_count(); ++b) world.surface_positions(b, positions[b]);
+  rigid_positions(world, positions);
   return render(positions);
 }
 
 Result<RgbImage> RenderCapture::render(const std::vector<Mat3X>& positions) {
-  if (positions.size() != faces_.size())
+  if (positions.size() != faces_.size() + rigid_faces_.size())
     return Error{"", 0, "", "capture: " + std::to_string(positions.size()) + " position sets for " +
-                                std::to_string(faces_.size()) + " bodies"};
+                                std::to_string(faces_.size()) + " bodies and " +
+                                std::to_string(rigid_faces_.size()) + " rigid bodies"};
   if (auto st = context_.make_current(); !st.ok()) return st.error();
   FrameDesc frame;
   frame.camera = camera_;
@@ -128,6 +160,17 @@ Result<RgbImage> RenderCapture::render(const std::vector<Mat3X>& positions) {
     view.colour = colours_[b];
     if (vertex_colours_[b].cols() > 0) view.vertex_colours = &vertex_colours_[b];
     if (!highlighted_[b].empty()) view.highlighted = &highlighted_[b];
+    frame.surfaces.push_back(view);
+  }
+  for (std::size_t r = 0; r < rigid_faces_.size(); ++r) {
+    const Mat3X& x = positions[faces_.size() + r];
+    if (x.cols() != rigid_point_counts_[r])
+      return Error{"", 0, "", "capture: rigid body " + std::to_string(rigid_ids_[r]) + " has " +
+                                  std::to_string(x.cols()) + " positions for " + std::to_string(rigid_point_counts_[r])};
+    SurfaceView view;
+    view.positions = &x;
+    view.faces = &rigid_faces_[r];
+    view.colour = Vec3(0.62, 0.63, 0.66);
     frame.surfaces.push_back(view);
   }
   return renderer_.render(frame);

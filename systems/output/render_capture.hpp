@@ -39,8 +39,11 @@ class RenderCapture {
   /// The world's current state.
   Result<RgbImage> render(const World& world);
   /// Given surface positions, one (3 × World::surface(b).point_count) matrix per body in
-  /// BodyId order (e.g. stored frames from World::surface_positions).
+  /// BodyId order (e.g. stored frames from World::surface_positions), then one per drawn
+  /// rigid body (rigid_positions).
   Result<RgbImage> render(const std::vector<Mat3X>& surface_positions);
+  /// Appends the current vertex positions of the drawn rigid bodies to `out`.
+  void rigid_positions(const World& world, std::vector<Mat3X>& out) const;
 
   /// Points the camera at the box [lo, hi] (frame_bounds with the image's aspect ratio).
   void frame(const Vec3& lo, const Vec3& hi);
@@ -70,6 +73,12 @@ class RenderCapture {
   std::vector<Vec3> colours_;
   std::vector<Mat3X> vertex_colours_;       // per body; empty: uniform colour
   std::vector<std::vector<int>> highlighted_;
+  // Rigid scenery drawn as meshes (a horizontal plane is the ground grid instead).
+  std::vector<int> rigid_ids_;
+  std::vector<std::vector<std::array<int, 3>>> rigid_faces_;
+  std::vector<int> rigid_point_counts_;
+  double plane_extent_ = 10.0;
+  Vec3 plane_centre_ = Vec3::Zero();
   Camera camera_;
   std::optional<double> ground_z_;
 };
