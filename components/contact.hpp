@@ -20,12 +20,22 @@ struct ContactSettings {
   double margin = 0.0;             ///< m: points this far outside a shape are still reported
 };
 
+/// A vertex held by a spring to a point fixed in a rigid body ([[body.attachments]]).
+struct AttachedVertex {
+  int vertex = 0;
+  int rigid = 0;
+  Vec3 anchor_local = Vec3::Zero();  ///< the point in the rigid body's frame
+  double stiffness = 0.0;            ///< N/m
+  double damping_ratio = 1.0;
+};
+
 /// The vertices tested against rigid shapes (the tet mesh's boundary), with their domains.
 struct ContactProxies {
   std::vector<int> vertices;  ///< body vertex ids
   std::vector<std::vector<int>> by_domain;  ///< proxy indices per domain (one list for full space)
   ContactSettings settings;   ///< with stiffness resolved (never 0)
   double mean_edge = 0.0;     ///< m, mean boundary edge length (the automatic stiffness's l̄)
+  std::vector<AttachedVertex> attached;
 };
 
 /// One vertex inside (or within the margin of) a rigid shape at the step start. The step
@@ -56,6 +66,7 @@ struct VertexContact {
   /// unified_solve): u' = v'_r + ω'_r × (x₀ − c_r) is the solved end velocity of the rigid
   /// material at the contact; otherwise it stays `rigid_velocity`.
   bool coupled = false;
+  bool attachment = false;  ///< one axis of an attachment spring: never dropped, no friction
   Vec3 rigid_arm = Vec3::Zero();  ///< x₀ − c_r
   Vec3 rigid_velocity_end = Vec3::Zero();
 };

@@ -340,7 +340,7 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
         }
       }
     }
-    if (!scene.rigids.empty() && desc.contact_enabled) {
+    if (!scene.rigids.empty()) {
       // Contact proxies: the free boundary vertices, grouped by domain for culling.
       ContactProxies& cp = w.registry.emplace<ContactProxies>(e);
       const auto faces = compute_boundary_faces(m);
@@ -359,8 +359,29 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
       // 2.8 mm (tests/physics/contact_test.cpp).
       if (cp.settings.stiffness == 0.0) cp.settings.stiffness = 100.0 * desc.material.youngs_modulus * cp.mean_edge;
       cp.by_domain.resize(partition ? static_cast<std::size_t>(partition->domain_count()) : 1);
+      const RigidWorld& rigid_world = *w.registry.context<RigidScenery>().world;
+      std::vector<char> attached(n, 0);
+      for (std::size_t a = 0; a < desc.attachments.size(); ++a) {
+        const AttachmentDesc& ad = desc.attachments[a];
+        const int r = rigid_world.find(ad.rigid);
+        const RigidPose pose = rigid_world.pose(r);
+        const double k = ad.stiffness > 0.0 ? ad.stiffness : 1000.0 * desc.material.youngs_modulus * cp.mean_edge;
+        int hits = 0;
+        for (int v = 0; v < n; ++v) {
+          const Vec3 x = m.rest_positions.col(v);
+          if (pins.is_pinned[v] || attached[v] || (x.array() < ad.box_min.array()).any() ||
+              (x.array() > ad.box_max.array()).any())
+            continue;
+          attached[v] = 1;
+          cp.attached.push_back({v, r, pose.orientation.inverse() * (x - pose.position), k, ad.damping_ratio});
+          ++hits;
+        }
+        if (hits == 0)
+          warnings.push_back(scene.path + ": '" + body_key + ".attachments[" + std::to_string(a) +
+                             "]': the box contains no free vertex");
+      }
       for (int v = 0; v < n; ++v)
-        if (on[v] && !pins.is_pinned[v]) {
+        if (on[v] && !pins.is_pinned[v] && !attached[v] && desc.contact_enabled) {
           const int g = partition ? partition->domain_of_vertex[springs.runtime_vertex.empty() ? v : springs.runtime_vertex[v]] : 0;
           cp.by_domain[static_cast<std::size_t>(g)].push_back(static_cast<int>(cp.vertices.size()));
           cp.vertices.push_back(v);

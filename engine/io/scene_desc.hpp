@@ -51,6 +51,15 @@ struct PinDesc {
   Vec3 box_max = Vec3::Zero();
 };
 
+/// `[[body.attachments]]`: the vertices inside a box follow a rigid body, held by stiff
+/// springs to the points of the rigid body they started at (two-way for a dynamic body).
+struct AttachmentDesc {
+  Vec3 box_min = Vec3::Zero(), box_max = Vec3::Zero();  ///< m, world (after [body.initial])
+  std::string rigid;            ///< name of a [[rigid]] entry
+  double stiffness = 0.0;       ///< N/m per vertex; 0 = automatic (1000·E·l̄)
+  double damping_ratio = 1.0;
+};
+
 struct ProbeDesc {
   std::string name;
   Vec3 point = Vec3::Zero();    ///< m; tracks the vertex nearest this rest point
@@ -63,6 +72,7 @@ struct BodyDesc {
   Material material;
   RayleighDamping damping;
   std::vector<PinDesc> pins;
+  std::vector<AttachmentDesc> attachments;
   std::vector<ProbeDesc> probes;
   bool has_domains = false;        ///< [body.domains] present: the body is baked into domains
   PartitionSettings partition;     ///< [body.domains]

@@ -599,6 +599,23 @@ Status read_body(Table& t, const std::filesystem::path& scene_dir, BodyDesc& b) 
     b.damping = {a, be};
     QUILT_TRY_STATUS(damp->check_unknown());
   }
+  QUILT_TRY(attachments, t.tables("attachments"));
+  for (auto& a : attachments) {
+    const Value* box = a.find("box");
+    if (!box) return a.error_here("missing required key '" + a.key("box") + "'");
+    if (!box->is_array() || box->as_array().size() != 2)
+      return a.error(*box, "box", "expected [[xmin,ymin,zmin],[xmax,ymax,zmax]]");
+    QUILT_TRY(lo, a.vec3(box->as_array()[0], "box"));
+    QUILT_TRY(hi, a.vec3(box->as_array()[1], "box"));
+    if ((hi.array() < lo.array()).any()) return a.error(*box, "box", "max corner is below min corner");
+    QUILT_TRY(rigid, a.string("rigid", "", true));
+    QUILT_TRY(k, a.number("stiffness", 0.0));
+    if (!(k >= 0.0) || !std::isfinite(k)) return a.error(*a.find("stiffness"), "stiffness", "must be non-negative (N/m; 0 = automatic)");
+    QUILT_TRY(z, a.number("damping_ratio", 1.0));
+    if (!(z >= 0.0) || !std::isfinite(z)) return a.error(*a.find("damping_ratio"), "damping_ratio", "must be non-negative");
+    b.attachments.push_back({lo, hi, rigid, k, z});
+    QUILT_TRY_STATUS(a.check_unknown());
+  }
   QUILT_TRY(pins, t.tables("pins"));
   for (auto& p : pins) {
     const Value* box = p.find("box");
@@ -742,6 +759,15 @@ Result<SceneDesc> parse_scene(const std::string& text, const std::string& name,
       if (other.name == r.name) return rt.error(*rt.find("name"), "name", "duplicate rigid name \"" + r.name + "\"");
     scene.rigids.push_back(std::move(r));
   }
+  for (std::size_t bi = 0; bi < scene.bodies.size(); ++bi)
+    for (std::size_t a = 0; a < scene.bodies[bi].attachments.size(); ++a) {
+      const std::string& want = scene.bodies[bi].attachments[a].rigid;
+      bool found = false;
+      for (const auto& r : scene.rigids) found = found || r.name == want;
+      if (!found)
+        return Error{name, 0, "body." + scene.bodies[bi].name + ".attachments[" + std::to_string(a) + "].rigid",
+                     "no [[rigid]] named \"" + want + "\""};
+    }
   QUILT_TRY(camera, top.table("camera"));
   if (camera) QUILT_TRY_STATUS(read_camera(*camera, scene.camera));
   QUILT_TRY(light, top.table("light"));

@@ -28,7 +28,7 @@ StepStatus ContactDetection::run(Registry& registry, const StepContext& ctx) {
   registry.view<ContactProxies, StepForces, FullSpaceState, FemModel>().each(
       [&](Entity e, ContactProxies& proxies, StepForces& forces, FullSpaceState& state, FemModel& fem) {
         forces.contacts.clear();
-        if (!scenery || !scenery->world || proxies.vertices.empty()) return;
+        if (!scenery || !scenery->world || (proxies.vertices.empty() && proxies.attached.empty())) return;
         const RigidWorld& world = *scenery->world;
         const SubspaceModel* model = registry.try_get<SubspaceModel>(e);
         std::vector<DomainRef> domains;
@@ -106,6 +106,45 @@ StepStatus ContactDetection::run(Registry& registry, const StepContext& ctx) {
               c.R = d->frame->R;
               c.r = c.x0 - d->frame->c;
             }
+            forces.contacts.push_back(c);
+          }
+        }
+        // Attachments: three axis springs (the contact model with n = x, y, z and d₀ = n·(a − x₀))
+        // pull each attached vertex to its anchor a on the rigid body, which moves with it.
+        for (const AttachedVertex& av : proxies.attached) {
+          const RigidPose pose = world.pose(av.rigid);
+          const Vec3 a = pose.position + pose.orientation * av.anchor_local;
+          const Vec3 u = pose.velocity + pose.angular_velocity.cross(a - pose.position);
+          const int v = av.vertex;
+          VertexContact base;
+          base.vertex = v;
+          base.rigid = av.rigid;
+          base.rigid_velocity = u;
+          base.rigid_velocity_end = u;
+          base.kn = av.stiffness;
+          base.cn = 2.0 * av.damping_ratio * std::sqrt(av.stiffness * fem.vertex_mass[v]);
+          base.attachment = true;
+          if (model) {
+            const int rv = model->runtime_vertex.empty() ? v : model->runtime_vertex[v];
+            const int g = model->partition->domain_of_vertex[rv];
+            const DomainRef& d = domains[static_cast<std::size_t>(g)];
+            const int k = model->partition->local_index[rv];
+            base.x0 = d.frame->c + d.frame->R * (rest_local(model->assembly->rest_x, *d.info, rv) +
+                                                  d.basis->U.middleRows<3>(3 * k) * d.reduced->q);
+            base.domain = g;
+            base.local = k;
+            base.R = d.frame->R;
+            base.r = base.x0 - d.frame->c;
+            base.coupled = model->scheme != CouplingScheme::TwoStep && world.is_dynamic(av.rigid);
+          } else {
+            base.x0 = state.x.segment<3>(3 * v);
+          }
+          base.rigid_arm = base.x0 - pose.position;
+          for (int axis = 0; axis < 3; ++axis) {
+            VertexContact c = base;
+            c.normal = Vec3::Unit(axis);
+            c.depth = c.normal.dot(a - base.x0);
+            c.D = base.cn * c.normal * c.normal.transpose();
             forces.contacts.push_back(c);
           }
         }

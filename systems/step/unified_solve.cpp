@@ -199,7 +199,7 @@ bool refine_contacts(const SubspaceModel& model, const std::vector<DomainRef>& d
     const Vec3 vrel = G * sys.solution.segment(d.offset, d.nq) - c.rigid_velocity_end;
     const double fn = c.kn * (c.depth - h * c.normal.dot(vrel)) - c.cn * c.normal.dot(vrel);
     const Mat3 nn = c.normal * c.normal.transpose();
-    if (fn < 0.0) {
+    if (fn < 0.0 && !c.attachment) {
       const MatX Kc = G.transpose() * (c.kn * nn) * G;
       const MatX Dc = G.transpose() * c.D * G;
       sys.A.block(d.offset, d.offset, d.nq, d.nq) -= (h * h) * Kc + h * Dc;

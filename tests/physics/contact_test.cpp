@@ -201,3 +201,83 @@ TEST(Contact, FrictionHoldsBelowTheFrictionAngleAndSlidesAbove) {
 
 }  // namespace
 }  // namespace quilt
+
+namespace quilt {
+namespace {
+
+// Attachments: the vertices in a box follow a rigid body. A full-space bar held at one end by a
+// static box sags like the same bar pinned there; a two-domain bar whose end is attached to a
+// moving dynamic box is dragged along, keeping the total momentum.
+std::string attached_bar(bool dynamic) {
+  return std::string("[simulation]\ndt = 0.011111111111111112\n") + (dynamic ? "gravity = [0, 0, 0]\n" : "") +
+         "[[body]]\nname = \"bar\"\nmethod = \"" + (dynamic ? "multidomain" : "full") + "\"\nmesh = { box = [0.4, 0.1, 0.1], cells = [8, 2, 2], origin = [0, -0.05, 0.5] }\nmodes = 10\n"
+         "[body.material]\nyoungs_modulus = 2e5\npoisson_ratio = 0.3\n"
+         "[body.domains]\nmethod = \"planes\"\nplanes = [[1, 0, 0, 0.2]]\n"
+         "[body.contact]\nenabled = false\n"
+         "[[body.attachments]]\nbox = [[-0.01, -1, -1], [0.051, 1, 2]]\nrigid = \"holder\"\n"
+         "[[rigid]]\nname = \"holder\"\nshape = \"box\"\nhalf_extents = [0.05, 0.05, 0.05]\nposition = [-0.05, 0, 0.55]\n" +
+         (dynamic ? "mass = 1.0\nvelocity = [0, 1.0, 0]\n" : "");
+}
+
+double worst_anchor_error(World& w, const std::vector<std::pair<int, Vec3>>& anchors) {
+  const RigidStateRecord r = w.rigid_state(0);
+  const Mat3X x = w.positions(0);
+  double e = 0.0;
+  for (const auto& [v, local] : anchors) e = std::max(e, (x.col(v) - (r.position + r.orientation * local)).norm());
+  return e;
+}
+
+TEST(Contact, AttachedVerticesFollowTheirRigidBody) {
+  for (bool dynamic : {false, true}) {
+    auto w = world_from(attached_bar(dynamic), dynamic ? "attach_dynamic" : "attach_static");
+    ASSERT_TRUE(w);
+    // The attached vertices: x ≤ 0.05 (the box [−0.01, 0.051] in x).
+    std::vector<std::pair<int, Vec3>> anchors;
+    const Mat3X x0 = w->positions(0);
+    const RigidStateRecord r0 = w->rigid_state(0);
+    for (int k = 0; k < x0.cols(); ++k)
+      if (x0(0, k) <= 0.051) anchors.emplace_back(k, r0.orientation.inverse() * (x0.col(k) - r0.position));
+    ASSERT_EQ(anchors.size(), 18u);  // the planes x = 0 and x = 0.05, 3 × 3 vertices each
+    const double mass = w->registry().get<FemModel>(w->entity(0)).total_mass;
+    const Vec3 p0 = deformable_momentum(*w) + (dynamic ? 1.0 : 0.0) * r0.velocity;
+    // The same bar pinned where it is attached (full space), for the static case.
+    std::unique_ptr<World> pinned;
+    if (!dynamic) {
+      std::string text = attached_bar(false);
+      text.replace(text.find("[[body.attachments]]"), std::string("[[body.attachments]]\nbox").size(), "[[body.pins]]\nbox");
+      text.replace(text.find("rigid = \"holder\"\n"), std::string("rigid = \"holder\"\n").size(), "");
+      pinned = world_from(text, "attach_pinned");
+      ASSERT_TRUE(pinned);
+    }
+    const int tip = test::nearest_vertex(*w, Vec3(0.4, 0.05, 0.6));
+    double worst = 0.0, drift = 0.0, tip_gap = 0.0, tip_drop = 0.0;
+    for (int s = 0; s < 90; ++s) {
+      const StepStatus st = w->step();
+      ASSERT_TRUE(st.ok()) << "step " << s << ": " << st.message;
+      worst = std::max(worst, worst_anchor_error(*w, anchors));
+      if (pinned) {
+        ASSERT_TRUE(pinned->step().ok());
+        const double z = w->positions(0)(2, tip), zp = pinned->positions(0)(2, tip);
+        tip_gap = std::max(tip_gap, std::abs(z - zp));
+        tip_drop = std::max(tip_drop, 0.6 - zp);
+      }
+      if (dynamic) drift = std::max(drift, (deformable_momentum(*w) + w->rigid_state(0).velocity - p0).norm() / p0.norm());
+    }
+    const Vec3 com = w->positions(0).rowwise().mean();
+    std::printf("[ attach %s ] worst anchor distance %.3g m; bar centre %.3f %.3f %.3f; momentum drift %.2e; "
+                "tip vs pinned %.3g m of a %.3g m drop\n",
+                dynamic ? "dynamic" : "static", worst, com.x(), com.y(), com.z(), drift, tip_gap, tip_drop);
+    EXPECT_LT(worst, 1e-3);
+    if (dynamic) {
+      // Dragged along y: the bar and box share the initial momentum 1 kg·m/s.
+      EXPECT_NEAR(com.y(), 1.0 / (1.0 + mass), 0.25 / (1.0 + mass));
+      EXPECT_LT(drift, 1e-6);
+    } else {
+      EXPECT_GT(tip_drop, 0.05);              // it sags from the holder...
+      EXPECT_LT(tip_gap, 0.01 * tip_drop);    // ...as the pinned bar does
+    }
+  }
+}
+
+}  // namespace
+}  // namespace quilt
