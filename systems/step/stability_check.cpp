@@ -50,11 +50,19 @@ StepStatus StabilityCheck::run(Registry& registry, const StepContext& ctx) {
           }
         }
         if (growth <= 0.0) return;
-        sys.end_energy = kinetic_energy(model, domains) + predicted_elastic_energy(sys, ctx.h);
+        const double kinetic_end = kinetic_energy(model, domains);
+        sys.end_energy = kinetic_end + predicted_elastic_energy(sys, ctx.h);
         const double work = ctx.h * sys.external.dot(sys.solution);
         const double gain = sys.end_energy - sys.start_energy - work;
         const double scale = std::max({sys.start_energy, 1e-3 * sys.peak_energy, 1e-12});
-        if (!std::isfinite(sys.end_energy) || gain > growth * scale) {
+        // A second bound, on the kinetic energy alone: it can never exceed the most energy the
+        // body has held plus the work done on it. The one-step bound above trusts the quadratic
+        // elastic model, which a body released from a large squash outruns: measured, a bar
+        // squashed to 20% with stable Neo-Hookean flew 36–145 lengths apart in 0.05 s with every
+        // step passing it.
+        const double budget = sys.peak_energy + std::max(0.0, sys.work_done + work);
+        const bool runaway = kinetic_end > (1.0 + growth) * budget + 1e-12;
+        if (!std::isfinite(sys.end_energy) || gain > growth * scale || runaway) {
           // Name the domain moving fastest (kinetic energy), where the blow-up is.
           int worst = 0;
           double worst_energy = -1.0;
@@ -65,11 +73,17 @@ StepStatus StabilityCheck::run(Registry& registry, const StepContext& ctx) {
           if (status.ok()) {
             status.set(std::isfinite(sys.end_energy) ? StepFlag::EnergyJump : StepFlag::NonFiniteState);
             char buf[256];
-            std::snprintf(buf, sizeof buf, "energy grew from %.6g J to %.6g J in one step (bound %.3g J beyond the external work %.3g J)",
-                          sys.start_energy, sys.end_energy, growth * scale, work);
+            if (runaway && !(gain > growth * scale))
+              std::snprintf(buf, sizeof buf, "kinetic energy %.6g J exceeds the most the body has held (%.6g J) plus the work done on it (%.3g J)",
+                            kinetic_end, sys.peak_energy, sys.work_done + work);
+            else
+              std::snprintf(buf, sizeof buf, "energy grew from %.6g J to %.6g J in one step (bound %.3g J beyond the external work %.3g J)",
+                            sys.start_energy, sys.end_energy, growth * scale, work);
             status.message = "stability_check: body '" + body.name + "', domain " + std::to_string(worst) + ": " + buf;
           }
+          return;
         }
+        sys.work_done += work;
       });
   return status;
 }

@@ -264,3 +264,53 @@ TEST(Multidomain, CompleteBasisSmallAmplitudeDynamicsEqualsFullSpace) {
 
 }  // namespace
 }  // namespace quilt
+
+namespace quilt {
+namespace {
+
+// Released from a squash to 20% of its length (stable Neo-Hookean, no gravity, free), a reduced
+// body either recovers or its blow-up is reported as a failed step — never left to fly apart.
+// (Before the kinetic-energy bound of stability_check, every method in domains flew 36–145
+// lengths apart within 0.05 s with each step passing the one-step energy check.)
+TEST(Stability, SquashedBodyRecoversOrIsReported) {
+  for (BodyMethod method : {BodyMethod::Subspace, BodyMethod::Multidomain}) {
+    test::BeamSpec b = test::default_beam();
+    b.cells = {10, 2, 2};
+    b.method = method;
+    b.cuts = method == BodyMethod::Subspace ? std::vector<double>{} : std::vector<double>{0.5};
+    b.clamped = false;
+    b.gravity = Vec3::Zero();
+    b.material.model = MaterialModel::NeoHookean;
+    b.material.youngs_modulus = 1e6;
+    b.material.poisson_ratio = 0.3;
+    b.modes = 12;
+    b.dt = 1.0 / 60.0;
+    std::string err;
+    auto w = test::make_world(test::make_beam_scene(b), &err);
+    ASSERT_TRUE(w) << err;
+    Mat3X x = w->positions(0);
+    const Vec3 c = x.rowwise().mean();
+    for (int k = 0; k < x.cols(); ++k) x(0, k) = c.x() + 0.2 * (x(0, k) - c.x());
+    ASSERT_TRUE(w->set_state(0, Eigen::Map<const VecX>(x.data(), x.size()), VecX::Zero(x.size())));
+    int failed_at = -1;
+    double farthest = 0.0;
+    std::string message;
+    for (int s = 0; s < 120 && failed_at < 0; ++s) {
+      const StepStatus st = w->step();
+      if (st.failed()) {
+        failed_at = s;
+        message = st.message;
+        break;
+      }
+      farthest = std::max(farthest, (w->positions(0).colwise() - c).colwise().norm().maxCoeff());
+    }
+    std::printf("[ %s ] %s; farthest vertex %.3g m from the centre\n", std::string(to_string(method)).c_str(),
+                failed_at < 0 ? "recovered (no failed step)" : ("failed at step " + std::to_string(failed_at) + ": " + message).c_str(),
+                farthest);
+    EXPECT_LT(farthest, 10.0) << "the body flew apart and no step failed";
+    if (failed_at >= 0) EXPECT_NE(message.find("energy"), std::string::npos) << message;
+  }
+}
+
+}  // namespace
+}  // namespace quilt
