@@ -297,6 +297,8 @@ void add_bench_command(CLI::App& app, int& exit_code) {
       }
     }
   });
+  add_bench_stability_command(*bench, exit_code);  // bench_stability.cpp
+  add_bench_peer_command(*bench, exit_code);       // bench_peer.cpp
 }
 
 }  // namespace quilt::cli
