@@ -18,7 +18,8 @@ namespace fs = std::filesystem;
 using test::binary_dir;
 const auto& quote = test::shell_quote;
 
-// A full-space body and a two-domain body in one scene, both moving (gravity, one pinned end).
+// A full-space body and a two-domain body in one scene, both moving (gravity, one pinned end),
+// and a Bullet sphere that hits the two-domain body.
 const char* kScene = R"(
 [simulation]
 dt = 0.01
@@ -49,6 +50,14 @@ angular_velocity = [0, 0, 1]
 [[body.probes]]
 name = "tip"
 point = [0.4, 0.55, 0.05]
+
+[[rigid]]
+name = "ball"
+shape = "sphere"
+radius = 0.04
+position = [0.3, 0.55, 0.2]
+mass = 0.5
+velocity = [0, 0, -2]
 )";
 
 class Replay : public ::testing::Test {
@@ -84,6 +93,7 @@ TEST_F(Replay, ReplayTraceEqualsTheSimulatedTrace) {
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_NE(r.out.find("26 frames"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("body split: 2 domains, 10 modes"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("rigid bodies: 1"), std::string::npos) << r.out;
   const std::string sim = test::read_file(path("sim.csv"));
   ASSERT_GT(sim.size(), 100u);
   EXPECT_EQ(sim, test::read_file(path("replay.csv")));
