@@ -240,6 +240,14 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
       if (!scene.bake_dir.empty())
         bs.cache_path = bake_cache_path(scene, desc);
       bs.force = options.force_bake;
+      for (const AttachmentDesc& ad : desc.attachments) {
+        bs.basis_fixed.resize(static_cast<std::size_t>(n), 0);
+        for (int v = 0; v < n; ++v) {
+          const Vec3 x = m.rest_positions.col(v);
+          if ((x.array() >= ad.box_min.array()).all() && (x.array() <= ad.box_max.array()).all())
+            bs.basis_fixed[static_cast<std::size_t>(v)] = 1;
+        }
+      }
       BakeProgress progress;
       if (options.bake_progress)
         progress = [&](const std::string& stage, double f) { options.bake_progress(desc.name, stage, f); };

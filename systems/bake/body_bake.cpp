@@ -33,7 +33,12 @@ Result<BodyBake> bake_body(const TetMesh& mesh, const Material& material, const 
   if (!part.ok()) return part.error();
   out.partition = std::make_shared<const PartitionData>(std::move(part.value()));
   out.partition_seconds = std::chrono::duration<double>(clock::now() - t0).count();
-  out.key = compute_bake_key(mesh, material, pinned, *out.partition, settings.basis);
+  // The bases see the attached vertices as fixed (a clamp-like attachment then bends like a
+  // clamp); the partition's anchoring sees only the pins.
+  std::vector<char> fixed = pinned;
+  if (!settings.basis_fixed.empty())
+    for (std::size_t v = 0; v < fixed.size(); ++v) fixed[v] = fixed[v] || settings.basis_fixed[v];
+  out.key = compute_bake_key(mesh, material, fixed, *out.partition, settings.basis);
 
   t0 = clock::now();
   std::vector<BasisData> bases;
@@ -48,7 +53,7 @@ Result<BodyBake> bake_body(const TetMesh& mesh, const Material& material, const 
     }
   }
   if (!out.from_cache) {
-    auto built = build_domain_bases(mesh, material, vertex_mass, pinned, *out.partition,
+    auto built = build_domain_bases(mesh, material, vertex_mass, fixed, *out.partition,
                                     settings.basis, warnings, progress);
     if (!built.ok()) return built.error();
     out.domains = std::move(built.value());

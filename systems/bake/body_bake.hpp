@@ -18,6 +18,9 @@ struct BodyBakeSettings {
   BasisSettings basis;
   std::string cache_path;   ///< empty: no cache
   bool force = false;       ///< rebuild even when the cache is valid
+  /// Vertices held fixed in the modal analysis in addition to the pins, without anchoring
+  /// their domain (attachments: their domain keeps its rigid motion). Empty: none.
+  std::vector<char> basis_fixed;
 };
 
 struct BodyBake {
