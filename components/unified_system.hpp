@@ -61,6 +61,10 @@ struct UnifiedSystem {
   int newton_iterations = 0;
   int clamped_elements = 0;
   double end_energy = 0.0;    ///< kinetic + elastic at the step end (when checked), J
+  /// Elastic energy evaluated at the step end, set when Newton iterated past the first step
+  /// (the check's quadratic model is a step-start linearization, which those iterations replace).
+  double end_elastic = 0.0;
+  bool end_elastic_known = false;
   double residual = 0.0;      ///< relative Newton residual after the last iteration (iterations > 1)
 };
 

@@ -51,7 +51,10 @@ StepStatus StabilityCheck::run(Registry& registry, const StepContext& ctx) {
         }
         if (growth <= 0.0) return;
         const double kinetic_end = kinetic_energy(model, domains);
-        sys.end_energy = kinetic_end + predicted_elastic_energy(sys, ctx.h);
+        // After Newton iterations F and K̃ belong to the end state, so the step-start model
+        // no longer applies: use the energy evaluated there. (With the model, a bar spun at
+        // 20 rad/s failed its first step with 2 or 3 iterations: 172 J → 427 J.)
+        sys.end_energy = kinetic_end + (sys.end_elastic_known ? sys.end_elastic : predicted_elastic_energy(sys, ctx.h));
         const double work = ctx.h * sys.external.dot(sys.solution);
         const double gain = sys.end_energy - sys.start_energy - work;
         const double scale = std::max({sys.start_energy, 1e-3 * sys.peak_energy, 1e-12});

@@ -101,6 +101,12 @@ StepStatus ReducedNewton::run(Registry& registry, const StepContext& ctx) {
           rn = it + 1 < model.newton_iterations ? residual_at(Q, true, r) : rt_norm;
         }
         sys.residual = r0 > 0 ? rn / r0 : 0.0;
+        // The last evaluation was at the accepted Q: its energies are the step end's.
+        double elastic = 0.0;
+        for (const DomainRef& d : domains) elastic += d.forces->energy;
+        for (const CouplingTerms& c : sys.coupling) elastic += c.energy;
+        sys.end_elastic = elastic;
+        sys.end_elastic_known = true;
       });
   return status;
 }

@@ -179,6 +179,7 @@ StepStatus UnifiedAssembly::run(Registry& registry, const StepContext& ctx) {
       [&](Entity, SubspaceModel& model, UnifiedSystem& sys, StepForces& forces, FemModel& fem) {
         const auto domains = gather_domains(registry, model, *model.partition);
         sys.newton_iterations = 0;
+        sys.end_elastic_known = false;
         assemble_force_and_stiffness(model, domains, forces, g, true, sys);
         assemble_step_start(model, domains, fem.damping, ctx.h, sys);
       });

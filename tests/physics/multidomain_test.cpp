@@ -308,7 +308,42 @@ TEST(Stability, SquashedBodyRecoversOrIsReported) {
                 failed_at < 0 ? "recovered (no failed step)" : ("failed at step " + std::to_string(failed_at) + ": " + message).c_str(),
                 farthest);
     EXPECT_LT(farthest, 10.0) << "the body flew apart and no step failed";
-    if (failed_at >= 0) EXPECT_NE(message.find("energy"), std::string::npos) << message;
+    if (failed_at >= 0) {
+      EXPECT_NE(message.find("energy"), std::string::npos) << message;
+    }
+  }
+}
+
+}  // namespace
+}  // namespace quilt
+
+namespace quilt {
+namespace {
+
+// More Newton iterations on a fast-spinning free bar (20 rad/s, h = 1/60) must not be mistaken
+// for an instability: the energy check uses the energy at the step end once Newton iterated.
+// (With the step-start quadratic model, 2 and 3 iterations failed the first step, 172 → 427 J.)
+TEST(Stability, NewtonIterationsOnAFastSpinAreNotFlagged) {
+  for (int iterations : {1, 2, 3}) {
+    test::BeamSpec b = test::default_beam();
+    b.cells = {10, 2, 2};
+    b.clamped = false;
+    b.gravity = Vec3::Zero();
+    b.material.youngs_modulus = 1e6;
+    b.modes = 12;
+    b.dt = 1.0 / 60.0;
+    b.settings.newton_iterations = iterations;
+    SceneDesc scene = test::make_beam_scene(b);
+    scene.bodies[0].initial.angular_velocity = Vec3(0, 0, 20);
+    std::string err;
+    auto w = test::make_world(scene, &err);
+    ASSERT_TRUE(w) << err;
+    const double L0 = test::angular_momentum(*w).norm();
+    for (int s = 0; s < 60; ++s) {
+      const StepStatus st = w->step();
+      ASSERT_TRUE(st.ok()) << iterations << " iterations, step " << s << ": " << st.message;
+    }
+    std::printf("[ %d Newton iterations ] |L(1 s)|/|L0| = %.3f\n", iterations, test::angular_momentum(*w).norm() / L0);
   }
 }
 
