@@ -48,6 +48,20 @@ StepStatus StabilityCheck::run(Registry& registry, const StepContext& ctx) {
             }
             return;
           }
+          // A deformation many times the domain's own size is a blow-up whatever the energy
+          // says (the two-step scheme's squashed bar left a box of 10 lengths with every step
+          // passing the energy bounds). Since UᵀMU = I, ‖q‖/√m is the RMS vertex displacement.
+          const double size = std::sqrt(d.info->rest_inertia.trace() / (2.0 * d.info->mass));
+          const double rms = d.reduced->q.norm() / std::sqrt(d.info->mass);
+          if (d.info->mass > 0.0 && rms > 10.0 * size) {
+            if (status.ok()) {
+              status.set(StepFlag::EnergyJump);
+              char buf[160];
+              std::snprintf(buf, sizeof buf, ": deformed by %.3g m RMS, more than 10 times its size (%.3g m)", rms, size);
+              status.message = "stability_check: body '" + body.name + "', domain " + std::to_string(i) + buf;
+            }
+            return;
+          }
         }
         if (growth <= 0.0) return;
         const double kinetic_end = kinetic_energy(model, domains);
