@@ -32,7 +32,9 @@ class Out {
     pod(static_cast<std::uint32_t>(v.size()));
     s_.append(v);
   }
-  void doubles(const double* p, std::size_t n) { s_.append(reinterpret_cast<const char*>(p), n * sizeof(double)); }
+  void doubles(const double* p, std::size_t n) {
+    if (n > 0) s_.append(reinterpret_cast<const char*>(p), n * sizeof(double));
+  }
   void vec(const VecX& v) { doubles(v.data(), static_cast<std::size_t>(v.size())); }
   void v3(const Vec3& v) { doubles(v.data(), 3); }
   std::string& bytes() { return s_; }
@@ -60,6 +62,7 @@ class In {
   }
   bool doubles(double* out, std::size_t n) {
     if (static_cast<std::size_t>(end_ - p_) / sizeof(double) < n) return false;
+    if (n == 0) return true;  // an empty Eigen vector's data() is null
     std::memcpy(out, p_, n * sizeof(double));
     p_ += n * sizeof(double);
     return true;

@@ -64,7 +64,8 @@ WorldState random_state(std::mt19937_64& rng, std::int64_t step) {
 
 bool bit_equal(const WorldState& a, const WorldState& b) {
   auto same = [](const auto& x, const auto& y) {
-    return x.size() == y.size() && std::memcmp(x.data(), y.data(), sizeof(double) * x.size()) == 0;
+    if (x.size() != y.size()) return false;
+    return x.size() == 0 || std::memcmp(x.data(), y.data(), sizeof(double) * static_cast<std::size_t>(x.size())) == 0;
   };
   if (a.step != b.step || a.time != b.time || a.bodies.size() != b.bodies.size() || a.rigids.size() != b.rigids.size())
     return false;
