@@ -195,6 +195,23 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
                            "]': the pin box contains no vertex");
     }
     Pins& pins = w.registry.emplace<Pins>(e, make_pins(m.rest_positions, std::move(pinned)));
+    // [[body.attachments]]: the attachment holding each free vertex (first box wins), or -1.
+    std::vector<int> attached_to(n, -1);
+    for (std::size_t a = 0; a < desc.attachments.size(); ++a) {
+      const AttachmentDesc& ad = desc.attachments[a];
+      int hits = 0;
+      for (int v = 0; v < n; ++v) {
+        const Vec3 x = m.rest_positions.col(v);
+        if (pins.is_pinned[v] || attached_to[v] >= 0 || (x.array() < ad.box_min.array()).any() ||
+            (x.array() > ad.box_max.array()).any())
+          continue;
+        attached_to[v] = static_cast<int>(a);
+        ++hits;
+      }
+      if (hits == 0)
+        warnings.push_back(scene.path + ": '" + body_key + ".attachments[" + std::to_string(a) +
+                           "]': the box contains no free vertex");
+    }
 
     Probes& probes = w.registry.emplace<Probes>(e);
     for (const auto& pd : desc.probes) {
@@ -240,13 +257,9 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
       if (!scene.bake_dir.empty())
         bs.cache_path = bake_cache_path(scene, desc);
       bs.force = options.force_bake;
-      for (const AttachmentDesc& ad : desc.attachments) {
-        bs.basis_fixed.resize(static_cast<std::size_t>(n), 0);
-        for (int v = 0; v < n; ++v) {
-          const Vec3 x = m.rest_positions.col(v);
-          if ((x.array() >= ad.box_min.array()).all() && (x.array() <= ad.box_max.array()).all())
-            bs.basis_fixed[static_cast<std::size_t>(v)] = 1;
-        }
+      if (!desc.attachments.empty()) {
+        bs.basis_fixed.assign(static_cast<std::size_t>(n), 0);
+        for (int v = 0; v < n; ++v) bs.basis_fixed[static_cast<std::size_t>(v)] = attached_to[v] >= 0;
       }
       BakeProgress progress;
       if (options.bake_progress)
@@ -368,28 +381,17 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
       if (cp.settings.stiffness == 0.0) cp.settings.stiffness = 100.0 * desc.material.youngs_modulus * cp.mean_edge;
       cp.by_domain.resize(partition ? static_cast<std::size_t>(partition->domain_count()) : 1);
       const RigidWorld& rigid_world = *w.registry.context<RigidScenery>().world;
-      std::vector<char> attached(n, 0);
-      for (std::size_t a = 0; a < desc.attachments.size(); ++a) {
-        const AttachmentDesc& ad = desc.attachments[a];
+      for (int v = 0; v < n; ++v) {
+        if (attached_to[v] < 0) continue;
+        const AttachmentDesc& ad = desc.attachments[static_cast<std::size_t>(attached_to[v])];
         const int r = rigid_world.find(ad.rigid);
         const RigidPose pose = rigid_world.pose(r);
         const double k = ad.stiffness > 0.0 ? ad.stiffness : 1000.0 * desc.material.youngs_modulus * cp.mean_edge;
-        int hits = 0;
-        for (int v = 0; v < n; ++v) {
-          const Vec3 x = m.rest_positions.col(v);
-          if (pins.is_pinned[v] || attached[v] || (x.array() < ad.box_min.array()).any() ||
-              (x.array() > ad.box_max.array()).any())
-            continue;
-          attached[v] = 1;
-          cp.attached.push_back({v, r, pose.orientation.inverse() * (x - pose.position), k, ad.damping_ratio});
-          ++hits;
-        }
-        if (hits == 0)
-          warnings.push_back(scene.path + ": '" + body_key + ".attachments[" + std::to_string(a) +
-                             "]': the box contains no free vertex");
+        cp.attached.push_back({v, r, pose.orientation.inverse() * (Vec3(m.rest_positions.col(v)) - pose.position), k,
+                               ad.damping_ratio});
       }
       for (int v = 0; v < n; ++v)
-        if (on[v] && !pins.is_pinned[v] && !attached[v] && desc.contact_enabled) {
+        if (on[v] && !pins.is_pinned[v] && attached_to[v] < 0 && desc.contact_enabled) {
           const int g = partition ? partition->domain_of_vertex[springs.runtime_vertex.empty() ? v : springs.runtime_vertex[v]] : 0;
           cp.by_domain[static_cast<std::size_t>(g)].push_back(static_cast<int>(cp.vertices.size()));
           cp.vertices.push_back(v);

@@ -237,6 +237,20 @@ Status read_tetrahedralize(Table& body, MeshSource& mesh) {
   return tt->check_unknown();
 }
 
+/// `box = [[xmin,ymin,zmin],[xmax,ymax,zmax]]` (required) of a pin or attachment table.
+Status read_box(Table& t, Vec3& lo, Vec3& hi) {
+  const Value* box = t.find("box");
+  if (!box) return t.error_here("missing required key '" + t.key("box") + "'");
+  if (!box->is_array() || box->as_array().size() != 2)
+    return t.error(*box, "box", "expected [[xmin,ymin,zmin],[xmax,ymax,zmax]]");
+  QUILT_TRY(l, t.vec3(box->as_array()[0], "box"));
+  QUILT_TRY(h, t.vec3(box->as_array()[1], "box"));
+  if ((h.array() < l.array()).any()) return t.error(*box, "box", "max corner is below min corner");
+  lo = l;
+  hi = h;
+  return Ok{};
+}
+
 Status read_contact(Table& body, BodyDesc& b) {
   QUILT_TRY(ct, body.table("contact"));
   if (!ct) return Ok{};
@@ -601,13 +615,8 @@ Status read_body(Table& t, const std::filesystem::path& scene_dir, BodyDesc& b) 
   }
   QUILT_TRY(attachments, t.tables("attachments"));
   for (auto& a : attachments) {
-    const Value* box = a.find("box");
-    if (!box) return a.error_here("missing required key '" + a.key("box") + "'");
-    if (!box->is_array() || box->as_array().size() != 2)
-      return a.error(*box, "box", "expected [[xmin,ymin,zmin],[xmax,ymax,zmax]]");
-    QUILT_TRY(lo, a.vec3(box->as_array()[0], "box"));
-    QUILT_TRY(hi, a.vec3(box->as_array()[1], "box"));
-    if ((hi.array() < lo.array()).any()) return a.error(*box, "box", "max corner is below min corner");
+    Vec3 lo, hi;
+    QUILT_TRY_STATUS(read_box(a, lo, hi));
     QUILT_TRY(rigid, a.string("rigid", "", true));
     QUILT_TRY(k, a.number("stiffness", 0.0));
     if (!(k >= 0.0) || !std::isfinite(k)) return a.error(*a.find("stiffness"), "stiffness", "must be non-negative (N/m; 0 = automatic)");
@@ -618,13 +627,8 @@ Status read_body(Table& t, const std::filesystem::path& scene_dir, BodyDesc& b) 
   }
   QUILT_TRY(pins, t.tables("pins"));
   for (auto& p : pins) {
-    const Value* box = p.find("box");
-    if (!box) return p.error_here("missing required key '" + p.key("box") + "'");
-    if (!box->is_array() || box->as_array().size() != 2)
-      return p.error(*box, "box", "expected [[xmin,ymin,zmin],[xmax,ymax,zmax]]");
-    QUILT_TRY(lo, p.vec3(box->as_array()[0], "box"));
-    QUILT_TRY(hi, p.vec3(box->as_array()[1], "box"));
-    if ((hi.array() < lo.array()).any()) return p.error(*box, "box", "max corner is below min corner");
+    Vec3 lo, hi;
+    QUILT_TRY_STATUS(read_box(p, lo, hi));
     b.pins.push_back({lo, hi});
     QUILT_TRY_STATUS(p.check_unknown());
   }

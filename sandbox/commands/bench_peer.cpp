@@ -52,6 +52,7 @@
 #include <BulletSoftBody/btSoftBodyRigidBodyCollisionConfiguration.h>
 #include <BulletSoftBody/btSoftRigidDynamicsWorld.h>
 
+#include "commands/bench_output.hpp"
 #include "commands/commands.hpp"
 #include "commands/common.hpp"
 #include "components/fem_model.hpp"
@@ -411,24 +412,6 @@ void compare(Run& r, const Run& ref, const VecX& rest, int tip, double diagonal)
   if (!r.x.empty()) r.final_tip_z = r.x.back()[3 * tip + 2];
 }
 
-std::string shell_quote(const std::string& s) {
-  std::string r = "'";
-  for (char c : s) r += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return r + "'";
-}
-
-/// Runs a gnuplot script drawing into a temporary PNG that replaces `png` only on success.
-bool draw_png(const std::string& png, int width, int height, const std::string& body) {
-  const std::string tmp = png + ".tmp.png", gp = png + ".tmp.gp";
-  const std::string script = "set terminal png size " + std::to_string(width) + "," + std::to_string(height) +
-                             "\nset output '" + tmp + "'\n" + body + "\nunset output\n";
-  if (!write_file_atomic(gp, script).ok()) return false;
-  const std::string cmd = "gnuplot " + shell_quote(gp) + " >/dev/null 2>&1";
-  const bool ok = std::system(cmd.c_str()) == 0 && fs::exists(tmp) && std::rename(tmp.c_str(), png.c_str()) == 0;
-  std::remove(gp.c_str());
-  if (!ok) std::remove(tmp.c_str());
-  return ok;
-}
 
 /// The 1-minute load average (timings on shared cores depend on it), or "?".
 std::string load_average() {
@@ -441,11 +424,6 @@ std::string load_average() {
   return l < 0 ? "?" : fmt_double(l);
 }
 
-std::string csv_safe(std::string s) {
-  for (char& c : s)
-    if (c == ',' || c == '\n' || c == '\r' || c == '"') c = ';';
-  return s;
-}
 
 int run_peer(const PeerOpts& o) {
   const auto t_all = Clock::now();

@@ -39,6 +39,7 @@
 
 #include <Eigen/Eigenvalues>
 
+#include "commands/bench_output.hpp"
 #include "commands/commands.hpp"
 #include "commands/common.hpp"
 #include "components/fem_model.hpp"
@@ -133,12 +134,6 @@ std::unique_ptr<World> build(const BeamSpec& spec) {
 
 std::string method_name(BodyMethod m) { return std::string(to_string(m)); }
 
-/// Commas and line breaks out of a message that goes into a CSV field.
-std::string csv_safe(std::string s) {
-  for (char& c : s)
-    if (c == ',' || c == '\n' || c == '\r' || c == '"') c = ';';
-  return s.empty() ? "-" : s;
-}
 
 std::string fmt(const char* f, double v) {
   char buf[64];
@@ -146,24 +141,6 @@ std::string fmt(const char* f, double v) {
   return buf;
 }
 
-std::string shell_quote(const std::string& s) {
-  std::string r = "'";
-  for (char c : s) r += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return r + "'";
-}
-
-/// Runs a gnuplot script drawing into a temporary PNG that replaces `png` only on success.
-bool draw_png(const std::string& png, int width, int height, const std::string& body) {
-  const std::string tmp = png + ".tmp.png", gp = png + ".tmp.gp";
-  const std::string script = "set terminal png size " + std::to_string(width) + "," + std::to_string(height) +
-                             "\nset output '" + tmp + "'\n" + body + "\nunset output\n";
-  if (!write_file_atomic(gp, script).ok()) return false;
-  const std::string cmd = "gnuplot " + shell_quote(gp) + " >/dev/null 2>&1";
-  const bool ok = std::system(cmd.c_str()) == 0 && fs::exists(tmp) && std::rename(tmp.c_str(), png.c_str()) == 0;
-  std::remove(gp.c_str());
-  if (!ok) std::remove(tmp.c_str());
-  return ok;
-}
 
 Vec3 probe(const World& w, int i) { return w.probe_samples()[static_cast<std::size_t>(i)].position; }
 
@@ -465,7 +442,7 @@ int run_stability(const StabilityOpts& o) {
     for (const auto& c : map)
       csv << method_name(c.method) << ',' << c.h << ',' << c.E << ',' << (c.stable ? 1 : 0) << ','
           << (std::isnan(c.fail_time) ? std::string("") : fmt("%.6g", c.fail_time)) << ',' << c.max_tip << ','
-          << c.unconverged << ',' << c.clamped << ',' << c.steps << ',' << csv_safe(c.reason) << '\n';
+          << c.unconverged << ',' << c.clamped << ',' << c.steps << ',' << csv_safe(c.reason, "-") << '\n';
     write("stability_map.csv", csv.str());
     std::ostringstream gp;
     gp << "set multiplot layout 1," << methods.size() << " title 'stability map: " << cells[0] << "x" << cells[1]
@@ -564,7 +541,7 @@ int run_stability(const StabilityOpts& o) {
       csv << r.variant << ',' << r.omega << ',' << (r.failed ? 1 : 0) << ','
           << (std::isnan(r.fail_time) ? std::string("") : fmt("%.6g", r.fail_time)) << ',' << r.rms_length_error << ','
           << r.max_length_error << ',' << r.rms_tip_error << ',' << r.final_length << ',' << r.L_ratio << ','
-          << csv_safe(r.reason) << '\n';
+          << csv_safe(r.reason, "-") << '\n';
     write("spin.csv", csv.str());
     std::ostringstream gp;
     gp << "set multiplot layout 1,2 title 'free two-domain bar spun about z, E = 1e6, h = 1/60, " << spin_steps * h_spin
@@ -635,7 +612,7 @@ int run_stability(const StabilityOpts& o) {
       csv << method_name(r.method) << ',' << r.scenario << ',' << r.material << ',' << (r.failed ? 1 : 0) << ','
           << (std::isnan(r.fail_time) ? std::string("") : fmt("%.6g", r.fail_time)) << ',' << (r.recovered ? 1 : 0)
           << ',' << r.start_tip_x << ',' << r.final_max_displacement << ',' << r.inverted_start << ','
-          << r.inverted_end << ',' << r.clamped << ',' << r.steps << ',' << csv_safe(r.reason) << '\n';
+          << r.inverted_end << ',' << r.clamped << ',' << r.steps << ',' << csv_safe(r.reason, "-") << '\n';
     write("large_deformation.csv", csv.str());
   }
   std::printf("c. large deformation (E = 1e6, no gravity, h = 1/60, %g s): squash = start at 20%% length, impact = "
