@@ -409,6 +409,11 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
       in.spring_stiffness = desc.spring_stiffness;
       std::vector<char> read(n, 0);
       for (const auto& p : probes.list) read[p.vertex] = 1;
+      // Contact proxies and attached vertices: contact_detection reads them from FullSpaceState.
+      if (const ContactProxies* cp = w.registry.try_get<ContactProxies>(e)) {
+        for (int v : cp->vertices) read[v] = 1;
+        for (const AttachedVertex& av : cp->attached) read[av.vertex] = 1;
+      }
       if (scene.settings.reconstruct != ReconstructMode::Probes)
         for (int v : w.registry.get<RenderSurface>(e).vertices) read[v] = 1;
       for (int v = 0; v < n; ++v)

@@ -49,18 +49,14 @@ StepStatus ContactDetection::run(Registry& registry, const StepContext& ctx) {
           const DomainRef* d = model ? &domains[g] : nullptr;
           for (int i = 0; i < m; ++i) {
             const int v = proxies.vertices[static_cast<std::size_t>(group[i])];
+            // Bodies in domains: reconstruction keeps the proxies in FullSpaceState (they are
+            // among its read vertices), so the step-start positions are already there.
             if (d) {
               const int rv = model->runtime_vertex.empty() ? v : model->runtime_vertex[v];
-              const int k = model->partition->local_index[rv];
-              locals[static_cast<std::size_t>(i)] = k;
-              const auto Uk = d->basis->U.middleRows<3>(3 * k);
-              const Vec3 rl = d->frame->R * (rest_local(model->assembly->rest_x, *d->info, rv) + Uk * d->reduced->q);
-              points.col(i) = d->frame->c + rl;
-              velocities.col(i) = d->frame->R * (Uk * d->reduced->qd) + d->frame->v + d->frame->w.cross(rl);
-            } else {
-              points.col(i) = state.x.segment<3>(3 * v);
-              velocities.col(i) = state.v.segment<3>(3 * v);
+              locals[static_cast<std::size_t>(i)] = model->partition->local_index[rv];
             }
+            points.col(i) = state.x.segment<3>(3 * v);
+            velocities.col(i) = state.v.segment<3>(3 * v);
           }
           // Speculative: a point that can reach a shape within this step is tested now.
           const double margin = cs.margin + shell + h * (velocities.colwise().norm().maxCoeff() + rigid_motion);
@@ -129,8 +125,7 @@ StepStatus ContactDetection::run(Registry& registry, const StepContext& ctx) {
             const int g = model->partition->domain_of_vertex[rv];
             const DomainRef& d = domains[static_cast<std::size_t>(g)];
             const int k = model->partition->local_index[rv];
-            base.x0 = d.frame->c + d.frame->R * (rest_local(model->assembly->rest_x, *d.info, rv) +
-                                                  d.basis->U.middleRows<3>(3 * k) * d.reduced->q);
+            base.x0 = state.x.segment<3>(3 * v);
             base.domain = g;
             base.local = k;
             base.R = d.frame->R;
