@@ -1,12 +1,16 @@
 #include "systems/bake/cubature_bake.hpp"
 
 #include <chrono>
+#include <deque>
+#include <mutex>
 #include <random>
+#include <utility>
 
 #include "components/full_space_state.hpp"
 #include "components/full_space_workspace.hpp"
 #include "engine/fem/tet_kernel.hpp"
 #include "engine/linalg/nnls.hpp"
+#include "engine/util/hash.hpp"
 #include "systems/bake/cubature_optimization.hpp"
 #include "systems/reference/full_space_implicit.hpp"
 #include "systems/step/cubature_evaluation.hpp"
@@ -231,14 +235,44 @@ double rule_error(const Training& t, int rows, const ElementRule& rule, int pose
 
 }  // namespace
 
-std::vector<TrainingPose> sample_training_poses(Registry& registry, Entity body, int count, int seed) {
-  const SubspaceModel& model = registry.get<SubspaceModel>(body);
-  const FemModel& fem = registry.get<FemModel>(body);
-  const Pins& pins = registry.get<Pins>(body);
-  const PartitionData& part = *model.partition;
+namespace {
+
+// The training states are full-space simulations (count × kStepsPerPose Newton steps: minutes on
+// a 100K-tet mesh), yet they depend only on the mesh, material, damping, pins, which vertices
+// each domain's random force pushes, count and seed — not on the bases or the rule being fitted.
+// A process keeps the last few so that a sweep over modes or sample budgets (quilt bench pareto,
+// tables) trains once per partition. Keyed by a hash of all of those inputs.
+struct TrainingStateMemo {
+  std::mutex mutex;
+  std::deque<std::pair<std::uint64_t, std::shared_ptr<const std::vector<VecX>>>> entries;
+  static constexpr std::size_t kKeep = 4;
+};
+
+TrainingStateMemo& training_state_memo() {
+  static TrainingStateMemo memo;
+  return memo;
+}
+
+std::shared_ptr<const std::vector<VecX>> training_states(const FemModel& fem, const Pins& pins,
+                                                         const std::vector<DomainRef>& domains, int count,
+                                                         int seed) {
+  const FemAssembly& a = *fem.assembly;
+  Hasher h;
+  h.matrix(a.rest_x).vector(a.tets).matrix(fem.vertex_mass).vector(pins.vertices).matrix(pins.targets);
+  h.value(a.material.model).value(a.material.youngs_modulus).value(a.material.poisson_ratio).value(a.material.density);
+  h.value(fem.damping.alpha).value(fem.damping.beta).value(count).value(seed);
+  h.value(domains.size());
+  for (const DomainRef& d : domains) h.vector(d.info->vertices);
+  const std::uint64_t key = h.digest();
+  TrainingStateMemo& memo = training_state_memo();
+  {
+    std::lock_guard<std::mutex> lock(memo.mutex);
+    for (const auto& e : memo.entries)
+      if (e.first == key) return e.second;
+  }
   const int n = static_cast<int>(fem.vertex_mass.size());
   FullSpaceState state;
-  state.x = fem.assembly->rest_x;
+  state.x = a.rest_x;
   state.v = VecX::Zero(3 * n);
   FullSpaceWorkspace ws;
   init_full_space_workspace(fem, pins, ws);
@@ -247,15 +281,14 @@ std::vector<TrainingPose> sample_training_poses(Registry& registry, Entity body,
   std::mt19937_64 rng(static_cast<std::uint64_t>(seed));
   auto uniform = [&] { return static_cast<double>(rng() >> 11) * 0x1.0p-53; };  // [0, 1), portable
   VecX f_ext = VecX::Zero(3 * n);
-  const auto domains = gather_domains(registry, model, part);
-  std::vector<TrainingPose> poses;
-  for (int step = 0; static_cast<int>(poses.size()) < count; ++step) {
+  auto states = std::make_shared<std::vector<VecX>>();
+  for (int step = 0; static_cast<int>(states->size()) < count; ++step) {
     if (step % kStepsPerForce == 0) {
       // A random acceleration of up to 2 g per domain, so neighbours push against each other.
       for (std::size_t d = 0; d < domains.size(); ++d) {
-        Vec3 a(uniform() - 0.5, uniform() - 0.5, uniform() - 0.5);
-        a *= 2.0 * 9.81 * uniform() / std::max(a.norm(), 1e-12);
-        for (int v : domains[d].info->vertices) f_ext.segment<3>(3 * v) = fem.vertex_mass[v] * a;
+        Vec3 acc(uniform() - 0.5, uniform() - 0.5, uniform() - 0.5);
+        acc *= 2.0 * 9.81 * uniform() / std::max(acc.norm(), 1e-12);
+        for (int v : domains[d].info->vertices) f_ext.segment<3>(3 * v) = fem.vertex_mass[v] * acc;
       }
     }
     const StepStatus st = step_full_space(fem, pins, f_ext, settings, kTrainingDt, state, ws);
@@ -263,7 +296,31 @@ std::vector<TrainingPose> sample_training_poses(Registry& registry, Entity body,
       state.v.setZero();  // keep sampling from the last valid pose
       continue;
     }
-    if ((step + 1) % kStepsPerPose != 0) continue;
+    if ((step + 1) % kStepsPerPose == 0) states->push_back(state.x);
+  }
+  std::lock_guard<std::mutex> lock(memo.mutex);
+  memo.entries.emplace_back(key, states);
+  if (memo.entries.size() > TrainingStateMemo::kKeep) memo.entries.pop_front();
+  return states;
+}
+
+}  // namespace
+
+void clear_training_state_memo() {
+  TrainingStateMemo& memo = training_state_memo();
+  std::lock_guard<std::mutex> lock(memo.mutex);
+  memo.entries.clear();
+}
+
+std::vector<TrainingPose> sample_training_poses(Registry& registry, Entity body, int count, int seed) {
+  const SubspaceModel& model = registry.get<SubspaceModel>(body);
+  const FemModel& fem = registry.get<FemModel>(body);
+  const Pins& pins = registry.get<Pins>(body);
+  const PartitionData& part = *model.partition;
+  const auto domains = gather_domains(registry, model, part);
+  const auto states = training_states(fem, pins, domains, count, seed);
+  std::vector<TrainingPose> poses;
+  for (const VecX& x : *states) {
     TrainingPose pose;
     for (const DomainRef& d : domains) {
       const DomainInfo& info = *d.info;
@@ -272,17 +329,17 @@ std::vector<TrainingPose> sample_training_poses(Registry& registry, Entity body,
       Mat3 R = Mat3::Identity();
       if (!info.anchored) {
         c.setZero();
-        for (int v : info.vertices) c += fem.vertex_mass[v] * state.x.segment<3>(3 * v);
+        for (int v : info.vertices) c += fem.vertex_mass[v] * x.segment<3>(3 * v);
         c /= info.mass;
         Mat3 A = Mat3::Zero();
         for (int v : info.vertices)
-          A += fem.vertex_mass[v] * (state.x.segment<3>(3 * v) - c) * rest_local(fem.assembly->rest_x, info, v).transpose();
+          A += fem.vertex_mass[v] * (x.segment<3>(3 * v) - c) * rest_local(fem.assembly->rest_x, info, v).transpose();
         R = nearest_rotation(A);
       }
       VecX u(3 * nv);
       for (int k = 0; k < nv; ++k) {
         const int v = info.vertices[k];
-        u.segment<3>(3 * k) = fem.vertex_mass[v] * (R.transpose() * (state.x.segment<3>(3 * v) - c) - rest_local(fem.assembly->rest_x, info, v));
+        u.segment<3>(3 * k) = fem.vertex_mass[v] * (R.transpose() * (x.segment<3>(3 * v) - c) - rest_local(fem.assembly->rest_x, info, v));
       }
       pose.c.push_back(c);
       pose.R.push_back(R);

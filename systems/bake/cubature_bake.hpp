@@ -28,7 +28,12 @@ struct TrainingPose {
 };
 
 /// Full-space simulation under random per-domain forces; `count` poses, one every few steps.
+/// The full-space states are kept for the process's next calls with the same mesh, material,
+/// pins, domains, count and seed (a mode or sample sweep trains once); the bases still differ.
 std::vector<TrainingPose> sample_training_poses(Registry& registry, Entity body, int count, int seed);
+
+/// Forgets the kept training states (tests compare a cold computation with a kept one).
+void clear_training_state_memo();
 
 /// Relative error ‖Σ w g − Σ g‖/‖Σ g‖ of a rule on given poses, for domain d (its Uᵀf) or,
 /// with `group` ≥ 0, for that coupling group (normalised stacked vector).

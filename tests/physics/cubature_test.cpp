@@ -79,6 +79,36 @@ TEST(Cubature, EveryElementAtWeightOneIsExact) {
   EXPECT_LT(worst, 1e-12);
 }
 
+// The training states are kept between calls (a sweep trains once); what they depend on must
+// be in the key: another partition, seed or count computed after a kept one equals its cold
+// computation, and the kept states give the same poses as computing them afresh.
+TEST(Cubature, KeptTrainingStatesAreKeyedByPartitionSeedAndCount) {
+  test::BeamSpec other = small_beam();
+  other.cuts = {0.3};
+  auto a = make(small_beam());
+  auto b = make(other);
+  ASSERT_TRUE(a && b);
+  auto poses = [](World& w, int count, int seed) {
+    return sample_training_poses(w.registry(), w.entity(0), count, seed);
+  };
+  auto same = [](const std::vector<TrainingPose>& x, const std::vector<TrainingPose>& y) {
+    if (x.size() != y.size()) return false;
+    for (std::size_t p = 0; p < x.size(); ++p)
+      for (std::size_t d = 0; d < x[p].q.size(); ++d)
+        if (x[p].q[d] != y[p].q[d] || x[p].c[d] != y[p].c[d]) return false;
+    return true;
+  };
+  clear_training_state_memo();
+  const auto b_cold = poses(*b, 6, 1), b_seed2_cold = poses(*b, 6, 2), b_count5_cold = poses(*b, 5, 1);
+  clear_training_state_memo();
+  const auto a_cold = poses(*a, 6, 1);
+  EXPECT_TRUE(same(poses(*a, 6, 1), a_cold)) << "kept states give the cold poses";
+  EXPECT_TRUE(same(poses(*b, 6, 1), b_cold)) << "another partition is not served a's states";
+  EXPECT_TRUE(same(poses(*b, 6, 2), b_seed2_cold)) << "another seed";
+  EXPECT_TRUE(same(poses(*b, 5, 1), b_count5_cold)) << "another count";
+  EXPECT_FALSE(same(b_cold, b_seed2_cold)) << "the seeds do give different poses";
+}
+
 TEST(Cubature, HeldOutErrorFallsWithSampleCountAndSeedsRepeat) {
   auto w = make(small_beam());
   ASSERT_TRUE(w);
