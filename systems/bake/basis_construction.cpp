@@ -345,6 +345,10 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
     Eigen::BDCSVD<MatX> svd(w.asDiagonal() * Yd, Eigen::ComputeThinU);
     const VecX sv = svd.singularValues();
     int r = std::min<int>(modes_of(d), static_cast<int>(sv.size()));
+    if (settings.method != BasisMethod::Complete && modes_of(d) > sv.size())
+      warnings.push_back(name + ": " + std::to_string(modes_of(d)) + " modes requested but the pool holds " +
+                         std::to_string(sv.size()) + " vectors; using " + std::to_string(r) +
+                         " (raise linear_modes: L linear modes give L + L(L+1)/2 with derivatives)");
     int rank = 0;
     while (rank < sv.size() && sv[rank] > 1e-10 * sv[0]) ++rank;
     if (settings.method == BasisMethod::Complete) r = rank;
