@@ -299,6 +299,9 @@ void add_bench_command(CLI::App& app, int& exit_code) {
   });
   add_bench_stability_command(*bench, exit_code);  // bench_stability.cpp
   add_bench_peer_command(*bench, exit_code);       // bench_peer.cpp
+  add_bench_pareto_command(*bench, exit_code);     // bench_pareto.cpp
+  add_bench_tables_command(*bench, exit_code);     // bench_tables.cpp
+  add_bench_energy_command(*bench, exit_code);     // bench_energy.cpp
 }
 
 }  // namespace quilt::cli

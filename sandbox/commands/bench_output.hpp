@@ -28,7 +28,7 @@ inline std::string csv_safe(std::string s, const char* empty = "") {
 /// Runs a gnuplot script drawing into a temporary PNG that replaces `png` only on success.
 inline bool draw_png(const std::string& png, int width, int height, const std::string& body) {
   const std::string tmp = png + ".tmp.png", gp = png + ".tmp.gp";
-  const std::string script = "set terminal png size " + std::to_string(width) + "," + std::to_string(height) +
+  const std::string script = "set terminal pngcairo size " + std::to_string(width) + "," + std::to_string(height) +
                              "\nset output '" + tmp + "'\n" + body + "\nunset output\n";
   if (!write_file_atomic(gp, script).ok()) return false;
   const std::string cmd = "gnuplot " + shell_quote(gp) + " >/dev/null 2>&1";

@@ -10,6 +10,9 @@ void add_modal_command(CLI::App& app, int& exit_code);
 void add_bench_command(CLI::App& app, int& exit_code);
 void add_bench_stability_command(CLI::App& bench, int& exit_code);  // bench_stability.cpp
 void add_bench_peer_command(CLI::App& bench, int& exit_code);       // bench_peer.cpp
+void add_bench_pareto_command(CLI::App& bench, int& exit_code);     // bench_pareto.cpp
+void add_bench_tables_command(CLI::App& bench, int& exit_code);     // bench_tables.cpp
+void add_bench_energy_command(CLI::App& bench, int& exit_code);     // bench_energy.cpp
 void add_bake_command(CLI::App& app, int& exit_code);
 void add_capture_command(CLI::App& app, int& exit_code);
 void add_replay_command(CLI::App& app, int& exit_code);

@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "tests/support/bench_csv.hpp"
 #include "tests/support/process.hpp"
 #include "tests/support/test_meshes.hpp"
 
@@ -20,56 +21,11 @@ namespace {
 namespace fs = std::filesystem;
 
 using test::binary_dir;
+using test::Csv;
+using test::expect_columns;
+using test::have_gnuplot;
+using test::read_csv;
 const auto& quote = test::shell_quote;
-
-/// A CSV file as a header and rows of fields (no quoting: the benches write none).
-struct Csv {
-  std::vector<std::string> header;
-  std::vector<std::vector<std::string>> rows;
-  int column(const std::string& name) const {
-    for (std::size_t i = 0; i < header.size(); ++i)
-      if (header[i] == name) return static_cast<int>(i);
-    return -1;
-  }
-  double number(std::size_t row, const std::string& name) const {
-    const int c = column(name);
-    if (c < 0 || static_cast<std::size_t>(c) >= rows[row].size() || rows[row][static_cast<std::size_t>(c)].empty())
-      return std::nan("");
-    return std::strtod(rows[row][static_cast<std::size_t>(c)].c_str(), nullptr);
-  }
-  const std::string& text(std::size_t row, const std::string& name) const {
-    return rows[row][static_cast<std::size_t>(column(name))];
-  }
-};
-
-std::vector<std::string> split(const std::string& line) {
-  std::vector<std::string> out;
-  std::stringstream ss(line);
-  std::string field;
-  while (std::getline(ss, field, ',')) out.push_back(field);
-  if (!line.empty() && line.back() == ',') out.emplace_back();
-  return out;
-}
-
-Csv read_csv(const std::string& path) {
-  Csv csv;
-  std::stringstream ss(test::read_file(path));
-  std::string line;
-  if (std::getline(ss, line)) csv.header = split(line);
-  while (std::getline(ss, line))
-    if (!line.empty()) csv.rows.push_back(split(line));
-  return csv;
-}
-
-/// The header starts with these columns, and every row has as many fields as the header.
-void expect_columns(const Csv& csv, const std::vector<std::string>& first, const std::string& name) {
-  ASSERT_GE(csv.header.size(), first.size()) << name;
-  for (std::size_t i = 0; i < first.size(); ++i) EXPECT_EQ(csv.header[i], first[i]) << name << " column " << i;
-  for (std::size_t r = 0; r < csv.rows.size(); ++r)
-    EXPECT_EQ(csv.rows[r].size(), csv.header.size()) << name << " row " << r;
-}
-
-bool have_gnuplot() { return std::system("command -v gnuplot >/dev/null 2>&1") == 0; }
 
 class BenchStabilityPeer : public ::testing::Test {
  protected:

@@ -1,0 +1,477 @@
+// quilt bench pareto SCENE... --out DIR [--steps N] [--quick] [--peer PEER.csv]
+//                   [--training-poses N] [--set k=v]...
+// Speed against accuracy (issue 8, DESIGN §4): each scene's body 0 (it must have [body.domains])
+// is simulated in full space — the reference — and again in every configuration below, from the
+// same start, for the same steps. Error = RMS over the run of every vertex's distance to the
+// reference, divided by the rest bounding-box diagonal; speed = median ms/step after one warm-up
+// step. Configurations (--quick: the first and last of each sweep):
+//   subspace     one domain, optimized cubature (max(200, 2r) samples), r = the scene's modes,
+//                half and all of the multidomain DoFs (Table 4's "single domain with the same DoFs")
+//   multidomain  the scene's domains, exact forces, r = 10, 20, 30, 40
+//                domain cubature with exact interfaces (200 samples)
+//                uniform / nonuniform interface cubature, 25, 50, 100, 200 samples (training
+//                tolerance 0: the budget binds), and 200 samples at the scene's tolerance
+//   springs      element-based domains joined by springs, k = 0.1, 1, 10, 100 × E·l̄ (l̄ mean edge)
+//   twostep      rigid solve then deformation solve, exact and uniform cubature
+// DIR/pareto.csv: one row per configuration (scene, method, cubature, config, …, pareto = 1 on the
+// front: no other row of the scene is both faster and more accurate); DIR/pareto.png: log-log
+// error against ms/step per scene with the front drawn. --peer adds the rows of `quilt bench peer`'s
+// peer.csv (its own Neo-Hookean beam, against its own quilt full reference) as a further panel.
+// Bakes are cached in DIR/bakes, one file per configuration; cubature training states are shared
+// within the run (systems/bake/cubature_bake.cpp). Run time on 2 shared cores: beam ~2 min,
+// hammock ~6 min, armadillo_101k (120 steps) ~25 min, most of it the full-space reference and the
+// cubature training; --quick beam ~40 s. Exit codes: 0 ok, 2 bad options or scene, 3 the
+// reference could not be built or failed, 4 an output could not be written. No timing asserts.
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <map>
+#include <memory>
+#include <set>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "commands/bench_configs.hpp"
+#include "commands/bench_output.hpp"
+#include "commands/commands.hpp"
+#include "commands/common.hpp"
+#include "components/tet_mesh.hpp"
+#include "engine/io/scene_toml.hpp"
+
+namespace quilt::cli {
+
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+const double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+struct ParetoRow {
+  std::string scene, method, cubature, config;
+  int modes = 0, samples = 0, dofs = 0, cubature_tets = 0, steps = 0;
+  double spring_stiffness = 0, ms_per_step = kNaN, rms_error = kNaN, max_error = kNaN, build_s = 0;
+  int failed_step = -1;
+  bool pareto = false;
+  std::string note;
+};
+
+double median_of(std::vector<double> v) {
+  if (v.empty()) return kNaN;
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  return v[v.size() / 2];
+}
+
+double mean_edge_length(const TetMesh& m) {
+  double sum = 0;
+  long n = 0;
+  static const int e[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+  for (const auto& t : m.tets)
+    for (const auto& p : e) sum += (m.rest_positions.col(t[p[0]]) - m.rest_positions.col(t[p[1]])).norm(), ++n;
+  return n ? sum / n : 0.0;
+}
+
+std::string config_label(const MethodConfig& c) {
+  char buf[96];
+  switch (c.method) {
+    case BodyMethod::Full: return "reference";
+    case BodyMethod::Springs: std::snprintf(buf, sizeof buf, "k=%.3g N/m, r=%d", c.spring_stiffness, c.modes); return buf;
+    default: break;
+  }
+  if (c.cubature == "exact") std::snprintf(buf, sizeof buf, "r=%d, exact", c.modes);
+  else if (c.cubature == "domain") std::snprintf(buf, sizeof buf, "r=%d, domain cubature %d, interface exact", c.modes, c.samples);
+  else if (c.tolerance == 0) std::snprintf(buf, sizeof buf, "r=%d, %s cubature %d, tol 0", c.modes, c.cubature.c_str(), c.samples);
+  else std::snprintf(buf, sizeof buf, "r=%d, %s cubature %d", c.modes, c.cubature.c_str(), c.samples);
+  return buf;
+}
+
+/// Runs `w` for `steps` steps, timing each; compares every step's vertices with `ref` (empty:
+/// record them into it instead).
+void run_config(World& w, int steps, std::vector<Mat3X>& ref, bool record, double diagonal, ParetoRow& row) {
+  std::vector<double> ms;
+  double sum2 = 0, worst = 0;
+  long count = 0;
+  for (int s = 0; s < steps; ++s) {
+    const auto t0 = Clock::now();
+    const StepStatus st = w.step();
+    const double t = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+    if (st.failed()) {
+      row.failed_step = s;
+      row.note = "step " + std::to_string(s) + " failed: " + st.message;
+      break;
+    }
+    if (s > 0) ms.push_back(t);  // step 0 warms up: first factorization, page faults
+    const Mat3X x = w.positions(0);
+    if (record) {
+      ref.push_back(x);
+      continue;
+    }
+    const Mat3X& r = ref[static_cast<std::size_t>(s)];
+    const double d2 = (x - r).colwise().squaredNorm().sum();
+    const double dmax = (x - r).colwise().norm().maxCoeff();
+    if (!std::isfinite(d2)) {
+      row.failed_step = s;
+      row.note = "non-finite positions at step " + std::to_string(s);
+      break;
+    }
+    sum2 += d2, count += x.cols(), worst = std::max(worst, dmax);
+  }
+  row.steps = static_cast<int>(ms.size()) + (row.failed_step == 0 ? 0 : 1);
+  row.ms_per_step = median_of(ms);
+  if (record) {
+    row.rms_error = row.max_error = 0.0;
+  } else if (row.failed_step < 0 && count > 0) {
+    row.rms_error = std::sqrt(sum2 / count) / diagonal;
+    row.max_error = worst / diagonal;
+  }
+}
+
+std::vector<MethodConfig> sweep(int r0, int same_dofs, double edge_stiffness, bool quick) {
+  auto pick = [quick](std::vector<double> v) {
+    if (quick && v.size() > 2) v = {v.front(), v.back()};
+    return v;
+  };
+  std::vector<MethodConfig> out;
+  auto add = [&](BodyMethod m, const std::string& cub, int r, int samples, double k) {
+    MethodConfig c;
+    c.method = m, c.cubature = cub, c.modes = r, c.samples = samples, c.spring_stiffness = k;
+    out.push_back(c);
+  };
+  std::vector<double> single = {double(r0), double(std::max(r0, same_dofs / 2)), double(same_dofs)};
+  single.erase(std::unique(single.begin(), single.end()), single.end());
+  // One domain's rule fits r force components: give it at least 2r elements.
+  for (double r : pick(single))
+    add(BodyMethod::Subspace, "domain", int(r), std::max(200, 2 * int(r)), 0);
+  for (double r : pick({10, 20, 30, 40})) add(BodyMethod::Multidomain, "exact", int(r), 200, 0);
+  add(BodyMethod::Multidomain, "domain", r0, 200, 0);
+  // The sample sweep fits each rule to tolerance 0 so that the budget, not the default 2%
+  // training-error target, decides how many elements it keeps; the last row is the default rule.
+  for (const char* cub : {"uniform", "nonuniform"}) {
+    for (double n : pick({25, 50, 100, 200})) {
+      add(BodyMethod::Multidomain, cub, r0, int(n), 0);
+      out.back().tolerance = 0.0;
+    }
+    add(BodyMethod::Multidomain, cub, r0, 200, 0);
+  }
+  for (double f : pick({0.1, 1, 10, 100})) {
+    add(BodyMethod::Springs, "exact", r0, 0, f * edge_stiffness);
+  }
+  add(BodyMethod::TwoStep, "exact", r0, 200, 0);
+  add(BodyMethod::TwoStep, "uniform", r0, 200, 0);
+  return out;
+}
+
+void mark_front(std::vector<ParetoRow>& rows, std::size_t begin) {
+  for (std::size_t i = begin; i < rows.size(); ++i) {
+    ParetoRow& a = rows[i];
+    if (a.method == "full" || !(a.rms_error > 0) || !(a.ms_per_step > 0)) continue;
+    a.pareto = true;
+    for (std::size_t j = begin; j < rows.size() && a.pareto; ++j) {
+      const ParetoRow& b = rows[j];
+      if (j == i || b.method == "full" || !(b.rms_error > 0) || !(b.ms_per_step > 0)) continue;
+      if (b.ms_per_step <= a.ms_per_step && b.rms_error <= a.rms_error &&
+          (b.ms_per_step < a.ms_per_step || b.rms_error < a.rms_error))
+        a.pareto = false;
+    }
+  }
+}
+
+/// peer.csv of `quilt bench peer`: method,config,ms_per_step,rms_error_over_diagonal,...
+bool read_peer(const std::string& path, std::vector<ParetoRow>& rows, std::string& error) {
+  std::ifstream in(path);
+  if (!in) {
+    error = path + ": cannot be read";
+    return false;
+  }
+  std::string line;
+  std::getline(in, line);
+  if (line.rfind("method,config,ms_per_step,rms_error_over_diagonal", 0) != 0) {
+    error = path + ":1: not a peer.csv of `quilt bench peer` (header '" + line + "')";
+    return false;
+  }
+  for (int n = 2; std::getline(in, line); ++n) {
+    std::vector<std::string> f;
+    std::stringstream ss(line);
+    for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
+    if (f.size() < 4) {
+      error = path + ":" + std::to_string(n) + ": fewer than 4 fields";
+      return false;
+    }
+    ParetoRow r;
+    r.scene = "peer beam";
+    r.method = f[0].rfind("quilt ", 0) == 0 ? f[0].substr(6) : f[0];
+    r.cubature = "exact";
+    r.config = f[1];
+    try {
+      r.ms_per_step = std::stod(f[2]);
+      r.rms_error = std::stod(f[3]);
+    } catch (const std::exception&) {
+      error = path + ":" + std::to_string(n) + ": ms_per_step or rms_error_over_diagonal is not a number";
+      return false;
+    }
+    r.note = "from quilt bench peer (its Neo-Hookean beam, its own full reference)";
+    rows.push_back(r);
+  }
+  return true;
+}
+
+std::string fmt_ms(double ms) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, ms < 10 ? "%.2f ms" : "%.0f ms", ms);
+  return buf;
+}
+
+std::string gp_escape(std::string s) {
+  for (char& c : s)
+    if (c == '\'' || c == '"') c = ' ';
+  return s;
+}
+
+std::string chart(const std::vector<ParetoRow>& rows, const std::vector<std::string>& scenes) {
+  const std::vector<std::pair<std::string, std::string>> series = {
+      {"subspace", "subspace (1 domain, cubature)"},
+      {"multidomain/exact", "multidomain exact"},
+      {"multidomain/domain", "multidomain, domain cubature"},
+      {"multidomain/uniform", "multidomain, uniform cubature"},
+      {"multidomain/nonuniform", "multidomain, non-uniform cubature"},
+      {"springs", "springs"},
+      {"twostep", "two-step"},
+      {"peer", "Bullet (bench peer)"}};
+  auto key_of = [](const ParetoRow& r) {
+    if (r.scene == "peer beam" && r.method.rfind("bullet", 0) == 0) return std::string("peer");
+    if (r.method == "multidomain") return "multidomain/" + r.cubature;
+    return r.method;
+  };
+  std::ostringstream gp;
+  const int n = static_cast<int>(scenes.size());
+  const int cols = n >= 2 ? 2 : 1, lines = (n + cols - 1) / cols;
+  gp << "set multiplot layout " << lines << "," << cols << "\n"
+     << "set logscale xy\nset grid\nset format y '10^{%L}'\nset key outside right top font ',8'\n"
+     << "set xlabel 'ms per step (median)'\nset ylabel 'RMS vertex error / bbox diagonal'\n"
+     ;
+  for (const std::string& scene : scenes) {
+    gp << "unset arrow\nunset label\n";
+    gp << "set title '" << gp_escape(scene) << "'\n";
+    double x0 = 1e300, x1 = 0, y0 = 1e300, y1 = 0;
+    for (const ParetoRow& r : rows) {
+      if (r.scene != scene || !(r.ms_per_step > 0)) continue;
+      x0 = std::min(x0, r.ms_per_step), x1 = std::max(x1, r.ms_per_step);
+      if (r.rms_error > 0) y0 = std::min(y0, r.rms_error), y1 = std::max(y1, r.rms_error);
+    }
+    if (x1 > 0) gp << "set xrange [" << x0 / 1.6 << ":" << x1 * 1.6 << "]\n";
+    if (y1 > 0) gp << "set yrange [" << y0 / 2.5 << ":" << y1 * 2.5 << "]\n";
+    std::string plot = "plot ";
+    int k = 0;
+    for (std::size_t s = 0; s < series.size(); ++s) {
+      std::ostringstream block;
+      for (const ParetoRow& r : rows)
+        if (r.scene == scene && key_of(r) == series[s].first && r.rms_error > 0 && r.ms_per_step > 0)
+          block << r.ms_per_step << ' ' << r.rms_error << '\n';
+      if (block.str().empty()) continue;
+      gp << "$s" << s << " << EOD\n" << block.str() << "EOD\n";
+      plot += std::string(k++ ? ", " : "") + "$s" + std::to_string(s) + " using 1:2 with points pt " +
+              std::to_string(s + 4) + " ps 1.6 lc " + std::to_string(s + 1) + " title '" + series[s].second + "'";
+    }
+    std::vector<const ParetoRow*> front;
+    for (const ParetoRow& r : rows)
+      if (r.scene == scene && r.pareto) front.push_back(&r);
+    std::sort(front.begin(), front.end(), [](auto* a, auto* b) { return a->ms_per_step < b->ms_per_step; });
+    if (!front.empty()) {
+      gp << "$front << EOD\n";
+      for (const ParetoRow* r : front) gp << r->ms_per_step << ' ' << r->rms_error << '\n';
+      gp << "EOD\n";
+      plot += ", $front using 1:2 with steps lw 1.5 lc rgb '#444444' dt 2 title 'Pareto front'";
+    }
+    for (const ParetoRow& r : rows)
+      if (r.scene == scene && r.method == "full" && r.ms_per_step > 0)
+        gp << "set arrow from " << r.ms_per_step << ", graph 0 to " << r.ms_per_step
+           << ", graph 1 nohead dt 3 lc rgb '#aa0000'\nset label 'full space " << fmt_ms(r.ms_per_step) << "' at "
+           << r.ms_per_step << ", graph 0.05 right offset -0.5,0 font ',8' tc rgb '#aa0000'\n";
+    gp << (k ? plot : std::string("plot NaN notitle")) << "\n";
+  }
+  gp << "unset multiplot\n";
+  return gp.str();
+}
+
+}  // namespace
+
+void add_bench_pareto_command(CLI::App& bench, int& exit_code) {
+  struct Opts {
+    std::vector<std::string> scenes, sets;
+    std::string out, peer, bake_dir;
+    int steps = 0, training_poses = 0;
+    bool quick = false;
+  };
+  auto o = std::make_shared<Opts>();
+  CLI::App* c = bench.add_subcommand("pareto", "error against full space vs ms/step for every method configuration (CSV + PNG)");
+  c->add_option("scenes", o->scenes, "scene files (TOML) whose body 0 has [body.domains]")->required();
+  c->add_option("--out", o->out, "output folder (created)")->required();
+  c->add_option("--bake-dir", o->bake_dir, "bake cache folder (default OUT/bakes; pareto and tables can share one)");
+  c->add_option("--steps", o->steps, "steps per run (default: each scene's [simulation] steps)");
+  c->add_option("--set", o->sets, "override a scene key in every scene (e.g. body.armadillo.mesh=PATH)");
+  c->add_option("--training-poses", o->training_poses, "cubature training poses (default: the scene's)");
+  c->add_option("--peer", o->peer, "peer.csv of `quilt bench peer` to draw as a further panel");
+  c->add_flag("--quick", o->quick, "two points per sweep");
+  c->callback([o, &exit_code] {
+    if (o->steps < 0 || o->training_poses < 0) {
+      std::fprintf(stderr, "error: --steps and --training-poses must be positive\n");
+      exit_code = 2;
+      return;
+    }
+    std::vector<SceneDesc> bases;
+    for (const auto& path : o->scenes) {
+      auto scene = load_scene(path, o->sets);
+      if (!scene.ok()) {
+        std::fprintf(stderr, "error: %s\n", scene.error().to_string().c_str());
+        exit_code = 2;
+        return;
+      }
+      if (scene->bodies.empty() || !scene->bodies[0].has_domains) {
+        std::fprintf(stderr, "error: %s: body 0 needs [body.domains] (the multidomain configuration)\n", path.c_str());
+        exit_code = 2;
+        return;
+      }
+      bases.push_back(std::move(scene.value()));
+    }
+    std::vector<ParetoRow> peer_rows;
+    if (!o->peer.empty()) {
+      std::string err;
+      if (!read_peer(o->peer, peer_rows, err)) {
+        std::fprintf(stderr, "error: %s\n", err.c_str());
+        exit_code = 2;
+        return;
+      }
+    }
+    std::error_code ec;
+    const std::string bake_dir = o->bake_dir.empty() ? (fs::path(o->out) / "bakes").string() : o->bake_dir;
+    fs::create_directories(bake_dir, ec);
+    if (ec) {
+      std::fprintf(stderr, "error: %s: cannot create: %s\n", bake_dir.c_str(), ec.message().c_str());
+      exit_code = 4;
+      return;
+    }
+    std::vector<ParetoRow> rows;
+    std::vector<std::string> scene_names;
+    std::set<std::string> seen;
+    const auto t_all = Clock::now();
+    for (std::size_t i = 0; i < bases.size(); ++i) {
+      const SceneDesc& base = bases[i];
+      const std::string name = fs::path(base.path).stem().string();
+      scene_names.push_back(name);
+      const int steps = o->steps > 0 ? o->steps : std::max(2, base.settings.steps);
+      const std::size_t first = rows.size();
+      const auto t_scene = Clock::now();
+      auto build = [&](const MethodConfig& cfg, ParetoRow& row) -> std::unique_ptr<World> {
+        row.scene = name, row.method = std::string(to_string(cfg.method)), row.cubature = cubature_column(cfg);
+        row.config = config_label(cfg), row.modes = cfg.method == BodyMethod::Full ? 0 : cfg.modes;
+        row.samples = cfg.cubature == "exact" ? 0 : cfg.samples, row.spring_stiffness = cfg.spring_stiffness;
+        Warnings w;
+        const auto t0 = Clock::now();
+        auto r = World::create(configure(base, cfg, bake_dir, o->training_poses), w);
+        row.build_s = seconds_since(t0);
+        for (const auto& s : w)
+          if (seen.insert(s).second) std::fprintf(stderr, "warning: %s\n", s.c_str());
+        if (!r.ok()) {
+          row.note = "could not be built: " + r.error().to_string();
+          return nullptr;
+        }
+        auto world = std::move(r.value());
+        row.dofs = degrees_of_freedom(*world, 0);
+        row.cubature_tets = cubature_counts(*world, 0).total_samples;
+        return world;
+      };
+      // The reference first: full space, every vertex recorded.
+      MethodConfig full;
+      full.method = BodyMethod::Full;
+      ParetoRow ref_row;
+      auto ref_world = build(full, ref_row);
+      if (!ref_world) {
+        std::fprintf(stderr, "error: %s: %s\n", name.c_str(), ref_row.note.c_str());
+        exit_code = 3;
+        return;
+      }
+      const TetMesh& mesh = ref_world->registry().get<TetMesh>(ref_world->entity(0));
+      const Vec3 lo = mesh.rest_positions.rowwise().minCoeff(), hi = mesh.rest_positions.rowwise().maxCoeff();
+      const double diagonal = (hi - lo).norm();
+      const double edge_stiffness = base.bodies[0].material.youngs_modulus * mean_edge_length(mesh);
+      std::vector<Mat3X> ref;
+      ref.reserve(static_cast<std::size_t>(steps));
+      std::fprintf(stderr, "%s: full-space reference, %d steps ...\n", name.c_str(), steps);
+      run_config(*ref_world, steps, ref, true, diagonal, ref_row);
+      ref_world.reset();
+      if (ref_row.failed_step >= 0) {
+        std::fprintf(stderr, "error: %s: the full-space reference failed: %s\n", name.c_str(), ref_row.note.c_str());
+        exit_code = 3;
+        return;
+      }
+      std::fprintf(stderr, "%s: reference %.1f ms/step\n", name.c_str(), ref_row.ms_per_step);
+      rows.push_back(ref_row);
+      // The scene's own multidomain DoFs decide the single domain's "same DoFs" mode count.
+      const int r0 = base.bodies[0].basis.modes;
+      int same_dofs = r0;
+      {
+        MethodConfig md;
+        md.method = BodyMethod::Multidomain, md.modes = r0;
+        ParetoRow probe;
+        // One free domain adds its own 6 rigid DoFs; a pinned one is anchored and adds none.
+        const int rigid = base.bodies[0].pins.empty() && base.bodies[0].attachments.empty() ? 6 : 0;
+        if (auto w = build(md, probe)) same_dofs = std::max(r0, degrees_of_freedom(*w, 0) - rigid);
+      }
+      for (const MethodConfig& cfg : sweep(r0, same_dofs, edge_stiffness, o->quick)) {
+        ParetoRow row;
+        auto world = build(cfg, row);
+        if (world) run_config(*world, steps, ref, false, diagonal, row);
+        std::fprintf(stderr, "%s: %-12s %-44s build %6.1f s  %9.3f ms/step  error %.3e%s%s\n", name.c_str(),
+                     row.method.c_str(), row.config.c_str(), row.build_s, row.ms_per_step, row.rms_error,
+                     row.note.empty() ? "" : "  ", row.note.c_str());
+        rows.push_back(row);
+      }
+      mark_front(rows, first);
+      std::fprintf(stderr, "%s: %.0f s\n", name.c_str(), seconds_since(t_scene));
+    }
+    if (!peer_rows.empty()) {
+      const std::size_t first = rows.size();
+      rows.insert(rows.end(), peer_rows.begin(), peer_rows.end());
+      for (std::size_t i = first; i < rows.size(); ++i)
+        if (rows[i].rms_error == 0.0) rows[i].method = "full";  // the peer run's own reference
+      mark_front(rows, first);
+      scene_names.push_back("peer beam");
+    }
+
+    std::ostringstream csv;
+    csv.precision(8);
+    csv << "scene,method,cubature,config,modes,samples,spring_stiffness,dofs,cubature_tets,ms_per_step,"
+           "rms_error_over_diagonal,max_error_over_diagonal,steps,failed_step,build_s,pareto,note\n";
+    for (const ParetoRow& r : rows)
+      csv << csv_safe(r.scene) << ',' << csv_safe(r.method) << ',' << r.cubature << ',' << csv_safe(r.config) << ','
+          << r.modes << ',' << r.samples << ',' << r.spring_stiffness << ',' << r.dofs << ',' << r.cubature_tets << ','
+          << r.ms_per_step << ',' << r.rms_error << ',' << r.max_error << ',' << r.steps << ',' << r.failed_step << ','
+          << r.build_s << ',' << (r.pareto ? 1 : 0) << ',' << csv_safe(r.note) << '\n';
+    const std::string csv_path = (fs::path(o->out) / "pareto.csv").string();
+    if (auto st = write_file_atomic(csv_path, csv.str()); !st.ok()) {
+      std::fprintf(stderr, "error: %s\n", st.error().to_string().c_str());
+      exit_code = 4;
+    }
+    const int panels = static_cast<int>(scene_names.size());
+    const std::string png = (fs::path(o->out) / "pareto.png").string();
+    if (!draw_png(png, panels >= 2 ? 1400 : 800, 520 * ((panels + 1) / 2), chart(rows, scene_names))) {
+      std::fprintf(stderr, "error: gnuplot could not draw %s (is gnuplot installed?)\n", png.c_str());
+      exit_code = 4;
+    }
+    std::printf("%-12s %-12s %-11s %-44s %6s %9s %11s %11s %s\n", "scene", "method", "cubature", "config", "dofs",
+                "ms/step", "rms/diag", "max/diag", "front");
+    for (const ParetoRow& r : rows)
+      std::printf("%-12s %-12s %-11s %-44s %6d %9.3f %11.3e %11.3e %s%s%s\n", r.scene.c_str(), r.method.c_str(),
+                  r.cubature.c_str(), r.config.c_str(), r.dofs, r.ms_per_step, r.rms_error, r.max_error,
+                  r.pareto ? "*" : "", r.note.empty() ? "" : "  ", r.note.c_str());
+    std::printf("\n%s and %s written in %.0f s\n", csv_path.c_str(), png.c_str(), seconds_since(t_all));
+  });
+}
+
+}  // namespace quilt::cli
