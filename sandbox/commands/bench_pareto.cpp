@@ -1,5 +1,6 @@
-// quilt bench pareto SCENE... --out DIR [--steps N] [--quick] [--peer PEER.csv]
+// quilt bench pareto SCENE... --out DIR [--steps N] [--quick] [--peer PEER.csv] [--bake-dir DIR]
 //                   [--training-poses N] [--set k=v]...
+// quilt bench pareto --replot PARETO.csv --out DIR     (redraw the chart only)
 // Speed against accuracy (issue 8, DESIGN §4): each scene's body 0 (it must have [body.domains])
 // is simulated in full space — the reference — and again in every configuration below, from the
 // same start, for the same steps. Error = RMS over the run of every vertex's distance to the
@@ -227,6 +228,53 @@ std::string fmt_ms(double ms) {
   return buf;
 }
 
+/// Rows of a pareto.csv this command wrote (for --replot): the columns the chart needs.
+bool read_pareto_csv(const std::string& path, std::vector<ParetoRow>& rows, std::vector<std::string>& scenes,
+                     std::string& error) {
+  std::ifstream in(path);
+  if (!in) {
+    error = path + ": cannot be read";
+    return false;
+  }
+  auto split = [](const std::string& line) {
+    std::vector<std::string> f;
+    std::stringstream ss(line);
+    for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
+    if (!line.empty() && line.back() == ',') f.emplace_back();
+    return f;
+  };
+  std::string line;
+  std::getline(in, line);
+  const std::vector<std::string> header = split(line);
+  auto col = [&](const char* name) {
+    for (std::size_t i = 0; i < header.size(); ++i)
+      if (header[i] == name) return static_cast<int>(i);
+    return -1;
+  };
+  const int c_scene = col("scene"), c_method = col("method"), c_cub = col("cubature"), c_config = col("config"),
+            c_ms = col("ms_per_step"), c_err = col("rms_error_over_diagonal"), c_front = col("pareto");
+  if (std::min({c_scene, c_method, c_cub, c_config, c_ms, c_err, c_front}) < 0) {
+    error = path + ":1: not a pareto.csv of `quilt bench pareto` (missing columns)";
+    return false;
+  }
+  for (int n = 2; std::getline(in, line); ++n) {
+    const std::vector<std::string> f = split(line);
+    if (f.size() != header.size()) {
+      error = path + ":" + std::to_string(n) + ": " + std::to_string(f.size()) + " fields, the header has " +
+              std::to_string(header.size());
+      return false;
+    }
+    ParetoRow r;
+    r.scene = f[c_scene], r.method = f[c_method], r.cubature = f[c_cub], r.config = f[c_config];
+    r.ms_per_step = std::strtod(f[c_ms].c_str(), nullptr);
+    r.rms_error = std::strtod(f[c_err].c_str(), nullptr);
+    r.pareto = f[c_front] == "1";
+    if (std::find(scenes.begin(), scenes.end(), r.scene) == scenes.end()) scenes.push_back(r.scene);
+    rows.push_back(r);
+  }
+  return true;
+}
+
 std::string gp_escape(std::string s) {
   for (char& c : s)
     if (c == '\'' || c == '"') c = ' ';
@@ -252,7 +300,7 @@ std::string chart(const std::vector<ParetoRow>& rows, const std::vector<std::str
   const int n = static_cast<int>(scenes.size());
   const int cols = n >= 2 ? 2 : 1, lines = (n + cols - 1) / cols;
   gp << "set multiplot layout " << lines << "," << cols << "\n"
-     << "set logscale xy\nset grid\nset format y '10^{%L}'\nset key outside right top font ',8'\n"
+     << "set logscale xy\nset grid\nset format y '10^{%L}'\nset key outside bottom center horizontal maxcols 3 font ',8' samplen 1.5\n"
      << "set xlabel 'ms per step (median)'\nset ylabel 'RMS vertex error / bbox diagonal'\n"
      ;
   for (const std::string& scene : scenes) {
@@ -299,18 +347,25 @@ std::string chart(const std::vector<ParetoRow>& rows, const std::vector<std::str
   return gp.str();
 }
 
+bool draw_pareto(const std::vector<ParetoRow>& rows, const std::vector<std::string>& scenes, const std::string& png) {
+  const int panels = static_cast<int>(scenes.size());
+  if (draw_png(png, panels >= 2 ? 1300 : 700, 600 * ((panels + 1) / 2), chart(rows, scenes))) return true;
+  std::fprintf(stderr, "error: gnuplot could not draw %s (is gnuplot installed?)\n", png.c_str());
+  return false;
+}
+
 }  // namespace
 
 void add_bench_pareto_command(CLI::App& bench, int& exit_code) {
   struct Opts {
     std::vector<std::string> scenes, sets;
-    std::string out, peer, bake_dir;
+    std::string out, peer, bake_dir, replot;
     int steps = 0, training_poses = 0;
     bool quick = false;
   };
   auto o = std::make_shared<Opts>();
   CLI::App* c = bench.add_subcommand("pareto", "error against full space vs ms/step for every method configuration (CSV + PNG)");
-  c->add_option("scenes", o->scenes, "scene files (TOML) whose body 0 has [body.domains]")->required();
+  c->add_option("scenes", o->scenes, "scene files (TOML) whose body 0 has [body.domains]");
   c->add_option("--out", o->out, "output folder (created)")->required();
   c->add_option("--bake-dir", o->bake_dir, "bake cache folder (default OUT/bakes; pareto and tables can share one)");
   c->add_option("--steps", o->steps, "steps per run (default: each scene's [simulation] steps)");
@@ -318,7 +373,27 @@ void add_bench_pareto_command(CLI::App& bench, int& exit_code) {
   c->add_option("--training-poses", o->training_poses, "cubature training poses (default: the scene's)");
   c->add_option("--peer", o->peer, "peer.csv of `quilt bench peer` to draw as a further panel");
   c->add_flag("--quick", o->quick, "two points per sweep");
+  c->add_option("--replot", o->replot, "redraw OUT/pareto.png from a pareto.csv this command wrote (no simulation)");
   c->callback([o, &exit_code] {
+    if (!o->replot.empty()) {
+      std::vector<ParetoRow> rows;
+      std::vector<std::string> scenes;
+      std::string err;
+      if (!o->scenes.empty() || !read_pareto_csv(o->replot, rows, scenes, err)) {
+        std::fprintf(stderr, "error: %s\n", o->scenes.empty() ? err.c_str() : "--replot takes no scene files");
+        exit_code = 2;
+        return;
+      }
+      std::error_code ec;
+      fs::create_directories(o->out, ec);
+      if (!draw_pareto(rows, scenes, (fs::path(o->out) / "pareto.png").string())) exit_code = 4;
+      return;
+    }
+    if (o->scenes.empty()) {
+      std::fprintf(stderr, "error: bench pareto needs scene files (or --replot CSV)\n");
+      exit_code = 2;
+      return;
+    }
     if (o->steps < 0 || o->training_poses < 0) {
       std::fprintf(stderr, "error: --steps and --training-poses must be positive\n");
       exit_code = 2;
@@ -458,12 +533,8 @@ void add_bench_pareto_command(CLI::App& bench, int& exit_code) {
       std::fprintf(stderr, "error: %s\n", st.error().to_string().c_str());
       exit_code = 4;
     }
-    const int panels = static_cast<int>(scene_names.size());
     const std::string png = (fs::path(o->out) / "pareto.png").string();
-    if (!draw_png(png, panels >= 2 ? 1400 : 800, 520 * ((panels + 1) / 2), chart(rows, scene_names))) {
-      std::fprintf(stderr, "error: gnuplot could not draw %s (is gnuplot installed?)\n", png.c_str());
-      exit_code = 4;
-    }
+    if (!draw_pareto(rows, scene_names, png)) exit_code = 4;
     std::printf("%-12s %-12s %-11s %-44s %6s %9s %11s %11s %s\n", "scene", "method", "cubature", "config", "dofs",
                 "ms/step", "rms/diag", "max/diag", "front");
     for (const ParetoRow& r : rows)

@@ -19,7 +19,7 @@
 //  d. condition.csv/.png — the 2-norm condition number of the unified matrix A (SPD: ratio of
 //     extreme eigenvalues) every few steps of the multidomain beam, of its rigid/deformation
 //     decoupled blocks (what the two-step scheme solves), against the paper's 1e8–1e9 and 1e3–1e4.
-// Typical run time on 2 shared cores: about 4–5 minutes (20 × 4 × 4 cells, 5 × 5 grid); --quick
+// Typical run time on 2 shared cores: about 5–6 minutes (20 × 4 × 4 cells, 5 h × 7 E grid); --quick
 // (10 × 2 × 2 cells, 3 × 3 grid, shorter runs) about 15 s. Exit codes: 0 ok, 2 bad options,
 // 3 a world could not be built, 4 an output could not be written. No assertion on timings.
 #include <algorithm>
@@ -402,7 +402,10 @@ int run_stability(const StabilityOpts& o) {
                                            BodyMethod::TwoStep, BodyMethod::Springs};
   const std::vector<double> hs = o.quick ? std::vector<double>{1.0 / 30, 1.0 / 90, 1.0 / 360}
                                          : std::vector<double>{1.0 / 30, 1.0 / 60, 1.0 / 90, 1.0 / 180, 1.0 / 360};
-  const std::vector<double> Es = o.quick ? std::vector<double>{1e4, 1e6, 1e8} : std::vector<double>{1e4, 1e5, 1e6, 1e7, 1e8};
+  // 1e3 and 3e3 make the beam's gravity strain ρgL/E 10 and 3: the sag inverts elements and is
+  // where the reduced methods' one Newton step and energy check first give way.
+  const std::vector<double> Es = o.quick ? std::vector<double>{1e4, 1e6, 1e8}
+                                         : std::vector<double>{1e3, 3e3, 1e4, 1e5, 1e6, 1e7, 1e8};
   const double T_map = o.quick ? 0.5 : 1.0;
   int status = 0;
   auto write = [&](const std::string& name, const std::string& text) {
@@ -461,7 +464,7 @@ int run_stability(const StabilityOpts& o) {
       gp << "EOD\nplot $d" << method_name(m) << " using 1:2:3 with points pt 5 ps 3 lc rgb variable\n";
     }
     gp << "unset multiplot";
-    png("stability_map.png", 1500, 360, gp.str());
+    png("stability_map.png", 1500, 420, gp.str());
   }
   std::printf("a. stability map (%g s per cell; 'ok' stable, else the first failing time in s; "
               "* = full space with unconverged Newton steps)\n",

@@ -101,6 +101,11 @@ TEST_F(BenchParetoTablesEnergy, ParetoQuickBeamHasEveryMethodAndANonDominatedFro
   EXPECT_GE(front, 1);
   if (have_gnuplot()) {
     EXPECT_GT(fs::file_size(fs::path(out_) / "pareto.png"), 1000u);
+    // --replot redraws the chart from the CSV alone.
+    const std::string again = dir_ + "/replot";
+    const test::ProcResult re = quilt("bench pareto --replot " + quote(out_ + "/pareto.csv") + " --out " + quote(again));
+    EXPECT_EQ(re.code, 0) << re.err;
+    EXPECT_GT(fs::file_size(fs::path(again) / "pareto.png"), 1000u);
   }
   expect_no_leftovers();
 }
@@ -116,6 +121,11 @@ TEST_F(BenchParetoTablesEnergy, ParetoRefusesASceneWithoutDomainsAndABadPeerFile
   const test::ProcResult peer = quilt("bench pareto " + quote(kBeam) + " --peer " + quote(bad_peer) + " --out " + quote(out_));
   EXPECT_EQ(peer.code, 2);
   EXPECT_NE(peer.err.find("peer.csv:2:"), std::string::npos) << "names the file and line: " << peer.err;
+  const std::string bad_csv = dir_ + "/pareto.csv";
+  std::ofstream(bad_csv) << "scene,method,cubature,config,ms_per_step,rms_error_over_diagonal,pareto\nbeam,full\n";
+  const test::ProcResult replot = quilt("bench pareto --replot " + quote(bad_csv) + " --out " + quote(out_));
+  EXPECT_EQ(replot.code, 2);
+  EXPECT_NE(replot.err.find("pareto.csv:2:"), std::string::npos) << replot.err;
   EXPECT_FALSE(fs::exists(out_)) << "nothing is written on bad input";
 }
 
