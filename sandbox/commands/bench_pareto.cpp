@@ -19,9 +19,10 @@
 // error against ms/step per scene with the front drawn. --peer adds the rows of `quilt bench peer`'s
 // peer.csv (its own Neo-Hookean beam, against its own quilt full reference) as a further panel.
 // Bakes are cached in DIR/bakes, one file per configuration; cubature training states are shared
-// within the run (systems/bake/cubature_bake.cpp). Run time on 2 shared cores: beam ~2 min,
-// hammock ~6 min, armadillo_101k (120 steps) ~25 min, most of it the full-space reference and the
-// cubature training; --quick beam ~40 s. Exit codes: 0 ok, 2 bad options or scene, 3 the
+// within the run (systems/bake/cubature_bake.cpp). Measured run time on 2 shared cores with
+// --training-poses 20, bakes cold / cached: beam 46 s / 12 s, hammock 3.3 / 1.3 min,
+// armadillo_101k (120 steps) 34 / 21 min, most of it the full-space reference (4.7 s a step) and the
+// cubature training; --quick beam about 30 s. Exit codes: 0 ok, 2 bad options or scene, 3 the
 // reference could not be built or failed, 4 an output could not be written. No timing asserts.
 #include <algorithm>
 #include <chrono>

@@ -14,8 +14,9 @@
 //      ours            multidomain, domain and uniform interface cubature.
 //  DIR/tables.md renders both as Markdown, DIR/tables.png charts Table 4 (log frame rate).
 // Each run: one warm-up step, then --steps timed steps (default 30) or 20 s, whichever ends first.
-// Bakes are cached in DIR/bakes. Run time on 2 shared cores: beam and hammock ~2 min each; an
-// 100K-tet mesh ~10 min per mode count, most of it bases and cubature training (use
+// Bakes are cached in DIR/bakes. Measured run time on 2 shared cores: beam, hammock and
+// caterpillar at 20/30/40 modes 3.4 min with their bakes mostly cached; armadillo_101k at 20 modes
+// 20 s cached, about 12 minutes cold (two partitions' cubature training and the bases; use
 // --training-poses 20 to halve the training). Exit codes: 0 ok, 2 bad options or scene, 4 an
 // output could not be written. A configuration that cannot be built or fails is a row with a note.
 #include <algorithm>
