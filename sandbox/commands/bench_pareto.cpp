@@ -5,7 +5,7 @@
 // is simulated in full space — the reference — and again in every configuration below, from the
 // same start, for the same steps. Error = RMS over the run of every vertex's distance to the
 // reference, divided by the rest bounding-box diagonal; speed = median ms/step after one warm-up
-// step. Configurations (--quick: the first and last of each sweep):
+// step. Configurations (--quick: the first and last of each sweep; samples 25 and 100):
 //   subspace     one domain, optimized cubature (max(200, 2r) samples), r = the scene's modes,
 //                half and all of the multidomain DoFs (Table 4's "single domain with the same DoFs")
 //   multidomain  the scene's domains, exact forces, r = 10, 20, 30, 40
@@ -22,7 +22,7 @@
 // within the run (systems/bake/cubature_bake.cpp). Measured run time on 2 shared cores with
 // --training-poses 20, bakes cold / cached: beam 46 s / 12 s, hammock 3.3 / 1.3 min,
 // armadillo_101k (120 steps) 34 / 21 min, most of it the full-space reference (4.7 s a step) and the
-// cubature training; --quick beam about 30 s. Exit codes: 0 ok, 2 bad options or scene, 3 the
+// cubature training; --quick beam about 10 s. Exit codes: 0 ok, 2 bad options or scene, 3 the
 // reference could not be built or failed, 4 an output could not be written. No timing asserts.
 #include <algorithm>
 #include <chrono>
@@ -155,7 +155,8 @@ std::vector<MethodConfig> sweep(int r0, int same_dofs, double edge_stiffness, bo
   // The sample sweep fits each rule to tolerance 0 so that the budget, not the default 2%
   // training-error target, decides how many elements it keeps; the last row is the default rule.
   for (const char* cub : {"uniform", "nonuniform"}) {
-    for (double n : pick({25, 50, 100, 200})) {
+    // --quick stops at 100: the greedy fit's cost grows faster than the budget (200: 15 s).
+    for (double n : quick ? std::vector<double>{25, 100} : std::vector<double>{25, 50, 100, 200}) {
       add(BodyMethod::Multidomain, cub, r0, int(n), 0);
       out.back().tolerance = 0.0;
     }

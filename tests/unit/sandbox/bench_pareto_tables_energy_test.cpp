@@ -3,7 +3,7 @@
 // the full-space row is the zero of the error, the multidomain beam is within 1% of it, the
 // two-step scheme is far off (the paper's artificial damping of the rigid motion), the Pareto
 // front is non-dominated, one-step energy dissipation follows full-space backward Euler's.
-// No assertion on timings beyond "finite and positive". About 60 s on two shared cores.
+// No assertion on timings beyond "finite and positive". About 40 s on two shared cores.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -53,7 +53,7 @@ class BenchParetoTablesEnergy : public ::testing::Test {
 };
 
 TEST_F(BenchParetoTablesEnergy, ParetoQuickBeamHasEveryMethodAndANonDominatedFront) {
-  const test::ProcResult r = quilt("bench pareto " + quote(kBeam) + " --quick --steps 30 --out " + quote(out_));
+  const test::ProcResult r = quilt("bench pareto " + quote(kBeam) + " --quick --steps 30 --training-poses 10 --out " + quote(out_));
   ASSERT_EQ(r.code, expected_code()) << r.err << r.out;
   const Csv csv = read_csv(out_ + "/pareto.csv");
   expect_columns(csv, {"scene", "method", "cubature", "config", "modes", "samples", "spring_stiffness", "dofs",
