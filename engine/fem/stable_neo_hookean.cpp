@@ -14,6 +14,7 @@ StableNeoHookeanModel StableNeoHookeanModel::from_lame(double mu_lin, double lam
   m.lambda = lambda_lin + 5.0 / 6.0 * mu_lin;
   // Rest stress: mu' − mu'/4 + lambda'(1 − alpha) = 0.
   m.alpha = 1.0 + 0.75 * m.mu / m.lambda;
+  m.rest_psi = 0.5 * m.lambda * (1.0 - m.alpha) * (1.0 - m.alpha) - 0.5 * m.mu * std::log(4.0);
   return m;
 }
 
@@ -22,7 +23,7 @@ SigmaEnergy StableNeoHookeanModel::evaluate(const Vec3& sigma, unsigned flags) c
   const double ic = sigma.squaredNorm();
   const double J = sigma(0) * sigma(1) * sigma(2);
   const double jm = J - alpha;
-  e.psi = 0.5 * mu * (ic - 3.0) + 0.5 * lambda * jm * jm - 0.5 * mu * std::log(ic + 1.0);
+  e.psi = 0.5 * mu * (ic - 3.0) + 0.5 * lambda * jm * jm - 0.5 * mu * std::log(ic + 1.0) - rest_psi;
   if (!(flags & (kForce | kStiffness))) return e;
   const Vec3 dJ(sigma(1) * sigma(2), sigma(0) * sigma(2), sigma(0) * sigma(1));
   const double c = mu * (1.0 - 1.0 / (ic + 1.0));

@@ -11,6 +11,10 @@ namespace detail {
 /// (= 1 + mu/lambda'), which makes P(I) = 0 and the small-strain response 2 mu ε + lambda tr ε I.
 struct StableNeoHookeanModel {
   double mu = 0.0, lambda = 0.0, alpha = 1.0;  ///< the primed (energy) parameters
+  /// Ψ at rest, λ'(1 − α)²/2 − μ' log 4 / 2, subtracted so that the rest state holds no energy
+  /// (the paper's Ψ has this constant; the energy checks compare energies with 0 and bound
+  /// kinetic energy by the most the body has held, which a negative rest energy broke).
+  double rest_psi = 0.0;
   static StableNeoHookeanModel from_lame(double mu_lin, double lambda_lin);
   SigmaEnergy evaluate(const Vec3& sigma, unsigned flags) const;
 };

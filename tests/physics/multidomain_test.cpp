@@ -308,8 +308,9 @@ TEST(Stability, SquashedBodyRecoversOrIsReported) {
                 failed_at < 0 ? "recovered (no failed step)" : ("failed at step " + std::to_string(failed_at) + ": " + message).c_str(),
                 farthest);
     EXPECT_LT(farthest, 10.0) << "the body flew apart and no step failed";
-    if (failed_at >= 0) {
-      EXPECT_NE(message.find("energy"), std::string::npos) << message;
+    if (failed_at >= 0) {  // reported by the energy bounds or the deformation bound
+      EXPECT_TRUE(message.find("energy") != std::string::npos || message.find("deformed by") != std::string::npos)
+          << message;
     }
   }
 }

@@ -129,7 +129,9 @@ Closed closed_form(const Material& m, const Mat3& F) {
       // Smith et al. 2018 §3.4: mu' = 4/3 mu, lambda' = lambda + 5/6 mu, alpha = 1 + mu/lambda'.
       const double mp = 4.0 / 3.0 * mu, lp = la + 5.0 / 6.0 * mu, alpha = 1.0 + mu / lp;
       const double ic = F.squaredNorm(), J = F.determinant();
-      return {0.5 * mp * (ic - 3) + 0.5 * lp * (J - alpha) * (J - alpha) - 0.5 * mp * std::log(ic + 1),
+      // Shifted by its rest value so that Ψ(I) = 0 (a constant: stress and stiffness unchanged).
+      const double rest = 0.5 * lp * (1 - alpha) * (1 - alpha) - 0.5 * mp * std::log(4.0);
+      return {0.5 * mp * (ic - 3) + 0.5 * lp * (J - alpha) * (J - alpha) - 0.5 * mp * std::log(ic + 1) - rest,
               mp * (1.0 - 1.0 / (ic + 1.0)) * F + lp * (J - alpha) * cofactor(F)};
     }
   }
@@ -210,9 +212,7 @@ TEST_P(MaterialTest, RestStateIsStressFree) {
     const StressResult s = compute_stress(m, Mat3::Identity(), kAll);
     EXPECT_LE(s.P.norm(), 1e-12 * m.mu());
     EXPECT_FALSE(s.clamped);
-    if (m.model != MaterialModel::NeoHookean) {
-      EXPECT_NEAR(s.psi, 0.0, 1e-12 * m.mu());
-    }
+    EXPECT_NEAR(s.psi, 0.0, 1e-12 * m.mu()) << "every material holds no energy at rest";
   }
 }
 
@@ -319,9 +319,7 @@ TEST_P(MaterialTest, RigidMotionInvariance) {
       const Vec3 t = trial == 0 ? Vec3::Zero() : Vec3(n(rng), n(rng), n(rng));
       const ElementResult r = compute_element(m, rest, deform(X, R, t), kEnergy | kForce);
       EXPECT_LE(r.force.norm(), 1e-10 * fscale) << to_string(m.model);
-      if (m.model != MaterialModel::NeoHookean) {  // SNH's rest energy is a nonzero constant
-        EXPECT_LE(std::abs(r.energy), 1e-12 * m.mu() * rest.volume);
-      }
+      EXPECT_LE(std::abs(r.energy), 1e-12 * m.mu() * rest.volume) << to_string(m.model);
     }
     // Deformed, then moved rigidly: energy invariant, forces rotate along.
     for (const Mat3& F : test_gradients(11)) {
