@@ -13,7 +13,7 @@
 #include <set>
 #include <string>
 
-#include "tests/support/bench_csv.hpp"
+#include "tests/support/bench_support.hpp"
 #include "tests/support/process.hpp"
 #include "tests/support/test_meshes.hpp"
 
@@ -22,7 +22,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-using test::binary_dir;
 using test::Csv;
 using test::expect_columns;
 using test::have_gnuplot;
@@ -31,25 +30,13 @@ const auto& quote = test::shell_quote;
 
 const std::string kBeam = QUILT_SOURCE_DIR "/assets/scenes/paper/beam.toml";
 
-class BenchParetoTablesEnergy : public ::testing::Test {
+class BenchParetoTablesEnergy : public test::BenchCommandTest {
  protected:
-  void SetUp() override {
-    ASSERT_FALSE(binary_dir().empty()) << "QUILT_BINARY_DIR is not set";
-    ASSERT_TRUE(fs::exists(binary_dir() + "/quilt")) << binary_dir() << "/quilt not built";
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    dir_ = test::scratch_dir(std::string("bench_pareto_tables_energy/") + info->name());
-    out_ = (fs::path(dir_) / "out").string();
-    fs::remove_all(out_);
-  }
-  test::ProcResult quilt(const std::string& args) {
-    return test::run_program(binary_dir() + "/quilt", args, dir_, "OMP_WAIT_POLICY=passive");
-  }
-  int expected_code() const { return have_gnuplot() ? 0 : 4; }
+  BenchParetoTablesEnergy() : BenchCommandTest("bench_pareto_tables_energy") {}
   void expect_no_leftovers() {
     for (const auto& e : fs::recursive_directory_iterator(out_))
       EXPECT_EQ(e.path().filename().string().find(".tmp"), std::string::npos) << "leftover " << e.path();
   }
-  std::string dir_, out_;
 };
 
 TEST_F(BenchParetoTablesEnergy, ParetoQuickBeamHasEveryMethodAndANonDominatedFront) {

@@ -11,7 +11,7 @@
 #include <string>
 #include <vector>
 
-#include "tests/support/bench_csv.hpp"
+#include "tests/support/bench_support.hpp"
 #include "tests/support/process.hpp"
 #include "tests/support/test_meshes.hpp"
 
@@ -20,29 +20,15 @@ namespace {
 
 namespace fs = std::filesystem;
 
-using test::binary_dir;
 using test::Csv;
 using test::expect_columns;
 using test::have_gnuplot;
 using test::read_csv;
 const auto& quote = test::shell_quote;
 
-class BenchStabilityPeer : public ::testing::Test {
+class BenchStabilityPeer : public test::BenchCommandTest {
  protected:
-  void SetUp() override {
-    ASSERT_FALSE(binary_dir().empty()) << "QUILT_BINARY_DIR is not set";
-    ASSERT_TRUE(fs::exists(binary_dir() + "/quilt")) << binary_dir() << "/quilt not built";
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    dir_ = test::scratch_dir(std::string("bench_stability_peer/") + info->name());
-    out_ = (fs::path(dir_) / "out").string();
-    fs::remove_all(out_);
-  }
-  test::ProcResult quilt(const std::string& args) {
-    return test::run_program(binary_dir() + "/quilt", args, dir_, "OMP_WAIT_POLICY=passive");
-  }
-  /// 0 with gnuplot; 4 (an output failed) without it, the CSVs still written.
-  int expected_code() const { return have_gnuplot() ? 0 : 4; }
-  std::string dir_, out_;
+  BenchStabilityPeer() : BenchCommandTest("bench_stability_peer") {}
 };
 
 TEST_F(BenchStabilityPeer, StabilityQuickWritesMapSpinDeformationAndCondition) {

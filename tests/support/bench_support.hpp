@@ -1,15 +1,18 @@
-// The CSV files `quilt bench` writes, read back for tests: a header and rows of fields (the
+// Tests of the `quilt bench` subcommands: a fixture running the built program in a scratch
+// folder, and the CSV files the benches write read back as a header and rows of fields (the
 // benches write no quoting: text fields are made CSV-safe).
 #pragma once
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <cstdlib>
+#include <filesystem>
 #include <sstream>
 #include <string>
 #include <vector>
 
 #include "tests/support/process.hpp"
+#include "tests/support/test_meshes.hpp"
 
 namespace quilt::test {
 
@@ -61,5 +64,26 @@ inline void expect_columns(const Csv& csv, const std::vector<std::string>& first
 }
 
 inline bool have_gnuplot() { return std::system("command -v gnuplot >/dev/null 2>&1") == 0; }
+
+/// Runs `quilt` from a per-test scratch folder `<suite>/<test name>`; `out_` is its `out`
+/// subfolder, removed before each test.
+class BenchCommandTest : public ::testing::Test {
+ protected:
+  explicit BenchCommandTest(std::string suite) : suite_(std::move(suite)) {}
+  void SetUp() override {
+    ASSERT_FALSE(binary_dir().empty()) << "QUILT_BINARY_DIR is not set";
+    ASSERT_TRUE(std::filesystem::exists(binary_dir() + "/quilt")) << binary_dir() << "/quilt not built";
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    dir_ = scratch_dir(suite_ + "/" + info->name());
+    out_ = (std::filesystem::path(dir_) / "out").string();
+    std::filesystem::remove_all(out_);
+  }
+  ProcResult quilt(const std::string& args) {
+    return run_program(binary_dir() + "/quilt", args, dir_, "OMP_WAIT_POLICY=passive");
+  }
+  /// 0 with gnuplot; 4 (an output failed) without it, the CSVs still written.
+  int expected_code() const { return have_gnuplot() ? 0 : 4; }
+  std::string suite_, dir_, out_;
+};
 
 }  // namespace quilt::test
