@@ -173,15 +173,20 @@ std::string Scheduler::format_table() const {
   return out;
 }
 
-std::string Scheduler::format_stage_table() const {
+std::vector<std::pair<std::string, double>> Scheduler::stage_medians() const {
   std::vector<std::pair<std::string, double>> stages;
-  double total = 0.0;
   for (const SystemTiming& t : timings()) {
     auto it = std::find_if(stages.begin(), stages.end(), [&](const auto& p) { return p.first == t.stage; });
     if (it == stages.end()) stages.emplace_back(t.stage, t.median_ms);
     else it->second += t.median_ms;
-    total += t.median_ms;
   }
+  return stages;
+}
+
+std::string Scheduler::format_stage_table() const {
+  const std::vector<std::pair<std::string, double>> stages = stage_medians();
+  double total = 0.0;
+  for (const auto& stage : stages) total += stage.second;
   std::size_t w = 5;
   for (const auto& [name, ms] : stages) w = std::max(w, name.size());
   char buf[160];

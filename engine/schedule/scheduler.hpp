@@ -65,8 +65,10 @@ class Scheduler {
   /// Aligned text table: system | reads | writes | median ms | mean ms | share %, then a
   /// "total" row (sums of medians and means). Share is each median over the summed medians.
   std::string format_table() const;
-  /// The paper's Table 3 breakdown: summed medians per stage, in order of first appearance,
-  /// with shares and a total row.
+  /// The paper's Table 3 breakdown: summed system medians per stage, in order of first
+  /// appearance [ms].
+  std::vector<std::pair<std::string, double>> stage_medians() const;
+  /// stage_medians() as a text table with shares and a total row.
   std::string format_stage_table() const;
 
   std::size_t size() const { return entries_.size(); }

@@ -11,6 +11,7 @@
 #include "components/subspace_model.hpp"
 #include "engine/ecs/registry.hpp"
 #include "engine/io/scene_desc.hpp"
+#include "engine/io/scene_toml.hpp"
 #include "quilt/world.hpp"
 
 namespace quilt::cli {
@@ -81,6 +82,33 @@ inline SceneDesc configure(const SceneDesc& base, const MethodConfig& c, const s
   const std::string stem = std::filesystem::path(base.path).stem().string();
   s.path = (std::filesystem::path(bake_dir) / (stem + "-" + config_tag(c) + ".toml")).string();
   return s;
+}
+
+/// Parses every scene (with the overrides) and checks that its body 0 has [body.domains], the
+/// multidomain configuration every sweep starts from; prints the first problem and returns false.
+inline bool load_domain_scenes(const std::vector<std::string>& paths, const std::vector<std::string>& sets,
+                               std::vector<SceneDesc>& out) {
+  for (const auto& path : paths) {
+    auto scene = load_scene(path, sets);
+    if (!scene.ok()) {
+      std::fprintf(stderr, "error: %s\n", scene.error().to_string().c_str());
+      return false;
+    }
+    if (scene->bodies.empty() || !scene->bodies[0].has_domains) {
+      std::fprintf(stderr, "error: %s: body 0 needs [body.domains] (the multidomain configuration)\n", path.c_str());
+      return false;
+    }
+    out.push_back(std::move(scene.value()));
+  }
+  return true;
+}
+
+/// Creates `dir` (and parents); prints why not and returns false.
+inline bool create_folder(const std::string& dir) {
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec) std::fprintf(stderr, "error: %s: cannot create: %s\n", dir.c_str(), ec.message().c_str());
+  return !ec;
 }
 
 /// Σ (r_i + 6 when free) of a body in domains, 3 × free vertices in full space.

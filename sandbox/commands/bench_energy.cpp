@@ -25,6 +25,7 @@
 #include <string>
 #include <vector>
 
+#include "commands/bench_configs.hpp"
 #include "commands/bench_output.hpp"
 #include "commands/commands.hpp"
 #include "commands/common.hpp"
@@ -111,10 +112,7 @@ void add_bench_energy_command(CLI::App& bench, int& exit_code) {
     }
     const fs::path out(o->out);
     const std::string bake_dir = (out / "bakes").string();
-    std::error_code ec;
-    fs::create_directories(bake_dir, ec);
-    if (ec) {
-      std::fprintf(stderr, "error: %s: cannot create: %s\n", bake_dir.c_str(), ec.message().c_str());
+    if (!create_folder(bake_dir)) {
       exit_code = 4;
       return;
     }

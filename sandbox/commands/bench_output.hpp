@@ -4,7 +4,9 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <sstream>
 #include <string>
+#include <vector>
 
 #include "engine/io/atomic_file.hpp"
 
@@ -23,6 +25,15 @@ inline std::string csv_safe(std::string s, const char* empty = "") {
   for (char& c : s)
     if (c == ',' || c == '\n' || c == '\r' || c == '"') c = ';';
   return s.empty() ? std::string(empty) : s;
+}
+
+/// Fields of one line of a CSV the benches wrote (no quoting; a trailing comma is an empty field).
+inline std::vector<std::string> split_csv_line(const std::string& line) {
+  std::vector<std::string> fields;
+  std::stringstream ss(line);
+  for (std::string f; std::getline(ss, f, ',');) fields.push_back(f);
+  if (!line.empty() && line.back() == ',') fields.emplace_back();
+  return fields;
 }
 
 /// Runs a gnuplot script drawing into a temporary PNG that replaces `png` only on success.

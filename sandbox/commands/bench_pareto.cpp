@@ -44,6 +44,7 @@
 #include "commands/common.hpp"
 #include "components/tet_mesh.hpp"
 #include "engine/io/scene_toml.hpp"
+#include "engine/util/profile.hpp"
 
 namespace quilt::cli {
 
@@ -63,12 +64,6 @@ struct ParetoRow {
   bool pareto = false;
   std::string note;
 };
-
-double median_of(std::vector<double> v) {
-  if (v.empty()) return kNaN;
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
-}
 
 double mean_edge_length(const TetMesh& m) {
   double sum = 0;
@@ -125,7 +120,7 @@ void run_config(World& w, int steps, std::vector<Mat3X>& ref, bool record, doubl
     sum2 += d2, count += x.cols(), worst = std::max(worst, dmax);
   }
   row.steps = static_cast<int>(ms.size()) + (row.failed_step == 0 ? 0 : 1);
-  row.ms_per_step = median_of(ms);
+  row.ms_per_step = ms.empty() ? kNaN : median(ms);
   if (record) {
     row.rms_error = row.max_error = 0.0;
   } else if (row.failed_step < 0 && count > 0) {
@@ -199,9 +194,7 @@ bool read_peer(const std::string& path, std::vector<ParetoRow>& rows, std::strin
     return false;
   }
   for (int n = 2; std::getline(in, line); ++n) {
-    std::vector<std::string> f;
-    std::stringstream ss(line);
-    for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
+    const std::vector<std::string> f = split_csv_line(line);
     if (f.size() < 4) {
       error = path + ":" + std::to_string(n) + ": fewer than 4 fields";
       return false;
@@ -238,16 +231,9 @@ bool read_pareto_csv(const std::string& path, std::vector<ParetoRow>& rows, std:
     error = path + ": cannot be read";
     return false;
   }
-  auto split = [](const std::string& line) {
-    std::vector<std::string> f;
-    std::stringstream ss(line);
-    for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
-    if (!line.empty() && line.back() == ',') f.emplace_back();
-    return f;
-  };
   std::string line;
   std::getline(in, line);
-  const std::vector<std::string> header = split(line);
+  const std::vector<std::string> header = split_csv_line(line);
   auto col = [&](const char* name) {
     for (std::size_t i = 0; i < header.size(); ++i)
       if (header[i] == name) return static_cast<int>(i);
@@ -260,7 +246,7 @@ bool read_pareto_csv(const std::string& path, std::vector<ParetoRow>& rows, std:
     return false;
   }
   for (int n = 2; std::getline(in, line); ++n) {
-    const std::vector<std::string> f = split(line);
+    const std::vector<std::string> f = split_csv_line(line);
     if (f.size() != header.size()) {
       error = path + ":" + std::to_string(n) + ": " + std::to_string(f.size()) + " fields, the header has " +
               std::to_string(header.size());
@@ -386,9 +372,7 @@ void add_bench_pareto_command(CLI::App& bench, int& exit_code) {
         exit_code = 2;
         return;
       }
-      std::error_code ec;
-      fs::create_directories(o->out, ec);
-      if (!draw_pareto(rows, scenes, (fs::path(o->out) / "pareto.png").string())) exit_code = 4;
+      if (!create_folder(o->out) || !draw_pareto(rows, scenes, (fs::path(o->out) / "pareto.png").string())) exit_code = 4;
       return;
     }
     if (o->scenes.empty()) {
@@ -402,19 +386,9 @@ void add_bench_pareto_command(CLI::App& bench, int& exit_code) {
       return;
     }
     std::vector<SceneDesc> bases;
-    for (const auto& path : o->scenes) {
-      auto scene = load_scene(path, o->sets);
-      if (!scene.ok()) {
-        std::fprintf(stderr, "error: %s\n", scene.error().to_string().c_str());
-        exit_code = 2;
-        return;
-      }
-      if (scene->bodies.empty() || !scene->bodies[0].has_domains) {
-        std::fprintf(stderr, "error: %s: body 0 needs [body.domains] (the multidomain configuration)\n", path.c_str());
-        exit_code = 2;
-        return;
-      }
-      bases.push_back(std::move(scene.value()));
+    if (!load_domain_scenes(o->scenes, o->sets, bases)) {
+      exit_code = 2;
+      return;
     }
     std::vector<ParetoRow> peer_rows;
     if (!o->peer.empty()) {
@@ -425,11 +399,8 @@ void add_bench_pareto_command(CLI::App& bench, int& exit_code) {
         return;
       }
     }
-    std::error_code ec;
     const std::string bake_dir = o->bake_dir.empty() ? (fs::path(o->out) / "bakes").string() : o->bake_dir;
-    fs::create_directories(bake_dir, ec);
-    if (ec) {
-      std::fprintf(stderr, "error: %s: cannot create: %s\n", bake_dir.c_str(), ec.message().c_str());
+    if (!create_folder(bake_dir)) {
       exit_code = 4;
       return;
     }

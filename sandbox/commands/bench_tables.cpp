@@ -38,6 +38,7 @@
 #include "commands/common.hpp"
 #include "engine/io/scene_toml.hpp"
 #include "engine/schedule/scheduler.hpp"
+#include "engine/util/profile.hpp"
 
 namespace quilt::cli {
 
@@ -58,12 +59,6 @@ struct TableRun {
   std::string note;
 };
 
-double median_of(std::vector<double> v) {
-  if (v.empty()) return kNaN;
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
-}
-
 void time_steps(World& w, int steps, TableRun& run) {
   std::vector<double> ms;
   const auto start = Clock::now();
@@ -83,8 +78,8 @@ void time_steps(World& w, int steps, TableRun& run) {
     if (ms.size() >= 3 && std::chrono::duration<double>(Clock::now() - start).count() > 20.0) break;
   }
   run.steps = static_cast<int>(ms.size());
-  run.ms = median_of(ms);
-  for (const SystemTiming& t : w.scheduler().timings()) run.stage_ms[t.stage] += t.median_ms;
+  run.ms = ms.empty() ? kNaN : median(ms);
+  for (const auto& [name, stage_ms] : w.scheduler().stage_medians()) run.stage_ms[name] = stage_ms;
 }
 
 std::string num(double v, const char* f = "%.1f") {
@@ -127,25 +122,12 @@ void add_bench_tables_command(CLI::App& bench, int& exit_code) {
       return;
     }
     std::vector<SceneDesc> bases;
-    for (const auto& path : o->scenes) {
-      auto scene = load_scene(path, o->sets);
-      if (!scene.ok()) {
-        std::fprintf(stderr, "error: %s\n", scene.error().to_string().c_str());
-        exit_code = 2;
-        return;
-      }
-      if (scene->bodies.empty() || !scene->bodies[0].has_domains) {
-        std::fprintf(stderr, "error: %s: body 0 needs [body.domains]\n", path.c_str());
-        exit_code = 2;
-        return;
-      }
-      bases.push_back(std::move(scene.value()));
+    if (!load_domain_scenes(o->scenes, o->sets, bases)) {
+      exit_code = 2;
+      return;
     }
     const std::string bake_dir = o->bake_dir.empty() ? (fs::path(o->out) / "bakes").string() : o->bake_dir;
-    std::error_code ec;
-    fs::create_directories(bake_dir, ec);
-    if (ec) {
-      std::fprintf(stderr, "error: %s: cannot create: %s\n", bake_dir.c_str(), ec.message().c_str());
+    if (!create_folder(bake_dir)) {
       exit_code = 4;
       return;
     }
