@@ -1,4 +1,4 @@
-// quilt bench energy --out DIR [--time T] [--quick]
+// quilt bench energy --out DIR [--time T] [--quick] [--rates R...]
 // The paper's Fig. 3: how the total energy of an undamped two-domain beam dissipates after an
 // initial deformation, for the two-step scheme and the one-step (multidomain) scheme at several
 // time steps. The beam is the paper's (1 × 0.1 × 0.1 m, 20 × 4 × 4 cells, StVK E = 1e7, ν = 0.35,
@@ -9,7 +9,7 @@
 // vertices (lumped M, the body's own elastic energy), divided by its value at the start of the
 // run (each method starts from its own projection of the bent shape). Full space (backward
 // Euler, Newton to tolerance) is drawn for comparison: it dissipates too.
-// h = 1/30, 1/60, 1/120, 1/240 s (--quick: 1/30, 1/120 and 2 s), T = 5 s unless --time.
+// h = 1/30, 1/60, 1/120, 1/240 s (--quick: 1/30, 1/120 and 2 s; --rates: h = 1/R each), T = 5 s unless --time.
 // DIR/energy.csv: method,h,time,energy_J,relative (every step); DIR/energy_summary.csv: per run
 // E(T)/E(0), the time at which it first fell below one half, the tip's amplitude over the last
 // second, ms/step; DIR/energy.png: energy and tip displacement curves.
@@ -97,12 +97,14 @@ void add_bench_energy_command(CLI::App& bench, int& exit_code) {
     std::string out;
     double time = 5.0;
     bool quick = false;
+    std::vector<double> rates;  // steps per second; empty: the paper's 30, 60, 120, 240
   };
   auto o = std::make_shared<Opts>();
   CLI::App* c = bench.add_subcommand("energy", "energy dissipation of the undamped two-domain beam, one-step vs two-step (paper Fig. 3)");
   c->add_option("--out", o->out, "output folder (created)")->required();
   c->add_option("--time", o->time, "simulated seconds per run (default 5)");
   c->add_flag("--quick", o->quick, "h = 1/30 and 1/120, 2 s");
+  c->add_option("--rates", o->rates, "steps per second to run (h = 1/rate), e.g. --rates 30 2000; full space runs at the first and last");
   c->callback([o, &exit_code] {
     if (o->quick) o->time = std::min(o->time, 2.0);
     if (!(o->time > 0)) {
@@ -110,6 +112,12 @@ void add_bench_energy_command(CLI::App& bench, int& exit_code) {
       exit_code = 2;
       return;
     }
+    for (double r : o->rates)
+      if (!(r > 0) || !std::isfinite(r)) {
+        std::fprintf(stderr, "error: --rates: %g is not a positive number of steps per second\n", r);
+        exit_code = 2;
+        return;
+      }
     const fs::path out(o->out);
     const std::string bake_dir = (out / "bakes").string();
     if (!create_folder(bake_dir)) {
@@ -146,6 +154,10 @@ void add_bench_energy_command(CLI::App& bench, int& exit_code) {
 
     std::vector<double> hs = o->quick ? std::vector<double>{1.0 / 30, 1.0 / 120}
                                       : std::vector<double>{1.0 / 30, 1.0 / 60, 1.0 / 120, 1.0 / 240};
+    if (!o->rates.empty()) {
+      hs.clear();
+      for (double r : o->rates) hs.push_back(1.0 / r);
+    }
     std::vector<std::pair<BodyMethod, double>> plan;
     for (double h : hs) plan.push_back({BodyMethod::Multidomain, h});
     for (double h : hs) plan.push_back({BodyMethod::TwoStep, h});

@@ -73,8 +73,13 @@ void solve_factorized(const SubspaceModel& model, UnifiedSystem& sys, const VecX
 
 namespace {
 
-// Rigid rows first (deformation held: q̇' = 0 in this solve), then the deformation rows with
-// the rigid velocities fixed: one block Gauss–Seidel sweep on A Q' = b, two solves per step.
+// Rigid rows first with the deformation held at its step-start velocity (q̇' = q̇ in this
+// solve), then the deformation rows with the rigid velocities fixed: one block Gauss–Seidel
+// sweep on A Q' = b from the step-start Q, two solves per step. What it drops is
+// h² K_rq (q̇' − q̇), which vanishes with h as the paper says. Holding q̇' = 0 instead (our first
+// reading of "assume the domain is rigid") drops h² K_rq q̇', which the stiff coupling layer
+// makes grow as h falls: the free bent beam kept 45% / 4.5% / 0.3% of its energy after 0.5 s at
+// h = 1/240, 1/1000, 1/4000 (one-step 74% / 92% / 98%); holding q̇ gives 50% / 92% / 98%.
 bool solve_two_step(const SubspaceModel& model, UnifiedSystem& sys) {
   std::vector<int> rigid, deform;
   for (std::size_t i = 0; i < model.size.size(); ++i) {
@@ -91,6 +96,9 @@ bool solve_two_step(const SubspaceModel& model, UnifiedSystem& sys) {
   if (!rigid.empty()) {
     VecX br(rigid.size());
     for (std::size_t i = 0; i < rigid.size(); ++i) br[i] = sys.b[rigid[i]];
+    VecX qd0(deform.size());
+    for (std::size_t i = 0; i < deform.size(); ++i) qd0[i] = sys.velocity[deform[i]];
+    br -= sub(rigid, deform) * qd0;
     Eigen::LLT<MatX> llt(sub(rigid, rigid));
     if (llt.info() != Eigen::Success) return false;
     V = llt.solve(br);

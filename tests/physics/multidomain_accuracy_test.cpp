@@ -211,15 +211,20 @@ double energy_kept(BodyMethod method, double dt) {
   return energy() / e0;
 }
 
-TEST(MultidomainAccuracy, OneStepKeepsMoreEnergyThanTwoStep) {
-  for (double dt : {1.0 / 30, 1.0 / 90, 1.0 / 300}) {
+// The two-step scheme drops only h² K_rq (q̇' − q̇) from the one-step system, so as h shrinks
+// its energy history must approach the one-step one: a consistency check of the baseline
+// (holding q̇' = 0 in its rigid solve instead lost more energy at smaller h, never converging).
+TEST(MultidomainAccuracy, TwoStepConvergesToOneStepAsTheStepShrinks) {
+  std::vector<double> gap;
+  for (double dt : {1.0 / 30, 1.0 / 300, 1.0 / 3000}) {
     const double one = energy_kept(BodyMethod::Multidomain, dt);
     const double two = energy_kept(BodyMethod::TwoStep, dt);
-    const double full = energy_kept(BodyMethod::Full, dt);
-    std::printf("free bent beam, 2 s at h = 1/%.0f: energy kept one-step %.4f, two-step %.4f (full space %.4f)\n",
-                1 / dt, one, two, full);
-    EXPECT_GT(one, two);
+    std::printf("free bent beam, 2 s at h = 1/%.0f: energy kept one-step %.4f, two-step %.4f\n", 1 / dt, one, two);
+    gap.push_back(std::abs(one - two));
   }
+  EXPECT_LT(gap[2], gap[1]);
+  EXPECT_LT(gap[1], gap[0]);
+  EXPECT_LT(gap[2], 0.02);
 }
 
 // |L(1 s)| / |L(0)| of a free, spinning, deforming bar (E = 1e5, ω = (0, 1.5, 5) rad/s).

@@ -148,7 +148,7 @@ TEST_F(BenchParetoTablesEnergy, TablesBeamRowsHaveTheSameDofsAndStageTimes) {
   expect_no_leftovers();
 }
 
-TEST_F(BenchParetoTablesEnergy, EnergyQuickOneStepDissipatesLikeFullSpaceAndTwoStepFreezes) {
+TEST_F(BenchParetoTablesEnergy, EnergyQuickOneStepDissipatesLikeFullSpaceAndTwoStepSwingsBack) {
   const test::ProcResult r = quilt("bench energy --quick --out " + quote(out_));
   ASSERT_EQ(r.code, expected_code()) << r.err << r.out;
   const Csv sum = read_csv(out_ + "/energy_summary.csv");
@@ -172,20 +172,29 @@ TEST_F(BenchParetoTablesEnergy, EnergyQuickOneStepDissipatesLikeFullSpaceAndTwoS
     // One-step follows the full-space integrator's dissipation.
     EXPECT_NEAR(sum.number(md, "final_over_start"), sum.number(full, "final_over_start"), 0.03) << "h = 1/" << inv_h;
   }
-  // At h = 1/120 the beam still swings at 2 s in one-step and full space; the two-step beam
-  // barely moves: its rigid motion is damped, the energy stays in a frozen bend.
-  const double md_amp = sum.number(row["multidomain"][120], "tip_amplitude_last_s_m");
-  const double full_amp = sum.number(row["full"][120], "tip_amplitude_last_s_m");
-  const double two_amp = sum.number(row["twostep"][120], "tip_amplitude_last_s_m");
-  EXPECT_NEAR(md_amp, full_amp, 0.2 * full_amp);
-  EXPECT_LT(two_amp, 0.5 * md_amp);
-  // Every recorded energy of the dissipative integrators stays at or below its start.
+  // Backward Euler only dissipates: the one-step and full-space energies never rise. The
+  // two-step sweep lags the rigid motion behind the deformation, and its energy swings back up
+  // after falling (by 0.62 and 0.75 of the start at h = 1/120 and 1/30 when measured): an
+  // artifact the coupled solve does not have. At h = 1/120 it also loses half its energy 4×
+  // sooner (0.15 s against 0.58 s).
   const Csv curve = read_csv(out_ + "/energy.csv");
   expect_columns(curve, {"method", "h", "time", "energy_J", "relative", "tip_z_m"}, "energy.csv");
-  std::size_t above = 0;
-  for (std::size_t i = 0; i < curve.rows.size(); ++i)
-    if (curve.text(i, "method") != "twostep" && curve.number(i, "relative") > 1.0 + 1e-6) ++above;
-  EXPECT_EQ(above, 0u);
+  std::map<std::string, double> low, rise;  // method/h → running minimum, largest rise above it
+  for (std::size_t i = 0; i < curve.rows.size(); ++i) {
+    const std::string key = curve.text(i, "method") + " 1/" + std::to_string(std::lround(1.0 / curve.number(i, "h")));
+    const double e = curve.number(i, "relative");
+    low[key] = low.count(key) ? std::min(low[key], e) : e;
+    rise[key] = std::max(rise[key], e - low[key]);
+  }
+  ASSERT_EQ(rise.size(), 6u);
+  for (const auto& [key, r] : rise) {
+    if (key.rfind("twostep", 0) == 0) {
+      EXPECT_GT(r, 0.2) << key;
+    } else {
+      EXPECT_LT(r, 1e-6) << key;
+    }
+  }
+  EXPECT_LT(sum.number(row["twostep"][120], "half_time_s"), 0.5 * sum.number(row["multidomain"][120], "half_time_s"));
   if (have_gnuplot()) {
     EXPECT_GT(fs::file_size(fs::path(out_) / "energy.png"), 1000u);
   }
