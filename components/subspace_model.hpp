@@ -18,7 +18,7 @@ namespace quilt {
 
 enum class CouplingScheme {
   OneStep,  ///< all rigid and reduced velocities from one solve (paper §4.3)
-  TwoStep,  ///< rigid velocities first with deformation frozen, then deformation (paper §4.3)
+  TwoStep,  ///< rigid velocities first with q̇ held at its step-start value, then deformation (paper §4.3)
 };
 
 /// Coupling elements touching exactly the same set of domains (parallel work unit: each group
