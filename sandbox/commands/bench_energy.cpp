@@ -113,7 +113,7 @@ void add_bench_energy_command(CLI::App& bench, int& exit_code) {
       return;
     }
     for (double r : o->rates)
-      if (!(r > 0) || !std::isfinite(r)) {
+      if (!(r > 0) || !std::isfinite(r)) {  // exit 2 with one line, as the other bad options here
         std::fprintf(stderr, "error: --rates: %g is not a positive number of steps per second\n", r);
         exit_code = 2;
         return;
@@ -162,7 +162,7 @@ void add_bench_energy_command(CLI::App& bench, int& exit_code) {
     for (double h : hs) plan.push_back({BodyMethod::Multidomain, h});
     for (double h : hs) plan.push_back({BodyMethod::TwoStep, h});
     plan.push_back({BodyMethod::Full, hs.front()});
-    plan.push_back({BodyMethod::Full, hs.back()});
+    if (hs.size() > 1) plan.push_back({BodyMethod::Full, hs.back()});
     const auto t_all = Clock::now();
     std::vector<EnergyRun> runs;
     for (const auto& [method, h] : plan) {

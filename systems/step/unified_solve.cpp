@@ -86,31 +86,22 @@ bool solve_two_step(const SubspaceModel& model, UnifiedSystem& sys) {
     for (int k = 0; k < model.modes[i]; ++k) deform.push_back(model.offset[i] + k);
     for (int k = model.modes[i]; k < model.size[i]; ++k) rigid.push_back(model.offset[i] + k);
   }
-  auto sub = [&](const std::vector<int>& rows, const std::vector<int>& cols) {
-    MatX M(rows.size(), cols.size());
-    for (std::size_t j = 0; j < cols.size(); ++j)
-      for (std::size_t i = 0; i < rows.size(); ++i) M(i, j) = sys.A(rows[i], cols[j]);
-    return M;
-  };
-  VecX V = VecX::Zero(rigid.size());
+  const auto& A = sys.A;
+  VecX V = VecX::Zero(static_cast<Eigen::Index>(rigid.size()));
   if (!rigid.empty()) {
-    VecX br(rigid.size());
-    for (std::size_t i = 0; i < rigid.size(); ++i) br[i] = sys.b[rigid[i]];
-    VecX qd0(deform.size());
-    for (std::size_t i = 0; i < deform.size(); ++i) qd0[i] = sys.velocity[deform[i]];
-    br -= sub(rigid, deform) * qd0;
-    Eigen::LLT<MatX> llt(sub(rigid, rigid));
+    Eigen::LLT<MatX> llt(A(rigid, rigid));
     if (llt.info() != Eigen::Success) return false;
-    V = llt.solve(br);
+    V = llt.solve(VecX(sys.b(rigid) - A(rigid, deform) * sys.velocity(deform)));
   }
-  VecX bq(deform.size());
-  for (std::size_t i = 0; i < deform.size(); ++i) bq[i] = sys.b[deform[i]];
-  if (!rigid.empty()) bq -= sub(deform, rigid) * V;
-  Eigen::LLT<MatX> llt(sub(deform, deform));
+  Eigen::LLT<MatX> llt(A(deform, deform));
   if (llt.info() != Eigen::Success) return false;
-  const VecX qd = llt.solve(bq);
-  for (std::size_t i = 0; i < rigid.size(); ++i) sys.solution[rigid[i]] = V[i];
-  for (std::size_t i = 0; i < deform.size(); ++i) sys.solution[deform[i]] = qd[i];
+  VecX bq = sys.b(deform);
+  if (!rigid.empty()) bq -= A(deform, rigid) * V;
+  llt.solveInPlace(bq);
+  // Scattered element-wise: assigning into an indexed view trips GCC 12's
+  // -Wfree-nonheap-object (a false positive) here.
+  for (std::size_t i = 0; i < rigid.size(); ++i) sys.solution[rigid[i]] = V[static_cast<Eigen::Index>(i)];
+  for (std::size_t i = 0; i < deform.size(); ++i) sys.solution[deform[i]] = bq[static_cast<Eigen::Index>(i)];
   return true;
 }
 
