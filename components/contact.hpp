@@ -5,7 +5,7 @@
 #include <memory>
 #include <vector>
 
-#include "engine/math/types.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

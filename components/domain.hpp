@@ -2,7 +2,7 @@
 // (vertex sets, elements, masses) lives in the body's shared PartitionData; these components
 // name the owner and the index, and the domain entity carries its Basis and SandwichTerms.
 #pragma once
-#include "engine/ecs/entity.hpp"
+#include "quilt/engine/ecs/entity.hpp"
 
 namespace quilt {
 

@@ -3,7 +3,7 @@
 #pragma once
 #include <memory>
 
-#include "engine/fem/fem_assembly.hpp"
+#include "quilt/engine/fem/fem_assembly.hpp"
 
 namespace quilt {
 

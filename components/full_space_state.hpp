@@ -1,6 +1,6 @@
 // FullSpaceState: positions and velocities of every vertex of a full-space body (hot).
 #pragma once
-#include "engine/math/types.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

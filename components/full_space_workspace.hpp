@@ -3,7 +3,7 @@
 #pragma once
 #include <vector>
 
-#include "engine/linalg/sparse_cholesky.hpp"
+#include "quilt/engine/linalg/sparse_cholesky.hpp"
 
 namespace quilt {
 

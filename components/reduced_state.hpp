@@ -1,7 +1,7 @@
 // ReducedState: a domain's reduced deformation coordinates q and their rate q̇ (r each), on
 // the domain entity. Units: q is in √kg·m because the basis is mass-orthonormal (UᵀMU = I).
 #pragma once
-#include "engine/math/types.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

@@ -2,7 +2,7 @@
 // A vertex k of the domain sits at x_k = c + R (X̂_k + U_k q). An anchored domain keeps
 // c = c̄, R = I, v = ω = 0 and has no rigid unknowns.
 #pragma once
-#include "engine/math/types.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

@@ -6,7 +6,7 @@
 #include <array>
 #include <memory>
 
-#include "engine/math/types.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

@@ -2,8 +2,8 @@
 #pragma once
 #include <vector>
 
-#include "components/contact.hpp"
-#include "engine/math/types.hpp"
+#include "quilt/components/contact.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

@@ -7,11 +7,11 @@
 #include <memory>
 #include <vector>
 
-#include "components/cubature.hpp"
-#include "components/partition.hpp"
-#include "engine/ecs/entity.hpp"
-#include "engine/fem/fem_assembly.hpp"
-#include "engine/math/types.hpp"
+#include "quilt/components/cubature.hpp"
+#include "quilt/components/partition.hpp"
+#include "quilt/engine/ecs/entity.hpp"
+#include "quilt/engine/fem/fem_assembly.hpp"
+#include "quilt/engine/math/types.hpp"
 #include "quilt/world_settings.hpp"
 
 namespace quilt {

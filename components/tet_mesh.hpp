@@ -4,7 +4,7 @@
 #include <string>
 #include <vector>
 
-#include "engine/math/types.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

@@ -6,9 +6,9 @@
 
 #include <Eigen/LU>
 
-#include "engine/linalg/block_cholesky.hpp"
-#include "engine/linalg/sparse_cholesky.hpp"
-#include "engine/math/types.hpp"
+#include "quilt/engine/linalg/block_cholesky.hpp"
+#include "quilt/engine/linalg/sparse_cholesky.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

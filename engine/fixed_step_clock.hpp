@@ -3,7 +3,7 @@
 #pragma once
 #include <cmath>
 
-#include "engine/error.hpp"
+#include "quilt/engine/error.hpp"
 
 namespace quilt {
 

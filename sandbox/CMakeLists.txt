@@ -3,10 +3,11 @@ file(GLOB cli_srcs CONFIGURE_DEPENDS main.cpp commands/*.cpp)
 add_executable(quilt_cli ${cli_srcs})
 set_target_properties(quilt_cli PROPERTIES OUTPUT_NAME quilt
                       RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
-target_link_libraries(quilt_cli PRIVATE quilt CLI11::CLI11)
+target_link_libraries(quilt_cli PRIVATE quilt_internal CLI11::CLI11)
 target_include_directories(quilt_cli PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 quilt_set_warnings(quilt_cli)
 
+# The examples use only the public interface (quilt::quilt), as an embedding game would.
 file(GLOB example_srcs CONFIGURE_DEPENDS examples/*.cpp)
 foreach(src ${example_srcs})
   get_filename_component(ex ${src} NAME_WE)
@@ -14,6 +15,7 @@ foreach(src ${example_srcs})
   set_target_properties(example_${ex} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/examples
                         OUTPUT_NAME ${ex})
   target_link_libraries(example_${ex} PRIVATE quilt)
+  target_compile_definitions(example_${ex} PRIVATE QUILT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   quilt_set_warnings(example_${ex})
 endforeach()
-install(TARGETS quilt_cli RUNTIME DESTINATION bin)
+install(TARGETS quilt_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

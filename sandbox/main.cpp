@@ -5,6 +5,7 @@
 #include <cstdlib>
 
 #include "commands/commands.hpp"
+#include "quilt/io_assimp.hpp"
 
 int main(int argc, char** argv) {
   // libgomp reads OMP_WAIT_POLICY when it loads, before main, so the only way to choose it
@@ -16,6 +17,7 @@ int main(int argc, char** argv) {
     setenv("OMP_WAIT_POLICY", "passive", 1);
     execv("/proc/self/exe", argv);  // only returns on failure: carry on as we are
   }
+  quilt::enable_assimp_import();
   CLI::App app{"quilt: real-time multi-domain subspace simulation of elastic bodies"};
   app.require_subcommand(1);
   int exit_code = 0;
@@ -26,6 +28,13 @@ int main(int argc, char** argv) {
   quilt::cli::add_bench_command(app, exit_code);
   quilt::cli::add_capture_command(app, exit_code);
   quilt::cli::add_replay_command(app, exit_code);
-  CLI11_PARSE(app, argc, argv);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    // CLI11 prints the message (or the help); every usage error exits 2, as documented,
+    // instead of CLI11's own codes (104–109).
+    const int code = app.exit(e);
+    return code == 0 ? 0 : 2;
+  }
   return exit_code;
 }

@@ -2,7 +2,7 @@
 #pragma once
 #include <vector>
 
-#include "engine/schedule/scheduler.hpp"
+#include "quilt/engine/schedule/scheduler.hpp"
 
 namespace quilt {
 

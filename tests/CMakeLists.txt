@@ -5,7 +5,7 @@ add_library(quilt_test_support STATIC
   support/test_meshes.cpp
   support/process.cpp
   support/domain_scenes.cpp)
-target_link_libraries(quilt_test_support PUBLIC quilt GTest::gtest)
+target_link_libraries(quilt_test_support PUBLIC quilt_internal GTest::gtest)
 quilt_set_warnings(quilt_test_support)
 
 # One executable per label; every TEST becomes its own CTest entry.
@@ -14,8 +14,8 @@ function(quilt_test_suite name label)
   if(NOT srcs)
     return()
   endif()
-  add_executable(${name} ${srcs})
-  target_link_libraries(${name} PRIVATE quilt_test_support GTest::gtest_main)
+  add_executable(${name} ${srcs} support/test_main.cpp)
+  target_link_libraries(${name} PRIVATE quilt_test_support)
   quilt_set_warnings(${name})
   gtest_discover_tests(${name} PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 60
                        ENVIRONMENT "QUILT_SHARED_DIR=${PROJECT_SOURCE_DIR}/../shared;QUILT_BINARY_DIR=${PROJECT_BINARY_DIR};OMP_NUM_THREADS=2;OMP_WAIT_POLICY=passive")
@@ -39,4 +39,9 @@ if(QUILT_BUILD_BENCHMARKS)
     add_executable(quilt_bench_micro ${bench_srcs})
     target_link_libraries(quilt_bench_micro PRIVATE quilt_test_support benchmark::benchmark_main)
   endif()
+endif()
+
+# The installed package, used as a game would: tests/package/CMakeLists.txt.
+if(NOT QUILT_SANITIZE)
+  add_subdirectory(package)
 endif()

@@ -7,13 +7,9 @@
 // Meshes use Bullet's BVH (btBvhTriangleMeshShape::processAllTriangles) to find candidate
 // triangles and exact point–triangle distances with angle-weighted pseudo-normals for the
 // sign (Bærentzen & Aanæs 2005), which is correct at edges and vertices, not only on faces.
-#include "engine/contact/rigid_world.hpp"
+#include "quilt/engine/contact/rigid_world.hpp"
 
 #include <btBulletDynamicsCommon.h>
-
-#include <assimp/Importer.hpp>
-#include <assimp/postprocess.h>
-#include <assimp/scene.h>
 
 #include <algorithm>
 #include <cmath>
@@ -24,6 +20,8 @@
 #include <optional>
 #include <tuple>
 #include <utility>
+
+#include "quilt/engine/io/surface_io.hpp"
 
 namespace quilt {
 namespace {
@@ -147,53 +145,23 @@ Error mesh_error(const std::string& key, const std::string& path, const std::str
 Result<std::unique_ptr<TriMesh>> load_tri_mesh(const std::string& path, const std::string& key,
                                                Warnings& warnings) {
   if (path.empty()) return Error{"", 0, key, "missing: a mesh needs a triangle surface file"};
-  Assimp::Importer importer;
-  const aiScene* scene =
-      importer.ReadFile(path, aiProcess_Triangulate | aiProcess_JoinIdenticalVertices |
-                                  aiProcess_PreTransformVertices);
-  if (!scene || !scene->mRootNode || (scene->mFlags & AI_SCENE_FLAGS_INCOMPLETE))
-    return mesh_error(key, path, std::string("cannot be read: ") + importer.GetErrorString());
-
+  // The importer (quilt::io_assimp) reads the file, flattens its node transforms, welds by
+  // exact position (assimp keeps vertices apart that differ only in normals or texture
+  // coordinates, which would leave every hard edge open) and drops zero-area triangles.
+  Warnings load_warnings;
+  auto surface = load_surface_mesh(path, load_warnings);
+  if (!surface.ok()) return mesh_error(key, path, surface.error().message);
+  for (const std::string& w : load_warnings) warnings.push_back(key + ": " + w);
   auto m = std::make_unique<TriMesh>();
-  // Weld by exact position across all meshes: assimp keeps vertices apart that differ only in
-  // normals or texture coordinates, which would leave every hard edge of the surface open.
-  std::map<std::array<double, 3>, int> index_of;
-  int degenerate = 0;
-  for (unsigned mi = 0; mi < scene->mNumMeshes; ++mi) {
-    const aiMesh* mesh = scene->mMeshes[mi];
-    std::vector<int> weld(mesh->mNumVertices);
-    for (unsigned v = 0; v < mesh->mNumVertices; ++v) {
-      const aiVector3D& p = mesh->mVertices[v];
-      const std::array<double, 3> x = {p.x, p.y, p.z};
-      if (!std::isfinite(x[0]) || !std::isfinite(x[1]) || !std::isfinite(x[2]))
-        return mesh_error(key, path, "vertex " + std::to_string(v) + " is not finite");
-      auto [it, added] = index_of.emplace(x, static_cast<int>(m->vertices.size()));
-      if (added) m->vertices.emplace_back(x[0], x[1], x[2]);
-      weld[v] = it->second;
-    }
-    for (unsigned f = 0; f < mesh->mNumFaces; ++f) {
-      const aiFace& face = mesh->mFaces[f];
-      if (face.mNumIndices != 3) continue;  // points and lines have no surface
-      const std::array<int, 3> t = {weld[face.mIndices[0]], weld[face.mIndices[1]],
-                                    weld[face.mIndices[2]]};
-      const Vec3 n =
-          (m->vertices[t[1]] - m->vertices[t[0]]).cross(m->vertices[t[2]] - m->vertices[t[0]]);
-      if (t[0] == t[1] || t[1] == t[2] || t[2] == t[0] || !(n.norm() > 0)) {
-        ++degenerate;
-        continue;
-      }
-      m->triangles.push_back(t);
-    }
-  }
+  m->vertices.reserve(static_cast<std::size_t>(surface->vertex_count()));
+  for (int v = 0; v < surface->vertex_count(); ++v) m->vertices.emplace_back(surface->positions.col(v));
+  m->triangles = std::move(surface->triangles);
   const int nt = static_cast<int>(m->triangles.size());
   if (nt == 0) return mesh_error(key, path, "has no triangles of non-zero area");
   if (nt > kMaxMeshTriangles)
     return mesh_error(key, path,
                       "has " + std::to_string(nt) + " triangles; at most " +
                           std::to_string(kMaxMeshTriangles) + " are supported");
-  if (degenerate > 0)
-    warnings.push_back(key + ": skipped " + std::to_string(degenerate) +
-                       " triangles of zero area in '" + path + "'");
 
   // Topology: inside/outside is only meaningful for a closed, consistently wound surface.
   int open = 0, non_manifold = 0, misoriented = 0;

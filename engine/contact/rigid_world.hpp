@@ -9,9 +9,9 @@
 #include <string>
 #include <vector>
 
-#include "engine/error.hpp"
-#include "engine/io/rigid_desc.hpp"
-#include "engine/math/types.hpp"
+#include "quilt/engine/error.hpp"
+#include "quilt/engine/io/rigid_desc.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

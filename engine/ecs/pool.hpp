@@ -8,8 +8,8 @@
 #include <utility>
 #include <vector>
 
-#include "engine/ecs/entity.hpp"
-#include "engine/error.hpp"
+#include "quilt/engine/ecs/entity.hpp"
+#include "quilt/engine/error.hpp"
 
 namespace quilt {
 

@@ -1,5 +1,5 @@
 // Registry's non-template parts: entity slots, the free list, and type-name cleaning.
-#include "engine/ecs/registry.hpp"
+#include "quilt/engine/ecs/registry.hpp"
 
 #include <limits>
 

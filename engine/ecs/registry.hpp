@@ -12,9 +12,9 @@
 #include <utility>
 #include <vector>
 
-#include "engine/ecs/entity.hpp"
-#include "engine/ecs/pool.hpp"
-#include "engine/error.hpp"
+#include "quilt/engine/ecs/entity.hpp"
+#include "quilt/engine/ecs/pool.hpp"
+#include "quilt/engine/error.hpp"
 
 namespace quilt {
 

@@ -1,9 +1,9 @@
-#include "engine/fem/box_mesh.hpp"
+#include "quilt/engine/fem/box_mesh.hpp"
 
 #include <algorithm>
 #include <utility>
 
-#include "engine/fem/tet_kernel.hpp"
+#include "quilt/engine/fem/tet_kernel.hpp"
 
 namespace quilt {
 

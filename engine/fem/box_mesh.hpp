@@ -1,7 +1,7 @@
 // Structured box tet meshes (6 tets per cell, conforming Kuhn split), for tests, benchmarks
 // and scenes that ask for a generated box instead of a mesh file.
 #pragma once
-#include "components/tet_mesh.hpp"
+#include "quilt/components/tet_mesh.hpp"
 
 namespace quilt {
 

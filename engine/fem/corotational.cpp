@@ -1,6 +1,6 @@
 // Linear corotational material in singular values: mu Σ(σi−1)² + lambda/2 (Σσi − 3)²
 // (e.g. Müller & Gross 2004; invertible form as in Irving 2004, reflection in the smallest σ).
-#include "engine/fem/corotational.hpp"
+#include "quilt/engine/fem/corotational.hpp"
 
 namespace quilt {
 namespace detail {

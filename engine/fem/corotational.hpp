@@ -1,7 +1,7 @@
 // Linear corotational elasticity, Psi = mu‖F − R‖² + lambda/2 tr(RᵀF − I)², R the rotation of
 // the reflection-fixed polar decomposition; in singular values mu Σ(σi−1)² + lambda/2 (Σσi−3)².
 #pragma once
-#include "engine/fem/isotropic.hpp"
+#include "quilt/engine/fem/isotropic.hpp"
 
 namespace quilt {
 namespace detail {

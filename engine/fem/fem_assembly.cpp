@@ -1,6 +1,6 @@
-#include "engine/fem/fem_assembly.hpp"
+#include "quilt/engine/fem/fem_assembly.hpp"
 
-#include "engine/error.hpp"
+#include "quilt/engine/error.hpp"
 
 #include <algorithm>
 #include <numeric>

@@ -8,9 +8,9 @@
 #include <memory>
 #include <vector>
 
-#include "components/material.hpp"
-#include "components/tet_mesh.hpp"
-#include "engine/fem/tet_kernel.hpp"
+#include "quilt/components/material.hpp"
+#include "quilt/components/tet_mesh.hpp"
+#include "quilt/engine/fem/tet_kernel.hpp"
 
 namespace quilt {
 

@@ -1,6 +1,6 @@
 // Singular-value machinery shared by all isotropic materials: reflection-fixed SVD (Irving et al.
 // 2004) and the block-diagonal dP/dF with per-block PSD projection (Teran et al. 2005, §5).
-#include "engine/fem/isotropic.hpp"
+#include "quilt/engine/fem/isotropic.hpp"
 
 #include <algorithm>
 #include <cmath>

@@ -2,7 +2,7 @@
 // Fedkiw 2004), P = U diag(dPsi/dsigma) Vᵀ, and dP/dF from its diagonal-space blocks with the
 // optional PSD projection of Teran, Sifakis, Irving, Fedkiw 2005 (Robust quasistatic FEM, §5).
 #pragma once
-#include "engine/fem/tet_kernel.hpp"
+#include "quilt/engine/fem/tet_kernel.hpp"
 
 namespace quilt::detail {
 

@@ -1,8 +1,8 @@
-#include "engine/fem/modal_analysis.hpp"
+#include "quilt/engine/fem/modal_analysis.hpp"
 
 #include <Spectra/SymEigsShiftSolver.h>
 
-#include "engine/linalg/sparse_cholesky.hpp"
+#include "quilt/engine/linalg/sparse_cholesky.hpp"
 
 #include <algorithm>
 #include <cmath>

@@ -3,9 +3,9 @@
 #pragma once
 #include <vector>
 
-#include "components/tet_mesh.hpp"
-#include "engine/error.hpp"
-#include "engine/fem/fem_assembly.hpp"
+#include "quilt/components/tet_mesh.hpp"
+#include "quilt/engine/error.hpp"
+#include "quilt/engine/fem/fem_assembly.hpp"
 
 namespace quilt {
 

@@ -1,7 +1,7 @@
 // Stable Neo-Hookean energy in singular values (Smith, de Goes, Kim 2018, Eq. 14 with the §3.4
 // Lamé matching): I_C = Σσi², J = σ1σ2σ3; invariant under flipping two signs, so it is smooth
 // across inversion and needs no clamp.
-#include "engine/fem/stable_neo_hookean.hpp"
+#include "quilt/engine/fem/stable_neo_hookean.hpp"
 
 #include <cmath>
 

@@ -1,7 +1,7 @@
 // Stable Neo-Hookean (Smith, de Goes, Kim 2018, "Stable Neo-Hookean Flesh Simulation"):
 // Psi = mu'/2 (I_C − 3) + lambda'/2 (J − alpha)² − mu'/2 log(I_C + 1); smooth for inverted F.
 #pragma once
-#include "engine/fem/isotropic.hpp"
+#include "quilt/engine/fem/isotropic.hpp"
 
 namespace quilt {
 namespace detail {

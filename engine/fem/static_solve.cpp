@@ -1,4 +1,4 @@
-#include "engine/fem/static_solve.hpp"
+#include "quilt/engine/fem/static_solve.hpp"
 
 #include <cmath>
 #include <string>

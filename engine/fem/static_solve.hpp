@@ -2,10 +2,10 @@
 // load level Newton on Π(x) = Ψ(x) − f_extᵀx with the PSD-projected stiffness and an Armijo
 // backtracking line search (so each step decreases Π even where the element is inverted).
 #pragma once
-#include "components/pins.hpp"
-#include "engine/error.hpp"
-#include "engine/fem/fem_assembly.hpp"
-#include "engine/linalg/sparse_cholesky.hpp"
+#include "quilt/components/pins.hpp"
+#include "quilt/engine/error.hpp"
+#include "quilt/engine/fem/fem_assembly.hpp"
+#include "quilt/engine/linalg/sparse_cholesky.hpp"
 
 namespace quilt {
 

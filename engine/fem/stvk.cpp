@@ -1,6 +1,6 @@
 // St. Venant–Kirchhoff in singular values, mu/4 Σ(σi²−1)² + lambda/8 (Σσi²−3)², with the C²
 // per-stretch extension documented in stvk.hpp (energy, force and Hessian stay consistent).
-#include "engine/fem/stvk.hpp"
+#include "quilt/engine/fem/stvk.hpp"
 
 namespace quilt {
 namespace detail {

@@ -1,7 +1,7 @@
 // St. Venant–Kirchhoff, Psi = mu‖E‖² + lambda/2 tr(E)², E = (FᵀF − I)/2, made invertible by a
 // C² extension of each squared singular value below a threshold (Irving 2004 / Teran 2005 idea).
 #pragma once
-#include "engine/fem/isotropic.hpp"
+#include "quilt/engine/fem/isotropic.hpp"
 
 namespace quilt {
 namespace detail {

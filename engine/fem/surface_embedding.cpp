@@ -1,7 +1,7 @@
 // Point-in-tet embedding over a bounding-volume hierarchy of tet boxes. Each query is exact in
 // its choice (lowest index among containing tets, else nearest by true distance to the solid
 // tet, ties to the lowest index), so the tree's shape affects speed only, never the result.
-#include "engine/fem/surface_embedding.hpp"
+#include "quilt/engine/fem/surface_embedding.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -11,7 +11,7 @@
 
 #include <Eigen/LU>  // 3×3 inverse
 
-#include "engine/error.hpp"
+#include "quilt/engine/error.hpp"
 
 namespace quilt {
 namespace {

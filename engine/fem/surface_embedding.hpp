@@ -1,9 +1,9 @@
 // Embedding a detailed render surface in a coarse simulation tet mesh: each surface point is
 // tied to one tet by barycentric weights at rest, and follows that tet's vertices every frame.
 #pragma once
-#include "components/surface_embedding.hpp"
-#include "components/tet_mesh.hpp"
-#include "engine/math/types.hpp"
+#include "quilt/components/surface_embedding.hpp"
+#include "quilt/components/tet_mesh.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

@@ -1,14 +1,14 @@
 // Linear tetrahedron kernel (tet_kernel.hpp): rest data, material dispatch, and the element
 // energy W·Psi, force −W dFdxᵀ vec(P) and stiffness W dFdxᵀ dPdF dFdx (DESIGN §2).
-#include "engine/fem/tet_kernel.hpp"
+#include "quilt/engine/fem/tet_kernel.hpp"
 
 #include <cmath>
 
 #include <Eigen/LU>
 
-#include "engine/fem/corotational.hpp"
-#include "engine/fem/stable_neo_hookean.hpp"
-#include "engine/fem/stvk.hpp"
+#include "quilt/engine/fem/corotational.hpp"
+#include "quilt/engine/fem/stable_neo_hookean.hpp"
+#include "quilt/engine/fem/stvk.hpp"
 
 namespace quilt {
 

@@ -9,8 +9,8 @@
 
 #include <Eigen/Geometry>  // cross() in signed_tet_volume
 
-#include "components/material.hpp"
-#include "engine/math/types.hpp"
+#include "quilt/components/material.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

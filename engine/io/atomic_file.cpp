@@ -1,4 +1,4 @@
-#include "engine/io/atomic_file.hpp"
+#include "quilt/engine/io/atomic_file.hpp"
 
 #include <cstdio>
 #include <filesystem>

@@ -3,7 +3,7 @@
 #pragma once
 #include <string>
 
-#include "engine/error.hpp"
+#include "quilt/engine/error.hpp"
 
 namespace quilt {
 

@@ -11,8 +11,8 @@
 #include <string>
 #include <vector>
 
-#include "components/basis.hpp"
-#include "engine/error.hpp"
+#include "quilt/components/basis.hpp"
+#include "quilt/engine/error.hpp"
 
 namespace quilt {
 

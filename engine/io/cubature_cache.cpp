@@ -1,11 +1,11 @@
-#include "engine/io/cubature_cache.hpp"
+#include "quilt/engine/io/cubature_cache.hpp"
 
 #include <cstring>
 #include <fstream>
 #include <sstream>
 
-#include "engine/io/atomic_file.hpp"
-#include "engine/util/hash.hpp"
+#include "quilt/engine/io/atomic_file.hpp"
+#include "quilt/engine/util/hash.hpp"
 
 namespace quilt {
 namespace {

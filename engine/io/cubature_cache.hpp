@@ -10,8 +10,8 @@
 #include <cstdint>
 #include <string>
 
-#include "components/cubature.hpp"
-#include "engine/error.hpp"
+#include "quilt/components/cubature.hpp"
+#include "quilt/engine/error.hpp"
 
 namespace quilt {
 

@@ -1,6 +1,6 @@
 // Tet mesh validation/repair (orientation, degeneracy, duplicates, unreferenced vertices,
 // connectivity) and summary statistics.
-#include "engine/io/mesh_check.hpp"
+#include "quilt/engine/io/mesh_check.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -12,7 +12,7 @@
 
 #include <Eigen/Geometry>  // cross(), used by signed_tet_volume
 
-#include "engine/fem/tet_kernel.hpp"
+#include "quilt/engine/fem/tet_kernel.hpp"
 
 namespace quilt {
 namespace detail {

@@ -3,9 +3,9 @@
 #pragma once
 #include <optional>
 
-#include "components/tet_mesh.hpp"
-#include "engine/error.hpp"
-#include "engine/math/types.hpp"
+#include "quilt/components/tet_mesh.hpp"
+#include "quilt/engine/error.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

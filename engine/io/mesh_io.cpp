@@ -1,6 +1,6 @@
 // Readers for Gmsh .msh (ASCII 2.2 / 4.1), TetGen .node/.ele and VegaFEM .veg tet meshes, and
 // the Gmsh 4.1 ASCII writer. Files are read whole and tokenised in place with std::from_chars.
-#include "engine/io/mesh_io.hpp"
+#include "quilt/engine/io/mesh_io.hpp"
 
 #include <algorithm>
 #include <cctype>
@@ -19,8 +19,8 @@
 
 #include <Eigen/Geometry>  // cross(), used by signed_tet_volume
 
-#include "engine/fem/tet_kernel.hpp"
-#include "engine/io/mesh_check.hpp"
+#include "quilt/engine/fem/tet_kernel.hpp"
+#include "quilt/engine/io/mesh_check.hpp"
 
 namespace quilt {
 namespace detail {

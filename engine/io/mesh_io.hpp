@@ -3,8 +3,8 @@
 #pragma once
 #include <string>
 
-#include "components/tet_mesh.hpp"
-#include "engine/error.hpp"
+#include "quilt/components/tet_mesh.hpp"
+#include "quilt/engine/error.hpp"
 
 namespace quilt {
 

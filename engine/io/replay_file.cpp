@@ -1,4 +1,4 @@
-#include "engine/io/replay_file.hpp"
+#include "quilt/engine/io/replay_file.hpp"
 
 #include <cstring>
 #include <filesystem>

@@ -17,7 +17,7 @@
 #include <string>
 #include <vector>
 
-#include "engine/error.hpp"
+#include "quilt/engine/error.hpp"
 #include "quilt/world_state.hpp"
 
 namespace quilt {

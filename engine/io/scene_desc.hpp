@@ -6,14 +6,14 @@
 #include <string>
 #include <vector>
 
-#include "components/basis.hpp"
-#include "components/contact.hpp"
-#include "components/body.hpp"
-#include "components/cubature.hpp"
-#include "components/fem_model.hpp"
-#include "components/material.hpp"
-#include "components/partition.hpp"
-#include "engine/io/rigid_desc.hpp"
+#include "quilt/components/basis.hpp"
+#include "quilt/components/contact.hpp"
+#include "quilt/components/body.hpp"
+#include "quilt/components/cubature.hpp"
+#include "quilt/components/fem_model.hpp"
+#include "quilt/components/material.hpp"
+#include "quilt/components/partition.hpp"
+#include "quilt/engine/io/rigid_desc.hpp"
 #include "quilt/world_settings.hpp"
 
 namespace quilt {

@@ -1,8 +1,8 @@
-#include "engine/io/scene_toml.hpp"
+#include "quilt/engine/io/scene_toml.hpp"
 
 #include <toml.hpp>
 
-#include "engine/util/hash.hpp"
+#include "quilt/engine/util/hash.hpp"
 
 #include <cctype>
 #include <cmath>

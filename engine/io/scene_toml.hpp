@@ -4,8 +4,8 @@
 #include <string>
 #include <vector>
 
-#include "engine/error.hpp"
-#include "engine/io/scene_desc.hpp"
+#include "quilt/engine/error.hpp"
+#include "quilt/engine/io/scene_desc.hpp"
 
 namespace quilt {
 

@@ -1,15 +1,21 @@
-// Triangle surface meshes through assimp (.obj .ply .stl .off .gltf/.glb .fbx .dae ...): the
-// detailed surfaces a renderer draws over a coarse tet mesh, and the closed surfaces a tet mesh
-// is generated from (engine/io/tetrahedralize).
+// Triangle surface meshes (.obj .ply .stl .off .gltf/.glb .fbx .dae ... through the importer of
+// quilt::io_assimp): the detailed surfaces a renderer draws over a coarse tet mesh, the closed
+// surfaces a tet mesh is generated from (engine/io/tetrahedralize) and rigid mesh shapes.
 #pragma once
 #include <string>
 
-#include "components/surface_mesh.hpp"
-#include "engine/error.hpp"
+#include "quilt/components/surface_mesh.hpp"
+#include "quilt/engine/error.hpp"
 
 namespace quilt {
 
-/// Loads every triangle of the file's scene into one mesh: all meshes, each placed by its
+/// Reads a triangle surface file. Installed once at start-up (quilt::enable_assimp_import());
+/// until then load_surface_mesh fails with an error saying so.
+using SurfaceImporter = Result<SurfaceMesh> (*)(const std::string& path, Warnings& warnings);
+void set_surface_importer(SurfaceImporter importer);
+bool has_surface_importer();
+
+/// Through the installed importer: loads every triangle of the file's scene into one mesh: all meshes, each placed by its
 /// node's transform (instanced meshes once per instance; mirrored nodes keep outward winding).
 /// Vertices at exactly the same position are welded, across meshes too, so a surface split
 /// into parts by material or normals comes back watertight; unreferenced vertices are dropped.

@@ -1,7 +1,7 @@
 // Surface → tet mesh through the TetGen program (Debian's 1.5.0 build). TetGen runs as a child
 // process, not a linked library, because on bad input it aborts (it throws an uncaught int)
 // rather than returning an error; a crash in a child is just an exit status here.
-#include "engine/io/tetrahedralize.hpp"
+#include "quilt/engine/io/tetrahedralize.hpp"
 
 #include <fcntl.h>
 #include <signal.h>
@@ -24,9 +24,9 @@
 
 #include <Eigen/Geometry>  // cross()
 
-#include "engine/io/atomic_file.hpp"
-#include "engine/io/mesh_io.hpp"
-#include "engine/util/hash.hpp"
+#include "quilt/engine/io/atomic_file.hpp"
+#include "quilt/engine/io/mesh_io.hpp"
+#include "quilt/engine/util/hash.hpp"
 
 extern char** environ;
 

@@ -3,9 +3,9 @@
 #pragma once
 #include <string>
 
-#include "components/surface_mesh.hpp"
-#include "components/tet_mesh.hpp"
-#include "engine/error.hpp"
+#include "quilt/components/surface_mesh.hpp"
+#include "quilt/components/tet_mesh.hpp"
+#include "quilt/engine/error.hpp"
 
 namespace quilt {
 

@@ -1,11 +1,11 @@
-#include "engine/linalg/block_cholesky.hpp"
+#include "quilt/engine/linalg/block_cholesky.hpp"
 
 #include <algorithm>
 #include <iterator>
 
 #include <Eigen/Cholesky>
 
-#include "engine/error.hpp"
+#include "quilt/engine/error.hpp"
 
 #ifdef _OPENMP
 #include <omp.h>

@@ -8,7 +8,7 @@
 #include <utility>
 #include <vector>
 
-#include "engine/math/types.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

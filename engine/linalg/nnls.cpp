@@ -3,14 +3,14 @@
 // rotations when one leaves), so each active-set change costs O(m·n) rather than a fresh
 // O(m·k²) factorization, and the dual on the active columns is read off the transformed
 // right-hand side's tail.
-#include "engine/linalg/nnls.hpp"
+#include "quilt/engine/linalg/nnls.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <limits>
 #include <vector>
 
-#include "engine/error.hpp"
+#include "quilt/engine/error.hpp"
 
 namespace quilt {
 

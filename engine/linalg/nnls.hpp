@@ -5,7 +5,7 @@
 // (dual tolerance, rejection of dependent or wrong-signed entering columns), which we want to
 // control and test.
 #pragma once
-#include "engine/math/types.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

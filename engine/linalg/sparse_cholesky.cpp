@@ -1,10 +1,10 @@
-#include "engine/linalg/sparse_cholesky.hpp"
+#include "quilt/engine/linalg/sparse_cholesky.hpp"
 
 #include <Eigen/CholmodSupport>
 #include <Eigen/SparseCholesky>
 
-#include "engine/error.hpp"
-#include "engine/util/hash.hpp"
+#include "quilt/engine/error.hpp"
+#include "quilt/engine/util/hash.hpp"
 
 namespace quilt {
 

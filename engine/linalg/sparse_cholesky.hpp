@@ -5,7 +5,7 @@
 #include <memory>
 #include <string_view>
 
-#include "engine/math/types.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

@@ -3,7 +3,7 @@
 #pragma once
 #include <Eigen/Geometry>
 
-#include "engine/math/types.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

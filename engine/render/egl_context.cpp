@@ -1,4 +1,4 @@
-#include "engine/render/egl_context.hpp"
+#include "quilt/engine/render/egl_context.hpp"
 
 #include <EGL/egl.h>
 #include <EGL/eglext.h>

@@ -14,7 +14,7 @@
 #pragma once
 #include <string>
 
-#include "engine/error.hpp"
+#include "quilt/engine/error.hpp"
 
 namespace quilt {
 

@@ -1,4 +1,4 @@
-#include "engine/render/mesh_renderer.hpp"
+#include "quilt/engine/render/mesh_renderer.hpp"
 
 #define GL_GLEXT_PROTOTYPES 1
 #include <GL/glcorearb.h>

@@ -18,10 +18,10 @@
 #include <optional>
 #include <vector>
 
-#include "engine/error.hpp"
-#include "engine/math/types.hpp"
-#include "engine/render/egl_context.hpp"
-#include "engine/render/image.hpp"
+#include "quilt/engine/error.hpp"
+#include "quilt/engine/math/types.hpp"
+#include "quilt/engine/render/egl_context.hpp"
+#include "quilt/engine/render/image.hpp"
 
 namespace quilt {
 

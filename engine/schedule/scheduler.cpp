@@ -1,11 +1,11 @@
 // Scheduler: ordered execution, the reads-before-writes check, and the timing table.
-#include "engine/schedule/scheduler.hpp"
+#include "quilt/engine/schedule/scheduler.hpp"
 
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
 
-#include "engine/util/profile.hpp"
+#include "quilt/engine/util/profile.hpp"
 
 namespace quilt {
 

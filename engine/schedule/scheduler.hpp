@@ -8,9 +8,9 @@
 #include <utility>
 #include <vector>
 
-#include "engine/error.hpp"
-#include "engine/schedule/system.hpp"
-#include "engine/step_status.hpp"
+#include "quilt/engine/error.hpp"
+#include "quilt/engine/schedule/system.hpp"
+#include "quilt/engine/step_status.hpp"
 
 namespace quilt {
 

@@ -8,8 +8,8 @@
 #include <utility>
 #include <vector>
 
-#include "engine/ecs/registry.hpp"
-#include "engine/step_status.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/step_status.hpp"
 
 namespace quilt {
 

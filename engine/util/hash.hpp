@@ -6,7 +6,7 @@
 #include <string_view>
 #include <vector>
 
-#include "engine/math/types.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

@@ -1,7 +1,7 @@
 // Whole-world analyses built on the full-space model: static equilibrium and modal analysis.
 #pragma once
-#include "engine/fem/modal_analysis.hpp"
-#include "engine/fem/static_solve.hpp"
+#include "quilt/engine/fem/modal_analysis.hpp"
+#include "quilt/engine/fem/static_solve.hpp"
 #include "quilt/world.hpp"
 
 namespace quilt {

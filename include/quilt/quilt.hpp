@@ -1,7 +1,7 @@
 // The single include for embedding quilt.
 #pragma once
-#include "engine/fixed_step_clock.hpp"
-#include "engine/io/scene_toml.hpp"
-#include "components/render_surface.hpp"
+#include "quilt/engine/fixed_step_clock.hpp"
+#include "quilt/engine/io/scene_toml.hpp"
+#include "quilt/components/render_surface.hpp"
 #include "quilt/world.hpp"
 #include "quilt/world_settings.hpp"

@@ -9,11 +9,11 @@
 #include <string>
 #include <vector>
 
-#include "engine/ecs/entity.hpp"
-#include "engine/error.hpp"
-#include "engine/io/scene_desc.hpp"
-#include "engine/math/types.hpp"
-#include "engine/step_status.hpp"
+#include "quilt/engine/ecs/entity.hpp"
+#include "quilt/engine/error.hpp"
+#include "quilt/engine/io/scene_desc.hpp"
+#include "quilt/engine/math/types.hpp"
+#include "quilt/engine/step_status.hpp"
 #include "quilt/world_settings.hpp"
 #include "quilt/world_state.hpp"
 
@@ -72,6 +72,9 @@ class World {
 
   int body_count() const;
   BodyId find_body(const std::string& name) const;  ///< -1 if absent
+  /// Every accessor below takes any BodyId: an id that names no body gives an empty result
+  /// (empty name, 0 vertices, 3 × 0 matrices, an empty surface, false) and never throws.
+  bool has_body(BodyId) const;
   const std::string& body_name(BodyId) const;
   int vertex_count(BodyId) const;
   /// Current vertex positions (3 × n), m.
@@ -100,7 +103,8 @@ class World {
   /// Bullet rigid bodies of the scene's [[rigid]] entries, in scene order.
   int rigid_count() const;
   int find_rigid(const std::string& name) const;  ///< -1 if absent
-  RigidStateRecord rigid_state(int rigid) const;
+  /// Error when `rigid` names no rigid body of the scene.
+  Result<RigidStateRecord> rigid_state(int rigid) const;
   /// The rigid body's shape as outward triangles at its current pose (a plane: a square of side
   /// `plane_extent` around the point of the plane nearest `plane_centre`).
   void rigid_surface(int rigid, Mat3X& positions, std::vector<std::array<int, 3>>& triangles,
@@ -117,7 +121,8 @@ class World {
   const Scheduler& scheduler() const;
   /// Forget the timings so far (e.g. after warm-up steps).
   void reset_timings();
-  /// Internals for systems-level code (analyses, tests): the ECS registry and body entities.
+  /// Internals for systems-level code (analyses, tests): the ECS registry and body entities
+  /// (a null Entity for a bad id).
   Registry& registry();
   Entity entity(BodyId) const;
 

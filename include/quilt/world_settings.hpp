@@ -3,8 +3,8 @@
 #pragma once
 #include <string_view>
 
-#include "engine/linalg/sparse_cholesky.hpp"
-#include "engine/math/types.hpp"
+#include "quilt/engine/linalg/sparse_cholesky.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

@@ -6,7 +6,7 @@
 
 #include <Eigen/Geometry>
 
-#include "engine/math/types.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

@@ -2,14 +2,14 @@
 #include <cstdio>
 
 #include "commands/commands.hpp"
-#include "components/tet_mesh.hpp"
+#include "quilt/components/tet_mesh.hpp"
 #include "commands/common.hpp"
-#include "components/subspace_model.hpp"
-#include "components/basis.hpp"
-#include "components/domain.hpp"
-#include "components/partition.hpp"
-#include "engine/ecs/registry.hpp"
-#include "engine/io/scene_toml.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/components/basis.hpp"
+#include "quilt/components/domain.hpp"
+#include "quilt/components/partition.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/io/scene_toml.hpp"
 #include "systems/bake/partition.hpp"
 
 namespace quilt::cli {

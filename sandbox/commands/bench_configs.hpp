@@ -7,11 +7,11 @@
 #include <string>
 #include <vector>
 
-#include "components/pins.hpp"
-#include "components/subspace_model.hpp"
-#include "engine/ecs/registry.hpp"
-#include "engine/io/scene_desc.hpp"
-#include "engine/io/scene_toml.hpp"
+#include "quilt/components/pins.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/io/scene_desc.hpp"
+#include "quilt/engine/io/scene_toml.hpp"
 #include "quilt/world.hpp"
 
 namespace quilt::cli {

@@ -29,10 +29,10 @@
 #include "commands/bench_output.hpp"
 #include "commands/commands.hpp"
 #include "commands/common.hpp"
-#include "components/fem_model.hpp"
-#include "engine/ecs/registry.hpp"
-#include "engine/fem/fem_assembly.hpp"
-#include "engine/io/scene_desc.hpp"
+#include "quilt/components/fem_model.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/fem/fem_assembly.hpp"
+#include "quilt/engine/io/scene_desc.hpp"
 #include "quilt/analysis.hpp"
 
 namespace quilt::cli {

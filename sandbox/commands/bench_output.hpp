@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-#include "engine/io/atomic_file.hpp"
+#include "quilt/engine/io/atomic_file.hpp"
 
 namespace quilt::cli {
 

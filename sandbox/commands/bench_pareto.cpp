@@ -42,9 +42,9 @@
 #include "commands/bench_output.hpp"
 #include "commands/commands.hpp"
 #include "commands/common.hpp"
-#include "components/tet_mesh.hpp"
-#include "engine/io/scene_toml.hpp"
-#include "engine/util/profile.hpp"
+#include "quilt/components/tet_mesh.hpp"
+#include "quilt/engine/io/scene_toml.hpp"
+#include "quilt/engine/util/profile.hpp"
 
 namespace quilt::cli {
 

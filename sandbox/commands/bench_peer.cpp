@@ -55,10 +55,10 @@
 #include "commands/bench_output.hpp"
 #include "commands/commands.hpp"
 #include "commands/common.hpp"
-#include "components/fem_model.hpp"
-#include "components/tet_mesh.hpp"
-#include "engine/ecs/registry.hpp"
-#include "engine/util/profile.hpp"
+#include "quilt/components/fem_model.hpp"
+#include "quilt/components/tet_mesh.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/util/profile.hpp"
 
 namespace quilt::cli {
 

@@ -36,9 +36,9 @@
 #include "commands/bench_output.hpp"
 #include "commands/commands.hpp"
 #include "commands/common.hpp"
-#include "engine/io/scene_toml.hpp"
-#include "engine/schedule/scheduler.hpp"
-#include "engine/util/profile.hpp"
+#include "quilt/engine/io/scene_toml.hpp"
+#include "quilt/engine/schedule/scheduler.hpp"
+#include "quilt/engine/util/profile.hpp"
 
 namespace quilt::cli {
 

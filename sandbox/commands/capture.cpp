@@ -19,7 +19,7 @@
 
 #include "commands/commands.hpp"
 #include "commands/common.hpp"
-#include "engine/io/png_writer.hpp"
+#include "quilt/engine/render/png_writer.hpp"
 #include "systems/output/render_capture.hpp"
 #include "systems/output/replay.hpp"
 

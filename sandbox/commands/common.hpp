@@ -6,7 +6,7 @@
 #include <string>
 #include <vector>
 
-#include "engine/io/atomic_file.hpp"
+#include "quilt/engine/io/atomic_file.hpp"
 #include "quilt/world.hpp"
 
 namespace quilt::cli {

@@ -9,9 +9,9 @@
 #include <numbers>
 #include <set>
 
-#include "engine/fem/fem_assembly.hpp"
-#include "engine/fem/modal_analysis.hpp"
-#include "engine/linalg/sparse_cholesky.hpp"
+#include "quilt/engine/fem/fem_assembly.hpp"
+#include "quilt/engine/fem/modal_analysis.hpp"
+#include "quilt/engine/linalg/sparse_cholesky.hpp"
 
 namespace quilt {
 namespace {

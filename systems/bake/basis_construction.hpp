@@ -14,12 +14,12 @@
 #include <string>
 #include <vector>
 
-#include "components/basis.hpp"
-#include "components/material.hpp"
-#include "components/partition.hpp"
-#include "components/sandwich_terms.hpp"
-#include "components/tet_mesh.hpp"
-#include "engine/error.hpp"
+#include "quilt/components/basis.hpp"
+#include "quilt/components/material.hpp"
+#include "quilt/components/partition.hpp"
+#include "quilt/components/sandwich_terms.hpp"
+#include "quilt/components/tet_mesh.hpp"
+#include "quilt/engine/error.hpp"
 
 namespace quilt {
 

@@ -3,8 +3,8 @@
 #include <chrono>
 #include <filesystem>
 
-#include "engine/io/bake_cache.hpp"
-#include "engine/util/hash.hpp"
+#include "quilt/engine/io/bake_cache.hpp"
+#include "quilt/engine/util/hash.hpp"
 #include "systems/bake/partition.hpp"
 
 namespace quilt {

@@ -6,9 +6,9 @@
 #include <string>
 #include <vector>
 
-#include "components/basis.hpp"
-#include "components/material.hpp"
-#include "components/partition.hpp"
+#include "quilt/components/basis.hpp"
+#include "quilt/components/material.hpp"
+#include "quilt/components/partition.hpp"
 #include "systems/bake/basis_construction.hpp"
 
 namespace quilt {

@@ -6,11 +6,11 @@
 #include <random>
 #include <utility>
 
-#include "components/full_space_state.hpp"
-#include "components/full_space_workspace.hpp"
-#include "engine/fem/tet_kernel.hpp"
-#include "engine/linalg/nnls.hpp"
-#include "engine/util/hash.hpp"
+#include "quilt/components/full_space_state.hpp"
+#include "quilt/components/full_space_workspace.hpp"
+#include "quilt/engine/fem/tet_kernel.hpp"
+#include "quilt/engine/linalg/nnls.hpp"
+#include "quilt/engine/util/hash.hpp"
 #include "systems/bake/cubature_optimization.hpp"
 #include "systems/reference/full_space_implicit.hpp"
 #include "systems/step/cubature_evaluation.hpp"

@@ -11,12 +11,12 @@
 #include <string>
 #include <vector>
 
-#include "components/cubature.hpp"
-#include "components/fem_model.hpp"
-#include "components/pins.hpp"
-#include "components/subspace_model.hpp"
-#include "engine/ecs/registry.hpp"
-#include "engine/error.hpp"
+#include "quilt/components/cubature.hpp"
+#include "quilt/components/fem_model.hpp"
+#include "quilt/components/pins.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/error.hpp"
 
 namespace quilt {
 

@@ -14,8 +14,8 @@
 #include <numeric>
 #include <random>
 
-#include "engine/error.hpp"
-#include "engine/linalg/nnls.hpp"
+#include "quilt/engine/error.hpp"
+#include "quilt/engine/linalg/nnls.hpp"
 
 namespace quilt {
 

@@ -9,7 +9,7 @@
 #include <utility>
 #include <vector>
 
-#include "engine/math/types.hpp"
+#include "quilt/engine/math/types.hpp"
 
 namespace quilt {
 

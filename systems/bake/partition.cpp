@@ -3,7 +3,7 @@
 // mass / rest centre / rest inertia / pieces, validation, and a coloured PLY for inspection.
 #include "systems/bake/partition.hpp"
 
-#include "engine/render/boundary_faces.hpp"
+#include "quilt/engine/fem/boundary_faces.hpp"
 
 #include <metis.h>
 
@@ -22,7 +22,7 @@
 #include <unordered_map>
 #include <utility>
 
-#include "engine/io/atomic_file.hpp"
+#include "quilt/engine/io/atomic_file.hpp"
 
 namespace quilt {
 namespace {

@@ -3,9 +3,9 @@
 #include <string>
 #include <vector>
 
-#include "components/partition.hpp"
-#include "components/tet_mesh.hpp"
-#include "engine/error.hpp"
+#include "quilt/components/partition.hpp"
+#include "quilt/components/tet_mesh.hpp"
+#include "quilt/engine/error.hpp"
 
 namespace quilt {
 

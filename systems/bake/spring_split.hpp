@@ -6,8 +6,8 @@
 #include <array>
 #include <vector>
 
-#include "components/partition.hpp"
-#include "components/tet_mesh.hpp"
+#include "quilt/components/partition.hpp"
+#include "quilt/components/tet_mesh.hpp"
 
 namespace quilt {
 

@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <limits>
 
-#include "components/render_surface.hpp"
+#include "quilt/components/render_surface.hpp"
 
 namespace quilt {
 

@@ -6,10 +6,10 @@
 #include <optional>
 #include <vector>
 
-#include "engine/error.hpp"
-#include "engine/render/egl_context.hpp"
-#include "engine/render/image.hpp"
-#include "engine/render/mesh_renderer.hpp"
+#include "quilt/engine/error.hpp"
+#include "quilt/engine/render/egl_context.hpp"
+#include "quilt/engine/render/image.hpp"
+#include "quilt/engine/render/mesh_renderer.hpp"
 #include "quilt/world.hpp"
 
 namespace quilt {

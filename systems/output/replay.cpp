@@ -4,7 +4,7 @@
 
 #include <filesystem>
 
-#include "engine/io/scene_toml.hpp"
+#include "quilt/engine/io/scene_toml.hpp"
 
 namespace quilt {
 

@@ -4,7 +4,7 @@
 #pragma once
 #include <memory>
 
-#include "engine/io/replay_file.hpp"
+#include "quilt/engine/io/replay_file.hpp"
 #include "quilt/world.hpp"
 
 namespace quilt {

@@ -9,14 +9,14 @@
 // direction is a descent direction and the backtracking line search on Φ is well defined.
 // Then v' = (x'−x)/h.
 #pragma once
-#include "components/body.hpp"
-#include "components/fem_model.hpp"
-#include "components/full_space_state.hpp"
-#include "components/full_space_workspace.hpp"
-#include "components/pins.hpp"
-#include "components/step_forces.hpp"
-#include "engine/ecs/registry.hpp"
-#include "engine/schedule/system.hpp"
+#include "quilt/components/body.hpp"
+#include "quilt/components/fem_model.hpp"
+#include "quilt/components/full_space_state.hpp"
+#include "quilt/components/full_space_workspace.hpp"
+#include "quilt/components/pins.hpp"
+#include "quilt/components/step_forces.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/schedule/system.hpp"
 #include "quilt/world_settings.hpp"
 
 namespace quilt {

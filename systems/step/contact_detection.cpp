@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
-#include "engine/contact/rigid_world.hpp"
+#include "quilt/engine/contact/rigid_world.hpp"
 #include "systems/step/domain_kinematics.hpp"
 
 namespace quilt {

@@ -5,14 +5,14 @@
 // Culling: one Bullet query per domain, whose points' bounding box is tested against each
 // shape's first.
 #pragma once
-#include "components/body.hpp"
-#include "components/contact.hpp"
-#include "components/fem_model.hpp"
-#include "components/full_space_state.hpp"
-#include "components/step_forces.hpp"
-#include "components/subspace_model.hpp"
-#include "engine/ecs/registry.hpp"
-#include "engine/schedule/system.hpp"
+#include "quilt/components/body.hpp"
+#include "quilt/components/contact.hpp"
+#include "quilt/components/fem_model.hpp"
+#include "quilt/components/full_space_state.hpp"
+#include "quilt/components/step_forces.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/schedule/system.hpp"
 #include "systems/step/domain_kinematics.hpp"
 
 namespace quilt {

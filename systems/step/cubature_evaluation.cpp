@@ -1,6 +1,6 @@
 #include "systems/step/cubature_evaluation.hpp"
 
-#include "engine/fem/tet_kernel.hpp"
+#include "quilt/engine/fem/tet_kernel.hpp"
 
 namespace quilt {
 

@@ -3,10 +3,10 @@
 // Σ_e w_e G_eᵀ K_e G_e for a coupling group. With few elements the per-element products are
 // cheaper than assembling the vertex-pair stiffness first.
 #pragma once
-#include "components/cubature.hpp"
-#include "components/domain_forces.hpp"
-#include "components/subspace_model.hpp"
-#include "components/unified_system.hpp"
+#include "quilt/components/cubature.hpp"
+#include "quilt/components/domain_forces.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/components/unified_system.hpp"
 #include "systems/step/domain_kinematics.hpp"
 
 namespace quilt {

@@ -1,7 +1,7 @@
 #include "systems/step/domain_elasticity.hpp"
 
-#include "components/fem_model.hpp"
-#include "components/unified_system.hpp"
+#include "quilt/components/fem_model.hpp"
+#include "quilt/components/unified_system.hpp"
 #include "systems/step/cubature_evaluation.hpp"
 
 namespace quilt {

@@ -4,14 +4,14 @@
 #pragma once
 #include <vector>
 
-#include "components/basis.hpp"
-#include "components/domain_forces.hpp"
-#include "components/partition.hpp"
-#include "components/reduced_state.hpp"
-#include "components/rigid_frame.hpp"
-#include "components/sandwich_terms.hpp"
-#include "components/subspace_model.hpp"
-#include "engine/ecs/registry.hpp"
+#include "quilt/components/basis.hpp"
+#include "quilt/components/domain_forces.hpp"
+#include "quilt/components/partition.hpp"
+#include "quilt/components/reduced_state.hpp"
+#include "quilt/components/rigid_frame.hpp"
+#include "quilt/components/sandwich_terms.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/engine/ecs/registry.hpp"
 
 namespace quilt {
 

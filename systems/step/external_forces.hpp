@@ -1,10 +1,10 @@
 // Stage 3 of DESIGN §1: external forces (gravity and queued user vertex forces).
 #pragma once
-#include "components/body.hpp"
-#include "components/fem_model.hpp"
-#include "components/step_forces.hpp"
-#include "engine/ecs/registry.hpp"
-#include "engine/schedule/system.hpp"
+#include "quilt/components/body.hpp"
+#include "quilt/components/fem_model.hpp"
+#include "quilt/components/step_forces.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/schedule/system.hpp"
 
 namespace quilt {
 

@@ -3,13 +3,13 @@
 //   Uᵀf_fic = −Σ_a ω̂̇_a (s_a + S_a q) − 2 Σ_a ω̂_a S_a q̇ − Σ_ab ω̂_a ω̂_b (t_ab + T_ab q).
 // With inertia = "exact" the Euler term (ω̂̇) is carried by the mass matrix instead.
 #pragma once
-#include "components/domain.hpp"
-#include "components/domain_forces.hpp"
-#include "components/reduced_state.hpp"
-#include "components/rigid_frame.hpp"
-#include "components/sandwich_terms.hpp"
-#include "engine/ecs/registry.hpp"
-#include "engine/schedule/system.hpp"
+#include "quilt/components/domain.hpp"
+#include "quilt/components/domain_forces.hpp"
+#include "quilt/components/reduced_state.hpp"
+#include "quilt/components/rigid_frame.hpp"
+#include "quilt/components/sandwich_terms.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/schedule/system.hpp"
 #include "quilt/world_settings.hpp"
 
 namespace quilt {

@@ -2,10 +2,10 @@
 // (SubspaceModel::read_vertices: probes, and the render surface unless reconstruct = "probes"),
 // or of every vertex with reconstruct = "all", into the body's FullSpaceState.
 #pragma once
-#include "components/full_space_state.hpp"
-#include "components/subspace_model.hpp"
-#include "engine/ecs/registry.hpp"
-#include "engine/schedule/system.hpp"
+#include "quilt/components/full_space_state.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/schedule/system.hpp"
 #include "systems/step/domain_kinematics.hpp"
 
 namespace quilt {

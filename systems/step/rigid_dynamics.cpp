@@ -1,6 +1,6 @@
 #include "systems/step/rigid_dynamics.hpp"
 
-#include "engine/contact/rigid_world.hpp"
+#include "quilt/engine/contact/rigid_world.hpp"
 #include "systems/step/domain_kinematics.hpp"
 
 namespace quilt {

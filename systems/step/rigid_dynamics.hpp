@@ -3,12 +3,12 @@
 // equal and opposite, to its rigid body at the contact point, then Bullet takes exactly one
 // step of h. Runs last, so a failed step never advances the rigid bodies.
 #pragma once
-#include "components/contact.hpp"
-#include "components/step_forces.hpp"
-#include "components/subspace_model.hpp"
-#include "components/unified_system.hpp"
-#include "engine/ecs/registry.hpp"
-#include "engine/schedule/system.hpp"
+#include "quilt/components/contact.hpp"
+#include "quilt/components/step_forces.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/components/unified_system.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/schedule/system.hpp"
 #include "systems/step/domain_kinematics.hpp"
 
 namespace quilt {

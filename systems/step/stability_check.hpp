@@ -10,11 +10,11 @@
 // energy again at the step end cost 30% of the step on the paper's beam (0.89 of 2.99 ms);
 // a blow-up shows in the kinetic energy, which is exact here.
 #pragma once
-#include "components/body.hpp"
-#include "components/subspace_model.hpp"
-#include "components/unified_system.hpp"
-#include "engine/ecs/registry.hpp"
-#include "engine/schedule/system.hpp"
+#include "quilt/components/body.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/components/unified_system.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/schedule/system.hpp"
 #include "systems/step/domain_kinematics.hpp"
 
 namespace quilt {

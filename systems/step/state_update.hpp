@@ -4,13 +4,13 @@
 #pragma once
 #include <vector>
 
-#include "components/body.hpp"
-#include "components/fem_model.hpp"
-#include "components/step_forces.hpp"
-#include "components/subspace_model.hpp"
-#include "components/unified_system.hpp"
-#include "engine/ecs/registry.hpp"
-#include "engine/schedule/system.hpp"
+#include "quilt/components/body.hpp"
+#include "quilt/components/fem_model.hpp"
+#include "quilt/components/step_forces.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/components/unified_system.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/schedule/system.hpp"
 #include "systems/step/domain_kinematics.hpp"
 
 namespace quilt {

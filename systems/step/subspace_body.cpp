@@ -2,7 +2,7 @@
 
 #include <map>
 
-#include "components/unified_system.hpp"
+#include "quilt/components/unified_system.hpp"
 #include "systems/step/coupling_forces.hpp"
 #include "systems/step/domain_elasticity.hpp"
 #include "systems/step/domain_kinematics.hpp"

@@ -6,10 +6,10 @@
 #include <memory>
 #include <vector>
 
-#include "components/body.hpp"
-#include "components/full_space_state.hpp"
-#include "components/subspace_model.hpp"
-#include "engine/ecs/registry.hpp"
+#include "quilt/components/body.hpp"
+#include "quilt/components/full_space_state.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/engine/ecs/registry.hpp"
 #include "quilt/world_settings.hpp"
 
 namespace quilt {

@@ -1,15 +1,15 @@
 #include "systems/step/unified_solve.hpp"
 
-#include "components/contact.hpp"
-#include "engine/contact/rigid_world.hpp"
+#include "quilt/components/contact.hpp"
+#include "quilt/engine/contact/rigid_world.hpp"
 
 #include <chrono>
 #include <set>
 
 #include <Eigen/Cholesky>
 
-#include "components/body.hpp"
-#include "engine/util/profile.hpp"
+#include "quilt/components/body.hpp"
+#include "quilt/engine/util/profile.hpp"
 #include "quilt/world_settings.hpp"
 #include "systems/step/coupling_forces.hpp"
 #include "systems/step/domain_elasticity.hpp"

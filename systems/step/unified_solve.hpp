@@ -5,16 +5,16 @@
 // factor, the step's stiffness is rebuilt PSD-projected and factored again. Method twostep solves the rigid rows first with the
 // deformation frozen, then the deformation rows with the new rigid velocities (paper §4.3).
 #pragma once
-#include "components/body.hpp"
-#include "components/domain_forces.hpp"
-#include "components/fem_model.hpp"
-#include "components/reduced_state.hpp"
-#include "components/rigid_frame.hpp"
-#include "components/step_forces.hpp"
-#include "components/subspace_model.hpp"
-#include "components/unified_system.hpp"
-#include "engine/ecs/registry.hpp"
-#include "engine/schedule/system.hpp"
+#include "quilt/components/body.hpp"
+#include "quilt/components/domain_forces.hpp"
+#include "quilt/components/fem_model.hpp"
+#include "quilt/components/reduced_state.hpp"
+#include "quilt/components/rigid_frame.hpp"
+#include "quilt/components/step_forces.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/components/unified_system.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/schedule/system.hpp"
 
 namespace quilt {
 

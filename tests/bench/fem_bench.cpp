@@ -24,11 +24,11 @@
 #include <string>
 #include <vector>
 
-#include "engine/fem/box_mesh.hpp"
-#include "engine/fem/fem_assembly.hpp"
-#include "engine/fem/tet_kernel.hpp"
-#include "engine/io/mesh_io.hpp"
-#include "engine/linalg/sparse_cholesky.hpp"
+#include "quilt/engine/fem/box_mesh.hpp"
+#include "quilt/engine/fem/fem_assembly.hpp"
+#include "quilt/engine/fem/tet_kernel.hpp"
+#include "quilt/engine/io/mesh_io.hpp"
+#include "quilt/engine/linalg/sparse_cholesky.hpp"
 
 namespace quilt {
 namespace {

@@ -7,9 +7,9 @@
 #include <cstdio>
 #include <numbers>
 
-#include "engine/fem/fem_assembly.hpp"
-#include "engine/fem/modal_analysis.hpp"
-#include "engine/fem/static_solve.hpp"
+#include "quilt/engine/fem/fem_assembly.hpp"
+#include "quilt/engine/fem/modal_analysis.hpp"
+#include "quilt/engine/fem/static_solve.hpp"
 #include "tests/support/test_meshes.hpp"
 
 namespace quilt {

@@ -9,9 +9,9 @@
 #include <cstdio>
 #include <filesystem>
 
-#include "components/fem_model.hpp"
-#include "engine/ecs/registry.hpp"
-#include "engine/io/scene_toml.hpp"
+#include "quilt/components/fem_model.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/io/scene_toml.hpp"
 #include "quilt/world.hpp"
 #include "tests/support/domain_scenes.hpp"
 #include "tests/support/test_meshes.hpp"
@@ -106,7 +106,7 @@ TEST(Contact, BoxOnThePinnedHammockRestsOnItAndNeverPassesThrough) {
     const StepStatus st = w->step();
     ASSERT_TRUE(st.ok()) << "step " << s << ": " << st.message;
     // How deep any sheet vertex is inside the box (in the box's frame: it may tilt).
-    const RigidStateRecord b = w->rigid_state(box);
+    const RigidStateRecord b = w->rigid_state(box).value();
     const Mat3 R = b.orientation.toRotationMatrix();
     const Mat3X x = w->positions(0);
     for (int k = 0; k < x.cols(); ++k) {
@@ -114,7 +114,7 @@ TEST(Contact, BoxOnThePinnedHammockRestsOnItAndNeverPassesThrough) {
       deepest = std::max(deepest, (half - l.cwiseAbs()).minCoeff());
     }
   }
-  const RigidStateRecord r = w->rigid_state(box);
+  const RigidStateRecord r = w->rigid_state(box).value();
   const double centre = w->probe_samples()[0].position.z();
   std::printf("[ hammock ] box at z = %.4f m, speed %.2g m/s; hammock centre %.4f m (rest %.4f); deepest sheet vertex inside the box %.3g m\n",
               r.position.z(), r.velocity.norm(), centre, rest_z, deepest);
@@ -134,16 +134,16 @@ TEST(Contact, SphereHittingAFreeBodyConservesMomentum) {
       "[[rigid]]\nname = \"ball\"\nshape = \"sphere\"\nradius = 0.05\nposition = [0.1, 0, 0.3]\nmass = 1.0\nvelocity = [0, 0, -3]\n";
   auto w = world_from(text, "sphere_hit");
   ASSERT_TRUE(w);
-  const Vec3 p0 = deformable_momentum(*w) + 1.0 * w->rigid_state(0).velocity;
+  const Vec3 p0 = deformable_momentum(*w) + 1.0 * w->rigid_state(0)->velocity;
   int contact_steps = 0;
   double worst = 0.0, e_max = 0.0;
-  const double e0 = kinetic(*w) + 0.5 * 1.0 * w->rigid_state(0).velocity.squaredNorm();
+  const double e0 = kinetic(*w) + 0.5 * 1.0 * w->rigid_state(0)->velocity.squaredNorm();
   for (int s = 0; s < 90; ++s) {
     { const StepStatus st = w->step(); ASSERT_TRUE(st.ok()) << "step " << s << ": " << st.message; }
     contact_steps += w->contact_count(0) > 0;
-    const Vec3 p = deformable_momentum(*w) + 1.0 * w->rigid_state(0).velocity;
+    const Vec3 p = deformable_momentum(*w) + 1.0 * w->rigid_state(0)->velocity;
     worst = std::max(worst, (p - p0).norm() / p0.norm());
-    const RigidStateRecord r = w->rigid_state(0);
+    const RigidStateRecord r = w->rigid_state(0).value();
     e_max = std::max(e_max, kinetic(*w) + 0.5 * r.velocity.squaredNorm() + 0.5 * 0.001 * r.angular_velocity.squaredNorm());
   }
   // Contact only dissipates: the kinetic energy of bar and sphere never exceeds the sphere's.
@@ -220,7 +220,7 @@ std::string attached_bar(bool dynamic) {
 }
 
 double worst_anchor_error(World& w, const std::vector<std::pair<int, Vec3>>& anchors) {
-  const RigidStateRecord r = w.rigid_state(0);
+  const RigidStateRecord r = w.rigid_state(0).value();
   const Mat3X x = w.positions(0);
   double e = 0.0;
   for (const auto& [v, local] : anchors) e = std::max(e, (x.col(v) - (r.position + r.orientation * local)).norm());
@@ -234,7 +234,7 @@ TEST(Contact, AttachedVerticesFollowTheirRigidBody) {
     // The attached vertices: x ≤ 0.05 (the box [−0.01, 0.051] in x).
     std::vector<std::pair<int, Vec3>> anchors;
     const Mat3X x0 = w->positions(0);
-    const RigidStateRecord r0 = w->rigid_state(0);
+    const RigidStateRecord r0 = w->rigid_state(0).value();
     for (int k = 0; k < x0.cols(); ++k)
       if (x0(0, k) <= 0.051) anchors.emplace_back(k, r0.orientation.inverse() * (x0.col(k) - r0.position));
     ASSERT_EQ(anchors.size(), 18u);  // the planes x = 0 and x = 0.05, 3 × 3 vertices each
@@ -261,7 +261,7 @@ TEST(Contact, AttachedVerticesFollowTheirRigidBody) {
         tip_gap = std::max(tip_gap, std::abs(z - zp));
         tip_drop = std::max(tip_drop, 0.6 - zp);
       }
-      if (dynamic) drift = std::max(drift, (deformable_momentum(*w) + w->rigid_state(0).velocity - p0).norm() / p0.norm());
+      if (dynamic) drift = std::max(drift, (deformable_momentum(*w) + w->rigid_state(0)->velocity - p0).norm() / p0.norm());
     }
     const Vec3 com = w->positions(0).rowwise().mean();
     std::printf("[ attach %s ] worst anchor distance %.3g m; bar centre %.3f %.3f %.3f; momentum drift %.2e; "

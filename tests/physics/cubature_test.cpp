@@ -6,10 +6,10 @@
 #include <cmath>
 #include <cstdio>
 
-#include "components/domain_forces.hpp"
-#include "components/subspace_model.hpp"
-#include "components/unified_system.hpp"
-#include "engine/ecs/registry.hpp"
+#include "quilt/components/domain_forces.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/components/unified_system.hpp"
+#include "quilt/engine/ecs/registry.hpp"
 #include "systems/bake/cubature_bake.hpp"
 #include "systems/step/coupling_forces.hpp"
 #include "systems/step/domain_elasticity.hpp"

@@ -5,8 +5,8 @@
 #include <cmath>
 #include <cstdio>
 
-#include "engine/fem/fem_assembly.hpp"
-#include "engine/fem/static_solve.hpp"
+#include "quilt/engine/fem/fem_assembly.hpp"
+#include "quilt/engine/fem/static_solve.hpp"
 #include "systems/reference/full_space_implicit.hpp"
 #include "tests/support/test_meshes.hpp"
 

@@ -8,11 +8,11 @@
 #include <cstdio>
 #include <map>
 
-#include "components/fem_model.hpp"
-#include "components/subspace_model.hpp"
-#include "components/unified_system.hpp"
-#include "engine/ecs/registry.hpp"
-#include "engine/fem/fem_assembly.hpp"
+#include "quilt/components/fem_model.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/components/unified_system.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/fem/fem_assembly.hpp"
 #include "systems/step/domain_kinematics.hpp"
 #include "tests/support/domain_scenes.hpp"
 

@@ -8,14 +8,14 @@
 
 #include <Eigen/Eigenvalues>
 
-#include "components/fem_model.hpp"
-#include "components/pins.hpp"
-#include "components/reduced_state.hpp"
-#include "components/rigid_frame.hpp"
-#include "components/subspace_model.hpp"
-#include "components/unified_system.hpp"
-#include "engine/ecs/registry.hpp"
-#include "engine/fem/static_solve.hpp"
+#include "quilt/components/fem_model.hpp"
+#include "quilt/components/pins.hpp"
+#include "quilt/components/reduced_state.hpp"
+#include "quilt/components/rigid_frame.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/components/unified_system.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/fem/static_solve.hpp"
 #include "tests/support/domain_scenes.hpp"
 
 namespace quilt {

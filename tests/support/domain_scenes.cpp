@@ -1,7 +1,7 @@
 #include "tests/support/domain_scenes.hpp"
 
-#include "components/fem_model.hpp"
-#include "engine/ecs/registry.hpp"
+#include "quilt/components/fem_model.hpp"
+#include "quilt/engine/ecs/registry.hpp"
 
 namespace quilt::test {
 

@@ -5,7 +5,7 @@
 #include <string>
 #include <vector>
 
-#include "engine/io/scene_desc.hpp"
+#include "quilt/engine/io/scene_desc.hpp"
 #include "quilt/world.hpp"
 
 namespace quilt::test {

@@ -3,8 +3,8 @@
 #include <optional>
 #include <string>
 
-#include "components/tet_mesh.hpp"
-#include "engine/fem/box_mesh.hpp"
+#include "quilt/components/tet_mesh.hpp"
+#include "quilt/engine/fem/box_mesh.hpp"
 
 namespace quilt::test {
 

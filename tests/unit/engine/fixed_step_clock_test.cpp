@@ -1,5 +1,5 @@
 // FixedStepClock: whole steps per frame, fractional accumulation, the substep cap, alpha range.
-#include "engine/fixed_step_clock.hpp"
+#include "quilt/engine/fixed_step_clock.hpp"
 
 #include <gtest/gtest.h>
 

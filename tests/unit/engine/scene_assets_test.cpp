@@ -10,7 +10,7 @@
 #include <set>
 #include <sstream>
 
-#include "engine/io/scene_toml.hpp"
+#include "quilt/engine/io/scene_toml.hpp"
 #include "quilt/world.hpp"
 
 namespace quilt {

@@ -7,12 +7,12 @@
 
 #include <Eigen/Geometry>
 
-#include "components/fem_model.hpp"
-#include "components/probe.hpp"
-#include "engine/io/scene_toml.hpp"
-#include "components/render_surface.hpp"
-#include "components/subspace_model.hpp"
-#include "engine/ecs/registry.hpp"
+#include "quilt/components/fem_model.hpp"
+#include "quilt/components/probe.hpp"
+#include "quilt/engine/io/scene_toml.hpp"
+#include "quilt/components/render_surface.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/engine/ecs/registry.hpp"
 #include "tests/support/domain_scenes.hpp"
 
 namespace quilt {

@@ -8,10 +8,10 @@
 
 #include <Eigen/Geometry>
 
-#include "components/render_surface.hpp"
-#include "components/tet_mesh.hpp"
-#include "engine/ecs/registry.hpp"
-#include "engine/io/scene_toml.hpp"
+#include "quilt/components/render_surface.hpp"
+#include "quilt/components/tet_mesh.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/io/scene_toml.hpp"
 #include "quilt/world.hpp"
 #include "tests/support/test_meshes.hpp"
 

@@ -1,13 +1,13 @@
 // The embedding API: fixed-step accumulator, buffered user forces, probes, failure rollback.
 #include <gtest/gtest.h>
 
-#include "components/basis.hpp"
-#include "components/domain.hpp"
-#include "components/fem_model.hpp"
-#include "components/partition.hpp"
-#include "components/render_surface.hpp"
-#include "components/sandwich_terms.hpp"
-#include "engine/ecs/registry.hpp"
+#include "quilt/components/basis.hpp"
+#include "quilt/components/domain.hpp"
+#include "quilt/components/fem_model.hpp"
+#include "quilt/components/partition.hpp"
+#include "quilt/components/render_surface.hpp"
+#include "quilt/components/sandwich_terms.hpp"
+#include "quilt/engine/ecs/registry.hpp"
 #include "quilt/quilt.hpp"
 #include "tests/support/test_meshes.hpp"
 

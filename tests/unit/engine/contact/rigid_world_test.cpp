@@ -18,7 +18,7 @@
 #include <random>
 #include <string>
 
-#include "engine/contact/rigid_world.hpp"
+#include "quilt/engine/contact/rigid_world.hpp"
 #include "tests/support/test_meshes.hpp"
 
 namespace quilt {

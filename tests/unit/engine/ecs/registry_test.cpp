@@ -1,6 +1,6 @@
 // Registry, Pool and View: entity lifetimes, swap-and-pop storage against a std::map model,
 // multi-component views and their order, and context singletons.
-#include "engine/ecs/registry.hpp"
+#include "quilt/engine/ecs/registry.hpp"
 
 #include <gtest/gtest.h>
 

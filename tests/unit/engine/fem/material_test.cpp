@@ -12,10 +12,10 @@
 #include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
 
-#include "engine/fem/isotropic.hpp"
-#include "engine/fem/stable_neo_hookean.hpp"
-#include "engine/fem/stvk.hpp"
-#include "engine/fem/tet_kernel.hpp"
+#include "quilt/engine/fem/isotropic.hpp"
+#include "quilt/engine/fem/stable_neo_hookean.hpp"
+#include "quilt/engine/fem/stvk.hpp"
+#include "quilt/engine/fem/tet_kernel.hpp"
 #include "tests/support/test_meshes.hpp"
 
 namespace quilt {

@@ -9,8 +9,8 @@
 #include <random>
 #include <vector>
 
-#include "engine/fem/box_mesh.hpp"
-#include "engine/fem/surface_embedding.hpp"
+#include "quilt/engine/fem/box_mesh.hpp"
+#include "quilt/engine/fem/surface_embedding.hpp"
 
 namespace quilt {
 namespace {

@@ -5,7 +5,7 @@
 #include <fstream>
 #include <iterator>
 
-#include "engine/io/cubature_cache.hpp"
+#include "quilt/engine/io/cubature_cache.hpp"
 #include "tests/support/test_meshes.hpp"
 
 namespace quilt {

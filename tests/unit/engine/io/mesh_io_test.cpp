@@ -12,8 +12,8 @@
 #include <numbers>
 #include <string>
 
-#include "engine/io/mesh_check.hpp"
-#include "engine/io/mesh_io.hpp"
+#include "quilt/engine/io/mesh_check.hpp"
+#include "quilt/engine/io/mesh_io.hpp"
 #include "tests/support/test_meshes.hpp"
 
 namespace quilt {

@@ -8,7 +8,7 @@
 #include <fstream>
 #include <random>
 
-#include "engine/io/replay_file.hpp"
+#include "quilt/engine/io/replay_file.hpp"
 #include "tests/support/process.hpp"
 #include "tests/support/test_meshes.hpp"
 

@@ -10,7 +10,7 @@
 #include <string>
 #include <vector>
 
-#include "engine/io/scene_toml.hpp"
+#include "quilt/engine/io/scene_toml.hpp"
 #include "tests/support/test_meshes.hpp"
 
 namespace quilt {

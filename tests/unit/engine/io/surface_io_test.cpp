@@ -13,7 +13,7 @@
 
 #include <Eigen/Geometry>
 
-#include "engine/io/surface_io.hpp"
+#include "quilt/engine/io/surface_io.hpp"
 #include "tests/support/test_meshes.hpp"
 
 namespace quilt {

@@ -19,8 +19,8 @@
 
 #include <Eigen/Geometry>
 
-#include "engine/io/mesh_check.hpp"
-#include "engine/io/tetrahedralize.hpp"
+#include "quilt/engine/io/mesh_check.hpp"
+#include "quilt/engine/io/tetrahedralize.hpp"
 #include "tests/support/test_meshes.hpp"
 
 namespace quilt {

@@ -17,7 +17,7 @@
 #include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 
-#include "engine/linalg/block_cholesky.hpp"
+#include "quilt/engine/linalg/block_cholesky.hpp"
 
 namespace quilt {
 namespace {

@@ -12,7 +12,7 @@
 #include <Eigen/Eigenvalues>
 #include <Eigen/QR>
 
-#include "engine/linalg/nnls.hpp"
+#include "quilt/engine/linalg/nnls.hpp"
 
 namespace quilt {
 namespace {

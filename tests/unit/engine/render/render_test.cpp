@@ -11,11 +11,11 @@
 
 #include <Eigen/Geometry>
 
-#include "engine/fem/box_mesh.hpp"
-#include "engine/io/png_writer.hpp"
-#include "engine/render/boundary_faces.hpp"
-#include "engine/render/egl_context.hpp"
-#include "engine/render/mesh_renderer.hpp"
+#include "quilt/engine/fem/box_mesh.hpp"
+#include "quilt/engine/render/png_writer.hpp"
+#include "quilt/engine/fem/boundary_faces.hpp"
+#include "quilt/engine/render/egl_context.hpp"
+#include "quilt/engine/render/mesh_renderer.hpp"
 #include "tests/support/test_meshes.hpp"
 
 namespace quilt {

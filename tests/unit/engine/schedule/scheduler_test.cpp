@@ -1,6 +1,6 @@
 // Scheduler: call order is run order, validate() catches reads without a writer, a failed
 // status stops the step, and timings/table report every system.
-#include "engine/schedule/scheduler.hpp"
+#include "quilt/engine/schedule/scheduler.hpp"
 
 #include <gtest/gtest.h>
 
@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-#include "engine/util/profile.hpp"
+#include "quilt/engine/util/profile.hpp"
 
 namespace quilt {
 namespace {

@@ -6,10 +6,10 @@
 #include <fstream>
 #include <random>
 
-#include "engine/fem/fem_assembly.hpp"
-#include "engine/fem/modal_analysis.hpp"
-#include "engine/io/bake_cache.hpp"
-#include "engine/io/mesh_io.hpp"
+#include "quilt/engine/fem/fem_assembly.hpp"
+#include "quilt/engine/fem/modal_analysis.hpp"
+#include "quilt/engine/io/bake_cache.hpp"
+#include "quilt/engine/io/mesh_io.hpp"
 #include "systems/bake/basis_construction.hpp"
 #include "systems/bake/body_bake.hpp"
 #include "systems/bake/partition.hpp"

@@ -16,7 +16,7 @@
 
 #include "systems/bake/cubature_optimization.hpp"
 
-#include "engine/linalg/nnls.hpp"
+#include "quilt/engine/linalg/nnls.hpp"
 
 namespace quilt {
 namespace {

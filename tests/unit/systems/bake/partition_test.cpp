@@ -18,8 +18,8 @@
 #include <string>
 #include <vector>
 
-#include "engine/fem/fem_assembly.hpp"
-#include "engine/io/mesh_io.hpp"
+#include "quilt/engine/fem/fem_assembly.hpp"
+#include "quilt/engine/io/mesh_io.hpp"
 #include "systems/bake/partition.hpp"
 #include "tests/support/test_meshes.hpp"
 

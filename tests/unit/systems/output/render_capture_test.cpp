@@ -7,8 +7,8 @@
 #include <cstdlib>
 #include <filesystem>
 
-#include "engine/io/png_writer.hpp"
-#include "engine/io/scene_toml.hpp"
+#include "quilt/engine/render/png_writer.hpp"
+#include "quilt/engine/io/scene_toml.hpp"
 #include "systems/output/render_capture.hpp"
 #include "tests/support/test_meshes.hpp"
 

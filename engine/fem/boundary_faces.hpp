@@ -4,7 +4,7 @@
 #include <array>
 #include <vector>
 
-#include "components/tet_mesh.hpp"
+#include "quilt/components/tet_mesh.hpp"
 
 namespace quilt {
 

@@ -1,4 +1,4 @@
-#include "engine/render/boundary_faces.hpp"
+#include "quilt/engine/fem/boundary_faces.hpp"
 
 #include <algorithm>
 #include <cstdint>

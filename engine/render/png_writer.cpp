@@ -1,11 +1,11 @@
-#include "engine/io/png_writer.hpp"
+#include "quilt/engine/render/png_writer.hpp"
 
 #include <png.h>
 
 #include <csetjmp>
 #include <vector>
 
-#include "engine/io/atomic_file.hpp"
+#include "quilt/engine/io/atomic_file.hpp"
 
 namespace quilt {
 

@@ -2,8 +2,8 @@
 #pragma once
 #include <string>
 
-#include "engine/error.hpp"
-#include "engine/render/image.hpp"
+#include "quilt/engine/error.hpp"
+#include "quilt/engine/render/image.hpp"
 
 namespace quilt {
 

@@ -1,10 +1,10 @@
 // Static and modal analyses of a World's bodies (thin wrappers over engine/fem).
 #include "quilt/analysis.hpp"
 
-#include "components/fem_model.hpp"
-#include "components/full_space_state.hpp"
-#include "components/pins.hpp"
-#include "engine/ecs/registry.hpp"
+#include "quilt/components/fem_model.hpp"
+#include "quilt/components/full_space_state.hpp"
+#include "quilt/components/pins.hpp"
+#include "quilt/engine/ecs/registry.hpp"
 
 namespace quilt {
 

@@ -1,0 +1,502 @@
+// The body builders (body_builders.hpp): World::create's stages, one per function.
+#include "systems/world/body_builders.hpp"
+
+#include <algorithm>
+#include <filesystem>
+#include <limits>
+
+#include "quilt/components/basis.hpp"
+#include "quilt/components/body.hpp"
+#include "quilt/components/domain.hpp"
+#include "quilt/components/partition.hpp"
+#include "quilt/components/sandwich_terms.hpp"
+#include "quilt/components/fem_model.hpp"
+#include "quilt/components/full_space_state.hpp"
+#include "quilt/components/full_space_workspace.hpp"
+#include "quilt/components/pins.hpp"
+#include "quilt/components/probe.hpp"
+#include "quilt/components/render_surface.hpp"
+#include "quilt/engine/fem/boundary_faces.hpp"
+#include "quilt/components/step_forces.hpp"
+#include "quilt/components/tet_mesh.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/fem/box_mesh.hpp"
+#include "quilt/engine/fixed_step_clock.hpp"
+#include "quilt/engine/io/mesh_check.hpp"
+#include "quilt/engine/io/mesh_io.hpp"
+#include "quilt/engine/io/surface_io.hpp"
+#include "quilt/engine/io/tetrahedralize.hpp"
+#include "quilt/engine/fem/surface_embedding.hpp"
+#include "quilt/components/surface_embedding.hpp"
+#include "quilt/engine/math/euler.hpp"
+#include "quilt/engine/io/scene_toml.hpp"
+#include "quilt/engine/schedule/scheduler.hpp"
+#include "systems/bake/body_bake.hpp"
+#include "systems/bake/cubature_bake.hpp"
+#include "quilt/engine/io/cubature_cache.hpp"
+#include "quilt/engine/util/hash.hpp"
+#include "systems/bake/partition.hpp"
+#include "systems/bake/spring_split.hpp"
+#include "systems/reference/full_space_implicit.hpp"
+#include "systems/step/reconstruction.hpp"
+#include "systems/step/subspace_body.hpp"
+#include "quilt/components/rigid_frame.hpp"
+#include "quilt/components/reduced_state.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/components/unified_system.hpp"
+#include "quilt/components/contact.hpp"
+#include "quilt/engine/contact/rigid_world.hpp"
+
+namespace quilt {
+
+namespace {
+
+Result<TetMesh> make_mesh(const MeshSource& src, const std::string& bake_dir, Warnings& warnings) {
+  if (src.surface) {
+    // A triangle surface: tetrahedralized by tetgen, cached next to the other bakes.
+    auto surface = load_surface_mesh(src.path, warnings);
+    if (!surface.ok()) return surface.error();
+    TetrahedralizeSettings ts;
+    ts.max_radius_edge = src.max_radius_edge;
+    ts.min_dihedral_deg = src.min_dihedral_deg;
+    ts.max_volume = src.max_volume;
+    const std::string cache = bake_dir.empty() ? "" : (std::filesystem::path(bake_dir) / "tetgen").string();
+    return tetrahedralize_surface(surface.value(), ts, cache, warnings);
+  }
+  if (!src.generated_box) return load_tet_mesh(src.path, warnings);
+  TetMesh m = make_box_tet_mesh(src.box_size, src.box_cells[0], src.box_cells[1], src.box_cells[2]);
+  m.rest_positions.colwise() += src.box_origin;
+  auto st = check_and_repair_tet_mesh(m, warnings);
+  if (!st.ok()) return st.error();
+  return m;
+}
+
+// Method springs: the vertex partition, made element-based with duplicated interface vertices
+// (systems/bake/spring_split), and bases for the split domains from the uncut body's modes.
+// Not cached: a baseline, baked on each load.
+Result<std::vector<DomainBasis>> bake_spring_body(const TetMesh& m, const BodyDesc& desc, const FemModel& fem,
+                                                  const Pins& pins, Warnings& warnings, SubspaceBodyInputs& in) {
+  auto vp = compute_partition(m, fem.vertex_mass, pins.is_pinned, desc.partition, warnings);
+  if (!vp.ok()) return vp.error();
+  SpringSplit split = make_spring_split(m, vp->domain_of_vertex);
+  const VecX split_mass = compute_lumped_masses(split.mesh, desc.material.density);
+  std::vector<char> split_pinned(split.body_vertex.size(), 0);
+  for (std::size_t k = 0; k < split.body_vertex.size(); ++k) split_pinned[k] = pins.is_pinned[split.body_vertex[k]];
+  PartitionSettings ls;
+  ls.method = PartitionMethod::Labels;
+  ls.label_values = split.label;
+  auto sp = compute_partition(split.mesh, split_mass, split_pinned, ls, warnings);
+  if (!sp.ok()) return sp.error();
+  PoolSource source{&m, &fem.vertex_mass, &pins.is_pinned, &split.body_vertex};
+  auto bases = build_domain_bases(split.mesh, desc.material, split_mass, split_pinned, sp.value(), desc.basis,
+                                  warnings, {}, &source);
+  if (!bases.ok()) return bases.error();
+  in.assembly = make_fem_assembly(split.mesh, desc.material);
+  in.partition = std::make_shared<const PartitionData>(std::move(sp.value()));
+  in.vertex_mass = split_mass;
+  in.runtime_vertex = split.primary;
+  in.body_vertex = split.body_vertex;
+  in.spring_pairs = split.springs;
+  return bases;
+}
+
+void place_rest_shape(const BodyInitial& initial, TetMesh& mesh) {
+  if (initial.scale != 1.0) mesh.rest_positions *= initial.scale;
+  if (initial.rotation_deg != Vec3::Zero())
+    mesh.rest_positions = euler_xyz_deg(initial.rotation_deg) * mesh.rest_positions;
+  mesh.rest_positions.colwise() += initial.translation;
+}
+
+}  // namespace
+
+Error BodyBuild::blame(Error e, const std::string& leaf) const {
+  if (e.key.empty())
+    e.key = key(leaf);
+  else if (e.key.rfind("body.", 0) != 0 && e.key.rfind("rigid.", 0) != 0)
+    e.key = key(e.key);
+  if (e.file.empty()) e.file = scene.path;
+  return e;
+}
+
+Status build_rigid_scenery(const SceneDesc& scene, Registry& registry, Warnings& warnings) {
+  if (scene.rigids.empty()) return Ok{};
+  auto rigid = RigidWorld::create(scene.rigids, scene.settings.gravity, warnings);
+  if (!rigid.ok()) {
+    Error err = rigid.error();
+    if (err.file.empty()) err.file = scene.path;
+    return err;
+  }
+  registry.set_context<RigidScenery>(RigidScenery{std::make_shared<RigidWorld>(std::move(rigid.value())), 0.0});
+  return Ok{};
+}
+
+Status build_tet_mesh(BodyBuild& b) {
+  auto mesh = make_mesh(b.desc.mesh, b.scene.bake_dir, b.warnings);
+  if (!mesh.ok()) {
+    Error e = mesh.error();
+    if (e.key.empty()) e.key = b.key("mesh");
+    return e;
+  }
+  b.mesh = std::move(mesh.value());
+  place_rest_shape(b.desc.initial, b.mesh);
+  return Ok{};
+}
+
+Status build_fem_model(BodyBuild& b) {
+  const BodyDesc& desc = b.desc;
+  b.entity = b.registry.create();
+  b.registry.emplace<Body>(b.entity, Body{desc.name, desc.method});
+  FemModel& fem = b.registry.emplace<FemModel>(b.entity);
+  fem.assembly = make_fem_assembly(b.mesh, desc.material);
+  fem.vertex_mass = compute_lumped_masses(b.mesh, desc.material.density);
+  fem.total_mass = fem.vertex_mass.sum();
+  fem.damping = desc.damping;
+  return Ok{};
+}
+
+Status build_pins_and_attachments(BodyBuild& b) {
+  const BodyDesc& desc = b.desc;
+  const TetMesh& m = b.mesh;
+  const int n = m.vertex_count();
+  std::vector<char> pinned(n, 0);
+  for (std::size_t p = 0; p < desc.pins.size(); ++p) {
+    int hits = 0;
+    for (int k = 0; k < n; ++k) {
+      const Vec3 x = m.rest_positions.col(k);
+      if ((x.array() >= desc.pins[p].box_min.array()).all() &&
+          (x.array() <= desc.pins[p].box_max.array()).all()) {
+        pinned[k] = 1;
+        ++hits;
+      }
+    }
+    if (hits == 0)
+      b.warnings.push_back(b.scene.path + ": '" + b.key("pins[" + std::to_string(p) + "]") +
+                           "': the pin box contains no vertex");
+  }
+  Pins& pins = b.registry.emplace<Pins>(b.entity, make_pins(m.rest_positions, std::move(pinned)));
+  // [[body.attachments]]: the attachment holding each free vertex (first box wins), or -1.
+  b.attached_to.assign(static_cast<std::size_t>(n), -1);
+  for (std::size_t a = 0; a < desc.attachments.size(); ++a) {
+    const AttachmentDesc& ad = desc.attachments[a];
+    int hits = 0;
+    for (int v = 0; v < n; ++v) {
+      const Vec3 x = m.rest_positions.col(v);
+      if (pins.is_pinned[v] || b.attached_to[v] >= 0 || (x.array() < ad.box_min.array()).any() ||
+          (x.array() > ad.box_max.array()).any())
+        continue;
+      b.attached_to[v] = static_cast<int>(a);
+      ++hits;
+    }
+    if (hits == 0)
+      b.warnings.push_back(b.scene.path + ": '" + b.key("attachments[" + std::to_string(a) +
+                           "]") + "': the box contains no free vertex");
+  }
+  return Ok{};
+}
+
+Status build_probes_and_state(BodyBuild& b) {
+  const TetMesh& m = b.mesh;
+  const int n = m.vertex_count();
+  Probes& probes = b.registry.emplace<Probes>(b.entity);
+  for (const auto& pd : b.desc.probes) {
+    Probe pr{pd.name, pd.point, 0};
+    (m.rest_positions.colwise() - pd.point).colwise().squaredNorm().minCoeff(&pr.vertex);
+    probes.list.push_back(pr);
+  }
+  FullSpaceState& state = b.registry.emplace<FullSpaceState>(b.entity);
+  state.x = Eigen::Map<const VecX>(m.rest_positions.data(), 3 * n);
+  state.v = VecX::Zero(3 * n);
+  b.registry.emplace<StepForces>(b.entity).external = VecX::Zero(3 * n);
+  b.registry.emplace<UserForces>(b.entity);
+  if (b.desc.method == BodyMethod::Full) {
+    FullSpaceWorkspace& ws = b.registry.emplace<FullSpaceWorkspace>(b.entity);
+    ws.solver = SparseCholesky(b.scene.settings.linear_solver);
+    init_full_space_workspace(b.registry.get<FemModel>(b.entity), b.registry.get<Pins>(b.entity), ws);
+  }
+  return Ok{};
+}
+
+namespace {
+
+void add_domain_entities(BodyBuild& b, const std::vector<DomainBasis>& bases) {
+  for (std::size_t d = 0; d < bases.size(); ++d) {
+    const Entity de = b.registry.create();
+    b.registry.emplace<Domain>(de, Domain{b.entity, static_cast<int>(d)});
+    b.registry.emplace<Basis>(de, Basis{bases[d].basis});
+    b.registry.emplace<SandwichTerms>(de, SandwichTerms{bases[d].sandwich});
+    b.domains.push_back(de);
+  }
+}
+
+}  // namespace
+
+Status build_partition_and_bake(BodyBuild& b) {
+  const BodyDesc& desc = b.desc;
+  const TetMesh& m = b.mesh;
+  const int n = m.vertex_count();
+  const FemModel& fem = b.registry.get<FemModel>(b.entity);
+  const Pins& pins = b.registry.get<Pins>(b.entity);
+  if (desc.method == BodyMethod::Springs) {
+    auto split = bake_spring_body(m, desc, fem, pins, b.warnings, b.springs);
+    if (!split.ok()) return b.blame(split.error(), "domains");
+    add_domain_entities(b, split.value());
+    b.partition = b.springs.partition;
+    return Ok{};
+  }
+  if (!desc.has_domains && desc.method == BodyMethod::Full) return Ok{};
+  BodyBakeSettings bs;
+  bs.partition = desc.partition;
+  if (!desc.has_domains) bs.partition.method = PartitionMethod::Single;
+  bs.basis = desc.basis;
+  if (!b.scene.bake_dir.empty()) bs.cache_path = bake_cache_path(b.scene, desc);
+  bs.force = b.options.force_bake;
+  if (!desc.attachments.empty()) {
+    bs.basis_fixed.assign(static_cast<std::size_t>(n), 0);
+    for (int v = 0; v < n; ++v) bs.basis_fixed[static_cast<std::size_t>(v)] = b.attached_to[v] >= 0;
+  }
+  BakeProgress progress;
+  if (b.options.bake_progress)
+    progress = [&](const std::string& stage, double f) { b.options.bake_progress(desc.name, stage, f); };
+  auto bake = bake_body(m, desc.material, fem.vertex_mass, pins.is_pinned, bs, b.warnings, progress);
+  if (!bake.ok()) return b.blame(bake.error(), "domains");
+  if (!bake->from_cache && !bake->cache_note.empty()) b.warnings.push_back(bake->cache_note);
+  b.registry.emplace<Partition>(b.entity, Partition{bake->partition});
+  b.registry.emplace<BakeReport>(b.entity, BakeReport{bake->from_cache, bake->cache_note,
+                                                      bake->partition_seconds, bake->basis_seconds});
+  add_domain_entities(b, bake->domains);
+  b.partition = bake->partition;
+  for (int i = 0; i < static_cast<int>(bake->partition->interfaces.size()); ++i)
+    b.registry.emplace<Coupling>(b.registry.create(), Coupling{b.entity, i});
+  return Ok{};
+}
+
+Status build_render_surface(BodyBuild& b) {
+  const BodyDesc& desc = b.desc;
+  const TetMesh& m = b.mesh;
+  const int n = m.vertex_count();
+  const auto& partition = b.partition;
+  auto domain_of = [&](int v) {
+    return partition->domain_of_vertex[b.springs.runtime_vertex.empty() ? v : b.springs.runtime_vertex[v]];
+  };
+  auto coupling_tet = [&](int t) {
+    if (!partition || desc.method == BodyMethod::Springs) return false;
+    const auto& tet = m.tets[static_cast<std::size_t>(t)];
+    const int d0 = domain_of(tet[0]);
+    return domain_of(tet[1]) != d0 || domain_of(tet[2]) != d0 || domain_of(tet[3]) != d0;
+  };
+  RenderSurface& surf = b.registry.emplace<RenderSurface>(b.entity);
+  if (!desc.render_surface.empty()) {
+    // A detailed surface riding the tets: each of its vertices a fixed barycentric
+    // combination of its containing (or nearest) tet's vertices.
+    auto skin = load_surface_mesh(desc.render_surface, b.warnings);
+    if (!skin.ok()) {
+      Error err = skin.error();
+      err.key = b.key("surface");
+      return err;
+    }
+    SurfaceMesh& sm = skin.value();
+    TetMesh placed_frame;  // the same placement as the tets
+    placed_frame.rest_positions = std::move(sm.positions);
+    place_rest_shape(desc.initial, placed_frame);
+    auto emb = std::make_shared<SurfaceEmbedding>(embed_points(m, placed_frame.rest_positions));
+    if (emb->outside > 0)
+      b.warnings.push_back(desc.render_surface + ": " + std::to_string(emb->outside) + " of " +
+                           std::to_string(placed_frame.rest_positions.cols()) +
+                           " surface vertices lie outside the tet mesh (up to " +
+                           std::to_string(emb->max_outside_distance) + " m); they follow their nearest tet");
+    std::vector<char> used(n, 0);
+    for (int t : emb->tet)
+      if (t >= 0)
+        for (int v : m.tets[static_cast<std::size_t>(t)]) used[v] = 1;
+    for (int v = 0; v < n; ++v)
+      if (used[v]) surf.vertices.push_back(v);
+    surf.triangles = std::move(sm.triangles);
+    surf.point_count = static_cast<int>(emb->tet.size());
+    if (partition) {
+      for (std::size_t i = 0; i < emb->tet.size(); ++i) {
+        const int t = std::max(emb->tet[i], 0);
+        Eigen::Index j = 0;
+        emb->weights.col(static_cast<Eigen::Index>(i)).maxCoeff(&j);
+        surf.vertex_domain.push_back(domain_of(m.tets[static_cast<std::size_t>(t)][static_cast<std::size_t>(j)]));
+      }
+      surf.coupling_triangle.assign(surf.triangles.size(), 0);
+      for (std::size_t f = 0; f < surf.triangles.size(); ++f)
+        for (int v : surf.triangles[f])
+          if (emb->tet[static_cast<std::size_t>(v)] >= 0 && coupling_tet(emb->tet[static_cast<std::size_t>(v)]))
+            surf.coupling_triangle[f] = 1;
+    }
+    surf.embedding = std::move(emb);
+    return Ok{};
+  }
+  // Boundary faces, re-indexed over the vertices they use.
+  std::vector<int> owner;
+  const auto faces = compute_boundary_faces(m, &owner);
+  std::vector<int> local(n, -1);
+  for (const auto& f : faces)
+    for (int v : f) local[v] = 0;
+  for (int v = 0; v < n; ++v)
+    if (local[v] == 0) {
+      local[v] = static_cast<int>(surf.vertices.size());
+      surf.vertices.push_back(v);
+    }
+  surf.point_count = static_cast<int>(surf.vertices.size());
+  surf.triangles.reserve(faces.size());
+  for (const auto& f : faces) surf.triangles.push_back({local[f[0]], local[f[1]], local[f[2]]});
+  if (partition) {
+    // Domains of the surface vertices and the faces of coupling elements (paper Fig. 4a).
+    for (int v : surf.vertices) surf.vertex_domain.push_back(domain_of(v));
+    surf.coupling_triangle.assign(faces.size(), 0);
+    for (std::size_t f = 0; f < faces.size(); ++f) surf.coupling_triangle[f] = coupling_tet(owner[f]);
+  }
+  return Ok{};
+}
+
+Status build_contact_proxies(BodyBuild& b) {
+  if (b.scene.rigids.empty()) return Ok{};
+  const BodyDesc& desc = b.desc;
+  const TetMesh& m = b.mesh;
+  const int n = m.vertex_count();
+  const Pins& pins = b.registry.get<Pins>(b.entity);
+  // Contact proxies: the free boundary vertices, grouped by domain for culling.
+  ContactProxies& cp = b.registry.emplace<ContactProxies>(b.entity);
+  const auto faces = compute_boundary_faces(m);
+  std::vector<char> on(n, 0);
+  double edges = 0.0;
+  for (const auto& f : faces)
+    for (int a = 0; a < 3; ++a) {
+      on[f[a]] = 1;
+      edges += (m.rest_positions.col(f[a]) - m.rest_positions.col(f[(a + 1) % 3])).norm();
+    }
+  cp.mean_edge = faces.empty() ? 0.0 : edges / (3.0 * faces.size());
+  cp.settings = desc.contact;
+  // Automatic stiffness: a hundred times the material's over one boundary edge (E·l̄), so
+  // a resting body sinks by about a hundredth of its local elastic strain. 10·E·l̄ let a
+  // 2 kg box dropped 15 cm onto the hammock push sheet vertices 16.5 mm into it; 100·E·l̄,
+  // 2.8 mm (tests/physics/contact_test.cpp).
+  if (cp.settings.stiffness == 0.0) cp.settings.stiffness = 100.0 * desc.material.youngs_modulus * cp.mean_edge;
+  cp.by_domain.resize(b.partition ? static_cast<std::size_t>(b.partition->domain_count()) : 1);
+  const RigidWorld& rigid_world = *b.registry.context<RigidScenery>().world;
+  for (int v = 0; v < n; ++v) {
+    if (b.attached_to[v] < 0) continue;
+    const AttachmentDesc& ad = desc.attachments[static_cast<std::size_t>(b.attached_to[v])];
+    const int r = rigid_world.find(ad.rigid);
+    const RigidPose pose = rigid_world.pose(r);
+    const double k = ad.stiffness > 0.0 ? ad.stiffness : 1000.0 * desc.material.youngs_modulus * cp.mean_edge;
+    cp.attached.push_back({v, r, pose.orientation.inverse() * (Vec3(m.rest_positions.col(v)) - pose.position), k,
+                           ad.damping_ratio});
+  }
+  for (int v = 0; v < n; ++v)
+    if (on[v] && !pins.is_pinned[v] && b.attached_to[v] < 0 && desc.contact_enabled) {
+      const int g = b.partition ? b.partition->domain_of_vertex[b.springs.runtime_vertex.empty() ? v : b.springs.runtime_vertex[v]] : 0;
+      cp.by_domain[static_cast<std::size_t>(g)].push_back(static_cast<int>(cp.vertices.size()));
+      cp.vertices.push_back(v);
+    }
+  return Ok{};
+}
+
+namespace {
+
+/// The cubature cache's key: the bases themselves and every setting the rules depend on.
+std::uint64_t cubature_key(const BodyBuild& b) {
+  const BodyDesc& desc = b.desc;
+  Hasher hk;
+  hk.value(kCubatureFormatVersion).matrix(b.mesh.rest_positions).vector(b.mesh.tets);
+  hk.vector(b.registry.get<Pins>(b.entity).is_pinned);
+  hk.value(static_cast<int>(desc.material.model)).value(desc.material.youngs_modulus);
+  hk.value(desc.material.poisson_ratio).value(desc.material.density);
+  hk.vector(b.partition->domain_of_vertex);
+  for (Entity de : b.domains) hk.matrix(b.registry.get<Basis>(de).data->U);
+  const auto& c = desc.cubature;
+  hk.value(static_cast<int>(c.domain)).value(static_cast<int>(c.interface)).value(c.samples);
+  hk.value(c.tolerance).value(c.training_poses).value(c.seed);
+  return hk.digest();
+}
+
+}  // namespace
+
+Status build_subspace_model(BodyBuild& b) {
+  const BodyDesc& desc = b.desc;
+  if (desc.method == BodyMethod::Full) return Ok{};
+  const int n = b.mesh.vertex_count();
+  const FemModel& fem = b.registry.get<FemModel>(b.entity);
+  SubspaceBodyInputs in = std::move(b.springs);
+  in.method = desc.method;
+  if (desc.method != BodyMethod::Springs) {
+    in.assembly = fem.assembly;
+    in.partition = b.partition;
+    in.vertex_mass = fem.vertex_mass;
+  }
+  in.domains = b.domains;
+  in.spring_stiffness = desc.spring_stiffness;
+  std::vector<char> read(n, 0);
+  for (const auto& p : b.registry.get<Probes>(b.entity).list) read[p.vertex] = 1;
+  // Contact proxies and attached vertices: contact_detection reads them from FullSpaceState.
+  if (const ContactProxies* cp = b.registry.try_get<ContactProxies>(b.entity)) {
+    for (int v : cp->vertices) read[v] = 1;
+    for (const AttachedVertex& av : cp->attached) read[av.vertex] = 1;
+  }
+  if (b.scene.settings.reconstruct != ReconstructMode::Probes)
+    for (int v : b.registry.get<RenderSurface>(b.entity).vertices) read[v] = 1;
+  for (int v = 0; v < n; ++v)
+    if (read[v]) in.read_vertices.push_back(v);
+  make_subspace_body(b.registry, b.entity, in, b.scene.settings);
+
+  // Cubature rules through their cache.
+  const bool wants_cubature =
+      desc.cubature.domain != DomainCubature::Exact || desc.cubature.interface != InterfaceCubature::Exact;
+  std::string cub_path;
+  std::uint64_t cub_key = 0;
+  if (wants_cubature && !b.scene.bake_dir.empty()) {
+    cub_path = std::filesystem::path(bake_cache_path(b.scene, desc)).replace_extension(".qcub").string();
+    cub_key = cubature_key(b);
+  }
+  Result<CubatureData> cub = Error{"", 0, "", "not loaded"};
+  if (!cub_path.empty() && !b.options.force_bake) {
+    cub = load_cubature_cache(cub_path, cub_key);
+    if (!cub.ok() && std::filesystem::exists(cub_path)) b.warnings.push_back(cub.error().to_string() + "; rebaking");
+  }
+  if (!cub.ok()) {
+    std::function<void(const std::string&, double)> cub_progress;
+    if (b.options.bake_progress)
+      cub_progress = [&](const std::string& stage, double f) { b.options.bake_progress(desc.name, stage, f); };
+    cub = bake_cubature(b.registry, b.entity, desc.cubature, cub_progress);
+    if (cub.ok() && !cub_path.empty()) {
+      auto st = save_cubature_cache(cub_path, cub_key, cub.value());
+      if (!st.ok()) b.warnings.push_back("cubature cache not written: " + st.error().to_string());
+    }
+  }
+  if (!cub.ok()) {
+    Error err = cub.error();
+    err.key = b.key("cubature");
+    if (err.file.empty()) err.file = b.scene.path;
+    return err;
+  }
+  SubspaceModel& sm = b.registry.get<SubspaceModel>(b.entity);
+  sm.cubature = std::make_shared<const CubatureData>(std::move(cub.value()));
+  // Non-uniform interface weights make A asymmetric: Cholesky no longer applies.
+  if (desc.cubature.interface == InterfaceCubature::Nonuniform) sm.solver = ReducedSolver::Lu;
+  return Ok{};
+}
+
+void apply_initial_velocity(World& world, BodyId body, const BodyInitial& init) {
+  if (init.velocity == Vec3::Zero() && init.angular_velocity == Vec3::Zero()) return;
+  Registry& registry = world.registry();
+  const Entity e = world.entity(body);
+  const VecX& mass = registry.get<FemModel>(e).vertex_mass;
+  const auto& pinned = registry.get<Pins>(e).is_pinned;
+  const VecX x = registry.get<FullSpaceState>(e).x;
+  Vec3 c = Vec3::Zero();
+  double total = 0.0;
+  for (Eigen::Index k = 0; k < mass.size(); ++k)
+    if (!pinned[k]) {
+      c += mass[k] * x.segment<3>(3 * k);
+      total += mass[k];
+    }
+  if (total > 0.0) c /= total;
+  VecX v = VecX::Zero(x.size());
+  for (Eigen::Index k = 0; k < mass.size(); ++k)
+    if (!pinned[k]) v.segment<3>(3 * k) = init.velocity + init.angular_velocity.cross(x.segment<3>(3 * k) - c);
+  world.set_state(body, x, v);
+}
+
+}  // namespace quilt

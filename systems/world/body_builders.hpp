@@ -1,0 +1,69 @@
+// The stages that turn one [[body]] of a scene into entities of the registry, in the order
+// World::create runs them. Each reads the scene's description and what the earlier stages left
+// in BodyBuild, writes components of the body (and of its domains and couplings), and returns
+// an Error naming the scene file and key on bad input. They allocate freely: this is load time.
+#pragma once
+#include <memory>
+#include <vector>
+
+#include "quilt/components/partition.hpp"
+#include "quilt/components/tet_mesh.hpp"
+#include "quilt/engine/ecs/entity.hpp"
+#include "quilt/engine/error.hpp"
+#include "quilt/engine/io/scene_desc.hpp"
+#include "quilt/world.hpp"
+#include "systems/step/subspace_body.hpp"
+
+namespace quilt {
+
+class Registry;
+
+/// One body on its way into the registry.
+struct BodyBuild {
+  BodyBuild(const SceneDesc& s, const BodyDesc& d, const CreateOptions& o, Warnings& w, Registry& r)
+      : scene(s), desc(d), options(o), warnings(w), registry(r) {}
+
+  const SceneDesc& scene;
+  const BodyDesc& desc;
+  const CreateOptions& options;
+  Warnings& warnings;
+  Registry& registry;
+
+  TetMesh mesh;                      ///< placed rest shape (moved into the registry last)
+  Entity entity{};
+  std::vector<int> attached_to;      ///< per vertex: its [[body.attachments]] index, or -1
+  std::vector<Entity> domains;       ///< domain entities, in partition order
+  std::shared_ptr<const PartitionData> partition;  ///< null for a full-space body
+  SubspaceBodyInputs springs;        ///< method springs: the split mesh and its springs
+
+  std::string key(const std::string& leaf) const { return "body." + desc.name + (leaf.empty() ? "" : "." + leaf); }
+  /// Names the scene file and, unless the error has one, `leaf` under this body's key.
+  Error blame(Error e, const std::string& leaf) const;
+};
+
+/// [[rigid]]: the Bullet world of the scene's rigid scenery (none when the scene has none).
+Status build_rigid_scenery(const SceneDesc& scene, Registry& registry, Warnings& warnings);
+
+/// Loads or generates the tet mesh and places it by [body.initial].
+Status build_tet_mesh(BodyBuild& b);
+/// The body entity: Body, FemModel (assembly, lumped masses, damping).
+Status build_fem_model(BodyBuild& b);
+/// Pins and attachment membership of the vertices (boxes in world coordinates).
+Status build_pins_and_attachments(BodyBuild& b);
+/// Probes (nearest vertex of each) and the full-space state at rest.
+Status build_probes_and_state(BodyBuild& b);
+/// Partition, bases and sandwich terms through the bake cache (or the spring split): the
+/// domain and coupling entities. A full-space body without domains gets none.
+Status build_partition_and_bake(BodyBuild& b);
+/// The render surface: a detailed skin embedded in the tets, or the boundary faces.
+Status build_render_surface(BodyBuild& b);
+/// Contact proxies (free boundary vertices by domain) and attached vertices, when the scene
+/// has rigid scenery.
+Status build_contact_proxies(BodyBuild& b);
+/// The subspace model over the domains and its cubature rules (through their cache).
+Status build_subspace_model(BodyBuild& b);
+
+/// [body.initial] velocity and angular velocity about the free vertices' centre of mass.
+void apply_initial_velocity(World& world, BodyId body, const BodyInitial& initial);
+
+}  // namespace quilt
