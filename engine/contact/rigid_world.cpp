@@ -268,6 +268,9 @@ struct NearestTriangle final : btTriangleCallback {
 struct Body {
   RigidDesc desc;
   bool dynamic = false;
+  bool kinematic = false;  // moved by set_kinematic_motion; infinite mass to everything else
+  bool removed = false;    // by RigidWorld::remove: the index stays, the body is gone
+  Vec3 kinematic_velocity = Vec3::Zero(), kinematic_angular_velocity = Vec3::Zero();
   Vec3 inertia = Vec3::Zero();  // principal moments about the centre, body frame
   std::unique_ptr<TriMesh> mesh;
   std::unique_ptr<btCollisionShape> shape;
@@ -359,6 +362,9 @@ std::optional<Error> validate(const RigidDesc& d, const std::string& at) {
   const bool fixed = d.shape == RigidShape::Plane || d.shape == RigidShape::Mesh;
   if (!std::isfinite(d.mass) || d.mass < 0)
     return err("mass", "must be a finite number ≥ 0 (kg), got " + num(d.mass));
+  if (d.kinematic && d.mass != 0)
+    return err("mass", "a kinematic body is moved by the program: mass must be 0, got " + num(d.mass));
+  if (d.kinematic && d.shape == RigidShape::Plane) return err("kinematic", "a plane cannot be kinematic");
   if (fixed && d.mass != 0)
     return err("mass", std::string("a ") + (d.shape == RigidShape::Plane ? "plane" : "mesh") +
                            " is always static: mass must be 0, got " + num(d.mass));
@@ -472,6 +478,66 @@ void box_surface(const Vec3& h, Mat3X& pos, std::vector<std::array<int, 3>>& tri
 
 // ---- RigidWorld ---------------------------------------------------------------------------
 
+/// One body from its description (validated here), not yet in the dynamics world.
+static Result<Body> make_body(const RigidDesc& desc, const std::string& at, Warnings& warnings) {
+  Body b;
+  b.desc = desc;
+  RigidDesc& d = b.desc;
+  if (auto e = validate(d, at)) return *e;
+  b.dynamic = d.mass > 0;
+  if (!b.dynamic && !d.kinematic && (d.velocity.squaredNorm() > 0 || d.angular_velocity.squaredNorm() > 0))
+    warnings.push_back(
+        at + ": a static body does not move; velocity and angular_velocity are ignored");
+
+  switch (d.shape) {
+    case RigidShape::Plane:
+      d.normal.normalize();
+      b.shape = std::make_unique<btStaticPlaneShape>(to_bt(d.normal), d.offset);
+      break;
+    case RigidShape::Box:
+      b.shape = std::make_unique<btBoxShape>(to_bt(d.half_extents));
+      b.shape->setMargin(kBoxMarginFraction * d.half_extents.minCoeff());
+      break;
+    case RigidShape::Sphere: b.shape = std::make_unique<btSphereShape>(d.radius); break;
+    case RigidShape::Capsule:
+      b.shape = std::make_unique<btCapsuleShapeZ>(d.radius, d.height);
+      break;
+    case RigidShape::Mesh: {
+      auto m = load_tri_mesh(d.mesh, at + ".mesh", warnings);
+      if (!m.ok()) return m.error();
+      b.mesh = std::move(m).value();
+      b.shape = std::make_unique<btBvhTriangleMeshShape>(b.mesh->bt_array.get(), true);
+      break;
+    }
+  }
+  b.inertia = principal_inertia(d);
+
+  btTransform start;
+  start.setIdentity();  // planes are placed by normal and offset alone
+  if (d.shape != RigidShape::Plane) {
+    start.setOrigin(to_bt(d.position));
+    start.setBasis(to_bt_mat(rotation_xyz_deg(d.rotation_deg)));
+  }
+  btRigidBody::btRigidBodyConstructionInfo info(d.mass, nullptr, b.shape.get(), to_bt(b.inertia));
+  info.m_startWorldTransform = start;
+  info.m_friction = d.friction;
+  info.m_restitution = d.restitution;
+  b.rigid = std::make_unique<btRigidBody>(info);
+  // Sleeping bodies ignore applied forces; coupling forces must always act.
+  b.rigid->setActivationState(DISABLE_DEACTIVATION);
+  b.kinematic = d.kinematic;
+  if (b.kinematic) {
+    b.rigid->setCollisionFlags(b.rigid->getCollisionFlags() | btCollisionObject::CF_KINEMATIC_OBJECT);
+    b.kinematic_velocity = d.velocity;
+    b.kinematic_angular_velocity = d.angular_velocity;
+  }
+  if (b.dynamic) {
+    b.rigid->setLinearVelocity(to_bt(d.velocity));
+    b.rigid->setAngularVelocity(to_bt(d.angular_velocity));
+  }
+  return b;
+}
+
 struct RigidWorld::Impl {
   // Declaration order is construction order; the world is destroyed before its parts.
   std::unique_ptr<btDefaultCollisionConfiguration> config;
@@ -483,10 +549,10 @@ struct RigidWorld::Impl {
 
   ~Impl() {
     for (auto& b : bodies)
-      if (b.rigid && b.rigid->isInWorld()) world->removeRigidBody(b.rigid.get());
+      if (!b.removed && b.rigid && b.rigid->isInWorld()) world->removeRigidBody(b.rigid.get());
   }
   const btTransform& xf(int i) const { return bodies[i].rigid->getWorldTransform(); }
-  bool valid(int i) const { return i >= 0 && i < static_cast<int>(bodies.size()); }
+  bool valid(int i) const { return i >= 0 && i < static_cast<int>(bodies.size()) && !bodies[i].removed; }
 };
 
 RigidWorld::RigidWorld(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
@@ -508,61 +574,13 @@ Result<RigidWorld> RigidWorld::create(const std::vector<RigidDesc>& descs, const
   w->bodies.reserve(descs.size());
 
   for (int i = 0; i < static_cast<int>(descs.size()); ++i) {
-    Body b;
-    b.desc = descs[i];
-    RigidDesc& d = b.desc;
-    const std::string at = label(d, i);
-    if (auto e = validate(d, at)) return *e;
     for (int j = 0; j < i; ++j)
-      if (!d.name.empty() && descs[j].name == d.name)
-        return Error{"", 0, at + ".name", "names a second rigid body; names must be unique"};
-    b.dynamic = d.mass > 0;
-    if (!b.dynamic && (d.velocity.squaredNorm() > 0 || d.angular_velocity.squaredNorm() > 0))
-      warnings.push_back(
-          at + ": a static body does not move; velocity and angular_velocity are ignored");
-
-    switch (d.shape) {
-      case RigidShape::Plane:
-        d.normal.normalize();
-        b.shape = std::make_unique<btStaticPlaneShape>(to_bt(d.normal), d.offset);
-        break;
-      case RigidShape::Box:
-        b.shape = std::make_unique<btBoxShape>(to_bt(d.half_extents));
-        b.shape->setMargin(kBoxMarginFraction * d.half_extents.minCoeff());
-        break;
-      case RigidShape::Sphere: b.shape = std::make_unique<btSphereShape>(d.radius); break;
-      case RigidShape::Capsule:
-        b.shape = std::make_unique<btCapsuleShapeZ>(d.radius, d.height);
-        break;
-      case RigidShape::Mesh: {
-        auto m = load_tri_mesh(d.mesh, at + ".mesh", warnings);
-        if (!m.ok()) return m.error();
-        b.mesh = std::move(m).value();
-        b.shape = std::make_unique<btBvhTriangleMeshShape>(b.mesh->bt_array.get(), true);
-        break;
-      }
-    }
-    b.inertia = principal_inertia(d);
-
-    btTransform start;
-    start.setIdentity();  // planes are placed by normal and offset alone
-    if (d.shape != RigidShape::Plane) {
-      start.setOrigin(to_bt(d.position));
-      start.setBasis(to_bt_mat(rotation_xyz_deg(d.rotation_deg)));
-    }
-    btRigidBody::btRigidBodyConstructionInfo info(d.mass, nullptr, b.shape.get(), to_bt(b.inertia));
-    info.m_startWorldTransform = start;
-    info.m_friction = d.friction;
-    info.m_restitution = d.restitution;
-    b.rigid = std::make_unique<btRigidBody>(info);
-    // Sleeping bodies ignore applied forces; coupling forces must always act.
-    b.rigid->setActivationState(DISABLE_DEACTIVATION);
-    if (b.dynamic) {
-      b.rigid->setLinearVelocity(to_bt(d.velocity));
-      b.rigid->setAngularVelocity(to_bt(d.angular_velocity));
-    }
-    w->world->addRigidBody(b.rigid.get());
-    w->bodies.push_back(std::move(b));
+      if (!descs[i].name.empty() && descs[j].name == descs[i].name)
+        return Error{"", 0, label(descs[i], i) + ".name", "names a second rigid body; names must be unique"};
+    auto body = make_body(descs[i], label(descs[i], i), warnings);
+    if (!body.ok()) return body.error();
+    w->world->addRigidBody(body->rigid.get());
+    w->bodies.push_back(std::move(body.value()));
   }
   return RigidWorld(std::move(w));
 }
@@ -571,7 +589,7 @@ int RigidWorld::body_count() const { return static_cast<int>(impl_->bodies.size(
 
 int RigidWorld::find(const std::string& name) const {
   for (int i = 0; i < body_count(); ++i)
-    if (impl_->bodies[i].desc.name == name) return i;
+    if (!impl_->bodies[i].removed && impl_->bodies[i].desc.name == name) return i;
   return -1;
 }
 
@@ -607,6 +625,9 @@ RigidPose RigidWorld::pose(int body) const {
   if (impl_->bodies[body].dynamic) {
     p.velocity = to_eigen(rb.getLinearVelocity());
     p.angular_velocity = to_eigen(rb.getAngularVelocity());
+  } else if (impl_->bodies[body].kinematic) {
+    p.velocity = impl_->bodies[body].kinematic_velocity;
+    p.angular_velocity = impl_->bodies[body].kinematic_angular_velocity;
   }
   return p;
 }
@@ -632,6 +653,10 @@ void RigidWorld::set_pose(int body, const RigidPose& p) {
   } else {
     rb.setWorldTransform(t);
     rb.setInterpolationWorldTransform(t);
+    if (b.kinematic) {
+      b.kinematic_velocity = p.velocity;
+      b.kinematic_angular_velocity = p.angular_velocity;
+    }
   }
   impl_->world->updateSingleAabb(&rb);
   impl_->broadphase->getOverlappingPairCache()->cleanProxyFromPairs(rb.getBroadphaseHandle(),
@@ -648,6 +673,20 @@ void RigidWorld::apply_force(int body, const Vec3& force, const Vec3& world_poin
 
 void RigidWorld::step(double dt) {
   if (!(dt > 0) || !std::isfinite(dt)) return;
+  // Kinematic bodies move by their scripted velocity: the pose at the step end is set before
+  // Bullet's step, which derives their velocity from the change for its own rigid contacts.
+  for (Body& b : impl_->bodies) {
+    if (b.removed || !b.kinematic) continue;
+    btTransform t = b.rigid->getWorldTransform();
+    t.setOrigin(t.getOrigin() + to_bt(b.kinematic_velocity) * dt);
+    const Vec3 w = b.kinematic_angular_velocity;
+    if (w.norm() > 0.0) {
+      const Eigen::Quaterniond dq(Eigen::AngleAxisd(w.norm() * dt, w.normalized()));
+      t.setBasis(to_bt_mat(Mat3(dq.toRotationMatrix() * to_eigen_mat(t.getBasis()))));
+    }
+    b.rigid->setWorldTransform(t);
+    impl_->world->updateSingleAabb(b.rigid.get());
+  }
   // maxSubSteps = 0: one step of exactly dt, no interpolation; clears the forces after.
   impl_->world->stepSimulation(dt, 0, dt);
 }
@@ -666,6 +705,7 @@ void RigidWorld::query_points(const Mat3X& points, double margin,
 
   for (int bi = 0; bi < body_count(); ++bi) {
     const Body& b = impl_->bodies[bi];
+    if (b.removed) continue;
     const btTransform& t = impl_->xf(bi);
     const bool plane = b.desc.shape == RigidShape::Plane;
     Vec3 lo = Vec3::Constant(-kInf), hi = Vec3::Constant(kInf);
@@ -678,8 +718,8 @@ void RigidWorld::query_points(const Mat3X& points, double margin,
     }
     const Mat3 r = to_eigen_mat(t.getBasis());
     const Vec3 origin = to_eigen(t.getOrigin());
-    const Vec3 v = to_eigen(b.rigid->getLinearVelocity());
-    const Vec3 w = to_eigen(b.rigid->getAngularVelocity());
+    const Vec3 v = b.kinematic ? b.kinematic_velocity : to_eigen(b.rigid->getLinearVelocity());
+    const Vec3 w = b.kinematic ? b.kinematic_angular_velocity : to_eigen(b.rigid->getAngularVelocity());
 
     for (Eigen::Index i = 0; i < n; ++i) {
       const Vec3 p = points.col(i);
@@ -714,7 +754,7 @@ void RigidWorld::query_points(const Mat3X& points, double margin,
       c.normal = r * h.normal;
       c.depth = -h.distance;
       c.rigid_point = r * h.point + origin;
-      c.rigid_velocity = b.dynamic ? Vec3(v + w.cross(c.rigid_point - origin)) : Vec3::Zero();
+      c.rigid_velocity = b.dynamic || b.kinematic ? Vec3(v + w.cross(c.rigid_point - origin)) : Vec3::Zero();
       out.push_back(c);
     }
   }
@@ -790,7 +830,7 @@ void RigidWorld::surface_triangles(int body, Mat3X& positions,
 double RigidWorld::kinetic_energy() const {
   double e = 0.0;
   for (const Body& b : impl_->bodies) {
-    if (!b.dynamic) continue;
+    if (!b.dynamic || b.removed) continue;
     const Vec3 v = to_eigen(b.rigid->getLinearVelocity()),
                w = to_eigen(b.rigid->getAngularVelocity());
     e += 0.5 * b.desc.mass * v.squaredNorm() +
@@ -802,20 +842,59 @@ double RigidWorld::kinetic_energy() const {
 Vec3 RigidWorld::linear_momentum() const {
   Vec3 p = Vec3::Zero();
   for (const Body& b : impl_->bodies)
-    if (b.dynamic) p += b.desc.mass * to_eigen(b.rigid->getLinearVelocity());
+    if (b.dynamic && !b.removed) p += b.desc.mass * to_eigen(b.rigid->getLinearVelocity());
   return p;
 }
 
 Vec3 RigidWorld::angular_momentum() const {
   Vec3 l = Vec3::Zero();
   for (const Body& b : impl_->bodies) {
-    if (!b.dynamic) continue;
+    if (!b.dynamic || b.removed) continue;
     const btTransform& t = b.rigid->getWorldTransform();
     const Vec3 x = to_eigen(t.getOrigin()), v = to_eigen(b.rigid->getLinearVelocity());
     l += b.desc.mass * x.cross(v) +
          inertia_matrix(b, to_eigen_mat(t.getBasis())) * to_eigen(b.rigid->getAngularVelocity());
   }
   return l;
+}
+
+Result<int> RigidWorld::add(const RigidDesc& desc, Warnings& warnings) {
+  const int i = body_count();
+  if (!desc.name.empty() && find(desc.name) >= 0)
+    return Error{"", 0, label(desc, i) + ".name", "names a second rigid body; names must be unique"};
+  auto body = make_body(desc, label(desc, i), warnings);
+  if (!body.ok()) return body.error();
+  impl_->world->addRigidBody(body->rigid.get());
+  impl_->bodies.push_back(std::move(body.value()));
+  return i;
+}
+
+Status RigidWorld::remove(int body) {
+  if (!impl_->valid(body)) return Error{"", 0, "", "no rigid body " + std::to_string(body)};
+  Body& b = impl_->bodies[body];
+  impl_->world->removeRigidBody(b.rigid.get());
+  b.removed = true;
+  b.rigid.reset();
+  b.shape.reset();
+  b.mesh.reset();
+  return Ok{};
+}
+
+bool RigidWorld::alive(int body) const { return impl_->valid(body); }
+
+bool RigidWorld::is_kinematic(int body) const { return impl_->valid(body) && impl_->bodies[body].kinematic; }
+
+Status RigidWorld::set_kinematic_motion(int body, const Vec3& velocity, const Vec3& angular_velocity) {
+  if (!impl_->valid(body) || !impl_->bodies[body].kinematic)
+    return Error{"", 0, "", "rigid body " + std::to_string(body) + " is not a kinematic body"};
+  if (!velocity.allFinite() || !angular_velocity.allFinite()) return Error{"", 0, "", "the motion is not finite"};
+  impl_->bodies[body].kinematic_velocity = velocity;
+  impl_->bodies[body].kinematic_angular_velocity = angular_velocity;
+  return Ok{};
+}
+
+void RigidWorld::set_gravity(const Vec3& g) {
+  if (g.allFinite()) impl_->world->setGravity(to_bt(g));
 }
 
 }  // namespace quilt

@@ -48,7 +48,19 @@ class RigidWorld {
   RigidWorld& operator=(const RigidWorld&) = delete;
   ~RigidWorld();
 
-  int body_count() const;
+  /// Adds a body after the others (its index: the old body_count()). Errors as create's.
+  Result<int> add(const RigidDesc& desc, Warnings& warnings);
+  /// Takes a body out of the simulation. Its index stays taken (indices never shift) and no
+  /// longer names a body: alive() is false, queries skip it, pose() is the default.
+  Status remove(int body);
+  bool alive(int body) const;
+  /// Kinematic bodies (RigidDesc::kinematic) move by the velocity set here (or by set_pose),
+  /// carried over each step; they push dynamic and deformable bodies and feel nothing.
+  Status set_kinematic_motion(int body, const Vec3& velocity, const Vec3& angular_velocity);
+  bool is_kinematic(int body) const;
+  void set_gravity(const Vec3& g);
+
+  int body_count() const;                   ///< bodies ever added (removed ones included)
   int find(const std::string& name) const;  ///< body index, or -1
   const RigidDesc& desc(int body) const;    ///< as given to create (plane normal normalised)
   bool is_dynamic(int body) const;

@@ -21,10 +21,13 @@ struct RigidDesc {
   Vec3 position = Vec3::Zero();        ///< m (ignored for planes)
   Vec3 rotation_deg = Vec3::Zero();    ///< XYZ Euler angles, degrees: R = Rz·Ry·Rx
   double mass = 0.0;                   ///< kg; 0: static (planes and meshes are always static)
+  /// Moved by the program (a paddle, an animated platform): mass 0, starts with `velocity`
+  /// and `angular_velocity`, changed through World::move_kinematic.
+  bool kinematic = false;
   double friction = 0.5;               ///< Coulomb coefficient
   double restitution = 0.0;
-  Vec3 velocity = Vec3::Zero();        ///< m/s, dynamic bodies
-  Vec3 angular_velocity = Vec3::Zero();  ///< rad/s, dynamic bodies
+  Vec3 velocity = Vec3::Zero();        ///< m/s, dynamic and kinematic bodies
+  Vec3 angular_velocity = Vec3::Zero();  ///< rad/s, dynamic and kinematic bodies
 };
 
 }  // namespace quilt

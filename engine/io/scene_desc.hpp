@@ -3,6 +3,7 @@
 #pragma once
 #include <array>
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -13,13 +14,17 @@
 #include "quilt/components/fem_model.hpp"
 #include "quilt/components/material.hpp"
 #include "quilt/components/partition.hpp"
+#include "quilt/components/tet_mesh.hpp"
 #include "quilt/engine/io/rigid_desc.hpp"
 #include "quilt/world_settings.hpp"
 
 namespace quilt {
 
 struct MeshSource {
-  std::string path;                    ///< resolved file path; empty when generated
+  std::string path;                    ///< resolved file path; empty when generated or given
+  /// The mesh itself, made by the caller (World::add_body, a SceneDesc built in code): rest
+  /// positions in metres, tets as 0-based vertex indices. Checked and repaired as a file is.
+  std::shared_ptr<const TetMesh> tets;
   bool generated_box = false;          ///< mesh = { box = [..], cells = [..] }
   Vec3 box_size = Vec3::Ones();        ///< m
   std::array<int, 3> box_cells = {1, 1, 1};

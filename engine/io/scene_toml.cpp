@@ -406,13 +406,18 @@ Status read_rigid(Table& t, const std::filesystem::path& scene_dir, RigidDesc& r
   if (mass > 0.0 && (r.shape == RigidShape::Plane || r.shape == RigidShape::Mesh))
     return t.error(*t.find("mass"), "mass", "planes and triangle meshes are static scenery (mass 0)");
   r.mass = mass;
+  QUILT_TRY(kinematic, t.boolean("kinematic", false));
+  if (kinematic && (mass > 0.0 || r.shape == RigidShape::Plane))
+    return t.error(*t.find("kinematic"), "kinematic",
+                   "a kinematic body is moved by the program: no mass, and not a plane");
+  r.kinematic = kinematic;
   QUILT_TRY(mu, t.number("friction", r.friction));
   if (!(mu >= 0.0) || !std::isfinite(mu)) return t.error(*t.find("friction"), "friction", "must be non-negative");
   r.friction = mu;
   QUILT_TRY(e, t.number("restitution", r.restitution));
   if (!(e >= 0.0 && e <= 1.0)) return t.error(*t.find("restitution"), "restitution", "must lie in [0, 1]");
   r.restitution = e;
-  if (mass > 0.0) {
+  if (mass > 0.0 || kinematic) {
     QUILT_TRY(v, t.vec3("velocity", r.velocity));
     QUILT_TRY(w, t.vec3("angular_velocity", r.angular_velocity));
     if (!v.allFinite() || !w.allFinite()) return t.error_here("velocity and angular_velocity must be finite");

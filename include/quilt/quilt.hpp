@@ -3,5 +3,6 @@
 #include "quilt/engine/fixed_step_clock.hpp"
 #include "quilt/engine/io/scene_toml.hpp"
 #include "quilt/components/render_surface.hpp"
+#include "quilt/abi.hpp"
 #include "quilt/world.hpp"
 #include "quilt/world_settings.hpp"

@@ -5,7 +5,9 @@
 #pragma once
 #include <array>
 #include <functional>
+#include <cstdint>
 #include <memory>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -23,8 +25,21 @@ class Registry;
 class Scheduler;
 struct RenderSurface;
 
-/// Index of a body in the world (0-based, in scene order).
+/// A checked handle to a deformable body. The bodies of a scene are 0, 1, 2 ... in scene
+/// order; a body removed with remove_body() leaves its id invalid for good (a generation count
+/// in the id's high bits), even when add_body() reuses its slot. -1 is never a body.
 using BodyId = int;
+
+/// One vertex–rigid contact of the last step (World::contacts).
+struct ContactPoint {
+  BodyId body = -1;
+  int rigid = -1;               ///< rigid body index
+  int vertex = -1;              ///< body vertex
+  Vec3 point = Vec3::Zero();    ///< the vertex at the step start, m
+  Vec3 normal = Vec3::UnitZ();  ///< out of the rigid shape
+  double depth = 0.0;           ///< penetration at the step start, m
+  Vec3 impulse = Vec3::Zero();  ///< on the body over the step, N·s
+};
 
 struct ProbeSample {
   std::string body, probe;
@@ -48,6 +63,9 @@ struct CreateOptions {
   bool force_bake = false;  ///< rebuild bakes even when the cache is valid
   /// Called during long bakes with (body name, stage, fraction of the body's bake done).
   std::function<void(const std::string&, const std::string&, double)> bake_progress;
+  /// Build the Bullet world even when the scene has no [[rigid]], so that rigid bodies can be
+  /// added later with add_rigid() (bodies then carry contact proxies from the start).
+  bool rigid_scenery = false;
 };
 
 class World {
@@ -70,7 +88,23 @@ class World {
   StepStatus advance(double frame_dt);
   double interpolation_alpha() const;
 
-  int body_count() const;
+  // --- editing between steps (may allocate; never call from inside a step) ---------------
+  /// Builds a body as a scene's [[body]] would be (mesh from a file, a generated box or
+  /// desc.mesh.tets in memory; pins, domains, bake, cubature) and adds it at rest (or with
+  /// desc.initial's velocity). Names are unique. On error the world is unchanged.
+  Result<BodyId> add_body(const BodyDesc& desc, Warnings& warnings);
+  /// Removes a body, its contacts and held forces; its id stops naming anything.
+  Status remove_body(BodyId body);
+  Status set_dt(double h);              ///< s, > 0; the accumulator restarts
+  Status set_gravity(const Vec3& g);    ///< m/s², also for the rigid bodies
+  Status set_max_substeps(int n);       ///< fixed steps per advance() at most, >= 1
+  /// OpenMP threads inside this world's steps (set around each step and restored after);
+  /// 0: OpenMP's default. Results are bit-identical for the same thread count.
+  Status set_thread_count(int threads);
+  int thread_count() const;
+
+  int body_count() const;               ///< live bodies
+  std::vector<BodyId> body_ids() const; ///< live bodies, in the order they were added
   BodyId find_body(const std::string& name) const;  ///< -1 if absent
   /// Every accessor below takes any BodyId: an id that names no body gives an empty result
   /// (empty name, 0 vertices, 3 × 0 matrices, an empty surface, false) and never throws.
@@ -81,15 +115,32 @@ class World {
   Mat3X positions(BodyId) const;
   /// Current vertex velocities (3 × n), m/s.
   Mat3X velocities(BodyId) const;
+  double mass(BodyId) const;             ///< kg, the lumped vertex masses' sum
+  Vec3 linear_momentum(BodyId) const;    ///< Σ mᵢ vᵢ, kg·m/s
   /// The body's render surface: triangles over a subset of its vertices (boundary faces).
   const RenderSurface& surface(BodyId) const;
   /// Positions of the surface vertices only (3 × surface(b).vertices.size()), m; `out` is
   /// resized once and reused, so a game loop allocates nothing per frame.
   void surface_positions(BodyId, Mat3X& out) const;
-  /// Queue a force (N) on one vertex for the next step only. False if out of range.
-  bool apply_vertex_force(BodyId, int vertex, const Vec3& force);
+  /// Surface read-back for a renderer, into the caller's buffers without allocating (after
+  /// the first call per body): the index buffer (3 per triangle, into the surface vertices),
+  /// positions as float x y z (m) and unit area-weighted vertex normals. Errors on a bad id or
+  /// a buffer smaller than 3 × surface_triangle_count / surface_vertex_count values.
+  int surface_vertex_count(BodyId) const;
+  int surface_triangle_count(BodyId) const;
+  Status copy_surface_indices(BodyId, std::span<std::uint32_t> out) const;
+  Status write_surface_positions(BodyId, std::span<float> out) const;
+  Status write_surface_normals(BodyId, std::span<float> out) const;
+
+  /// A force (N) on one vertex: for the next step only (duration 0), or held over every step
+  /// that starts within `duration` seconds of simulated time, across the sub-steps of frames.
+  Status apply_vertex_force(BodyId, int vertex, const Vec3& force, double duration = 0.0);
+  /// An impulse (N·s) on one vertex, delivered as impulse / h over the next step.
+  Status apply_vertex_impulse(BodyId, int vertex, const Vec3& impulse);
+  /// Drops the body's queued and held forces.
+  void clear_forces(BodyId);
   /// Replace a body's positions and velocities (3n each), e.g. to start from a bent shape.
-  bool set_state(BodyId, const VecX& x, const VecX& v);
+  Status set_state(BodyId, const VecX& x, const VecX& v);
 
   /// The dynamic state (time, every domain's frame and q, full-space x and v). Restoring it
   /// and stepping gives bit-identical results to never having left it.
@@ -100,8 +151,20 @@ class World {
   /// The scene this world was built from (paths, overrides, source hash).
   const SceneDesc& scene() const;
 
-  /// Bullet rigid bodies of the scene's [[rigid]] entries, in scene order.
-  int rigid_count() const;
+  /// Rigid bodies: the scene's [[rigid]] entries in scene order, then those added, by index.
+  /// A removed rigid body's index is never reused, so a stale index names nothing.
+  int rigid_count() const;  ///< indices handed out so far (removed ones included)
+  bool has_rigid(int rigid) const;
+  /// Adds a static, dynamic or kinematic (desc.kinematic) rigid body; needs rigid scenery
+  /// (a [[rigid]] in the scene or CreateOptions::rigid_scenery). Returns its index.
+  Result<int> add_rigid(const RigidDesc& desc, Warnings& warnings);
+  /// Removes a rigid body (refused while a body is attached to it).
+  Status remove_rigid(int rigid);
+  /// A kinematic body's velocity (m/s) and angular velocity (rad/s) from now on; each step
+  /// moves it by them. Its pose can be set with set_rigid_state.
+  Status move_kinematic(int rigid, const Vec3& velocity, const Vec3& angular_velocity);
+  /// Teleports a rigid body (pose and, for dynamic and kinematic bodies, velocity).
+  Status set_rigid_state(int rigid, const RigidStateRecord& state);
   int find_rigid(const std::string& name) const;  ///< -1 if absent
   /// Error when `rigid` names no rigid body of the scene.
   Result<RigidStateRecord> rigid_state(int rigid) const;
@@ -111,6 +174,8 @@ class World {
                      double plane_extent = 10.0, const Vec3& plane_centre = Vec3::Zero()) const;
   /// Contacts of body b found at the last step's start (for tests and diagnostics).
   int contact_count(BodyId b) const;
+  /// The last step's contacts of body b, as many as fit in `out`; returns how many there were.
+  int contacts(BodyId b, std::span<ContactPoint> out) const;
 
   std::vector<ProbeSample> probe_samples() const;
   const WorldSettings& settings() const;

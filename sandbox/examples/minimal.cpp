@@ -17,9 +17,13 @@ int main(int argc, char** argv) {
   const quilt::BodyId beam = 0;
   const int tip = world.vertex_count(beam) - 1;
 
+  // A push held for a sixth of a second, across however many steps the frames take.
+  if (auto pushed = world.apply_vertex_force(beam, tip, quilt::Vec3(0.0, 5.0, 0.0), 1.0 / 6.0); !pushed.ok()) {
+    std::fprintf(stderr, "error: %s\n", pushed.error().to_string().c_str());
+    return 1;
+  }
   const double frame_dt = 1.0 / 60.0;  // what the game measured for this frame
   for (int frame = 0; frame < 30; ++frame) {
-    if (frame < 10) world.apply_vertex_force(beam, tip, quilt::Vec3(0.0, 5.0, 0.0));  // a push
     const quilt::StepStatus status = world.advance(frame_dt);
     if (status.failed()) {
       std::fprintf(stderr, "step failed: %s\n", status.message.c_str());

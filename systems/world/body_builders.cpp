@@ -63,6 +63,12 @@ Result<TetMesh> make_mesh(const MeshSource& src, const std::string& bake_dir, Wa
     const std::string cache = bake_dir.empty() ? "" : (std::filesystem::path(bake_dir) / "tetgen").string();
     return tetrahedralize_surface(surface.value(), ts, cache, warnings);
   }
+  if (src.tets) {
+    TetMesh m = *src.tets;
+    auto st = check_and_repair_tet_mesh(m, warnings);
+    if (!st.ok()) return st.error();
+    return m;
+  }
   if (!src.generated_box) return load_tet_mesh(src.path, warnings);
   TetMesh m = make_box_tet_mesh(src.box_size, src.box_cells[0], src.box_cells[1], src.box_cells[2]);
   m.rest_positions.colwise() += src.box_origin;
@@ -118,8 +124,8 @@ Error BodyBuild::blame(Error e, const std::string& leaf) const {
   return e;
 }
 
-Status build_rigid_scenery(const SceneDesc& scene, Registry& registry, Warnings& warnings) {
-  if (scene.rigids.empty()) return Ok{};
+Status build_rigid_scenery(const SceneDesc& scene, Registry& registry, Warnings& warnings, bool always) {
+  if (scene.rigids.empty() && !always) return Ok{};
   auto rigid = RigidWorld::create(scene.rigids, scene.settings.gravity, warnings);
   if (!rigid.ok()) {
     Error err = rigid.error();
@@ -352,7 +358,7 @@ Status build_render_surface(BodyBuild& b) {
 }
 
 Status build_contact_proxies(BodyBuild& b) {
-  if (b.scene.rigids.empty()) return Ok{};
+  if (!b.registry.try_context<RigidScenery>()) return Ok{};
   const BodyDesc& desc = b.desc;
   const TetMesh& m = b.mesh;
   const int n = m.vertex_count();
@@ -496,7 +502,20 @@ void apply_initial_velocity(World& world, BodyId body, const BodyInitial& init) 
   VecX v = VecX::Zero(x.size());
   for (Eigen::Index k = 0; k < mass.size(); ++k)
     if (!pinned[k]) v.segment<3>(3 * k) = init.velocity + init.angular_velocity.cross(x.segment<3>(3 * k) - c);
-  world.set_state(body, x, v);
+  (void)world.set_state(body, x, v);  // sizes and finiteness hold: x is the body's own
+}
+
+void destroy_body_entities(Registry& registry, Entity body) {
+  if (!registry.alive(body)) return;
+  std::vector<Entity> doomed;  // collected first: destroying while viewing would skip entities
+  registry.view<const Domain>().each([&](Entity e, const Domain& d) {
+    if (d.body == body) doomed.push_back(e);
+  });
+  registry.view<const Coupling>().each([&](Entity e, const Coupling& c) {
+    if (c.body == body) doomed.push_back(e);
+  });
+  for (Entity e : doomed) registry.destroy(e);
+  registry.destroy(body);
 }
 
 }  // namespace quilt

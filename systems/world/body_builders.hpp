@@ -41,8 +41,9 @@ struct BodyBuild {
   Error blame(Error e, const std::string& leaf) const;
 };
 
-/// [[rigid]]: the Bullet world of the scene's rigid scenery (none when the scene has none).
-Status build_rigid_scenery(const SceneDesc& scene, Registry& registry, Warnings& warnings);
+/// [[rigid]]: the Bullet world of the scene's rigid scenery (none when the scene has none,
+/// unless `always`: then an empty one rigid bodies can be added to later).
+Status build_rigid_scenery(const SceneDesc& scene, Registry& registry, Warnings& warnings, bool always);
 
 /// Loads or generates the tet mesh and places it by [body.initial].
 Status build_tet_mesh(BodyBuild& b);
@@ -62,6 +63,9 @@ Status build_render_surface(BodyBuild& b);
 Status build_contact_proxies(BodyBuild& b);
 /// The subspace model over the domains and its cubature rules (through their cache).
 Status build_subspace_model(BodyBuild& b);
+
+/// Destroys a body's entity and those of its domains and couplings.
+void destroy_body_entities(Registry& registry, Entity body);
 
 /// [body.initial] velocity and angular velocity about the free vertices' centre of mass.
 void apply_initial_velocity(World& world, BodyId body, const BodyInitial& initial);

@@ -2,7 +2,10 @@
 // (body_builders.hpp), step() the pipeline (systems/pipeline.cpp).
 #include "quilt/world.hpp"
 
+#include <omp.h>
+
 #include <algorithm>
+#include <cmath>
 #include <filesystem>
 
 #include "quilt/components/body.hpp"
@@ -30,6 +33,26 @@
 #include "systems/world/body_builders.hpp"
 
 namespace quilt {
+namespace {
+
+/// Sets the OpenMP thread count of the calling thread for one step and puts it back after, so a
+/// world's thread count does not leak into the game's own OpenMP code. 0: leave as it is.
+class ThreadScope {
+ public:
+  explicit ThreadScope(int threads) : saved_(threads > 0 ? omp_get_max_threads() : 0) {
+    if (threads > 0) omp_set_num_threads(threads);
+  }
+  ~ThreadScope() {
+    if (saved_ > 0) omp_set_num_threads(saved_);
+  }
+  ThreadScope(const ThreadScope&) = delete;
+  ThreadScope& operator=(const ThreadScope&) = delete;
+
+ private:
+  int saved_;
+};
+
+}  // namespace
 
 struct World::Impl {
   Registry registry;
@@ -50,8 +73,58 @@ struct World::Impl {
   };
   std::vector<Snapshot> snapshot;
 
-  bool has(BodyId b) const { return b >= 0 && static_cast<std::size_t>(b) < bodies.size(); }
-  const SubspaceModel* subspace(BodyId b) const { return registry.try_get<SubspaceModel>(bodies[b]); }
+  // Body handles: BodyId = slot | generation << kSlotBits. The live bodies are `bodies`,
+  // `names` and `ids` in creation order (the order of state(), probe_samples(), ...); a slot
+  // maps a handle to its position there. Removing a body bumps its slot's generation, so every
+  // copy of the old id stops naming anything, even after add_body reuses the slot.
+  static constexpr int kSlotBits = 20;
+  static constexpr int kSlotMask = (1 << kSlotBits) - 1;
+  static constexpr int kGenerationMask = (1 << (31 - kSlotBits)) - 1;
+  std::vector<BodyId> ids;
+  struct Slot {
+    int generation = 0;
+    int position = -1;  ///< in `bodies`; -1 while free
+  };
+  std::vector<Slot> slots;
+  std::vector<int> free_slots;
+
+  /// Position of a live body in `bodies`, or -1 for an id that names none.
+  int pos(BodyId b) const {
+    if (b < 0) return -1;
+    const int slot = b & kSlotMask;
+    if (static_cast<std::size_t>(slot) >= slots.size() || slots[slot].generation != (b >> kSlotBits)) return -1;
+    return slots[slot].position;
+  }
+  const SubspaceModel* subspace_at(std::size_t p) const { return registry.try_get<SubspaceModel>(bodies[p]); }
+  BodyId add(Entity e, const std::string& name) {
+    int slot;
+    if (!free_slots.empty()) {
+      slot = free_slots.back();
+      free_slots.pop_back();
+    } else {
+      slot = static_cast<int>(slots.size());
+      slots.push_back({});
+    }
+    slots[slot].position = static_cast<int>(bodies.size());
+    const BodyId id = slot | (slots[slot].generation << kSlotBits);
+    bodies.push_back(e);
+    names.push_back(name);
+    ids.push_back(id);
+    return id;
+  }
+
+  // Forces held over several steps (World::apply_vertex_force with a duration).
+  struct HeldForce {
+    BodyId body;
+    int vertex;
+    Vec3 force;
+    double remaining;  ///< s of simulated time
+  };
+  std::vector<HeldForce> held;
+  int threads = 0;  ///< OpenMP threads inside a step; 0: the process default
+  // Render read-back scratch, per body position, sized on first use (no allocation after).
+  mutable std::vector<Mat3X> render_positions;
+  mutable std::vector<Mat3X> render_normals;
 };
 
 World::World() : impl_(std::make_unique<Impl>()) {}
@@ -70,7 +143,7 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
   w.scene = scene;
   w.clock = FixedStepClock(scene.settings.dt, scene.settings.max_substeps);
   w.registry.set_context<WorldSettings>(scene.settings);
-  if (auto st = build_rigid_scenery(scene, w.registry, warnings); !st.ok()) return st.error();
+  if (auto st = build_rigid_scenery(scene, w.registry, warnings, options.rigid_scenery); !st.ok()) return st.error();
 
   using Builder = Status (*)(BodyBuild&);
   static constexpr Builder kBuilders[] = {
@@ -83,15 +156,14 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
     for (Builder build : kBuilders)
       if (auto st = build(b); !st.ok()) return st.error();
     w.registry.emplace<TetMesh>(b.entity, std::move(b.mesh));
-    w.bodies.push_back(b.entity);
-    w.names.push_back(desc.name);
+    w.add(b.entity, desc.name);
   }
 
   build_pipeline(w.scheduler);
   auto valid = w.scheduler.validate(loader_components());
   if (!valid.ok()) return valid.error();
   for (std::size_t bi = 0; bi < scene.bodies.size(); ++bi)
-    apply_initial_velocity(*world, static_cast<BodyId>(bi), scene.bodies[bi].initial);
+    apply_initial_velocity(*world, w.ids[bi], scene.bodies[bi].initial);
   return world;
 }
 
@@ -105,11 +177,15 @@ Result<std::unique_ptr<World>> World::load(const std::string& scene_path,
 
 StepStatus World::step() {
   Impl& w = *impl_;
+  // Held forces join this step's user forces; the ones whose time is up leave afterwards.
+  for (const Impl::HeldForce& f : w.held)
+    if (const int p = w.pos(f.body); p >= 0) w.registry.get<UserForces>(w.bodies[p]).pending.push_back({f.vertex, f.force});
+  const ThreadScope threads(w.threads);
   w.snapshot.resize(w.bodies.size());
   for (std::size_t i = 0; i < w.bodies.size(); ++i) {
     auto& snap = w.snapshot[i];
     snap.full = w.registry.get<FullSpaceState>(w.bodies[i]);
-    if (const SubspaceModel* m = w.subspace(static_cast<BodyId>(i))) {
+    if (const SubspaceModel* m = w.subspace_at(i)) {
       snap.frames.resize(m->domains.size());
       snap.reduced.resize(m->domains.size());
       for (std::size_t d = 0; d < m->domains.size(); ++d) {
@@ -121,6 +197,8 @@ StepStatus World::step() {
 
   StepContext ctx{w.settings.dt, w.stats.steps, w.time};
   StepStatus status = w.scheduler.run_step(w.registry, ctx);
+  for (Impl::HeldForce& f : w.held) f.remaining -= w.settings.dt;
+  std::erase_if(w.held, [&](const Impl::HeldForce& f) { return f.remaining <= 0.5 * w.settings.dt || w.pos(f.body) < 0; });
   int newton = 0;
   for (Entity e : w.bodies) {
     if (const auto* ws = w.registry.try_get<FullSpaceWorkspace>(e)) newton += ws->newton_iterations;
@@ -132,7 +210,7 @@ StepStatus World::step() {
     for (std::size_t i = 0; i < w.bodies.size(); ++i) {
       const auto& snap = w.snapshot[i];
       w.registry.get<FullSpaceState>(w.bodies[i]) = snap.full;
-      if (const SubspaceModel* m = w.subspace(static_cast<BodyId>(i)))
+      if (const SubspaceModel* m = w.subspace_at(i))
         for (std::size_t d = 0; d < m->domains.size(); ++d) {
           w.registry.get<RigidFrame>(m->domains[d]) = snap.frames[d];
           w.registry.get<ReducedState>(m->domains[d]) = snap.reduced[d];
@@ -166,18 +244,22 @@ int World::body_count() const { return static_cast<int>(impl_->bodies.size()); }
 
 BodyId World::find_body(const std::string& name) const {
   auto it = std::find(impl_->names.begin(), impl_->names.end(), name);
-  return it == impl_->names.end() ? -1 : static_cast<BodyId>(it - impl_->names.begin());
+  return it == impl_->names.end() ? -1 : impl_->ids[static_cast<std::size_t>(it - impl_->names.begin())];
 }
 
-bool World::has_body(BodyId b) const { return impl_->has(b); }
+std::vector<BodyId> World::body_ids() const { return impl_->ids; }
+
+bool World::has_body(BodyId b) const { return impl_->pos(b) >= 0; }
 
 const std::string& World::body_name(BodyId b) const {
   static const std::string kNone;
-  return impl_->has(b) ? impl_->names[b] : kNone;
+  const int p = impl_->pos(b);
+  return p >= 0 ? impl_->names[p] : kNone;
 }
 
 int World::vertex_count(BodyId b) const {
-  return impl_->has(b) ? impl_->registry.get<TetMesh>(impl_->bodies[b]).vertex_count() : 0;
+  const int p = impl_->pos(b);
+  return p >= 0 ? impl_->registry.get<TetMesh>(impl_->bodies[p]).vertex_count() : 0;
 }
 
 namespace {
@@ -192,71 +274,103 @@ FullSpaceState reconstruct_all(Registry& registry, Entity e, const SubspaceModel
 }  // namespace
 
 Mat3X World::positions(BodyId b) const {
-  if (!impl_->has(b)) return Mat3X(3, 0);
-  const SubspaceModel* m = impl_->subspace(b);
+  const int p = impl_->pos(b);
+  if (p < 0) return Mat3X(3, 0);
+  const SubspaceModel* m = impl_->subspace_at(p);
   if (m && m->reconstruct != ReconstructMode::All) {
-    const FullSpaceState s = reconstruct_all(impl_->registry, impl_->bodies[b], *m);
+    const FullSpaceState s = reconstruct_all(impl_->registry, impl_->bodies[p], *m);
     return Eigen::Map<const Mat3X>(s.x.data(), 3, s.x.size() / 3);
   }
-  const auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies[b]);
+  const auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies[p]);
   return Eigen::Map<const Mat3X>(s.x.data(), 3, s.x.size() / 3);
 }
 
 Mat3X World::velocities(BodyId b) const {
-  if (!impl_->has(b)) return Mat3X(3, 0);
-  const SubspaceModel* m = impl_->subspace(b);
+  const int p = impl_->pos(b);
+  if (p < 0) return Mat3X(3, 0);
+  const SubspaceModel* m = impl_->subspace_at(p);
   if (m && m->reconstruct != ReconstructMode::All) {
-    const FullSpaceState s = reconstruct_all(impl_->registry, impl_->bodies[b], *m);
+    const FullSpaceState s = reconstruct_all(impl_->registry, impl_->bodies[p], *m);
     return Eigen::Map<const Mat3X>(s.v.data(), 3, s.v.size() / 3);
   }
-  const auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies[b]);
+  const auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies[p]);
   return Eigen::Map<const Mat3X>(s.v.data(), 3, s.v.size() / 3);
 }
 
 const RenderSurface& World::surface(BodyId b) const {
   static const RenderSurface kNone;
-  return impl_->has(b) ? impl_->registry.get<RenderSurface>(impl_->bodies[b]) : kNone;
+  const int p = impl_->pos(b);
+  return p >= 0 ? impl_->registry.get<RenderSurface>(impl_->bodies[p]) : kNone;
 }
 
 void World::surface_positions(BodyId b, Mat3X& out) const {
-  if (!impl_->has(b)) {
+  const int p = impl_->pos(b);
+  if (p < 0) {
     out.resize(3, 0);
     return;
   }
   const auto& surf = surface(b);
-  const SubspaceModel* m = impl_->subspace(b);
+  const SubspaceModel* m = impl_->subspace_at(p);
   if (m && m->reconstruct == ReconstructMode::Probes) {
-    auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies[b]);
+    auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies[p]);
     reconstruct_body(impl_->registry, *m, &surf.vertices, s);
   }
-  const auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies[b]);
+  const auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies[p]);
   if (surf.embedding) {
-    apply_embedding(*surf.embedding, impl_->registry.get<TetMesh>(impl_->bodies[b]), s.x, out);
+    apply_embedding(*surf.embedding, impl_->registry.get<TetMesh>(impl_->bodies[p]), s.x, out);
     return;
   }
   out.resize(3, static_cast<Eigen::Index>(surf.vertices.size()));
   for (std::size_t i = 0; i < surf.vertices.size(); ++i) out.col(i) = s.x.segment<3>(3 * surf.vertices[i]);
 }
 
-bool World::apply_vertex_force(BodyId b, int vertex, const Vec3& force) {
-  if (b < 0 || b >= body_count() || vertex < 0 || vertex >= vertex_count(b) || !force.allFinite())
-    return false;
-  impl_->registry.get<UserForces>(impl_->bodies[b]).pending.push_back({vertex, force});
-  return true;
+namespace {
+
+Error bad_body(BodyId b) { return Error{"", 0, "", "no body with id " + std::to_string(b)}; }
+
+}  // namespace
+
+Status World::apply_vertex_force(BodyId b, int vertex, const Vec3& force, double duration) {
+  const int p = impl_->pos(b);
+  if (p < 0) return bad_body(b);
+  if (vertex < 0 || vertex >= vertex_count(b))
+    return Error{"", 0, "", "body '" + impl_->names[p] + "' has no vertex " + std::to_string(vertex)};
+  if (!force.allFinite()) return Error{"", 0, "", "the force is not finite"};
+  if (!(duration >= 0.0) || !std::isfinite(duration)) return Error{"", 0, "", "the duration must be finite and >= 0"};
+  if (duration > 0.0)
+    impl_->held.push_back({b, vertex, force, duration});
+  else
+    impl_->registry.get<UserForces>(impl_->bodies[p]).pending.push_back({vertex, force});
+  return Ok{};
 }
 
-bool World::set_state(BodyId b, const VecX& x, const VecX& v) {
-  if (b < 0 || b >= body_count()) return false;
-  auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies[b]);
-  if (x.size() != s.x.size() || v.size() != s.v.size() || !x.allFinite() || !v.allFinite())
-    return false;
+Status World::apply_vertex_impulse(BodyId b, int vertex, const Vec3& impulse) {
+  if (!impulse.allFinite()) return Error{"", 0, "", "the impulse is not finite"};
+  return apply_vertex_force(b, vertex, impulse / impl_->settings.dt);
+}
+
+void World::clear_forces(BodyId b) {
+  const int p = impl_->pos(b);
+  if (p < 0) return;
+  std::erase_if(impl_->held, [&](const Impl::HeldForce& f) { return f.body == b; });
+  impl_->registry.get<UserForces>(impl_->bodies[p]).pending.clear();
+}
+
+Status World::set_state(BodyId b, const VecX& x, const VecX& v) {
+  const int p = impl_->pos(b);
+  if (p < 0) return bad_body(b);
+  auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies[p]);
+  if (x.size() != s.x.size() || v.size() != s.v.size())
+    return Error{"", 0, "", "set_state: body '" + impl_->names[p] + "' needs " + std::to_string(s.x.size()) +
+                                " positions and velocities"};
+  if (!x.allFinite() || !v.allFinite()) return Error{"", 0, "", "set_state: the state is not finite"};
   s.x = x;
   s.v = v;
-  if (const SubspaceModel* m = impl_->subspace(b)) {
-    project_state_to_domains(impl_->registry, impl_->bodies[b], x, v);
+  if (const SubspaceModel* m = impl_->subspace_at(p)) {
+    project_state_to_domains(impl_->registry, impl_->bodies[p], x, v);
     reconstruct_body(impl_->registry, *m, nullptr, s);  // what the domains can represent
   }
-  return true;
+  return Ok{};
 }
 
 WorldState World::state() const {
@@ -267,7 +381,7 @@ WorldState World::state() const {
   out.bodies.resize(w.bodies.size());
   for (std::size_t i = 0; i < w.bodies.size(); ++i) {
     BodyStateRecord& rec = out.bodies[i];
-    if (const SubspaceModel* m = w.subspace(static_cast<BodyId>(i))) {
+    if (const SubspaceModel* m = w.subspace_at(i)) {
       rec.domains.resize(m->domains.size());
       for (std::size_t d = 0; d < m->domains.size(); ++d) {
         const auto& f = w.registry.get<RigidFrame>(m->domains[d]);
@@ -282,7 +396,7 @@ WorldState World::state() const {
   }
   if (const RigidScenery* rs = w.registry.try_context<RigidScenery>(); rs && rs->world)
     for (int i = 0; i < rs->world->body_count(); ++i) {
-      const RigidPose p = rs->world->pose(i);
+      const RigidPose p = rs->world->alive(i) ? rs->world->pose(i) : RigidPose{};
       out.rigids.push_back({p.position, p.orientation, p.velocity, p.angular_velocity});
     }
   return out;
@@ -305,7 +419,7 @@ Status World::restore(const WorldState& state) {
   for (std::size_t i = 0; i < w.bodies.size(); ++i) {
     const BodyStateRecord& rec = state.bodies[i];
     const std::string& name = w.names[i];
-    if (const SubspaceModel* m = w.subspace(static_cast<BodyId>(i))) {
+    if (const SubspaceModel* m = w.subspace_at(i)) {
       if (rec.domains.size() != m->domains.size())
         return mismatch("body '" + name + "' has " + std::to_string(m->domains.size()) + " domains, the state " +
                         std::to_string(rec.domains.size()));
@@ -330,7 +444,7 @@ Status World::restore(const WorldState& state) {
   for (std::size_t i = 0; i < w.bodies.size(); ++i) {
     const BodyStateRecord& rec = state.bodies[i];
     auto& s = w.registry.get<FullSpaceState>(w.bodies[i]);
-    if (const SubspaceModel* m = w.subspace(static_cast<BodyId>(i))) {
+    if (const SubspaceModel* m = w.subspace_at(i)) {
       for (std::size_t d = 0; d < m->domains.size(); ++d) {
         auto& f = w.registry.get<RigidFrame>(m->domains[d]);
         auto& r = w.registry.get<ReducedState>(m->domains[d]);
@@ -351,6 +465,7 @@ Status World::restore(const WorldState& state) {
   }
   for (std::size_t i = 0; i < rigid_count; ++i) {
     const auto& r = state.rigids[i];
+    if (!scenery->world->alive(static_cast<int>(i))) continue;
     scenery->world->set_pose(static_cast<int>(i), {r.position, r.orientation, r.velocity, r.angular_velocity});
   }
   w.stats.steps = state.step;
@@ -378,7 +493,7 @@ int World::find_rigid(const std::string& name) const {
 }
 
 Result<RigidStateRecord> World::rigid_state(int rigid) const {
-  if (rigid < 0 || rigid >= rigid_count())
+  if (!has_rigid(rigid))
     return Error{"", 0, "", "no rigid body " + std::to_string(rigid) + " (the world has " +
                                 std::to_string(rigid_count()) + ")"};
   const RigidPose p = rigid_world(impl_->registry)->pose(rigid);
@@ -387,7 +502,7 @@ Result<RigidStateRecord> World::rigid_state(int rigid) const {
 
 void World::rigid_surface(int rigid, Mat3X& positions, std::vector<std::array<int, 3>>& triangles,
                           double plane_extent, const Vec3& plane_centre) const {
-  if (rigid < 0 || rigid >= rigid_count()) {
+  if (!has_rigid(rigid)) {
     positions.resize(3, 0);
     triangles.clear();
     return;
@@ -395,8 +510,62 @@ void World::rigid_surface(int rigid, Mat3X& positions, std::vector<std::array<in
   rigid_world(impl_->registry)->surface_triangles(rigid, positions, triangles, plane_extent, plane_centre);
 }
 
+double World::mass(BodyId b) const {
+  const int p = impl_->pos(b);
+  return p >= 0 ? impl_->registry.get<FemModel>(impl_->bodies[p]).total_mass : 0.0;
+}
+
+Vec3 World::linear_momentum(BodyId b) const {
+  const int p = impl_->pos(b);
+  if (p < 0) return Vec3::Zero();
+  const VecX& m = impl_->registry.get<FemModel>(impl_->bodies[p]).vertex_mass;
+  const Mat3X v = velocities(b);
+  Vec3 sum = Vec3::Zero();
+  for (Eigen::Index i = 0; i < v.cols() && i < m.size(); ++i) sum += m[i] * v.col(i);
+  return sum;
+}
+
+bool World::has_rigid(int rigid) const {
+  const RigidWorld* rw = rigid_world(impl_->registry);
+  return rw && rw->alive(rigid);
+}
+
+Result<int> World::add_rigid(const RigidDesc& desc, Warnings& warnings) {
+  RigidScenery* rs = impl_->registry.try_context<RigidScenery>();
+  if (!rs || !rs->world)
+    return Error{"", 0, "", "this world has no rigid scenery: create it with a [[rigid]] entry or "
+                            "CreateOptions::rigid_scenery = true"};
+  return rs->world->add(desc, warnings);
+}
+
+Status World::remove_rigid(int rigid) {
+  if (!has_rigid(rigid)) return Error{"", 0, "", "no rigid body " + std::to_string(rigid)};
+  for (std::size_t p = 0; p < impl_->bodies.size(); ++p)
+    if (const ContactProxies* cp = impl_->registry.try_get<ContactProxies>(impl_->bodies[p]))
+      for (const AttachedVertex& av : cp->attached)
+        if (av.rigid == rigid)
+          return Error{"", 0, "", "body '" + impl_->names[p] + "' is attached to rigid body " + std::to_string(rigid) +
+                                      "; remove the body first"};
+  return impl_->registry.context<RigidScenery>().world->remove(rigid);
+}
+
+Status World::move_kinematic(int rigid, const Vec3& velocity, const Vec3& angular_velocity) {
+  if (!has_rigid(rigid)) return Error{"", 0, "", "no rigid body " + std::to_string(rigid)};
+  return impl_->registry.context<RigidScenery>().world->set_kinematic_motion(rigid, velocity, angular_velocity);
+}
+
+Status World::set_rigid_state(int rigid, const RigidStateRecord& s) {
+  if (!has_rigid(rigid)) return Error{"", 0, "", "no rigid body " + std::to_string(rigid)};
+  if (!s.position.allFinite() || !s.orientation.coeffs().allFinite() || !(s.orientation.norm() > 0.0) ||
+      !s.velocity.allFinite() || !s.angular_velocity.allFinite())
+    return Error{"", 0, "", "set_rigid_state: the state is not finite"};
+  impl_->registry.context<RigidScenery>().world->set_pose(rigid, {s.position, s.orientation, s.velocity, s.angular_velocity});
+  return Ok{};
+}
+
 int World::contact_count(BodyId b) const {
-  return impl_->has(b) ? static_cast<int>(impl_->registry.get<StepForces>(impl_->bodies[b]).contacts.size()) : 0;
+  const int p = impl_->pos(b);
+  return p >= 0 ? static_cast<int>(impl_->registry.get<StepForces>(impl_->bodies[p]).contacts.size()) : 0;
 }
 
 std::vector<ProbeSample> World::probe_samples() const {
@@ -419,6 +588,172 @@ std::string World::timing_table() const {
 const Scheduler& World::scheduler() const { return impl_->scheduler; }
 void World::reset_timings() { impl_->scheduler.reset_timings(); }
 Registry& World::registry() { return impl_->registry; }
-Entity World::entity(BodyId b) const { return impl_->has(b) ? impl_->bodies[b] : Entity{}; }
+Entity World::entity(BodyId b) const {
+  const int p = impl_->pos(b);
+  return p >= 0 ? impl_->bodies[p] : Entity{};
+}
+
+// --- editing between steps ------------------------------------------------------------------
+
+Result<BodyId> World::add_body(const BodyDesc& desc, Warnings& warnings) {
+  Impl& w = *impl_;
+  if (desc.name.empty()) return Error{"", 0, "body.name", "a body needs a name"};
+  if (find_body(desc.name) >= 0) return Error{"", 0, "body." + desc.name, "a body of that name exists already"};
+  if (!(desc.material.youngs_modulus > 0.0) || !std::isfinite(desc.material.youngs_modulus) ||
+      !(desc.material.density > 0.0) || !std::isfinite(desc.material.density) ||
+      !(desc.material.poisson_ratio > -1.0 && desc.material.poisson_ratio < 0.5))
+    return Error{"", 0, "body." + desc.name + ".material",
+                 "youngs_modulus and density must be finite and > 0, poisson_ratio in (-1, 0.5)"};
+  for (const AttachmentDesc& a : desc.attachments)
+    if (find_rigid(a.rigid) < 0)
+      return Error{"", 0, "body." + desc.name + ".attachments", "no rigid body '" + a.rigid + "'"};
+  // A failure part-way destroys what the builders made, so the world is as it was.
+  const CreateOptions options;
+  BodyBuild b(w.scene, desc, options, warnings, w.registry);
+  static constexpr Status (*kBuilders[])(BodyBuild&) = {
+      build_tet_mesh,         build_fem_model,          build_pins_and_attachments,
+      build_probes_and_state, build_partition_and_bake, build_render_surface,
+      build_contact_proxies,  build_subspace_model,
+  };
+  for (auto build : kBuilders)
+    if (auto st = build(b); !st.ok()) {
+      destroy_body_entities(w.registry, b.entity);
+      return st.error();
+    }
+  w.registry.emplace<TetMesh>(b.entity, std::move(b.mesh));
+  const BodyId id = w.add(b.entity, desc.name);
+  apply_initial_velocity(*this, id, desc.initial);
+  return id;
+}
+
+Status World::remove_body(BodyId b) {
+  Impl& w = *impl_;
+  const int p = w.pos(b);
+  if (p < 0) return bad_body(b);
+  destroy_body_entities(w.registry, w.bodies[p]);
+  const std::size_t up = static_cast<std::size_t>(p);
+  w.bodies.erase(w.bodies.begin() + p);
+  w.names.erase(w.names.begin() + p);
+  w.ids.erase(w.ids.begin() + p);
+  if (up < w.snapshot.size()) w.snapshot.erase(w.snapshot.begin() + p);
+  if (up < w.render_positions.size()) w.render_positions.erase(w.render_positions.begin() + p);
+  if (up < w.render_normals.size()) w.render_normals.erase(w.render_normals.begin() + p);
+  const int slot = b & Impl::kSlotMask;
+  w.slots[slot].position = -1;
+  w.slots[slot].generation = (w.slots[slot].generation + 1) & Impl::kGenerationMask;
+  w.free_slots.push_back(slot);
+  for (std::size_t i = up; i < w.ids.size(); ++i) w.slots[w.ids[i] & Impl::kSlotMask].position = static_cast<int>(i);
+  std::erase_if(w.held, [&](const Impl::HeldForce& f) { return f.body == b; });
+  return Ok{};
+}
+
+Status World::set_dt(double h) {
+  if (!(h > 0.0) || !std::isfinite(h)) return Error{"", 0, "simulation.dt", "must be finite and > 0"};
+  impl_->settings.dt = h;
+  impl_->registry.context<WorldSettings>().dt = h;
+  impl_->clock = FixedStepClock(h, impl_->settings.max_substeps);
+  return Ok{};
+}
+
+Status World::set_gravity(const Vec3& g) {
+  if (!g.allFinite()) return Error{"", 0, "simulation.gravity", "must be finite"};
+  impl_->settings.gravity = g;
+  impl_->registry.context<WorldSettings>().gravity = g;
+  if (RigidScenery* rs = impl_->registry.try_context<RigidScenery>(); rs && rs->world) rs->world->set_gravity(g);
+  return Ok{};
+}
+
+Status World::set_max_substeps(int n) {
+  if (n < 1) return Error{"", 0, "simulation.max_substeps", "must be at least 1"};
+  impl_->settings.max_substeps = n;
+  impl_->registry.context<WorldSettings>().max_substeps = n;
+  impl_->clock = FixedStepClock(impl_->settings.dt, n);
+  return Ok{};
+}
+
+Status World::set_thread_count(int threads) {
+  if (threads < 0) return Error{"", 0, "", "the thread count must be >= 0 (0: OpenMP's default)"};
+  impl_->threads = threads;
+  return Ok{};
+}
+
+int World::thread_count() const { return impl_->threads; }
+
+// --- render read-back ------------------------------------------------------------------------
+
+int World::surface_vertex_count(BodyId b) const {
+  const RenderSurface& s = surface(b);
+  return s.embedding ? s.point_count : static_cast<int>(s.vertices.size());
+}
+
+int World::surface_triangle_count(BodyId b) const { return static_cast<int>(surface(b).triangles.size()); }
+
+namespace {
+
+Error small_buffer(const char* what, std::size_t need, std::size_t have) {
+  return Error{"", 0, "", std::string(what) + ": the buffer holds " + std::to_string(have) + " values, " +
+                              std::to_string(need) + " are needed"};
+}
+
+}  // namespace
+
+Status World::copy_surface_indices(BodyId b, std::span<std::uint32_t> out) const {
+  if (impl_->pos(b) < 0) return bad_body(b);
+  const auto& tris = surface(b).triangles;
+  if (out.size() < 3 * tris.size()) return small_buffer("copy_surface_indices", 3 * tris.size(), out.size());
+  for (std::size_t t = 0; t < tris.size(); ++t)
+    for (int k = 0; k < 3; ++k) out[3 * t + k] = static_cast<std::uint32_t>(tris[t][static_cast<std::size_t>(k)]);
+  return Ok{};
+}
+
+Status World::write_surface_positions(BodyId b, std::span<float> out) const {
+  const int p = impl_->pos(b);
+  if (p < 0) return bad_body(b);
+  const std::size_t n = static_cast<std::size_t>(surface_vertex_count(b));
+  if (out.size() < 3 * n) return small_buffer("write_surface_positions", 3 * n, out.size());
+  if (impl_->render_positions.size() < impl_->bodies.size()) impl_->render_positions.resize(impl_->bodies.size());
+  Mat3X& x = impl_->render_positions[static_cast<std::size_t>(p)];
+  surface_positions(b, x);
+  for (Eigen::Index i = 0; i < x.cols(); ++i)
+    for (int k = 0; k < 3; ++k) out[static_cast<std::size_t>(3 * i + k)] = static_cast<float>(x(k, i));
+  return Ok{};
+}
+
+Status World::write_surface_normals(BodyId b, std::span<float> out) const {
+  const int p = impl_->pos(b);
+  if (p < 0) return bad_body(b);
+  const std::size_t n = static_cast<std::size_t>(surface_vertex_count(b));
+  if (out.size() < 3 * n) return small_buffer("write_surface_normals", 3 * n, out.size());
+  if (impl_->render_positions.size() < impl_->bodies.size()) impl_->render_positions.resize(impl_->bodies.size());
+  if (impl_->render_normals.size() < impl_->bodies.size()) impl_->render_normals.resize(impl_->bodies.size());
+  Mat3X& x = impl_->render_positions[static_cast<std::size_t>(p)];
+  Mat3X& nrm = impl_->render_normals[static_cast<std::size_t>(p)];
+  surface_positions(b, x);
+  // Area-weighted vertex normals: the sum of the (unnormalised) face normals around a vertex.
+  nrm.setZero(3, x.cols());
+  for (const auto& t : surface(b).triangles) {
+    const Vec3 a = x.col(t[0]), e1 = x.col(t[1]) - a, e2 = x.col(t[2]) - a;
+    const Vec3 fn = e1.cross(e2);
+    for (int v : t) nrm.col(v) += fn;
+  }
+  for (Eigen::Index i = 0; i < nrm.cols(); ++i) {
+    const double len = nrm.col(i).norm();
+    const Vec3 u = len > 0.0 ? Vec3(nrm.col(i) / len) : Vec3::UnitZ();
+    for (int k = 0; k < 3; ++k) out[static_cast<std::size_t>(3 * i + k)] = static_cast<float>(u[k]);
+  }
+  return Ok{};
+}
+
+int World::contacts(BodyId b, std::span<ContactPoint> out) const {
+  const int p = impl_->pos(b);
+  if (p < 0) return 0;
+  const auto& list = impl_->registry.get<StepForces>(impl_->bodies[p]).contacts;
+  const std::size_t n = std::min(out.size(), list.size());
+  for (std::size_t i = 0; i < n; ++i) {
+    const VertexContact& c = list[i];
+    out[i] = ContactPoint{b, c.rigid, c.vertex, c.x0, c.normal, c.depth, c.force * impl_->settings.dt};
+  }
+  return static_cast<int>(list.size());
+}
 
 }  // namespace quilt

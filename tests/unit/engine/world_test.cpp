@@ -94,7 +94,7 @@ TEST(World, FailedStepKeepsLastValidStateAndNamesTheBody) {
   auto world = make_world(free_box_scene(0.01, 4));
   ASSERT_TRUE(world->step().ok());
   const Mat3X before = world->positions(0);
-  world->apply_vertex_force(0, 0, Vec3(1e306, 0, 0));
+  ASSERT_TRUE(world->apply_vertex_force(0, 0, Vec3(1e306, 0, 0)));
   StepStatus s = world->step();
   ASSERT_TRUE(s.failed());
   EXPECT_NE(s.message.find("box"), std::string::npos) << s.message;

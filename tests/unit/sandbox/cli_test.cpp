@@ -258,11 +258,23 @@ TEST(CliBake, BuildsThenLoadsFromCacheAndExportsPartition) {
 namespace quilt {
 namespace {
 
-TEST(CliExamples, GameLoopRunsAndReadsTheSurface) {
-  const ProcResult r = run_program(binary_dir() + "/examples/game_loop", quote(QUILT_SOURCE_DIR "/assets/scenes/cantilever.toml") + " 40");
-  ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_NE(r.out.find("surface vertices"), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("40 frames"), std::string::npos) << r.out;
+// The example checks itself (exit 1 on any failed check): the boxes' momentum goes into the
+// block to 1e-6 of a box's, a box removed mid-contact, the kinematic paddle pushing the block.
+TEST(CliExamples, GameLoopBuildsItsWorldInCodeAndExchangesMomentum) {
+  const ProcResult r = run_program(binary_dir() + "/examples/game_loop", "150");
+  ASSERT_EQ(r.code, 0) << r.out << r.err;
+  EXPECT_NE(r.out.find("150 frames, 150 steps"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find(" 0 failures"), std::string::npos) << r.out;
+}
+
+// Usage errors exit 2 (CLI11's own codes are 104-109), help 0.
+TEST(CliUsage, ErrorsExitTwo) {
+  EXPECT_EQ(run_quilt("").code, 2);
+  EXPECT_EQ(run_quilt("frobnicate").code, 2);
+  EXPECT_EQ(run_quilt("run").code, 2);
+  EXPECT_EQ(run_quilt("modal " + quote(QUILT_SOURCE_DIR "/assets/scenes/cantilever.toml") + " --count 0").code, 2);
+  EXPECT_EQ(run_quilt("run x.toml --no-such-flag").code, 2);
+  EXPECT_EQ(run_quilt("--help").code, 0);
 }
 
 }  // namespace
