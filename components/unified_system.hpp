@@ -42,6 +42,8 @@ struct UnifiedSystem {
   VecX force;     ///< (N) generalized force F at the current iterate (elastic + external + fictitious)
   VecX velocity;  ///< (N) Q at the step start
   VecX solution;  ///< (N) Q'
+  VecX scratch_rhs, scratch_x;  ///< (N) per-body scratch of the contact solve (sized once, reused)
+  VecX external_before, force_before, external_solved, force_solved;  ///< (N) the contact passes' copies
   BlockCholesky block;
   SparseCholesky sparse{SparseBackend::Cholmod};
   SparseMat A_sparse;                  ///< block-sparse copy for the CHOLMOD comparison

@@ -41,6 +41,18 @@ if(QUILT_BUILD_BENCHMARKS)
   endif()
 endif()
 
+# Heap allocations per step, with malloc interposed in its own executable (not under the
+# sanitizers, which interpose malloc themselves).
+if(NOT QUILT_SANITIZE)
+  add_executable(quilt_alloc_tests alloc/step_allocations_test.cpp alloc/malloc_counter.cpp support/test_main.cpp)
+  target_link_libraries(quilt_alloc_tests PRIVATE quilt_test_support)
+  target_compile_definitions(quilt_alloc_tests PRIVATE QUILT_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  target_link_options(quilt_alloc_tests PRIVATE -rdynamic)  # names in QUILT_ALLOC_TRACE's stacks
+  quilt_set_warnings(quilt_alloc_tests)
+  gtest_discover_tests(quilt_alloc_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60
+                       ENVIRONMENT "OMP_NUM_THREADS=2;OMP_WAIT_POLICY=passive")
+endif()
+
 # The installed package, used as a game would: tests/package/CMakeLists.txt.
 if(NOT QUILT_SANITIZE)
   add_subdirectory(package)

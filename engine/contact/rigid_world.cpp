@@ -691,7 +691,7 @@ void RigidWorld::step(double dt) {
   impl_->world->stepSimulation(dt, 0, dt);
 }
 
-void RigidWorld::query_points(const Mat3X& points, double margin,
+void RigidWorld::query_points(const Eigen::Ref<const Mat3X>& points, double margin,
                               std::vector<PointContact>& out) const {
   out.clear();
   if (!std::isfinite(margin) || points.cols() == 0) return;

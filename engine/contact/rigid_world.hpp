@@ -85,7 +85,7 @@ class RigidWorld {
   /// point; `out` is cleared first and is the only allocation once its capacity suffices.
   /// Non-finite points and a non-finite margin give no contacts. Meshes use their nearest
   /// triangle; inside/outside comes from angle-weighted pseudo-normals, exact for closed meshes.
-  void query_points(const Mat3X& points, double margin, std::vector<PointContact>& out) const;
+  void query_points(const Eigen::Ref<const Mat3X>& points, double margin, std::vector<PointContact>& out) const;
 
   /// The shape as outward-wound triangles at its current pose, for rendering. A plane is a
   /// square of side `plane_extent` centred at the point of the plane nearest `plane_center`.

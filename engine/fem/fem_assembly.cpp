@@ -1,6 +1,7 @@
 #include "quilt/engine/fem/fem_assembly.hpp"
 
 #include "quilt/engine/error.hpp"
+#include "quilt/engine/util/parallel.hpp"
 
 #include <algorithm>
 #include <numeric>
@@ -102,15 +103,14 @@ double compute_elastic_energy(const FemAssembly& fem, const VecX& x) {
   constexpr int kChunks = 64;
   const int m = static_cast<int>(fem.tets.size());
   std::array<double, kChunks> partial{};
-#pragma omp parallel for schedule(static) if (m >= kParallelMin)
-  for (int c = 0; c < kChunks; ++c) {
+  for_each_index_static(kChunks, m >= kParallelMin, [&](int c) {
     const int begin = static_cast<int>(static_cast<long>(m) * c / kChunks);
     const int end = static_cast<int>(static_cast<long>(m) * (c + 1) / kChunks);
     double sum = 0.0;
     for (int t = begin; t < end; ++t)
       sum += compute_element(fem.material, fem.rest[t], gather_element(fem.tets[t], x), kEnergy).energy;
     partial[c] = sum;
-  }
+  });
   return std::accumulate(partial.begin(), partial.end(), 0.0);
 }
 
@@ -132,17 +132,17 @@ AssemblyStats assemble(const FemAssembly& fem, const VecX& x, VecX& force, Spars
   const int* outer = kWithStiffness ? K->outerIndexPtr() : nullptr;
   for (const auto& colour : fem.colours) {
     const int count = static_cast<int>(colour.size());
+    // One element: its force and stiffness scattered into this colour's disjoint vertices.
     // Small colours run serially: a parallel region costs more than a few hundred elements,
     // and far more when the cores are shared (threads spin at the barrier).
-#pragma omp parallel for schedule(static) reduction(+ : clamped, inverted, energy) if (count >= kParallelMin)
-    for (int i = 0; i < count; ++i) {
+    auto element = [&](int i, double& energy_sum, int& clamped_sum, int& inverted_sum) {
       const int t = colour[i];
       const auto& tet = fem.tets[t];
       const Vec12 xe = gather_element(tet, x);
       const ElementResult r = compute_element(fem.material, fem.rest[t], xe, flags);
-      energy += r.energy;
-      clamped += r.clamped ? 1 : 0;
-      inverted += compute_deformation_gradient(fem.rest[t], xe).determinant() <= 0.0 ? 1 : 0;
+      energy_sum += r.energy;
+      clamped_sum += r.clamped ? 1 : 0;
+      inverted_sum += compute_deformation_gradient(fem.rest[t], xe).determinant() <= 0.0 ? 1 : 0;
       for (int a = 0; a < 4; ++a) force.segment<3>(3 * tet[a]) += r.force.segment<3>(3 * a);
       if constexpr (kWithStiffness) {
         for (int a = 0; a < 4; ++a)      // column block (vertex a)
@@ -154,6 +154,18 @@ AssemblyStats assemble(const FemAssembly& fem, const VecX& x, VecX& force, Spars
             }
           }
       }
+    };
+    if (parallel_here(count >= kParallelMin)) {
+#pragma omp parallel for schedule(static) reduction(+ : clamped, inverted, energy)
+      for (int i = 0; i < count; ++i) element(i, energy, clamped, inverted);
+    } else {
+      // Summed from zero and then added, as a one-thread reduction would: the same bits.
+      double e = 0.0;
+      int c = 0, inv = 0;
+      for (int i = 0; i < count; ++i) element(i, e, c, inv);
+      energy += e;
+      clamped += c;
+      inverted += inv;
     }
   }
   return {clamped, inverted, energy};

@@ -3,6 +3,8 @@
 // tet, ties to the lowest index), so the tree's shape affects speed only, never the result.
 #include "quilt/engine/fem/surface_embedding.hpp"
 
+#include "quilt/engine/util/parallel.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -259,12 +261,12 @@ void apply_embedding(const SurfaceEmbedding& embedding, const TetMesh& mesh,
   QUILT_ASSERT(x.size() == 3 * static_cast<Eigen::Index>(mesh.vertex_count()),
                "x must stack 3 coordinates per mesh vertex");
   if (out.cols() != m) out.resize(3, m);
-#pragma omp parallel for schedule(static) if (m > 4096)
-  for (Eigen::Index i = 0; i < m; ++i) {
+  for_each_index_static(static_cast<int>(m), m > 4096, [&](int ii) {
+    const Eigen::Index i = ii;
     const int t = embedding.tet[static_cast<size_t>(i)];
     if (t < 0) {
       out.col(i).setZero();
-      continue;
+      return;
     }
     const auto& v = mesh.tets[static_cast<size_t>(t)];
     Vec3 p = Vec3::Zero();
@@ -272,7 +274,7 @@ void apply_embedding(const SurfaceEmbedding& embedding, const TetMesh& mesh,
       p += embedding.weights(k, i) *
            x.segment<3>(3 * static_cast<Eigen::Index>(v[static_cast<size_t>(k)]));
     out.col(i) = p;
-  }
+  });
 }
 
 }  // namespace quilt

@@ -34,6 +34,7 @@ std::string format_ms(double v, int decimals) {
 
 void Scheduler::Samples::add(double ms) {
   if (ring.size() < kTimingWindow) {
+    if (ring.capacity() < kTimingWindow) ring.reserve(kTimingWindow);  // once: steps allocate nothing
     ring.push_back(ms);
   } else {
     ring[next] = ms;

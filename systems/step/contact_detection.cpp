@@ -31,21 +31,30 @@ StepStatus ContactDetection::run(Registry& registry, const StepContext& ctx) {
         if (!scenery || !scenery->world || (proxies.vertices.empty() && proxies.attached.empty())) return;
         const RigidWorld& world = *scenery->world;
         const SubspaceModel* model = registry.try_get<SubspaceModel>(e);
-        std::vector<DomainRef> domains;
-        if (model) domains = gather_domains(registry, *model, *model->partition);
+        thread_local std::vector<DomainRef> domains;
+        domains.clear();
+        if (model) gather_domains(registry, *model, *model->partition, domains);
         const ContactSettings& cs = proxies.settings;
         const double h = ctx.h;
         const double rigid_motion = fastest_rigid_motion(world, 1.0);
         const double shell = 0.01 * proxies.mean_edge;
-        Mat3X points, velocities;
-        std::vector<PointContact> hits;
+        // Per-thread scratch as large as the largest domain group (grown, never shrunk), so a
+        // warm step allocates nothing here.
+        thread_local Mat3X point_buffer, velocity_buffer;
+        thread_local std::vector<PointContact> hits;
+        thread_local std::vector<int> locals;
         for (std::size_t g = 0; g < proxies.by_domain.size(); ++g) {
           const auto& group = proxies.by_domain[g];
           if (group.empty()) continue;
           const int m = static_cast<int>(group.size());
-          points.resize(3, m);
-          velocities.resize(3, m);
-          std::vector<int> locals(static_cast<std::size_t>(m), 0);
+          if (point_buffer.cols() < m) {
+            point_buffer.resize(3, m);
+            velocity_buffer.resize(3, m);
+          }
+          auto points = point_buffer.leftCols(m);
+          auto velocities = velocity_buffer.leftCols(m);
+          locals.assign(static_cast<std::size_t>(m), 0);
+          if (hits.capacity() < 2 * static_cast<std::size_t>(m)) hits.reserve(2 * static_cast<std::size_t>(m));
           const DomainRef* d = model ? &domains[g] : nullptr;
           for (int i = 0; i < m; ++i) {
             const int v = proxies.vertices[static_cast<std::size_t>(group[i])];

@@ -1,5 +1,10 @@
 #include "systems/step/coupling_forces.hpp"
 
+#include <algorithm>
+
+#include "quilt/engine/math/symmetrize.hpp"
+#include "quilt/engine/util/parallel.hpp"
+
 #include "systems/step/cubature_evaluation.hpp"
 #include "systems/step/domain_elasticity.hpp"
 
@@ -30,15 +35,31 @@ namespace {
 // Zero-length springs ½κ|x_a − x_b|²: f_a = −κ(x_a − x_b) = −f_b, K = κ[I −I; −I I].
 void add_springs(const SubspaceModel& model, const CouplingGroup& grp, const std::vector<DomainRef>& domains,
                  bool stiffness, CouplingTerms& c) {
-  Eigen::Matrix<double, 3, Eigen::Dynamic> Ga, Gb, D(3, grp.dimension);
+  if (grp.springs.empty()) return;
+  // Per-thread scratch, grown to the widest domain and group, never shrunk.
+  thread_local Eigen::Matrix<double, 3, Eigen::Dynamic> Ga_buffer, Gb_buffer, D_buffer, KD_buffer;
+  int widest = 0;
+  for (const DomainRef& d : domains) widest = std::max(widest, d.nq);
+  if (Ga_buffer.cols() < widest) {
+    Ga_buffer.resize(3, widest);
+    Gb_buffer.resize(3, widest);
+  }
+  if (D_buffer.cols() < grp.dimension) {
+    D_buffer.resize(3, grp.dimension);
+    KD_buffer.resize(3, grp.dimension);
+  }
+  auto D = D_buffer.leftCols(grp.dimension);
+  auto KD = KD_buffer.leftCols(grp.dimension);
   for (const auto& sp : grp.springs) {
     const DomainRef& da = domains[grp.owners[sp[0]]];
     const DomainRef& db = domains[grp.owners[sp[2]]];
     const Vec3 la = da.forces->local_positions.segment<3>(3 * sp[1]);
     const Vec3 lb = db.forces->local_positions.segment<3>(3 * sp[3]);
     const Vec3 gap = (da.frame->c + da.frame->R * la) - (db.frame->c + db.frame->R * lb);
-    Ga.setZero(3, da.nq);
-    Gb.setZero(3, db.nq);
+    auto Ga = Ga_buffer.leftCols(da.nq);
+    auto Gb = Gb_buffer.leftCols(db.nq);
+    Ga.setZero();
+    Gb.setZero();
     velocity_map(da, sp[1], la, Ga);
     velocity_map(db, sp[3], lb, Gb);
     D.setZero();
@@ -46,8 +67,11 @@ void add_springs(const SubspaceModel& model, const CouplingGroup& grp, const std
     D.middleCols(grp.owner_offset[sp[2]], db.nq) -= Gb;  // d(gap)/dQ
     const double kappa = model.spring_stiffness;
     c.energy += 0.5 * kappa * gap.squaredNorm();
-    c.force.noalias() -= kappa * (D.transpose() * gap);
-    if (stiffness) c.stiffness.noalias() += kappa * (D.transpose() * D);
+    c.force.noalias() -= D.transpose() * Vec3(kappa * gap);
+    if (stiffness) {
+      KD = kappa * D;  // κ applied first: `κ (Dᵀ D)` would evaluate Dᵀ D into a heap temporary
+      c.stiffness.noalias() += D.transpose() * KD;
+    }
   }
 }
 
@@ -60,8 +84,7 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
   for (const CouplingGroup& g : model.groups) elements += g.elements.size() + g.springs.size();
   // Across groups when there are several (each group's assembly then runs on one thread),
   // inside the one group's assembly otherwise; small layers on one thread (as for domains).
-#pragma omp parallel for schedule(dynamic, 1) if (groups > 1 && elements >= kParallelBodyElements / 4)
-  for (int gi = 0; gi < groups; ++gi) {
+  for_each_index_dynamic(static_cast<int>(groups), groups > 1 && elements >= kParallelBodyElements / 4, [&](int gi) {
     CouplingTerms& c = sys.coupling[gi];
     const CouplingGroup& grp = model.groups[c.group];
     c.force.setZero();
@@ -82,18 +105,19 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
         // The vertex-pair blocks summed over the group's elements (sparse K), then Gᵀ K G
         // once, instead of G_eᵀ K_e G_e per element (DESIGN §5).
         c.KG.noalias() = c.vertex_stiffness * c.G;
-        c.stiffness.noalias() = c.G.transpose() * c.KG;
-        c.stiffness = 0.5 * (c.stiffness + c.stiffness.transpose()).eval();
+        c.stiffness.noalias() = c.G.transpose().lazyProduct(c.KG);  // no GEMM buffers (domain_elasticity)
+        symmetrize(c.stiffness);
       }
     }
     add_springs(model, grp, domains, stiffness, c);
-  }
+  });
 }
 
 StepStatus CouplingForces::run(Registry& registry, const StepContext&) {
   StepStatus status;
   registry.view<SubspaceModel, UnifiedSystem>().each([&](Entity, SubspaceModel& model, UnifiedSystem& sys) {
-    const auto domains = gather_domains(registry, model, *model.partition);
+    thread_local std::vector<DomainRef> domains;
+    gather_domains(registry, model, *model.partition, domains);
     evaluate_coupling(model, domains, true, sys.project_stiffness, sys);
     for (const auto& c : sys.coupling)
       if (c.clamped_elements > 0) status.set(StepFlag::ElementsClamped);

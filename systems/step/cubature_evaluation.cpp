@@ -1,5 +1,6 @@
 #include "systems/step/cubature_evaluation.hpp"
 
+#include "quilt/engine/math/symmetrize.hpp"
 #include "quilt/engine/fem/tet_kernel.hpp"
 
 namespace quilt {
@@ -13,7 +14,14 @@ void evaluate_domain_rule(const SubspaceModel& model, int domain, const DomainRe
   if (stiffness) out.stiffness.setZero(d.r, d.r);
   out.energy = 0.0;
   out.clamped_elements = out.inverted_elements = 0;
-  Eigen::Matrix<double, 12, Eigen::Dynamic> Ue(12, d.r), KU(12, d.r);
+  // Per-thread scratch as wide as the widest domain (grown, never shrunk): no allocation per step.
+  thread_local Eigen::Matrix<double, 12, Eigen::Dynamic> Ue_buffer, KU_buffer;
+  if (Ue_buffer.cols() < d.r) {
+    Ue_buffer.resize(12, d.r);
+    KU_buffer.resize(12, d.r);
+  }
+  auto Ue = Ue_buffer.leftCols(d.r);
+  auto KU = KU_buffer.leftCols(d.r);
   for (std::size_t j = 0; j < rule.elements.size(); ++j) {
     const int e = rule.elements[j];
     const double w = rule.weights[static_cast<Eigen::Index>(j)];
@@ -32,7 +40,7 @@ void evaluate_domain_rule(const SubspaceModel& model, int domain, const DomainRe
       out.stiffness.noalias() += w * (Ue.transpose() * KU);
     }
   }
-  if (stiffness) out.stiffness = 0.5 * (out.stiffness + out.stiffness.transpose()).eval();
+  if (stiffness) symmetrize(out.stiffness);
 }
 
 void fill_group_kinematics(const CouplingGroup& grp, const std::vector<DomainRef>& domains, CouplingTerms& c,
@@ -64,10 +72,21 @@ void evaluate_group_rule(const SubspaceModel& model, const std::vector<DomainRef
   }
   fill_group_kinematics(grp, domains, c, &c.rule_vertices);
   const unsigned flags = kEnergy | kForce | (stiffness ? kStiffness | (project ? kProjectPsd : 0u) : 0u);
-  MatX Ge(12, grp.dimension), KG(12, grp.dimension);
+  // Per-thread scratch as large as the largest group (grown, never shrunk).
+  thread_local MatX Ge_buffer, KG_buffer, He_buffer;
+  thread_local VecX row_weight_buffer;
+  const int dim = grp.dimension;
+  if (Ge_buffer.cols() < dim) {
+    Ge_buffer.resize(12, dim);
+    KG_buffer.resize(12, dim);
+    He_buffer.resize(dim, dim);
+    row_weight_buffer.resize(dim);
+  }
+  auto Ge = Ge_buffer.leftCols(dim);
+  auto KG = KG_buffer.leftCols(dim);
+  auto He = He_buffer.topLeftCorner(dim, dim);
+  auto row_weight = row_weight_buffer.head(dim);
   const bool nonuniform = !rule.component_weights.empty();
-  VecX row_weight(grp.dimension);
-  MatX He(grp.dimension, grp.dimension);
   for (std::size_t j = 0; j < rule.elements.size(); ++j) {
     const int e = rule.elements[j];
     const double w = rule.weights[static_cast<Eigen::Index>(j)];
@@ -99,7 +118,7 @@ void evaluate_group_rule(const SubspaceModel& model, const std::vector<DomainRef
       c.stiffness.noalias() += w * (Ge.transpose() * KG);
     }
   }
-  if (stiffness && !nonuniform) c.stiffness = 0.5 * (c.stiffness + c.stiffness.transpose()).eval();
+  if (stiffness && !nonuniform) symmetrize(c.stiffness);
 }
 
 }  // namespace quilt

@@ -1,5 +1,8 @@
 #include "systems/step/domain_elasticity.hpp"
 
+#include "quilt/engine/math/symmetrize.hpp"
+#include "quilt/engine/util/parallel.hpp"
+
 #include "quilt/components/fem_model.hpp"
 #include "quilt/components/unified_system.hpp"
 #include "systems/step/cubature_evaluation.hpp"
@@ -31,15 +34,14 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
   // OpenMP does not nest), inside the one domain's assembly otherwise. Small bodies stay on
   // one thread: a parallel region costs more than their whole evaluation, and far more on
   // shared cores (measured: a 192-tet bar took 10× longer per step under ctest -j2).
-#pragma omp parallel for schedule(dynamic, 1) if (count > 1 && elements >= kParallelBodyElements)
-  for (int i = 0; i < count; ++i) {
+  for_each_index_dynamic(static_cast<int>(count), count > 1 && elements >= kParallelBodyElements, [&](int i) {
     DomainRef& d = domains[i];
     DomainForces& out = *d.forces;
     const FemAssembly& fem = *model.domain_assembly[i];
     compute_local_positions(model.assembly->rest_x, *d.info, *d.basis, d.reduced->q, out.local_positions);
     if (model.cubature && !model.cubature->domain.empty()) {
       evaluate_domain_rule(model, i, d, model.cubature->domain[i], stiffness, project);
-      continue;
+      return;
     }
     const AssemblyStats st =
         stiffness ? compute_forces_and_stiffness(fem, out.local_positions, out.vertex_force, out.vertex_stiffness, project)
@@ -53,16 +55,19 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
       // Vertex-pair blocks summed over the elements first (the sparse K), then projected
       // once: nnz(K)·r + 3n·r² flops instead of (144 r + 12 r²) per element (DESIGN §5).
       out.stiffness_basis.noalias() = out.vertex_stiffness * U;
-      out.stiffness.noalias() = U.transpose() * out.stiffness_basis;
-      out.stiffness = 0.5 * (out.stiffness + out.stiffness.transpose()).eval();
+      // Coefficient-wise (r × r dot products): Eigen's blocked GEMM would allocate its packing
+      // buffers, and split itself over threads, on every call.
+      out.stiffness.noalias() = U.transpose().lazyProduct(out.stiffness_basis);
+      symmetrize(out.stiffness);
     }
-  }
+  });
 }
 
 StepStatus DomainElasticity::run(Registry& registry, const StepContext&) {
   StepStatus status;
   registry.view<SubspaceModel>().each([&](Entity e, SubspaceModel& model) {
-    auto domains = gather_domains(registry, model, *model.partition);
+    thread_local std::vector<DomainRef> domains;
+    gather_domains(registry, model, *model.partition, domains);
     UnifiedSystem& sys = registry.get<UnifiedSystem>(e);
     // Rayleigh βK must dissipate, so a body with β > 0 always uses the projected stiffness.
     sys.project_stiffness = registry.get<FemModel>(e).damping.beta != 0.0;

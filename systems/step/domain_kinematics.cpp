@@ -22,7 +22,14 @@ Mat3 nearest_rotation(const Mat3& M) {
 
 std::vector<DomainRef> gather_domains(Registry& registry, const SubspaceModel& model,
                                       const PartitionData& partition) {
-  std::vector<DomainRef> out(model.domains.size());
+  std::vector<DomainRef> out;
+  gather_domains(registry, model, partition, out);
+  return out;
+}
+
+void gather_domains(Registry& registry, const SubspaceModel& model, const PartitionData& partition,
+                    std::vector<DomainRef>& out) {
+  out.resize(model.domains.size());
   for (std::size_t i = 0; i < model.domains.size(); ++i) {
     const Entity e = model.domains[i];
     DomainRef& d = out[i];
@@ -36,7 +43,6 @@ std::vector<DomainRef> gather_domains(Registry& registry, const SubspaceModel& m
     d.nq = model.size[i];
     d.offset = model.offset[i];
   }
-  return out;
 }
 
 void compute_local_positions(const VecX& rest_x, const DomainInfo& info, const BasisData& basis,
@@ -60,19 +66,26 @@ void velocity_map(const DomainRef& d, int k, const Vec3& local_position,
 void deformed_inertia(const DomainInfo& info, const SandwichData& s, const VecX& q, Mat3& J,
                       Eigen::Matrix<double, 3, Eigen::Dynamic>& B) {
   // J_ab(q) = −Σ m x̃ᵀ E_a E_b x̃ = J̄_ab − qᵀ(t_ab + t_ba) − qᵀ T_ab q, and row a of
-  // B = −Σ m [U q]× U is −(S_a q)ᵀ.
+  // B = −Σ m [U q]× U is −(S_a q)ᵀ. The products go through one per-thread scratch vector
+  // (grown on the first step), so a warm step allocates nothing here.
   const int r = static_cast<int>(q.size());
+  thread_local VecX tmp;
+  tmp.resize(r);
   B.resize(3, r);
   for (int a = 0; a < 3; ++a) {
-    B.row(a) = -(s.S[a] * q).transpose();
-    for (int b = 0; b < 3; ++b)
-      J(a, b) = info.rest_inertia(a, b) - q.dot(s.t[a][b] + s.t[b][a]) - q.dot(s.T[a][b] * q);
+    tmp.noalias() = s.S[a] * q;
+    B.row(a) = -tmp.transpose();
+    for (int b = 0; b < 3; ++b) {
+      tmp.noalias() = s.T[a][b] * q;
+      J(a, b) = info.rest_inertia(a, b) - q.dot(s.t[a][b]) - q.dot(s.t[b][a]) - q.dot(tmp);
+    }
   }
 }
 
-void domain_mass_matrix(const DomainRef& d, InertiaModel model, MatX& M) {
+void domain_mass_matrix(const DomainRef& d, InertiaModel model, Eigen::Ref<MatX> M) {
   const int r = d.r;
-  M.setZero(d.nq, d.nq);
+  QUILT_ASSERT(M.rows() == d.nq && M.cols() == d.nq, "domain_mass_matrix: M must be nq × nq");
+  M.setZero();
   M.topLeftCorner(r, r).setIdentity();
   if (d.nq == r) return;
   const Mat3& R = d.frame->R;
@@ -82,11 +95,11 @@ void domain_mass_matrix(const DomainRef& d, InertiaModel model, MatX& M) {
     return;
   }
   Mat3 J;
-  Eigen::Matrix<double, 3, Eigen::Dynamic> B;
+  thread_local Eigen::Matrix<double, 3, Eigen::Dynamic> B;
   deformed_inertia(*d.info, *d.sandwich, d.reduced->q, J, B);
   M.block<3, 3>(r + 3, r + 3) = R * J * R.transpose();
-  M.block(r + 3, 0, 3, r) = -R * B;
-  M.block(0, r + 3, r, 3) = -(R * B).transpose();
+  M.block(r + 3, 0, 3, r).noalias() = (-R) * B;
+  M.block(0, r + 3, r, 3) = M.block(r + 3, 0, 3, r).transpose();
 }
 
 }  // namespace quilt

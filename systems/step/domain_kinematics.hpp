@@ -37,6 +37,10 @@ struct DomainRef {
 /// The domains of one body in index order.
 std::vector<DomainRef> gather_domains(Registry& registry, const SubspaceModel& model,
                                       const PartitionData& partition);
+/// The same into `out`, reusing its storage (the step's stages keep one per thread, so a warm
+/// step allocates nothing here).
+void gather_domains(Registry& registry, const SubspaceModel& model, const PartitionData& partition,
+                    std::vector<DomainRef>& out);
 
 /// Rest local coordinates X̂_k of vertex k (global id) of domain `d`.
 inline Vec3 rest_local(const VecX& rest_x, const DomainInfo& d, int vertex) {
@@ -57,6 +61,6 @@ void deformed_inertia(const DomainInfo& info, const SandwichData& s, const VecX&
                       Eigen::Matrix<double, 3, Eigen::Dynamic>& B);
 
 /// M̃_i (nq × nq) for the chosen inertia model, at the domain's current state.
-void domain_mass_matrix(const DomainRef& d, InertiaModel model, MatX& M);
+void domain_mass_matrix(const DomainRef& d, InertiaModel model, Eigen::Ref<MatX> M);
 
 }  // namespace quilt

@@ -4,14 +4,22 @@ namespace quilt {
 
 void compute_fictitious_force(const SandwichData& s, const Vec3& w, const Vec3& wd,
                               const ReducedState& state, VecX& out) {
+  // Each product goes straight into `out` (scalar × matrix × vector is one GEMV in Eigen), so
+  // nothing is allocated once `out` has its size.
   const VecX& q = state.q;
   out.setZero(q.size());
   for (int a = 0; a < 3; ++a) {
-    if (wd[a] != 0.0) out.noalias() -= wd[a] * (s.s[a] + s.S[a] * q);
+    if (wd[a] != 0.0) {
+      out -= wd[a] * s.s[a];
+      out.noalias() -= wd[a] * (s.S[a] * q);
+    }
     if (w[a] != 0.0) out.noalias() -= (2.0 * w[a]) * (s.S[a] * state.qd);
     for (int b = 0; b < 3; ++b) {
       const double ww = w[a] * w[b];
-      if (ww != 0.0) out.noalias() -= ww * (s.t[a][b] + s.T[a][b] * q);
+      if (ww != 0.0) {
+        out -= ww * s.t[a][b];
+        out.noalias() -= ww * (s.T[a][b] * q);
+      }
     }
   }
 }

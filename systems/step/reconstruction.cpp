@@ -1,10 +1,13 @@
 #include "systems/step/reconstruction.hpp"
 
+#include "quilt/engine/util/parallel.hpp"
+
 namespace quilt {
 
 void reconstruct_body(Registry& registry, const SubspaceModel& model, const std::vector<int>* vertices,
                       FullSpaceState& state) {
-  const auto domains = gather_domains(registry, model, *model.partition);
+  thread_local std::vector<DomainRef> domains;
+  gather_domains(registry, model, *model.partition, domains);
   const VecX& rest = model.assembly->rest_x;
   const PartitionData& part = *model.partition;
   auto one = [&](int body_vertex) {
@@ -20,8 +23,7 @@ void reconstruct_body(Registry& registry, const SubspaceModel& model, const std:
     for (int v : *vertices) one(v);
   } else {
     const int n = static_cast<int>(state.x.size() / 3);
-#pragma omp parallel for schedule(static) if (n > 20000)
-    for (int v = 0; v < n; ++v) one(v);
+    for_each_index_static(n, n > 20000, one);
   }
 }
 

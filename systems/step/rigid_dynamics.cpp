@@ -15,8 +15,9 @@ StepStatus RigidDynamics::run(Registry& registry, const StepContext& ctx) {
     if (forces.contacts.empty()) return;
     const SubspaceModel* model = registry.try_get<SubspaceModel>(e);
     const UnifiedSystem* sys = registry.try_get<UnifiedSystem>(e);
-    std::vector<DomainRef> domains;
-    if (model) domains = gather_domains(registry, *model, *model->partition);
+    thread_local std::vector<DomainRef> domains;
+    domains.clear();
+    if (model) gather_domains(registry, *model, *model->partition, domains);
     for (VertexContact& c : forces.contacts) {
       if (model && sys) {
         // v'_k = G_k Q' with the step-start G_k the solve used, so the reaction is exactly the

@@ -11,13 +11,19 @@ namespace quilt {
 
 double kinetic_energy(const SubspaceModel& model, const std::vector<DomainRef>& domains) {
   double energy = 0.0;
-  MatX M;
-  VecX Q(model.dimension);
+  // Per-thread scratch as large as the largest domain (grown, never shrunk: domains differ in
+  // size, and resizing back and forth would allocate every step).
+  thread_local MatX M;
+  thread_local VecX Q, MQ;
+  Q.resize(model.dimension);
   gather_velocity(domains, Q);
   for (const DomainRef& d : domains) {
-    domain_mass_matrix(d, InertiaModel::Exact, M);
+    if (M.rows() < d.nq) M.resize(d.nq, d.nq);
+    if (MQ.size() < d.nq) MQ.resize(d.nq);
+    domain_mass_matrix(d, InertiaModel::Exact, M.topLeftCorner(d.nq, d.nq));
     const auto Qi = Q.segment(d.offset, d.nq);
-    energy += 0.5 * Qi.dot(M * Qi);
+    MQ.head(d.nq).noalias() = M.topLeftCorner(d.nq, d.nq) * Qi;
+    energy += 0.5 * Qi.dot(MQ.head(d.nq));
   }
   return energy;
 }
@@ -25,10 +31,16 @@ double kinetic_energy(const SubspaceModel& model, const std::vector<DomainRef>& 
 double predicted_elastic_energy(const UnifiedSystem& sys, double h) {
   // Ψ(x + hGQ') ≈ Ψ − h F_elᵀQ' + ½h² Q'ᵀK̃Q', F_el = F − F_ext − F_explicit.
   const VecX& Q = sys.solution;
-  const double linear = (sys.force - sys.external - sys.explicit_force).dot(Q);
-  double quadratic = Q.dot(sys.stiffness * Q);
+  const double linear = sys.force.dot(Q) - sys.external.dot(Q) - sys.explicit_force.dot(Q);
+  thread_local VecX KQ;  // per-thread scratch, grown on the first step
+  KQ.resize(Q.size());
+  KQ.noalias() = sys.stiffness * Q;
+  double quadratic = Q.dot(KQ);
   // Contact springs are external (their force is in F_ext, their work counted as such).
-  if (sys.contact_stiffness.size() != 0) quadratic -= Q.dot(sys.contact_stiffness * Q);
+  if (sys.contact_stiffness.size() != 0) {
+    KQ.noalias() = sys.contact_stiffness * Q;
+    quadratic -= Q.dot(KQ);
+  }
   return sys.start_elastic - h * linear + 0.5 * h * h * quadratic;
 }
 
@@ -37,7 +49,8 @@ StepStatus StabilityCheck::run(Registry& registry, const StepContext& ctx) {
   const double growth = registry.context<WorldSettings>().max_energy_growth;
   registry.view<Body, SubspaceModel, UnifiedSystem>().each(
       [&](Entity, Body& body, SubspaceModel& model, UnifiedSystem& sys) {
-        auto domains = gather_domains(registry, model, *model.partition);
+        thread_local std::vector<DomainRef> domains;
+        gather_domains(registry, model, *model.partition, domains);
         for (std::size_t i = 0; i < domains.size(); ++i) {
           const DomainRef& d = domains[i];
           if (!d.reduced->q.allFinite() || !d.frame->c.allFinite() || !d.frame->R.allFinite()) {

@@ -51,7 +51,8 @@ StepStatus ReducedNewton::run(Registry& registry, const StepContext& ctx) {
         sys.newton_iterations = 1;
         if (model.newton_iterations <= 1 || model.scheme == CouplingScheme::TwoStep || !status.ok()) return;
         const double h = ctx.h;
-        auto domains = gather_domains(registry, model, *model.partition);
+        thread_local std::vector<DomainRef> domains;
+        gather_domains(registry, model, *model.partition, domains);
         // Trial copies of the step-start state; the evaluation stages see them through `trial`.
         std::vector<RigidFrame> frames(domains.size());
         std::vector<ReducedState> reduced(domains.size());
@@ -115,7 +116,8 @@ StepStatus StateUpdate::run(Registry& registry, const StepContext& ctx) {
   StepStatus status;
   registry.view<Body, SubspaceModel, UnifiedSystem>().each(
       [&](Entity, Body& body, SubspaceModel& model, UnifiedSystem& sys) {
-        const auto domains = gather_domains(registry, model, *model.partition);
+        thread_local std::vector<DomainRef> domains;
+        gather_domains(registry, model, *model.partition, domains);
         const int bad = first_bad_domain(domains, sys.solution);
         if (bad >= 0) {
           if (status.ok()) {

@@ -52,7 +52,7 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
     // Gravity: G_kᵀ(m_k g) summed; Σ m_k U_k vanishes for a free domain, so its deformation
     // rows and torque are zero up to round-off, but an anchored domain's are not.
     const auto& mU = model.mass_basis_sum[i];
-    Fe.segment(o, r) = mU.transpose() * (fr.R.transpose() * g);
+    Fe.segment(o, r).noalias() = mU.transpose() * (fr.R.transpose() * g);
     if (d.nq > r) {
       Fe.segment<3>(o + r) = d.info->mass * g;
       Fe.segment<3>(o + r + 3) = (fr.R * (mU * d.reduced->q)).cross(g);
@@ -65,7 +65,7 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
         // −Σ m r × (2ω × R U q̇ + ω × (ω × r)) = −R (Σ m x̃ × (2ω̂ × u) + ω̂ × J(q) ω̂), u = U q̇.
         const Vec3 w = fr.R.transpose() * fr.w;
         Mat3 J;
-        Eigen::Matrix<double, 3, Eigen::Dynamic> B;
+        thread_local Eigen::Matrix<double, 3, Eigen::Dynamic> B;  // per-thread scratch
         deformed_inertia(*d.info, *d.sandwich, d.reduced->q, J, B);
         Vec3 coriolis = Vec3::Zero();
         const VecX& xl = d.forces->local_positions;
@@ -81,22 +81,32 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
     }
   }
   // User point forces through G_kᵀ.
+  // G, SG and Kc are per-thread scratch as wide as the widest domain (grown, never shrunk), used
+  // through their leading nq columns: resizing per domain would allocate every step.
+  thread_local Eigen::Matrix<double, 3, Eigen::Dynamic> Gs, SGs;
+  thread_local MatX Kcs;
+  int widest = 0;
+  for (const DomainRef& d : domains) widest = std::max(widest, d.nq);
+  if (Gs.cols() < widest) {
+    Gs.resize(3, widest);
+    SGs.resize(3, widest);
+    Kcs.resize(widest, widest);
+  }
   if (!forces.point.empty()) {
-    Eigen::Matrix<double, 3, Eigen::Dynamic> G;
     for (const VertexForce& pf : forces.point) {
       const int v = model.runtime_vertex.empty() ? pf.vertex : model.runtime_vertex[pf.vertex];
       const DomainRef& d = domains[model.partition->domain_of_vertex[v]];
       const int k = model.partition->local_index[v];
-      G.setZero(3, d.nq);
+      auto G = Gs.leftCols(d.nq);
+      G.setZero();
       velocity_map(d, k, d.forces->local_positions.segment<3>(3 * k), G);
-      Fe.segment(d.offset, d.nq) += G.transpose() * pf.force;
+      Fe.segment(d.offset, d.nq).noalias() += G.transpose() * pf.force;
     }
   }
   // Rigid contacts through G_k (DESIGN §2 "contact terms"): the normal spring on the surface
   // linearized at the step start, kₙ(d₀ − n·(x_k − x₀))n, plus D_k v_rigid, whose −D_k v_k part
   // is implicit in A through the damping. Counted as external work for the energy check.
   if (!forces.contacts.empty()) {
-    Eigen::Matrix<double, 3, Eigen::Dynamic> G;
     if (explicit_terms) sys.contact_damping.setZero(model.dimension, model.dimension);
     if (stiffness) sys.contact_stiffness.setZero(model.dimension, model.dimension);
     const VecX& rest = model.assembly->rest_x;
@@ -110,22 +120,30 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
       // trial that left the surface drops it.
       const double p = c.depth - c.normal.dot(x - c.x0);
       if (p <= 0 && !explicit_terms) continue;
-      G.setZero(3, d.nq);
+      auto G = Gs.leftCols(d.nq);
+      auto SG = SGs.leftCols(d.nq);
+      auto Kc = Kcs.topLeftCorner(d.nq, d.nq);
+      G.setZero();
       velocity_map(d, c.local, local, G);
       // A coupled rigid body's velocity is an unknown of the solve: its D u' term is there.
       const Vec3 f = c.kn * p * c.normal + (c.coupled ? Vec3::Zero() : Vec3(c.D * c.rigid_velocity));
-      Fe.segment(d.offset, d.nq) += G.transpose() * f;
+      Fe.segment(d.offset, d.nq).noalias() += G.transpose() * f;
       if (stiffness) {
-        const MatX Kc = G.transpose() * (c.kn * c.normal * c.normal.transpose()) * G;
+        const Mat3 S = c.kn * c.normal * c.normal.transpose();
+        SG.noalias() = S * G;
+        Kc.noalias() = G.transpose() * SG;
         sys.stiffness.block(d.offset, d.offset, d.nq, d.nq) += Kc;
         sys.contact_stiffness.block(d.offset, d.offset, d.nq, d.nq) += Kc;
       }
-      if (explicit_terms)
-        sys.contact_damping.block(d.offset, d.offset, d.nq, d.nq) += G.transpose() * c.D * G;
+      if (explicit_terms) {
+        SG.noalias() = c.D * G;
+        sys.contact_damping.block(d.offset, d.offset, d.nq, d.nq).noalias() += G.transpose() * SG;
+      }
     }
   } else if (explicit_terms) {
-    sys.contact_damping.resize(0, 0);
-    sys.contact_stiffness.resize(0, 0);
+    // Kept at their size (zero), so a body that touches now and then allocates nothing.
+    if (sys.contact_damping.size() != 0) sys.contact_damping.setZero();
+    if (sys.contact_stiffness.size() != 0) sys.contact_stiffness.setZero();
   }
   F += Fe + sys.explicit_force;
   // Coupling chunks, scattered in chunk order.
@@ -146,20 +164,25 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
 
 void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef>& domains,
                          const RayleighDamping& damping, double h, UnifiedSystem& sys) {
-  MatX Mi;
+  thread_local MatX Mi;  // per-thread scratch, as large as the largest domain (grown, never shrunk)
+  thread_local VecX MQ;
   sys.mass.setZero();
+  int largest = 0;
   for (const DomainRef& d : domains) {
-    domain_mass_matrix(d, model.inertia, Mi);
-    sys.mass.block(d.offset, d.offset, d.nq, d.nq) = Mi;
+    domain_mass_matrix(d, model.inertia, sys.mass.block(d.offset, d.offset, d.nq, d.nq));
+    largest = std::max(largest, d.nq);
   }
+  if (Mi.rows() < largest) Mi.resize(largest, largest);
+  if (MQ.size() < largest) MQ.resize(largest);
   gather_velocity(domains, sys.velocity);
   // Energy at the step start, for the stability check: exact kinetic energy ½QᵀGᵀMGQ
   // (whatever inertia the solve uses) plus the elastic energy the stages just evaluated.
   double kinetic = 0.0, elastic = 0.0;
   for (const DomainRef& d : domains) {
-    domain_mass_matrix(d, InertiaModel::Exact, Mi);
+    domain_mass_matrix(d, InertiaModel::Exact, Mi.topLeftCorner(d.nq, d.nq));
     const auto Qi = sys.velocity.segment(d.offset, d.nq);
-    kinetic += 0.5 * Qi.dot(Mi * Qi);
+    MQ.head(d.nq).noalias() = Mi.topLeftCorner(d.nq, d.nq) * Qi;
+    kinetic += 0.5 * Qi.dot(MQ.head(d.nq));
     elastic += d.forces->energy;
   }
   for (const CouplingTerms& c : sys.coupling) elastic += c.energy;
@@ -177,7 +200,8 @@ StepStatus UnifiedAssembly::run(Registry& registry, const StepContext& ctx) {
   const Vec3 g = registry.context<WorldSettings>().gravity;
   registry.view<SubspaceModel, UnifiedSystem, StepForces, FemModel>().each(
       [&](Entity, SubspaceModel& model, UnifiedSystem& sys, StepForces& forces, FemModel& fem) {
-        const auto domains = gather_domains(registry, model, *model.partition);
+        thread_local std::vector<DomainRef> domains;
+        gather_domains(registry, model, *model.partition, domains);
         sys.newton_iterations = 0;
         sys.end_elastic_known = false;
         assemble_force_and_stiffness(model, domains, forces, g, true, sys);

@@ -81,28 +81,86 @@ namespace {
 // makes grow as h falls: the free bent beam kept 45% / 4.5% / 0.3% of its energy after 0.5 s at
 // h = 1/240, 1/1000, 1/4000 (one-step 74% / 92% / 98%); holding q̇ gives 50% / 92% / 98%.
 bool solve_two_step(const SubspaceModel& model, UnifiedSystem& sys) {
-  std::vector<int> rigid, deform;
+  // Index lists, blocks and factorizations in per-thread scratch, so a warm step of one
+  // two-step body allocates nothing (bodies of different sizes resize it in turn). The blocks
+  // are gathered by hand: Eigen's indexed views evaluated their products into temporaries.
+  struct Scratch {
+    std::vector<int> rigid, deform;
+    MatX Arr, Aqq, Aqr;
+    VecX V, bq;
+    Eigen::LLT<MatX> llt_r, llt_q;
+  };
+  thread_local Scratch t;
+  t.rigid.clear();
+  t.deform.clear();
   for (std::size_t i = 0; i < model.size.size(); ++i) {
-    for (int k = 0; k < model.modes[i]; ++k) deform.push_back(model.offset[i] + k);
-    for (int k = model.modes[i]; k < model.size[i]; ++k) rigid.push_back(model.offset[i] + k);
+    for (int k = 0; k < model.modes[i]; ++k) t.deform.push_back(model.offset[i] + k);
+    for (int k = model.modes[i]; k < model.size[i]; ++k) t.rigid.push_back(model.offset[i] + k);
   }
   const auto& A = sys.A;
-  VecX V = VecX::Zero(static_cast<Eigen::Index>(rigid.size()));
-  if (!rigid.empty()) {
-    Eigen::LLT<MatX> llt(A(rigid, rigid));
-    if (llt.info() != Eigen::Success) return false;
-    V = llt.solve(VecX(sys.b(rigid) - A(rigid, deform) * sys.velocity(deform)));
+  const int nr = static_cast<int>(t.rigid.size()), nd = static_cast<int>(t.deform.size());
+  t.V.resize(nr);
+  t.V.setZero();
+  if (nr > 0) {
+    t.Arr.resize(nr, nr);
+    for (int j = 0; j < nr; ++j)
+      for (int i = 0; i < nr; ++i) t.Arr(i, j) = A(t.rigid[i], t.rigid[j]);
+    t.llt_r.compute(t.Arr);
+    if (t.llt_r.info() != Eigen::Success) return false;
+    // V = A_rr⁻¹ (b_r − A_rq q̇)
+    for (int i = 0; i < nr; ++i) {
+      double v = sys.b[t.rigid[i]];
+      for (int j = 0; j < nd; ++j) v -= A(t.rigid[i], t.deform[j]) * sys.velocity[t.deform[j]];
+      t.V[i] = v;
+    }
+    t.llt_r.solveInPlace(t.V);
   }
-  Eigen::LLT<MatX> llt(A(deform, deform));
-  if (llt.info() != Eigen::Success) return false;
-  VecX bq = sys.b(deform);
-  if (!rigid.empty()) bq -= A(deform, rigid) * V;
-  llt.solveInPlace(bq);
-  // Scattered element-wise: assigning into an indexed view trips GCC 12's
-  // -Wfree-nonheap-object (a false positive) here.
-  for (std::size_t i = 0; i < rigid.size(); ++i) sys.solution[rigid[i]] = V[static_cast<Eigen::Index>(i)];
-  for (std::size_t i = 0; i < deform.size(); ++i) sys.solution[deform[i]] = bq[static_cast<Eigen::Index>(i)];
+  t.Aqq.resize(nd, nd);
+  for (int j = 0; j < nd; ++j)
+    for (int i = 0; i < nd; ++i) t.Aqq(i, j) = A(t.deform[i], t.deform[j]);
+  t.llt_q.compute(t.Aqq);
+  if (t.llt_q.info() != Eigen::Success) return false;
+  t.bq.resize(nd);
+  for (int i = 0; i < nd; ++i) {
+    double v = sys.b[t.deform[i]];
+    for (int j = 0; j < nr; ++j) v -= A(t.deform[i], t.rigid[j]) * t.V[j];
+    t.bq[i] = v;
+  }
+  t.llt_q.solveInPlace(t.bq);
+  for (int i = 0; i < nr; ++i) sys.solution[t.rigid[i]] = t.V[i];
+  for (int i = 0; i < nd; ++i) sys.solution[t.deform[i]] = t.bq[i];
   return true;
+}
+
+}  // namespace
+
+namespace {
+
+/// Per-thread scratch of the contact solve, grown on demand and never shrunk, so a warm step
+/// allocates nothing; views of the leading rows and columns are what the solve uses. It grows
+/// when a body meets more rigid bodies (or a wider domain) than ever before.
+struct ContactScratch {
+  Eigen::Matrix<double, 3, Eigen::Dynamic> G, SG;
+  MatX Kc, Dc, B, C, X, schur;
+  VecX df, c_rhs, y, rhs, coupled;
+  std::vector<int> slot, rigid;
+  Eigen::LLT<MatX> llt;    // the Schur complement of the SPD coupled system is SPD
+  Eigen::LDLT<MatX> ldlt;  // only if LLT finds it is not (round-off)
+
+  void widen(int nq) {
+    if (G.cols() < nq) {
+      G.resize(3, nq);
+      SG.resize(3, nq);
+      Kc.resize(nq, nq);
+      Dc.resize(nq, nq);
+      df.resize(nq);
+    }
+  }
+};
+
+ContactScratch& contact_scratch() {
+  thread_local ContactScratch s;
+  return s;
 }
 
 }  // namespace
@@ -115,29 +173,45 @@ void couple_rigid_bodies(const SubspaceModel& model, const std::vector<DomainRef
   //   [Bᵀ C] [y'] = [c],     C = M_r + h Σ J_kᵀ S_k J_k,  c = M_r y + h(m g, 0) − h Σ J_kᵀ kₙ d₀ n,
   // solved by the Schur complement on the already factorized A: y' from (C − BᵀA⁻¹B) y' =
   // c − BᵀA⁻¹b, then Q' = A⁻¹b − A⁻¹B y'. Gyroscopic terms of the rigid bodies are left out.
-  std::vector<int> slot(static_cast<std::size_t>(world.body_count()), -1);
-  std::vector<int> rigid;
+  ContactScratch& s = contact_scratch();
+  s.slot.assign(static_cast<std::size_t>(world.body_count()), -1);  // capacity kept
+  s.rigid.clear();
   for (const VertexContact& c : contacts)
-    if (c.coupled && slot[static_cast<std::size_t>(c.rigid)] < 0) {
-      slot[static_cast<std::size_t>(c.rigid)] = static_cast<int>(rigid.size());
-      rigid.push_back(c.rigid);
+    if (c.coupled && s.slot[static_cast<std::size_t>(c.rigid)] < 0) {
+      s.slot[static_cast<std::size_t>(c.rigid)] = static_cast<int>(s.rigid.size());
+      s.rigid.push_back(c.rigid);
     }
-  if (rigid.empty()) return;
-  const int m = 6 * static_cast<int>(rigid.size());
+  if (s.rigid.empty()) return;
+  const int m = 6 * static_cast<int>(s.rigid.size());
   const int N = model.dimension;
-  MatX B = MatX::Zero(N, m), C = MatX::Zero(m, m);
-  VecX c_rhs = VecX::Zero(m);
-  for (std::size_t j = 0; j < rigid.size(); ++j) {
-    const RigidPose p = world.pose(rigid[j]);
-    const double mass = world.mass(rigid[j]);
-    const Mat3 I = world.world_inertia(rigid[j]);
+  if (s.B.rows() < N || s.B.cols() < m) {
+    s.B.resize(std::max<Eigen::Index>(s.B.rows(), N), std::max<Eigen::Index>(s.B.cols(), m));
+    s.X.resize(s.B.rows(), s.B.cols());
+  }
+  if (s.C.rows() < m) {
+    s.C.resize(m, m);
+    s.c_rhs.resize(m);
+    s.rhs.resize(m);
+  }
+  if (s.coupled.size() < N) s.coupled.resize(N);
+  for (const DomainRef& d : domains) s.widen(d.nq);
+  auto B = s.B.topLeftCorner(N, m);
+  auto X = s.X.topLeftCorner(N, m);
+  auto C = s.C.topLeftCorner(m, m);
+  auto c_rhs = s.c_rhs.head(m);
+  B.setZero();
+  C.setZero();
+  c_rhs.setZero();
+  for (std::size_t j = 0; j < s.rigid.size(); ++j) {
+    const RigidPose p = world.pose(s.rigid[j]);
+    const double mass = world.mass(s.rigid[j]);
+    const Mat3 I = world.world_inertia(s.rigid[j]);
     const int o = 6 * static_cast<int>(j);
     C.block<3, 3>(o, o) = mass * Mat3::Identity();
     C.block<3, 3>(o + 3, o + 3) = I;
     c_rhs.segment<3>(o) = mass * p.velocity + h * mass * g;
     c_rhs.segment<3>(o + 3) = I * p.angular_velocity;
   }
-  Eigen::Matrix<double, 3, Eigen::Dynamic> G;
   Eigen::Matrix<double, 3, 6> J;
   const VecX& rest = model.assembly->rest_x;
   for (const VertexContact& c : contacts) {
@@ -145,33 +219,53 @@ void couple_rigid_bodies(const SubspaceModel& model, const std::vector<DomainRef
     const DomainRef& d = domains[static_cast<std::size_t>(c.domain)];
     const int v = model.runtime_vertex.empty() ? c.vertex : model.runtime_vertex[c.vertex];
     const Vec3 local = rest_local(rest, *d.info, v) + d.basis->U.middleRows<3>(3 * c.local) * d.reduced->q;
-    G.setZero(3, d.nq);
+    auto G = s.G.leftCols(d.nq);
+    G.setZero();
     velocity_map(d, c.local, local, G);
     J.leftCols<3>().setIdentity();
     J.rightCols<3>() = -skew(c.rigid_arm);
     const Mat3 S = h * c.kn * c.normal * c.normal.transpose() + c.D;
-    const int o = 6 * slot[static_cast<std::size_t>(c.rigid)];
-    B.block(d.offset, o, d.nq, 6) -= h * G.transpose() * S * J;
-    C.block<6, 6>(o, o) += h * J.transpose() * S * J;
-    c_rhs.segment<6>(o) -= h * J.transpose() * (c.kn * c.depth * c.normal);
+    // h folded into the 3 × 6 factor: `h * (Gᵀ S J)` would evaluate the nq × 6 product into a
+    // heap temporary before scaling it.
+    const Eigen::Matrix<double, 3, 6> hSJ = h * (S * J);
+    const int o = 6 * s.slot[static_cast<std::size_t>(c.rigid)];
+    B.block(d.offset, o, d.nq, 6).noalias() -= G.transpose() * hSJ;
+    C.block<6, 6>(o, o).noalias() += J.transpose() * hSJ;
+    c_rhs.segment<6>(o).noalias() -= h * (J.transpose() * (c.kn * c.depth * c.normal));
   }
-  MatX X(N, m);
-  VecX col(N);
+  sys.scratch_rhs.resize(N);  // per body: the size never changes after the first contact
+  sys.scratch_x.resize(N);
   for (int k = 0; k < m; ++k) {
-    solve_factorized(model, sys, B.col(k), col);
-    X.col(k) = col;
+    sys.scratch_rhs = B.col(k);
+    solve_factorized(model, sys, sys.scratch_rhs, sys.scratch_x);
+    X.col(k) = sys.scratch_x;
   }
-  const MatX schur = C - B.transpose() * X;
-  const VecX y = schur.ldlt().solve(c_rhs - B.transpose() * sys.solution);
-  sys.solution -= X * y;
+  s.schur.resize(m, m);  // reallocates only when the number of coupled rigid bodies changes
+  s.schur = C;
+  s.schur.noalias() -= B.transpose() * X;
+  auto rhs = s.rhs.head(m);
+  rhs = c_rhs;
+  rhs.noalias() -= B.transpose() * sys.solution;
+  s.y.resize(m);
+  s.llt.compute(s.schur);
+  if (s.llt.info() == Eigen::Success) {
+    s.y = rhs;
+    s.llt.solveInPlace(s.y);
+  } else {
+    s.ldlt.compute(s.schur);
+    s.y = s.ldlt.solve(rhs);
+  }
+  sys.solution.noalias() -= X * s.y;
   // The contact terms that moved with the rigid bodies are external work for the energy check.
   // (Added to F as well, so F − F_ext stays the elastic force the check's energy model needs.)
-  const VecX coupled_force = -(B * y) / h;
+  auto coupled_force = s.coupled.head(N);
+  coupled_force.noalias() = B * s.y;
+  coupled_force /= -h;
   sys.external += coupled_force;
   sys.force += coupled_force;
   for (VertexContact& c : contacts) {
     if (!c.coupled) continue;
-    const auto yj = y.segment<6>(6 * slot[static_cast<std::size_t>(c.rigid)]);
+    const auto yj = s.y.segment<6>(6 * s.slot[static_cast<std::size_t>(c.rigid)]);
     c.rigid_velocity_end = yj.head<3>() + yj.tail<3>().cross(c.rigid_arm);
   }
 }
@@ -185,7 +279,8 @@ void couple_rigid_bodies(const SubspaceModel& model, const std::vector<DomainRef
 // A and b are updated in place; returns whether anything changed.
 bool refine_contacts(const SubspaceModel& model, const std::vector<DomainRef>& domains, double h,
                      UnifiedSystem& sys, std::vector<VertexContact>& contacts, double v_stick) {
-  Eigen::Matrix<double, 3, Eigen::Dynamic> G;
+  ContactScratch& s = contact_scratch();
+  for (const DomainRef& d : domains) s.widen(d.nq);
   const VecX& rest = model.assembly->rest_x;
   bool changed = false;
   for (VertexContact& c : contacts) {
@@ -193,20 +288,27 @@ bool refine_contacts(const SubspaceModel& model, const std::vector<DomainRef>& d
     const DomainRef& d = domains[static_cast<std::size_t>(c.domain)];
     const int v = model.runtime_vertex.empty() ? c.vertex : model.runtime_vertex[c.vertex];
     const Vec3 local = rest_local(rest, *d.info, v) + d.basis->U.middleRows<3>(3 * c.local) * d.reduced->q;
-    G.setZero(3, d.nq);
+    auto G = s.G.leftCols(d.nq);
+    auto SG = s.SG.leftCols(d.nq);
+    auto Kc = s.Kc.topLeftCorner(d.nq, d.nq);
+    auto Dc = s.Dc.topLeftCorner(d.nq, d.nq);
+    auto df = s.df.head(d.nq);
+    G.setZero();
     velocity_map(d, c.local, local, G);
     const Vec3 vrel = G * sys.solution.segment(d.offset, d.nq) - c.rigid_velocity_end;
     const double fn = c.kn * (c.depth - h * c.normal.dot(vrel)) - c.cn * c.normal.dot(vrel);
     const Mat3 nn = c.normal * c.normal.transpose();
     if (fn < 0.0 && !c.attachment) {
-      const MatX Kc = G.transpose() * (c.kn * nn) * G;
-      const MatX Dc = G.transpose() * c.D * G;
+      SG.noalias() = (c.kn * nn) * G;
+      Kc.noalias() = G.transpose() * SG;
+      SG.noalias() = c.D * G;
+      Dc.noalias() = G.transpose() * SG;
       sys.A.block(d.offset, d.offset, d.nq, d.nq) -= (h * h) * Kc + h * Dc;
       sys.stiffness.block(d.offset, d.offset, d.nq, d.nq) -= Kc;
       sys.contact_stiffness.block(d.offset, d.offset, d.nq, d.nq) -= Kc;
       sys.damping.block(d.offset, d.offset, d.nq, d.nq) -= Dc;
       const Vec3 f0 = c.kn * c.depth * c.normal + (c.coupled ? Vec3::Zero() : Vec3(c.D * c.rigid_velocity));
-      const VecX df = G.transpose() * f0;
+      df.noalias() = G.transpose() * f0;
       sys.b.segment(d.offset, d.nq) -= h * df;
       sys.force.segment(d.offset, d.nq) -= df;
       sys.external.segment(d.offset, d.nq) -= df;
@@ -223,11 +325,12 @@ bool refine_contacts(const SubspaceModel& model, const std::vector<DomainRef>& d
     const double de = eta - c.eta;
     if (std::abs(de) <= 1e-12 * std::max(eta, c.eta)) continue;
     const Mat3 P = Mat3::Identity() - nn;
-    const MatX dD = G.transpose() * (de * P) * G;
-    sys.A.block(d.offset, d.offset, d.nq, d.nq) += h * dD;
-    sys.damping.block(d.offset, d.offset, d.nq, d.nq) += dD;
+    SG.noalias() = (de * P) * G;
+    Dc.noalias() = G.transpose() * SG;  // dD
+    sys.A.block(d.offset, d.offset, d.nq, d.nq) += h * Dc;
+    sys.damping.block(d.offset, d.offset, d.nq, d.nq) += Dc;
     if (!c.coupled) {
-      const VecX df = G.transpose() * (de * (P * c.rigid_velocity));
+      df.noalias() = G.transpose() * (de * (P * c.rigid_velocity));
       sys.b.segment(d.offset, d.nq) += h * df;
       sys.force.segment(d.offset, d.nq) += df;
       sys.external.segment(d.offset, d.nq) += df;
@@ -299,7 +402,8 @@ StepStatus UnifiedSolve::run(Registry& registry, const StepContext& ctx) {
         bool solved = solve_step(model, sys, message);
         auto couple = [&] {
           if (!solved || forces.contacts.empty()) return;
-          const auto domains = gather_domains(registry, model, *model.partition);
+          thread_local std::vector<DomainRef> domains;
+          gather_domains(registry, model, *model.partition, domains);
           const RigidWorld* rigid = scenery ? scenery->world.get() : nullptr;
           if (!rigid) return;
           if (model.scheme == CouplingScheme::TwoStep) {
@@ -309,15 +413,17 @@ StepStatus UnifiedSolve::run(Registry& registry, const StepContext& ctx) {
           const double v_stick = registry.get<ContactProxies>(entity).settings.friction_velocity;
           // Up to three passes of solve → drop pulling contacts, update friction → re-solve.
           for (int pass = 0;; ++pass) {
-            const VecX external0 = sys.external, force0 = sys.force;
+            sys.external_before = sys.external;  // copies into the body's own scratch: no allocation
+            sys.force_before = sys.force;
             couple_rigid_bodies(model, domains, *rigid, g, ctx.h, sys, forces.contacts);
             if (pass == 3) return;
-            const VecX external1 = sys.external, force1 = sys.force;
-            sys.external = external0;  // the coupled-force terms are rebuilt after a change
-            sys.force = force0;
+            sys.external_solved = sys.external;
+            sys.force_solved = sys.force;
+            sys.external = sys.external_before;  // the coupled-force terms are rebuilt after a change
+            sys.force = sys.force_before;
             if (!refine_contacts(model, domains, ctx.h, sys, forces.contacts, v_stick)) {
-              sys.external = external1;
-              sys.force = force1;
+              sys.external = sys.external_solved;
+              sys.force = sys.force_solved;
               return;
             }
             solved = solve_step(model, sys, message);
@@ -329,7 +435,8 @@ StepStatus UnifiedSolve::run(Registry& registry, const StepContext& ctx) {
           // redo this step's stiffness with the PSD projection, which keeps A definite.
           sys.project_stiffness = true;
           ++sys.projected_steps;
-          auto domains = gather_domains(registry, model, *model.partition);
+          thread_local std::vector<DomainRef> domains;
+          gather_domains(registry, model, *model.partition, domains);
           evaluate_domain_elasticity(model, domains, true, true);
           evaluate_coupling(model, domains, true, true, sys);
           assemble_force_and_stiffness(model, domains, forces, g, true, sys);

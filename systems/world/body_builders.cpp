@@ -397,6 +397,9 @@ Status build_contact_proxies(BodyBuild& b) {
       cp.by_domain[static_cast<std::size_t>(g)].push_back(static_cast<int>(cp.vertices.size()));
       cp.vertices.push_back(v);
     }
+  // Room for every proxy touching two shapes at once, so the contact stage allocates nothing
+  // while the set stays within it (DESIGN-facing note in README "Embedding").
+  b.registry.get<StepForces>(b.entity).contacts.reserve(2 * cp.vertices.size() + cp.attached.size());
   return Ok{};
 }
 
