@@ -60,6 +60,7 @@ find_package(PNG REQUIRED)  # capture frames (libpng-dev; pulls in zlib)
 #   quilt           systems/ (the pipeline's stages, the bake, the World and its builders)
 #   quilt_render    engine/render + systems/output/render_capture (EGL, OpenGL, libpng)
 #   quilt_io_assimp engine/io/assimp_import (triangle-surface import)
+#   quilt_bullet    (interface) quilt + its double-precision Bullet, for include/quilt/bullet.hpp
 # Headers are included as "quilt/engine/...", "quilt/components/...": the build tree gets that
 # prefix from symbolic links under include-core/ (the core sees only engine/ and components/),
 # an install from include/quilt/. systems/ headers are "systems/..." from the source root,
@@ -118,6 +119,13 @@ target_include_directories(quilt_render PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(quilt_render PUBLIC quilt PRIVATE OpenMP::OpenMP_CXX OpenGL::EGL OpenGL::OpenGL PNG::PNG)
 quilt_set_warnings(quilt_render)
 
+# quilt inside a game's own Bullet world (include/quilt/bullet.hpp): the double-precision
+# Bullet quilt is built on, for the game's code that shares its world with quilt.
+add_library(quilt_bullet INTERFACE)
+add_library(quilt::bullet ALIAS quilt_bullet)
+set_target_properties(quilt_bullet PROPERTIES EXPORT_NAME bullet)
+target_link_libraries(quilt_bullet INTERFACE quilt quilt::bullet_float64)
+
 add_library(quilt_io_assimp STATIC engine/io/assimp_import.cpp)
 add_library(quilt::io_assimp ALIAS quilt_io_assimp)
 set_target_properties(quilt_io_assimp PROPERTIES EXPORT_NAME io_assimp)
@@ -151,7 +159,7 @@ endforeach()
 install(DIRECTORY include/quilt DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 
 set(QUILT_CMAKE_DIR "${CMAKE_INSTALL_LIBDIR}/cmake/quilt")
-install(TARGETS quilt_core quilt EXPORT quiltTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(TARGETS quilt_core quilt quilt_bullet EXPORT quiltTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(TARGETS quilt_render EXPORT quiltRenderTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(TARGETS quilt_io_assimp EXPORT quiltAssimpTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(EXPORT quiltTargets NAMESPACE quilt:: DESTINATION ${QUILT_CMAKE_DIR})

@@ -14,7 +14,11 @@ foreach(src ${example_srcs})
   add_executable(example_${ex} ${src})
   set_target_properties(example_${ex} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/examples
                         OUTPUT_NAME ${ex})
-  target_link_libraries(example_${ex} PRIVATE quilt)
+  if(ex STREQUAL "bullet_world")
+    target_link_libraries(example_${ex} PRIVATE quilt_bullet)  # the game's own Bullet world
+  else()
+    target_link_libraries(example_${ex} PRIVATE quilt)
+  endif()
   target_compile_definitions(example_${ex} PRIVATE QUILT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   quilt_set_warnings(example_${ex})
 endforeach()

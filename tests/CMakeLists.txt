@@ -28,7 +28,7 @@ quilt_test_suite(quilt_physics_tests physics physics/*_test.cpp)
 if(TARGET quilt_unit_tests)
   target_compile_definitions(quilt_test_support PRIVATE QUILT_TEST_BINARY_DIR="${PROJECT_BINARY_DIR}")
   if(TARGET quilt_cli)
-    add_dependencies(quilt_unit_tests quilt_cli example_minimal example_game_loop)
+    add_dependencies(quilt_unit_tests quilt_cli example_minimal example_game_loop example_bullet_world)
   endif()
 endif()
 

@@ -265,6 +265,17 @@ struct NearestTriangle final : btTriangleCallback {
 
 // ---- bodies -------------------------------------------------------------------------------
 
+/// Deletes what quilt made and leaves alone what a game lent it (adopted bodies, its world).
+template <class T>
+struct MaybeDelete {
+  bool owned = true;
+  void operator()(T* p) const {
+    if (owned) delete p;
+  }
+};
+template <class T>
+using Handle = std::unique_ptr<T, MaybeDelete<T>>;
+
 struct Body {
   RigidDesc desc;
   bool dynamic = false;
@@ -273,8 +284,9 @@ struct Body {
   Vec3 kinematic_velocity = Vec3::Zero(), kinematic_angular_velocity = Vec3::Zero();
   Vec3 inertia = Vec3::Zero();  // principal moments about the centre, body frame
   std::unique_ptr<TriMesh> mesh;
-  std::unique_ptr<btCollisionShape> shape;
-  std::unique_ptr<btRigidBody> rigid;  // last: destroyed before the shape it uses
+  bool adopted = false;     // the game's btRigidBody (RigidWorld::adopt): never removed or deleted
+  Handle<btCollisionShape> shape;
+  Handle<btRigidBody> rigid;  // last: destroyed before the shape it uses
 };
 
 /// Signed distance of a body-frame point to an analytic or mesh shape, with the closest
@@ -492,21 +504,21 @@ static Result<Body> make_body(const RigidDesc& desc, const std::string& at, Warn
   switch (d.shape) {
     case RigidShape::Plane:
       d.normal.normalize();
-      b.shape = std::make_unique<btStaticPlaneShape>(to_bt(d.normal), d.offset);
+      b.shape.reset(new btStaticPlaneShape(to_bt(d.normal), d.offset));
       break;
     case RigidShape::Box:
-      b.shape = std::make_unique<btBoxShape>(to_bt(d.half_extents));
+      b.shape.reset(new btBoxShape(to_bt(d.half_extents)));
       b.shape->setMargin(kBoxMarginFraction * d.half_extents.minCoeff());
       break;
-    case RigidShape::Sphere: b.shape = std::make_unique<btSphereShape>(d.radius); break;
+    case RigidShape::Sphere: b.shape.reset(new btSphereShape(d.radius)); break;
     case RigidShape::Capsule:
-      b.shape = std::make_unique<btCapsuleShapeZ>(d.radius, d.height);
+      b.shape.reset(new btCapsuleShapeZ(d.radius, d.height));
       break;
     case RigidShape::Mesh: {
       auto m = load_tri_mesh(d.mesh, at + ".mesh", warnings);
       if (!m.ok()) return m.error();
       b.mesh = std::move(m).value();
-      b.shape = std::make_unique<btBvhTriangleMeshShape>(b.mesh->bt_array.get(), true);
+      b.shape.reset(new btBvhTriangleMeshShape(b.mesh->bt_array.get(), true));
       break;
     }
   }
@@ -522,7 +534,13 @@ static Result<Body> make_body(const RigidDesc& desc, const std::string& at, Warn
   info.m_startWorldTransform = start;
   info.m_friction = d.friction;
   info.m_restitution = d.restitution;
-  b.rigid = std::make_unique<btRigidBody>(info);
+  b.rigid.reset(new btRigidBody(info));
+  // What Bullet integrates with (its inverse mass and inertia) is what the coupling uses, for
+  // quilt's bodies as for a game's adopted ones.
+  if (b.dynamic) {
+    b.desc.mass = 1.0 / b.rigid->getInvMass();
+    b.inertia = to_eigen(b.rigid->getInvInertiaDiagLocal()).cwiseInverse();
+  }
   // Sleeping bodies ignore applied forces; coupling forces must always act.
   b.rigid->setActivationState(DISABLE_DEACTIVATION);
   b.kinematic = d.kinematic;
@@ -540,16 +558,18 @@ static Result<Body> make_body(const RigidDesc& desc, const std::string& at, Warn
 
 struct RigidWorld::Impl {
   // Declaration order is construction order; the world is destroyed before its parts.
+  // Empty when the world is a game's (attach): then only `world` is set, and not owned.
   std::unique_ptr<btDefaultCollisionConfiguration> config;
   std::unique_ptr<btCollisionDispatcher> dispatcher;
   std::unique_ptr<btDbvtBroadphase> broadphase;
   std::unique_ptr<btSequentialImpulseConstraintSolver> solver;
-  std::unique_ptr<btDiscreteDynamicsWorld> world;
+  Handle<btDiscreteDynamicsWorld> world;
+  bool steps = true;  ///< step() advances the Bullet world (false: the game steps it)
   std::vector<Body> bodies;
 
   ~Impl() {
     for (auto& b : bodies)
-      if (!b.removed && b.rigid && b.rigid->isInWorld()) world->removeRigidBody(b.rigid.get());
+      if (!b.removed && !b.adopted && b.rigid && b.rigid->isInWorld()) world->removeRigidBody(b.rigid.get());
   }
   const btTransform& xf(int i) const { return bodies[i].rigid->getWorldTransform(); }
   bool valid(int i) const { return i >= 0 && i < static_cast<int>(bodies.size()) && !bodies[i].removed; }
@@ -568,8 +588,8 @@ Result<RigidWorld> RigidWorld::create(const std::vector<RigidDesc>& descs, const
   w->dispatcher = std::make_unique<btCollisionDispatcher>(w->config.get());
   w->broadphase = std::make_unique<btDbvtBroadphase>();
   w->solver = std::make_unique<btSequentialImpulseConstraintSolver>();
-  w->world = std::make_unique<btDiscreteDynamicsWorld>(w->dispatcher.get(), w->broadphase.get(),
-                                                       w->solver.get(), w->config.get());
+  w->world.reset(new btDiscreteDynamicsWorld(w->dispatcher.get(), w->broadphase.get(), w->solver.get(),
+                                             w->config.get()));
   w->world->setGravity(to_bt(gravity));
   w->bodies.reserve(descs.size());
 
@@ -659,8 +679,8 @@ void RigidWorld::set_pose(int body, const RigidPose& p) {
     }
   }
   impl_->world->updateSingleAabb(&rb);
-  impl_->broadphase->getOverlappingPairCache()->cleanProxyFromPairs(rb.getBroadphaseHandle(),
-                                                                    impl_->dispatcher.get());
+  impl_->world->getBroadphase()->getOverlappingPairCache()->cleanProxyFromPairs(rb.getBroadphaseHandle(),
+                                                                                impl_->world->getDispatcher());
 }
 
 void RigidWorld::apply_force(int body, const Vec3& force, const Vec3& world_point) {
@@ -687,8 +707,9 @@ void RigidWorld::step(double dt) {
     b.rigid->setWorldTransform(t);
     impl_->world->updateSingleAabb(b.rigid.get());
   }
-  // maxSubSteps = 0: one step of exactly dt, no interpolation; clears the forces after.
-  impl_->world->stepSimulation(dt, 0, dt);
+  // maxSubSteps = 0: one step of exactly dt, no interpolation; clears the forces after. A game
+  // that stepping its own world (BulletStepping::Game) makes this call itself, right after.
+  if (impl_->steps) impl_->world->stepSimulation(dt, 0, dt);
 }
 
 void RigidWorld::query_points(const Eigen::Ref<const Mat3X>& points, double margin,
@@ -872,7 +893,7 @@ Result<int> RigidWorld::add(const RigidDesc& desc, Warnings& warnings) {
 Status RigidWorld::remove(int body) {
   if (!impl_->valid(body)) return Error{"", 0, "", "no rigid body " + std::to_string(body)};
   Body& b = impl_->bodies[body];
-  impl_->world->removeRigidBody(b.rigid.get());
+  if (!b.adopted) impl_->world->removeRigidBody(b.rigid.get());  // an adopted body stays the game's
   b.removed = true;
   b.rigid.reset();
   b.shape.reset();
@@ -896,5 +917,75 @@ Status RigidWorld::set_kinematic_motion(int body, const Vec3& velocity, const Ve
 void RigidWorld::set_gravity(const Vec3& g) {
   if (g.allFinite()) impl_->world->setGravity(to_bt(g));
 }
+
+Result<RigidWorld> RigidWorld::attach(btDiscreteDynamicsWorld* world, bool quilt_steps) {
+  if (!world) return Error{"", 0, "", "attach: no Bullet world"};
+  auto w = std::make_unique<Impl>();
+  w->world = Handle<btDiscreteDynamicsWorld>(world, MaybeDelete<btDiscreteDynamicsWorld>{false});
+  w->steps = quilt_steps;
+  return RigidWorld(std::move(w));
+}
+
+Result<int> RigidWorld::adopt(btRigidBody* rb, const std::string& name) {
+  if (!rb) return Error{"", 0, "", "adopt: no body"};
+  for (const Body& other : impl_->bodies)
+    if (!other.removed && other.rigid.get() == rb) return Error{"", 0, "", "adopt: the body is quilt's already"};
+  if (!name.empty() && find(name) >= 0) return Error{"", 0, "", "adopt: a rigid body is named '" + name + "' already"};
+  if (impl_->world->getCollisionObjectArray().findLinearSearch(rb) == impl_->world->getNumCollisionObjects())
+    return Error{"", 0, "", "adopt: the body is not in this Bullet world (attach the game's world first)"};
+  Body b;
+  RigidDesc& d = b.desc;
+  d.name = name;
+  const btCollisionShape* shape = rb->getCollisionShape();
+  const btTransform& t = rb->getWorldTransform();
+  switch (shape->getShapeType()) {
+    case BOX_SHAPE_PROXYTYPE:
+      d.shape = RigidShape::Box;
+      d.half_extents = to_eigen(static_cast<const btBoxShape*>(shape)->getHalfExtentsWithMargin());
+      break;
+    case SPHERE_SHAPE_PROXYTYPE:
+      d.shape = RigidShape::Sphere;
+      d.radius = static_cast<const btSphereShape*>(shape)->getRadius();
+      break;
+    case CAPSULE_SHAPE_PROXYTYPE: {
+      const auto* c = static_cast<const btCapsuleShape*>(shape);
+      if (c->getUpAxis() != 2) return Error{"", 0, "", "adopt: a capsule must lie along its local z (btCapsuleShapeZ)"};
+      d.shape = RigidShape::Capsule;
+      d.radius = c->getRadius();
+      d.height = 2.0 * c->getHalfHeight();
+      break;
+    }
+    case STATIC_PLANE_PROXYTYPE: {
+      const auto* p = static_cast<const btStaticPlaneShape*>(shape);
+      if (!(t.getOrigin().length2() == 0.0) || !(t.getBasis() == btMatrix3x3::getIdentity()))
+        return Error{"", 0, "", "adopt: a plane body must sit at the identity transform (its normal and constant place it)"};
+      d.shape = RigidShape::Plane;
+      d.normal = to_eigen(p->getPlaneNormal());
+      d.offset = p->getPlaneConstant();
+      break;
+    }
+    default:
+      return Error{"", 0, "", "adopt: Bullet shape type " + std::to_string(shape->getShapeType()) +
+                                  " is not supported (box, sphere, capsule along z, static plane)"};
+  }
+  d.position = to_eigen(t.getOrigin());
+  d.friction = rb->getFriction();
+  d.restitution = rb->getRestitution();
+  b.kinematic = d.kinematic = rb->isKinematicObject();
+  b.dynamic = rb->getInvMass() > 0.0 && !b.kinematic;
+  if (b.dynamic) {
+    d.mass = 1.0 / rb->getInvMass();
+    b.inertia = to_eigen(rb->getInvInertiaDiagLocal()).cwiseInverse();
+  }
+  b.adopted = true;
+  // A sleeping Bullet body ignores applied forces, and quilt's contact reactions must act.
+  rb->setActivationState(DISABLE_DEACTIVATION);
+  b.shape = Handle<btCollisionShape>(const_cast<btCollisionShape*>(shape), MaybeDelete<btCollisionShape>{false});
+  b.rigid = Handle<btRigidBody>(rb, MaybeDelete<btRigidBody>{false});
+  impl_->bodies.push_back(std::move(b));
+  return body_count() - 1;
+}
+
+Vec3 RigidWorld::gravity() const { return to_eigen(impl_->world->getGravity()); }
 
 }  // namespace quilt

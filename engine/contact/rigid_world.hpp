@@ -13,6 +13,9 @@
 #include "quilt/engine/io/rigid_desc.hpp"
 #include "quilt/engine/math/types.hpp"
 
+class btDiscreteDynamicsWorld;
+class btRigidBody;
+
 namespace quilt {
 
 /// Where a body is and how it moves: `position` is the centre of mass (the shape's centre).
@@ -41,6 +44,18 @@ class RigidWorld {
   /// notes about meshes (open, re-oriented, degenerate triangles) go to `warnings`.
   static Result<RigidWorld> create(const std::vector<RigidDesc>& bodies, const Vec3& gravity,
                                    Warnings& warnings);
+
+  /// A game's own Bullet world, not owned: bodies added with add() join it (and leave it with
+  /// quilt), its own bodies take part once adopt()ed. `quilt_steps`: step() advances it after
+  /// applying quilt's reactions; otherwise only the reactions are applied and the game steps
+  /// its world itself (stepSimulation(h, 0, h) right after quilt's step reproduces quilt's own
+  /// stepping bit for bit). The world must outlive this RigidWorld.
+  static Result<RigidWorld> attach(btDiscreteDynamicsWorld* world, bool quilt_steps);
+  /// Takes part a body the game made and keeps (box, sphere, capsule along z or static plane):
+  /// quilt reads its shape, mass and pose, applies its contact reactions, and never deletes or
+  /// removes it. Sets DISABLE_DEACTIVATION on it. Returns its index.
+  Result<int> adopt(btRigidBody* body, const std::string& name);
+  Vec3 gravity() const;
 
   RigidWorld(RigidWorld&&) noexcept;
   RigidWorld& operator=(RigidWorld&&) noexcept;

@@ -2,6 +2,8 @@
 // (body_builders.hpp), step() the pipeline (systems/pipeline.cpp).
 #include "quilt/world.hpp"
 
+#include <btBulletDynamicsCommon.h>
+
 #include <omp.h>
 
 #include <algorithm>
@@ -30,6 +32,7 @@
 #include "systems/pipeline.hpp"
 #include "systems/step/reconstruction.hpp"
 #include "systems/step/subspace_body.hpp"
+#include "quilt/bullet.hpp"
 #include "systems/world/body_builders.hpp"
 
 namespace quilt {
@@ -755,5 +758,46 @@ int World::contacts(BodyId b, std::span<ContactPoint> out) const {
   }
   return static_cast<int>(list.size());
 }
+
+// --- a game's Bullet world (quilt/bullet.hpp) -------------------------------------------------
+
+namespace detail {
+
+namespace {
+Status check_scalar(std::size_t scalar_bytes) {
+  if (scalar_bytes == sizeof(btScalar)) return Ok{};
+  return Error{"", 0, "", "the game's Bullet uses a " + std::to_string(scalar_bytes) + "-byte btScalar; quilt is built on " +
+                              std::to_string(sizeof(btScalar)) + "-byte (BT_USE_DOUBLE_PRECISION) Bullet, and their bodies cannot be shared"};
+}
+}  // namespace
+
+Status attach_bullet_world(World& world, void* bullet_world, std::size_t scalar_bytes, BulletStepping stepping) {
+  if (auto st = check_scalar(scalar_bytes); !st.ok()) return st;
+  RigidScenery* rs = world.registry().try_context<RigidScenery>();
+  if (!rs || !rs->world)
+    return Error{"", 0, "", "attach_bullet_world: create the World with CreateOptions::rigid_scenery = true "
+                            "(its bodies need contact proxies)"};
+  if (rs->world->body_count() > 0)
+    return Error{"", 0, "", "attach_bullet_world: the World has rigid bodies of its own already"};
+  auto* bw = static_cast<btDiscreteDynamicsWorld*>(bullet_world);
+  const btVector3 g = bw->getGravity();
+  const Vec3 mine = world.settings().gravity;
+  if (Vec3(g.x(), g.y(), g.z()) != mine)
+    return Error{"", 0, "", "attach_bullet_world: the Bullet world's gravity differs from the World's "
+                            "(set them equal; quilt couples rigid bodies with its own)"};
+  auto attached = RigidWorld::attach(bw, stepping == BulletStepping::Quilt);
+  if (!attached.ok()) return attached.error();
+  rs->world = std::make_shared<RigidWorld>(std::move(attached.value()));
+  return Ok{};
+}
+
+Result<int> adopt_bullet_body(World& world, void* body, std::size_t scalar_bytes, const std::string& name) {
+  if (auto st = check_scalar(scalar_bytes); !st.ok()) return st.error();
+  RigidScenery* rs = world.registry().try_context<RigidScenery>();
+  if (!rs || !rs->world) return Error{"", 0, "", "adopt_bullet_body: attach a Bullet world first"};
+  return rs->world->adopt(static_cast<btRigidBody*>(body), name);
+}
+
+}  // namespace detail
 
 }  // namespace quilt

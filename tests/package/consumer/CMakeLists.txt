@@ -18,6 +18,6 @@ if(CHECK_HEADERS)
     list(APPEND tus "${tu}")
   endforeach()
   add_library(header_check OBJECT ${tus})
-  target_link_libraries(header_check PRIVATE quilt::quilt)
+  target_link_libraries(header_check PRIVATE quilt::quilt quilt::bullet)  # quilt/bullet.hpp needs Bullet
   add_dependencies(consumer header_check)
 endif()

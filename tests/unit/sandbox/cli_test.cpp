@@ -267,6 +267,15 @@ TEST(CliExamples, GameLoopBuildsItsWorldInCodeAndExchangesMomentum) {
   EXPECT_NE(r.out.find(" 0 failures"), std::string::npos) << r.out;
 }
 
+// quilt in the example's own btDiscreteDynamicsWorld (the bit-identity with quilt owning the
+// same scene is tests/unit/systems/world/bullet_attach_test.cpp): three boxes come to rest on
+// the soft block (exit 3 otherwise).
+TEST(CliExamples, BulletWorldExampleStacksBoxesOnTheBlock) {
+  const ProcResult r = run_program(binary_dir() + "/examples/bullet_world", "180");
+  ASSERT_EQ(r.code, 0) << r.out << r.err;
+  EXPECT_NE(r.out.find("boxes on the block: yes"), std::string::npos) << r.out;
+}
+
 // Usage errors exit 2 (CLI11's own codes are 104-109), help 0.
 TEST(CliUsage, ErrorsExitTwo) {
   EXPECT_EQ(run_quilt("").code, 2);
