@@ -69,7 +69,11 @@ Result<std::vector<BasisData>> load_bake_cache(const std::string& path, std::uin
   if (!in) return Error{path, 0, "", "no cached bake"};
   std::stringstream ss;
   ss << in.rdbuf();
-  const std::string s = ss.str();
+  return load_bake_cache_bytes(ss.str(), key, path);
+}
+
+Result<std::vector<BasisData>> load_bake_cache_bytes(const std::string& s, std::uint64_t key,
+                                                     const std::string& path) {
   auto bad = [&](const std::string& why) { return Error{path, 0, "", why}; };
   if (s.size() < 8 + 4 + 8 + 4 + 8 || std::memcmp(s.data(), kMagic, 8) != 0)
     return bad("not a quilt bake file (or truncated)");

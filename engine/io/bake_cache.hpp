@@ -23,5 +23,8 @@ Status save_bake_cache(const std::string& path, std::uint64_t key,
 
 /// The bases, or an Error saying why the file cannot be trusted (missing, stale, corrupt).
 Result<std::vector<BasisData>> load_bake_cache(const std::string& path, std::uint64_t key);
+/// The same from a file's bytes held in memory (a game's asset pack); `name` is for messages.
+Result<std::vector<BasisData>> load_bake_cache_bytes(const std::string& bytes, std::uint64_t key,
+                                                     const std::string& name);
 
 }  // namespace quilt

@@ -96,7 +96,10 @@ Result<CubatureData> load_cubature_cache(const std::string& path, std::uint64_t 
   if (!in) return Error{path, 0, "", "no cached cubature"};
   std::stringstream ss;
   ss << in.rdbuf();
-  const std::string s = ss.str();
+  return load_cubature_cache_bytes(ss.str(), key, path);
+}
+
+Result<CubatureData> load_cubature_cache_bytes(const std::string& s, std::uint64_t key, const std::string& path) {
   auto bad = [&](const std::string& why) { return Error{path, 0, "", why}; };
   if (s.size() < 8 + 4 + 8 + 16 + 8 || std::memcmp(s.data(), kMagic, 8) != 0)
     return bad("not a quilt cubature file (or truncated)");

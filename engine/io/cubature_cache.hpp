@@ -19,5 +19,7 @@ inline constexpr std::uint32_t kCubatureFormatVersion = 2;
 
 Status save_cubature_cache(const std::string& path, std::uint64_t key, const CubatureData& data);
 Result<CubatureData> load_cubature_cache(const std::string& path, std::uint64_t key);
+/// The same from a file's bytes held in memory (a game's asset pack); `name` is for messages.
+Result<CubatureData> load_cubature_cache_bytes(const std::string& bytes, std::uint64_t key, const std::string& name);
 
 }  // namespace quilt

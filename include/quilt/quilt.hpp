@@ -5,4 +5,5 @@
 #include "quilt/components/render_surface.hpp"
 #include "quilt/abi.hpp"
 #include "quilt/world.hpp"
+#include "quilt/world_job.hpp"
 #include "quilt/world_settings.hpp"

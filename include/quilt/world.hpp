@@ -5,6 +5,7 @@
 #pragma once
 #include <array>
 #include <functional>
+#include <map>
 #include <cstdint>
 #include <memory>
 #include <span>
@@ -57,6 +58,8 @@ struct WorldStats {
 
 /// Where the bake cache of one body of a scene lives: BAKE_DIR/<scene stem>.<body>.qbake.
 std::string bake_cache_path(const SceneDesc& scene, const BodyDesc& body);
+/// Its file name alone, the key of CreateOptions::bakes ("<scene stem>.<body>.qbake").
+std::string bake_cache_name(const SceneDesc& scene, const BodyDesc& body);
 
 /// Options for building a world.
 struct CreateOptions {
@@ -66,6 +69,12 @@ struct CreateOptions {
   /// Build the Bullet world even when the scene has no [[rigid]], so that rigid bodies can be
   /// added later with add_rigid() (bodies then carry contact proxies from the start).
   bool rigid_scenery = false;
+  /// Bake caches the game holds in memory (read from its asset pack), by file name as `quilt
+  /// bake` writes them: "<scene stem>.<body>.qbake" and ".qcub" (scene stem: the scene file's
+  /// name without extension, empty for a scene made in code). A body whose bake is here reads
+  /// it instead of the bake folder, and writes nothing; a stale or corrupt one is rebuilt with
+  /// a warning, as a file would be.
+  std::map<std::string, std::string> bakes;
 };
 
 class World {

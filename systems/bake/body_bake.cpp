@@ -42,7 +42,17 @@ Result<BodyBake> bake_body(const TetMesh& mesh, const Material& material, const 
 
   t0 = clock::now();
   std::vector<BasisData> bases;
-  if (!settings.cache_path.empty() && !settings.force) {
+  if (settings.cache_bytes && !settings.force) {
+    auto cached = load_bake_cache_bytes(*settings.cache_bytes, out.key, settings.cache_path);
+    if (cached.ok() && static_cast<int>(cached->size()) == out.partition->domain_count()) {
+      bases = std::move(cached.value());
+      out.from_cache = true;
+      out.cache_note = "loaded " + settings.cache_path + " from memory";
+    } else {
+      out.cache_note = (cached.ok() ? std::string("the bake in memory does not match the partition")
+                                    : cached.error().to_string()) + "; rebuilding";
+    }
+  } else if (!settings.cache_path.empty() && !settings.force) {
     auto cached = load_bake_cache(settings.cache_path, out.key);
     if (cached.ok() && static_cast<int>(cached->size()) == out.partition->domain_count()) {
       bases = std::move(cached.value());
@@ -57,7 +67,7 @@ Result<BodyBake> bake_body(const TetMesh& mesh, const Material& material, const 
                                     settings.basis, warnings, progress);
     if (!built.ok()) return built.error();
     out.domains = std::move(built.value());
-    if (!settings.cache_path.empty()) {
+    if (!settings.cache_path.empty() && !settings.cache_bytes) {
       std::vector<BasisData> copy;
       for (const auto& d : out.domains) copy.push_back(*d.basis);
       auto st = save_bake_cache(settings.cache_path, out.key, copy);

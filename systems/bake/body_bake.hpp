@@ -17,6 +17,9 @@ struct BodyBakeSettings {
   PartitionSettings partition;
   BasisSettings basis;
   std::string cache_path;   ///< empty: no cache
+  /// The cache file's bytes when the game holds them in memory (CreateOptions::bakes): read
+  /// instead of cache_path, which is then neither read nor written. Null: the file system.
+  const std::string* cache_bytes = nullptr;
   bool force = false;       ///< rebuild even when the cache is valid
   /// Vertices held fixed in the modal analysis in addition to the pins, without anchoring
   /// their domain (attachments: their domain keeps its rigid motion). Empty: none.

@@ -255,6 +255,10 @@ Status build_partition_and_bake(BodyBuild& b) {
   if (!desc.has_domains) bs.partition.method = PartitionMethod::Single;
   bs.basis = desc.basis;
   if (!b.scene.bake_dir.empty()) bs.cache_path = bake_cache_path(b.scene, desc);
+  if (auto it = b.options.bakes.find(bake_cache_name(b.scene, desc)); it != b.options.bakes.end()) {
+    bs.cache_bytes = &it->second;
+    bs.cache_path = it->first;
+  }
   bs.force = b.options.force_bake;
   if (!desc.attachments.empty()) {
     bs.basis_fixed.assign(static_cast<std::size_t>(n), 0);
@@ -455,12 +459,19 @@ Status build_subspace_model(BodyBuild& b) {
       desc.cubature.domain != DomainCubature::Exact || desc.cubature.interface != InterfaceCubature::Exact;
   std::string cub_path;
   std::uint64_t cub_key = 0;
-  if (wants_cubature && !b.scene.bake_dir.empty()) {
-    cub_path = std::filesystem::path(bake_cache_path(b.scene, desc)).replace_extension(".qcub").string();
+  const std::string cub_name = std::filesystem::path(bake_cache_name(b.scene, desc)).replace_extension(".qcub").string();
+  const auto in_memory = b.options.bakes.find(cub_name);
+  const bool from_memory = wants_cubature && in_memory != b.options.bakes.end();
+  if (wants_cubature && (from_memory || !b.scene.bake_dir.empty())) {
+    if (!from_memory)
+      cub_path = std::filesystem::path(bake_cache_path(b.scene, desc)).replace_extension(".qcub").string();
     cub_key = cubature_key(b);
   }
   Result<CubatureData> cub = Error{"", 0, "", "not loaded"};
-  if (!cub_path.empty() && !b.options.force_bake) {
+  if (from_memory && !b.options.force_bake) {
+    cub = load_cubature_cache_bytes(in_memory->second, cub_key, cub_name);
+    if (!cub.ok()) b.warnings.push_back(cub.error().to_string() + "; rebaking");
+  } else if (!cub_path.empty() && !b.options.force_bake) {
     cub = load_cubature_cache(cub_path, cub_key);
     if (!cub.ok() && std::filesystem::exists(cub_path)) b.warnings.push_back(cub.error().to_string() + "; rebaking");
   }

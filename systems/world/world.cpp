@@ -133,9 +133,12 @@ struct World::Impl {
 World::World() : impl_(std::make_unique<Impl>()) {}
 World::~World() = default;
 
+std::string bake_cache_name(const SceneDesc& scene, const BodyDesc& body) {
+  return std::filesystem::path(scene.path).stem().string() + "." + body.name + ".qbake";
+}
+
 std::string bake_cache_path(const SceneDesc& scene, const BodyDesc& body) {
-  const std::string stem = std::filesystem::path(scene.path).stem().string();
-  return (std::filesystem::path(scene.bake_dir) / (stem + "." + body.name + ".qbake")).string();
+  return (std::filesystem::path(scene.bake_dir) / bake_cache_name(scene, body)).string();
 }
 
 Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& warnings,

@@ -1,0 +1,114 @@
+// Bakes a game does not wait for: a World built on a thread while the caller polls (WorldJob),
+// and bakes shipped with the game read from memory (CreateOptions::bakes).
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <thread>
+
+#include "quilt/components/partition.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/quilt.hpp"
+#include "tests/support/test_meshes.hpp"
+
+namespace quilt {
+namespace {
+
+namespace fs = std::filesystem;
+
+SceneDesc beam_scene(const std::string& bake_dir, bool cubature) {
+  std::vector<std::string> o = {"simulation.bake_dir=\"" + bake_dir + "\""};
+  if (cubature) {
+    o.push_back("body.beam.cubature.domain=\"optimized\"");
+    o.push_back("body.beam.cubature.interface=\"uniform\"");
+    o.push_back("body.beam.cubature.training_poses=6");
+  }
+  auto s = load_scene(QUILT_SOURCE_DIR "/assets/scenes/beam_two_domains.toml", o);
+  EXPECT_TRUE(s.ok()) << (s.ok() ? "" : s.error().to_string());
+  return s.value();
+}
+
+std::string read_bytes(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+fs::path scratch(const std::string& name) {
+  const fs::path d = test::scratch_dir(name);
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+TEST(WorldJob, BuildsOnItsOwnThreadWhileTheCallerPolls) {
+  const fs::path dir = scratch("world_job_poll");
+  CreateOptions o;
+  o.force_bake = true;
+  auto job = WorldJob::start(beam_scene(dir.string(), false), o);
+  std::vector<double> seen;
+  int polls = 0;
+  const auto t0 = std::chrono::steady_clock::now();
+  while (!job->done()) {
+    seen.push_back(job->progress());
+    ++polls;
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    ASSERT_LT(std::chrono::steady_clock::now() - t0, std::chrono::minutes(5));
+  }
+  EXPECT_GT(polls, 0) << "the caller kept running while the bake went on";
+  for (std::size_t i = 1; i < seen.size(); ++i) EXPECT_LE(seen[i - 1], seen[i]);
+  for (double p : seen) EXPECT_TRUE(p >= 0.0 && p <= 1.0);
+  EXPECT_EQ(job->progress(), 1.0);
+  auto world = job->take();
+  ASSERT_TRUE(world.ok()) << world.error().to_string();
+  EXPECT_FALSE(world.value()->step().failed());
+  EXPECT_FALSE(job->take().ok());  // once
+  EXPECT_TRUE(fs::exists(dir / "beam_two_domains.beam.qbake"));
+
+  // A scene that cannot be built comes back as the job's error, not a crash.
+  SceneDesc bad = beam_scene(dir.string(), false);
+  bad.bodies[0].mesh.box_cells = {0, 1, 1};
+  auto failing = WorldJob::start(bad);
+  EXPECT_FALSE(failing->take().ok());
+}
+
+TEST(WorldJob, BakesReadFromMemoryEqualTheBakeFolderAndBadOnesAreRebuilt) {
+  const fs::path dir = scratch("world_job_memory");
+  Warnings w;
+  auto on_disk = World::create(beam_scene(dir.string(), true), w).value();  // bakes into dir
+  CreateOptions o;
+  o.bakes["beam_two_domains.beam.qbake"] = read_bytes(dir / "beam_two_domains.beam.qbake");
+  o.bakes["beam_two_domains.beam.qcub"] = read_bytes(dir / "beam_two_domains.beam.qcub");
+  ASSERT_FALSE(o.bakes.begin()->second.empty());
+  fs::remove_all(dir);  // the game ships the bytes, not the folder
+
+  SceneDesc shipped = beam_scene("", true);
+  Warnings w2;
+  auto from_memory = World::create(shipped, w2, o);
+  ASSERT_TRUE(from_memory.ok()) << from_memory.error().to_string();
+  EXPECT_TRUE(w2.empty()) << w2.front();
+  const auto& report = from_memory.value()->registry().get<BakeReport>(from_memory.value()->entity(0));
+  EXPECT_TRUE(report.from_cache);
+  EXPECT_FALSE(fs::exists(dir)) << "nothing written";
+  for (int i = 0; i < 10; ++i) {
+    ASSERT_FALSE(on_disk->step().failed());
+    ASSERT_FALSE(from_memory.value()->step().failed());
+  }
+  EXPECT_EQ(on_disk->positions(0), from_memory.value()->positions(0));
+
+  // Corrupt bytes: rebuilt, with a warning naming the file.
+  o.bakes["beam_two_domains.beam.qbake"][40] ^= 0x5a;
+  Warnings w3;
+  auto rebuilt = World::create(shipped, w3, o);
+  ASSERT_TRUE(rebuilt.ok());
+  bool named = false;
+  for (const auto& m : w3) named = named || m.find("beam_two_domains.beam.qbake") != std::string::npos;
+  EXPECT_TRUE(named);
+  EXPECT_FALSE(rebuilt.value()->registry().get<BakeReport>(rebuilt.value()->entity(0)).from_cache);
+}
+
+}  // namespace
+}  // namespace quilt
