@@ -293,5 +293,39 @@ TEST(WorldApi, KinematicPaddlePushesABodyAndDynamicBoxesComeAndGo) {
   EXPECT_EQ(world->state().rigids.size(), 1u);  // the index stays taken
 }
 
+TEST(WorldApi, RemovingABodyInMidContactLeavesTheRigidBodyFallingOn) {
+  SceneDesc s = empty_scene();
+  s.bodies.push_back(box_body("block", true, Vec3(-0.1, -0.05, 0.0)));
+  RigidDesc ground;
+  ground.name = "ground";
+  ground.shape = RigidShape::Plane;
+  RigidDesc box;
+  box.name = "box";
+  box.shape = RigidShape::Box;
+  box.half_extents = Vec3::Constant(0.03);
+  box.mass = 0.5;
+  box.position = Vec3(0.0, 0.0, 0.14);
+  s.rigids = {ground, box};
+  auto world = make_world(s);
+  ASSERT_TRUE(world);
+  int touching = 0;
+  for (int i = 0; i < 60 && touching == 0; ++i) {
+    ASSERT_FALSE(world->step().failed());
+    std::vector<ContactPoint> c(64);
+    const int n = world->contacts(0, c);
+    for (int k = 0; k < std::min(n, 64); ++k) touching += c[static_cast<std::size_t>(k)].rigid == 1;
+  }
+  ASSERT_GT(touching, 0) << "the box reached the block";
+  ASSERT_TRUE(world->remove_body(0).ok());
+  for (int i = 0; i < 60; ++i) ASSERT_FALSE(world->step().failed());
+  // Nothing holds the box up now: it falls from the block's top (z ≈ 0.13) to the ground plane,
+  // where Bullet stops it (its own box–plane contact lets it sink about a centimetre).
+  const RigidStateRecord after = world->rigid_state(1).value();
+  EXPECT_LT(after.position.z(), 0.05);
+  EXPECT_GT(after.position.z(), 0.0);
+  EXPECT_EQ(world->body_count(), 0);
+  EXPECT_EQ(world->state().bodies.size(), 0u);
+}
+
 }  // namespace
 }  // namespace quilt
