@@ -128,6 +128,9 @@ struct World::Impl {
   // Render read-back scratch, per body position, sized on first use (no allocation after).
   mutable std::vector<Mat3X> render_positions;
   mutable std::vector<Mat3X> render_normals;
+  /// The body's surface positions in its read-back scratch, once the id and the caller's
+  /// buffer (`floats` values) are checked.
+  Result<const Mat3X*> read_back(const World& world, BodyId b, std::size_t floats, const char* what);
 };
 
 World::World() : impl_(std::make_unique<Impl>()) {}
@@ -712,33 +715,36 @@ Status World::copy_surface_indices(BodyId b, std::span<std::uint32_t> out) const
   return Ok{};
 }
 
-Status World::write_surface_positions(BodyId b, std::span<float> out) const {
-  const int p = impl_->pos(b);
+Result<const Mat3X*> World::Impl::read_back(const World& world, BodyId b, std::size_t floats, const char* what) {
+  const int p = pos(b);
   if (p < 0) return bad_body(b);
-  const std::size_t n = static_cast<std::size_t>(surface_vertex_count(b));
-  if (out.size() < 3 * n) return small_buffer("write_surface_positions", 3 * n, out.size());
-  if (impl_->render_positions.size() < impl_->bodies.size()) impl_->render_positions.resize(impl_->bodies.size());
-  Mat3X& x = impl_->render_positions[static_cast<std::size_t>(p)];
-  surface_positions(b, x);
-  for (Eigen::Index i = 0; i < x.cols(); ++i)
-    for (int k = 0; k < 3; ++k) out[static_cast<std::size_t>(3 * i + k)] = static_cast<float>(x(k, i));
+  const std::size_t n = static_cast<std::size_t>(world.surface_vertex_count(b));
+  if (floats < 3 * n) return small_buffer(what, 3 * n, floats);
+  if (render_positions.size() < bodies.size()) render_positions.resize(bodies.size());
+  Mat3X& x = render_positions[static_cast<std::size_t>(p)];
+  world.surface_positions(b, x);
+  return &x;
+}
+
+Status World::write_surface_positions(BodyId b, std::span<float> out) const {
+  auto x = impl_->read_back(*this, b, out.size(), "write_surface_positions");
+  if (!x.ok()) return x.error();
+  const Mat3X& X = *x.value();
+  for (Eigen::Index i = 0; i < X.cols(); ++i)
+    for (int k = 0; k < 3; ++k) out[static_cast<std::size_t>(3 * i + k)] = static_cast<float>(X(k, i));
   return Ok{};
 }
 
 Status World::write_surface_normals(BodyId b, std::span<float> out) const {
-  const int p = impl_->pos(b);
-  if (p < 0) return bad_body(b);
-  const std::size_t n = static_cast<std::size_t>(surface_vertex_count(b));
-  if (out.size() < 3 * n) return small_buffer("write_surface_normals", 3 * n, out.size());
-  if (impl_->render_positions.size() < impl_->bodies.size()) impl_->render_positions.resize(impl_->bodies.size());
+  auto x = impl_->read_back(*this, b, out.size(), "write_surface_normals");
+  if (!x.ok()) return x.error();
+  const Mat3X& X = *x.value();
   if (impl_->render_normals.size() < impl_->bodies.size()) impl_->render_normals.resize(impl_->bodies.size());
-  Mat3X& x = impl_->render_positions[static_cast<std::size_t>(p)];
-  Mat3X& nrm = impl_->render_normals[static_cast<std::size_t>(p)];
-  surface_positions(b, x);
+  Mat3X& nrm = impl_->render_normals[static_cast<std::size_t>(impl_->pos(b))];
   // Area-weighted vertex normals: the sum of the (unnormalised) face normals around a vertex.
-  nrm.setZero(3, x.cols());
+  nrm.setZero(3, X.cols());
   for (const auto& t : surface(b).triangles) {
-    const Vec3 a = x.col(t[0]), e1 = x.col(t[1]) - a, e2 = x.col(t[2]) - a;
+    const Vec3 a = X.col(t[0]), e1 = X.col(t[1]) - a, e2 = X.col(t[2]) - a;
     const Vec3 fn = e1.cross(e2);
     for (int v : t) nrm.col(v) += fn;
   }
