@@ -519,6 +519,22 @@ void apply_initial_velocity(World& world, BodyId body, const BodyInitial& init) 
   (void)world.set_state(body, x, v);  // sizes and finiteness hold: x is the body's own
 }
 
+Status build_body(BodyBuild& b) {
+  using Builder = Status (*)(BodyBuild&);
+  static constexpr Builder kBuilders[] = {
+      build_tet_mesh,         build_fem_model,          build_pins_and_attachments,
+      build_probes_and_state, build_partition_and_bake, build_render_surface,
+      build_contact_proxies,  build_subspace_model,
+  };
+  for (Builder build : kBuilders)
+    if (auto st = build(b); !st.ok()) {
+      destroy_body_entities(b.registry, b.entity);
+      return st;
+    }
+  b.registry.emplace<TetMesh>(b.entity, std::move(b.mesh));
+  return Ok{};
+}
+
 void destroy_body_entities(Registry& registry, Entity body) {
   if (!registry.alive(body)) return;
   std::vector<Entity> doomed;  // collected first: destroying while viewing would skip entities

@@ -64,6 +64,10 @@ Status build_contact_proxies(BodyBuild& b);
 /// The subspace model over the domains and its cubature rules (through their cache).
 Status build_subspace_model(BodyBuild& b);
 
+/// Every stage above, in order, then the TetMesh; on an error the body's entities are destroyed
+/// again, so the registry is as it was. World::create and World::add_body both build this way.
+Status build_body(BodyBuild& b);
+
 /// Destroys a body's entity and those of its domains and couplings.
 void destroy_body_entities(Registry& registry, Entity body);
 

@@ -154,17 +154,9 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
   w.registry.set_context<WorldSettings>(scene.settings);
   if (auto st = build_rigid_scenery(scene, w.registry, warnings, options.rigid_scenery); !st.ok()) return st.error();
 
-  using Builder = Status (*)(BodyBuild&);
-  static constexpr Builder kBuilders[] = {
-      build_tet_mesh,           build_fem_model,      build_pins_and_attachments,
-      build_probes_and_state,   build_partition_and_bake, build_render_surface,
-      build_contact_proxies,    build_subspace_model,
-  };
   for (const BodyDesc& desc : scene.bodies) {
     BodyBuild b{scene, desc, options, warnings, w.registry};
-    for (Builder build : kBuilders)
-      if (auto st = build(b); !st.ok()) return st.error();
-    w.registry.emplace<TetMesh>(b.entity, std::move(b.mesh));
+    if (auto st = build_body(b); !st.ok()) return st.error();
     w.add(b.entity, desc.name);
   }
 
@@ -282,28 +274,30 @@ FullSpaceState reconstruct_all(Registry& registry, Entity e, const SubspaceModel
 
 }  // namespace
 
+namespace {
+
+/// x or v (`field`) of every vertex as 3 × n, reconstructed when the step keeps only some.
+Mat3X vertex_field(Registry& registry, Entity e, const SubspaceModel* m, VecX FullSpaceState::*field) {
+  if (m && m->reconstruct != ReconstructMode::All) {
+    const FullSpaceState s = reconstruct_all(registry, e, *m);
+    return Eigen::Map<const Mat3X>((s.*field).data(), 3, (s.*field).size() / 3);
+  }
+  const VecX& f = registry.get<FullSpaceState>(e).*field;
+  return Eigen::Map<const Mat3X>(f.data(), 3, f.size() / 3);
+}
+
+}  // namespace
+
 Mat3X World::positions(BodyId b) const {
   const int p = impl_->pos(b);
   if (p < 0) return Mat3X(3, 0);
-  const SubspaceModel* m = impl_->subspace_at(p);
-  if (m && m->reconstruct != ReconstructMode::All) {
-    const FullSpaceState s = reconstruct_all(impl_->registry, impl_->bodies[p], *m);
-    return Eigen::Map<const Mat3X>(s.x.data(), 3, s.x.size() / 3);
-  }
-  const auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies[p]);
-  return Eigen::Map<const Mat3X>(s.x.data(), 3, s.x.size() / 3);
+  return vertex_field(impl_->registry, impl_->bodies[p], impl_->subspace_at(p), &FullSpaceState::x);
 }
 
 Mat3X World::velocities(BodyId b) const {
   const int p = impl_->pos(b);
   if (p < 0) return Mat3X(3, 0);
-  const SubspaceModel* m = impl_->subspace_at(p);
-  if (m && m->reconstruct != ReconstructMode::All) {
-    const FullSpaceState s = reconstruct_all(impl_->registry, impl_->bodies[p], *m);
-    return Eigen::Map<const Mat3X>(s.v.data(), 3, s.v.size() / 3);
-  }
-  const auto& s = impl_->registry.get<FullSpaceState>(impl_->bodies[p]);
-  return Eigen::Map<const Mat3X>(s.v.data(), 3, s.v.size() / 3);
+  return vertex_field(impl_->registry, impl_->bodies[p], impl_->subspace_at(p), &FullSpaceState::v);
 }
 
 const RenderSurface& World::surface(BodyId b) const {
@@ -619,17 +613,7 @@ Result<BodyId> World::add_body(const BodyDesc& desc, Warnings& warnings) {
   // A failure part-way destroys what the builders made, so the world is as it was.
   const CreateOptions options;
   BodyBuild b(w.scene, desc, options, warnings, w.registry);
-  static constexpr Status (*kBuilders[])(BodyBuild&) = {
-      build_tet_mesh,         build_fem_model,          build_pins_and_attachments,
-      build_probes_and_state, build_partition_and_bake, build_render_surface,
-      build_contact_proxies,  build_subspace_model,
-  };
-  for (auto build : kBuilders)
-    if (auto st = build(b); !st.ok()) {
-      destroy_body_entities(w.registry, b.entity);
-      return st.error();
-    }
-  w.registry.emplace<TetMesh>(b.entity, std::move(b.mesh));
+  if (auto st = build_body(b); !st.ok()) return st.error();
   const BodyId id = w.add(b.entity, desc.name);
   apply_initial_velocity(*this, id, desc.initial);
   return id;
