@@ -39,6 +39,12 @@ struct CouplingGroup {
   int item_count() const { return static_cast<int>(elements.size() + springs.size()); }
 };
 
+/// How a free body's domains move over a step (advance_domains): the paper's c' = c + hv',
+/// R' = exp(h[ω']×)R, or the body's common rigid motion exactly with each domain's motion
+/// relative to it linearly — relative to the rigid field at the start (the solve was linearised
+/// about the start) or at the predicted state (linearised about the prediction).
+enum class CommonMotion { None, AboutStart, AboutPrediction };
+
 struct SubspaceModel {
   /// The mesh the domains are made of: the body's own for every method but springs, whose
   /// domains are element-based with duplicated interface vertices (a split copy of the mesh).
@@ -70,6 +76,17 @@ struct SubspaceModel {
   ReducedSolver solver = ReducedSolver::Block;
   CouplingScheme scheme = CouplingScheme::OneStep;
   int newton_iterations = 1;
+  /// Restore the body's angular momentum after each solve (MomentumCorrection): set for a
+  /// one-step body with no anchored domain when WorldSettings::angular_momentum is Conserve.
+  bool conserve_angular_momentum = false;
+  /// A body with no anchored domain, for every method but the two-step baseline, moves with its
+  /// common rigid motion (AboutPrediction with the full tangent, AboutStart otherwise).
+  CommonMotion common_motion = CommonMotion::None;
+  /// The full tangent (TangentModel::Full, or Auto on a free body; never for the two-step
+  /// baseline): A carries the geometric terms of G and the inertial terms' Jacobians.
+  bool full_tangent = false;
+  /// A is not symmetric (full tangent or non-uniform interface cubature): solved by LU.
+  bool asymmetric = false;
 };
 
 }  // namespace quilt

@@ -17,11 +17,13 @@ namespace quilt {
 struct CouplingTerms {
   int group = 0;
   MatX stiffness;   ///< (dim × dim) H, without the h² factor
+  MatX geometric;   ///< (dim × dim) −∂(Gᵀ)/∂s f (full tangent only; joined to H on steps that use it)
   VecX force;       ///< (dim)
   double energy = 0.0;
   int clamped_elements = 0;
   VecX positions;            ///< (3 n_g) world positions of the group's vertices
   VecX vertex_force;         ///< (3 n_g)
+  VecX vertex_force_q;       ///< (3 n_g) non-uniform rules: the force the deformation rows see
   SparseMat vertex_stiffness;  ///< the group mesh's pattern
   MatX G;                    ///< (3 n_g × dim) velocity map of the group's vertices
   MatX KG;                   ///< (3 n_g × dim)
@@ -51,6 +53,25 @@ struct UnifiedSystem {
   std::vector<CouplingTerms> coupling;  ///< one per CouplingGroup
   VecX external;  ///< (N) generalized gravity and user forces (for the energy check's work)
   VecX explicit_force;  ///< (N) fictitious and gyroscopic terms, frozen at the step start
+  /// (N × N, block diagonal) ∂(fictitious and gyroscopic)/∂Q at the step start (full tangent:
+  /// A = M̃ + h(D̃ − J) + h²K̃, b = M̃Q + hF − hJQ); empty otherwise.
+  MatX fictitious_jacobian;
+  /// (N × N, block diagonal) −∂(fictitious and gyroscopic)/∂s, their change with the domains'
+  /// shape and orientation (full tangent; in A's h² term beside `stiffness`); empty otherwise.
+  MatX inertial_stiffness;
+  /// (N × N) the part of `stiffness` from world-fixed forces (contact springs and the geometric
+  /// terms of contact and user forces): linearised at the step start, not at the prediction.
+  MatX external_stiffness;
+  /// This step's linearisation about the body's predicted rigid motion (assemble_predicted):
+  /// the rigid motion's velocities Q̃, the elastic force T(F − F_ext − F_explicit) and stiffness
+  /// T(K̃ − K̃_ext)Tᵀ there, for the energy check's model of the step.
+  bool predicted = false;
+  /// This step uses the full tangent (the model asks for it and the step has no contacts: a
+  /// contact step keeps the paper's start-linearised symmetric terms, measured in the note of
+  /// systems/step/unified_assembly.cpp). Set when the step's explicit terms are evaluated.
+  bool full_step = false;
+  VecX predicted_velocity, predicted_force;
+  MatX predicted_stiffness;
   double start_energy = 0.0;  ///< kinetic (exact mass) + elastic at the step start, J
   double start_elastic = 0.0; ///< elastic at the step start, J
   double peak_energy = 0.0;   ///< largest start_energy seen, J
@@ -68,6 +89,9 @@ struct UnifiedSystem {
   double end_elastic = 0.0;
   bool end_elastic_known = false;
   double residual = 0.0;      ///< relative Newton residual after the last iteration (iterations > 1)
+  /// ‖r‖/‖r(0)‖ after each iteration of the last step (the first: the one-step solve), for
+  /// convergence checks; capacity kept across steps.
+  std::vector<double> newton_residuals;
 };
 
 }  // namespace quilt

@@ -15,7 +15,9 @@
 
 namespace quilt {
 
-inline constexpr std::uint32_t kCubatureFormatVersion = 2;
+/// 3: non-uniform interface rules share one weight set over all rigid rows (f and τ together);
+/// version-2 caches (separate f and τ sets) are rebuilt.
+inline constexpr std::uint32_t kCubatureFormatVersion = 3;
 
 Status save_cubature_cache(const std::string& path, std::uint64_t key, const CubatureData& data);
 Result<CubatureData> load_cubature_cache(const std::string& path, std::uint64_t key);

@@ -180,6 +180,15 @@ Status read_solver(Table& t, WorldSettings& s) {
   if (inertia == "paper") s.inertia = InertiaModel::Paper;
   else if (inertia == "exact") s.inertia = InertiaModel::Exact;
   else return t.error(*t.find("inertia"), "inertia", "expected \"paper\" or \"exact\", got \"" + inertia + "\"");
+  QUILT_TRY(am, t.string("angular_momentum", "conserve"));
+  if (am == "conserve") s.angular_momentum = AngularMomentum::Conserve;
+  else if (am == "solver") s.angular_momentum = AngularMomentum::Solver;
+  else return t.error(*t.find("angular_momentum"), "angular_momentum", "expected \"conserve\" or \"solver\", got \"" + am + "\"");
+  QUILT_TRY(tangent, t.string("tangent", "auto"));
+  if (tangent == "auto") s.tangent = TangentModel::Auto;
+  else if (tangent == "full") s.tangent = TangentModel::Full;
+  else if (tangent == "symmetric") s.tangent = TangentModel::Symmetric;
+  else return t.error(*t.find("tangent"), "tangent", "expected \"auto\", \"full\" or \"symmetric\", got \"" + tangent + "\"");
   QUILT_TRY(rs, t.string("reduced_solver", "block"));
   if (rs == "block") s.reduced_solver = ReducedSolver::Block;
   else if (rs == "cholmod") s.reduced_solver = ReducedSolver::Cholmod;

@@ -1,6 +1,7 @@
 #include "quilt/engine/linalg/block_cholesky.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <iterator>
 
 #include <Eigen/Cholesky>
@@ -113,6 +114,8 @@ void BlockCholesky::analyze(const BlockPattern& pattern, BlockOrdering ordering)
     // Zeroed so that the upper triangle of the diagonal block, which is never written, holds
     // no stale values.
     c.panel.setZero(height, c.size);
+    c.upper.setZero(height, c.size);
+    c.pivots.assign(static_cast<std::size_t>(c.size), 0);
     factor_nonzeros_ += static_cast<std::int64_t>(c.size) * (c.size + 1) / 2 +
                         static_cast<std::int64_t>(height - c.size) * c.size;
   }
@@ -147,6 +150,7 @@ void BlockCholesky::analyze(const BlockPattern& pattern, BlockOrdering ordering)
 
   analyzed_ = true;
   factorized_ = false;
+  lu_factorized_ = false;
 }
 
 bool BlockCholesky::factorize(const MatX& A) {
@@ -226,6 +230,123 @@ void BlockCholesky::solve(VecX& b) const {
     c.panel.topRows(c.size).triangularView<Eigen::Lower>().transpose().solveInPlace(x);
   }
 }
+
+namespace {
+
+// In-place LU with partial pivoting of a small dense block, P M = L U (L unit lower, U upper,
+// both in M); pivots[k] is the row swapped with row k at step k. Hand-written rather than
+// Eigen's PartialPivLU, whose compute() and rcond() allocate on every call.
+bool lu_in_place(Eigen::Ref<MatX> M, std::vector<int>& pivots) {
+  const Eigen::Index n = M.rows();
+  for (Eigen::Index k = 0; k < n; ++k) {
+    Eigen::Index p = k;
+    M.col(k).tail(n - k).cwiseAbs().maxCoeff(&p);
+    p += k;
+    pivots[static_cast<std::size_t>(k)] = static_cast<int>(p);
+    const double pivot = M(p, k);
+    if (!(std::abs(pivot) > 0.0) || !std::isfinite(pivot)) return false;
+    if (p != k) M.row(k).swap(M.row(p));
+    M.col(k).tail(n - k - 1) /= M(k, k);
+    M.bottomRightCorner(n - k - 1, n - k - 1).noalias() -= M.col(k).tail(n - k - 1) * M.row(k).tail(n - k - 1);
+  }
+  return true;
+}
+
+// x ← M⁻¹ x from lu_in_place's factors.
+void lu_solve_in_place(const Eigen::Ref<const MatX>& LU, const std::vector<int>& pivots, Eigen::Ref<VecX> x) {
+  for (Eigen::Index k = 0; k < x.size(); ++k) {
+    const int p = pivots[static_cast<std::size_t>(k)];
+    if (p != k) std::swap(x[k], x[p]);
+  }
+  LU.triangularView<Eigen::UnitLower>().solveInPlace(x);
+  LU.triangularView<Eigen::Upper>().solveInPlace(x);
+}
+
+// X ← X M⁻¹: X (Pᵀ L U) = A, so Y = X Pᵀ solves Y L U = A and X = Y P.
+void lu_solve_right(const Eigen::Ref<const MatX>& LU, const std::vector<int>& pivots, Eigen::Ref<MatX> X) {
+  LU.triangularView<Eigen::Upper>().solveInPlace<Eigen::OnTheRight>(X);
+  LU.triangularView<Eigen::UnitLower>().solveInPlace<Eigen::OnTheRight>(X);
+  for (Eigen::Index k = X.cols() - 1; k >= 0; --k) {
+    const int p = pivots[static_cast<std::size_t>(k)];
+    if (p != k) X.col(k).swap(X.col(p));
+  }
+}
+
+}  // namespace
+
+bool BlockCholesky::factorize_lu(const MatX& A) {
+  QUILT_ASSERT(analyzed_, "BlockCholesky::factorize_lu before analyze");
+  QUILT_ASSERT(A.rows() == dimension_ && A.cols() == dimension_,
+               "BlockCholesky::factorize_lu: matrix size differs from the analysed pattern");
+  lu_factorized_ = false;
+  [[maybe_unused]] const SerialEigenProducts serial;
+  // Column p holds, below its diagonal block, L's blocks A_ap (then A_ap D_pp⁻¹) and, in
+  // `upper`, the transposed row blocks A_pbᵀ, for the blocks a, b eliminated after p.
+  for (Column& c : columns_) {
+    c.panel.topRows(c.size) = A.block(c.offset, c.offset, c.size, c.size);
+    for (std::size_t r = 0; r < c.rows.size(); ++r) {
+      const Column& row = columns_[c.rows[r]];
+      auto lower = c.panel.middleRows(c.row_offset[r], row.size);
+      auto upper = c.upper.middleRows(c.row_offset[r], row.size);
+      if (c.in_a[r]) {
+        lower = A.block(row.offset, c.offset, row.size, c.size);
+        upper = A.block(c.offset, row.offset, c.size, row.size).transpose();
+      } else {
+        lower.setZero();
+        upper.setZero();
+      }
+    }
+  }
+  for (Column& c : columns_) {
+    auto diag = c.panel.topRows(c.size);
+    if (!lu_in_place(diag, c.pivots)) return false;
+    for (std::size_t r = 0; r < c.rows.size(); ++r)
+      lu_solve_right(diag, c.pivots, c.panel.middleRows(c.row_offset[r], columns_[c.rows[r]].size));
+    // S_ab −= L_ap A_pb for every pair a, b after p: the lower block (a, b) sits in column b's
+    // panel and the upper one (b, a) transposed in column b's `upper`, at the same rows.
+    for (int u = c.update_begin; u < c.update_end; ++u) {
+      const Update& up = updates_[u];
+      Column& target = columns_[up.target];
+      const auto Lb = c.panel.middleRows(up.src_b, up.rows_b);
+      const auto Rb = c.upper.middleRows(up.src_b, up.rows_b);
+      if (up.diagonal) {
+        target.panel.topRows(up.rows_b).noalias() -= Lb * Rb.transpose();
+        continue;
+      }
+      const auto La = c.panel.middleRows(up.src_a, up.rows_a);
+      const auto Ra = c.upper.middleRows(up.src_a, up.rows_a);
+      target.panel.middleRows(up.dst, up.rows_a).noalias() -= La * Rb.transpose();
+      target.upper.middleRows(up.dst, up.rows_a).noalias() -= Ra * Lb.transpose();
+    }
+  }
+  for (const Column& c : columns_)
+    if (!c.panel.allFinite() || !c.upper.allFinite()) return false;
+  lu_factorized_ = true;
+  return true;
+}
+
+void BlockCholesky::solve_lu(VecX& b) const {
+  QUILT_ASSERT(lu_factorized_, "BlockCholesky::solve_lu without a successful factorize_lu");
+  QUILT_ASSERT(b.size() == dimension_, "BlockCholesky::solve_lu: vector size differs from N");
+  for (const Column& c : columns_) {
+    const auto y = b.segment(c.offset, c.size);
+    for (std::size_t r = 0; r < c.rows.size(); ++r) {
+      const Column& row = columns_[c.rows[r]];
+      b.segment(row.offset, row.size).noalias() -= c.panel.middleRows(c.row_offset[r], row.size) * y;
+    }
+  }
+  for (auto it = columns_.rbegin(); it != columns_.rend(); ++it) {
+    const Column& c = *it;
+    auto x = b.segment(c.offset, c.size);
+    for (std::size_t r = 0; r < c.rows.size(); ++r) {
+      const Column& row = columns_[c.rows[r]];
+      x.noalias() -= c.upper.middleRows(c.row_offset[r], row.size).transpose() * b.segment(row.offset, row.size);
+    }
+    lu_solve_in_place(c.panel.topRows(c.size), c.pivots, x);
+  }
+}
+
+bool BlockCholesky::lu_factorized() const { return lu_factorized_; }
 
 int BlockCholesky::block_count() const { return static_cast<int>(sizes_.size()); }
 int BlockCholesky::dimension() const { return dimension_; }

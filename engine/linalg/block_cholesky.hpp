@@ -2,7 +2,10 @@
 // domain, off-diagonal blocks between neighbouring domains). The elimination order follows the
 // domain connectivity (paper §4.3): minimum degree on the block graph eliminates a tree of
 // domains leaves-first, so it creates no new blocks; general graphs get the fill a symbolic
-// elimination predicts, all of it allocated in analyze().
+// elimination predicts, all of it allocated in analyze(). The same analysis also serves a block
+// LU (factorize_lu / solve_lu) for matrices with the same block pattern that are not symmetric
+// (the full tangent of the unified system): no pivoting across blocks, partial pivoting inside
+// each diagonal block, which suits matrices dominated by a definite part (M̃ + h²K̃).
 #pragma once
 #include <cstdint>
 #include <utility>
@@ -44,6 +47,16 @@ class BlockCholesky {
   /// called concurrently on different vectors.
   void solve(VecX& b) const;
 
+  /// Numeric block LU of A (N×N dense storage in the original order; every entry of the
+  /// pattern's blocks is read, both triangles): A = L D U with L unit block-lower, D block
+  /// diagonal (each block LU-factored with partial pivoting), U unit block-upper, in the
+  /// analysed order. Returns false on a zero or non-finite pivot. Allocates nothing for blocks
+  /// of up to 128 unknowns (as factorize).
+  bool factorize_lu(const MatX& A);
+  /// x = A⁻¹ b in place after factorize_lu; allocates nothing.
+  void solve_lu(VecX& b) const;
+  bool lu_factorized() const;
+
   int block_count() const;
   int dimension() const;                   ///< N
   const std::vector<int>& order() const;   ///< order()[k] = original block eliminated k-th
@@ -63,6 +76,10 @@ class BlockCholesky {
     std::vector<int> row_offset;   // first row of each of those blocks inside panel
     std::vector<char> in_a;        // block also in A's pattern (otherwise fill, starts at 0)
     MatX panel;                    // (size + Σ row sizes) × size
+    // LU only: the blocks A_pb of the row to the right, transposed and stacked like the panel's
+    // (rows 0..size unused), and the diagonal block's row interchanges.
+    MatX upper;
+    std::vector<int> pivots;
     int update_begin = 0, update_end = 0;  // range in updates_
   };
   // Right-looking update of a later column by the product of two blocks of column p.
@@ -84,6 +101,7 @@ class BlockCholesky {
   std::int64_t factor_nonzeros_ = 0;
   bool analyzed_ = false;
   bool factorized_ = false;
+  bool lu_factorized_ = false;
 };
 
 }  // namespace quilt

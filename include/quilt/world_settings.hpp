@@ -18,6 +18,20 @@ enum class ReconstructMode {
   Surface,  ///< probes and the render surface (what a game draws each frame)
   All,      ///< every vertex
 };
+/// What keeps a free body's spin ([solver] angular_momentum): backward Euler alone loses
+/// angular momentum (L′ − L = h Σ m v′ × v), and the single linearised step about as much again.
+enum class AngularMomentum {
+  Conserve,  ///< restore it after the solve with a common rotation of the body's domains
+  Solver,    ///< what the linear solve gives (the paper's)
+};
+/// The unified matrix of the subspace methods ([solver] tangent).
+enum class TangentModel {
+  Auto,       ///< Full for free bodies (where rotation matters), Symmetric for anchored ones
+  Full,       ///< the full tangent: the velocity map's own change under the coupling, contact
+              ///< and user forces (∂Gᵀ/∂Q f) and the Jacobian of the Coriolis, centrifugal and
+              ///< gyroscopic terms, which the solve then takes implicitly; A is not symmetric (LU)
+  Symmetric,  ///< the paper's: M̃ + hD̃ + h²(Uᵀ K U, Gᵀ K G), explicit inertial terms (Cholesky)
+};
 enum class ReducedSolver {
   Block,    ///< block Cholesky in domain-connectivity order (engine/linalg/block_cholesky)
   Cholmod,  ///< CHOLMOD supernodal on the same block-sparse matrix (comparison)
@@ -36,6 +50,8 @@ struct WorldSettings {
   double newton_tolerance = 1e-6;         ///< relative residual ‖g‖/‖g₀‖         [solver] newton_tolerance
   bool line_search = true;                ///< backtracking on the incremental potential  [solver] line_search
   InertiaModel inertia = InertiaModel::Paper;        ///< [solver] inertia = "paper" | "exact"
+  AngularMomentum angular_momentum = AngularMomentum::Conserve;  ///< [solver] angular_momentum = "conserve" | "solver"
+  TangentModel tangent = TangentModel::Auto;  ///< [solver] tangent = "auto" | "full" | "symmetric"
   ReducedSolver reduced_solver = ReducedSolver::Block;  ///< [solver] reduced_solver = "block" | "cholmod" | "lu"
   /// Largest energy gain in one step, relative to the body's energy, beyond the work of
   /// external forces; a step that gains more fails as unstable.  [solver] max_energy_growth (0: off)

@@ -170,15 +170,17 @@ GroupTraining group_training(const SubspaceModel& model, PoseDomains& pd, int g,
 }
 
 // Non-uniform weights on the uniform rule's elements: one NNLS per component (each owner's F
-// rows; all f rows together; all τ rows together), so the pairs (f_i, f_j), (τ_i, τ_j) share
-// weights and an element's net force stays zero.
+// rows; all rigid rows, f and τ of every owner, together). One set for the rigid rows keeps
+// each element's net force and net torque zero, Σ(cᵢ × fᵢ + τᵢ) = 0, so the body's momenta
+// are kept; separate f and τ sets (DESIGN §2's first reading) leave the torque error
+// (w_f − w_τ)(cᵢ − cⱼ) × fᵢ per element.
 void add_component_weights(const GroupTraining& t, const std::function<void(int, Eigen::Ref<VecX>)>& column,
                            ElementRule& rule) {
   const CouplingGroup& grp = *t.grp;
   const int dim = t.dim;
   rule.row_component.assign(dim, 0);
   int components = static_cast<int>(grp.owners.size());
-  const int f_comp = components, tau_comp = components + 1;
+  const int f_comp = components, tau_comp = components;
   bool any_free = false;
   for (std::size_t o = 0; o < grp.owners.size(); ++o) {
     const int off = grp.owner_offset[o];
@@ -192,7 +194,7 @@ void add_component_weights(const GroupTraining& t, const std::function<void(int,
       for (int k = 0; k < 3; ++k) rule.row_component[off + rr + k] = f_comp, rule.row_component[off + rr + 3 + k] = tau_comp;
     }
   }
-  if (any_free) components += 2;
+  if (any_free) components += 1;
   const int P = static_cast<int>(t.target.size()) / dim;
   const int n = static_cast<int>(rule.elements.size());
   MatX A(t.target.size(), n);

@@ -18,6 +18,7 @@ void init_coupling_terms(const SubspaceModel& model, UnifiedSystem& sys) {
     c.group = g;
     c.stiffness.setZero(grp.dimension, grp.dimension);
     c.force.setZero(grp.dimension);
+    if (model.full_tangent) c.geometric.setZero(grp.dimension, grp.dimension);
     if (grp.assembly) {
       const int n = grp.assembly->vertex_count;
       c.positions.setZero(3 * n);
@@ -71,6 +72,11 @@ void add_springs(const SubspaceModel& model, const CouplingGroup& grp, const std
     if (stiffness) {
       KD = kappa * D;  // κ applied first: `κ (Dᵀ D)` would evaluate Dᵀ D into a heap temporary
       c.stiffness.noalias() += D.transpose() * KD;
+      if (model.full_tangent) {
+        const Vec3 fa = -kappa * gap;
+        add_geometric_stiffness(da, sp[1], la, fa, c.geometric.block(grp.owner_offset[sp[0]], grp.owner_offset[sp[0]], da.nq, da.nq));
+        add_geometric_stiffness(db, sp[3], lb, Vec3(-fa), c.geometric.block(grp.owner_offset[sp[2]], grp.owner_offset[sp[2]], db.nq, db.nq));
+      }
     }
   }
 }
@@ -89,9 +95,14 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
     const CouplingGroup& grp = model.groups[c.group];
     c.force.setZero();
     if (stiffness) c.stiffness.setZero();
+    if (stiffness && model.full_tangent) c.geometric.setZero();
     c.energy = 0.0;
     c.clamped_elements = 0;
-    if (grp.assembly && model.cubature && !model.cubature->group.empty()) {
+    // An empty rule (its training forces were all zero, e.g. an interface that never strained
+    // in training) would apply no coupling at all however strained the layer is at runtime:
+    // such a group is evaluated exactly (the load warns).
+    if (grp.assembly && model.cubature && !model.cubature->group.empty() &&
+        !model.cubature->group[c.group].elements.empty()) {
       evaluate_group_rule(model, domains, model.cubature->group[c.group], stiffness, project, c);
     } else if (grp.assembly) {
       fill_group_kinematics(grp, domains, c);
@@ -107,6 +118,15 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
         c.KG.noalias() = c.vertex_stiffness * c.G;
         c.stiffness.noalias() = c.G.transpose().lazyProduct(c.KG);  // no GEMM buffers (domain_elasticity)
         symmetrize(c.stiffness);
+        if (model.full_tangent) {
+          for (int i = 0; i < grp.assembly->vertex_count; ++i) {
+            const int slot = grp.vertex_slot[i], k = grp.vertex_local[i];
+            const DomainRef& d = domains[grp.owners[slot]];
+            const int o = grp.owner_offset[slot];
+            add_geometric_stiffness(d, k, d.forces->local_positions.segment<3>(3 * k), c.vertex_force.segment<3>(3 * i),
+                                    c.geometric.block(o, o, d.nq, d.nq));
+          }
+        }
       }
     }
     add_springs(model, grp, domains, stiffness, c);

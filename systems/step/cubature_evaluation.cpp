@@ -87,6 +87,16 @@ void evaluate_group_rule(const SubspaceModel& model, const std::vector<DomainRef
   auto He = He_buffer.topLeftCorner(dim, dim);
   auto row_weight = row_weight_buffer.head(dim);
   const bool nonuniform = !rule.component_weights.empty();
+  // The full tangent needs each rule vertex's weighted force (for the geometric terms); with
+  // non-uniform weights the deformation rows and the rigid rows weigh it differently.
+  const bool geometric = stiffness && model.full_tangent;
+  if (geometric) {
+    if (nonuniform && c.vertex_force_q.size() != c.vertex_force.size()) c.vertex_force_q.setZero(c.vertex_force.size());
+    for (int v : c.rule_vertices) {
+      c.vertex_force.segment<3>(3 * v).setZero();
+      if (nonuniform) c.vertex_force_q.segment<3>(3 * v).setZero();
+    }
+  }
   for (std::size_t j = 0; j < rule.elements.size(); ++j) {
     const int e = rule.elements[j];
     const double w = rule.weights[static_cast<Eigen::Index>(j)];
@@ -99,6 +109,23 @@ void evaluate_group_rule(const SubspaceModel& model, const std::vector<DomainRef
     const ElementResult r = compute_element(fem.material, fem.rest[e], xe, flags);
     c.energy += w * r.energy;
     c.clamped_elements += r.clamped ? 1 : 0;
+    if (geometric) {
+      for (int a = 0; a < 4; ++a) {
+        const int v = tet[a];
+        if (!nonuniform) {
+          c.vertex_force.segment<3>(3 * v) += w * r.force.segment<3>(3 * a);
+          continue;
+        }
+        const int slot = grp.vertex_slot[v], o = grp.owner_offset[slot];
+        const int modes = model.modes[grp.owners[slot]];
+        const int nq = model.size[grp.owners[slot]];
+        const auto& cw = rule.component_weights;
+        const double wq = modes > 0 ? cw[rule.row_component[o]][static_cast<Eigen::Index>(j)] : 0.0;
+        const double wr = nq > modes ? cw[rule.row_component[o + modes + 3]][static_cast<Eigen::Index>(j)] : 0.0;
+        c.vertex_force_q.segment<3>(3 * v) += wq * r.force.segment<3>(3 * a);
+        c.vertex_force.segment<3>(3 * v) += wr * r.force.segment<3>(3 * a);
+      }
+    }
     if (nonuniform) {
       // Row block of each component weighted by its own set: the stiffness is no longer
       // symmetric (the unified solve uses LU).
@@ -119,6 +146,16 @@ void evaluate_group_rule(const SubspaceModel& model, const std::vector<DomainRef
     }
   }
   if (stiffness && !nonuniform) symmetrize(c.stiffness);
+  if (geometric) {
+    for (int v : c.rule_vertices) {
+      const int slot = grp.vertex_slot[v], k = grp.vertex_local[v];
+      const DomainRef& d = domains[grp.owners[slot]];
+      const int o = grp.owner_offset[slot];
+      const Vec3 fr = c.vertex_force.segment<3>(3 * v);
+      const Vec3 fq = nonuniform ? Vec3(c.vertex_force_q.segment<3>(3 * v)) : fr;
+      add_geometric_stiffness(d, k, d.forces->local_positions.segment<3>(3 * k), fq, fr, c.geometric.block(o, o, d.nq, d.nq));
+    }
+  }
 }
 
 }  // namespace quilt

@@ -39,7 +39,7 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
     DomainForces& out = *d.forces;
     const FemAssembly& fem = *model.domain_assembly[i];
     compute_local_positions(model.assembly->rest_x, *d.info, *d.basis, d.reduced->q, out.local_positions);
-    if (model.cubature && !model.cubature->domain.empty()) {
+    if (model.cubature && !model.cubature->domain.empty() && !model.cubature->domain[i].elements.empty()) {
       evaluate_domain_rule(model, i, d, model.cubature->domain[i], stiffness, project);
       return;
     }

@@ -63,6 +63,28 @@ void velocity_map(const DomainRef& d, int k, const Vec3& local_position,
   }
 }
 
+void add_geometric_stiffness(const DomainRef& d, int k, const Vec3& local_position, const Vec3& f,
+                             Eigen::Ref<MatX> K) {
+  add_geometric_stiffness(d, k, local_position, f, f, K);
+}
+
+void add_geometric_stiffness(const DomainRef& d, int k, const Vec3& local_position, const Vec3& f_q,
+                             const Vec3& f_rigid, Eigen::Ref<MatX> K) {
+  if (d.nq == d.r) return;
+  const int r = d.r;
+  const Mat3& R = d.frame->R;
+  const auto Uk = d.basis->U.middleRows<3>(3 * k);
+  // −U_kᵀRᵀ[f]× = ([f]× R U_k)ᵀ, since [f]× is skew.
+  thread_local Eigen::Matrix<double, 3, Eigen::Dynamic> FRU;  // per-thread scratch, grown once
+  FRU.resize(3, r);
+  FRU.noalias() = (skew(f_q) * R) * Uk;
+  K.block(0, r + 3, r, 3) += FRU.transpose();
+  const Mat3 F = skew(f_rigid);
+  K.block<3, 3>(r + 3, r + 3) -= F * skew(R * local_position);
+  if (f_rigid != f_q) FRU.noalias() = (F * R) * Uk;
+  K.block(r + 3, 0, 3, r) += FRU;
+}
+
 void deformed_inertia(const DomainInfo& info, const SandwichData& s, const VecX& q, Mat3& J,
                       Eigen::Matrix<double, 3, Eigen::Dynamic>& B) {
   // J_ab(q) = −Σ m x̃ᵀ E_a E_b x̃ = J̄_ab − qᵀ(t_ab + t_ba) − qᵀ T_ab q, and row a of

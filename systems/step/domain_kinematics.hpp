@@ -55,6 +55,18 @@ void compute_local_positions(const VecX& rest_x, const DomainInfo& info, const B
 void velocity_map(const DomainRef& d, int k, const Vec3& local_position,
                   Eigen::Ref<Eigen::Matrix<double, 3, Eigen::Dynamic>> G);
 
+/// The velocity map's own change under a fixed vertex force f, −∂(G_kᵀ f)/∂s, added to the
+/// domain's nq × nq stiffness block (DESIGN §2 "consistent tangent"): G_kᵀf turns with the
+/// frame and its torque arm R x̃_k moves with q, so with δθ = hω' and δq = hq̇'
+///   δ(U_kᵀRᵀf) = U_kᵀRᵀ[f]× δθ,   δ(r_k × f) = [f]×[r_k]× δθ − [f]× R U_k δq.
+/// Not symmetric. Zero for an anchored domain (its frame does not move).
+void add_geometric_stiffness(const DomainRef& d, int k, const Vec3& local_position, const Vec3& f,
+                             Eigen::Ref<MatX> K);
+/// The same where the deformation rows and the rigid rows see the force with different
+/// cubature weights (non-uniform interface rules): f_q for U_kᵀRᵀf, f_rigid for r_k × f.
+void add_geometric_stiffness(const DomainRef& d, int k, const Vec3& local_position, const Vec3& f_q,
+                             const Vec3& f_rigid, Eigen::Ref<MatX> K);
+
 /// Exact floating-frame mass blocks of one domain (DESIGN §2): M̃_i = G_iᵀ M G_i from the
 /// sandwich terms: B(q) (3 × r) and the deformed inertia J(q) (local frame).
 void deformed_inertia(const DomainInfo& info, const SandwichData& s, const VecX& q, Mat3& J,

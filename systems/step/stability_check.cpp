@@ -29,6 +29,16 @@ double kinetic_energy(const SubspaceModel& model, const std::vector<DomainRef>& 
 }
 
 double predicted_elastic_energy(const UnifiedSystem& sys, double h) {
+  if (sys.predicted) {
+    // Linearised about the predicted rigid motion (a rigid turn leaves Ψ as it is): only the
+    // motion relative to it, Q' − Q̃, strains the body.
+    thread_local VecX dev, Kd;  // per-thread scratch
+    dev = sys.solution;
+    dev -= sys.predicted_velocity;
+    Kd.resize(dev.size());
+    Kd.noalias() = sys.predicted_stiffness * dev;
+    return sys.start_elastic - h * sys.predicted_force.dot(dev) + 0.5 * h * h * dev.dot(Kd);
+  }
   // Ψ(x + hGQ') ≈ Ψ − h F_elᵀQ' + ½h² Q'ᵀK̃Q', F_el = F − F_ext − F_explicit.
   const VecX& Q = sys.solution;
   const double linear = sys.force.dot(Q) - sys.external.dot(Q) - sys.explicit_force.dot(Q);

@@ -5,12 +5,47 @@
 #include "quilt/world_settings.hpp"
 #include "systems/step/coupling_forces.hpp"
 #include "systems/step/domain_elasticity.hpp"
+#include "systems/step/momentum_correction.hpp"
 #include "systems/step/unified_assembly.hpp"
 #include "systems/step/unified_solve.hpp"
 
 namespace quilt {
 
-void advance_domains(const std::vector<DomainRef>& domains, const VecX& Q, double h) {
+void advance_domains(const std::vector<DomainRef>& domains, const VecX& Q, double h, CommonMotion common) {
+  // The body's common rigid motion (centre-of-mass velocity v̄, ω̄ = I⁻¹L with exact inertia)
+  // is integrated exactly, Δ = exp(h[ω̄]×) about the centre of mass c̄, and each domain's
+  // motion relative to it linearly. Linearised about the prediction (the full tangent), the
+  // rigid motion is the start's, the one the prediction used, and
+  //   c' = c̄ + h v̄ + Δ(c − c̄) + h (v' − v̄ − ω̄ × Δ(c − c̄)),   R' = exp(h[ω' − ω̄]×) Δ R;
+  // linearised about the start (the symmetric tangent), it is the solved velocities' own, and
+  //   c' = c̄ + h v̄' + Δ'(c − c̄) + h (v' − v̄' − ω̄' × (c − c̄)),  R' = exp(h[ω']×) R
+  // (measured on the bar below with the symmetric tangent: 0.62 of the spin kept; with the
+  // start's rigid motion instead, 0.37 and the energy growing 4×). The paper's c' = c + h v', R' = exp(h[ω']×) R (kept for anchored
+  // bodies; for one free domain it is the same) turns each domain about its own centre but moves
+  // the centres on straight lines, which opens a gap of about (hω)²|c − c̄| a step between
+  // neighbours of a spinning body, taken up by the coupling layer as strain: measured on the free
+  // 1 m bar at 10 rad/s, h = 1/60, 3 domains: the layers held 1.39 cm of stretch (17× the
+  // continuum's 0.083 cm), 680 J, and the bar kept 0.10 of its spin after 1 s.
+  BodyMotion m;
+  Mat3 turn = Mat3::Identity();
+  if (common == CommonMotion::AboutPrediction) {
+    m = body_motion(domains);
+  } else if (common == CommonMotion::AboutStart) {
+    double mass = 0.0;
+    for (const DomainRef& d : domains) {
+      if (d.nq == d.r) continue;
+      mass += d.info->mass;
+      m.com += d.info->mass * d.frame->c;
+      m.v += d.info->mass * Q.segment<3>(d.offset + d.r);
+    }
+    m.com /= mass;
+    m.v /= mass;
+    Mat3 I;
+    const Vec3 L = domains_angular_momentum(domains, Q, m.com, &I);
+    m.w = I.ldlt().solve(L);
+    if (!m.w.allFinite()) m.w.setZero();
+  }
+  if (common != CommonMotion::None) turn = rotation_exp(h * m.w);
   for (const DomainRef& d : domains) {
     RigidFrame& fr = *d.frame;
     ReducedState& s = *d.reduced;
@@ -20,8 +55,19 @@ void advance_domains(const std::vector<DomainRef>& domains, const VecX& Q, doubl
     fr.w_local_prev = fr.R.transpose() * fr.w;
     fr.v = Q.segment<3>(d.offset + d.r);
     fr.w = Q.segment<3>(d.offset + d.r + 3);
-    fr.c += h * fr.v;
-    fr.R = nearest_rotation(rotation_exp(h * fr.w) * fr.R);
+    if (common == CommonMotion::None) {
+      fr.c += h * fr.v;
+      fr.R = nearest_rotation(rotation_exp(h * fr.w) * fr.R);
+      continue;
+    }
+    const Vec3 arm = fr.c - m.com, turned = turn * arm;
+    if (common == CommonMotion::AboutPrediction) {
+      fr.c = m.com + h * m.v + turned + h * (fr.v - m.v - m.w.cross(turned));
+      fr.R = nearest_rotation(rotation_exp(h * (fr.w - m.w)) * turn * fr.R);
+    } else {
+      fr.c = m.com + h * m.v + turned + h * (fr.v - m.v - m.w.cross(arm));
+      fr.R = nearest_rotation(rotation_exp(h * fr.w) * fr.R);
+    }
   }
 }
 
@@ -61,32 +107,43 @@ StepStatus ReducedNewton::run(Registry& registry, const StepContext& ctx) {
           trial[i].frame = &frames[i];
           trial[i].reduced = &reduced[i];
         }
-        const MatX MhD = sys.mass + h * sys.damping;
+        // With the full tangent the inertial terms are the step-start linearisation
+        // F(Q0) + J (Q − Q0): their J part joins the linear operator, −hJ(−Q0) the constant.
+        MatX MhD = sys.mass + h * sys.damping;
+        VecX inertial_offset = VecX::Zero(model.dimension);
+        if (sys.full_step) {
+          MhD -= h * sys.fictitious_jacobian;
+          MhD += (h * h) * sys.inertial_stiffness;
+          inertial_offset.noalias() = h * (sys.fictitious_jacobian * sys.velocity);
+        }
         auto residual_at = [&](const VecX& Q, bool stiffness, VecX& r) {
           for (std::size_t i = 0; i < domains.size(); ++i) {
             frames[i] = *domains[i].frame;
             reduced[i] = *domains[i].reduced;
           }
-          advance_domains(trial, Q, h);
+          advance_domains(trial, Q, h, step_motion(model, sys));
           evaluate_domain_elasticity(model, trial, stiffness, sys.project_stiffness);
           evaluate_coupling(model, trial, stiffness, sys.project_stiffness, sys);
           assemble_force_and_stiffness(model, trial, forces, settings.gravity, stiffness, sys);
           r.noalias() = MhD * Q;
           r.noalias() -= sys.mass * sys.velocity;
           r -= h * sys.force;
+          r += inertial_offset;
           return residual_norm(sys, r);
         };
         VecX& Q = sys.solution;
         VecX r(model.dimension), dQ(model.dimension), Qt(model.dimension), rt(model.dimension);
         const double r0 = residual_norm(sys, sys.b);  // ‖r(0)‖
         double rn = residual_at(Q, true, r);
+        sys.newton_residuals.clear();
+        sys.newton_residuals.push_back(r0 > 0 ? rn / r0 : 0.0);
         for (int it = 1; it < model.newton_iterations; ++it) {
           if (!std::isfinite(rn)) break;
           if (rn <= settings.newton_tolerance * r0) break;
           sys.A = MhD + (h * h) * sys.stiffness;
           if (!factorize_unified(model, sys)) {
             status.set(StepFlag::FactorizationFailed);
-            status.message = "reduced_newton: body '" + body.name + "': the Newton matrix is not positive definite";
+            status.message = "reduced_newton: body '" + body.name + "': the Newton matrix could not be factorized";
             return;
           }
           solve_factorized(model, sys, -r, dQ);
@@ -97,6 +154,7 @@ StepStatus ReducedNewton::run(Registry& registry, const StepContext& ctx) {
             if (!settings.line_search || rt_norm < rn) break;
           }
           Q = Qt;
+          sys.newton_residuals.push_back(r0 > 0 ? rt_norm / r0 : 0.0);
           ++sys.newton_iterations;
           // The stiffness for the next iteration at the accepted point.
           rn = it + 1 < model.newton_iterations ? residual_at(Q, true, r) : rt_norm;
@@ -127,7 +185,7 @@ StepStatus StateUpdate::run(Registry& registry, const StepContext& ctx) {
           }
           return;
         }
-        advance_domains(domains, sys.solution, ctx.h);
+        advance_domains(domains, sys.solution, ctx.h, step_motion(model, sys));
       });
   return status;
 }

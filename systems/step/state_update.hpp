@@ -15,8 +15,16 @@
 
 namespace quilt {
 
-/// Moves every domain by Q' over h in place (frame and reduced coordinates).
-void advance_domains(const std::vector<DomainRef>& domains, const VecX& Q, double h);
+/// Moves every domain by Q' over h in place (frame and reduced coordinates). With a common
+/// motion (a body without anchored domains) the body's common rigid motion is integrated
+/// exactly and only each domain's motion relative to it linearly (see the definition).
+void advance_domains(const std::vector<DomainRef>& domains, const VecX& Q, double h, CommonMotion common);
+/// The common motion this step's solve was linearised for (about the prediction only when
+/// assemble_predicted ran; a contact step falls back to the start).
+inline CommonMotion step_motion(const SubspaceModel& model, const UnifiedSystem& sys) {
+  if (model.common_motion == CommonMotion::AboutPrediction && !sys.predicted) return CommonMotion::AboutStart;
+  return model.common_motion;
+}
 
 /// Extra Newton iterations k = 2..newton_iterations on the step's nonlinear equations
 ///   r(Q') = (M̃ + hD̃) Q' − M̃ Q − h F(x(Q')) = 0

@@ -1,5 +1,6 @@
 #include "systems/step/subspace_body.hpp"
 
+#include <algorithm>
 #include <map>
 
 #include "quilt/components/unified_system.hpp"
@@ -65,6 +66,14 @@ void make_subspace_body(Registry& registry, Entity body, const SubspaceBodyInput
     registry.emplace<DomainForces>(de);
   }
   model.dimension = offset;
+  // Pins exert reaction torques the correction cannot see, and the two-step baseline is kept
+  // as the paper describes it (its artificial damping is what it shows).
+  const bool free = std::none_of(part.domains.begin(), part.domains.end(), [](const DomainInfo& d) { return d.anchored; });
+  const bool one_step = model.scheme == CouplingScheme::OneStep;
+  model.full_tangent = one_step && (settings.tangent == TangentModel::Full || (settings.tangent == TangentModel::Auto && free));
+  model.asymmetric = model.full_tangent;
+  if (free && one_step) model.common_motion = model.full_tangent ? CommonMotion::AboutPrediction : CommonMotion::AboutStart;
+  model.conserve_angular_momentum = free && one_step && settings.angular_momentum == AngularMomentum::Conserve;
 
   // Coupling groups: elements by the exact set of domains they touch.
   std::map<std::vector<int>, int> group_of;

@@ -3,6 +3,8 @@
 #include <algorithm>
 
 #include "quilt/world_settings.hpp"
+#include "systems/step/fictitious_forces.hpp"
+#include "systems/step/momentum_correction.hpp"
 
 namespace quilt {
 
@@ -18,6 +20,7 @@ void init_unified_system(const SubspaceModel& model, UnifiedSystem& sys) {
   sys.velocity.setZero(N);
   sys.solution.setZero(N);
   sys.explicit_force.setZero(N);
+  if (model.full_tangent) sys.fictitious_jacobian.setZero(N, N), sys.inertial_stiffness.setZero(N, N);
 }
 
 void gather_velocity(const std::vector<DomainRef>& domains, VecX& Q) {
@@ -41,7 +44,14 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
   // Newton iterations reuse them.
   const bool explicit_terms = stiffness && sys.newton_iterations == 0;
   if (explicit_terms) sys.explicit_force.setZero();
+  if (explicit_terms) sys.full_step = model.full_tangent && forces.contacts.empty();
+  const bool full = sys.full_step;
+  if (explicit_terms && full) sys.fictitious_jacobian.setZero(), sys.inertial_stiffness.setZero();
   if (stiffness) sys.stiffness.setZero();
+  if (stiffness && full) {
+    if (sys.external_stiffness.rows() != model.dimension) sys.external_stiffness.resize(model.dimension, model.dimension);
+    sys.external_stiffness.setZero();
+  }
   for (std::size_t i = 0; i < domains.size(); ++i) {
     const DomainRef& d = domains[i];
     const RigidFrame& fr = *d.frame;
@@ -78,6 +88,12 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
         }
         sys.explicit_force.segment<3>(o + r + 3) = -fr.R * (2.0 * coriolis + w.cross(J * w));
       }
+      if (explicit_terms && full) {
+        thread_local MatX P;  // per-thread scratch
+        fictitious_velocity_jacobian(d, model.inertia, model.vertex_mass,
+                                     sys.fictitious_jacobian.block(o, o, d.nq, d.nq), &P);
+        sys.inertial_stiffness.block(o, o, d.nq, d.nq) = -P;
+      }
     }
   }
   // User point forces through G_kᵀ.
@@ -101,6 +117,11 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
       G.setZero();
       velocity_map(d, k, d.forces->local_positions.segment<3>(3 * k), G);
       Fe.segment(d.offset, d.nq).noalias() += G.transpose() * pf.force;
+      if (stiffness && full) {
+        const Vec3 xl = d.forces->local_positions.segment<3>(3 * k);
+        add_geometric_stiffness(d, k, xl, pf.force, sys.stiffness.block(d.offset, d.offset, d.nq, d.nq));
+        add_geometric_stiffness(d, k, xl, pf.force, sys.external_stiffness.block(d.offset, d.offset, d.nq, d.nq));
+      }
     }
   }
   // Rigid contacts through G_k (DESIGN §2 "contact terms"): the normal spring on the surface
@@ -134,6 +155,13 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
         Kc.noalias() = G.transpose() * SG;
         sys.stiffness.block(d.offset, d.offset, d.nq, d.nq) += Kc;
         sys.contact_stiffness.block(d.offset, d.offset, d.nq, d.nq) += Kc;
+        if (full) {
+          // The contact force turning with the frame: part of the tangent, not of the spring
+          // (contact_stiffness, which the energy check and the damping leave out, stays Gᵀ kₙnnᵀ G).
+          sys.external_stiffness.block(d.offset, d.offset, d.nq, d.nq) += Kc;
+          add_geometric_stiffness(d, c.local, local, f, sys.stiffness.block(d.offset, d.offset, d.nq, d.nq));
+          add_geometric_stiffness(d, c.local, local, f, sys.external_stiffness.block(d.offset, d.offset, d.nq, d.nq));
+        }
       }
       if (explicit_terms) {
         SG.noalias() = c.D * G;
@@ -157,13 +185,109 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
         const DomainRef& db = domains[grp.owners[b]];
         sys.stiffness.block(da.offset, db.offset, da.nq, db.nq) +=
             c.stiffness.block(grp.owner_offset[a], grp.owner_offset[b], da.nq, db.nq);
+        if (full && a == b)
+          sys.stiffness.block(da.offset, da.offset, da.nq, da.nq) +=
+              c.geometric.block(grp.owner_offset[a], grp.owner_offset[a], da.nq, da.nq);
       }
     }
   }
 }
 
+namespace {
+
+// Row (or column) blocks of the rigid rows of every free domain turned by D: M ← T M (or M Tᵀ)
+// with T = blockdiag(I_r, D, D). Scratch is per thread, grown once.
+void turn_rigid_rows(const std::vector<DomainRef>& domains, const Mat3& D, MatX& M) {
+  thread_local Eigen::Matrix<double, 3, Eigen::Dynamic> rows;
+  rows.resize(3, M.cols());
+  for (const DomainRef& d : domains) {
+    if (d.nq == d.r) continue;
+    for (int k : {d.offset + d.r, d.offset + d.r + 3}) {
+      rows.noalias() = D * M.middleRows<3>(k);
+      M.middleRows<3>(k) = rows;
+    }
+  }
+}
+void turn_rigid_cols(const std::vector<DomainRef>& domains, const Mat3& D, MatX& M) {
+  thread_local Eigen::Matrix<double, Eigen::Dynamic, 3> cols;
+  cols.resize(M.rows(), 3);
+  for (const DomainRef& d : domains) {
+    if (d.nq == d.r) continue;
+    for (int k : {d.offset + d.r, d.offset + d.r + 3}) {
+      cols.noalias() = M.middleCols<3>(k) * D.transpose();
+      M.middleCols<3>(k) = cols;
+    }
+  }
+}
+
+}  // namespace
+
+void assemble_predicted(const SubspaceModel& model, const std::vector<DomainRef>& domains, double h,
+                        UnifiedSystem& sys) {
+  // The step's own forces are linearised about the state the body's common rigid motion
+  // reaches, s̃ = the start turned by Δ = exp(h[ω̄]×) about the centre of mass and moved by h v̄
+  // (where advance_domains lands a rigidly moving body), instead of about the start itself:
+  //   F(s') ≈ F(s̃) − K̃(s̃) h (Q' − Q̃),   F(s̃) = T F,  K̃(s̃) = T K̃ Tᵀ,  T = blockdiag(I, Δ, Δ),
+  // by the forces' equivariance under a rigid turn (Q̃: the rigid motion's own velocities).
+  // The linear solve then answers only for the motion relative to the rigid one, and a fast
+  // spin no longer rides on the linearisation: about the start, the one step of the spinning
+  // bar (3 domains, 10 rad/s, h = 1/60) left a residual larger than ‖b‖ and the bar blew up.
+  // World-fixed forces (gravity, user forces, contacts) stay linearised at the start.
+  const int N = model.dimension;
+  const BodyMotion m = body_motion(domains);
+  const Mat3 D = rotation_exp(h * m.w);
+  thread_local MatX Kp, Jp;  // per-thread scratch: the inertial terms turned
+  thread_local VecX Fp;
+  MatX& Ke = sys.predicted_stiffness;
+  VecX& Fe = sys.predicted_force;
+  VecX& Qr = sys.predicted_velocity;
+  Ke = sys.stiffness;
+  Ke -= sys.external_stiffness;
+  turn_rigid_rows(domains, D, Ke);
+  turn_rigid_cols(domains, D, Ke);
+  Kp = sys.inertial_stiffness;
+  turn_rigid_rows(domains, D, Kp);
+  turn_rigid_cols(domains, D, Kp);
+  Kp += Ke;
+  Jp = sys.fictitious_jacobian;
+  turn_rigid_rows(domains, D, Jp);
+  turn_rigid_cols(domains, D, Jp);
+  auto turn_rigid = [&](VecX& v) {
+    for (const DomainRef& d : domains) {
+      if (d.nq == d.r) continue;
+      v.segment<3>(d.offset + d.r) = D * v.segment<3>(d.offset + d.r);
+      v.segment<3>(d.offset + d.r + 3) = D * v.segment<3>(d.offset + d.r + 3);
+    }
+  };
+  Fe = sys.force;
+  Fe -= sys.external;
+  Fe -= sys.explicit_force;
+  turn_rigid(Fe);
+  Fp = sys.explicit_force;
+  turn_rigid(Fp);
+  Fp += Fe;
+  sys.predicted = true;
+  Qr.setZero(N);
+  for (const DomainRef& d : domains) {
+    if (d.nq == d.r) continue;
+    const Vec3 arm = D * (d.frame->c - m.com);
+    Qr.segment<3>(d.offset + d.r) = m.v + m.w.cross(arm);
+    Qr.segment<3>(d.offset + d.r + 3) = m.w;
+  }
+  sys.A = sys.mass + h * sys.damping;
+  sys.A.noalias() += (h * h) * Kp;
+  sys.A.noalias() += (h * h) * sys.external_stiffness;
+  sys.A.noalias() -= h * Jp;
+  sys.b.noalias() = sys.mass * sys.velocity;
+  sys.b.noalias() += h * Fp;
+  sys.b.noalias() += h * sys.external;
+  sys.b.noalias() += (h * h) * (Kp * Qr);
+  sys.b.noalias() -= h * (Jp * sys.velocity);
+}
+
 void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef>& domains,
                          const RayleighDamping& damping, double h, UnifiedSystem& sys) {
+  sys.predicted = false;
   thread_local MatX Mi;  // per-thread scratch, as large as the largest domain (grown, never shrunk)
   thread_local VecX MQ;
   sys.mass.setZero();
@@ -189,11 +313,27 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
   sys.start_elastic = elastic;
   sys.start_energy = kinetic + elastic;
   sys.peak_energy = std::max(sys.peak_energy, sys.start_energy);
+  // β damps the body's own stiffness only: the contact springs are in sys.stiffness too, and
+  // β K_contact would damp the body against a resting rigid body as if it were part of it.
   sys.damping = damping.alpha * sys.mass + damping.beta * sys.stiffness;
+  if (damping.beta != 0.0) {
+    if (sys.full_step && sys.external_stiffness.size() != 0) sys.damping -= damping.beta * sys.external_stiffness;
+    else if (sys.contact_stiffness.size() != 0) sys.damping -= damping.beta * sys.contact_stiffness;
+  }
   if (sys.contact_damping.size() != 0) sys.damping += sys.contact_damping;
+  if (model.common_motion == CommonMotion::AboutPrediction && sys.full_step) {
+    assemble_predicted(model, domains, h, sys);
+    return;
+  }
   sys.A = sys.mass + h * sys.damping + (h * h) * sys.stiffness;
   sys.b.noalias() = sys.mass * sys.velocity;
   sys.b += h * sys.force;
+  if (sys.full_step) {
+    // The inertial terms linearised at the step-start velocities Q: F(Q') ≈ F(Q) + J (Q' − Q).
+    sys.A -= h * sys.fictitious_jacobian;
+    sys.A += (h * h) * sys.inertial_stiffness;
+    sys.b.noalias() -= h * (sys.fictitious_jacobian * sys.velocity);
+  }
 }
 
 StepStatus UnifiedAssembly::run(Registry& registry, const StepContext& ctx) {

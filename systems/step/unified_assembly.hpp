@@ -29,6 +29,11 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
                                   const StepForces& forces, const Vec3& gravity, bool stiffness,
                                   UnifiedSystem& sys);
 
+/// A and b with the body's forces linearised about its common rigid motion's landing state
+/// (full tangent, free bodies); M̃, Q, D̃ and the forces as assemble_step_start leaves them.
+void assemble_predicted(const SubspaceModel& model, const std::vector<DomainRef>& domains, double h,
+                        UnifiedSystem& sys);
+
 /// At the step start: M̃, Q, D̃ and then A and b.
 void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef>& domains,
                          const RayleighDamping& damping, double h, UnifiedSystem& sys);

@@ -40,6 +40,13 @@ void analyze_unified_system(const SubspaceModel& model, UnifiedSystem& sys) {
 }
 
 bool factorize_unified(const SubspaceModel& model, UnifiedSystem& sys) {
+  // A not symmetric (full tangent, non-uniform interface weights): the block LU in the block
+  // Cholesky's order, or dense LU for the CHOLMOD comparison.
+  if (model.asymmetric && model.solver == ReducedSolver::Block) return sys.block.factorize_lu(sys.A);
+  if (model.asymmetric && model.solver == ReducedSolver::Cholmod) {
+    sys.lu.compute(sys.A);
+    return std::isfinite(sys.lu.rcond()) && sys.lu.rcond() > 1e-300;
+  }
   switch (model.solver) {
     case ReducedSolver::Block:
       return sys.block.factorize(sys.A);
@@ -57,6 +64,15 @@ bool factorize_unified(const SubspaceModel& model, UnifiedSystem& sys) {
 }
 
 void solve_factorized(const SubspaceModel& model, UnifiedSystem& sys, const VecX& rhs, VecX& x) {
+  if (model.asymmetric && model.solver == ReducedSolver::Block) {
+    x = rhs;
+    sys.block.solve_lu(x);
+    return;
+  }
+  if (model.asymmetric && model.solver == ReducedSolver::Cholmod) {
+    x = sys.lu.solve(rhs);
+    return;
+  }
   switch (model.solver) {
     case ReducedSolver::Block:
       x = rhs;
@@ -89,6 +105,7 @@ bool solve_two_step(const SubspaceModel& model, UnifiedSystem& sys) {
     MatX Arr, Aqq, Aqr;
     VecX V, bq;
     Eigen::LLT<MatX> llt_r, llt_q;
+    Eigen::PartialPivLU<MatX> lu_r, lu_q;  // non-uniform interface weights: A is not symmetric
   };
   thread_local Scratch t;
   t.rigid.clear();
@@ -105,28 +122,41 @@ bool solve_two_step(const SubspaceModel& model, UnifiedSystem& sys) {
     t.Arr.resize(nr, nr);
     for (int j = 0; j < nr; ++j)
       for (int i = 0; i < nr; ++i) t.Arr(i, j) = A(t.rigid[i], t.rigid[j]);
-    t.llt_r.compute(t.Arr);
-    if (t.llt_r.info() != Eigen::Success) return false;
+    // LLT reads one triangle only, which an asymmetric A (non-uniform weights) does not fit.
+    if (model.asymmetric) {
+      t.lu_r.compute(t.Arr);
+      if (!(t.lu_r.rcond() > 1e-300) || !t.lu_r.matrixLU().allFinite()) return false;
+    } else {
+      t.llt_r.compute(t.Arr);
+      if (t.llt_r.info() != Eigen::Success) return false;
+    }
     // V = A_rr⁻¹ (b_r − A_rq q̇)
     for (int i = 0; i < nr; ++i) {
       double v = sys.b[t.rigid[i]];
       for (int j = 0; j < nd; ++j) v -= A(t.rigid[i], t.deform[j]) * sys.velocity[t.deform[j]];
       t.V[i] = v;
     }
-    t.llt_r.solveInPlace(t.V);
+    if (model.asymmetric) t.V = t.lu_r.solve(t.V);
+    else t.llt_r.solveInPlace(t.V);
   }
   t.Aqq.resize(nd, nd);
   for (int j = 0; j < nd; ++j)
     for (int i = 0; i < nd; ++i) t.Aqq(i, j) = A(t.deform[i], t.deform[j]);
-  t.llt_q.compute(t.Aqq);
-  if (t.llt_q.info() != Eigen::Success) return false;
+  if (model.asymmetric) {
+    t.lu_q.compute(t.Aqq);
+    if (!(t.lu_q.rcond() > 1e-300) || !t.lu_q.matrixLU().allFinite()) return false;
+  } else {
+    t.llt_q.compute(t.Aqq);
+    if (t.llt_q.info() != Eigen::Success) return false;
+  }
   t.bq.resize(nd);
   for (int i = 0; i < nd; ++i) {
     double v = sys.b[t.deform[i]];
     for (int j = 0; j < nr; ++j) v -= A(t.deform[i], t.rigid[j]) * t.V[j];
     t.bq[i] = v;
   }
-  t.llt_q.solveInPlace(t.bq);
+  if (model.asymmetric) t.bq = t.lu_q.solve(t.bq);
+  else t.llt_q.solveInPlace(t.bq);
   for (int i = 0; i < nr; ++i) sys.solution[t.rigid[i]] = t.V[i];
   for (int i = 0; i < nd; ++i) sys.solution[t.deform[i]] = t.bq[i];
   return true;
@@ -349,7 +379,7 @@ bool solve_step(const SubspaceModel& model, UnifiedSystem& sys, std::string& mes
     return false;
   }
   if (!factorize_unified(model, sys)) {
-    message = "the unified matrix is not positive definite";
+    message = model.asymmetric ? "the unified matrix is singular" : "the unified matrix is not positive definite";
     return false;
   }
   solve_factorized(model, sys, sys.b, sys.solution);

@@ -13,6 +13,10 @@
 #include "systems/bake/cubature_bake.hpp"
 #include "systems/step/coupling_forces.hpp"
 #include "systems/step/domain_elasticity.hpp"
+#include "systems/step/domain_kinematics.hpp"
+#include "systems/step/momentum_correction.hpp"
+#include "systems/step/unified_assembly.hpp"
+#include "quilt/components/step_forces.hpp"
 #include "tests/support/domain_scenes.hpp"
 
 namespace quilt {
@@ -200,6 +204,106 @@ TEST(Cubature, InterfaceCubatureConservesLinearMomentum) {
     EXPECT_LT(p_drift, 1e-10);
   }
   EXPECT_LT(L_drift[1], 1.5 * L_drift[0] + 0.01);
+}
+
+// The coupling forces are internal: their torque about any point vanishes, with each element's
+// weights shared by every rigid row (f and τ of all its owners). Checked on a bent, turned and
+// stretched state, for the uniform rule and the non-uniform one (whose separate f and τ sets
+// left a torque error (w_f − w_τ)(cᵢ − cⱼ) × fᵢ per element before).
+TEST(Cubature, InterfaceRulesExertNoNetTorque) {
+  for (InterfaceCubature ic : {InterfaceCubature::Exact, InterfaceCubature::Uniform, InterfaceCubature::Nonuniform}) {
+    test::BeamSpec b = small_beam();
+    b.clamped = false;
+    b.gravity = Vec3::Zero();
+    b.cuts = {0.35, 0.7};
+    SceneDesc scene = test::make_beam_scene(b);
+    scene.bodies[0].cubature.interface = ic;
+    scene.bodies[0].cubature.samples = 12;
+    scene.bodies[0].cubature.training_poses = 20;
+    std::string err;
+    auto w = test::make_world(scene, &err);
+    ASSERT_TRUE(w) << err;
+    const Mat3X X0 = w->positions(0);
+    const int n = static_cast<int>(X0.cols());
+    const Mat3 R = rotation_exp(Vec3(0.3, -0.5, 0.8));
+    VecX x(3 * n), v = VecX::Zero(3 * n);
+    for (int k = 0; k < n; ++k) {
+      Vec3 p = X0.col(k);
+      p.z() += 0.08 * (p.x() - 0.5) * (p.x() - 0.5);
+      p.x() *= 1.01;
+      x.segment<3>(3 * k) = R * p;
+    }
+    ASSERT_TRUE(w->set_state(0, x, v));
+    Registry& reg = w->registry();
+    const Entity e = w->entity(0);
+    SubspaceModel& model = reg.get<SubspaceModel>(e);
+    UnifiedSystem& sys = reg.get<UnifiedSystem>(e);
+    std::vector<DomainRef> domains;
+    gather_domains(reg, model, *model.partition, domains);
+    evaluate_domain_elasticity(model, domains, true, false);
+    evaluate_coupling(model, domains, true, false, sys);
+    sys.newton_iterations = 0;
+    assemble_force_and_stiffness(model, domains, reg.get<StepForces>(e), Vec3::Zero(), true, sys);
+    const VecX F = sys.force - sys.external - sys.explicit_force;
+    const Vec3 c = domains_centre_of_mass(domains);
+    Vec3 net = Vec3::Zero();
+    double scale = 0.0;
+    for (const DomainRef& d : domains) {
+      net += F.segment<3>(d.offset + d.r);
+      scale += F.segment<3>(d.offset + d.r + 3).norm() + (d.frame->c - c).cross(F.segment<3>(d.offset + d.r)).norm();
+    }
+    const double torque = generalized_torque(domains, F, c).norm();
+    std::printf("%s interface: net coupling force %.2e N, net torque %.2e N·m (of Σ|τ| %.3g N·m)\n",
+                ic == InterfaceCubature::Exact ? "exact" : ic == InterfaceCubature::Uniform ? "uniform" : "non-uniform", net.norm(),
+                torque, scale);
+    ASSERT_GT(scale, 1e-3);
+    EXPECT_LT(torque, 1e-10 * scale);
+    EXPECT_LT(net.norm(), 1e-10 * scale);
+  }
+}
+
+// A rule left empty by the bake (an interface whose training forces were all zero) must not
+// switch the coupling off: the group falls back to exact evaluation.
+TEST(Cubature, EmptyInterfaceRuleFallsBackToExactEvaluation) {
+  test::BeamSpec b = small_beam();
+  b.clamped = false;
+  b.gravity = Vec3::Zero();
+  SceneDesc scene = test::make_beam_scene(b);
+  scene.bodies[0].cubature.interface = InterfaceCubature::Uniform;
+  scene.bodies[0].cubature.samples = 12;
+  scene.bodies[0].cubature.training_poses = 20;
+  std::string err;
+  auto w = test::make_world(scene, &err);
+  ASSERT_TRUE(w) << err;
+  const Mat3X X0 = w->positions(0);
+  const int n = static_cast<int>(X0.cols());
+  VecX x(3 * n), v = VecX::Zero(3 * n);
+  for (int k = 0; k < n; ++k) x.segment<3>(3 * k) = Vec3(1.02 * X0(0, k), X0(1, k), X0(2, k) + 0.05 * X0(0, k) * X0(0, k));
+  ASSERT_TRUE(w->set_state(0, x, v));
+  Registry& reg = w->registry();
+  const Entity e = w->entity(0);
+  SubspaceModel& model = reg.get<SubspaceModel>(e);
+  UnifiedSystem& sys = reg.get<UnifiedSystem>(e);
+  std::vector<DomainRef> domains;
+  gather_domains(reg, model, *model.partition, domains);
+  evaluate_domain_elasticity(model, domains, false, false);
+  auto coupling_force = [&] {
+    evaluate_coupling(model, domains, false, false, sys);
+    return sys.coupling[0].force;
+  };
+  CubatureData emptied = *model.cubature;
+  ASSERT_FALSE(emptied.group.empty());
+  for (ElementRule& r : emptied.group) r = ElementRule{};
+  const auto kept = model.cubature;
+  model.cubature = std::make_shared<const CubatureData>(emptied);
+  const VecX with_empty = coupling_force();
+  model.cubature = nullptr;
+  const VecX exact = coupling_force();
+  model.cubature = kept;
+  std::printf("empty interface rule: coupling force %.4e (exact %.4e), difference %.1e\n", with_empty.norm(), exact.norm(),
+              (with_empty - exact).norm());
+  ASSERT_GT(exact.norm(), 1.0);
+  EXPECT_LT((with_empty - exact).norm(), 1e-12 * exact.norm());
 }
 
 TEST(Cubature, TrajectoryErrorAgainstExactEvaluation) {

@@ -227,7 +227,9 @@ TEST(MultidomainAccuracy, TwoStepConvergesToOneStepAsTheStepShrinks) {
   EXPECT_LT(gap[2], 0.02);
 }
 
-// |L(1 s)| / |L(0)| of a free, spinning, deforming bar (E = 1e5, ω = (0, 1.5, 5) rad/s).
+// |L(1 s)| / |L(0)| of a free, spinning, deforming bar (E = 1e5, ω = (0, 1.5, 5) rad/s), in
+// the paper's scheme (symmetric matrix, no momentum correction: the default keeps |L| to
+// round-off, rotation_test.cpp), where it measures the inertia model.
 double spin_momentum_ratio(InertiaModel inertia, double dt) {
   BeamSpec b = test::default_beam();
   b.cells = {8, 2, 2};
@@ -238,6 +240,8 @@ double spin_momentum_ratio(InertiaModel inertia, double dt) {
   b.dt = dt;
   b.modes = 20;
   b.settings.inertia = inertia;
+  b.settings.tangent = TangentModel::Symmetric;
+  b.settings.angular_momentum = AngularMomentum::Solver;
   std::string err;
   auto w = test::make_world(test::make_beam_scene(b), &err);
   EXPECT_TRUE(w) << err;

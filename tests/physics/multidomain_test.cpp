@@ -142,9 +142,12 @@ TEST(Multidomain, SpinningBodyStretchesLikeFullSpaceAndConservesMomentum) {
   EXPECT_LT(d.p_drift, 1e-10);
 }
 
+// The paper's matrix ([solver] tangent = "symmetric"); the full tangent is checked against
+// finite differences in tangent_test.cpp.
 TEST(Multidomain, UnifiedMatrixIsSymmetricPositiveDefinite) {
   BeamSpec spec = free_bar();
   spec.material.youngs_modulus = 1e5;
+  spec.settings.tangent = TangentModel::Symmetric;
   spec.cuts = {0.13, 0.27};
   auto w = world_or_fail(spec);
   ASSERT_TRUE(w);

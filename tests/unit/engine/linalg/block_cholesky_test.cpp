@@ -441,3 +441,54 @@ TEST(BlockCholesky, TypicalDomainSizes) {
 
 }  // namespace
 }  // namespace quilt
+
+namespace quilt {
+namespace {
+
+// The block LU on asymmetric matrices with a block pattern (the full tangent of the unified
+// system): M + a skew and an asymmetric part, against dense partial-pivot LU.
+TEST(BlockLu, AsymmetricMatricesSolveLikeDenseLu) {
+  std::mt19937 rng(11);
+  for (int trial = 0; trial < 6; ++trial) {
+    BlockPattern p;
+    std::uniform_int_distribution<int> size(1, 9);
+    const int nb = 3 + trial;
+    for (int i = 0; i < nb; ++i) p.sizes.push_back(size(rng));
+    for (int i = 1; i < nb; ++i) p.off_diagonal.emplace_back(i - 1, i);  // a chain
+    if (trial % 2) p.off_diagonal.emplace_back(0, nb - 1);                  // and a cycle (fill)
+    MatX A = random_spd(p, rng);
+    const auto offs = block_offsets(p.sizes);
+    std::normal_distribution<double> g(0.0, 0.3);
+    for (int i = 0; i < nb; ++i)
+      for (int r = 0; r < p.sizes[i]; ++r)
+        for (int c = 0; c < p.sizes[i]; ++c) A(offs[i] + r, offs[i] + c) += (r < c ? 1.0 : 0.0) * g(rng);
+    for (const auto& [i, j] : edge_set(p))
+      for (int r = 0; r < p.sizes[i]; ++r)
+        for (int c = 0; c < p.sizes[j]; ++c) A(offs[i] + r, offs[j] + c) += g(rng);
+    BlockCholesky bc;
+    bc.analyze(p);
+    ASSERT_TRUE(bc.factorize_lu(A));
+    const VecX b = random_vector(static_cast<int>(A.rows()), rng);
+    VecX x = b;
+    bc.solve_lu(x);
+    const VecX ref = A.partialPivLu().solve(b);
+    EXPECT_LT(relative_error(x, ref), 1e-11) << "trial " << trial;
+    EXPECT_LT((A * x - b).norm(), 1e-10 * b.norm());
+  }
+}
+
+TEST(BlockLu, SingularDiagonalBlockIsRejected) {
+  BlockPattern p;
+  p.sizes = {2, 2};
+  p.off_diagonal = {{0, 1}};
+  MatX A = MatX::Identity(4, 4);
+  A.block(0, 0, 2, 2).setZero();  // a zero diagonal block with no coupling to pivot on
+  A(0, 2) = A(2, 0) = 0.0;
+  BlockCholesky bc;
+  bc.analyze(p);
+  EXPECT_FALSE(bc.factorize_lu(A));
+  EXPECT_FALSE(bc.lu_factorized());
+}
+
+}  // namespace
+}  // namespace quilt

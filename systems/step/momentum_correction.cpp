@@ -1,0 +1,162 @@
+#include "systems/step/momentum_correction.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include <Eigen/LU>
+
+#include "systems/step/state_update.hpp"
+#include "systems/step/unified_assembly.hpp"
+
+namespace quilt {
+
+Vec3 domains_centre_of_mass(const std::vector<DomainRef>& domains) {
+  Vec3 s = Vec3::Zero();
+  double m = 0.0;
+  for (const DomainRef& d : domains) {
+    s += d.info->mass * d.frame->c;
+    m += d.info->mass;
+  }
+  return m > 0.0 ? Vec3(s / m) : s;
+}
+
+Vec3 domains_angular_momentum(const std::vector<DomainRef>& domains, const VecX& Q, const Vec3& p,
+                              Mat3* inertia) {
+  thread_local Eigen::Matrix<double, 3, Eigen::Dynamic> B;  // per-thread scratch, grown once
+  Vec3 L = Vec3::Zero();
+  if (inertia) inertia->setZero();
+  for (const DomainRef& d : domains) {
+    if (d.nq == d.r) continue;
+    const RigidFrame& fr = *d.frame;
+    Mat3 J;
+    deformed_inertia(*d.info, *d.sandwich, d.reduced->q, J, B);
+    const auto qd = Q.segment(d.offset, d.r);
+    const Vec3 v = Q.segment<3>(d.offset + d.r), w = Q.segment<3>(d.offset + d.r + 3);
+    const Vec3 arm = fr.c - p;
+    // Σ m r × ẋ about the domain's centre: the ω rows of the exact mass matrix times Q_i.
+    L += d.info->mass * arm.cross(v) + fr.R * (J * (fr.R.transpose() * w) - B * qd);
+    if (inertia)
+      *inertia += d.info->mass * (arm.squaredNorm() * Mat3::Identity() - arm * arm.transpose()) +
+                  fr.R * J * fr.R.transpose();
+  }
+  return L;
+}
+
+Vec3 domains_angular_momentum(const std::vector<DomainRef>& domains, const Vec3& p) {
+  thread_local VecX Q;  // per-thread scratch
+  int n = 0;
+  for (const DomainRef& d : domains) n = std::max(n, d.offset + d.nq);
+  Q.resize(n);
+  gather_velocity(domains, Q);
+  return domains_angular_momentum(domains, Q, p, nullptr);
+}
+
+BodyMotion body_motion(const std::vector<DomainRef>& domains) {
+  BodyMotion m;
+  double mass = 0.0;
+  for (const DomainRef& d : domains) {
+    if (d.nq == d.r) continue;
+    mass += d.info->mass;
+    m.com += d.info->mass * d.frame->c;
+    m.v += d.info->mass * d.frame->v;
+  }
+  if (!(mass > 0.0)) return m;
+  m.com /= mass;
+  m.v /= mass;
+  thread_local VecX Q;  // per-thread scratch
+  int n = 0;
+  for (const DomainRef& d : domains) n = std::max(n, d.offset + d.nq);
+  Q.resize(n);
+  gather_velocity(domains, Q);
+  Mat3 I;
+  const Vec3 L = domains_angular_momentum(domains, Q, m.com, &I);
+  m.w = I.ldlt().solve(L);
+  if (!m.w.allFinite()) m.w.setZero();
+  return m;
+}
+
+Vec3 generalized_torque(const std::vector<DomainRef>& domains, const VecX& F, const Vec3& p) {
+  Vec3 T = Vec3::Zero();
+  for (const DomainRef& d : domains) {
+    if (d.nq == d.r) continue;
+    T += F.segment<3>(d.offset + d.r + 3) + (d.frame->c - p).cross(F.segment<3>(d.offset + d.r));
+  }
+  return T;
+}
+
+namespace {
+
+struct Trial {
+  std::vector<RigidFrame> frames;
+  std::vector<ReducedState> reduced;
+  std::vector<DomainRef> domains;
+  VecX Q, DQ;
+};
+
+}  // namespace
+
+StepStatus MomentumCorrection::run(Registry& registry, const StepContext& ctx) {
+  registry.view<SubspaceModel, UnifiedSystem, StepForces, FemModel>().each(
+      [&](Entity, SubspaceModel& model, UnifiedSystem& sys, StepForces& forces, FemModel& fem) {
+        if (!model.conserve_angular_momentum || !forces.contacts.empty()) return;
+        if (!sys.solution.allFinite()) return;  // the state update reports it
+        const double h = ctx.h;
+        thread_local std::vector<DomainRef> domains;
+        thread_local Trial t;  // per-thread scratch: a warm step allocates nothing
+        gather_domains(registry, model, *model.partition, domains);
+        t.frames.resize(domains.size());
+        t.reduced.resize(domains.size());
+        t.domains = domains;
+        for (std::size_t i = 0; i < domains.size(); ++i) {
+          t.domains[i].frame = &t.frames[i];
+          t.domains[i].reduced = &t.reduced[i];
+        }
+        const Vec3 c0 = domains_centre_of_mass(domains);
+        const Vec3 L0 = domains_angular_momentum(domains, c0);
+        const Vec3 T_ext = generalized_torque(domains, sys.external, c0);
+        const bool damped = fem.damping.alpha != 0.0 || fem.damping.beta != 0.0;
+        Mat3 I;
+        domains_angular_momentum(domains, sys.solution, c0, &I);
+        // δω = α n with n = I⁻¹L̂ (the rigid spin that adds momentum along L); f(α) is |L| after
+        // the state update minus |L(t) + h T(F_ext − D̃Q)|, Q = Q' + C δω.
+        Vec3 n = Vec3::Zero();
+        auto f = [&](double alpha) {
+          const Vec3 dw = alpha * n;
+          t.Q = sys.solution;
+          for (const DomainRef& d : domains) {
+            t.Q.segment<3>(d.offset + d.r) += dw.cross(d.frame->c - c0);
+            t.Q.segment<3>(d.offset + d.r + 3) += dw;
+          }
+          Vec3 target = L0 + h * T_ext;
+          if (damped) {
+            t.DQ.noalias() = sys.damping * t.Q;
+            target -= h * generalized_torque(domains, t.DQ, c0);
+          }
+          for (std::size_t i = 0; i < domains.size(); ++i) {
+            t.frames[i] = *domains[i].frame;
+            t.reduced[i].q = domains[i].reduced->q;  // assignment keeps the trial's storage
+            t.reduced[i].qd = domains[i].reduced->qd;
+          }
+          advance_domains(t.domains, t.Q, h, step_motion(model, sys));
+          const Vec3 L = domains_angular_momentum(t.domains, domains_centre_of_mass(t.domains));
+          if (n == Vec3::Zero()) n = I.ldlt().solve(target.normalized());
+          return L.norm() - target.norm();
+        };
+        const double scale = L0.norm();
+        if (!(scale > 0.0)) return;  // nothing spins: nothing to keep
+        double a0 = 0.0, f0 = f(0.0);
+        if (!std::isfinite(f0) || !n.allFinite()) return;
+        // |L| is linear in α up to the O(h|ω|) turn of the frames: L̂·(I n) = 1 gives the first
+        // guess, secant steps the rest (two or three to round-off).
+        double a1 = -f0, f1 = f(a1);
+        for (int it = 0; it < 8 && std::abs(f1) > 1e-15 * scale && f1 != f0; ++it) {
+          const double a2 = a1 - f1 * (a1 - a0) / (f1 - f0);
+          a0 = a1, f0 = f1, a1 = a2, f1 = f(a1);
+        }
+        if (!std::isfinite(f1) || std::abs(f1) > 1e-9 * scale) return;  // not converged: leave Q'
+        sys.solution = t.Q;  // the last residual's Q: Q' + C δω
+      });
+  return {};
+}
+
+}  // namespace quilt

@@ -1,0 +1,63 @@
+// Stage 6 of DESIGN §1, before the state update: a free body keeps its angular momentum.
+// Backward Euler cannot (L′ − L = h Σ m v′ × v: a spinning two-mass spring converged keeps ~0.5
+// of L after 1 s at h = 1/60); on the free bar of tests/physics/rotation_test (3 domains, 10
+// rad/s, h = 1/60) the solve alone keeps 0.65 of it after 1 s. The correction adds one common
+// angular velocity δω = α I⁻¹L̂ to every domain (ω_i += δω, v_i += δω × (c_i − c̄)), which
+// leaves the deformation rates, the linear momentum and the centre of mass as the solve gave
+// them, with α such that |L| about the centre of mass after the state update is
+//   |L(t) + h T(F_ext − D̃ Q')|,
+// the torque of the external and damping forces alone (the elastic and coupling forces are
+// internal: their torque vanishes). L is measured exactly (deformed inertia and the
+// deformation–rotation coupling, whatever inertia model the solve uses); the frames' turn with
+// δω makes α a scalar root, found by secant steps to round-off.
+// Only the magnitude is restored; the direction is the solve's. Restoring the whole vector
+// (a 3 × 3 solve for δω) injects spin about the body's axis of least inertia whenever the
+// solve tilts L, and the next solve answers it with the opposite spin, larger: on the same bar
+// the twirl grew 3× a step and the bar blew up within 10 steps.
+// It stands aside on a step with contacts (their impulses and the reactions sent to Bullet come
+// from the solve's velocities), and for bodies with pins or the two-step baseline (set at load).
+#pragma once
+#include <vector>
+
+#include "quilt/components/fem_model.hpp"
+#include "quilt/components/step_forces.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/components/unified_system.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/schedule/system.hpp"
+#include "systems/step/domain_kinematics.hpp"
+
+namespace quilt {
+
+/// Centre of mass of the domains (free ones; Σ m_i c_i / Σ m_i).
+Vec3 domains_centre_of_mass(const std::vector<DomainRef>& domains);
+
+/// Angular momentum about `p` of the full-space velocity field the free domains reconstruct at
+/// their current shape with velocities Q, Σ_i m_i (c_i − p) × v_i + R_i (J_i(q) ω̂_i − B_i(q) q̇_i),
+/// exactly (DESIGN §2 "exact inertia"); and, if asked, their inertia about p at that shape.
+Vec3 domains_angular_momentum(const std::vector<DomainRef>& domains, const VecX& Q, const Vec3& p,
+                              Mat3* inertia);
+/// The same with the domains' own velocities.
+Vec3 domains_angular_momentum(const std::vector<DomainRef>& domains, const Vec3& p);
+
+/// The common rigid motion of a body's (free) domains: centre of mass, its velocity and the
+/// angular velocity ω̄ = I⁻¹L (exact inertia about the centre of mass), from their own state.
+struct BodyMotion {
+  Vec3 com = Vec3::Zero();
+  Vec3 v = Vec3::Zero();
+  Vec3 w = Vec3::Zero();
+};
+BodyMotion body_motion(const std::vector<DomainRef>& domains);
+
+/// Torque about `p` of a generalized force F over the unified vector: Σ_i τ_i + (c_i − p) × f_i.
+Vec3 generalized_torque(const std::vector<DomainRef>& domains, const VecX& F, const Vec3& p);
+
+// reads: SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState · writes: UnifiedSystem
+struct MomentumCorrection {
+  static constexpr std::string_view name = "momentum_correction";
+  using reads = Reads<SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState>;
+  using writes = Writes<UnifiedSystem>;
+  StepStatus run(Registry& registry, const StepContext& ctx);
+};
+
+}  // namespace quilt
