@@ -75,6 +75,8 @@ struct BeamSpec {
   double spring_stiffness = 1e6;      ///< N/m (method springs)
   int newton_iterations = 0;          ///< 0: the method's default
   InertiaModel inertia = InertiaModel::Paper;
+  TangentModel tangent = TangentModel::Auto;
+  AngularMomentum momentum = AngularMomentum::Conserve;
   Vec3 angular_velocity = Vec3::Zero();
   std::string bake_dir;
 };
@@ -87,6 +89,8 @@ SceneDesc make_scene(const BeamSpec& s) {
   scene.settings.gravity = s.gravity;
   scene.settings.newton_iterations = s.newton_iterations;
   scene.settings.inertia = s.inertia;
+  scene.settings.tangent = s.tangent;
+  scene.settings.angular_momentum = s.momentum;
   scene.settings.reconstruct = ReconstructMode::Probes;  // positions() reconstructs on demand
   BodyDesc b;
   b.name = "beam";
@@ -516,15 +520,24 @@ int run_stability(const StabilityOpts& o) {
       BodyMethod method;
       int newton;
       InertiaModel inertia;
+      TangentModel tangent;
+      AngularMomentum momentum;
     };
-    const std::vector<Variant> variants = {{"full h", BodyMethod::Full, 0, InertiaModel::Paper},
-                                           {"multidomain 1 Newton (paper)", BodyMethod::Multidomain, 1, InertiaModel::Paper},
-                                           {"multidomain 3 Newton", BodyMethod::Multidomain, 3, InertiaModel::Paper},
-                                           {"multidomain 5 Newton", BodyMethod::Multidomain, 5, InertiaModel::Paper},
-                                           {"multidomain exact inertia", BodyMethod::Multidomain, 1, InertiaModel::Exact}};
+    const auto P = InertiaModel::Paper;
+    const auto Sym = TangentModel::Symmetric, Full = TangentModel::Full;
+    const auto Solver = AngularMomentum::Solver, Keep = AngularMomentum::Conserve;
+    const std::vector<Variant> variants = {
+        {"full h", BodyMethod::Full, 0, P, Sym, Solver},
+        {"multidomain 1 Newton (paper)", BodyMethod::Multidomain, 1, P, Sym, Solver},
+        {"multidomain 3 Newton (paper)", BodyMethod::Multidomain, 3, P, Sym, Solver},
+        {"multidomain exact inertia (paper)", BodyMethod::Multidomain, 1, InertiaModel::Exact, Sym, Solver},
+        {"multidomain full tangent", BodyMethod::Multidomain, 1, P, Full, Solver},
+        {"multidomain full tangent 3 Newton", BodyMethod::Multidomain, 3, P, Full, Solver},
+        {"multidomain default (full tangent + |L| kept)", BodyMethod::Multidomain, 1, P, Full, Keep}};
     for (const auto& v : variants) {
       BeamSpec s = base;
       s.method = v.method, s.newton_iterations = v.newton, s.inertia = v.inertia, s.tag = "spin_" + method_name(v.method);
+      s.tangent = v.tangent, s.momentum = v.momentum;
       auto world = build(s);
       Trace tr;
       SpinRow r = run_spin(*world, v.name, w, spin_steps, 1, h_spin, tr);
