@@ -91,6 +91,7 @@ struct Trial {
   std::vector<ReducedState> reduced;
   std::vector<DomainRef> domains;
   VecX Q, DQ;
+  std::vector<Vec3> arms;
 };
 
 }  // namespace
@@ -120,11 +121,14 @@ StepStatus MomentumCorrection::run(Registry& registry, const StepContext& ctx) {
         // δω = α n with n = I⁻¹L̂ (the rigid spin that adds momentum along L); f(α) is |L| after
         // the state update minus |L(t) + h T(F_ext − D̃Q)|, Q = Q' + C δω.
         Vec3 n = Vec3::Zero();
+        t.arms.resize(domains.size());
+        for (std::size_t i = 0; i < domains.size(); ++i) t.arms[i] = domains[i].frame->c - c0;
         auto f = [&](double alpha) {
           const Vec3 dw = alpha * n;
           t.Q = sys.solution;
-          for (const DomainRef& d : domains) {
-            t.Q.segment<3>(d.offset + d.r) += dw.cross(d.frame->c - c0);
+          for (std::size_t i = 0; i < domains.size(); ++i) {
+            const DomainRef& d = domains[i];
+            t.Q.segment<3>(d.offset + d.r) += dw.cross(t.arms[i]);
             t.Q.segment<3>(d.offset + d.r + 3) += dw;
           }
           Vec3 target = L0 + h * T_ext;
@@ -146,6 +150,16 @@ StepStatus MomentumCorrection::run(Registry& registry, const StepContext& ctx) {
         if (!(scale > 0.0)) return;  // nothing spins: nothing to keep
         double a0 = 0.0, f0 = f(0.0);
         if (!std::isfinite(f0) || !n.allFinite()) return;
+        // The spin δω is an impulse spread over the step, so its velocity field δω × a is taken
+        // with the arms a at the step's midpoint: halfway between the centres at the start and
+        // where the step leaves them. Measured on the bar (10 rad/s, h = 1/60), time-averaged
+        // stretch against the full-space steady state: start arms +13% (δω × a points off the
+        // orbit by hω/2 outward and pushed the domains out every step), end arms −10%,
+        // midpoint +2.1%; at 40 rad/s, h = 1/120: +0.7%, −14%, −4.0%.
+        {
+          const Vec3 c1 = domains_centre_of_mass(t.domains);
+          for (std::size_t i = 0; i < domains.size(); ++i) t.arms[i] = 0.5 * (t.arms[i] + (t.frames[i].c - c1));
+        }
         // |L| is linear in α up to the O(h|ω|) turn of the frames: L̂·(I n) = 1 gives the first
         // guess, secant steps the rest (two or three to round-off).
         double a1 = -f0, f1 = f(a1);

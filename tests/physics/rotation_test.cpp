@@ -207,10 +207,8 @@ TEST(Rotation, SpinningFreeBarKeepsItsSpin) {
   SpinSpec s;
   const SpinResult r = spin(s);
   report("3 domains × 20 modes, exact forces", s, r);
-  // Physics predicts 0.998 (the inertia of the stretched bar). The time-averaged stretch lands
-  // 13% above the full-space steady state (measured 0.933 mm against 0.824 mm; the springs
-  // baseline 3.6%): the issue asks for 10%, not met yet (see the closing note of issue 16).
-  expect_kept(s, r, 0.99, 0.15);
+  // Physics predicts 0.998 (the inertia of the stretched bar).
+  expect_kept(s, r, 0.99, 0.1);
   // Without the correction: backward Euler's own loss of the domains' orbital motion.
   SpinSpec off = s;
   off.momentum = AngularMomentum::Solver;
@@ -251,7 +249,7 @@ TEST(Rotation, SpinningFreeBarWithCubatureKeepsItsSpin) {
     s.interface = ic;
     const SpinResult r = spin(s);
     report(ic == InterfaceCubature::Uniform ? "domain + uniform interface cubature" : "domain + non-uniform interface cubature", s, r);
-    expect_kept(s, r, 0.99, 0.15);
+    expect_kept(s, r, 0.99, 0.1);
   }
 }
 
