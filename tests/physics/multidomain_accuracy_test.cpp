@@ -138,15 +138,17 @@ TEST(MultidomainAccuracy, SoftBeamLargeRotationWithOneAndThreeNewtonSteps) {
   for (const Vec3& p : ref.tip) peak = std::max(peak, (p - ref.tip.front()).norm());
   struct Case {
     int modes, newton;
+    TangentModel tangent = TangentModel::Auto;  // the clamped beam: the paper's symmetric matrix
   };
-  for (const Case c : {Case{20, 1}, Case{20, 3}, Case{40, 3}}) {
+  for (const Case c : {Case{20, 1}, Case{20, 3}, Case{40, 3}, Case{20, 3, TangentModel::Full}}) {
     BeamSpec b = beam(c.modes, BasisMethod::InterfaceAware, 1e6);
     b.settings.newton_iterations = c.newton;
+    b.settings.tangent = c.tangent;
     const SimRun run = simulate(b);
     ASSERT_TRUE(run.ok) << run.failure;
     const double e = tip_error(run, ref);
-    std::printf("E = 1e6 (peak tip displacement %.3f m), %d modes, %d Newton iteration(s): max tip error %.2f%% of the peak\n",
-                peak, c.modes, c.newton, 100 * e);
+    std::printf("E = 1e6 (peak tip displacement %.3f m), %d modes, %d Newton iteration(s)%s: max tip error %.2f%% of the peak\n",
+                peak, c.modes, c.newton, c.tangent == TangentModel::Full ? ", full tangent" : "", 100 * e);
     EXPECT_LT(e, 0.25);  // bounded; the issue asks for the numbers, reported above
   }
 }
