@@ -27,8 +27,9 @@ struct ElementRule {
   VecX weights;                 ///< ≥ 0 (uniform: every row of the element's contribution)
   double training_error = 0.0;  ///< relative, on the training poses
   /// Non-uniform interface rules: the same elements, one weight set per component (each
-  /// owner's F rows; all f rows; all τ rows — shared by the owners so momentum is kept), and
-  /// the component of every row of the group's vector. Empty: uniform.
+  /// owner's F rows; all rigid rows, f and τ of every owner, in one set so the forces keep
+  /// the body's linear and angular momentum), and the component of every row of the group's
+  /// vector. Empty: uniform.
   std::vector<VecX> component_weights;
   std::vector<int> row_component;
 };
