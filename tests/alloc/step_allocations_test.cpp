@@ -61,6 +61,7 @@ INSTANTIATE_TEST_SUITE_P(
                     Case{"beam3_subspace", "beam3_tet.toml", {"body.beam3.method=\"subspace\""}, 5},
                     Case{"hammock", "paper/hammock.toml", {}, 5},
                     Case{"drop_contact", "contact/drop.toml", {}, 60},
+                    Case{"thrown_bar", "thrown_bar.toml", {}, 5},  // full tangent, block LU, momentum correction
                     Case{"hammock_box", "contact/box_on_hammock.toml", {}, 60}),
     [](const testing::TestParamInfo<Case>& i) { return std::string(i.param.name); });
 
