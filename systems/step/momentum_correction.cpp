@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <cmath>
 
-#include <Eigen/LU>
 
 #include "systems/step/state_update.hpp"
 #include "systems/step/unified_assembly.hpp"
