@@ -50,28 +50,32 @@ Vec3 domains_angular_momentum(const std::vector<DomainRef>& domains, const Vec3&
   return domains_angular_momentum(domains, Q, p, nullptr);
 }
 
-BodyMotion body_motion(const std::vector<DomainRef>& domains) {
+BodyMotion body_motion(const std::vector<DomainRef>& domains, const VecX& Q) {
   BodyMotion m;
   double mass = 0.0;
   for (const DomainRef& d : domains) {
     if (d.nq == d.r) continue;
     mass += d.info->mass;
     m.com += d.info->mass * d.frame->c;
-    m.v += d.info->mass * d.frame->v;
+    m.v += d.info->mass * Q.segment<3>(d.offset + d.r);
   }
   if (!(mass > 0.0)) return m;
   m.com /= mass;
   m.v /= mass;
-  thread_local VecX Q;  // per-thread scratch
-  int n = 0;
-  for (const DomainRef& d : domains) n = std::max(n, d.offset + d.nq);
-  Q.resize(n);
-  gather_velocity(domains, Q);
   Mat3 I;
   const Vec3 L = domains_angular_momentum(domains, Q, m.com, &I);
   m.w = I.ldlt().solve(L);
   if (!m.w.allFinite()) m.w.setZero();
   return m;
+}
+
+BodyMotion body_motion(const std::vector<DomainRef>& domains) {
+  thread_local VecX Q;  // per-thread scratch
+  int n = 0;
+  for (const DomainRef& d : domains) n = std::max(n, d.offset + d.nq);
+  Q.resize(n);
+  gather_velocity(domains, Q);
+  return body_motion(domains, Q);
 }
 
 Vec3 generalized_torque(const std::vector<DomainRef>& domains, const VecX& F, const Vec3& p) {
@@ -119,6 +123,8 @@ StepStatus MomentumCorrection::run(Registry& registry, const StepContext& ctx) {
         domains_angular_momentum(domains, sys.solution, c0, &I);
         // δω = α n with n = I⁻¹L̂ (the rigid spin that adds momentum along L); f(α) is |L| after
         // the state update minus |L(t) + h T(F_ext − D̃Q)|, Q = Q' + C δω.
+        const CommonMotion motion = step_motion(model, sys);
+        const BodyMotion start = motion == CommonMotion::AboutPrediction ? body_motion(domains) : BodyMotion{};
         Vec3 n = Vec3::Zero();
         t.arms.resize(domains.size());
         for (std::size_t i = 0; i < domains.size(); ++i) t.arms[i] = domains[i].frame->c - c0;
@@ -140,7 +146,7 @@ StepStatus MomentumCorrection::run(Registry& registry, const StepContext& ctx) {
             t.reduced[i].q = domains[i].reduced->q;  // assignment keeps the trial's storage
             t.reduced[i].qd = domains[i].reduced->qd;
           }
-          advance_domains(t.domains, t.Q, h, step_motion(model, sys));
+          advance_domains(t.domains, t.Q, h, motion, &start);
           const Vec3 L = domains_angular_momentum(t.domains, domains_centre_of_mass(t.domains));
           if (n == Vec3::Zero()) n = I.ldlt().solve(target.normalized());
           return L.norm() - target.norm();

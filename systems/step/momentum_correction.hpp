@@ -49,6 +49,8 @@ struct BodyMotion {
   Vec3 w = Vec3::Zero();
 };
 BodyMotion body_motion(const std::vector<DomainRef>& domains);
+/// The same with the velocities Q instead of the domains' own (positions from the domains).
+BodyMotion body_motion(const std::vector<DomainRef>& domains, const VecX& Q);
 
 /// Torque about `p` of a generalized force F over the unified vector: Σ_i τ_i + (c_i − p) × f_i.
 Vec3 generalized_torque(const std::vector<DomainRef>& domains, const VecX& F, const Vec3& p);

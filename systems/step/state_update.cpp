@@ -11,7 +11,8 @@
 
 namespace quilt {
 
-void advance_domains(const std::vector<DomainRef>& domains, const VecX& Q, double h, CommonMotion common) {
+void advance_domains(const std::vector<DomainRef>& domains, const VecX& Q, double h, CommonMotion common,
+                     const BodyMotion* start) {
   // The body's common rigid motion (centre-of-mass velocity v̄, ω̄ = I⁻¹L with exact inertia)
   // is integrated exactly, Δ = exp(h[ω̄]×) about the centre of mass c̄, and each domain's
   // motion relative to it linearly. Linearised about the prediction (the full tangent), the
@@ -29,21 +30,9 @@ void advance_domains(const std::vector<DomainRef>& domains, const VecX& Q, doubl
   BodyMotion m;
   Mat3 turn = Mat3::Identity();
   if (common == CommonMotion::AboutPrediction) {
-    m = body_motion(domains);
+    m = start ? *start : body_motion(domains);
   } else if (common == CommonMotion::AboutStart) {
-    double mass = 0.0;
-    for (const DomainRef& d : domains) {
-      if (d.nq == d.r) continue;
-      mass += d.info->mass;
-      m.com += d.info->mass * d.frame->c;
-      m.v += d.info->mass * Q.segment<3>(d.offset + d.r);
-    }
-    m.com /= mass;
-    m.v /= mass;
-    Mat3 I;
-    const Vec3 L = domains_angular_momentum(domains, Q, m.com, &I);
-    m.w = I.ldlt().solve(L);
-    if (!m.w.allFinite()) m.w.setZero();
+    m = body_motion(domains, Q);
   }
   if (common != CommonMotion::None) turn = rotation_exp(h * m.w);
   for (const DomainRef& d : domains) {
@@ -116,12 +105,14 @@ StepStatus ReducedNewton::run(Registry& registry, const StepContext& ctx) {
           MhD += (h * h) * sys.inertial_stiffness;
           inertial_offset.noalias() = h * (sys.fictitious_jacobian * sys.velocity);
         }
+        const CommonMotion motion = step_motion(model, sys);
+        const BodyMotion start_motion = motion == CommonMotion::AboutPrediction ? body_motion(domains) : BodyMotion{};
         auto residual_at = [&](const VecX& Q, bool stiffness, VecX& r) {
           for (std::size_t i = 0; i < domains.size(); ++i) {
             frames[i] = *domains[i].frame;
             reduced[i] = *domains[i].reduced;
           }
-          advance_domains(trial, Q, h, step_motion(model, sys));
+          advance_domains(trial, Q, h, motion, &start_motion);
           evaluate_domain_elasticity(model, trial, stiffness, sys.project_stiffness);
           evaluate_coupling(model, trial, stiffness, sys.project_stiffness, sys);
           assemble_force_and_stiffness(model, trial, forces, settings.gravity, stiffness, sys);

@@ -15,10 +15,16 @@
 
 namespace quilt {
 
+struct BodyMotion;  // systems/step/momentum_correction.hpp
+
 /// Moves every domain by Q' over h in place (frame and reduced coordinates). With a common
 /// motion (a body without anchored domains) the body's common rigid motion is integrated
 /// exactly and only each domain's motion relative to it linearly (see the definition).
-void advance_domains(const std::vector<DomainRef>& domains, const VecX& Q, double h, CommonMotion common);
+/// `start`, when given, is body_motion(domains) at their current (start) state: callers that
+/// advance copies of one start state many times (Newton trials, the momentum correction's
+/// root search) compute it once.
+void advance_domains(const std::vector<DomainRef>& domains, const VecX& Q, double h, CommonMotion common,
+                     const BodyMotion* start = nullptr);
 /// The common motion this step's solve was linearised for (about the prediction only when
 /// assemble_predicted ran; a contact step falls back to the start).
 inline CommonMotion step_motion(const SubspaceModel& model, const UnifiedSystem& sys) {

@@ -100,12 +100,26 @@ bool solve_two_step(const SubspaceModel& model, UnifiedSystem& sys) {
   // Index lists, blocks and factorizations in per-thread scratch, so a warm step of one
   // two-step body allocates nothing (bodies of different sizes resize it in turn). The blocks
   // are gathered by hand: Eigen's indexed views evaluated their products into temporaries.
+  // One diagonal block's factorization: LLT, or LU when A is not symmetric (non-uniform
+  // interface weights; LLT reads one triangle only).
+  struct BlockSolver {
+    Eigen::LLT<MatX> llt;
+    Eigen::PartialPivLU<MatX> lu;
+    bool factor(const MatX& M, bool asymmetric) {
+      if (!asymmetric) return llt.compute(M).info() == Eigen::Success;
+      lu.compute(M);
+      return lu.rcond() > 1e-300 && lu.matrixLU().allFinite();
+    }
+    void solve(VecX& x, bool asymmetric) const {
+      if (asymmetric) x = lu.solve(x);
+      else llt.solveInPlace(x);
+    }
+  };
   struct Scratch {
     std::vector<int> rigid, deform;
     MatX Arr, Aqq, Aqr;
     VecX V, bq;
-    Eigen::LLT<MatX> llt_r, llt_q;
-    Eigen::PartialPivLU<MatX> lu_r, lu_q;  // non-uniform interface weights: A is not symmetric
+    BlockSolver r, q;
   };
   thread_local Scratch t;
   t.rigid.clear();
@@ -122,41 +136,26 @@ bool solve_two_step(const SubspaceModel& model, UnifiedSystem& sys) {
     t.Arr.resize(nr, nr);
     for (int j = 0; j < nr; ++j)
       for (int i = 0; i < nr; ++i) t.Arr(i, j) = A(t.rigid[i], t.rigid[j]);
-    // LLT reads one triangle only, which an asymmetric A (non-uniform weights) does not fit.
-    if (model.asymmetric) {
-      t.lu_r.compute(t.Arr);
-      if (!(t.lu_r.rcond() > 1e-300) || !t.lu_r.matrixLU().allFinite()) return false;
-    } else {
-      t.llt_r.compute(t.Arr);
-      if (t.llt_r.info() != Eigen::Success) return false;
-    }
+    if (!t.r.factor(t.Arr, model.asymmetric)) return false;
     // V = A_rr⁻¹ (b_r − A_rq q̇)
     for (int i = 0; i < nr; ++i) {
       double v = sys.b[t.rigid[i]];
       for (int j = 0; j < nd; ++j) v -= A(t.rigid[i], t.deform[j]) * sys.velocity[t.deform[j]];
       t.V[i] = v;
     }
-    if (model.asymmetric) t.V = t.lu_r.solve(t.V);
-    else t.llt_r.solveInPlace(t.V);
+    t.r.solve(t.V, model.asymmetric);
   }
   t.Aqq.resize(nd, nd);
   for (int j = 0; j < nd; ++j)
     for (int i = 0; i < nd; ++i) t.Aqq(i, j) = A(t.deform[i], t.deform[j]);
-  if (model.asymmetric) {
-    t.lu_q.compute(t.Aqq);
-    if (!(t.lu_q.rcond() > 1e-300) || !t.lu_q.matrixLU().allFinite()) return false;
-  } else {
-    t.llt_q.compute(t.Aqq);
-    if (t.llt_q.info() != Eigen::Success) return false;
-  }
+  if (!t.q.factor(t.Aqq, model.asymmetric)) return false;
   t.bq.resize(nd);
   for (int i = 0; i < nd; ++i) {
     double v = sys.b[t.deform[i]];
     for (int j = 0; j < nr; ++j) v -= A(t.deform[i], t.rigid[j]) * t.V[j];
     t.bq[i] = v;
   }
-  if (model.asymmetric) t.bq = t.lu_q.solve(t.bq);
-  else t.llt_q.solveInPlace(t.bq);
+  t.q.solve(t.bq, model.asymmetric);
   for (int i = 0; i < nr; ++i) sys.solution[t.rigid[i]] = t.V[i];
   for (int i = 0; i < nd; ++i) sys.solution[t.deform[i]] = t.bq[i];
   return true;

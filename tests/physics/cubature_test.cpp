@@ -206,22 +206,28 @@ TEST(Cubature, InterfaceCubatureConservesLinearMomentum) {
   EXPECT_LT(L_drift[1], 1.5 * L_drift[0] + 0.01);
 }
 
+// A free, weightless small beam cut at `cuts` whose interfaces use the given rule (12
+// samples from 20 training poses).
+std::unique_ptr<World> free_beam_with_interface_rule(InterfaceCubature ic, std::vector<double> cuts, std::string* err) {
+  test::BeamSpec b = small_beam();
+  b.clamped = false;
+  b.gravity = Vec3::Zero();
+  b.cuts = std::move(cuts);
+  SceneDesc scene = test::make_beam_scene(b);
+  scene.bodies[0].cubature.interface = ic;
+  scene.bodies[0].cubature.samples = 12;
+  scene.bodies[0].cubature.training_poses = 20;
+  return test::make_world(scene, err);
+}
+
 // The coupling forces are internal: their torque about any point vanishes, with each element's
 // weights shared by every rigid row (f and τ of all its owners). Checked on a bent, turned and
 // stretched state, for the uniform rule and the non-uniform one (whose separate f and τ sets
 // left a torque error (w_f − w_τ)(cᵢ − cⱼ) × fᵢ per element before).
 TEST(Cubature, InterfaceRulesExertNoNetTorque) {
   for (InterfaceCubature ic : {InterfaceCubature::Exact, InterfaceCubature::Uniform, InterfaceCubature::Nonuniform}) {
-    test::BeamSpec b = small_beam();
-    b.clamped = false;
-    b.gravity = Vec3::Zero();
-    b.cuts = {0.35, 0.7};
-    SceneDesc scene = test::make_beam_scene(b);
-    scene.bodies[0].cubature.interface = ic;
-    scene.bodies[0].cubature.samples = 12;
-    scene.bodies[0].cubature.training_poses = 20;
     std::string err;
-    auto w = test::make_world(scene, &err);
+    auto w = free_beam_with_interface_rule(ic, {0.35, 0.7}, &err);
     ASSERT_TRUE(w) << err;
     const Mat3X X0 = w->positions(0);
     const int n = static_cast<int>(X0.cols());
@@ -265,15 +271,8 @@ TEST(Cubature, InterfaceRulesExertNoNetTorque) {
 // A rule left empty by the bake (an interface whose training forces were all zero) must not
 // switch the coupling off: the group falls back to exact evaluation.
 TEST(Cubature, EmptyInterfaceRuleFallsBackToExactEvaluation) {
-  test::BeamSpec b = small_beam();
-  b.clamped = false;
-  b.gravity = Vec3::Zero();
-  SceneDesc scene = test::make_beam_scene(b);
-  scene.bodies[0].cubature.interface = InterfaceCubature::Uniform;
-  scene.bodies[0].cubature.samples = 12;
-  scene.bodies[0].cubature.training_poses = 20;
   std::string err;
-  auto w = test::make_world(scene, &err);
+  auto w = free_beam_with_interface_rule(InterfaceCubature::Uniform, small_beam().cuts, &err);
   ASSERT_TRUE(w) << err;
   const Mat3X X0 = w->positions(0);
   const int n = static_cast<int>(X0.cols());

@@ -39,16 +39,10 @@ struct Fixture {
   void restore() {
     for (std::size_t i = 0; i < domains.size(); ++i) *domains[i].frame = frames[i], *domains[i].reduced = reduced[i];
   }
-  // The whole generalized force (elastic, coupling, user, inertial) at the state displaced by δ
-  // (in Q's units), with the saved velocities.
-  VecX force_at(const VecX& delta) {
-    restore();
-    advance_domains(domains, delta, 1.0, CommonMotion::None);  // the map whose derivative is hG
-    for (std::size_t i = 0; i < domains.size(); ++i) {
-      const DomainRef& d = domains[i];
-      d.reduced->qd = reduced[i].qd;
-      d.frame->v = frames[i].v;
-      d.frame->w = frames[i].w;
+  // Every stage at the domains' current state (fictitious forces without the Euler term),
+  // as one step of the pipeline evaluates them; leaves sys holding F, K̃ and J.
+  void evaluate() {
+    for (const DomainRef& d : domains) {
       compute_local_positions(model->assembly->rest_x, *d.info, *d.basis, d.reduced->q, d.forces->local_positions);
       compute_fictitious_force(*d.sandwich, d.frame->R.transpose() * d.frame->w, Vec3::Zero(), *d.reduced,
                                d.forces->fictitious);
@@ -57,6 +51,18 @@ struct Fixture {
     evaluate_coupling(*model, domains, true, false, *sys);
     sys->newton_iterations = 0;
     assemble_force_and_stiffness(*model, domains, *forces, Vec3::Zero(), true, *sys);
+  }
+  // The whole generalized force (elastic, coupling, user, inertial) at the state displaced by δ
+  // (in Q's units), with the saved velocities.
+  VecX force_at(const VecX& delta) {
+    restore();
+    advance_domains(domains, delta, 1.0, CommonMotion::None);  // the map whose derivative is hG
+    for (std::size_t i = 0; i < domains.size(); ++i) {
+      domains[i].reduced->qd = reduced[i].qd;
+      domains[i].frame->v = frames[i].v;
+      domains[i].frame->w = frames[i].w;
+    }
+    evaluate();
     VecX F = sys->force;
     restore();
     return F;
@@ -67,13 +73,8 @@ struct Fixture {
     for (const DomainRef& d : domains) {
       d.reduced->qd = Q.segment(d.offset, d.r);
       if (d.nq > d.r) d.frame->v = Q.segment<3>(d.offset + d.r), d.frame->w = Q.segment<3>(d.offset + d.r + 3);
-      compute_fictitious_force(*d.sandwich, d.frame->R.transpose() * d.frame->w, Vec3::Zero(), *d.reduced,
-                               d.forces->fictitious);
     }
-    evaluate_domain_elasticity(*model, domains, true, false);
-    evaluate_coupling(*model, domains, true, false, *sys);
-    sys->newton_iterations = 0;
-    assemble_force_and_stiffness(*model, domains, *forces, Vec3::Zero(), true, *sys);
+    evaluate();
     VecX F = sys->explicit_force;
     restore();
     return F;
