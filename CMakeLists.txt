@@ -150,7 +150,7 @@ set(QUILT_PUBLIC_INTERNAL_HEADERS
   engine/ecs/entity.hpp engine/error.hpp engine/fem/fem_assembly.hpp
   engine/fem/modal_analysis.hpp engine/fem/static_solve.hpp engine/fem/tet_kernel.hpp
   engine/fixed_step_clock.hpp engine/io/rigid_desc.hpp engine/io/scene_desc.hpp
-  engine/io/scene_toml.hpp engine/linalg/sparse_cholesky.hpp engine/math/types.hpp
+  engine/io/load_limits.hpp engine/io/scene_toml.hpp engine/linalg/sparse_cholesky.hpp engine/math/types.hpp
   engine/step_status.hpp)
 foreach(h IN LISTS QUILT_PUBLIC_INTERNAL_HEADERS)
   get_filename_component(dir "${h}" DIRECTORY)

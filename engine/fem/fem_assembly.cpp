@@ -51,6 +51,9 @@ std::shared_ptr<const FemAssembly> make_fem_assembly(const TetMesh& mesh,
 
   // Pattern: vertex adjacency (including self), expanded to 3×3 blocks.
   std::vector<std::vector<int>> adj(n);
+  // Every vertex has its diagonal block, even one no tet uses: solvers index the diagonal of
+  // each dof (mass, pins) and must find it.
+  for (int a = 0; a < n; ++a) adj[a].push_back(a);
   for (const auto& tet : mesh.tets)
     for (int a : tet)
       for (int b : tet) adj[a].push_back(b);

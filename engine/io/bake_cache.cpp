@@ -37,6 +37,7 @@ class Reader {
     return true;
   }
   std::size_t pos() const { return pos_; }
+  std::size_t left() const { return s_.size() - pos_; }
 
  private:
   const std::string& s_;
@@ -44,6 +45,22 @@ class Reader {
 };
 
 }  // namespace
+
+std::string basis_data_problem(const BasisData& b) {
+  if (b.U.cols() < 1 || b.U.rows() < 3 || b.U.rows() % 3 != 0 || b.U.cols() > b.U.rows())
+    return "basis is " + std::to_string(b.U.rows()) + " x " + std::to_string(b.U.cols()) +
+           " (expected 3n rows and 1..3n modes)";
+  if (!b.U.allFinite()) return "basis holds non-finite values";
+  for (Eigen::Index k = 0; k < b.U.cols(); ++k)
+    if (!(b.U.col(k).squaredNorm() > 0.0)) return "mode " + std::to_string(k) + " is zero";
+  if (b.frequencies_hz.size() != 0 && b.frequencies_hz.size() != b.U.cols())
+    return std::to_string(b.frequencies_hz.size()) + " frequencies for " + std::to_string(b.U.cols()) + " modes";
+  if (!b.frequencies_hz.allFinite() || (b.frequencies_hz.array() < 0.0).any())
+    return "frequencies are not finite and non-negative";
+  if (!b.pool_singular_values.allFinite() || (b.pool_singular_values.array() < 0.0).any())
+    return "pool singular values are not finite and non-negative";
+  return {};
+}
 
 Status save_bake_cache(const std::string& path, std::uint64_t key,
                        const std::vector<BasisData>& bases) {
@@ -93,18 +110,25 @@ Result<std::vector<BasisData>> load_bake_cache_bytes(const std::string& s, std::
   if (version != kBakeFormatVersion)
     return bad("bake format version " + std::to_string(version) + ", expected " + std::to_string(kBakeFormatVersion));
   if (file_key != key) return bad("bake is stale (mesh, partition, material or settings changed)");
+  // A valid checksum proves no accident, not good intent: every count must fit the bytes left
+  // before anything is allocated for it.
+  if (count > r.left() / 16) return bad("bake file declares " + std::to_string(count) + " domains; it is too short");
   std::vector<BasisData> bases(count);
-  for (auto& b : bases) {
+  for (std::size_t d = 0; d < bases.size(); ++d) {
+    BasisData& b = bases[d];
     std::uint32_t rows, cols, nf, ns;
     if (!r.get(rows) || !r.get(cols)) return bad("bake file is truncated");
+    if (static_cast<std::uint64_t>(rows) * cols > r.left() / sizeof(double)) return bad("bake file is truncated");
     b.U.resize(rows, cols);
-    if (!r.get_doubles(b.U.data(), static_cast<std::size_t>(rows) * cols) || !r.get(nf))
+    if (!r.get_doubles(b.U.data(), static_cast<std::size_t>(rows) * cols) || !r.get(nf) || nf > r.left() / sizeof(double))
       return bad("bake file is truncated");
     b.frequencies_hz.resize(nf);
-    if (!r.get_doubles(b.frequencies_hz.data(), nf) || !r.get(ns)) return bad("bake file is truncated");
+    if (!r.get_doubles(b.frequencies_hz.data(), nf) || !r.get(ns) || ns > r.left() / sizeof(double))
+      return bad("bake file is truncated");
     b.pool_singular_values.resize(ns);
     if (!r.get_doubles(b.pool_singular_values.data(), ns)) return bad("bake file is truncated");
-    if (!b.U.allFinite()) return bad("bake file holds non-finite values");
+    if (const std::string why = basis_data_problem(b); !why.empty())
+      return bad("domain " + std::to_string(d) + ": " + why);
   }
   if (r.pos() != s.size() - 8) return bad("bake file has trailing data");
   return bases;

@@ -1,7 +1,9 @@
 // Bake cache: per-domain bases saved to a versioned binary file keyed by a content hash of
 // everything they depend on (mesh, partition, material, pins, settings, format version).
 // A file that is stale (other key), of another version, truncated or corrupt (checksum) is
-// reported as an Error; the caller rebuilds and says why. Writes are atomic.
+// reported as an Error; the caller rebuilds and says why. Counts are checked against the
+// file's size before allocating, and content against basis_data_problem(), so a hostile file
+// with a valid checksum is refused too. Writes are atomic.
 //
 // Layout (little-endian): "QUILTBAK" | u32 version | u64 key | u32 domains |
 //   per domain: u32 rows | u32 cols | rows·cols f64 (U, column-major) | u32 nf | nf f64 |
@@ -17,6 +19,10 @@
 namespace quilt {
 
 inline constexpr std::uint32_t kBakeFormatVersion = 1;
+
+/// Empty when `b` is a usable basis (3n × r with 1 ≤ r ≤ 3n, finite, no zero mode, r
+/// finite non-negative frequencies); else what is wrong. The loader applies it to every domain.
+std::string basis_data_problem(const BasisData& b);
 
 Status save_bake_cache(const std::string& path, std::uint64_t key,
                        const std::vector<BasisData>& bases);

@@ -1,5 +1,6 @@
 #include "quilt/engine/io/cubature_cache.hpp"
 
+#include <cmath>
 #include <cstring>
 #include <fstream>
 #include <sstream>
@@ -42,13 +43,16 @@ struct Reader {
     pos += sizeof(T);
     return true;
   }
+  std::size_t left() const { return s.size() - pos; }
+  // Every declared count must fit the bytes left before anything is allocated for it: a
+  // valid checksum proves no accident, not good intent.
   bool rules(std::vector<ElementRule>& out) {
     std::uint32_t count;
-    if (!get(count) || count > s.size()) return false;
+    if (!get(count) || count > left() / 20) return false;  // a rule takes at least 20 bytes
     out.resize(count);
     for (auto& r : out) {
       std::uint32_t n;
-      if (!get(n) || n > s.size()) return false;
+      if (!get(n) || n > left() / 12) return false;  // an element: index and weight
       r.elements.resize(n);
       r.weights.resize(n);
       for (auto& e : r.elements) {
@@ -57,15 +61,16 @@ struct Reader {
         e = v;
       }
       for (std::uint32_t i = 0; i < n; ++i)
-        if (!get(r.weights[i]) || !(r.weights[i] >= 0.0)) return false;
+        if (!get(r.weights[i]) || !(r.weights[i] >= 0.0) || !std::isfinite(r.weights[i])) return false;
       if (!get(r.training_error)) return false;
       std::uint32_t sets, rows;
-      if (!get(sets) || sets > s.size()) return false;
+      // Weight sets: one per owner plus the rigid rows', so a handful.
+      if (!get(sets) || sets > 1024 || (n > 0 && sets > left() / (8 * static_cast<std::size_t>(n)))) return false;
       r.component_weights.assign(sets, VecX(n));
       for (auto& cw : r.component_weights)
         for (std::uint32_t i = 0; i < n; ++i)
-          if (!get(cw[i]) || !(cw[i] >= 0.0)) return false;
-      if (!get(rows) || rows > s.size()) return false;
+          if (!get(cw[i]) || !(cw[i] >= 0.0) || !std::isfinite(cw[i])) return false;
+      if (!get(rows) || rows > left() / 4) return false;
       r.row_component.resize(rows);
       for (auto& c : r.row_component) {
         std::int32_t v;

@@ -92,10 +92,12 @@ std::vector<int> tet_components(const TetMesh& mesh, int* count) {
 
 }  // namespace detail
 
-Status check_and_repair_tet_mesh(TetMesh& mesh, Warnings& warnings) {
+Status check_and_repair_tet_mesh(TetMesh& mesh, Warnings& warnings,
+                                 UnreferencedVertices unreferenced) {
   const std::string pre = detail::prefix(mesh);
   const int n = mesh.vertex_count();
   const int m = mesh.tet_count();
+  if (m == 0) return Error{mesh.source, 0, "", "mesh has no tets"};
   if (!mesh.rest_positions.allFinite())
     return Error{mesh.source, 0, "", "mesh has non-finite vertex coordinates"};
   if (auto bad = detail::find_bad_vertex_index(mesh))
@@ -103,6 +105,52 @@ Status check_and_repair_tet_mesh(TetMesh& mesh, Warnings& warnings) {
                  "tet " + std::to_string(bad->first) + " (0-based) has vertex index " +
                      std::to_string(bad->second) + " out of range [0, " + std::to_string(n) +
                      ")"};
+  // Unreferenced vertices are dropped: with no mass and no stiffness they make every implicit
+  // matrix singular (the full-space and static solves then fail or, before this repair, wrote
+  // outside the matrix). The kept vertices' file indices stay in mesh.source_vertex, so
+  // index-based annotations made for the file (label files) still find their vertices.
+  {
+    std::vector<int> new_index(n, -1);
+    for (const auto& t : mesh.tets)
+      for (int v : t) new_index[v] = 0;
+    std::vector<int> unref;
+    for (int i = 0; i < n; ++i)
+      if (new_index[i] < 0) unref.push_back(i);
+    if (!unref.empty()) {
+      if (unref.size() == static_cast<size_t>(n))
+        return Error{mesh.source, 0, "", "mesh has no tets"};
+      std::string list;
+      for (size_t k = 0; k < std::min<size_t>(unref.size(), 10); ++k)
+        list += (k ? ", " : "") + std::to_string(unref[k]);
+      if (unref.size() > 10) list += ", ...";
+      if (unreferenced == UnreferencedVertices::Refuse)
+        return Error{mesh.source, 0, "",
+                     std::to_string(unref.size()) + " vertices are used by no tet (0-based): " + list +
+                         "; they would have no mass and no stiffness"};
+      warnings.push_back(pre + "dropped " + std::to_string(unref.size()) +
+                         " unreferenced vertices (used by no tet; 0-based in the file): " + list);
+      std::vector<int> source = mesh.source_vertex;
+      if (source.empty()) {
+        source.resize(n);
+        std::iota(source.begin(), source.end(), 0);
+        mesh.source_vertex_count = n;
+      }
+      Mat3X kept(3, n - static_cast<int>(unref.size()));
+      std::vector<int> kept_source(kept.cols());
+      int next = 0;
+      for (int i = 0; i < n; ++i)
+        if (new_index[i] == 0) {
+          kept.col(next) = mesh.rest_positions.col(i);
+          kept_source[next] = source[i];
+          new_index[i] = next++;
+        }
+      for (auto& t : mesh.tets)
+        for (int& v : t) v = new_index[v];
+      mesh.rest_positions = std::move(kept);
+      mesh.source_vertex = std::move(kept_source);
+    }
+  }
+
   if (auto z = detail::find_zero_volume_tet(mesh)) {
     const double v = detail::tet_volume(mesh, mesh.tets[*z]);
     return Error{mesh.source, 0, "",
@@ -124,23 +172,6 @@ Status check_and_repair_tet_mesh(TetMesh& mesh, Warnings& warnings) {
     warnings.push_back(pre + "reoriented " + std::to_string(flipped) + " of " +
                        std::to_string(m) +
                        " tets that were negatively oriented (swapped their last two vertices)");
-
-  // Unreferenced vertices are harmless to the solver (zero mass, no stiffness rows beyond
-  // the diagonal) but usually mean a mesh-export mistake, so report and keep them: renumbering
-  // would silently break any index-based annotation (pins, attachments) made for the file.
-  std::vector<char> used(n, 0);
-  for (const auto& t : mesh.tets)
-    for (int v : t) used[v] = 1;
-  std::vector<int> unref;
-  for (int i = 0; i < n; ++i)
-    if (!used[i]) unref.push_back(i);
-  if (!unref.empty()) {
-    std::string s = pre + std::to_string(unref.size()) + " unreferenced vertices (kept), first: ";
-    for (size_t k = 0; k < std::min<size_t>(unref.size(), 5); ++k)
-      s += (k ? ", " : "") + std::to_string(unref[k]);
-    if (unref.size() > 5) s += ", ...";
-    warnings.push_back(s);
-  }
 
   int pieces = 0;
   const std::vector<int> piece = detail::tet_components(mesh, &pieces);

@@ -13,11 +13,17 @@ namespace quilt {
 ///  * vertex index out of range, or a zero-volume tet (|V| < 1e-12 · bbox_diag³) → Error;
 ///  * negatively oriented tets are reoriented (vertices 2 and 3 swapped), one warning with
 ///    the count;
-///  * unreferenced vertices → warning (count, first few indices); kept, not renumbered;
+///  * unreferenced vertices are dropped, with a warning naming the first few; the kept
+///    vertices' indices in the file go to mesh.source_vertex (all vertices unreferenced, or
+///    no tets → Error);
 ///  * more than one connected piece (tets sharing a vertex) → warning with count and sizes;
 ///  * duplicate tets (same four vertices) → warning; kept.
 /// Warnings are prefixed with mesh.source when it is set.
-Status check_and_repair_tet_mesh(TetMesh& mesh, Warnings& warnings);
+/// `unreferenced`: Drop for files (repaired as above); Refuse for meshes a program built in
+/// memory, whose caller indexes its own vertices and would be surprised by a renumbering.
+enum class UnreferencedVertices { Drop, Refuse };
+Status check_and_repair_tet_mesh(TetMesh& mesh, Warnings& warnings,
+                                 UnreferencedVertices unreferenced = UnreferencedVertices::Drop);
 
 struct MeshStats {
   int vertices = 0;

@@ -2,6 +2,8 @@
 // the Gmsh 4.1 ASCII writer. Files are read whole and tokenised in place with std::from_chars.
 #include "quilt/engine/io/mesh_io.hpp"
 
+#include "quilt/engine/io/atomic_file.hpp"
+
 #include <algorithm>
 #include <cctype>
 #include <charconv>
@@ -360,6 +362,9 @@ TetMesh load_tetgen(const std::string& given, Warnings& warnings) {
     er.expect_record(e, m, "tets", ele_header);
     const long long number = er.int_any("a tet index");
     add_tet(raw, er, number);
+    // A 10-node tet's mid-edge nodes must be there too: a header that claims 10 on 4-node
+    // lines is a wrong file, not a 4-node mesh.
+    for (long long k = 4; k < per; ++k) er.int_in_line("a mid-edge node index (10-node tet)");
     er.skip_line();
   }
   auto tets = resolve_sequential(er, raw, base, n);
@@ -746,7 +751,7 @@ void append_int(std::string& out, long long v) {
 }  // namespace
 }  // namespace detail
 
-Result<TetMesh> load_tet_mesh(const std::string& path, Warnings& warnings) {
+Result<TetMesh> load_tet_mesh(const std::string& path, Warnings& warnings, const LoadLimits& limits) {
   const std::string ext = detail::lower(std::filesystem::path(path).extension().string());
   // Collect into a local list so a failed load leaves the caller's warnings untouched.
   Warnings local;
@@ -763,6 +768,12 @@ Result<TetMesh> load_tet_mesh(const std::string& path, Warnings& warnings) {
                    "unknown mesh file extension '" + ext +
                        "' (supported: .msh, .node/.ele, .veg)"};
     }
+    // The readers bound every declared count by the file's size; the limits bound the body.
+    if (mesh.vertex_count() > limits.max_vertices || mesh.tet_count() > limits.max_tets)
+      return Error{path, 0, "",
+                   std::to_string(mesh.vertex_count()) + " vertices and " + std::to_string(mesh.tet_count()) +
+                       " tets exceed the limits (LoadLimits: " + std::to_string(limits.max_vertices) +
+                       " vertices, " + std::to_string(limits.max_tets) + " tets)"};
     warnings.insert(warnings.end(), local.begin(), local.end());
     return mesh;
   } catch (const detail::ParseFailure& f) {
@@ -818,23 +829,7 @@ Status save_tet_mesh_msh(const TetMesh& mesh, const std::string& path) {
   }
   out += "$EndElements\n";
 
-  const std::string tmp = path + ".tmp";
-  std::FILE* f = std::fopen(tmp.c_str(), "wb");
-  if (!f) return Error{path, 0, "", "cannot open " + tmp + " for writing"};
-  const bool wrote = std::fwrite(out.data(), 1, out.size(), f) == out.size();
-  const bool closed = std::fclose(f) == 0;
-  std::error_code ec;
-  if (!wrote || !closed) {
-    std::filesystem::remove(tmp, ec);
-    return Error{path, 0, "", "write to " + tmp + " failed (disk full?)"};
-  }
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) {
-    const std::string why = ec.message();
-    std::filesystem::remove(tmp, ec);
-    return Error{path, 0, "", "cannot rename " + tmp + " to the target: " + why};
-  }
-  return Ok{};
+  return write_file_atomic(path, out);
 }
 
 }  // namespace quilt

@@ -5,6 +5,7 @@
 
 #include "quilt/components/tet_mesh.hpp"
 #include "quilt/engine/error.hpp"
+#include "quilt/engine/io/load_limits.hpp"
 
 namespace quilt {
 
@@ -16,10 +17,11 @@ namespace quilt {
 ///  * .veg        VegaFEM (*VERTICES, *ELEMENTS TET, 1-based; other sections ignored).
 /// Errors name the file and 1-based line. The result is positively oriented (reoriented tets,
 /// unreferenced vertices, disconnected pieces and duplicate tets are reported in `warnings`).
-Result<TetMesh> load_tet_mesh(const std::string& path, Warnings& warnings);
+/// Meshes larger than `limits` are refused.
+Result<TetMesh> load_tet_mesh(const std::string& path, Warnings& warnings, const LoadLimits& limits = {});
 
 /// Writes `mesh` as Gmsh 4.1 ASCII (one volume entity, node tags 1..n, shortest round-trip
-/// decimal coordinates). Writes `path`.tmp then renames it, so `path` is never half-written.
+/// decimal coordinates), through write_file_atomic: `path` is never half-written.
 Status save_tet_mesh_msh(const TetMesh& mesh, const std::string& path);
 
 }  // namespace quilt

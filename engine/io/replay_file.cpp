@@ -1,9 +1,13 @@
 #include "quilt/engine/io/replay_file.hpp"
 
+#include <cmath>
+
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
+
+#include "quilt/engine/io/atomic_file.hpp"
 
 namespace quilt {
 
@@ -68,11 +72,15 @@ class In {
     return true;
   }
   bool vec(VecX& v, Eigen::Index n) {
+    if (n < 0 || left() / sizeof(double) < static_cast<std::size_t>(n)) return false;  // before allocating
     v.resize(n);
     return doubles(v.data(), static_cast<std::size_t>(n));
   }
   bool v3(Vec3& v) { return doubles(v.data(), 3); }
   bool done() const { return p_ == end_; }
+  std::size_t left() const { return static_cast<std::size_t>(end_ - p_); }
+  /// A declared count of records of at least `min_bytes` each must fit what is left.
+  bool fits(std::uint64_t count, std::size_t min_bytes) const { return count <= left() / min_bytes; }
 
  private:
   const char* p_;
@@ -124,7 +132,9 @@ std::string layout_mismatch(const ReplayHeader& h, const WorldState& s) {
 Result<ReplayWriter> ReplayWriter::open(const std::string& path, const ReplayHeader& header) {
   ReplayWriter w;
   w.path_ = path;
-  w.tmp_ = path + ".tmp";
+  if (std::string why = output_path_problem(path); !why.empty() || is_special_file(path))
+    return Error{path, 0, "", "cannot write a replay here: " + (why.empty() ? "not a regular file" : why)};
+  w.tmp_ = temporary_path_for(path);
   w.header_ = header;
   w.file_ = std::fopen(w.tmp_.c_str(), "wb");
   if (!w.file_) return Error{path, 0, "", std::string("cannot write replay: ") + std::strerror(errno)};
@@ -199,8 +209,16 @@ Status ReplayWriter::append(const WorldState& s) {
   return Ok{};
 }
 
-Status ReplayWriter::close() {
+Status ReplayWriter::close() { return close_as(path_); }
+
+Status ReplayWriter::close_as(const std::string& target) {
   if (!file_) return Error{path_, 0, "", "replay is closed"};
+  if (std::string why = output_path_problem(target); !why.empty() || is_special_file(target)) {
+    std::fclose(file_);
+    file_ = nullptr;
+    std::remove(tmp_.c_str());
+    return Error{target, 0, "", "cannot write a replay here: " + (why.empty() ? "not a regular file" : why)};
+  }
   Out o;
   o.bytes().append(kFooter, 4);
   o.pod(static_cast<std::uint64_t>(frames_));
@@ -213,10 +231,10 @@ Status ReplayWriter::close() {
     return Error{path_, 0, "", "cannot write replay"};
   }
   std::error_code ec;
-  std::filesystem::rename(tmp_, path_, ec);
+  std::filesystem::rename(tmp_, target, ec);
   if (ec) {
     std::remove(tmp_.c_str());
-    return Error{path_, 0, "", "cannot rename the temporary replay: " + ec.message()};
+    return Error{target, 0, "", "cannot rename the temporary replay: " + ec.message()};
   }
   return Ok{};
 }
@@ -247,10 +265,15 @@ Result<Replay> read_replay(const std::string& path) {
   std::uint32_t n_over = 0, n_bodies = 0;
   std::int32_t threads = 0, rigid_count = 0;
   if (!in.str(h.scene_path) || !in.pod(n_over)) return bad("truncated header");
+  if (!in.fits(n_over, 4)) return bad("header declares " + std::to_string(n_over) + " overrides; the file is too short");
   h.overrides.resize(n_over);
   for (auto& s : h.overrides)
     if (!in.str(s)) return bad("truncated header");
   if (!in.pod(h.scene_hash) || !in.pod(h.dt) || !in.pod(threads) || !in.pod(n_bodies)) return bad("truncated header");
+  if (!std::isfinite(h.dt) || !(h.dt > 0.0)) return bad("time step " + std::to_string(h.dt) + " is not a positive number");
+  if (threads < 0) return bad("negative thread count");
+  if (!in.fits(n_bodies, 4 + 1 + 4 + 4))
+    return bad("header declares " + std::to_string(n_bodies) + " bodies; the file is too short");
   h.threads = threads;
   h.bodies.resize(n_bodies);
   for (auto& b : h.bodies) {
@@ -260,6 +283,7 @@ Result<Replay> read_replay(const std::string& path) {
     if (!in.str(b.name) || !in.pod(sub) || !in.pod(verts) || !in.pod(nd)) return bad("truncated header");
     b.subspace = sub != 0;
     b.vertices = verts;
+    if (!in.fits(nd, 4)) return bad("body '" + b.name + "' declares " + std::to_string(nd) + " domains; the file is too short");
     b.domain_modes.resize(nd);
     for (int& m : b.domain_modes) {
       std::int32_t x = 0;
@@ -270,8 +294,17 @@ Result<Replay> read_replay(const std::string& path) {
   }
   if (!in.pod(rigid_count) || rigid_count < 0) return bad("truncated header");
   h.rigid_count = rigid_count;
+  // Bytes of one frame, from the header alone; every declared size must fit the file.
+  std::uint64_t frame_bytes = 16 + static_cast<std::uint64_t>(rigid_count) * 13 * 8;
+  for (const auto& b : h.bodies) {
+    if (!b.subspace) frame_bytes += 6 * 8 * static_cast<std::uint64_t>(b.vertices);
+    for (int m : b.domain_modes) frame_bytes += (3 + 9 + 3 + 3 + 3) * 8 + 2 * 8 * static_cast<std::uint64_t>(m);
+  }
+  if (frame_count > 0 && (frame_bytes > in.left() || frame_count != in.left() / frame_bytes || in.left() % frame_bytes != 0))
+    return bad("footer declares " + std::to_string(frame_count) + " frames of " + std::to_string(frame_bytes) +
+               " bytes; the file holds " + std::to_string(in.left()) + " bytes of frames");
 
-  r.frames.reserve(static_cast<std::size_t>(std::min<std::uint64_t>(frame_count, 1u << 20)));
+  r.frames.reserve(static_cast<std::size_t>(frame_count));
   for (std::uint64_t i = 0; i < frame_count; ++i) {
     WorldState s;
     std::int64_t step = 0;
@@ -301,6 +334,17 @@ Result<Replay> read_replay(const std::string& path) {
         return bad("truncated frame " + std::to_string(i));
       rg.orientation = Eigen::Quaterniond(q[0], q[1], q[2], q[3]);
     }
+    bool finite = std::isfinite(s.time) && (r.frames.empty() || s.time >= r.frames.back().time);
+    for (const auto& B : s.bodies) {
+      finite = finite && B.x.allFinite() && B.v.allFinite();
+      for (const auto& D : B.domains)
+        finite = finite && D.c.allFinite() && D.R.allFinite() && D.v.allFinite() && D.w.allFinite() &&
+                 D.w_local_prev.allFinite() && D.q.allFinite() && D.qd.allFinite();
+    }
+    for (const auto& rg : s.rigids)
+      finite = finite && rg.position.allFinite() && rg.orientation.coeffs().allFinite() &&
+               rg.velocity.allFinite() && rg.angular_velocity.allFinite();
+    if (!finite) return bad("frame " + std::to_string(i) + " holds a non-finite value or goes back in time");
     r.frames.push_back(std::move(s));
   }
   if (!in.done()) return bad("trailing bytes after " + std::to_string(frame_count) + " frames");

@@ -8,8 +8,10 @@
 //   footer: "QEND" u64 frame count, u64 FNV-1a of every byte before the footer
 //
 // Little-endian doubles as stored in memory (x86-64, aarch64). The writer streams to
-// FILE.tmp and renames it on close(), so an interrupted run never leaves a half-written
-// replay under the real name.
+// FILE.tmp.<pid> and renames it on close(), so an interrupted run never leaves a half-written
+// replay under the real name, and a failed one can keep FILE as it was (close_as). The reader
+// treats the file as untrusted: every count is checked against the bytes that are left
+// before anything is allocated for it, and non-finite values are refused.
 #pragma once
 #include <cstdint>
 #include <cstdio>
@@ -55,9 +57,13 @@ class ReplayWriter {
 
   /// Appends one frame; it must match the header's layout.
   Status append(const WorldState& state);
-  /// Writes the footer and renames FILE.tmp to FILE.
+  /// Writes the footer and renames the temporary file to FILE.
   Status close();
+  /// Same, but to `path` instead (a failed run's partial replay, beside FILE).
+  Status close_as(const std::string& path);
   std::int64_t frames() const { return frames_; }
+  /// The temporary file being written (for a signal handler that removes it).
+  const std::string& temporary_path() const { return tmp_; }
 
  private:
   ReplayWriter() = default;

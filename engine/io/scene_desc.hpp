@@ -4,6 +4,7 @@
 #include <array>
 #include <cstdint>
 #include <memory>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -130,6 +131,9 @@ struct SceneDesc {
   CaptureDesc capture;
   std::uint64_t source_hash = 0;  ///< hash of the scene text and overrides (replays check it)
   std::vector<std::string> overrides;  ///< the --set strings it was parsed with
+  /// Line of each dotted key read from the file ("body.beam.domains" → 23; −1: set by an
+  /// override), so that errors found later, when the world is built, still point at it.
+  std::map<std::string, int> key_lines;
 };
 
 }  // namespace quilt

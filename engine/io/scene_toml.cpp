@@ -5,6 +5,8 @@
 #include "quilt/engine/util/hash.hpp"
 
 #include <cctype>
+#include <cstdint>
+#include <limits>
 #include <cmath>
 #include <filesystem>
 #include <optional>
@@ -19,12 +21,14 @@ namespace {
 using Value = toml::basic_value<toml::discard_comments, std::map, std::vector>;
 
 int line_of(const Value& v) { return static_cast<int>(v.location().line()); }
+constexpr int kFromOverride = -1;  // SceneDesc::key_lines: the key came from --set
 
 // Walks one table, remembering which keys were read so the rest can be reported as unknown.
 class Table {
  public:
-  Table(const Value& v, std::string path, const std::string& file)
-      : v_(v), path_(std::move(path)), file_(file) {}
+  Table(const Value& v, std::string path, const std::string& file,
+        std::map<std::string, int>* lines = nullptr)
+      : v_(v), path_(std::move(path)), file_(file), lines_(lines) {}
 
   std::string key(const std::string& k) const { return path_.empty() ? k : path_ + "." + k; }
   Error error(const Value& at, const std::string& k, const std::string& msg) const {
@@ -40,7 +44,9 @@ class Table {
     seen_.insert(k);
     const auto& t = v_.as_table();
     auto it = t.find(k);
-    return it == t.end() ? nullptr : &it->second;
+    if (it == t.end()) return nullptr;
+    if (lines_) (*lines_)[key(k)] = file_of(it->second) == file_ ? line_of(it->second) : kFromOverride;
+    return &it->second;
   }
   bool has(const std::string& k) const { return v_.as_table().count(k) != 0; }
 
@@ -50,7 +56,11 @@ class Table {
       if (required) return error_here("missing required key '" + key(k) + "'");
       return def;
     }
-    if (x->is_floating()) return x->as_floating();
+    if (x->is_floating()) {
+      // No scene value means anything as NaN or ±inf; refused here, not at step 1.
+      if (!std::isfinite(x->as_floating())) return error(*x, k, "must be a finite number");
+      return x->as_floating();
+    }
     if (x->is_integer()) return static_cast<double>(x->as_integer());
     return error(*x, k, "expected a number");
   }
@@ -58,7 +68,11 @@ class Table {
     const Value* x = find(k);
     if (!x) return def;
     if (!x->is_integer()) return error(*x, k, "expected an integer");
-    return static_cast<int>(x->as_integer());
+    const std::int64_t v = x->as_integer();
+    if (v > std::numeric_limits<int>::max() || v < std::numeric_limits<int>::min())
+      return error(*x, k, std::to_string(v) + " is out of range (an integer of magnitude at most " +
+                              std::to_string(std::numeric_limits<int>::max()) + ")");
+    return static_cast<int>(v);
   }
   Result<bool> boolean(const std::string& k, bool def) {
     const Value* x = find(k);
@@ -84,6 +98,7 @@ class Table {
       else if (e.is_integer()) out[i] = static_cast<double>(e.as_integer());
       else return error(x, k, "expected an array of 3 numbers");
     }
+    if (!out.allFinite()) return error(x, k, "must be 3 finite numbers");
     return out;
   }
   Result<Vec3> vec3(const std::string& k, const Vec3& def, bool required = false) {
@@ -99,7 +114,7 @@ class Table {
     const Value* x = find(k);
     if (!x) return std::optional<Table>{};
     if (!x->is_table()) return error(*x, k, "expected a table");
-    return std::optional<Table>{Table(*x, key(k), file_)};
+    return std::optional<Table>{Table(*x, key(k), file_, lines_)};
   }
   /// Array of tables ([[k]]).
   Result<std::vector<Table>> tables(const std::string& k) {
@@ -110,7 +125,8 @@ class Table {
     for (std::size_t i = 0; i < x->as_array().size(); ++i) {
       const Value& e = x->as_array()[i];
       if (!e.is_table()) return error(e, k, "expected an array of tables ([[" + key(k) + "]])");
-      out.emplace_back(e, key(k) + "[" + std::to_string(i) + "]", file_);
+      out.emplace_back(e, key(k) + "[" + std::to_string(i) + "]", file_, lines_);
+      if (lines_) (*lines_)[out.back().key_path()] = file_of(e) == file_ ? line_of(e) : kFromOverride;
     }
     return out;
   }
@@ -120,7 +136,11 @@ class Table {
       if (!seen_.count(k)) return error(v, k, "unknown key");
     return Ok{};
   }
-  void rename(std::string path) { path_ = std::move(path); }
+  const std::string& key_path() const { return path_; }
+  void rename(std::string path) {
+    if (lines_ && lines_->count(path_)) (*lines_)[path] = (*lines_)[path_];
+    path_ = std::move(path);
+  }
   const Value& value() const { return v_; }
 
  private:
@@ -128,6 +148,7 @@ class Table {
   std::string path_;
   std::string file_;
   std::set<std::string> seen_;
+  std::map<std::string, int>* lines_ = nullptr;
 };
 
 #define QUILT_TRY(var, expr)              \
@@ -200,7 +221,8 @@ Status read_solver(Table& t, WorldSettings& s) {
   return t.check_unknown();
 }
 
-Status read_mesh(Table& body, const std::filesystem::path& scene_dir, MeshSource& mesh) {
+Status read_mesh(Table& body, const std::filesystem::path& scene_dir, const LoadLimits& limits,
+                 MeshSource& mesh) {
   const Value* v = body.find("mesh");
   if (!v) return body.error_here("missing required key '" + body.key("mesh") + "'");
   if (v->is_string()) {
@@ -213,7 +235,7 @@ Status read_mesh(Table& body, const std::filesystem::path& scene_dir, MeshSource
     return Ok{};
   }
   if (!v->is_table()) return body.error(*v, "mesh", "expected a file path or { box = [x,y,z], cells = [nx,ny,nz] }");
-  Table t(*v, body.key("mesh"), body.file_of(*v));
+  Table t(*v, body.key("mesh"), body.file_of(*v));  // no line map: "body.NAME.mesh" has it
   QUILT_TRY(size, t.vec3("box", Vec3::Ones(), true));
   QUILT_TRY(cells, t.vec3("cells", Vec3::Ones(), true));
   QUILT_TRY(origin, t.vec3("origin", Vec3::Zero()));
@@ -222,6 +244,8 @@ Status read_mesh(Table& body, const std::filesystem::path& scene_dir, MeshSource
     if (cells[i] < 1 || cells[i] != std::floor(cells[i]))
       return t.error(*t.find("cells"), "cells", "cell counts must be positive integers");
   }
+  if (const std::string big = box_cells_too_large(cells[0], cells[1], cells[2], limits); !big.empty())
+    return t.error(*t.find("cells"), "cells", big);
   mesh.generated_box = true;
   mesh.box_size = size;
   mesh.box_cells = {int(cells[0]), int(cells[1]), int(cells[2])};
@@ -472,6 +496,7 @@ Status read_domains_and_basis(Table& t, const std::filesystem::path& scene_dir, 
           else if (e.is_integer()) v[i] = static_cast<double>(e.as_integer());
           else return dom->error(pl, "planes", "each plane is [nx, ny, nz, d] (numbers)");
         }
+        if (!v.allFinite()) return dom->error(pl, "planes", "each plane is [nx, ny, nz, d] (finite numbers)");
         if (v.head<3>().norm() == 0.0) return dom->error(pl, "planes", "plane normal must not be zero");
         p.planes.push_back(v);
       }
@@ -532,12 +557,12 @@ Status read_domains_and_basis(Table& t, const std::filesystem::path& scene_dir, 
   return Ok{};
 }
 
-Status read_body(Table& t, const std::filesystem::path& scene_dir, BodyDesc& b) {
+Status read_body(Table& t, const std::filesystem::path& scene_dir, const LoadLimits& limits, BodyDesc& b) {
   QUILT_TRY(name, t.string("name", "", true));
   if (name.empty()) return t.error(*t.find("name"), "name", "must not be empty");
   b.name = name;
   t.rename("body." + name);  // later messages name the body, not its index
-  QUILT_TRY_STATUS(read_mesh(t, scene_dir, b.mesh));
+  QUILT_TRY_STATUS(read_mesh(t, scene_dir, limits, b.mesh));
   QUILT_TRY_STATUS(read_tetrahedralize(t, b.mesh));
   QUILT_TRY_STATUS(read_initial(t, b.initial));
   QUILT_TRY_STATUS(read_contact(t, b));
@@ -650,6 +675,7 @@ Status read_body(Table& t, const std::filesystem::path& scene_dir, BodyDesc& b) 
   QUILT_TRY(probes, t.tables("probes"));
   for (auto& p : probes) {
     QUILT_TRY(pname, p.string("name", "", true));
+    if (pname.empty()) return p.error(*p.find("name"), "name", "must not be empty (it names the probe in output)");
     QUILT_TRY(point, p.vec3("point", Vec3::Zero(), true));
     for (const auto& other : b.probes)
       if (other.name == pname) return p.error(*p.find("name"), "name", "duplicate probe name \"" + pname + "\"");
@@ -659,8 +685,62 @@ Status read_body(Table& t, const std::filesystem::path& scene_dir, BodyDesc& b) 
   return t.check_unknown();
 }
 
+/// toml11 parses arrays and inline tables recursively, so a value nested thousands deep
+/// overflows the stack, and it copies a value's line per value, so a long line of many values
+/// takes quadratic time. This scan bounds the nesting of [ and { outside strings and comments
+/// (table headers count 1 or 2) and the line length before the parser sees the text.
+Status check_toml_shape(const std::string& text, const std::string& name, const LoadLimits& limits) {
+  const int max_depth = limits.max_toml_nesting;
+  int depth = 0, line = 1;
+  std::size_t line_start = 0;
+  const std::size_t n = text.size();
+  for (std::size_t i = 0; i < n; ++i) {
+    const char c = text[i];
+    if (i - line_start > static_cast<std::size_t>(limits.max_toml_line))
+      return Error{name, line, "", "line is longer than " + std::to_string(limits.max_toml_line) +
+                                       " characters (LoadLimits::max_toml_line); split it"};
+    if (c == '\n') {
+      ++line;
+      line_start = i + 1;
+    } else if (c == '#') {
+      while (i + 1 < n && text[i + 1] != '\n') ++i;
+    } else if (c == '"' || c == '\'') {
+      const bool multi = i + 2 < n && text[i + 1] == c && text[i + 2] == c;
+      const std::size_t open = multi ? 3 : 1;
+      i += open;
+      for (; i < n; ++i) {
+        if (text[i] == '\n') {
+          if (!multi) break;  // an unterminated string: the parser reports it
+          ++line;
+          line_start = i + 1;
+        }
+        if (c == '"' && text[i] == '\\') {
+          if (i + 1 < n && text[i + 1] == '\n') {
+            ++line;
+            line_start = i + 2;
+          }
+          ++i;
+          continue;
+        }
+        if (text[i] == c && (!multi || (i + 2 < n && text[i + 1] == c && text[i + 2] == c))) {
+          if (multi) i += 2;
+          break;
+        }
+      }
+      if (i < n && text[i] == '\n') --i;  // let the loop count it
+    } else if (c == '[' || c == '{') {
+      if (++depth > max_depth)
+        return Error{name, line, "", "values nested more than " + std::to_string(max_depth) +
+                                         " deep (arrays or inline tables); quilt refuses them"};
+    } else if (c == ']' || c == '}') {
+      depth = std::max(0, depth - 1);
+    }
+  }
+  return Ok{};
+}
+
 // --set: "a.b.c=value". "body.NAME.rest" addresses the [[body]] entry whose name is NAME.
-Status apply_override(Value& root, const std::string& ov) {
+Status apply_override(Value& root, const std::string& ov, const LoadLimits& limits) {
   const auto eq = ov.find('=');
   if (eq == std::string::npos || eq == 0)
     return Error{"--set", 0, ov, "expected key=value"};
@@ -670,6 +750,12 @@ Status apply_override(Value& root, const std::string& ov) {
   for (std::string p; std::getline(ks, p, '.');) {
     if (p.empty()) return Error{"--set", 0, key, "empty key segment"};
     parts.push_back(p);
+  }
+  if (auto st = check_toml_shape(text, "--set", limits); !st.ok()) {
+    Error e = st.error();
+    e.line = 0;
+    e.key = key;
+    return e;
   }
   // Parse the value as a TOML literal; fall back to a bare string.
   Value parsed;
@@ -729,7 +815,11 @@ bool is_surface_mesh_path(const std::string& path) {
 }
 
 Result<SceneDesc> parse_scene(const std::string& text, const std::string& name,
-                              const std::vector<std::string>& overrides) {
+                              const std::vector<std::string>& overrides, const LoadLimits& limits) {
+  if (static_cast<std::int64_t>(text.size()) > limits.max_scene_bytes)
+    return Error{name, 0, "", "scene is " + std::to_string(text.size()) + " bytes, more than the limit of " +
+                                  std::to_string(limits.max_scene_bytes) + " (LoadLimits::max_scene_bytes)"};
+  QUILT_TRY_STATUS(check_toml_shape(text, name, limits));
   Value root;
   try {
     std::istringstream is(text);
@@ -740,12 +830,12 @@ Result<SceneDesc> parse_scene(const std::string& text, const std::string& name,
   } catch (const std::exception& e) {
     return Error{name, 0, "", std::string("TOML error: ") + e.what()};
   }
-  for (const auto& ov : overrides) QUILT_TRY_STATUS(apply_override(root, ov));
+  for (const auto& ov : overrides) QUILT_TRY_STATUS(apply_override(root, ov, limits));
 
   SceneDesc scene;
   scene.path = name;
   const std::filesystem::path dir = std::filesystem::path(name).parent_path();
-  Table top(root, "", name);
+  Table top(root, "", name, &scene.key_lines);
   QUILT_TRY(sim, top.table("simulation"));
   if (sim) QUILT_TRY_STATUS(read_simulation(*sim, scene.settings));
   {
@@ -764,7 +854,7 @@ Result<SceneDesc> parse_scene(const std::string& text, const std::string& name,
   if (bodies.empty()) return Error{name, 0, "body", "a scene needs at least one [[body]]"};
   for (auto& bt : bodies) {
     BodyDesc b;
-    QUILT_TRY_STATUS(read_body(bt, dir, b));
+    QUILT_TRY_STATUS(read_body(bt, dir, limits, b));
     for (const auto& other : scene.bodies)
       if (other.name == b.name) return bt.error(*bt.find("name"), "name", "duplicate body name \"" + b.name + "\"");
     scene.bodies.push_back(std::move(b));
@@ -801,12 +891,13 @@ Result<SceneDesc> parse_scene(const std::string& text, const std::string& name,
   return scene;
 }
 
-Result<SceneDesc> load_scene(const std::string& path, const std::vector<std::string>& overrides) {
+Result<SceneDesc> load_scene(const std::string& path, const std::vector<std::string>& overrides,
+                             const LoadLimits& limits) {
   std::ifstream in(path, std::ios::binary);
   if (!in) return Error{path, 0, "", "cannot open scene file"};
   std::stringstream ss;
   ss << in.rdbuf();
-  return parse_scene(ss.str(), path, overrides);
+  return parse_scene(ss.str(), path, overrides, limits);
 }
 
 }  // namespace quilt

@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "quilt/engine/error.hpp"
+#include "quilt/engine/io/load_limits.hpp"
 #include "quilt/engine/io/scene_desc.hpp"
 
 namespace quilt {
@@ -12,10 +13,13 @@ namespace quilt {
 /// Reads and validates a scene. `overrides` are "dotted.key=value" strings; bodies are
 /// addressed by name: "body.beam.material.youngs_modulus=2e6". Values are TOML literals
 /// (numbers, booleans, arrays, quoted strings); a bare word is taken as a string.
-Result<SceneDesc> load_scene(const std::string& path, const std::vector<std::string>& overrides = {});
+/// Sizes beyond `limits` (nesting, scene size, generated-box cells) are refused.
+Result<SceneDesc> load_scene(const std::string& path, const std::vector<std::string>& overrides = {},
+                             const LoadLimits& limits = {});
 
 /// Same, from text (`name` is used in messages and to resolve relative mesh paths).
 Result<SceneDesc> parse_scene(const std::string& text, const std::string& name,
-                              const std::vector<std::string>& overrides = {});
+                              const std::vector<std::string>& overrides = {},
+                              const LoadLimits& limits = {});
 
 }  // namespace quilt

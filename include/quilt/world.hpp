@@ -14,6 +14,7 @@
 
 #include "quilt/engine/ecs/entity.hpp"
 #include "quilt/engine/error.hpp"
+#include "quilt/engine/io/load_limits.hpp"
 #include "quilt/engine/io/scene_desc.hpp"
 #include "quilt/engine/math/types.hpp"
 #include "quilt/engine/step_status.hpp"
@@ -75,6 +76,8 @@ struct CreateOptions {
   /// it instead of the bake folder, and writes nothing; a stale or corrupt one is rebuilt with
   /// a warning, as a file would be.
   std::map<std::string, std::string> bakes;
+  /// Mesh sizes refused before anything is allocated for them (files, generated boxes).
+  LoadLimits limits;
 };
 
 class World {

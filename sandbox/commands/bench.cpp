@@ -54,7 +54,7 @@ void add_bench_command(CLI::App& app, int& exit_code) {
   CLI::App* sc = bench->add_subcommand("scene", "ms/step of a scene with the Table 3 breakdown, and the reduced solvers compared");
   sc->add_option("scene", so->scene, "scene file (TOML)")->required();
   sc->add_option("--set", so->sets, "override a scene key (e.g. body.armadillo.mesh=PATH)");
-  sc->add_option("--steps", so->steps, "timed steps after one warm-up step (default 30)");
+  sc->add_option("--steps", so->steps, "timed steps after one warm-up step (default 30)")->check(CLI::Range(1, 1000000));
   sc->add_option("--csv", so->csv, "also write ms/step per stage as CSV");
   sc->callback([so, &exit_code] {
     auto world = load_world(so->scene, so->sets);
@@ -117,7 +117,7 @@ void add_bench_command(CLI::App& app, int& exit_code) {
   cb->add_option("scene", co->scene, "scene file (TOML) with a body in domains")->required();
   cb->add_option("--set", co->sets, "override a scene key");
   cb->add_option("--samples", co->samples, "sample budgets per rule (default 5 10 20 40 80 160)");
-  cb->add_option("--held-out", co->held_out, "held-out poses (another seed), default 20");
+  cb->add_option("--held-out", co->held_out, "held-out poses (another seed), default 20")->check(CLI::Range(1, 100000));
   cb->add_option("--csv", co->csv, "write the table as CSV");
   cb->add_option("--png", co->png, "draw the chart with gnuplot");
   cb->callback([co, &exit_code] {
@@ -204,9 +204,9 @@ void add_bench_command(CLI::App& app, int& exit_code) {
 
   CLI::App* full = bench->add_subcommand("full", "full-space backward Euler ms/step on tet meshes");
   full->add_option("meshes", o->meshes, "tet mesh files (.msh .node/.ele .veg)")->required();
-  full->add_option("--steps", o->steps, "timed steps after one warm-up step (default 12)");
+  full->add_option("--steps", o->steps, "timed steps after one warm-up step (default 12)")->check(CLI::Range(1, 1000000));
   full->add_option("--solver", o->solver, "auto (default), cholmod or ldlt")->check(CLI::IsMember({"auto", "cholmod", "ldlt"}));
-  full->add_option("--dt", o->dt, "time step, s (default 1/60)");
+  full->add_option("--dt", o->dt, "time step, s (default 1/60)")->check(CLI::Range(1e-9, 10.0));
   full->add_option("--csv", o->csv, "also write the table as CSV");
   full->callback([o, &exit_code] {
     std::vector<FullBenchRow> rows;

@@ -102,7 +102,7 @@ void add_bench_energy_command(CLI::App& bench, int& exit_code) {
   auto o = std::make_shared<Opts>();
   CLI::App* c = bench.add_subcommand("energy", "energy dissipation of the undamped two-domain beam, one-step vs two-step (paper Fig. 3)");
   c->add_option("--out", o->out, "output folder (created)")->required();
-  c->add_option("--time", o->time, "simulated seconds per run (default 5)");
+  c->add_option("--time", o->time, "simulated seconds per run (default 5)")->check(CLI::Range(1e-6, 1e6));
   c->add_flag("--quick", o->quick, "h = 1/30 and 1/120, 2 s");
   c->add_option("--rates", o->rates, "steps per second to run (h = 1/rate), e.g. --rates 30 2000; full space runs at the first and last");
   c->callback([o, &exit_code] {

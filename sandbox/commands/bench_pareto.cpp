@@ -356,9 +356,9 @@ void add_bench_pareto_command(CLI::App& bench, int& exit_code) {
   c->add_option("scenes", o->scenes, "scene files (TOML) whose body 0 has [body.domains]");
   c->add_option("--out", o->out, "output folder (created)")->required();
   c->add_option("--bake-dir", o->bake_dir, "bake cache folder (default OUT/bakes; pareto and tables can share one)");
-  c->add_option("--steps", o->steps, "steps per run (default: each scene's [simulation] steps)");
+  c->add_option("--steps", o->steps, "steps per run (default: each scene's [simulation] steps)")->check(CLI::Range(1, 1000000));
   c->add_option("--set", o->sets, "override a scene key in every scene (e.g. body.armadillo.mesh=PATH)");
-  c->add_option("--training-poses", o->training_poses, "cubature training poses (default: the scene's)");
+  c->add_option("--training-poses", o->training_poses, "cubature training poses (default: the scene's)")->check(CLI::Range(1, 100000));
   c->add_option("--peer", o->peer, "peer.csv of `quilt bench peer` to draw as a further panel");
   c->add_flag("--quick", o->quick, "two points per sweep");
   c->add_option("--replot", o->replot, "redraw OUT/pareto.png from a pareto.csv this command wrote (no simulation)");

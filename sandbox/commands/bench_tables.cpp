@@ -109,8 +109,8 @@ void add_bench_tables_command(CLI::App& bench, int& exit_code) {
   c->add_option("--out", o->out, "output folder (created)")->required();
   c->add_option("--bake-dir", o->bake_dir, "bake cache folder (default OUT/bakes; pareto and tables can share one)");
   c->add_option("--modes", o->modes, "modes per domain (default 20 30 40)");
-  c->add_option("--steps", o->steps, "timed steps per run after one warm-up (default 30; at most 20 s)");
-  c->add_option("--samples", o->samples, "cubature budget per rule (default 200)");
+  c->add_option("--steps", o->steps, "timed steps per run after one warm-up (default 30; at most 20 s)")->check(CLI::Range(1, 1000000));
+  c->add_option("--samples", o->samples, "cubature budget per rule (default 200)")->check(CLI::Range(1, 1000000));
   c->add_option("--single-max-dofs", o->single_max, "skip the single-domain run above this many modes (default 300)");
   c->add_option("--training-poses", o->training_poses, "cubature training poses (default: the scene's)");
   c->add_option("--set", o->sets, "override a scene key in every scene");

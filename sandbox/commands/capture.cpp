@@ -98,10 +98,10 @@ void add_capture_command(CLI::App& app, int& exit_code) {
   cmd->add_option("scene", o->scene, "scene file (TOML) or replay (.qrp, from quilt run --record)")->required();
   cmd->add_option("--out", o->out, "directory for frame_00000.png ...")->required();
   cmd->add_option("--mp4", o->mp4, "also encode the frames to this MP4 file with ffmpeg");
-  cmd->add_option("--width", o->width, "image width in pixels (default: [capture] width, 640)");
-  cmd->add_option("--height", o->height, "image height in pixels (default: [capture] height, 360)");
-  cmd->add_option("--fps", o->fps, "frames per simulated second (default: [capture] fps, 30)");
-  cmd->add_option("--steps", o->steps, "number of steps (default: [simulation] steps; a replay: all)");
+  cmd->add_option("--width", o->width, "image width in pixels (default: [capture] width, 640)")->check(CLI::Range(1, 16384));
+  cmd->add_option("--height", o->height, "image height in pixels (default: [capture] height, 360)")->check(CLI::Range(1, 16384));
+  cmd->add_option("--fps", o->fps, "frames per simulated second (default: [capture] fps, 30)")->check(CLI::Range(1e-6, 1e6));
+  cmd->add_option("--steps", o->steps, "number of steps (default: [simulation] steps; a replay: all)")->check(CLI::Range(0, 2147483647));
   cmd->add_flag("--domains", o->domains, "colour subspace bodies by domain");
   cmd->add_flag("--coupling", o->coupling, "highlight the faces of coupling elements");
   cmd->add_option("--set", o->sets, "override a scene key, e.g. body.beam.material.youngs_modulus=2e6");

@@ -20,7 +20,7 @@ void add_static_command(CLI::App& app, int& exit_code) {
   cmd->add_option("--set", o->sets, "override a scene key");
   cmd->add_option("--trace", o->trace, "write the probes' equilibrium positions as CSV (step 0)");
   cmd->add_option("--load-steps", o->load_steps, "load increments (default 4)")->check(CLI::PositiveNumber);
-  cmd->add_option("--tolerance", o->tolerance, "relative residual (default 1e-8)");
+  cmd->add_option("--tolerance", o->tolerance, "relative residual (default 1e-8)")->check(CLI::Range(1e-300, 1.0));
   cmd->callback([o, &exit_code] {
     auto world = load_world(o->scene, o->sets);
     if (!world) {

@@ -41,24 +41,40 @@ Result<BodyBake> bake_body(const TetMesh& mesh, const Material& material, const 
   out.key = compute_bake_key(mesh, material, fixed, *out.partition, settings.basis);
 
   t0 = clock::now();
+  // A cached bake must fit this partition domain by domain (the key covers it, but the file
+  // is untrusted input); one that does not is rebuilt, never refused.
+  auto fits_partition = [&](const std::vector<BasisData>& b) -> std::string {
+    if (static_cast<int>(b.size()) != out.partition->domain_count())
+      return "the bake has " + std::to_string(b.size()) + " domains, the partition " +
+             std::to_string(out.partition->domain_count());
+    for (int d = 0; d < out.partition->domain_count(); ++d)
+      if (b[d].U.rows() != 3 * static_cast<Eigen::Index>(out.partition->domains[d].vertices.size()))
+        return "domain " + std::to_string(d) + "'s basis has " + std::to_string(b[d].U.rows()) +
+               " rows for " + std::to_string(out.partition->domains[d].vertices.size()) + " vertices";
+    return {};
+  };
   std::vector<BasisData> bases;
   if (settings.cache_bytes && !settings.force) {
     auto cached = load_bake_cache_bytes(*settings.cache_bytes, out.key, settings.cache_path);
-    if (cached.ok() && static_cast<int>(cached->size()) == out.partition->domain_count()) {
+    const std::string misfit = cached.ok() ? fits_partition(cached.value()) : std::string();
+    if (cached.ok() && misfit.empty()) {
       bases = std::move(cached.value());
       out.from_cache = true;
       out.cache_note = "loaded " + settings.cache_path + " from memory";
     } else {
-      out.cache_note = (cached.ok() ? std::string("the bake in memory does not match the partition")
+      out.cache_note = (cached.ok() ? "the bake in memory does not match the partition (" + misfit + ")"
                                     : cached.error().to_string()) + "; rebuilding";
     }
   } else if (!settings.cache_path.empty() && !settings.force) {
     auto cached = load_bake_cache(settings.cache_path, out.key);
-    if (cached.ok() && static_cast<int>(cached->size()) == out.partition->domain_count()) {
+    const std::string misfit = cached.ok() ? fits_partition(cached.value()) : std::string();
+    if (cached.ok() && misfit.empty()) {
       bases = std::move(cached.value());
       out.from_cache = true;
       out.cache_note = "loaded " + settings.cache_path;
-    } else if (!cached.ok() && std::filesystem::exists(settings.cache_path)) {
+    } else if (cached.ok()) {
+      out.cache_note = settings.cache_path + ": the bake does not match the partition (" + misfit + "); rebuilding";
+    } else if (std::filesystem::exists(settings.cache_path)) {
       out.cache_note = cached.error().to_string() + "; rebuilding";
     }
   }
@@ -77,7 +93,6 @@ Result<BodyBake> bake_body(const TetMesh& mesh, const Material& material, const 
     for (int d = 0; d < out.partition->domain_count(); ++d) {
       const DomainInfo& dom = out.partition->domains[d];
       const int nd = static_cast<int>(dom.vertices.size());
-      if (bases[d].U.rows() != 3 * nd) return Error{settings.cache_path, 0, "", "bake does not match the partition"};
       Mat3X X_hat(3, nd);
       VecX m(nd);
       for (int k = 0; k < nd; ++k) {

@@ -8,6 +8,7 @@
 #include <metis.h>
 
 #include <algorithm>
+#include <cstdio>
 #include <array>
 #include <cctype>
 #include <charconv>
@@ -27,7 +28,7 @@
 namespace quilt {
 namespace {
 
-constexpr const char* kKey = "body.domains";
+constexpr const char* kKey = "domains";  // under the body's key (BodyBuild::blame adds it)
 
 const char* method_name(PartitionMethod m) {
   switch (m) {
@@ -235,6 +236,27 @@ Result<std::vector<int>> plane_labels(const TetMesh& mesh, const PartitionSettin
     }
     raw[v] = bits;
   }
+  // A plane with every vertex on one side splits nothing: the scene would silently run with
+  // fewer domains than it names.
+  for (size_t p = 0; p < s.planes.size(); ++p) {
+    const std::uint64_t bit = std::uint64_t{1} << p;
+    const bool any_above = std::any_of(raw.begin(), raw.end(), [&](std::uint64_t b) { return (b & bit) != 0; });
+    const bool any_below = std::any_of(raw.begin(), raw.end(), [&](std::uint64_t b) { return (b & bit) == 0; });
+    if (!any_above || !any_below) {
+      const auto& pl = s.planes[p];
+      double lo = 1e300, hi = -1e300;
+      for (int v = 0; v < n; ++v) {
+        const double d = pl.head<3>().dot(mesh.rest_positions.col(v));
+        lo = std::min(lo, d);
+        hi = std::max(hi, d);
+      }
+      char buf[200];
+      std::snprintf(buf, sizeof buf,
+                    "planes: plane %zu (n·x = %g) does not cut the body: n·x over its vertices lies in [%g, %g]",
+                    p, pl[3], lo, hi);
+      return Error{"", 0, std::string(kKey) + ".planes", buf};
+    }
+  }
   return renumber_dense(raw);
 }
 
@@ -266,7 +288,9 @@ Result<std::vector<int>> file_labels(const TetMesh& mesh, const PartitionSetting
   const std::string& path = s.labels_path;
   std::ifstream in(path, std::ios::binary);
   if (!in) return Error{path, 0, kKey, "cannot open the labels file"};
-  const size_t n = static_cast<size_t>(mesh.vertex_count());
+  // One label per vertex of the file, which may hold vertices the loader dropped.
+  const bool renumbered = !mesh.source_vertex.empty();
+  const size_t n = static_cast<size_t>(renumbered ? mesh.source_vertex_count : mesh.vertex_count());
   std::vector<long long> raw;
   raw.reserve(n);
   std::string line;
@@ -301,6 +325,11 @@ Result<std::vector<int>> file_labels(const TetMesh& mesh, const PartitionSetting
     return Error{path, std::max(lineno, 1), kKey,
                  "file ends after " + std::to_string(raw.size()) + " labels; the mesh has " +
                      std::to_string(n) + " vertices (one label per vertex)"};
+  if (renumbered) {
+    std::vector<long long> kept(mesh.source_vertex.size());
+    for (size_t i = 0; i < kept.size(); ++i) kept[i] = raw[static_cast<size_t>(mesh.source_vertex[i])];
+    raw = std::move(kept);
+  }
   return renumber_dense(raw);
 }
 
@@ -346,7 +375,12 @@ Result<PartitionData> compute_partition(const TetMesh& mesh, const VecX& vertex_
     case PartitionMethod::Labels:
       if (settings.labels_path.empty() && static_cast<int>(settings.label_values.size()) == n)
         labels = renumber_dense(settings.label_values);
-      else
+      else if (settings.labels_path.empty() && !mesh.source_vertex.empty() &&
+               static_cast<int>(settings.label_values.size()) == mesh.source_vertex_count) {
+        std::vector<int> kept(static_cast<size_t>(n));  // labels of the caller's own numbering
+        for (int i = 0; i < n; ++i) kept[i] = settings.label_values[mesh.source_vertex[i]];
+        labels = renumber_dense(kept);
+      } else
         labels = file_labels(mesh, settings);
       break;
   }

@@ -2,6 +2,8 @@
 #include "systems/world/body_builders.hpp"
 
 #include <algorithm>
+#include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <limits>
 
@@ -46,12 +48,14 @@
 #include "quilt/components/unified_system.hpp"
 #include "quilt/components/contact.hpp"
 #include "quilt/engine/contact/rigid_world.hpp"
+#include "quilt/engine/io/load_limits.hpp"
 
 namespace quilt {
 
 namespace {
 
-Result<TetMesh> make_mesh(const MeshSource& src, const std::string& bake_dir, Warnings& warnings) {
+Result<TetMesh> make_mesh(const MeshSource& src, const std::string& bake_dir, const LoadLimits& limits,
+                          Warnings& warnings) {
   if (src.surface) {
     // A triangle surface: tetrahedralized by tetgen, cached next to the other bakes.
     auto surface = load_surface_mesh(src.path, warnings);
@@ -65,11 +69,14 @@ Result<TetMesh> make_mesh(const MeshSource& src, const std::string& bake_dir, Wa
   }
   if (src.tets) {
     TetMesh m = *src.tets;
-    auto st = check_and_repair_tet_mesh(m, warnings);
+    auto st = check_and_repair_tet_mesh(m, warnings, UnreferencedVertices::Refuse);
     if (!st.ok()) return st.error();
     return m;
   }
-  if (!src.generated_box) return load_tet_mesh(src.path, warnings);
+  if (!src.generated_box) return load_tet_mesh(src.path, warnings, limits);
+  if (const std::string big = box_cells_too_large(src.box_cells[0], src.box_cells[1], src.box_cells[2], limits);
+      !big.empty())
+    return Error{"", 0, "", "mesh cells " + big};
   TetMesh m = make_box_tet_mesh(src.box_size, src.box_cells[0], src.box_cells[1], src.box_cells[2]);
   m.rest_positions.colwise() += src.box_origin;
   auto st = check_and_repair_tet_mesh(m, warnings);
@@ -120,7 +127,21 @@ Error BodyBuild::blame(Error e, const std::string& leaf) const {
     e.key = key(leaf);
   else if (e.key.rfind("body.", 0) != 0 && e.key.rfind("rigid.", 0) != 0)
     e.key = key(e.key);
-  if (e.file.empty()) e.file = scene.path;
+  if (e.file.empty()) {
+    e.file = scene.path;
+    // The line of the key, or of the nearest enclosing key the file names.
+    for (std::string k = e.key; e.line == 0 && !k.empty();) {
+      if (auto it = scene.key_lines.find(k); it != scene.key_lines.end()) {
+        if (it->second < 0) {  // the key came from --set
+          e.file = "--set";
+          break;
+        }
+        e.line = it->second;
+      }
+      const auto dot = k.find_last_of(".[");
+      k = dot == std::string::npos ? std::string() : k.substr(0, dot);
+    }
+  }
   return e;
 }
 
@@ -137,7 +158,7 @@ Status build_rigid_scenery(const SceneDesc& scene, Registry& registry, Warnings&
 }
 
 Status build_tet_mesh(BodyBuild& b) {
-  auto mesh = make_mesh(b.desc.mesh, b.scene.bake_dir, b.warnings);
+  auto mesh = make_mesh(b.desc.mesh, b.scene.bake_dir, b.options.limits, b.warnings);
   if (!mesh.ok()) {
     Error e = mesh.error();
     if (e.key.empty()) e.key = b.key("mesh");
@@ -166,6 +187,8 @@ Status build_pins_and_attachments(BodyBuild& b) {
   const int n = m.vertex_count();
   std::vector<char> pinned(n, 0);
   for (std::size_t p = 0; p < desc.pins.size(); ++p) {
+    if (!desc.pins[p].box_min.allFinite() || !desc.pins[p].box_max.allFinite())
+      return b.blame(Error{"", 0, "", "the pin box must be finite"}, "pins[" + std::to_string(p) + "].box");
     int hits = 0;
     for (int k = 0; k < n; ++k) {
       const Vec3 x = m.rest_positions.col(k);
@@ -184,6 +207,8 @@ Status build_pins_and_attachments(BodyBuild& b) {
   b.attached_to.assign(static_cast<std::size_t>(n), -1);
   for (std::size_t a = 0; a < desc.attachments.size(); ++a) {
     const AttachmentDesc& ad = desc.attachments[a];
+    if (!ad.box_min.allFinite() || !ad.box_max.allFinite())
+      return b.blame(Error{"", 0, "", "the attachment box must be finite"}, "attachments[" + std::to_string(a) + "].box");
     int hits = 0;
     for (int v = 0; v < n; ++v) {
       const Vec3 x = m.rest_positions.col(v);
@@ -204,9 +229,26 @@ Status build_probes_and_state(BodyBuild& b) {
   const TetMesh& m = b.mesh;
   const int n = m.vertex_count();
   Probes& probes = b.registry.emplace<Probes>(b.entity);
-  for (const auto& pd : b.desc.probes) {
+  const Vec3 lo = m.rest_positions.rowwise().minCoeff(), hi = m.rest_positions.rowwise().maxCoeff();
+  const double diagonal = (hi - lo).norm();
+  for (std::size_t p = 0; p < b.desc.probes.size(); ++p) {
+    const ProbeDesc& pd = b.desc.probes[p];
+    const std::string leaf = "probes[" + std::to_string(p) + "]";
+    if (pd.name.empty()) return b.blame(Error{"", 0, "", "a probe needs a name"}, leaf + ".name");
+    if (!pd.point.allFinite()) return b.blame(Error{"", 0, "", "point must be finite"}, leaf + ".point");
     Probe pr{pd.name, pd.point, 0};
     (m.rest_positions.colwise() - pd.point).colwise().squaredNorm().minCoeff(&pr.vertex);
+    // A probe tracks the vertex nearest its point; one far from the body tracks something
+    // the user did not mean (a typo in a coordinate, a point given before [body.initial]).
+    const double outside = (pd.point - pd.point.cwiseMax(lo).cwiseMin(hi)).norm();
+    if (outside > 0.1 * diagonal) {
+      char buf[240];
+      std::snprintf(buf, sizeof buf,
+                    "probe \"%s\" is %.3g m outside the body's bounding box (more than 10%% of its %.3g m "
+                    "diagonal); points are in world coordinates after [body.initial]",
+                    pd.name.c_str(), outside, diagonal);
+      return b.blame(Error{"", 0, "", buf}, leaf + ".point");
+    }
     probes.list.push_back(pr);
   }
   FullSpaceState& state = b.registry.emplace<FullSpaceState>(b.entity);
@@ -468,11 +510,18 @@ Status build_subspace_model(BodyBuild& b) {
     cub_key = cubature_key(b);
   }
   Result<CubatureData> cub = Error{"", 0, "", "not loaded"};
+  const SubspaceModel& model = b.registry.get<SubspaceModel>(b.entity);
   if (from_memory && !b.options.force_bake) {
     cub = load_cubature_cache_bytes(in_memory->second, cub_key, cub_name);
+    if (cub.ok())
+      if (const std::string why = cubature_data_problem(cub.value(), model); !why.empty())
+        cub = Error{cub_name, 0, "", "cubature does not fit the body: " + why};
     if (!cub.ok()) b.warnings.push_back(cub.error().to_string() + "; rebaking");
   } else if (!cub_path.empty() && !b.options.force_bake) {
     cub = load_cubature_cache(cub_path, cub_key);
+    if (cub.ok())
+      if (const std::string why = cubature_data_problem(cub.value(), model); !why.empty())
+        cub = Error{cub_path, 0, "", "cubature does not fit the body: " + why};
     if (!cub.ok() && std::filesystem::exists(cub_path)) b.warnings.push_back(cub.error().to_string() + "; rebaking");
   }
   if (!cub.ok()) {
@@ -504,6 +553,45 @@ Status build_subspace_model(BodyBuild& b) {
   // Non-uniform interface weights make A asymmetric: Cholesky no longer applies.
   if (desc.cubature.interface == InterfaceCubature::Nonuniform) sm.asymmetric = true;
   return Ok{};
+}
+
+std::string cubature_data_problem(const CubatureData& data, const SubspaceModel& model) {
+  // Untrusted like any file (a valid checksum proves no accident, not good intent): every
+  // index must be in range of what it indexes, every weight finite, no rule all zero.
+  auto rule_problem = [](const ElementRule& r, std::size_t items, int rows) -> std::string {
+    if (static_cast<Eigen::Index>(r.elements.size()) != r.weights.size()) return "element and weight counts differ";
+    for (int e : r.elements)
+      if (e < 0 || static_cast<std::size_t>(e) >= items)
+        return "element " + std::to_string(e) + " is out of range (" + std::to_string(items) + " elements)";
+    if (!r.weights.allFinite() || (r.weights.array() < 0.0).any()) return "weights are not finite and non-negative";
+    if (!r.elements.empty() && !(r.weights.sum() > 0.0)) return "every weight is zero";
+    if (!std::isfinite(r.training_error)) return "non-finite training error";
+    if (!r.component_weights.empty()) {
+      if (static_cast<int>(r.row_component.size()) != rows)
+        return std::to_string(r.row_component.size()) + " row components for " + std::to_string(rows) + " rows";
+      for (const VecX& w : r.component_weights)
+        if (w.size() != r.weights.size() || !w.allFinite() || (w.array() < 0.0).any())
+          return "component weights are not finite and non-negative";
+      for (int c : r.row_component)
+        if (c < 0 || static_cast<std::size_t>(c) >= r.component_weights.size()) return "row component out of range";
+    }
+    return {};
+  };
+  if (!data.domain.empty() && data.domain.size() != model.domain_assembly.size())
+    return std::to_string(data.domain.size()) + " domain rules for " + std::to_string(model.domain_assembly.size()) + " domains";
+  if (!data.group.empty() && data.group.size() != model.groups.size())
+    return std::to_string(data.group.size()) + " group rules for " + std::to_string(model.groups.size()) + " coupling groups";
+  for (std::size_t d = 0; d < data.domain.size(); ++d) {
+    if (!data.domain[d].component_weights.empty()) return "domain " + std::to_string(d) + ": a domain rule has one weight set";
+    const std::size_t items = model.domain_assembly[d] ? model.domain_assembly[d]->tets.size() : 0;
+    if (const std::string why = rule_problem(data.domain[d], items, 0); !why.empty())
+      return "domain " + std::to_string(d) + ": " + why;
+  }
+  for (std::size_t g = 0; g < data.group.size(); ++g)
+    if (const std::string why = rule_problem(data.group[g], model.groups[g].elements.size(), model.groups[g].dimension);
+        !why.empty())
+      return "coupling group " + std::to_string(g) + ": " + why;
+  return {};
 }
 
 void apply_initial_velocity(World& world, BodyId body, const BodyInitial& init) {

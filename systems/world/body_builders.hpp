@@ -64,6 +64,10 @@ Status build_contact_proxies(BodyBuild& b);
 /// The subspace model over the domains and its cubature rules (through their cache).
 Status build_subspace_model(BodyBuild& b);
 
+/// Empty when cached cubature rules fit `model` (rule counts, element indices in range, finite
+/// non-negative weights, no all-zero rule, row components of non-uniform rules); else why not.
+std::string cubature_data_problem(const CubatureData& data, const SubspaceModel& model);
+
 /// Every stage above, in order, then the TetMesh; on an error the body's entities are destroyed
 /// again, so the registry is as it was. World::create and World::add_body both build this way.
 Status build_body(BodyBuild& b);

@@ -92,7 +92,8 @@ TEST(WorldSurface, EmbeddedSurfaceFollowsAnAffineMotionOfTheTets) {
   std::ofstream(dir + "/scene.toml") << "[simulation]\ngravity = [0, 0, 0]\n"
                                         "[[body]]\nname = \"bar\"\nmesh = { box = [0.4, 0.1, 0.1], cells = [4, 1, 1] }\n"
                                         "surface = \"skin.obj\"\nmodes = 4\n"
-                                        "[body.domains]\nmethod = \"planes\"\nplanes = [[1, 0, 0, 0.2]]\n"
+                                        // planes are in world coordinates, after [body.initial]
+                                        "[body.domains]\nmethod = \"planes\"\nplanes = [[1, 0, 0, 0.67]]\n"
                                         "[body.initial]\nrotation_deg = [0, 0, 30]\ntranslation = [0.5, 0, 0]\n";
   Warnings warnings;
   auto w = load(dir + "/scene.toml", warnings);

@@ -12,6 +12,7 @@
 #include <numbers>
 #include <string>
 
+#include "quilt/engine/io/atomic_file.hpp"
 #include "quilt/engine/io/mesh_check.hpp"
 #include "quilt/engine/io/mesh_io.hpp"
 #include "tests/support/test_meshes.hpp"
@@ -187,7 +188,7 @@ TEST(MeshIo, SaveMshRoundTrip) {
   m.rest_positions.row(0).array() += 1e-7;  // digits that a %g writer would lose
   const std::string path = (fs::path(test::scratch_dir("mesh_io")) / "roundtrip.msh").string();
   ASSERT_TRUE(save_tet_mesh_msh(m, path).ok());
-  EXPECT_FALSE(fs::exists(path + ".tmp"));
+  EXPECT_FALSE(fs::exists(temporary_path_for(path)));
   Warnings w;
   TetMesh back = expect_load(path, w);
   EXPECT_TRUE(w.empty()) << join(w);
@@ -195,9 +196,16 @@ TEST(MeshIo, SaveMshRoundTrip) {
   EXPECT_EQ(back.tets, m.tets);
 }
 
-TEST(MeshIo, SaveMshIntoMissingDirectoryFails) {
-  const std::string path =
-      (fs::path(test::scratch_dir("mesh_io")) / "no_such_dir" / "x.msh").string();
+// Saving goes through write_file_atomic: a missing folder is created, one that cannot be
+// (its parent is a file) is an error naming the target.
+TEST(MeshIo, SaveMshCreatesItsFolderAndFailsUnderAFile) {
+  const fs::path dir = test::scratch_dir("mesh_io");
+  const std::string made = (dir / "no_such_dir" / "x.msh").string();
+  fs::remove_all(dir / "no_such_dir");
+  ASSERT_TRUE(save_tet_mesh_msh(make_box_tet_mesh(Vec3(1, 1, 1), 1, 1, 1), made).ok());
+  EXPECT_TRUE(fs::exists(made));
+  std::ofstream(dir / "a_file") << "x";
+  const std::string path = (dir / "a_file" / "x.msh").string();
   Status st = save_tet_mesh_msh(make_box_tet_mesh(Vec3(1, 1, 1), 1, 1, 1), path);
   ASSERT_FALSE(st.ok());
   EXPECT_NE(st.error().to_string().find("x.msh"), std::string::npos);
@@ -218,19 +226,22 @@ TEST(MeshIo, NegativeTetsAreReorientedWithOneWarning) {
   EXPECT_NEAR(s.total_volume, kTwoTetVolume, 1e-15);
 }
 
-TEST(MeshIo, UnreferencedVertexWarning) {
+TEST(MeshIo, UnreferencedVertexDroppedWithItsFileIndexKept) {
   const std::string p =
       write_file("unref.veg",
                  "*VERTICES\n6 3 0 0\n1 0 0 0\n2 1 0 0\n3 0 1 0\n4 5 5 5\n5 0 0 1\n6 1 1 1\n"
                  "*ELEMENTS\nTET\n2 4 0\n1 1 2 3 5\n2 2 3 5 6\n");
   Warnings w;
   TetMesh m = expect_load(p, w);
-  EXPECT_EQ(m.vertex_count(), 6);  // kept, not renumbered
-  EXPECT_EQ(m.tets[1], (std::array<int, 4>{1, 2, 4, 5}));
+  EXPECT_EQ(m.vertex_count(), 5);  // file vertex 4 (0-based 3) dropped, the rest renumbered
+  EXPECT_EQ(m.tets[1], (std::array<int, 4>{1, 2, 3, 4}));
+  EXPECT_EQ(m.source_vertex, (std::vector<int>{0, 1, 2, 4, 5}));
+  EXPECT_EQ(m.source_vertex_count, 6);
+  EXPECT_EQ(m.rest_positions.col(3), Vec3(0, 0, 1));
   ASSERT_EQ(w.size(), 1u) << join(w);
-  EXPECT_NE(w[0].find("1 unreferenced vertices"), std::string::npos) << w[0];
-  EXPECT_NE(w[0].find("first: 3"), std::string::npos) << w[0];
-  EXPECT_EQ(compute_mesh_stats(m).unreferenced, 1);
+  EXPECT_NE(w[0].find("dropped 1 unreferenced vertices"), std::string::npos) << w[0];
+  EXPECT_NE(w[0].find(": 3"), std::string::npos) << w[0];
+  EXPECT_EQ(compute_mesh_stats(m).unreferenced, 0);
 }
 
 TEST(MeshIo, TwoDisconnectedPiecesWarning) {

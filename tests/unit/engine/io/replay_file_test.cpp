@@ -8,6 +8,7 @@
 #include <fstream>
 #include <random>
 
+#include "quilt/engine/io/atomic_file.hpp"
 #include "quilt/engine/io/replay_file.hpp"
 #include "tests/support/process.hpp"
 #include "tests/support/test_meshes.hpp"
@@ -105,7 +106,7 @@ TEST(ReplayFile, RoundTripIsBitExact) {
   const std::string path = (fs::path(test::scratch_dir("replay_file")) / "a.qrp").string();
   std::vector<WorldState> written;
   write_replay(path, 25, &written);
-  EXPECT_FALSE(fs::exists(path + ".tmp"));
+  EXPECT_FALSE(fs::exists(temporary_path_for(path)));
   auto r = read_replay(path);
   ASSERT_TRUE(r.ok()) << r.error().to_string();
   const ReplayHeader h = header();
@@ -192,10 +193,11 @@ TEST(ReplayFile, UnclosedWriterLeavesNoFile) {
     ASSERT_TRUE(w.ok());
     std::mt19937_64 rng(1);
     ASSERT_TRUE(w->append(random_state(rng, 0)).ok());
-    EXPECT_TRUE(fs::exists(path + ".tmp"));
+    EXPECT_EQ(w->temporary_path(), temporary_path_for(path));
+    EXPECT_TRUE(fs::exists(w->temporary_path()));
   }  // destroyed without close(), as when a run is interrupted
   EXPECT_FALSE(fs::exists(path));
-  EXPECT_FALSE(fs::exists(path + ".tmp"));
+  EXPECT_FALSE(fs::exists(temporary_path_for(path)));
 }
 
 }  // namespace

@@ -13,6 +13,7 @@
 
 #include <Eigen/Geometry>
 
+#include "quilt/engine/io/atomic_file.hpp"
 #include "quilt/engine/io/surface_io.hpp"
 #include "tests/support/test_meshes.hpp"
 
@@ -207,7 +208,7 @@ TEST(SurfaceIo, SaveObjRoundTrips) {
   const std::string out = (fs::path(test::scratch_dir("surface_io")) / "sub" / "rt.obj").string();
   fs::remove(out);
   ASSERT_TRUE(save_surface_obj(s, out).ok());
-  EXPECT_FALSE(fs::exists(out + ".tmp"));
+  EXPECT_FALSE(fs::exists(temporary_path_for(out)));
   const SurfaceMesh back = expect_load(out, w);
   ASSERT_EQ(back.vertex_count(), s.vertex_count());
   ASSERT_EQ(back.triangle_count(), s.triangle_count());

@@ -11,6 +11,7 @@
 
 #include <Eigen/Geometry>
 
+#include "quilt/engine/io/atomic_file.hpp"
 #include "quilt/engine/fem/box_mesh.hpp"
 #include "quilt/engine/render/png_writer.hpp"
 #include "quilt/engine/fem/boundary_faces.hpp"
@@ -117,7 +118,7 @@ TEST(PngWriter, SignatureAndHeader) {
   EXPECT_EQ(static_cast<int>(s[24]), 8);  // bit depth
   EXPECT_EQ(static_cast<int>(s[25]), 2);  // colour type RGB
   EXPECT_EQ(s.substr(s.size() - 8, 4), "IEND");
-  EXPECT_FALSE(std::ifstream(path + ".tmp").good());
+  EXPECT_FALSE(std::ifstream(temporary_path_for(path)).good());
 }
 
 TEST(PngWriter, RejectsWrongBufferSize) {

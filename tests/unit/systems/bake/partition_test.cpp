@@ -18,6 +18,7 @@
 #include <string>
 #include <vector>
 
+#include "quilt/engine/io/atomic_file.hpp"
 #include "quilt/engine/fem/fem_assembly.hpp"
 #include "quilt/engine/io/mesh_io.hpp"
 #include "systems/bake/partition.hpp"
@@ -604,7 +605,7 @@ TEST(Partition, PlyExportHeaderMatchesMesh) {
   fs::remove(path);
   const Status st = export_partition_ply(mesh, p, path);
   ASSERT_TRUE(st.ok()) << st.error().to_string();
-  EXPECT_FALSE(fs::exists(path + ".tmp"));
+  EXPECT_FALSE(fs::exists(temporary_path_for(path)));
   std::ifstream in(path);
   std::string line;
   ASSERT_TRUE(std::getline(in, line));
