@@ -5,6 +5,7 @@
 #include <cstdlib>
 
 #include "commands/commands.hpp"
+#include "commands/interrupt_cleanup.hpp"
 #include "quilt/io_assimp.hpp"
 
 int main(int argc, char** argv) {
@@ -18,6 +19,7 @@ int main(int argc, char** argv) {
     execv("/proc/self/exe", argv);  // only returns on failure: carry on as we are
   }
   quilt::enable_assimp_import();
+  quilt::cli::install_interrupt_cleanup();
   CLI::App app{"quilt: real-time multi-domain subspace simulation of elastic bodies"};
   app.require_subcommand(1);
   int exit_code = 0;

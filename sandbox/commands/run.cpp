@@ -4,6 +4,7 @@
 
 #include "commands/commands.hpp"
 #include "commands/common.hpp"
+#include "commands/interrupt_cleanup.hpp"
 #include "systems/output/replay.hpp"
 
 namespace quilt::cli {
@@ -18,7 +19,7 @@ void add_run_command(CLI::App& app, int& exit_code) {
   auto o = std::make_shared<Opts>();
   CLI::App* cmd = app.add_subcommand("run", "simulate a scene");
   cmd->add_option("scene", o->scene, "scene file (TOML)")->required();
-  cmd->add_option("--steps", o->steps, "number of steps (default: [simulation] steps)");
+  cmd->add_option("--steps", o->steps, "number of steps (default: [simulation] steps)")->check(CLI::Range(0, 2147483647));
   cmd->add_option("--set", o->sets, "override a scene key, e.g. body.beam.material.youngs_modulus=2e6");
   cmd->add_option("--trace", o->trace, "write every probe's position at every step as CSV");
   cmd->add_option("--record", o->record, "write every step's state to a replay file (.qrp)");
@@ -42,16 +43,27 @@ void add_run_command(CLI::App& app, int& exit_code) {
         return;
       }
       replay.emplace(std::move(rw.value()));
+      track_temporary(replay->temporary_path());
     }
-    // What was simulated is kept: trace and replay are written up to the last good step.
-    auto finish_outputs = [&]() -> bool {
+    // What was simulated is kept, and nothing that was there is lost: a complete run writes
+    // FILE; a failed one writes its good steps beside it (FILE → NAME.failed.EXT) and leaves
+    // an earlier run's FILE as it was.
+    auto finish_outputs = [&](bool failed) -> bool {
       bool ok = true;
-      if (!o->trace.empty()) ok = trace.write(o->trace) && ok;
+      if (!o->trace.empty()) {
+        const std::string path = failed && !is_special_file(o->trace) ? failed_output_path(o->trace) : o->trace;
+        ok = trace.write(path) && ok;
+        if (failed) std::fprintf(stderr, "note: the trace of the good steps is in %s\n", path.c_str());
+      }
       if (replay) {
-        if (auto st = replay->close(); !st.ok()) {
+        const std::string path = failed ? failed_output_path(o->record) : o->record;
+        if (auto st = replay->close_as(path); !st.ok()) {
           std::fprintf(stderr, "error: %s\n", st.error().to_string().c_str());
           ok = false;
+        } else if (failed) {
+          std::fprintf(stderr, "note: the replay of the good steps is in %s\n", path.c_str());
         }
+        forget_temporary(replay->temporary_path());
       }
       return ok;
     };
@@ -60,7 +72,7 @@ void add_run_command(CLI::App& app, int& exit_code) {
       if (st.failed()) {
         std::fprintf(stderr, "error: step %d (t = %.6g s) failed: %s\n", s, world->time(),
                      st.message.c_str());
-        finish_outputs();
+        finish_outputs(/*failed=*/true);
         exit_code = 3;
         return;
       }
@@ -68,6 +80,7 @@ void add_run_command(CLI::App& app, int& exit_code) {
       if (replay) {
         if (auto st = replay->append(world->state()); !st.ok()) {
           std::fprintf(stderr, "error: %s\n", st.error().to_string().c_str());
+          forget_temporary(replay->temporary_path());
           exit_code = 4;
           return;
         }
@@ -91,7 +104,7 @@ void add_run_command(CLI::App& app, int& exit_code) {
       std::printf("%s.%s: %.9g %.9g %.9g\n", p.body.c_str(), p.probe.c_str(), p.position.x(),
                   p.position.y(), p.position.z());
     if (o->profile) std::printf("%s", world->timing_table().c_str());
-    if (!finish_outputs()) exit_code = 4;
+    if (!finish_outputs(/*failed=*/false)) exit_code = 4;
   });
 }
 
