@@ -302,6 +302,7 @@ void add_bench_command(CLI::App& app, int& exit_code) {
   add_bench_pareto_command(*bench, exit_code);     // bench_pareto.cpp
   add_bench_tables_command(*bench, exit_code);     // bench_tables.cpp
   add_bench_energy_command(*bench, exit_code);     // bench_energy.cpp
+  add_bench_soak_command(*bench, exit_code);       // bench_soak.cpp
 }
 
 }  // namespace quilt::cli

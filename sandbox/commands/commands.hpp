@@ -13,6 +13,7 @@ void add_bench_peer_command(CLI::App& bench, int& exit_code);       // bench_pee
 void add_bench_pareto_command(CLI::App& bench, int& exit_code);     // bench_pareto.cpp
 void add_bench_tables_command(CLI::App& bench, int& exit_code);     // bench_tables.cpp
 void add_bench_energy_command(CLI::App& bench, int& exit_code);     // bench_energy.cpp
+void add_bench_soak_command(CLI::App& bench, int& exit_code);       // bench_soak.cpp
 void add_bake_command(CLI::App& app, int& exit_code);
 void add_capture_command(CLI::App& app, int& exit_code);
 void add_replay_command(CLI::App& app, int& exit_code);

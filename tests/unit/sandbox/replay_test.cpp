@@ -4,6 +4,7 @@
 // refused with a message.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <string>
@@ -85,6 +86,21 @@ TEST_F(Replay, SameSceneSameThreadsGivesBitIdenticalReplays) {
   // And the replay really moved: a different setting gives different bytes.
   ASSERT_EQ(quilt("run " + quote(scene_) + " -q --set simulation.gravity=[0,0,-5] --record " + quote(path("c.qrp"))).code, 0);
   EXPECT_FALSE(a == test::read_file(path("c.qrp")));
+}
+
+// Every parallel sum is split and reduced in a fixed order, so the thread count does not
+// change a result: the frames (all but the header's thread count and the checksum) are equal.
+TEST_F(Replay, OneAndTwoThreadsGiveBitIdenticalFrames) {
+  ASSERT_EQ(test::run_program(binary_dir() + "/quilt", "run " + quote(scene_) + " -q --record " + quote(path("one.qrp")),
+                              dir_, "OMP_NUM_THREADS=1").code, 0);
+  ASSERT_EQ(quilt("run " + quote(scene_) + " -q --record " + quote(path("two.qrp"))).code, 0);
+  const std::string a = test::read_file(path("one.qrp")), b = test::read_file(path("two.qrp"));
+  ASSERT_EQ(a.size(), b.size());
+  ASSERT_GT(a.size(), 1000u);
+  std::size_t differing = 0, first = a.size();
+  for (std::size_t i = 0; i < a.size() - 8; ++i)
+    if (a[i] != b[i]) ++differing, first = std::min(first, i);
+  EXPECT_EQ(differing, 1u) << "first difference at byte " << first;  // the thread count, 1 vs 2
 }
 
 TEST_F(Replay, ReplayTraceEqualsTheSimulatedTrace) {
