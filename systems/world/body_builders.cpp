@@ -198,9 +198,11 @@ Status build_pins_and_attachments(BodyBuild& b) {
         ++hits;
       }
     }
+    // A pin that holds nothing is a mistake (a box given before [body.initial] moved the body,
+    // a unit slip), and the body then falls or floats where the scene meant it clamped.
     if (hits == 0)
-      b.warnings.push_back(b.scene.path + ": '" + b.key("pins[" + std::to_string(p) + "]") +
-                           "': the pin box contains no vertex");
+      return b.blame(Error{"", 0, "", "the pin box contains no vertex (boxes are in world coordinates, after [body.initial])"},
+                     "pins[" + std::to_string(p) + "].box");
   }
   Pins& pins = b.registry.emplace<Pins>(b.entity, make_pins(m.rest_positions, std::move(pinned)));
   // [[body.attachments]]: the attachment holding each free vertex (first box wins), or -1.

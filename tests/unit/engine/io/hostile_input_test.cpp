@@ -244,6 +244,11 @@ TEST(HostileInput, ProbeFarFromTheBodyAndPlanesMissingItAreRefusedWithTheirLine)
   const std::string near = write(dir, "near.toml", kScene + "[[body.probes]]\nname = \"tip\"\npoint = [1, 0.05, 0.05]\n");
   auto c = World::load(near, {}, w);
   EXPECT_TRUE(c.ok()) << c.error().to_string();
+  // A pin box that holds no vertex.
+  auto e = World::load(near, {"body.beam.pins=[{box=[[5,5,5],[6,6,6]]}]"}, w);
+  ASSERT_FALSE(e.ok());
+  EXPECT_EQ(e.error().key, "body.beam.pins[0].box") << e.error().to_string();
+  EXPECT_EQ(e.error().file, "--set") << e.error().to_string();
   // From --set, blamed on --set.
   auto d = World::load(near, {"body.beam.probes=[{name=\"tip\",point=[3,0,0]}]"}, w);
   ASSERT_FALSE(d.ok());
