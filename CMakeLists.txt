@@ -13,6 +13,14 @@ endif()
 option(QUILT_ENABLE_ASSERTS "Keep QUILT_ASSERT in release builds" OFF)
 option(QUILT_WARNINGS_AS_ERRORS "Treat compiler warnings as errors" OFF)
 option(QUILT_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(QUILT_BUILD_FUZZERS "Build only the libFuzzer targets for the file readers (Clang; tests/fuzz)" OFF)
+# Before find_package: the readers need none of the heavy dependencies, and OpenMP with Clang
+# would need libomp.
+if(QUILT_BUILD_FUZZERS)
+  enable_testing()
+  add_subdirectory(tests/fuzz)
+  return()
+endif()
 # Portable by default, so an installed quilt runs on any x86-64 machine; `native` (or e.g.
 # x86-64-v3) for local benchmarks. The public ABI does not depend on it (EIGEN_* below).
 set(QUILT_CPU_TARGET "" CACHE STRING

@@ -11,6 +11,7 @@ PACKAGES=(
   libegl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri libpng-dev
   libopenblas0-openmp  # CHOLMOD's supernodal kernels on OpenBLAS, not reference BLAS
   ffmpeg gnuplot-nox tetgen
+  clang libclang-rt-14-dev  # the libFuzzer targets (cmake --preset fuzz)
 )
 missing=()
 for p in "${PACKAGES[@]}"; do

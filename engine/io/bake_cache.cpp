@@ -32,6 +32,7 @@ class Reader {
   }
   bool get_doubles(double* p, std::size_t n) {
     if (n > (s_.size() - pos_) / sizeof(double)) return false;
+    if (n == 0) return true;  // an empty Eigen vector's data() is null, which memcpy may not be given
     std::memcpy(p, s_.data() + pos_, n * sizeof(double));
     pos_ += n * sizeof(double);
     return true;

@@ -468,7 +468,9 @@ class TagMap {
     if (tags.empty()) return;
     lo_ = *std::min_element(tags.begin(), tags.end());
     const long long hi = *std::max_element(tags.begin(), tags.end());
-    dense_ = hi - lo_ < 4 * static_cast<long long>(tags.size()) + 1024;
+    // Unsigned: the tags' span may not fit a long long (tags at both ends of its range).
+    dense_ = static_cast<unsigned long long>(hi) - static_cast<unsigned long long>(lo_) <
+             4 * static_cast<unsigned long long>(tags.size()) + 1024;
     if (dense_) dense_map_.assign(hi - lo_ + 1, -1);
     for (size_t i = 0; i < tags.size(); ++i) {
       bool fresh;
@@ -484,7 +486,9 @@ class TagMap {
   }
   int find(long long tag) const {
     if (dense_) {
-      if (tag < lo_ || tag - lo_ >= static_cast<long long>(dense_map_.size())) return -1;
+      if (tag < lo_ ||
+          static_cast<unsigned long long>(tag) - static_cast<unsigned long long>(lo_) >= dense_map_.size())
+        return -1;
       return dense_map_[tag - lo_];
     }
     auto it = sparse_map_.find(tag);
@@ -558,7 +562,7 @@ void msh_nodes_v4(Reader& r, MshState& s) {
     const long long count = r.int_in_line("the block's node count");
     const int block_line = r.token_line();
     if (count < 0) r.fail(block_line, "negative node count in block");
-    if (done + count > n)
+    if (count > n - done)  // not done + count: a count near 2^63 would overflow
       r.fail(block_line, "node blocks hold more nodes than the " + std::to_string(n) +
                              " declared at line " + std::to_string(header));
     r.skip_line();
@@ -620,7 +624,7 @@ void msh_elements_v4(Reader& r, MshState& s) {
     const long long count = r.int_in_line("the block's element count");
     const int block_line = r.token_line();
     if (count < 0) r.fail(block_line, "negative element count in block");
-    if (done + count > m)
+    if (count > m - done)  // not done + count: a count near 2^63 would overflow
       r.fail(block_line, "element blocks hold more elements than the " + std::to_string(m) +
                              " declared at line " + std::to_string(header));
     r.skip_line();

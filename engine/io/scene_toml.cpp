@@ -4,8 +4,10 @@
 
 #include "quilt/engine/util/hash.hpp"
 
+#include <algorithm>
 #include <cctype>
 #include <cstdint>
+#include <cstdio>
 #include <limits>
 #include <cmath>
 #include <filesystem>
@@ -32,7 +34,8 @@ class Table {
 
   std::string key(const std::string& k) const { return path_.empty() ? k : path_ + "." + k; }
   Error error(const Value& at, const std::string& k, const std::string& msg) const {
-    return Error{file_of(at), line_of(at), key(k), msg};
+    const std::string f = file_of(at);
+    return Error{f, f == "--set" ? 0 : line_of(at), key(k), msg};  // an override has no line
   }
   Error error_here(const std::string& msg) const { return Error{file_of(v_), line_of(v_), path_, msg}; }
   std::string file_of(const Value& at) const {
@@ -685,11 +688,52 @@ Status read_body(Table& t, const std::filesystem::path& scene_dir, const LoadLim
   return t.check_unknown();
 }
 
+/// Offset of the first byte that does not belong to well-formed UTF-8 (the Unicode standard's
+/// table 3-7, the same that toml11 lexes by), or npos.
+std::size_t invalid_utf8_at(const std::string& text) {
+  const auto* s = reinterpret_cast<const unsigned char*>(text.data());
+  const std::size_t n = text.size();
+  for (std::size_t i = 0; i < n;) {
+    const unsigned char c = s[i];
+    std::size_t len = 1;
+    unsigned char lo = 0x80, hi = 0xBF;  // the second byte's range
+    if (c < 0x80) {
+      ++i;
+      continue;
+    } else if (c >= 0xC2 && c <= 0xDF) {
+      len = 2;
+    } else if (c >= 0xE0 && c <= 0xEF) {
+      len = 3;
+      if (c == 0xE0) lo = 0xA0;  // overlong
+      if (c == 0xED) hi = 0x9F;  // surrogates
+    } else if (c >= 0xF0 && c <= 0xF4) {
+      len = 4;
+      if (c == 0xF0) lo = 0x90;  // overlong
+      if (c == 0xF4) hi = 0x8F;  // beyond U+10FFFF
+    } else {
+      return i;
+    }
+    if (i + len > n || s[i + 1] < lo || s[i + 1] > hi) return i;
+    for (std::size_t k = 2; k < len; ++k)
+      if (s[i + k] < 0x80 || s[i + k] > 0xBF) return i;
+    i += len;
+  }
+  return std::string::npos;
+}
+
 /// toml11 parses arrays and inline tables recursively, so a value nested thousands deep
 /// overflows the stack, and it copies a value's line per value, so a long line of many values
 /// takes quadratic time. This scan bounds the nesting of [ and { outside strings and comments
 /// (table headers count 1 or 2) and the line length before the parser sees the text.
 Status check_toml_shape(const std::string& text, const std::string& name, const LoadLimits& limits) {
+  // TOML is UTF-8, and toml11 (3.7) reads out of bounds when it reports invalid UTF-8 inside a
+  // literal ('...') string: refused here, before the parser sees it.
+  if (const std::size_t bad = invalid_utf8_at(text); bad != std::string::npos) {
+    const int bad_line = 1 + static_cast<int>(std::count(text.begin(), text.begin() + static_cast<std::ptrdiff_t>(bad), '\n'));
+    char byte[8];
+    std::snprintf(byte, sizeof byte, "0x%02X", static_cast<unsigned char>(text[bad]));
+    return Error{name, bad_line, "", std::string("not valid UTF-8 (byte ") + byte + "); a TOML file must be UTF-8"};
+  }
   const int max_depth = limits.max_toml_nesting;
   int depth = 0, line = 1;
   std::size_t line_start = 0;
