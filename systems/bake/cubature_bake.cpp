@@ -257,7 +257,7 @@ TrainingStateMemo& training_state_memo() {
 
 std::shared_ptr<const std::vector<VecX>> training_states(const FemModel& fem, const Pins& pins,
                                                          const std::vector<DomainRef>& domains, int count,
-                                                         int seed) {
+                                                         int seed, const std::function<void(double)>& progress) {
   const FemAssembly& a = *fem.assembly;
   Hasher h;
   h.matrix(a.rest_x).vector(a.tets).matrix(fem.vertex_mass).vector(pins.vertices).matrix(pins.targets);
@@ -298,7 +298,10 @@ std::shared_ptr<const std::vector<VecX>> training_states(const FemModel& fem, co
       state.v.setZero();  // keep sampling from the last valid pose
       continue;
     }
-    if ((step + 1) % kStepsPerPose == 0) states->push_back(state.x);
+    if ((step + 1) % kStepsPerPose == 0) {
+      states->push_back(state.x);
+      if (progress) progress(static_cast<double>(states->size()) / count);
+    }
   }
   std::lock_guard<std::mutex> lock(memo.mutex);
   memo.entries.emplace_back(key, states);
@@ -314,13 +317,14 @@ void clear_training_state_memo() {
   memo.entries.clear();
 }
 
-std::vector<TrainingPose> sample_training_poses(Registry& registry, Entity body, int count, int seed) {
+std::vector<TrainingPose> sample_training_poses(Registry& registry, Entity body, int count, int seed,
+                                                const std::function<void(double)>& progress) {
   const SubspaceModel& model = registry.get<SubspaceModel>(body);
   const FemModel& fem = registry.get<FemModel>(body);
   const Pins& pins = registry.get<Pins>(body);
   const PartitionData& part = *model.partition;
   const auto domains = gather_domains(registry, model, part);
-  const auto states = training_states(fem, pins, domains, count, seed);
+  const auto states = training_states(fem, pins, domains, count, seed, progress);
   std::vector<TrainingPose> poses;
   for (const VecX& x : *states) {
     TrainingPose pose;
@@ -386,8 +390,13 @@ Result<CubatureData> bake_cubature(Registry& registry, Entity body, const Cubatu
   if (!model.body_vertex.empty())
     return Error{"", 0, "cubature", "cubature is not available for method \"springs\""};
   auto t0 = clock::now();
-  report("cubature: " + std::to_string(s.training_poses) + " full-space training poses", 0.0);
-  const std::vector<TrainingPose> poses = sample_training_poses(registry, body, s.training_poses, s.seed);
+  // Training is most of the time on a large body; it gets the first 70% of the bar, so the bar
+  // moves while it runs instead of sitting at 0% for half an hour.
+  constexpr double kTrainingShare = 0.7;
+  const std::string training = "cubature: " + std::to_string(s.training_poses) + " full-space training poses";
+  report(training, 0.0);
+  const std::vector<TrainingPose> poses = sample_training_poses(
+      registry, body, s.training_poses, s.seed, [&](double f) { report(training, kTrainingShare * f); });
   out.training_seconds = std::chrono::duration<double>(clock::now() - t0).count();
   t0 = clock::now();
   PoseDomains pd(registry, model);
@@ -398,7 +407,8 @@ Result<CubatureData> bake_cubature(Registry& registry, Entity body, const Cubatu
   const int P = static_cast<int>(poses.size());
   if (s.domain == DomainCubature::Optimized) {
     for (std::size_t d = 0; d < pd.refs.size(); ++d) {
-      report("cubature: domain " + std::to_string(d), 0.5 * static_cast<double>(d) / pd.refs.size());
+      report("cubature: domain " + std::to_string(d),
+             kTrainingShare + 0.5 * (1.0 - kTrainingShare) * static_cast<double>(d) / pd.refs.size());
       const DomainTraining t = domain_training(model, pd, static_cast<int>(d), poses);
       VecX g(t.r);
       auto column = [&](int j, Eigen::Ref<VecX> col) {
@@ -421,7 +431,8 @@ Result<CubatureData> bake_cubature(Registry& registry, Entity body, const Cubatu
         out.group.emplace_back();
         continue;
       }
-      report("cubature: interface group " + std::to_string(g), 0.5 + 0.5 * static_cast<double>(g) / model.groups.size());
+      report("cubature: interface group " + std::to_string(g),
+             kTrainingShare + (1.0 - kTrainingShare) * (0.5 + 0.5 * static_cast<double>(g) / model.groups.size()));
       const GroupTraining t = group_training(model, pd, static_cast<int>(g), poses);
       VecX e(t.dim);
       auto column = [&](int j, Eigen::Ref<VecX> col) {

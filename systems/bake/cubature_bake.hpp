@@ -30,7 +30,10 @@ struct TrainingPose {
 /// Full-space simulation under random per-domain forces; `count` poses, one every few steps.
 /// The full-space states are kept for the process's next calls with the same mesh, material,
 /// pins, domains, count and seed (a mode or sample sweep trains once); the bases still differ.
-std::vector<TrainingPose> sample_training_poses(Registry& registry, Entity body, int count, int seed);
+/// `progress`, when given, hears the fraction of the poses simulated after each one (the
+/// training is most of a large body's bake: 80 Newton-stepped poses of 101K tets, ~30 min).
+std::vector<TrainingPose> sample_training_poses(Registry& registry, Entity body, int count, int seed,
+                                                const std::function<void(double)>& progress = {});
 
 /// Forgets the kept training states (tests compare a cold computation with a kept one).
 void clear_training_state_memo();
