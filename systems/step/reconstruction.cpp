@@ -6,7 +6,11 @@ namespace quilt {
 
 void reconstruct_body(Registry& registry, const SubspaceModel& model, const std::vector<int>* vertices,
                       FullSpaceState& state) {
-  thread_local std::vector<DomainRef> domains;
+  thread_local std::vector<DomainRef> scratch;
+  // The loop below may run on OpenMP workers, whose own thread_local copy is empty: they must
+  // read this thread's list, through a reference the lambda captures (naming the thread_local
+  // inside the lambda segfaulted on armadillo_101k, the first body large enough to go parallel).
+  std::vector<DomainRef>& domains = scratch;
   gather_domains(registry, model, *model.partition, domains);
   const VecX& rest = model.assembly->rest_x;
   const PartitionData& part = *model.partition;
