@@ -559,21 +559,20 @@ Status build_subspace_model(BodyBuild& b) {
 
 std::string cubature_data_problem(const CubatureData& data, const SubspaceModel& model) {
   // Untrusted like any file (a valid checksum proves no accident, not good intent): every
-  // index must be in range of what it indexes, every weight finite, no rule all zero.
+  // index must be in range of what it indexes and no rule all zero. Finite, non-negative
+  // weights the reader (load_cubature_cache_bytes) has already made sure of.
   auto rule_problem = [](const ElementRule& r, std::size_t items, int rows) -> std::string {
     if (static_cast<Eigen::Index>(r.elements.size()) != r.weights.size()) return "element and weight counts differ";
     for (int e : r.elements)
       if (e < 0 || static_cast<std::size_t>(e) >= items)
         return "element " + std::to_string(e) + " is out of range (" + std::to_string(items) + " elements)";
-    if (!r.weights.allFinite() || (r.weights.array() < 0.0).any()) return "weights are not finite and non-negative";
     if (!r.elements.empty() && !(r.weights.sum() > 0.0)) return "every weight is zero";
     if (!std::isfinite(r.training_error)) return "non-finite training error";
     if (!r.component_weights.empty()) {
       if (static_cast<int>(r.row_component.size()) != rows)
         return std::to_string(r.row_component.size()) + " row components for " + std::to_string(rows) + " rows";
       for (const VecX& w : r.component_weights)
-        if (w.size() != r.weights.size() || !w.allFinite() || (w.array() < 0.0).any())
-          return "component weights are not finite and non-negative";
+        if (w.size() != r.weights.size()) return "a component weight set of another size";
       for (int c : r.row_component)
         if (c < 0 || static_cast<std::size_t>(c) >= r.component_weights.size()) return "row component out of range";
     }

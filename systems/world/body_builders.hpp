@@ -64,8 +64,8 @@ Status build_contact_proxies(BodyBuild& b);
 /// The subspace model over the domains and its cubature rules (through their cache).
 Status build_subspace_model(BodyBuild& b);
 
-/// Empty when cached cubature rules fit `model` (rule counts, element indices in range, finite
-/// non-negative weights, no all-zero rule, row components of non-uniform rules); else why not.
+/// Empty when cached cubature rules, as the reader returns them, fit `model` (rule counts,
+/// element indices in range, no all-zero rule, row components of non-uniform rules); else why not.
 std::string cubature_data_problem(const CubatureData& data, const SubspaceModel& model);
 
 /// Every stage above, in order, then the TetMesh; on an error the body's entities are destroyed

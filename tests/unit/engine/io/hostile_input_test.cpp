@@ -14,6 +14,7 @@
 #include "quilt/engine/io/mesh_io.hpp"
 #include "quilt/engine/io/replay_file.hpp"
 #include "quilt/engine/io/scene_toml.hpp"
+#include "quilt/engine/util/hash.hpp"
 #include "quilt/engine/fem/box_mesh.hpp"
 #include "quilt/world.hpp"
 #include "tests/support/process.hpp"
@@ -257,15 +258,6 @@ TEST(HostileInput, ProbeFarFromTheBodyAndPlanesMissingItAreRefusedWithTheirLine)
 
 // --- replays with a recomputed (valid) checksum ---------------------------------------------
 
-std::uint64_t fnv(const std::string& s, std::size_t n) {
-  std::uint64_t h = 0xcbf29ce484222325ull;
-  for (std::size_t i = 0; i < n; ++i) {
-    h ^= static_cast<unsigned char>(s[i]);
-    h *= 0x100000001b3ull;
-  }
-  return h;
-}
-
 // One full-space body of 1 vertex, no overrides, no rigids, two frames.
 std::string small_replay(const std::string& path) {
   ReplayHeader h;
@@ -296,7 +288,7 @@ constexpr std::size_t kOverrides = 13, kDt = 25, kBodies = 37, kVertices = 47, k
 template <class T>
 std::string patched(std::string bytes, std::size_t at, T value) {
   std::memcpy(bytes.data() + at, &value, sizeof(T));
-  const std::uint64_t sum = fnv(bytes, bytes.size() - 20);
+  const std::uint64_t sum = Hasher().bytes(bytes.data(), bytes.size() - 20).digest();  // the replay's FNV-1a
   std::memcpy(bytes.data() + bytes.size() - 8, &sum, 8);
   return bytes;
 }
