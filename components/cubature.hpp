@@ -13,12 +13,21 @@ namespace quilt {
 enum class DomainCubature { Exact, Optimized };
 enum class InterfaceCubature { Exact, Uniform, Nonuniform };
 
+/// Where the training poses come from. Reduced (default): the body's own subspace simulation
+/// with exact forces under the random-force protocol: poses the runtime can reach, at the
+/// cost of a reduced step each. FullSpace: the full-space simulation projected onto the bases
+/// (the paper's; minutes to half an hour on a 100K-tet body).
+enum class TrainingSource { Reduced, FullSpace };
+
 struct CubatureSettingsDesc {
   DomainCubature domain = DomainCubature::Exact;        ///< [body.cubature] domain
   InterfaceCubature interface = InterfaceCubature::Exact;  ///< [body.cubature] interface
   int samples = 200;            ///< most elements per domain or group   [body.cubature] samples
   double tolerance = 0.02;      ///< target relative training error        [body.cubature] tolerance
-  int training_poses = 40;      ///< full-space poses sampled              [body.cubature] training_poses
+  /// Poses sampled; 0: automatic, max(40, 2 × the largest domain's r) (a rule has to see the
+  /// force of every mode moving).                                         [body.cubature] training_poses
+  int training_poses = 0;
+  TrainingSource training = TrainingSource::Reduced;  ///<                   [body.cubature] training
   int seed = 1;                 ///< random forces and candidate subsets   [body.cubature] seed
 };
 

@@ -2,6 +2,7 @@
 // A tet whose four vertices share a domain is that domain's element; any other tet is a
 // coupling element (it may touch two or more domains). Baked once, immutable, shared.
 #pragma once
+#include <cstdint>
 #include <memory>
 #include <string>
 #include <utility>
@@ -62,6 +63,11 @@ struct BakeReport {
   std::string cache_note;
   double partition_seconds = 0.0;
   double basis_seconds = 0.0;
+  /// Cache file names, "<body>.<content key>.qbake" / ".qcub" (the keys of
+  /// CreateOptions::bakes); empty when the body has none. `directory`: the scene's bake
+  /// folder, where those not given in memory are read and written.
+  std::string bases_file, cubature_file, directory;
+  std::uint64_t bases_key = 0;  ///< the content key inside the .qbake
 };
 
 /// Component on a body entity.

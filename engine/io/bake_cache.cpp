@@ -63,8 +63,7 @@ std::string basis_data_problem(const BasisData& b) {
   return {};
 }
 
-Status save_bake_cache(const std::string& path, std::uint64_t key,
-                       const std::vector<BasisData>& bases) {
+std::string bake_cache_bytes(std::uint64_t key, const std::vector<BasisData>& bases) {
   std::string out(kMagic, 8);
   put(out, kBakeFormatVersion);
   put(out, key);
@@ -79,7 +78,12 @@ Status save_bake_cache(const std::string& path, std::uint64_t key,
     put_doubles(out, b.pool_singular_values.data(), static_cast<std::size_t>(b.pool_singular_values.size()));
   }
   put(out, Hasher().bytes(out.data(), out.size()).digest());
-  return write_file_atomic(path, out);
+  return out;
+}
+
+Status save_bake_cache(const std::string& path, std::uint64_t key,
+                       const std::vector<BasisData>& bases) {
+  return write_file_atomic(path, bake_cache_bytes(key, bases));
 }
 
 Result<std::vector<BasisData>> load_bake_cache(const std::string& path, std::uint64_t key) {

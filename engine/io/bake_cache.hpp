@@ -26,6 +26,8 @@ std::string basis_data_problem(const BasisData& b);
 
 Status save_bake_cache(const std::string& path, std::uint64_t key,
                        const std::vector<BasisData>& bases);
+/// The bytes save_bake_cache writes (for CreateOptions::bakes).
+std::string bake_cache_bytes(std::uint64_t key, const std::vector<BasisData>& bases);
 
 /// The bases, or an Error saying why the file cannot be trusted (missing, stale, corrupt).
 Result<std::vector<BasisData>> load_bake_cache(const std::string& path, std::uint64_t key);

@@ -617,8 +617,13 @@ Status read_body(Table& t, const std::filesystem::path& scene_dir, const LoadLim
     if (!(tol >= 0 && tol < 1)) return cub->error(*cub->find("tolerance"), "tolerance", "must lie in [0, 1) (relative training error)");
     c.tolerance = tol;
     QUILT_TRY(poses, cub->integer("training_poses", c.training_poses));
-    if (poses < 1) return cub->error(*cub->find("training_poses"), "training_poses", "must be at least 1");
+    if (cub->find("training_poses") && poses < 1)  // absent: 0, automatic
+      return cub->error(*cub->find("training_poses"), "training_poses", "must be at least 1");
     c.training_poses = poses;
+    QUILT_TRY(source, cub->string("training", "reduced"));
+    if (source == "reduced") c.training = TrainingSource::Reduced;
+    else if (source == "full_space") c.training = TrainingSource::FullSpace;
+    else return cub->error(*cub->find("training"), "training", "expected \"reduced\" or \"full_space\", got \"" + source + "\"");
     QUILT_TRY(seed, cub->integer("seed", c.seed));
     c.seed = seed;
     QUILT_TRY_STATUS(cub->check_unknown());

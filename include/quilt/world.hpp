@@ -57,10 +57,17 @@ struct WorldStats {
   std::int64_t newton_iterations = 0;  ///< summed over bodies and successful steps
 };
 
-/// Where the bake cache of one body of a scene lives: BAKE_DIR/<scene stem>.<body>.qbake.
-std::string bake_cache_path(const SceneDesc& scene, const BodyDesc& body);
-/// Its file name alone, the key of CreateOptions::bakes ("<scene stem>.<body>.qbake").
-std::string bake_cache_name(const SceneDesc& scene, const BodyDesc& body);
+/// A body's bake caches (World::bake_files). They are named by a hash of what they hold, not
+/// by the scene: "<body>.<16 hex digits>.qbake" covers the placed mesh, material, pins and
+/// attachments, the partition it gives and the basis settings; ".qcub" covers those bases
+/// and the cubature settings. A copy of a scene, or a variant that changes only its steps,
+/// camera, probes, contacts or rigid scenery, finds the bake again; a changed body bakes anew
+/// beside the old files (remove stale ones by hand).
+struct BakeFiles {
+  std::string bases;      ///< .qbake file name, the key of CreateOptions::bakes; empty: no domains
+  std::string cubature;   ///< .qcub file name; empty: no cubature
+  std::string directory;  ///< the scene's bake folder (files not given in memory live there); empty: none
+};
 
 /// Options for building a world.
 struct CreateOptions {
@@ -71,10 +78,9 @@ struct CreateOptions {
   /// added later with add_rigid() (bodies then carry contact proxies from the start).
   bool rigid_scenery = false;
   /// Bake caches the game holds in memory (read from its asset pack), by file name as `quilt
-  /// bake` writes them: "<scene stem>.<body>.qbake" and ".qcub" (scene stem: the scene file's
-  /// name without extension, empty for a scene made in code). A body whose bake is here reads
-  /// it instead of the bake folder, and writes nothing; a stale or corrupt one is rebuilt with
-  /// a warning, as a file would be.
+  /// bake` writes and prints them (BakeFiles: "<body>.<key>.qbake" and ".qcub"). A body whose
+  /// bake is here reads it instead of the bake folder, and writes nothing; a corrupt one is
+  /// rebuilt with a warning, as a file would be.
   std::map<std::string, std::string> bakes;
   /// Mesh sizes refused before anything is allocated for them (files, generated boxes).
   LoadLimits limits;
@@ -160,6 +166,8 @@ class World {
   /// Restores a state() of this world (or of a world built from the same scene). Rebuilds the
   /// vertices that are read (probes, surface). Fails, changing nothing, on a layout mismatch.
   Status restore(const WorldState& state);
+  /// The body's bake cache files (empty names for a bad id or a body without them).
+  BakeFiles bake_files(BodyId) const;
   /// The scene this world was built from (paths, overrides, source hash).
   const SceneDesc& scene() const;
 

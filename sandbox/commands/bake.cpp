@@ -60,6 +60,10 @@ void add_bake_command(CLI::App& app, int& exit_code) {
                   world.value()->body_name(b).c_str(), p.domain_count(), p.coupling_elements.size(),
                   p.interfaces.size(), rep.partition_seconds, rep.basis_seconds,
                   rep.from_cache ? "from cache" : "built");
+      const BakeFiles files = world.value()->bake_files(b);
+      const std::string dir = files.directory.empty() ? std::string() : files.directory + "/";
+      std::printf("  bases: %s%s\n", dir.c_str(), files.bases.c_str());
+      if (!files.cubature.empty()) std::printf("  cubature: %s%s\n", dir.c_str(), files.cubature.c_str());
       std::printf("  %6s %8s %8s %9s %6s %8s  %s\n", "domain", "verts", "elems", "interface", "modes", "anchored", "lowest frequencies (Hz)");
       std::vector<const Basis*> bases(p.domain_count(), nullptr);
       reg.view<Domain, Basis>().each([&](Entity, Domain& d, Basis& basis) {

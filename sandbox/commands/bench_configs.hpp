@@ -57,7 +57,7 @@ inline std::string cubature_column(const MethodConfig& c) {
 /// `base` (a scene whose body 0 has domains) with body 0 re-declared as `c`; bakes go to
 /// `bake_dir` under a name carrying config_tag(c).
 inline SceneDesc configure(const SceneDesc& base, const MethodConfig& c, const std::string& bake_dir,
-                           int training_poses) {
+                           int training_poses, TrainingSource training = TrainingSource::Reduced) {
   SceneDesc s = base;
   BodyDesc& b = s.bodies.at(0);
   b.method = c.method;
@@ -71,6 +71,7 @@ inline SceneDesc configure(const SceneDesc& base, const MethodConfig& c, const s
   b.cubature.seed = base.bodies[0].cubature.seed;
   b.cubature.tolerance = c.tolerance >= 0 ? c.tolerance : base.bodies[0].cubature.tolerance;
   b.cubature.training_poses = training_poses > 0 ? training_poses : base.bodies[0].cubature.training_poses;
+  b.cubature.training = training;
   if (c.method == BodyMethod::Full || c.method == BodyMethod::Subspace) b.has_domains = false;
   if (c.method != BodyMethod::Full && c.method != BodyMethod::Springs && c.cubature != "exact") {
     b.cubature.domain = DomainCubature::Optimized;

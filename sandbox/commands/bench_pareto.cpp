@@ -349,6 +349,8 @@ void add_bench_pareto_command(CLI::App& bench, int& exit_code) {
     std::vector<std::string> scenes, sets;
     std::string out, peer, bake_dir, replot;
     int steps = 0, training_poses = 0;
+    std::vector<std::string> only;
+    std::string training = "reduced";
     bool quick = false;
   };
   auto o = std::make_shared<Opts>();
@@ -359,6 +361,10 @@ void add_bench_pareto_command(CLI::App& bench, int& exit_code) {
   c->add_option("--steps", o->steps, "steps per run (default: each scene's [simulation] steps)")->check(CLI::Range(1, 1000000));
   c->add_option("--set", o->sets, "override a scene key in every scene (e.g. body.armadillo.mesh=PATH)");
   c->add_option("--training-poses", o->training_poses, "cubature training poses (default: the scene's)")->check(CLI::Range(1, 100000));
+  c->add_option("--training", o->training, "cubature training poses from the reduced model or full space")
+      ->check(CLI::IsMember({"reduced", "full_space"}));
+  c->add_option("--only", o->only, "run only these configurations besides the reference (tags as in the bake names, "
+                                   "e.g. multidomain-r20-uniform200)");
   c->add_option("--peer", o->peer, "peer.csv of `quilt bench peer` to draw as a further panel");
   c->add_flag("--quick", o->quick, "two points per sweep");
   c->add_option("--replot", o->replot, "redraw OUT/pareto.png from a pareto.csv this command wrote (no simulation)");
@@ -421,7 +427,9 @@ void add_bench_pareto_command(CLI::App& bench, int& exit_code) {
         row.samples = cfg.cubature == "exact" ? 0 : cfg.samples, row.spring_stiffness = cfg.spring_stiffness;
         Warnings w;
         const auto t0 = Clock::now();
-        auto r = World::create(configure(base, cfg, bake_dir, o->training_poses), w);
+        auto r = World::create(configure(base, cfg, bake_dir, o->training_poses,
+                                         o->training == "full_space" ? TrainingSource::FullSpace : TrainingSource::Reduced),
+                               w);
         row.build_s = seconds_since(t0);
         for (const auto& s : w)
           if (seen.insert(s).second) std::fprintf(stderr, "warning: %s\n", s.c_str());
@@ -472,6 +480,7 @@ void add_bench_pareto_command(CLI::App& bench, int& exit_code) {
         if (auto w = build(md, probe)) same_dofs = std::max(r0, degrees_of_freedom(*w, 0) - rigid);
       }
       for (const MethodConfig& cfg : sweep(r0, same_dofs, edge_stiffness, o->quick)) {
+        if (!o->only.empty() && std::find(o->only.begin(), o->only.end(), config_tag(cfg)) == o->only.end()) continue;
         ParetoRow row;
         auto world = build(cfg, row);
         if (world) run_config(*world, steps, ref, false, diagonal, row);

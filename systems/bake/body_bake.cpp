@@ -1,6 +1,7 @@
 #include "systems/bake/body_bake.hpp"
 
 #include <chrono>
+#include <cstdio>
 #include <filesystem>
 
 #include "quilt/engine/io/bake_cache.hpp"
@@ -23,6 +24,12 @@ std::uint64_t compute_bake_key(const TetMesh& mesh, const Material& material,
   return h.digest();
 }
 
+std::string bake_file_name(const std::string& stem, std::uint64_t key, const std::string& extension) {
+  char hex[17];
+  std::snprintf(hex, sizeof hex, "%016llx", static_cast<unsigned long long>(key));
+  return stem + "." + hex + extension;
+}
+
 Result<BodyBake> bake_body(const TetMesh& mesh, const Material& material, const VecX& vertex_mass,
                            const std::vector<char>& pinned, const BodyBakeSettings& settings,
                            Warnings& warnings, const BakeProgress& progress) {
@@ -39,6 +46,19 @@ Result<BodyBake> bake_body(const TetMesh& mesh, const Material& material, const 
   if (!settings.basis_fixed.empty())
     for (std::size_t v = 0; v < fixed.size(); ++v) fixed[v] = fixed[v] || settings.basis_fixed[v];
   out.key = compute_bake_key(mesh, material, fixed, *out.partition, settings.basis);
+  BodyBakeSettings found = settings;  // cache_path / cache_bytes once the name is known
+  if (found.cache_path.empty() && !found.cache_bytes && !found.cache_stem.empty()) {
+    out.cache_name = bake_file_name(found.cache_stem, out.key, ".qbake");
+    if (found.memory)
+      if (auto it = found.memory->find(out.cache_name); it != found.memory->end()) {
+        found.cache_bytes = &it->second;
+        found.cache_path = out.cache_name;
+      }
+    if (!found.cache_bytes && !found.cache_dir.empty())
+      found.cache_path = (std::filesystem::path(found.cache_dir) / out.cache_name).string();
+  } else if (!found.cache_path.empty()) {
+    out.cache_name = std::filesystem::path(found.cache_path).filename().string();
+  }
 
   t0 = clock::now();
   // A cached bake must fit this partition domain by domain (the key covers it, but the file
@@ -54,27 +74,27 @@ Result<BodyBake> bake_body(const TetMesh& mesh, const Material& material, const 
     return {};
   };
   std::vector<BasisData> bases;
-  if (settings.cache_bytes && !settings.force) {
-    auto cached = load_bake_cache_bytes(*settings.cache_bytes, out.key, settings.cache_path);
+  if (found.cache_bytes && !settings.force) {
+    auto cached = load_bake_cache_bytes(*found.cache_bytes, out.key, found.cache_path);
     const std::string misfit = cached.ok() ? fits_partition(cached.value()) : std::string();
     if (cached.ok() && misfit.empty()) {
       bases = std::move(cached.value());
       out.from_cache = true;
-      out.cache_note = "loaded " + settings.cache_path + " from memory";
+      out.cache_note = "loaded " + found.cache_path + " from memory";
     } else {
       out.cache_note = (cached.ok() ? "the bake in memory does not match the partition (" + misfit + ")"
                                     : cached.error().to_string()) + "; rebuilding";
     }
-  } else if (!settings.cache_path.empty() && !settings.force) {
-    auto cached = load_bake_cache(settings.cache_path, out.key);
+  } else if (!found.cache_path.empty() && !settings.force) {
+    auto cached = load_bake_cache(found.cache_path, out.key);
     const std::string misfit = cached.ok() ? fits_partition(cached.value()) : std::string();
     if (cached.ok() && misfit.empty()) {
       bases = std::move(cached.value());
       out.from_cache = true;
-      out.cache_note = "loaded " + settings.cache_path;
+      out.cache_note = "loaded " + found.cache_path;
     } else if (cached.ok()) {
-      out.cache_note = settings.cache_path + ": the bake does not match the partition (" + misfit + "); rebuilding";
-    } else if (std::filesystem::exists(settings.cache_path)) {
+      out.cache_note = found.cache_path + ": the bake does not match the partition (" + misfit + "); rebuilding";
+    } else if (std::filesystem::exists(found.cache_path)) {
       out.cache_note = cached.error().to_string() + "; rebuilding";
     }
   }
@@ -83,10 +103,10 @@ Result<BodyBake> bake_body(const TetMesh& mesh, const Material& material, const 
                                     settings.basis, warnings, progress);
     if (!built.ok()) return built.error();
     out.domains = std::move(built.value());
-    if (!settings.cache_path.empty() && !settings.cache_bytes) {
+    if (!found.cache_path.empty() && !found.cache_bytes) {
       std::vector<BasisData> copy;
       for (const auto& d : out.domains) copy.push_back(*d.basis);
-      auto st = save_bake_cache(settings.cache_path, out.key, copy);
+      auto st = save_bake_cache(found.cache_path, out.key, copy);
       if (!st.ok()) warnings.push_back("bake cache not written: " + st.error().to_string());
     }
   } else {

@@ -1,5 +1,6 @@
 #include "systems/bake/cubature_bake.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <deque>
 #include <mutex>
@@ -378,10 +379,19 @@ double group_rule_error(Registry& registry, Entity body, int g, const ElementRul
   });
 }
 
-Result<CubatureData> bake_cubature(Registry& registry, Entity body, const CubatureSettingsDesc& s,
-                                   const std::function<void(const std::string&, double)>& progress) {
+int training_pose_count(const CubatureSettingsDesc& s, const SubspaceModel& model) {
+  if (s.training_poses > 0) return s.training_poses;
+  int r = 0;
+  for (int m : model.modes) r = std::max(r, m);
+  return std::max(40, 2 * r);
+}
+
+Result<CubatureData> fit_cubature(Registry& registry, Entity body, const CubatureSettingsDesc& s,
+                                  const std::vector<TrainingPose>& poses,
+                                  const std::function<void(const std::string&, double)>& progress,
+                                  double progress_start) {
   auto report = [&](const std::string& what, double f) {
-    if (progress) progress(what, f);
+    if (progress) progress(what, progress_start + (1.0 - progress_start) * f);
   };
   using clock = std::chrono::steady_clock;
   CubatureData out;
@@ -389,16 +399,7 @@ Result<CubatureData> bake_cubature(Registry& registry, Entity body, const Cubatu
   if (s.domain == DomainCubature::Exact && s.interface == InterfaceCubature::Exact) return out;
   if (!model.body_vertex.empty())
     return Error{"", 0, "cubature", "cubature is not available for method \"springs\""};
-  auto t0 = clock::now();
-  // Training is most of the time on a large body; it gets the first 70% of the bar, so the bar
-  // moves while it runs instead of sitting at 0% for half an hour.
-  constexpr double kTrainingShare = 0.7;
-  const std::string training = "cubature: " + std::to_string(s.training_poses) + " full-space training poses";
-  report(training, 0.0);
-  const std::vector<TrainingPose> poses = sample_training_poses(
-      registry, body, s.training_poses, s.seed, [&](double f) { report(training, kTrainingShare * f); });
-  out.training_seconds = std::chrono::duration<double>(clock::now() - t0).count();
-  t0 = clock::now();
+  const auto t0 = clock::now();
   PoseDomains pd(registry, model);
   CubatureSettings cs;
   cs.tolerance = s.tolerance;
@@ -407,8 +408,7 @@ Result<CubatureData> bake_cubature(Registry& registry, Entity body, const Cubatu
   const int P = static_cast<int>(poses.size());
   if (s.domain == DomainCubature::Optimized) {
     for (std::size_t d = 0; d < pd.refs.size(); ++d) {
-      report("cubature: domain " + std::to_string(d),
-             kTrainingShare + 0.5 * (1.0 - kTrainingShare) * static_cast<double>(d) / pd.refs.size());
+      report("cubature: domain " + std::to_string(d), 0.5 * static_cast<double>(d) / pd.refs.size());
       const DomainTraining t = domain_training(model, pd, static_cast<int>(d), poses);
       VecX g(t.r);
       auto column = [&](int j, Eigen::Ref<VecX> col) {
@@ -431,8 +431,7 @@ Result<CubatureData> bake_cubature(Registry& registry, Entity body, const Cubatu
         out.group.emplace_back();
         continue;
       }
-      report("cubature: interface group " + std::to_string(g),
-             kTrainingShare + (1.0 - kTrainingShare) * (0.5 + 0.5 * static_cast<double>(g) / model.groups.size()));
+      report("cubature: interface group " + std::to_string(g), 0.5 + 0.5 * static_cast<double>(g) / model.groups.size());
       const GroupTraining t = group_training(model, pd, static_cast<int>(g), poses);
       VecX e(t.dim);
       auto column = [&](int j, Eigen::Ref<VecX> col) {
@@ -452,6 +451,28 @@ Result<CubatureData> bake_cubature(Registry& registry, Entity body, const Cubatu
   }
   out.optimization_seconds = std::chrono::duration<double>(clock::now() - t0).count();
   report("cubature: done", 1.0);
+  return out;
+}
+
+Result<CubatureData> bake_cubature(Registry& registry, Entity body, const CubatureSettingsDesc& s,
+                                   const std::function<void(const std::string&, double)>& progress) {
+  const SubspaceModel& model = registry.get<SubspaceModel>(body);
+  if (s.domain == DomainCubature::Exact && s.interface == InterfaceCubature::Exact) return CubatureData{};
+  if (!model.body_vertex.empty())
+    return Error{"", 0, "cubature", "cubature is not available for method \"springs\""};
+  const auto t0 = std::chrono::steady_clock::now();
+  // Training is most of the time on a large body; it gets the first 70% of the bar, so the bar
+  // moves while it runs instead of sitting at 0% for half an hour.
+  constexpr double kTrainingShare = 0.7;
+  const int count = training_pose_count(s, model);
+  const std::string training = "cubature: " + std::to_string(count) + " full-space training poses";
+  if (progress) progress(training, 0.0);
+  const std::vector<TrainingPose> poses = sample_training_poses(registry, body, count, s.seed, [&](double f) {
+    if (progress) progress(training, kTrainingShare * f);
+  });
+  const double training_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  auto out = fit_cubature(registry, body, s, poses, progress, kTrainingShare);
+  if (out.ok()) out->training_seconds = training_seconds;
   return out;
 }
 

@@ -1,7 +1,9 @@
 // Bake stage: training poses and cubature rules for a body in domains (DESIGN §2 "Cubature").
-// Training poses come from a full-space simulation of the body under random forces on its
-// domains (so neighbouring domains rotate against each other, as a bending body does), each
-// projected onto every domain's frame (best-fit rotation) and basis. Domain rules fit
+// Training poses come from a simulation of the body under random forces on its domains (so
+// neighbouring domains rotate against each other, as a bending body does): by default the
+// body's own reduced simulation with exact forces (systems/world/reduced_training.hpp, which
+// needs a World), or a full-space one whose states are projected onto every domain's frame
+// (best-fit rotation) and basis. Domain rules fit
 // Uᵀf per domain; interface rules (uniform: one weight per element) fit the stacked
 // generalized coupling force G_eᵀf_e of each group, each component (F, f, τ of every owner)
 // normalised per pose as in the paper's Eq. 11. One weight per whole element keeps Σf = 0,
@@ -45,8 +47,19 @@ double domain_rule_error(Registry& registry, Entity body, int d, const ElementRu
 double group_rule_error(Registry& registry, Entity body, int group, const ElementRule& rule,
                         const std::vector<TrainingPose>& poses);
 
-/// Rules for every domain and group the settings ask for; `progress` (may be empty) gets
-/// (stage, fraction done).
+/// The settings' pose count, or its automatic value: max(40, 2 × the largest domain's r).
+int training_pose_count(const CubatureSettingsDesc& settings, const SubspaceModel& model);
+
+/// Rules for every domain and group the settings ask for, fitted on `poses`; `progress` (may
+/// be empty) gets (stage, fraction done), the fraction running from `progress_start` to 1.
+/// training_seconds is left 0 for the caller that made the poses.
+Result<CubatureData> fit_cubature(Registry& registry, Entity body, const CubatureSettingsDesc& settings,
+                                  const std::vector<TrainingPose>& poses,
+                                  const std::function<void(const std::string&, double)>& progress = {},
+                                  double progress_start = 0.0);
+
+/// Full-space training poses (sample_training_poses), then fit_cubature: the bake's
+/// `training = "full_space"`, and the reference the reduced training is compared with.
 Result<CubatureData> bake_cubature(Registry& registry, Entity body, const CubatureSettingsDesc& settings,
                                    const std::function<void(const std::string&, double)>& progress = {});
 

@@ -2,6 +2,7 @@
 #include "systems/world/body_builders.hpp"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -41,6 +42,7 @@
 #include "systems/bake/spring_split.hpp"
 #include "systems/reference/full_space_implicit.hpp"
 #include "systems/step/reconstruction.hpp"
+#include "systems/world/reduced_training.hpp"
 #include "systems/step/subspace_body.hpp"
 #include "quilt/components/rigid_frame.hpp"
 #include "quilt/components/reduced_state.hpp"
@@ -298,11 +300,9 @@ Status build_partition_and_bake(BodyBuild& b) {
   bs.partition = desc.partition;
   if (!desc.has_domains) bs.partition.method = PartitionMethod::Single;
   bs.basis = desc.basis;
-  if (!b.scene.bake_dir.empty()) bs.cache_path = bake_cache_path(b.scene, desc);
-  if (auto it = b.options.bakes.find(bake_cache_name(b.scene, desc)); it != b.options.bakes.end()) {
-    bs.cache_bytes = &it->second;
-    bs.cache_path = it->first;
-  }
+  bs.cache_dir = b.scene.bake_dir;
+  bs.cache_stem = desc.name;
+  bs.memory = &b.options.bakes;
   bs.force = b.options.force_bake;
   if (!desc.attachments.empty()) {
     bs.basis_fixed.assign(static_cast<std::size_t>(n), 0);
@@ -315,8 +315,11 @@ Status build_partition_and_bake(BodyBuild& b) {
   if (!bake.ok()) return b.blame(bake.error(), "domains");
   if (!bake->from_cache && !bake->cache_note.empty()) b.warnings.push_back(bake->cache_note);
   b.registry.emplace<Partition>(b.entity, Partition{bake->partition});
-  b.registry.emplace<BakeReport>(b.entity, BakeReport{bake->from_cache, bake->cache_note,
-                                                      bake->partition_seconds, bake->basis_seconds});
+  BakeReport report{bake->from_cache, bake->cache_note, bake->partition_seconds, bake->basis_seconds};
+  report.bases_file = bake->cache_name;
+  report.bases_key = bake->key;
+  report.directory = b.scene.bake_dir;
+  b.registry.emplace<BakeReport>(b.entity, std::move(report));
   add_domain_entities(b, bake->domains);
   b.partition = bake->partition;
   for (int i = 0; i < static_cast<int>(bake->partition->interfaces.size()); ++i)
@@ -465,8 +468,34 @@ std::uint64_t cubature_key(const BodyBuild& b) {
   for (Entity de : b.domains) hk.matrix(b.registry.get<Basis>(de).data->U);
   const auto& c = desc.cubature;
   hk.value(static_cast<int>(c.domain)).value(static_cast<int>(c.interface)).value(c.samples);
-  hk.value(c.tolerance).value(c.training_poses).value(c.seed);
+  hk.value(c.tolerance).value(training_pose_count(c, b.registry.get<SubspaceModel>(b.entity))).value(c.seed);
+  hk.value(static_cast<int>(c.training)).vector(b.attached_to).value(desc.damping.alpha).value(desc.damping.beta);
   return hk.digest();
+}
+
+/// Training poses from the body's reduced simulation (the default) or from full space, then
+/// the rules. A body the reduced simulation cannot stand in for trains in full space, saying so.
+Result<CubatureData> bake_body_cubature(BodyBuild& b, const std::function<void(const std::string&, double)>& progress) {
+  const CubatureSettingsDesc& s = b.desc.cubature;
+  if (s.domain == DomainCubature::Exact && s.interface == InterfaceCubature::Exact) return CubatureData{};
+  if (s.training == TrainingSource::FullSpace) return bake_cubature(b.registry, b.entity, s, progress);
+  const int count = training_pose_count(s, b.registry.get<SubspaceModel>(b.entity));
+  // The reduced steps are seconds against the fit's tens of seconds: a fifth of the bar.
+  constexpr double kTrainingShare = 0.2;
+  const std::string stage = "cubature: " + std::to_string(count) + " reduced training poses";
+  if (progress) progress(stage, 0.0);
+  const auto t0 = std::chrono::steady_clock::now();
+  auto poses = reduced_training_poses(b.scene, b.desc, b.registry, b.entity, count, s.seed, [&](double f) {
+    if (progress) progress(stage, kTrainingShare * f);
+  });
+  if (!poses.ok()) {
+    b.warnings.push_back(poses.error().to_string() + "; training in full space instead");
+    return bake_cubature(b.registry, b.entity, s, progress);
+  }
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  auto out = fit_cubature(b.registry, b.entity, s, poses.value(), progress, kTrainingShare);
+  if (out.ok()) out->training_seconds = seconds;
+  return out;
 }
 
 }  // namespace
@@ -501,16 +530,16 @@ Status build_subspace_model(BodyBuild& b) {
   // Cubature rules through their cache.
   const bool wants_cubature =
       desc.cubature.domain != DomainCubature::Exact || desc.cubature.interface != InterfaceCubature::Exact;
+  // Named by its content key, like the bases: any scene with the same body and cubature
+  // settings finds it.
   std::string cub_path;
-  std::uint64_t cub_key = 0;
-  const std::string cub_name = std::filesystem::path(bake_cache_name(b.scene, desc)).replace_extension(".qcub").string();
+  const std::uint64_t cub_key = wants_cubature ? cubature_key(b) : 0;
+  const std::string cub_name = wants_cubature ? bake_file_name(desc.name, cub_key, ".qcub") : std::string();
   const auto in_memory = b.options.bakes.find(cub_name);
   const bool from_memory = wants_cubature && in_memory != b.options.bakes.end();
-  if (wants_cubature && (from_memory || !b.scene.bake_dir.empty())) {
-    if (!from_memory)
-      cub_path = std::filesystem::path(bake_cache_path(b.scene, desc)).replace_extension(".qcub").string();
-    cub_key = cubature_key(b);
-  }
+  if (wants_cubature && !from_memory && !b.scene.bake_dir.empty())
+    cub_path = (std::filesystem::path(b.scene.bake_dir) / cub_name).string();
+  if (BakeReport* report = b.registry.try_get<BakeReport>(b.entity)) report->cubature_file = cub_name;
   Result<CubatureData> cub = Error{"", 0, "", "not loaded"};
   const SubspaceModel& model = b.registry.get<SubspaceModel>(b.entity);
   if (from_memory && !b.options.force_bake) {
@@ -530,7 +559,7 @@ Status build_subspace_model(BodyBuild& b) {
     std::function<void(const std::string&, double)> cub_progress;
     if (b.options.bake_progress)
       cub_progress = [&](const std::string& stage, double f) { b.options.bake_progress(desc.name, stage, f); };
-    cub = bake_cubature(b.registry, b.entity, desc.cubature, cub_progress);
+    cub = bake_body_cubature(b, cub_progress);
     if (cub.ok() && !cub_path.empty()) {
       auto st = save_cubature_cache(cub_path, cub_key, cub.value());
       if (!st.ok()) b.warnings.push_back("cubature cache not written: " + st.error().to_string());

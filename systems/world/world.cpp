@@ -13,6 +13,7 @@
 #include "quilt/components/body.hpp"
 #include "quilt/components/contact.hpp"
 #include "quilt/components/fem_model.hpp"
+#include "quilt/components/partition.hpp"
 #include "quilt/components/full_space_state.hpp"
 #include "quilt/components/full_space_workspace.hpp"
 #include "quilt/components/probe.hpp"
@@ -136,13 +137,6 @@ struct World::Impl {
 World::World() : impl_(std::make_unique<Impl>()) {}
 World::~World() = default;
 
-std::string bake_cache_name(const SceneDesc& scene, const BodyDesc& body) {
-  return std::filesystem::path(scene.path).stem().string() + "." + body.name + ".qbake";
-}
-
-std::string bake_cache_path(const SceneDesc& scene, const BodyDesc& body) {
-  return (std::filesystem::path(scene.bake_dir) / bake_cache_name(scene, body)).string();
-}
 
 Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& warnings,
                                              const CreateOptions& options) {
@@ -477,6 +471,13 @@ Status World::restore(const WorldState& state) {
 }
 
 const SceneDesc& World::scene() const { return impl_->scene; }
+
+BakeFiles World::bake_files(BodyId b) const {
+  const Entity e = entity(b);
+  const BakeReport* report = e == Entity{} ? nullptr : impl_->registry.try_get<BakeReport>(e);
+  if (!report) return {};
+  return {report->bases_file, report->cubature_file, report->directory};
+}
 
 namespace {
 const RigidWorld* rigid_world(const Registry& registry) {

@@ -313,13 +313,15 @@ TEST(Cubature, TrajectoryErrorAgainstExactEvaluation) {
   cub_scene.bodies[0].cubature.interface = InterfaceCubature::Uniform;
   cub_scene.bodies[0].cubature.samples = 120;
   cub_scene.bodies[0].cubature.tolerance = 0.01;
+  SceneDesc cub_full_scene = cub_scene;
+  cub_full_scene.bodies[0].cubature.training = TrainingSource::FullSpace;
   test::BeamSpec f = b;
   f.method = BodyMethod::Full;
   f.settings.newton_tolerance = 1e-9;
   SceneDesc full_scene = test::make_beam_scene(f);
-  std::vector<std::vector<Vec3>> tips(3);
-  const SceneDesc* scenes[3] = {&full_scene, &exact_scene, &cub_scene};
-  for (int i = 0; i < 3; ++i) {
+  std::vector<std::vector<Vec3>> tips(4);
+  const SceneDesc* scenes[4] = {&full_scene, &exact_scene, &cub_scene, &cub_full_scene};
+  for (int i = 0; i < 4; ++i) {
     std::string err;
     auto w = test::make_world(*scenes[i], &err);
     ASSERT_TRUE(w) << err;
@@ -330,14 +332,17 @@ TEST(Cubature, TrajectoryErrorAgainstExactEvaluation) {
       tips[i].push_back(w->probe_samples()[0].position);
     }
   }
-  double peak = 0, e_exact = 0, e_cub = 0;
+  double peak = 0, e_exact = 0, e_cub = 0, e_cub_full = 0;
   for (std::size_t k = 0; k < tips[0].size(); ++k) {
     peak = std::max(peak, (tips[0][k] - tips[0][0]).norm());
     e_exact = std::max(e_exact, (tips[1][k] - tips[0][k]).norm());
     e_cub = std::max(e_cub, (tips[2][k] - tips[0][k]).norm());
+    e_cub_full = std::max(e_cub_full, (tips[3][k] - tips[0][k]).norm());
   }
-  std::printf("paper's beam, 2 s: tip error against full space, exact evaluation %.3f%%, cubature %.3f%% of the peak\n",
-              100 * e_exact / peak, 100 * e_cub / peak);
+  std::printf("paper's beam, 2 s: tip error against full space, exact evaluation %.3f%%, cubature %.3f%% "
+              "(trained in full space: %.3f%%) of the peak\n",
+              100 * e_exact / peak, 100 * e_cub / peak, 100 * e_cub_full / peak);
+  EXPECT_LT(e_cub_full / peak - e_exact / peak, 0.02);
   EXPECT_LT(e_cub / peak - e_exact / peak, 0.02);  // the bound on the added error
 }
 

@@ -57,8 +57,6 @@ class UntrustedCache : public ::testing::Test {
     std::ofstream(scene_) << kScene;
     auto s = load_scene(scene_);
     ASSERT_TRUE(s.ok()) << s.error().to_string();
-    qbake_ = bake_cache_path(s.value(), s->bodies[0]);
-    qcub_ = fs::path(qbake_).replace_extension(".qcub").string();
     reference_ = run(nullptr);  // bakes both caches
     ASSERT_TRUE(fs::exists(qbake_) && fs::exists(qcub_));
   }
@@ -69,6 +67,9 @@ class UntrustedCache : public ::testing::Test {
     auto world = World::load(scene_, {}, w);
     EXPECT_TRUE(world.ok()) << world.error().to_string();
     if (!world.ok()) return Vec3::Constant(std::numeric_limits<double>::quiet_NaN());
+    const BakeFiles files = (*world)->bake_files(0);
+    qbake_ = (fs::path(files.directory) / files.bases).string();
+    qcub_ = (fs::path(files.directory) / files.cubature).string();
     for (int s = 0; s < 5; ++s) EXPECT_FALSE((*world)->step().failed());
     if (warnings) *warnings = w;
     return (*world)->probe_samples().at(0).position;

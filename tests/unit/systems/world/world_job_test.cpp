@@ -66,7 +66,9 @@ TEST(WorldJob, BuildsOnItsOwnThreadWhileTheCallerPolls) {
   ASSERT_TRUE(world.ok()) << world.error().to_string();
   EXPECT_FALSE(world.value()->step().failed());
   EXPECT_FALSE(job->take().ok());  // once
-  EXPECT_TRUE(fs::exists(dir / "beam_two_domains.beam.qbake"));
+  const BakeFiles files = world.value()->bake_files(0);
+  EXPECT_EQ(files.directory, dir.string());
+  EXPECT_TRUE(fs::exists(dir / files.bases)) << files.bases;
 
   // A scene that cannot be built comes back as the job's error, not a crash.
   SceneDesc bad = beam_scene(dir.string(), false);
@@ -80,8 +82,11 @@ TEST(WorldJob, BakesReadFromMemoryEqualTheBakeFolderAndBadOnesAreRebuilt) {
   Warnings w;
   auto on_disk = World::create(beam_scene(dir.string(), true), w).value();  // bakes into dir
   CreateOptions o;
-  o.bakes["beam_two_domains.beam.qbake"] = read_bytes(dir / "beam_two_domains.beam.qbake");
-  o.bakes["beam_two_domains.beam.qcub"] = read_bytes(dir / "beam_two_domains.beam.qcub");
+  const BakeFiles files = on_disk->bake_files(0);
+  ASSERT_FALSE(files.bases.empty());
+  ASSERT_FALSE(files.cubature.empty());
+  o.bakes[files.bases] = read_bytes(dir / files.bases);
+  o.bakes[files.cubature] = read_bytes(dir / files.cubature);
   ASSERT_FALSE(o.bakes.begin()->second.empty());
   fs::remove_all(dir);  // the game ships the bytes, not the folder
 
@@ -100,12 +105,13 @@ TEST(WorldJob, BakesReadFromMemoryEqualTheBakeFolderAndBadOnesAreRebuilt) {
   EXPECT_EQ(on_disk->positions(0), from_memory.value()->positions(0));
 
   // Corrupt bytes: rebuilt, with a warning naming the file.
-  o.bakes["beam_two_domains.beam.qbake"][40] ^= 0x5a;
+  EXPECT_EQ(from_memory.value()->bake_files(0).bases, files.bases);
+  o.bakes[files.bases][40] ^= 0x5a;
   Warnings w3;
   auto rebuilt = World::create(shipped, w3, o);
   ASSERT_TRUE(rebuilt.ok());
   bool named = false;
-  for (const auto& m : w3) named = named || m.find("beam_two_domains.beam.qbake") != std::string::npos;
+  for (const auto& m : w3) named = named || m.find(files.bases) != std::string::npos;
   EXPECT_TRUE(named);
   EXPECT_FALSE(rebuilt.value()->registry().get<BakeReport>(rebuilt.value()->entity(0)).from_cache);
 }
