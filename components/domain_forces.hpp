@@ -17,6 +17,12 @@ struct DomainForces {
   // Scratch, sized once: x̃ = X̂ + Uq, the full-space force and stiffness of the domain's own
   // elements at x̃ (3n_i, in DomainInfo::vertices order), and K U.
   VecX local_positions;
+  /// When every force of the domain comes from cubature rules, only the vertices those rules
+  /// read (local indices, ascending) are kept current in local_positions; `local_all`: every
+  /// vertex is. Rebuilt when the rules change (`local_needed_for`).
+  std::vector<int> local_needed;
+  bool local_all = true;
+  const void* local_needed_for = nullptr;
   VecX vertex_force;
   SparseMat vertex_stiffness;
   MatX stiffness_basis;

@@ -70,6 +70,9 @@ struct SubspaceModel {
   /// Per domain, Σ_k m_k U_k (3 × r): the reduced gravity of an anchored domain (zero for a
   /// free one by the basis's mass-orthogonality).
   std::vector<Eigen::Matrix<double, 3, Eigen::Dynamic>> mass_basis_sum;
+  /// Per domain, its basis U row-major: a vertex's 3 × r rows are contiguous (7.5 cache lines
+  /// at r = 20 instead of 3r strided ones), for the kernels that read a few vertices' rows.
+  std::vector<RowMatX> basis_rows;
   std::vector<int> read_vertices;    ///< body vertices reconstructed each step (ascending)
   InertiaModel inertia = InertiaModel::Paper;
   ReconstructMode reconstruct = ReconstructMode::Surface;

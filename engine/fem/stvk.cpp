@@ -64,7 +64,52 @@ SigmaEnergy StvkModel::evaluate(const Vec3& sigma, unsigned flags) const {
 
 }  // namespace detail
 
+namespace detail {
+
+bool stvk_direct_applies(const Mat3& F) {
+  // Every singular value at or above the extension's start ⇔ FᵀF − s0²I is positive definite
+  // (Sylvester: its leading minors) and det F > 0. A few dozen flops against the SVD's ~1 µs.
+  if (!(F.determinant() > 0.0)) return false;
+  Mat3 M = F.transpose() * F;
+  M.diagonal().array() -= kStvkExtensionStart * kStvkExtensionStart;
+  return M(0, 0) > 0.0 && M(0, 0) * M(1, 1) - M(0, 1) * M(0, 1) > 0.0 && M.determinant() > 0.0;
+}
+
+StressResult stvk_direct(double mu, double lambda, const Mat3& F, unsigned flags) {
+  // Plain StVK in F: the SVD form's energy wherever no stretch is extended, so the two agree
+  // to round-off there (tests/unit/engine/fem/stvk_direct_test.cpp).
+  StressResult out;
+  const Mat3 E = 0.5 * (F.transpose() * F - Mat3::Identity());
+  const double trE = E.trace();
+  out.psi = mu * E.squaredNorm() + 0.5 * lambda * trE * trE;
+  if (!(flags & (kForce | kStiffness))) return out;
+  Mat3 S = 2.0 * mu * E;
+  S.diagonal().array() += lambda * trE;
+  out.P = F * S;
+  if (!(flags & kStiffness)) return out;
+  // d vec(P)/d vec(F), index r + 3c: δ_ik S_lj + μ F_il F_kj + μ (FFᵀ)_ik δ_lj + λ F_ij F_kl.
+  const Mat3 B = F * F.transpose();
+  for (int l = 0; l < 3; ++l)
+    for (int k = 0; k < 3; ++k) {
+      const int col = k + 3 * l;
+      for (int j = 0; j < 3; ++j)
+        for (int i = 0; i < 3; ++i) {
+          double v = mu * F(i, l) * F(k, j) + lambda * F(i, j) * F(k, l);
+          if (i == k) v += S(l, j);
+          if (l == j) v += mu * B(i, k);
+          out.dPdF(i + 3 * j, col) = v;
+        }
+    }
+  return out;
+}
+
+}  // namespace detail
+
 StressResult stvk_stress(const Material& material, const Mat3& F, unsigned flags) {
+  // The PSD projection needs the singular values anyway; everything else skips the SVD when no
+  // stretch is near the extension (the common case: ~all elements of a body in motion).
+  if (!(flags & kProjectPsd) && detail::stvk_direct_applies(F))
+    return detail::stvk_direct(material.mu(), material.lambda(), F, flags);
   const detail::StvkModel model{material.mu(), material.lambda()};
   return detail::isotropic_stress(model, F, flags);
 }

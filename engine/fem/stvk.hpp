@@ -32,8 +32,16 @@ struct StvkModel {
   SigmaEnergy evaluate(const Vec3& sigma, unsigned flags) const;
 };
 
+/// True when every singular value of F is at least kStvkExtensionStart and det F > 0: there the
+/// extended energy is plain StVK and stvk_direct gives it without an SVD.
+bool stvk_direct_applies(const Mat3& F);
+/// Plain StVK from F (E = (FᵀF − I)/2): psi, P = F(2μE + λ tr E I), and the exact dP/dF (not
+/// PSD-projected).
+StressResult stvk_direct(double mu, double lambda, const Mat3& F, unsigned flags);
+
 }  // namespace detail
 
+/// Through stvk_direct where it applies and no PSD projection is asked for, else the SVD form.
 StressResult stvk_stress(const Material& material, const Mat3& F, unsigned flags);
 
 }  // namespace quilt

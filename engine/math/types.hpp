@@ -14,6 +14,7 @@ using Mat12 = Eigen::Matrix<double, 12, 12>;
 using Mat9x12 = Eigen::Matrix<double, 9, 12>;
 using VecX = Eigen::VectorXd;
 using MatX = Eigen::MatrixXd;
+using RowMatX = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 using Mat3X = Eigen::Matrix3Xd;
 using SparseMat = Eigen::SparseMatrix<double>;  // column major, int indices
 

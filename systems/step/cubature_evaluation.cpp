@@ -29,15 +29,20 @@ void evaluate_domain_rule(const SubspaceModel& model, int domain, const DomainRe
     Vec12 xe;
     for (int a = 0; a < 4; ++a) {
       xe.segment<3>(3 * a) = out.local_positions.segment<3>(3 * tet[a]);
-      Ue.middleRows<3>(3 * a) = d.basis->U.middleRows<3>(3 * tet[a]);
+      if (d.rows)
+        Ue.middleRows<3>(3 * a) = d.rows->middleRows<3>(3 * tet[a]);
+      else
+        Ue.middleRows<3>(3 * a) = d.basis->U.middleRows<3>(3 * tet[a]);
     }
     const ElementResult r = compute_element(fem.material, fem.rest[e], xe, flags);
     out.energy += w * r.energy;
     out.clamped_elements += r.clamped ? 1 : 0;
     out.internal.noalias() += w * (Ue.transpose() * r.force);
     if (stiffness) {
-      KU.noalias() = r.stiffness * Ue;
-      out.stiffness.noalias() += w * (Ue.transpose() * KU);
+      // Coefficient-based products: at 12 × r Eigen's blocked GEMM spends more on packing
+      // than on the arithmetic (and the weight goes on K, 144 values, not on the r × r result).
+      KU.noalias() = (w * r.stiffness).lazyProduct(Ue);
+      out.stiffness.noalias() += Ue.transpose().lazyProduct(KU);
     }
   }
   if (stiffness) symmetrize(out.stiffness);
@@ -56,6 +61,128 @@ void fill_group_kinematics(const CouplingGroup& grp, const std::vector<DomainRef
   }
 }
 
+namespace {
+
+// Uniform weights: G_e is never formed. Vertex a of owner o has the row block
+// G_a = [R_o U_a | I | −[ℓ_a]×] over o's columns only (ℓ_a = R_o x̃_a, none of the rigid part for
+// an anchored owner), so per element K G_e is built from 3 × nq_b pieces per vertex pair and
+// G_eᵀ(K G_e) only for the column blocks of owners at or after a's (the upper blocks; the lower
+// ones are mirrored once per step). About 16k multiply-adds per two-domain element instead of
+// the dense 12 × dim products' 40k (dim = Σ nq ≈ 52).
+void evaluate_uniform_group_rule(const SubspaceModel& model, const std::vector<DomainRef>& domains,
+                                 const ElementRule& rule, bool stiffness, bool project, CouplingTerms& c) {
+  const CouplingGroup& grp = model.groups[c.group];
+  const FemAssembly& fem = *grp.assembly;
+  const int dim = grp.dimension;
+  const int n = fem.vertex_count;
+  if (c.rule_ru_offset.size() != static_cast<std::size_t>(n)) {
+    // Laid out once per rule (the first step): no allocation after.
+    c.rule_ru_offset.assign(n, -1);
+    int cols = 0;
+    for (int v : c.rule_vertices) {
+      c.rule_ru_offset[v] = cols;
+      cols += domains[grp.owners[grp.vertex_slot[v]]].r;
+    }
+    c.rule_ru.setZero(3, cols);
+    c.lever.setZero(3, n);
+  }
+  for (int v : c.rule_vertices) {
+    const int slot = grp.vertex_slot[v], k = grp.vertex_local[v];
+    const DomainRef& d = domains[grp.owners[slot]];
+    const Vec3 lever = d.frame->R * d.forces->local_positions.segment<3>(3 * k);
+    c.positions.segment<3>(3 * v) = d.frame->c + lever;
+    c.lever.col(v) = lever;
+    if (d.rows)
+      c.rule_ru.middleCols(c.rule_ru_offset[v], d.r).noalias() = d.frame->R * d.rows->middleRows<3>(3 * k);
+    else
+      c.rule_ru.middleCols(c.rule_ru_offset[v], d.r).noalias() = d.frame->R * d.basis->U.middleRows<3>(3 * k);
+  }
+  const unsigned flags = kEnergy | kForce | (stiffness ? kStiffness | (project ? kProjectPsd : 0u) : 0u);
+  const bool geometric = stiffness && model.full_tangent;
+  if (geometric)
+    for (int v : c.rule_vertices) c.vertex_force.segment<3>(3 * v).setZero();
+  thread_local Eigen::Matrix<double, 3, Eigen::Dynamic> KG_buffer;  // one vertex's rows of K G_e
+  if (KG_buffer.cols() < dim) KG_buffer.resize(3, dim);
+  auto KGa = KG_buffer.leftCols(dim);
+  for (std::size_t j = 0; j < rule.elements.size(); ++j) {
+    const int e = rule.elements[j];
+    const double w = rule.weights[static_cast<Eigen::Index>(j)];
+    const auto& tet = fem.tets[e];
+    Vec12 xe;
+    for (int a = 0; a < 4; ++a) xe.segment<3>(3 * a) = c.positions.segment<3>(3 * tet[a]);
+    const ElementResult res = compute_element(fem.material, fem.rest[e], xe, flags);
+    c.energy += w * res.energy;
+    c.clamped_elements += res.clamped ? 1 : 0;
+    for (int a = 0; a < 4; ++a) {
+      const int v = tet[a], slot = grp.vertex_slot[v], off = grp.owner_offset[slot];
+      const DomainRef& d = domains[grp.owners[slot]];
+      const Vec3 fa = w * res.force.segment<3>(3 * a);
+      c.force.segment(off, d.r).noalias() += c.rule_ru.middleCols(c.rule_ru_offset[v], d.r).transpose() * fa;
+      if (d.nq > d.r) {
+        c.force.segment<3>(off + d.r) += fa;
+        c.force.segment<3>(off + d.r + 3) += c.lever.col(v).cross(fa);
+      }
+      if (geometric) c.vertex_force.segment<3>(3 * v) += fa;
+    }
+    if (!stiffness) continue;
+    for (int a = 0; a < 4; ++a) {
+      const int va = tet[a], slot_a = grp.vertex_slot[va], off_a = grp.owner_offset[slot_a];
+      const DomainRef& da = domains[grp.owners[slot_a]];
+      // Rows of K G_e for vertex a, in the columns of owners at or after a's.
+      KGa.rightCols(dim - off_a).setZero();
+      for (int b = 0; b < 4; ++b) {
+        const int vb = tet[b], slot_b = grp.vertex_slot[vb], off_b = grp.owner_offset[slot_b];
+        if (slot_b < slot_a) continue;
+        const DomainRef& db = domains[grp.owners[slot_b]];
+        const Mat3 Kab = w * res.stiffness.block<3, 3>(3 * a, 3 * b);
+        KGa.middleCols(off_b, db.r).noalias() +=
+            Kab.lazyProduct(c.rule_ru.middleCols(c.rule_ru_offset[vb], db.r));
+        if (db.nq > db.r) {
+          KGa.middleCols<3>(off_b + db.r) += Kab;
+          KGa.middleCols<3>(off_b + db.r + 3) -= Kab * skew(c.lever.col(vb));
+        }
+      }
+      // G_aᵀ (K G_e): its r rows (R U_a)ᵀ, then I and [ℓ_a]× for a free owner.
+      const int cols = dim - off_a;
+      auto H = c.stiffness.block(off_a, off_a, da.nq, cols);
+      H.topRows(da.r).noalias() +=
+          c.rule_ru.middleCols(c.rule_ru_offset[va], da.r).transpose().lazyProduct(KGa.rightCols(cols));
+      if (da.nq > da.r) {
+        H.middleRows<3>(da.r) += KGa.rightCols(cols);
+        H.middleRows<3>(da.r + 3).noalias() += skew(c.lever.col(va)).lazyProduct(KGa.rightCols(cols));
+      }
+    }
+  }
+  if (stiffness) {
+    // Mirror the upper owner blocks; the diagonal blocks were filled whole.
+    const int owners = static_cast<int>(grp.owners.size());
+    for (int s = 0; s < owners; ++s) {
+      const int off_s = grp.owner_offset[s], nq_s = domains[grp.owners[s]].nq;
+      for (int i = 0; i < nq_s; ++i)
+        for (int k = i + 1; k < nq_s; ++k) {
+          double& upper = c.stiffness(off_s + i, off_s + k);
+          double& lower = c.stiffness(off_s + k, off_s + i);
+          upper = lower = 0.5 * (upper + lower);
+        }
+      for (int t = s + 1; t < owners; ++t) {
+        const int off_t = grp.owner_offset[t], nq_t = domains[grp.owners[t]].nq;
+        c.stiffness.block(off_t, off_s, nq_t, nq_s) = c.stiffness.block(off_s, off_t, nq_s, nq_t).transpose();
+      }
+    }
+  }
+  if (geometric) {
+    for (int v : c.rule_vertices) {
+      const int slot = grp.vertex_slot[v], k = grp.vertex_local[v];
+      const DomainRef& d = domains[grp.owners[slot]];
+      const int o = grp.owner_offset[slot];
+      add_geometric_stiffness(d, k, d.forces->local_positions.segment<3>(3 * k), c.vertex_force.segment<3>(3 * v),
+                              c.geometric.block(o, o, d.nq, d.nq));
+    }
+  }
+}
+
+}  // namespace
+
 void evaluate_group_rule(const SubspaceModel& model, const std::vector<DomainRef>& domains,
                          const ElementRule& rule, bool stiffness, bool project, CouplingTerms& c) {
   const CouplingGroup& grp = model.groups[c.group];
@@ -69,6 +196,11 @@ void evaluate_group_rule(const SubspaceModel& model, const std::vector<DomainRef
     for (int v = 0; v < grp.assembly->vertex_count; ++v)
       if (used[v]) c.rule_vertices.push_back(v);
     c.rule_of_vertices = &rule;
+    c.rule_ru_offset.clear();
+  }
+  if (rule.component_weights.empty()) {
+    evaluate_uniform_group_rule(model, domains, rule, stiffness, project, c);
+    return;
   }
   fill_group_kinematics(grp, domains, c, &c.rule_vertices);
   const unsigned flags = kEnergy | kForce | (stiffness ? kStiffness | (project ? kProjectPsd : 0u) : 0u);

@@ -1,5 +1,7 @@
 #include "systems/step/domain_elasticity.hpp"
 
+#include <algorithm>
+
 #include "quilt/engine/math/symmetrize.hpp"
 #include "quilt/engine/util/parallel.hpp"
 
@@ -23,6 +25,42 @@ void init_domain_forces(const SubspaceModel& model, std::vector<DomainRef>& doma
   }
 }
 
+namespace {
+
+// Which of domain i's vertices the step reads when its forces come from rules: the domain
+// rule's and, for every group it owns a slot of, that group rule's. Every vertex when any of
+// them is evaluated exactly, or when the inertia terms sum over all vertices (exact inertia,
+// the full tangent's fictitious Jacobian), or for the spring baseline.
+void update_needed_vertices(const SubspaceModel& model, int i, DomainForces& out) {
+  const CubatureData* cub = model.cubature.get();
+  if (out.local_needed_for == cub && cub) return;
+  out.local_needed_for = cub;
+  out.local_all = true;
+  out.local_needed.clear();
+  if (!cub || cub->domain.empty() || cub->domain[i].elements.empty() || model.inertia != InertiaModel::Paper ||
+      model.full_tangent || !model.body_vertex.empty())
+    return;
+  const FemAssembly& fem = *model.domain_assembly[i];
+  std::vector<char> used(fem.vertex_count, 0);
+  for (int e : cub->domain[i].elements)
+    for (int v : fem.tets[e]) used[v] = 1;
+  for (std::size_t g = 0; g < model.groups.size(); ++g) {
+    const CouplingGroup& grp = model.groups[g];
+    const auto slot = std::find(grp.owners.begin(), grp.owners.end(), i);
+    if (slot == grp.owners.end()) continue;
+    if (!grp.springs.empty() || cub->group.empty() || cub->group[g].elements.empty()) return;  // exact
+    const int s = static_cast<int>(slot - grp.owners.begin());
+    for (int e : cub->group[g].elements)
+      for (int v : grp.assembly->tets[e])
+        if (grp.vertex_slot[v] == s) used[grp.vertex_local[v]] = 1;
+  }
+  for (int k = 0; k < fem.vertex_count; ++k)
+    if (used[k]) out.local_needed.push_back(k);
+  out.local_all = false;
+}
+
+}  // namespace
+
 void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRef>& domains,
                                 bool stiffness, bool project) {
   const int count = static_cast<int>(domains.size());
@@ -38,7 +76,16 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
     DomainRef& d = domains[i];
     DomainForces& out = *d.forces;
     const FemAssembly& fem = *model.domain_assembly[i];
-    compute_local_positions(model.assembly->rest_x, *d.info, *d.basis, d.reduced->q, out.local_positions);
+    update_needed_vertices(model, i, out);
+    if (out.local_all || !d.rows) {
+      compute_local_positions(model.assembly->rest_x, *d.info, *d.basis, d.reduced->q, out.local_positions);
+    } else {
+      // A few hundred vertices' contiguous rows instead of streaming all of U (≈0.9 MB a domain).
+      const VecX& rest = model.assembly->rest_x;
+      for (int k : out.local_needed)
+        out.local_positions.segment<3>(3 * k).noalias() =
+            rest_local(rest, *d.info, d.info->vertices[k]) + d.rows->middleRows<3>(3 * k) * d.reduced->q;
+    }
     if (model.cubature && !model.cubature->domain.empty() && !model.cubature->domain[i].elements.empty()) {
       evaluate_domain_rule(model, i, d, model.cubature->domain[i], stiffness, project);
       return;

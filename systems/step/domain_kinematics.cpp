@@ -35,6 +35,7 @@ void gather_domains(Registry& registry, const SubspaceModel& model, const Partit
     DomainRef& d = out[i];
     d.info = &partition.domains[i];
     d.basis = registry.get<Basis>(e).data.get();
+    d.rows = i < model.basis_rows.size() ? &model.basis_rows[i] : nullptr;
     d.sandwich = registry.get<SandwichTerms>(e).data.get();
     d.frame = &registry.get<RigidFrame>(e);
     d.reduced = &registry.get<ReducedState>(e);

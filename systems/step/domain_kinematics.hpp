@@ -25,6 +25,7 @@ Mat3 nearest_rotation(const Mat3& M);
 struct DomainRef {
   const DomainInfo* info = nullptr;
   const BasisData* basis = nullptr;
+  const RowMatX* rows = nullptr;  ///< the same U row-major (SubspaceModel::basis_rows)
   const SandwichData* sandwich = nullptr;
   RigidFrame* frame = nullptr;
   ReducedState* reduced = nullptr;

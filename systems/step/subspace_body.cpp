@@ -46,6 +46,7 @@ void make_subspace_body(Registry& registry, Entity body, const SubspaceBodyInput
     for (std::size_t k = 0; k < info.vertices.size(); ++k)
       mU += in.vertex_mass[info.vertices[k]] * basis.U.middleRows<3>(3 * k);
     model.mass_basis_sum.push_back(mU);
+    model.basis_rows.emplace_back(basis.U);
 
     TetMesh own;
     own.rest_positions.resize(3, static_cast<Eigen::Index>(info.vertices.size()));

@@ -115,10 +115,11 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
       const int k = model.partition->local_index[v];
       auto G = Gs.leftCols(d.nq);
       G.setZero();
-      velocity_map(d, k, d.forces->local_positions.segment<3>(3 * k), G);
+      // x̃ of this vertex from q (local_positions may hold only the rules' vertices).
+      const Vec3 xl = rest_local(model.assembly->rest_x, *d.info, v) + d.basis->U.middleRows<3>(3 * k) * d.reduced->q;
+      velocity_map(d, k, xl, G);
       Fe.segment(d.offset, d.nq).noalias() += G.transpose() * pf.force;
       if (stiffness && full) {
-        const Vec3 xl = d.forces->local_positions.segment<3>(3 * k);
         add_geometric_stiffness(d, k, xl, pf.force, sys.stiffness.block(d.offset, d.offset, d.nq, d.nq));
         add_geometric_stiffness(d, k, xl, pf.force, sys.external_stiffness.block(d.offset, d.offset, d.nq, d.nq));
       }

@@ -37,13 +37,13 @@ std::unique_ptr<World> make(const test::BeamSpec& spec) {
   return w;
 }
 
-TEST(Cubature, EveryElementAtWeightOneIsExact) {
-  auto w = make(small_beam());
-  ASSERT_TRUE(w);
-  for (int s = 0; s < 15; ++s) ASSERT_TRUE(w->step().ok());  // a bent, moving state
-  Registry& reg = w->registry();
-  SubspaceModel& model = reg.get<SubspaceModel>(w->entity(0));
-  UnifiedSystem& sys = reg.get<UnifiedSystem>(w->entity(0));
+// Every element at weight 1 must reproduce the exact evaluation (forces, stiffness and, on a
+// free body, the full tangent's geometric terms): the rule paths (the domain rule's U_e
+// products, the uniform interface rule's blocked G_e products) against the assembled ones.
+double weight_one_difference(World& w) {
+  Registry& reg = w.registry();
+  SubspaceModel& model = reg.get<SubspaceModel>(w.entity(0));
+  UnifiedSystem& sys = reg.get<UnifiedSystem>(w.entity(0));
   auto domains = gather_domains(reg, model, *model.partition);
   evaluate_domain_elasticity(model, domains, true, false);
   evaluate_coupling(model, domains, true, false, sys);
@@ -51,8 +51,8 @@ TEST(Cubature, EveryElementAtWeightOneIsExact) {
   std::vector<MatX> K;
   for (const auto& d : domains) f.push_back(d.forces->internal), K.push_back(d.forces->stiffness);
   std::vector<VecX> cf;
-  std::vector<MatX> cK;
-  for (const auto& c : sys.coupling) cf.push_back(c.force), cK.push_back(c.stiffness);
+  std::vector<MatX> cK, cJ;
+  for (const auto& c : sys.coupling) cf.push_back(c.force), cK.push_back(c.stiffness), cJ.push_back(c.geometric);
 
   auto all = std::make_shared<CubatureData>();
   for (std::size_t d = 0; d < domains.size(); ++d) {
@@ -78,8 +78,51 @@ TEST(Cubature, EveryElementAtWeightOneIsExact) {
   for (std::size_t g = 0; g < sys.coupling.size(); ++g) {
     worst = std::max(worst, (sys.coupling[g].force - cf[g]).norm() / cf[g].norm());
     worst = std::max(worst, (sys.coupling[g].stiffness - cK[g]).norm() / cK[g].norm());
+    if (cJ[g].size() > 0) worst = std::max(worst, (sys.coupling[g].geometric - cJ[g]).norm() / cJ[g].norm());
   }
+  return worst;
+}
+
+TEST(Cubature, EveryElementAtWeightOneIsExact) {
+  auto w = make(small_beam());
+  ASSERT_TRUE(w);
+  for (int s = 0; s < 15; ++s) ASSERT_TRUE(w->step().ok());  // a bent, moving state
+  const double worst = weight_one_difference(*w);
   std::printf("all elements at weight 1: largest relative difference from the exact terms %.2e\n", worst);
+  EXPECT_LT(worst, 1e-12);
+}
+
+// The same on a free, spinning body whose four domains meet along an edge (groups of two,
+// three and four owners, every owner free, the full tangent on).
+TEST(Cubature, EveryElementAtWeightOneIsExactWithFourFreeDomainsMeetingAtAnEdge) {
+  test::BeamSpec b = small_beam();
+  b.cells = {10, 4, 4};
+  b.clamped = false;
+  b.gravity = Vec3::Zero();
+  SceneDesc scene = test::make_beam_scene(b);
+  scene.bodies[0].partition.planes.push_back(Eigen::Vector4d(0.0, 1.0, 0.0, 0.051));
+  std::string err;
+  auto w = test::make_world(scene, &err);
+  ASSERT_TRUE(w) << err;
+  const SubspaceModel& model = w->registry().get<SubspaceModel>(w->entity(0));
+  ASSERT_EQ(model.domains.size(), 4u);
+  ASSERT_TRUE(model.full_tangent);
+  std::size_t widest = 0;
+  for (const auto& g : model.groups) widest = std::max(widest, g.owners.size());
+  EXPECT_GE(widest, 3u);
+  const Mat3X X0 = w->positions(0);
+  const int n = w->vertex_count(0);
+  VecX x(3 * n), v(3 * n);
+  for (int k = 0; k < n; ++k) {
+    Vec3 p = X0.col(k);
+    p.z() += 0.06 * (p.x() - 0.5) * (p.x() - 0.5);
+    x.segment<3>(3 * k) = p;
+    v.segment<3>(3 * k) = Vec3(0.0, 0.5, 3.0).cross(p - Vec3(0.5, 0.05, 0.05));
+  }
+  ASSERT_TRUE(w->set_state(0, x, v));
+  for (int s = 0; s < 10; ++s) ASSERT_TRUE(w->step().ok());
+  const double worst = weight_one_difference(*w);
+  std::printf("four free domains, all elements at weight 1: largest relative difference %.2e\n", worst);
   EXPECT_LT(worst, 1e-12);
 }
 
