@@ -27,6 +27,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -44,6 +45,8 @@
 #include "commands/common.hpp"
 #include "quilt/components/tet_mesh.hpp"
 #include "quilt/engine/io/scene_toml.hpp"
+#include "quilt/engine/io/atomic_file.hpp"
+#include "quilt/engine/util/hash.hpp"
 #include "quilt/engine/util/profile.hpp"
 
 namespace quilt::cli {
@@ -127,6 +130,57 @@ void run_config(World& w, int steps, std::vector<Mat3X>& ref, bool record, doubl
     row.rms_error = std::sqrt(sum2 / count) / diagonal;
     row.max_error = worst / diagonal;
   }
+}
+
+// The full-space reference trajectory, kept with --keep-reference: most of a large scene's
+// pareto time (armadillo_101k: 120 steps at ~5 s). "QUILTREF" | u64 key | u32 steps | u32 n |
+// f64 ms/step | steps·3n f64 | u64 checksum. Keyed by what the reference depends on (start
+// state, material, damping, pins, step, solver settings, step count), so --set of cubature keys
+// reuses it; a reference from another quilt version is not detected, so the option is for
+// sweeps within one build. Untrusted like any cache: sizes checked first.
+constexpr char kReferenceMagic[8] = {'Q', 'U', 'I', 'L', 'T', 'R', 'E', 'F'};
+
+bool load_reference(const std::string& path, std::uint64_t key, int steps, int n, std::vector<Mat3X>& ref,
+                    double& ms_per_step) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return false;
+  std::stringstream ss;
+  ss << in.rdbuf();
+  const std::string b = ss.str();
+  const std::size_t values = static_cast<std::size_t>(steps) * 3 * static_cast<std::size_t>(n);
+  const std::size_t size = 8 + 8 + 4 + 4 + 8 + 8 * values + 8;
+  if (b.size() != size || b.compare(0, 8, kReferenceMagic, 8) != 0) return false;
+  std::uint64_t stored_key, sum;
+  std::uint32_t s32, n32;
+  std::memcpy(&stored_key, b.data() + 8, 8);
+  std::memcpy(&s32, b.data() + 16, 4);
+  std::memcpy(&n32, b.data() + 20, 4);
+  std::memcpy(&sum, b.data() + size - 8, 8);
+  if (stored_key != key || s32 != static_cast<std::uint32_t>(steps) || n32 != static_cast<std::uint32_t>(n) ||
+      Hasher().bytes(b.data(), size - 8).digest() != sum)
+    return false;
+  std::memcpy(&ms_per_step, b.data() + 24, 8);
+  ref.assign(static_cast<std::size_t>(steps), Mat3X(3, n));
+  for (int k = 0; k < steps; ++k)
+    std::memcpy(ref[k].data(), b.data() + 32 + 8 * static_cast<std::size_t>(k) * 3 * n, 8 * 3 * static_cast<std::size_t>(n));
+  for (const Mat3X& x : ref)
+    if (!x.allFinite()) return false;
+  return true;
+}
+
+void save_reference(const std::string& path, std::uint64_t key, const std::vector<Mat3X>& ref, double ms_per_step) {
+  std::string b(kReferenceMagic, 8);
+  const std::uint32_t steps = static_cast<std::uint32_t>(ref.size());
+  const std::uint32_t n = ref.empty() ? 0u : static_cast<std::uint32_t>(ref[0].cols());
+  b.append(reinterpret_cast<const char*>(&key), 8);
+  b.append(reinterpret_cast<const char*>(&steps), 4);
+  b.append(reinterpret_cast<const char*>(&n), 4);
+  b.append(reinterpret_cast<const char*>(&ms_per_step), 8);
+  for (const Mat3X& x : ref) b.append(reinterpret_cast<const char*>(x.data()), 8 * static_cast<std::size_t>(x.size()));
+  const std::uint64_t sum = Hasher().bytes(b.data(), b.size()).digest();
+  b.append(reinterpret_cast<const char*>(&sum), 8);
+  if (auto st = write_file_atomic(path, b); !st.ok())
+    std::fprintf(stderr, "warning: reference not kept: %s\n", st.error().to_string().c_str());
 }
 
 std::vector<MethodConfig> sweep(int r0, int same_dofs, double edge_stiffness, bool quick) {
@@ -350,6 +404,7 @@ void add_bench_pareto_command(CLI::App& bench, int& exit_code) {
     std::string out, peer, bake_dir, replot;
     int steps = 0, training_poses = 0;
     std::vector<std::string> only;
+    bool keep_reference = false;
     std::string training = "reduced";
     bool quick = false;
   };
@@ -363,6 +418,8 @@ void add_bench_pareto_command(CLI::App& bench, int& exit_code) {
   c->add_option("--training-poses", o->training_poses, "cubature training poses (default: the scene's)")->check(CLI::Range(1, 100000));
   c->add_option("--training", o->training, "cubature training poses from the reduced model or full space")
       ->check(CLI::IsMember({"reduced", "full_space"}));
+  c->add_flag("--keep-reference", o->keep_reference,
+              "keep the full-space reference in the bake folder and reuse it (same scene, overrides, steps)");
   c->add_option("--only", o->only, "run only these configurations besides the reference (tags as in the bake names, "
                                    "e.g. multidomain-r20-uniform200)");
   c->add_option("--peer", o->peer, "peer.csv of `quilt bench peer` to draw as a further panel");
@@ -458,8 +515,31 @@ void add_bench_pareto_command(CLI::App& bench, int& exit_code) {
       const double edge_stiffness = base.bodies[0].material.youngs_modulus * mean_edge_length(mesh);
       std::vector<Mat3X> ref;
       ref.reserve(static_cast<std::size_t>(steps));
-      std::fprintf(stderr, "%s: full-space reference, %d steps ...\n", name.c_str(), steps);
-      run_config(*ref_world, steps, ref, true, diagonal, ref_row);
+      // What the reference depends on, not the scene text (a --set of cubature keys keeps it):
+      // start state, material, damping, pin boxes, step and solver settings.
+      Hasher ref_hash;
+      {
+        const BodyDesc& body = base.bodies[0];
+        const WorldSettings& ws = base.settings;
+        ref_hash.matrix(ref_world->positions(0)).matrix(ref_world->velocities(0)).value(steps);
+        ref_hash.value(static_cast<int>(body.material.model)).value(body.material.youngs_modulus);
+        ref_hash.value(body.material.poisson_ratio).value(body.material.density);
+        ref_hash.value(body.damping.alpha).value(body.damping.beta);
+        for (const PinDesc& p : body.pins) ref_hash.matrix(p.box_min).matrix(p.box_max);
+        ref_hash.value(ws.dt).matrix(ws.gravity).value(ws.newton_tolerance).value(ws.newton_iterations);
+        ref_hash.value(ws.line_search).value(static_cast<int>(ws.linear_solver));
+      }
+      const std::uint64_t ref_key = ref_hash.digest();
+      const std::string ref_path = (fs::path(bake_dir) / (name + ".reference.qref")).string();
+      double kept_ms = 0.0;
+      if (o->keep_reference && load_reference(ref_path, ref_key, steps, ref_world->vertex_count(0), ref, kept_ms)) {
+        std::fprintf(stderr, "%s: full-space reference kept in %s\n", name.c_str(), ref_path.c_str());
+        ref_row.steps = steps, ref_row.ms_per_step = kept_ms, ref_row.rms_error = ref_row.max_error = 0.0;
+      } else {
+        std::fprintf(stderr, "%s: full-space reference, %d steps ...\n", name.c_str(), steps);
+        run_config(*ref_world, steps, ref, true, diagonal, ref_row);
+        if (o->keep_reference && ref_row.failed_step < 0) save_reference(ref_path, ref_key, ref, ref_row.ms_per_step);
+      }
       ref_world.reset();
       if (ref_row.failed_step >= 0) {
         std::fprintf(stderr, "error: %s: the full-space reference failed: %s\n", name.c_str(), ref_row.note.c_str());

@@ -1,9 +1,61 @@
 #include "systems/step/cubature_evaluation.hpp"
 
+#include <type_traits>
+
 #include "quilt/engine/math/symmetrize.hpp"
 #include "quilt/engine/fem/tet_kernel.hpp"
 
 namespace quilt {
+
+namespace {
+
+// The mode counts the rule kernels are compiled for: at a fixed r the 12 × r and r × r products
+// are unrolled and vectorised (Eigen's dynamic-size kernels reach a fraction of that at these
+// sizes). Other counts, and domains of different r in one group, take the dynamic path.
+template <class F>
+bool with_fixed_modes(int r, F&& f) {
+  switch (r) {
+    case 10: f(std::integral_constant<int, 10>{}); return true;
+    case 15: f(std::integral_constant<int, 15>{}); return true;
+    case 20: f(std::integral_constant<int, 20>{}); return true;
+    case 30: f(std::integral_constant<int, 30>{}); return true;
+    case 40: f(std::integral_constant<int, 40>{}); return true;
+    default: return false;
+  }
+}
+
+template <int R>
+void domain_rule_fixed(const FemAssembly& fem, const DomainRef& d, const ElementRule& rule, bool stiffness,
+                       unsigned flags, DomainForces& out) {
+  using Mat12R = Eigen::Matrix<double, 12, R>;
+  Eigen::Matrix<double, R, 1> internal = Eigen::Matrix<double, R, 1>::Zero();
+  Eigen::Matrix<double, R, R> K = Eigen::Matrix<double, R, R>::Zero();
+  Mat12R Ue, KU;
+  for (std::size_t j = 0; j < rule.elements.size(); ++j) {
+    const int e = rule.elements[j];
+    const double w = rule.weights[static_cast<Eigen::Index>(j)];
+    const auto& tet = fem.tets[e];
+    Vec12 xe;
+    for (int a = 0; a < 4; ++a) {
+      xe.segment<3>(3 * a) = out.local_positions.segment<3>(3 * tet[a]);
+      Ue.template middleRows<3>(3 * a) = d.rows->template middleRows<3>(3 * tet[a]);
+    }
+    const ElementResult r = compute_element(fem.material, fem.rest[e], xe, flags);
+    out.energy += w * r.energy;
+    out.clamped_elements += r.clamped ? 1 : 0;
+    internal.noalias() += Ue.transpose() * (w * r.force);
+    if (stiffness) {
+      // lazyProduct: Eigen sends even fixed-size products this large (rows + cols + depth ≥ 20)
+      // to its blocked GEMM, whose packing costs more than the arithmetic here.
+      KU.noalias() = (w * r.stiffness).lazyProduct(Ue);
+      K.noalias() += Ue.transpose().lazyProduct(KU);
+    }
+  }
+  out.internal = internal;
+  if (stiffness) out.stiffness = K;
+}
+
+}  // namespace
 
 void evaluate_domain_rule(const SubspaceModel& model, int domain, const DomainRef& d, const ElementRule& rule,
                           bool stiffness, bool project) {
@@ -14,6 +66,10 @@ void evaluate_domain_rule(const SubspaceModel& model, int domain, const DomainRe
   if (stiffness) out.stiffness.setZero(d.r, d.r);
   out.energy = 0.0;
   out.clamped_elements = out.inverted_elements = 0;
+  if (d.rows && with_fixed_modes(d.r, [&](auto R) { domain_rule_fixed<decltype(R)::value>(fem, d, rule, stiffness, flags, out); })) {
+    if (stiffness) symmetrize(out.stiffness);
+    return;
+  }
   // Per-thread scratch as wide as the widest domain (grown, never shrunk): no allocation per step.
   thread_local Eigen::Matrix<double, 12, Eigen::Dynamic> Ue_buffer, KU_buffer;
   if (Ue_buffer.cols() < d.r) {
@@ -63,98 +119,11 @@ void fill_group_kinematics(const CouplingGroup& grp, const std::vector<DomainRef
 
 namespace {
 
-// Uniform weights: G_e is never formed. Vertex a of owner o has the row block
-// G_a = [R_o U_a | I | −[ℓ_a]×] over o's columns only (ℓ_a = R_o x̃_a, none of the rigid part for
-// an anchored owner), so per element K G_e is built from 3 × nq_b pieces per vertex pair and
-// G_eᵀ(K G_e) only for the column blocks of owners at or after a's (the upper blocks; the lower
-// ones are mirrored once per step). About 16k multiply-adds per two-domain element instead of
-// the dense 12 × dim products' 40k (dim = Σ nq ≈ 52).
-void evaluate_uniform_group_rule(const SubspaceModel& model, const std::vector<DomainRef>& domains,
-                                 const ElementRule& rule, bool stiffness, bool project, CouplingTerms& c) {
-  const CouplingGroup& grp = model.groups[c.group];
-  const FemAssembly& fem = *grp.assembly;
-  const int dim = grp.dimension;
-  const int n = fem.vertex_count;
-  if (c.rule_ru_offset.size() != static_cast<std::size_t>(n)) {
-    // Laid out once per rule (the first step): no allocation after.
-    c.rule_ru_offset.assign(n, -1);
-    int cols = 0;
-    for (int v : c.rule_vertices) {
-      c.rule_ru_offset[v] = cols;
-      cols += domains[grp.owners[grp.vertex_slot[v]]].r;
-    }
-    c.rule_ru.setZero(3, cols);
-    c.lever.setZero(3, n);
-  }
-  for (int v : c.rule_vertices) {
-    const int slot = grp.vertex_slot[v], k = grp.vertex_local[v];
-    const DomainRef& d = domains[grp.owners[slot]];
-    const Vec3 lever = d.frame->R * d.forces->local_positions.segment<3>(3 * k);
-    c.positions.segment<3>(3 * v) = d.frame->c + lever;
-    c.lever.col(v) = lever;
-    if (d.rows)
-      c.rule_ru.middleCols(c.rule_ru_offset[v], d.r).noalias() = d.frame->R * d.rows->middleRows<3>(3 * k);
-    else
-      c.rule_ru.middleCols(c.rule_ru_offset[v], d.r).noalias() = d.frame->R * d.basis->U.middleRows<3>(3 * k);
-  }
-  const unsigned flags = kEnergy | kForce | (stiffness ? kStiffness | (project ? kProjectPsd : 0u) : 0u);
-  const bool geometric = stiffness && model.full_tangent;
-  if (geometric)
-    for (int v : c.rule_vertices) c.vertex_force.segment<3>(3 * v).setZero();
-  thread_local Eigen::Matrix<double, 3, Eigen::Dynamic> KG_buffer;  // one vertex's rows of K G_e
-  if (KG_buffer.cols() < dim) KG_buffer.resize(3, dim);
-  auto KGa = KG_buffer.leftCols(dim);
-  for (std::size_t j = 0; j < rule.elements.size(); ++j) {
-    const int e = rule.elements[j];
-    const double w = rule.weights[static_cast<Eigen::Index>(j)];
-    const auto& tet = fem.tets[e];
-    Vec12 xe;
-    for (int a = 0; a < 4; ++a) xe.segment<3>(3 * a) = c.positions.segment<3>(3 * tet[a]);
-    const ElementResult res = compute_element(fem.material, fem.rest[e], xe, flags);
-    c.energy += w * res.energy;
-    c.clamped_elements += res.clamped ? 1 : 0;
-    for (int a = 0; a < 4; ++a) {
-      const int v = tet[a], slot = grp.vertex_slot[v], off = grp.owner_offset[slot];
-      const DomainRef& d = domains[grp.owners[slot]];
-      const Vec3 fa = w * res.force.segment<3>(3 * a);
-      c.force.segment(off, d.r).noalias() += c.rule_ru.middleCols(c.rule_ru_offset[v], d.r).transpose() * fa;
-      if (d.nq > d.r) {
-        c.force.segment<3>(off + d.r) += fa;
-        c.force.segment<3>(off + d.r + 3) += c.lever.col(v).cross(fa);
-      }
-      if (geometric) c.vertex_force.segment<3>(3 * v) += fa;
-    }
-    if (!stiffness) continue;
-    for (int a = 0; a < 4; ++a) {
-      const int va = tet[a], slot_a = grp.vertex_slot[va], off_a = grp.owner_offset[slot_a];
-      const DomainRef& da = domains[grp.owners[slot_a]];
-      // Rows of K G_e for vertex a, in the columns of owners at or after a's.
-      KGa.rightCols(dim - off_a).setZero();
-      for (int b = 0; b < 4; ++b) {
-        const int vb = tet[b], slot_b = grp.vertex_slot[vb], off_b = grp.owner_offset[slot_b];
-        if (slot_b < slot_a) continue;
-        const DomainRef& db = domains[grp.owners[slot_b]];
-        const Mat3 Kab = w * res.stiffness.block<3, 3>(3 * a, 3 * b);
-        KGa.middleCols(off_b, db.r).noalias() +=
-            Kab.lazyProduct(c.rule_ru.middleCols(c.rule_ru_offset[vb], db.r));
-        if (db.nq > db.r) {
-          KGa.middleCols<3>(off_b + db.r) += Kab;
-          KGa.middleCols<3>(off_b + db.r + 3) -= Kab * skew(c.lever.col(vb));
-        }
-      }
-      // G_aᵀ (K G_e): its r rows (R U_a)ᵀ, then I and [ℓ_a]× for a free owner.
-      const int cols = dim - off_a;
-      auto H = c.stiffness.block(off_a, off_a, da.nq, cols);
-      H.topRows(da.r).noalias() +=
-          c.rule_ru.middleCols(c.rule_ru_offset[va], da.r).transpose().lazyProduct(KGa.rightCols(cols));
-      if (da.nq > da.r) {
-        H.middleRows<3>(da.r) += KGa.rightCols(cols);
-        H.middleRows<3>(da.r + 3).noalias() += skew(c.lever.col(va)).lazyProduct(KGa.rightCols(cols));
-      }
-    }
-  }
+// Mirrors the upper owner blocks (the diagonal ones were filled whole, and are averaged with
+// their transposes) and adds the full tangent's geometric terms from the rule vertices' forces.
+void finish_group_stiffness(const CouplingGroup& grp, const std::vector<DomainRef>& domains, bool stiffness,
+                            bool geometric, CouplingTerms& c) {
   if (stiffness) {
-    // Mirror the upper owner blocks; the diagonal blocks were filled whole.
     const int owners = static_cast<int>(grp.owners.size());
     for (int s = 0; s < owners; ++s) {
       const int off_s = grp.owner_offset[s], nq_s = domains[grp.owners[s]].nq;
@@ -179,6 +148,214 @@ void evaluate_uniform_group_rule(const SubspaceModel& model, const std::vector<D
                               c.geometric.block(o, o, d.nq, d.nq));
     }
   }
+}
+
+// The uniform rule at a fixed r shared by every owner: the same products as the dynamic
+// version, per owner-pair block in fixed-size scratch, written into c.stiffness once per group.
+template <int R>
+void uniform_group_stiffness_fixed(const CouplingGroup& grp, const std::vector<DomainRef>& domains,
+                                   const ElementRule& rule, unsigned flags, bool geometric, CouplingTerms& c) {
+  // Everything with r rows is kept r × 3 or r × r column-major (the q-rows of K G_e
+  // transposed, the rigid-rows-by-q-columns blocks transposed), so every product runs down
+  // contiguous r-long columns.
+  using MatR3 = Eigen::Matrix<double, R, 3>;
+  using MatRR = Eigen::Matrix<double, R, R>;
+  struct Block {
+    MatRR qq;
+    MatR3 qv, qw;      // q rows × v, ω columns
+    MatR3 vq_t, wq_t;  // (v, ω rows × q columns)ᵀ
+    Mat3 vv, vw, wv, ww;
+  };
+  constexpr int kMaxOwners = 4;  // a tet touches at most four domains
+  const int owners = static_cast<int>(grp.owners.size());
+  Block H[kMaxOwners][kMaxOwners];
+  bool free_owner[kMaxOwners];
+  for (int s = 0; s < owners; ++s) {
+    free_owner[s] = domains[grp.owners[s]].nq > R;
+    for (int t = s; t < owners; ++t) {
+      Block& b = H[s][t];
+      b.qq.setZero(), b.qv.setZero(), b.qw.setZero(), b.vq_t.setZero(), b.wq_t.setZero();
+      b.vv.setZero(), b.vw.setZero(), b.wv.setZero(), b.ww.setZero();
+    }
+  }
+  const FemAssembly& fem = *grp.assembly;
+  auto rt = [&](int v) { return Eigen::Map<const MatR3>(c.rule_ru.data() + c.rule_ru_offset[v]); };  // (R U)ᵀ
+  MatR3 KGq_t[kMaxOwners];  // (rows of K G_e for vertex a, q columns of owner t)ᵀ
+  Mat3 KGv[kMaxOwners], KGw[kMaxOwners];
+  for (std::size_t j = 0; j < rule.elements.size(); ++j) {
+    const int e = rule.elements[j];
+    const double w = rule.weights[static_cast<Eigen::Index>(j)];
+    const auto& tet = fem.tets[e];
+    Vec12 xe;
+    for (int a = 0; a < 4; ++a) xe.segment<3>(3 * a) = c.positions.segment<3>(3 * tet[a]);
+    const ElementResult res = compute_element(fem.material, fem.rest[e], xe, flags);
+    c.energy += w * res.energy;
+    c.clamped_elements += res.clamped ? 1 : 0;
+    for (int a = 0; a < 4; ++a) {
+      const int v = tet[a], slot = grp.vertex_slot[v], off = grp.owner_offset[slot];
+      const Vec3 fa = w * res.force.segment<3>(3 * a);
+      c.force.segment<R>(off).noalias() += rt(v) * fa;
+      if (free_owner[slot]) {
+        c.force.segment<3>(off + R) += fa;
+        c.force.segment<3>(off + R + 3) += c.lever.col(v).cross(fa);
+      }
+      if (geometric) c.vertex_force.segment<3>(3 * v) += fa;
+    }
+    for (int a = 0; a < 4; ++a) {
+      const int va = tet[a], sa = grp.vertex_slot[va];
+      for (int t = sa; t < owners; ++t) KGq_t[t].setZero(), KGv[t].setZero(), KGw[t].setZero();
+      for (int b = 0; b < 4; ++b) {
+        const int vb = tet[b], sb = grp.vertex_slot[vb];
+        if (sb < sa) continue;
+        const Mat3 Kab = w * res.stiffness.block<3, 3>(3 * a, 3 * b);
+        KGq_t[sb].noalias() += rt(vb).lazyProduct(Kab.transpose());
+        if (free_owner[sb]) {
+          KGv[sb] += Kab;
+          KGw[sb].noalias() -= Kab * skew(c.lever.col(vb));
+        }
+      }
+      const auto RTa = rt(va);
+      const Mat3 La = skew(c.lever.col(va));
+      for (int t = sa; t < owners; ++t) {
+        Block& B = H[sa][t];
+        B.qq.noalias() += RTa.lazyProduct(KGq_t[t].transpose());  // not GEMM (see domain_rule_fixed)
+        if (free_owner[t]) {
+          B.qv.noalias() += RTa.lazyProduct(KGv[t]);
+          B.qw.noalias() += RTa.lazyProduct(KGw[t]);
+        }
+        if (free_owner[sa]) {
+          B.vq_t += KGq_t[t];
+          B.wq_t.noalias() += KGq_t[t].lazyProduct(La.transpose());
+          if (free_owner[t]) {
+            B.vv += KGv[t];
+            B.vw += KGw[t];
+            B.wv.noalias() += La * KGv[t];
+            B.ww.noalias() += La * KGw[t];
+          }
+        }
+      }
+    }
+  }
+  for (int s = 0; s < owners; ++s)
+    for (int t = s; t < owners; ++t) {
+      const Block& B = H[s][t];
+      const int os = grp.owner_offset[s], ot = grp.owner_offset[t];
+      auto put = [&](int r0, int c0, const auto& m) {
+        c.stiffness.block(os + r0, ot + c0, m.rows(), m.cols()) = m;
+        if (s != t) c.stiffness.block(ot + c0, os + r0, m.cols(), m.rows()) = m.transpose();
+      };
+      put(0, 0, B.qq);
+      if (free_owner[t]) put(0, R, B.qv), put(0, R + 3, B.qw);
+      if (free_owner[s]) {
+        put(R, 0, B.vq_t.transpose()), put(R + 3, 0, B.wq_t.transpose());
+        if (free_owner[t]) put(R, R, B.vv), put(R, R + 3, B.vw), put(R + 3, R, B.wv), put(R + 3, R + 3, B.ww);
+      }
+    }
+}
+
+// Uniform weights: G_e is never formed. Vertex a of owner o has the row block
+// G_a = [R_o U_a | I | −[ℓ_a]×] over o's columns only (ℓ_a = R_o x̃_a, none of the rigid part for
+// an anchored owner), so per element K G_e is built from 3 × nq_b pieces per vertex pair and
+// G_eᵀ(K G_e) only for the column blocks of owners at or after a's (the upper blocks; the lower
+// ones are mirrored once per step). About 16k multiply-adds per two-domain element instead of
+// the dense 12 × dim products' 40k (dim = Σ nq ≈ 52).
+void evaluate_uniform_group_rule(const SubspaceModel& model, const std::vector<DomainRef>& domains,
+                                 const ElementRule& rule, bool stiffness, bool project, CouplingTerms& c) {
+  const CouplingGroup& grp = model.groups[c.group];
+  const FemAssembly& fem = *grp.assembly;
+  const int dim = grp.dimension;
+  const int n = fem.vertex_count;
+  if (c.rule_ru_offset.size() != static_cast<std::size_t>(n)) {
+    // Laid out once per rule (the first step): no allocation after.
+    c.rule_ru_offset.assign(n, -1);
+    int cols = 0;
+    for (int v : c.rule_vertices) {
+      c.rule_ru_offset[v] = cols;
+      cols += 3 * domains[grp.owners[grp.vertex_slot[v]]].r;
+    }
+    c.rule_ru.setZero(cols);
+    c.lever.setZero(3, n);
+  }
+  for (int v : c.rule_vertices) {
+    const int slot = grp.vertex_slot[v], k = grp.vertex_local[v];
+    const DomainRef& d = domains[grp.owners[slot]];
+    const Vec3 lever = d.frame->R * d.forces->local_positions.segment<3>(3 * k);
+    c.positions.segment<3>(3 * v) = d.frame->c + lever;
+    c.lever.col(v) = lever;
+    Eigen::Map<MatX> rt(c.rule_ru.data() + c.rule_ru_offset[v], d.r, 3);
+    if (d.rows)
+      rt.noalias() = d.rows->middleRows<3>(3 * k).transpose().lazyProduct(d.frame->R.transpose());
+    else
+      rt.noalias() = d.basis->U.middleRows<3>(3 * k).transpose().lazyProduct(d.frame->R.transpose());
+  }
+  const unsigned flags = kEnergy | kForce | (stiffness ? kStiffness | (project ? kProjectPsd : 0u) : 0u);
+  const bool geometric = stiffness && model.full_tangent;
+  if (geometric)
+    for (int v : c.rule_vertices) c.vertex_force.segment<3>(3 * v).setZero();
+  if (stiffness) {
+    const int r0 = domains[grp.owners[0]].r;
+    bool same = grp.owners.size() <= 4;
+    for (int o : grp.owners) same = same && domains[o].r == r0;
+    if (same && with_fixed_modes(r0, [&](auto R) {
+          uniform_group_stiffness_fixed<decltype(R)::value>(grp, domains, rule, flags, geometric, c);
+        })) {
+      finish_group_stiffness(grp, domains, true, geometric, c);
+      return;
+    }
+  }
+  thread_local Eigen::Matrix<double, 3, Eigen::Dynamic> KG_buffer;  // one vertex's rows of K G_e
+  if (KG_buffer.cols() < dim) KG_buffer.resize(3, dim);
+  auto KGa = KG_buffer.leftCols(dim);
+  for (std::size_t j = 0; j < rule.elements.size(); ++j) {
+    const int e = rule.elements[j];
+    const double w = rule.weights[static_cast<Eigen::Index>(j)];
+    const auto& tet = fem.tets[e];
+    Vec12 xe;
+    for (int a = 0; a < 4; ++a) xe.segment<3>(3 * a) = c.positions.segment<3>(3 * tet[a]);
+    const ElementResult res = compute_element(fem.material, fem.rest[e], xe, flags);
+    c.energy += w * res.energy;
+    c.clamped_elements += res.clamped ? 1 : 0;
+    for (int a = 0; a < 4; ++a) {
+      const int v = tet[a], slot = grp.vertex_slot[v], off = grp.owner_offset[slot];
+      const DomainRef& d = domains[grp.owners[slot]];
+      const Vec3 fa = w * res.force.segment<3>(3 * a);
+      c.force.segment(off, d.r).noalias() += Eigen::Map<const MatX>(c.rule_ru.data() + c.rule_ru_offset[v], d.r, 3) * fa;
+      if (d.nq > d.r) {
+        c.force.segment<3>(off + d.r) += fa;
+        c.force.segment<3>(off + d.r + 3) += c.lever.col(v).cross(fa);
+      }
+      if (geometric) c.vertex_force.segment<3>(3 * v) += fa;
+    }
+    if (!stiffness) continue;
+    for (int a = 0; a < 4; ++a) {
+      const int va = tet[a], slot_a = grp.vertex_slot[va], off_a = grp.owner_offset[slot_a];
+      const DomainRef& da = domains[grp.owners[slot_a]];
+      // Rows of K G_e for vertex a, in the columns of owners at or after a's.
+      KGa.rightCols(dim - off_a).setZero();
+      for (int b = 0; b < 4; ++b) {
+        const int vb = tet[b], slot_b = grp.vertex_slot[vb], off_b = grp.owner_offset[slot_b];
+        if (slot_b < slot_a) continue;
+        const DomainRef& db = domains[grp.owners[slot_b]];
+        const Mat3 Kab = w * res.stiffness.block<3, 3>(3 * a, 3 * b);
+        KGa.middleCols(off_b, db.r).noalias() +=
+            Kab.lazyProduct(Eigen::Map<const MatX>(c.rule_ru.data() + c.rule_ru_offset[vb], db.r, 3).transpose());
+        if (db.nq > db.r) {
+          KGa.middleCols<3>(off_b + db.r) += Kab;
+          KGa.middleCols<3>(off_b + db.r + 3) -= Kab * skew(c.lever.col(vb));
+        }
+      }
+      // G_aᵀ (K G_e): its r rows (R U_a)ᵀ, then I and [ℓ_a]× for a free owner.
+      const int cols = dim - off_a;
+      auto H = c.stiffness.block(off_a, off_a, da.nq, cols);
+      H.topRows(da.r).noalias() +=
+          Eigen::Map<const MatX>(c.rule_ru.data() + c.rule_ru_offset[va], da.r, 3).lazyProduct(KGa.rightCols(cols));
+      if (da.nq > da.r) {
+        H.middleRows<3>(da.r) += KGa.rightCols(cols);
+        H.middleRows<3>(da.r + 3).noalias() += skew(c.lever.col(va)).lazyProduct(KGa.rightCols(cols));
+      }
+    }
+  }
+  finish_group_stiffness(grp, domains, stiffness, geometric, c);
 }
 
 }  // namespace

@@ -83,19 +83,26 @@ double weight_one_difference(World& w) {
   return worst;
 }
 
+// r = 12 takes the rule kernels' dynamic-size path, r = 10 their fixed-size one.
 TEST(Cubature, EveryElementAtWeightOneIsExact) {
-  auto w = make(small_beam());
-  ASSERT_TRUE(w);
-  for (int s = 0; s < 15; ++s) ASSERT_TRUE(w->step().ok());  // a bent, moving state
-  const double worst = weight_one_difference(*w);
-  std::printf("all elements at weight 1: largest relative difference from the exact terms %.2e\n", worst);
-  EXPECT_LT(worst, 1e-12);
+  for (int modes : {12, 10}) {
+    test::BeamSpec b = small_beam();
+    b.modes = modes;
+    auto w = make(b);
+    ASSERT_TRUE(w);
+    for (int s = 0; s < 15; ++s) ASSERT_TRUE(w->step().ok());  // a bent, moving state
+    const double worst = weight_one_difference(*w);
+    std::printf("r = %d, all elements at weight 1: largest relative difference from the exact terms %.2e\n", modes, worst);
+    EXPECT_LT(worst, 1e-12);
+  }
 }
 
 // The same on a free, spinning body whose four domains meet along an edge (groups of two,
 // three and four owners, every owner free, the full tangent on).
 TEST(Cubature, EveryElementAtWeightOneIsExactWithFourFreeDomainsMeetingAtAnEdge) {
+  for (int modes : {12, 10}) {
   test::BeamSpec b = small_beam();
+  b.modes = modes;
   b.cells = {10, 4, 4};
   b.clamped = false;
   b.gravity = Vec3::Zero();
@@ -122,8 +129,9 @@ TEST(Cubature, EveryElementAtWeightOneIsExactWithFourFreeDomainsMeetingAtAnEdge)
   ASSERT_TRUE(w->set_state(0, x, v));
   for (int s = 0; s < 10; ++s) ASSERT_TRUE(w->step().ok());
   const double worst = weight_one_difference(*w);
-  std::printf("four free domains, all elements at weight 1: largest relative difference %.2e\n", worst);
+  std::printf("r = %d, four free domains, all elements at weight 1: largest relative difference %.2e\n", modes, worst);
   EXPECT_LT(worst, 1e-12);
+  }
 }
 
 // The training states are kept between calls (a sweep trains once); what they depend on must
