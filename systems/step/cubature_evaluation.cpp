@@ -1,28 +1,13 @@
 #include "systems/step/cubature_evaluation.hpp"
 
-#include <type_traits>
 
 #include "quilt/engine/math/symmetrize.hpp"
 #include "quilt/engine/fem/tet_kernel.hpp"
+#include "systems/step/fixed_modes.hpp"
 
 namespace quilt {
 
 namespace {
-
-// The mode counts the rule kernels are compiled for: at a fixed r the 12 × r and r × r products
-// are unrolled and vectorised (Eigen's dynamic-size kernels reach a fraction of that at these
-// sizes). Other counts, and domains of different r in one group, take the dynamic path.
-template <class F>
-bool with_fixed_modes(int r, F&& f) {
-  switch (r) {
-    case 10: f(std::integral_constant<int, 10>{}); return true;
-    case 15: f(std::integral_constant<int, 15>{}); return true;
-    case 20: f(std::integral_constant<int, 20>{}); return true;
-    case 30: f(std::integral_constant<int, 30>{}); return true;
-    case 40: f(std::integral_constant<int, 40>{}); return true;
-    default: return false;
-  }
-}
 
 template <int R>
 void domain_rule_fixed(const FemAssembly& fem, const DomainRef& d, const ElementRule& rule, bool stiffness,
@@ -282,11 +267,20 @@ void evaluate_uniform_group_rule(const SubspaceModel& model, const std::vector<D
     const Vec3 lever = d.frame->R * d.forces->local_positions.segment<3>(3 * k);
     c.positions.segment<3>(3 * v) = d.frame->c + lever;
     c.lever.col(v) = lever;
-    Eigen::Map<MatX> rt(c.rule_ru.data() + c.rule_ru_offset[v], d.r, 3);
-    if (d.rows)
-      rt.noalias() = d.rows->middleRows<3>(3 * k).transpose().lazyProduct(d.frame->R.transpose());
-    else
-      rt.noalias() = d.basis->U.middleRows<3>(3 * k).transpose().lazyProduct(d.frame->R.transpose());
+    double* rt_data = c.rule_ru.data() + c.rule_ru_offset[v];
+    const bool fixed = d.rows && with_fixed_modes(d.r, [&](auto R) {
+      constexpr int r = decltype(R)::value;
+      using Rows = Eigen::Matrix<double, 3, r, Eigen::RowMajor>;
+      Eigen::Map<Eigen::Matrix<double, r, 3>>(rt_data).noalias() =
+          Eigen::Map<const Rows>(d.rows->data() + 3 * static_cast<Eigen::Index>(k) * r).transpose() * d.frame->R.transpose();
+    });
+    if (!fixed) {
+      Eigen::Map<MatX> rt(rt_data, d.r, 3);
+      if (d.rows)
+        rt.noalias() = d.rows->middleRows<3>(3 * k).transpose().lazyProduct(d.frame->R.transpose());
+      else
+        rt.noalias() = d.basis->U.middleRows<3>(3 * k).transpose().lazyProduct(d.frame->R.transpose());
+    }
   }
   const unsigned flags = kEnergy | kForce | (stiffness ? kStiffness | (project ? kProjectPsd : 0u) : 0u);
   const bool geometric = stiffness && model.full_tangent;

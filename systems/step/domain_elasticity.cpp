@@ -8,6 +8,7 @@
 #include "quilt/components/fem_model.hpp"
 #include "quilt/components/unified_system.hpp"
 #include "systems/step/cubature_evaluation.hpp"
+#include "systems/step/fixed_modes.hpp"
 
 namespace quilt {
 
@@ -82,9 +83,19 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
     } else {
       // A few hundred vertices' contiguous rows instead of streaming all of U (≈0.9 MB a domain).
       const VecX& rest = model.assembly->rest_x;
-      for (int k : out.local_needed)
-        out.local_positions.segment<3>(3 * k).noalias() =
-            rest_local(rest, *d.info, d.info->vertices[k]) + d.rows->middleRows<3>(3 * k) * d.reduced->q;
+      const bool fixed = with_fixed_modes(d.r, [&](auto R) {
+        constexpr int r = decltype(R)::value;
+        using Rows = Eigen::Matrix<double, 3, r, Eigen::RowMajor>;
+        const Eigen::Matrix<double, r, 1> q = d.reduced->q;
+        for (int k : out.local_needed)
+          out.local_positions.segment<3>(3 * k).noalias() =
+              rest_local(rest, *d.info, d.info->vertices[k]) +
+              Eigen::Map<const Rows>(d.rows->data() + 3 * static_cast<Eigen::Index>(k) * r) * q;
+      });
+      if (!fixed)
+        for (int k : out.local_needed)
+          out.local_positions.segment<3>(3 * k).noalias() =
+              rest_local(rest, *d.info, d.info->vertices[k]) + d.rows->middleRows<3>(3 * k) * d.reduced->q;
     }
     if (model.cubature && !model.cubature->domain.empty() && !model.cubature->domain[i].elements.empty()) {
       evaluate_domain_rule(model, i, d, model.cubature->domain[i], stiffness, project);

@@ -1,6 +1,7 @@
 #include "systems/step/reconstruction.hpp"
 
 #include "quilt/engine/util/parallel.hpp"
+#include "systems/step/fixed_modes.hpp"
 
 namespace quilt {
 
@@ -14,11 +15,11 @@ void reconstruct_body(Registry& registry, const SubspaceModel& model, const std:
   gather_domains(registry, model, *model.partition, domains);
   const VecX& rest = model.assembly->rest_x;
   const PartitionData& part = *model.partition;
+  // The generic vertex: any domain's r, through the row-major copy when there is one.
   auto one = [&](int body_vertex) {
     const int v = model.runtime_vertex.empty() ? body_vertex : model.runtime_vertex[body_vertex];
     const DomainRef& d = domains[part.domain_of_vertex[v]];
     const int k = part.local_index[v];
-    // A vertex's rows of U, contiguous in the row-major copy (r strided cache lines otherwise).
     Vec3 u, ud;
     if (d.rows) {
       const auto Uk = d.rows->middleRows<3>(3 * k);
@@ -35,13 +36,33 @@ void reconstruct_body(Registry& registry, const SubspaceModel& model, const std:
   };
   // Each vertex is written by itself alone: the same bits at any thread count. Large lists (a
   // 100K-tet body's render surface is ~10K vertices) go parallel.
-  if (vertices) {
-    const int n = static_cast<int>(vertices->size());
-    for_each_index_static(n, n > 4000, [&](int i) { one((*vertices)[i]); });
-  } else {
-    const int n = static_cast<int>(state.x.size() / 3);
-    for_each_index_static(n, n > 4000, one);
-  }
+  const int n = vertices ? static_cast<int>(vertices->size()) : static_cast<int>(state.x.size() / 3);
+  auto run = [&](auto&& vertex) {
+    if (vertices)
+      for_each_index_static(n, n > 4000, [&](int i) { vertex((*vertices)[i]); });
+    else
+      for_each_index_static(n, n > 4000, vertex);
+  };
+  // Every domain at one of the compiled r (the common case): a vertex's 3 × r rows, contiguous
+  // (SubspaceModel::basis_rows), times q and q̇ at a fixed size.
+  bool same_r = !domains.empty();
+  for (const DomainRef& d : domains) same_r = same_r && d.rows && d.r == domains[0].r;
+  if (same_r && with_fixed_modes(domains[0].r, [&](auto R) {
+        constexpr int r = decltype(R)::value;
+        using Rows = Eigen::Matrix<double, 3, r, Eigen::RowMajor>;
+        run([&](int body_vertex) {
+          const int v = model.runtime_vertex.empty() ? body_vertex : model.runtime_vertex[body_vertex];
+          const DomainRef& d = domains[part.domain_of_vertex[v]];
+          const Eigen::Map<const Rows> Uk(d.rows->data() + 3 * static_cast<Eigen::Index>(part.local_index[v]) * r);
+          const Vec3 u = Uk * Eigen::Map<const Eigen::Matrix<double, r, 1>>(d.reduced->q.data());
+          const Vec3 ud = Uk * Eigen::Map<const Eigen::Matrix<double, r, 1>>(d.reduced->qd.data());
+          const Vec3 rl = d.frame->R * (rest_local(rest, *d.info, v) + u);
+          state.x.segment<3>(3 * body_vertex) = d.frame->c + rl;
+          state.v.segment<3>(3 * body_vertex) = d.frame->R * ud + d.frame->v + d.frame->w.cross(rl);
+        });
+      }))
+    return;
+  run(one);
 }
 
 StepStatus Reconstruction::run(Registry& registry, const StepContext&) {
