@@ -9,31 +9,61 @@ namespace quilt {
 
 namespace {
 
+// ∂vec(F)/∂q of every rule element, 9 × r each: dF_sc/dx_{k,s} = B(k, c), so row s + 3c of
+// D is Σ_k B(k, c) U(3 tet[k] + s, ·). Once per rule and basis.
+template <int R>
+void build_rule_dfdq(const FemAssembly& fem, const DomainRef& d, const ElementRule& rule, DomainForces& out) {
+  using Rows = Eigen::Matrix<double, 3, R, Eigen::RowMajor>;
+  out.rule_dfdq.setZero(static_cast<Eigen::Index>(9 * R * rule.elements.size()));
+  for (std::size_t j = 0; j < rule.elements.size(); ++j) {
+    const int e = rule.elements[j];
+    const auto& tet = fem.tets[e];
+    const Mat3& Dm_inv = fem.rest[e].Dm_inv;
+    Eigen::Matrix<double, 4, 3> B;
+    B.bottomRows<3>() = Dm_inv;
+    B.row(0) = -Dm_inv.colwise().sum();
+    Eigen::Map<Eigen::Matrix<double, 9, R>> D(out.rule_dfdq.data() + 9 * R * static_cast<Eigen::Index>(j));
+    for (int k = 0; k < 4; ++k) {
+      const Eigen::Map<const Rows> Uk(d.rows->data() + 3 * static_cast<Eigen::Index>(tet[k]) * R);
+      for (int c = 0; c < 3; ++c) D.template middleRows<3>(3 * c) += B(k, c) * Uk;
+    }
+  }
+}
+
+// With D = ∂vec(F)/∂q stored per element (build_rule_dfdq), Uᵀ K_e U = W Dᵀ (∂P/∂F) D and
+// Uᵀ f_e = −W Dᵀ vec(P): the 9 × 9 material tangent is projected directly, never the 12 × 12
+// element stiffness. 81r + 9r² multiply-adds per element (5.2k at r = 20) instead of
+// DESIGN §5's 144r + 12r² after forming K_e (8.4k with it); the same values to round-off.
 template <int R>
 void domain_rule_fixed(const FemAssembly& fem, const DomainRef& d, const ElementRule& rule, bool stiffness,
                        unsigned flags, DomainForces& out) {
-  using Mat12R = Eigen::Matrix<double, 12, R>;
+  if (out.rule_dfdq_for[0] != &rule || out.rule_dfdq_for[1] != d.rows->data() ||
+      out.rule_dfdq.size() != static_cast<Eigen::Index>(9 * R * rule.elements.size())) {
+    build_rule_dfdq<R>(fem, d, rule, out);
+    out.rule_dfdq_for[0] = &rule;
+    out.rule_dfdq_for[1] = d.rows->data();
+  }
   Eigen::Matrix<double, R, 1> internal = Eigen::Matrix<double, R, 1>::Zero();
   Eigen::Matrix<double, R, R> K = Eigen::Matrix<double, R, R>::Zero();
-  Mat12R Ue, KU;
+  Eigen::Matrix<double, 9, R> S;
   for (std::size_t j = 0; j < rule.elements.size(); ++j) {
     const int e = rule.elements[j];
     const double w = rule.weights[static_cast<Eigen::Index>(j)];
     const auto& tet = fem.tets[e];
     Vec12 xe;
-    for (int a = 0; a < 4; ++a) {
-      xe.segment<3>(3 * a) = out.local_positions.segment<3>(3 * tet[a]);
-      Ue.template middleRows<3>(3 * a) = d.rows->template middleRows<3>(3 * tet[a]);
-    }
-    const ElementResult r = compute_element(fem.material, fem.rest[e], xe, flags);
-    out.energy += w * r.energy;
-    out.clamped_elements += r.clamped ? 1 : 0;
-    internal.noalias() += Ue.transpose() * (w * r.force);
+    for (int a = 0; a < 4; ++a) xe.segment<3>(3 * a) = out.local_positions.segment<3>(3 * tet[a]);
+    const TetRest& rest = fem.rest[e];
+    const StressResult st = compute_stress(fem.material, compute_deformation_gradient(rest, xe), flags);
+    const double wW = w * rest.volume;
+    out.energy += wW * st.psi;
+    out.clamped_elements += st.clamped ? 1 : 0;
+    const Eigen::Map<const Eigen::Matrix<double, 9, R>> D(out.rule_dfdq.data() + 9 * R * static_cast<Eigen::Index>(j));
+    internal.noalias() -= D.transpose() * (wW * Eigen::Map<const Vec9>(st.P.data()));
     if (stiffness) {
       // lazyProduct: Eigen sends even fixed-size products this large (rows + cols + depth ≥ 20)
       // to its blocked GEMM, whose packing costs more than the arithmetic here.
-      KU.noalias() = (w * r.stiffness).lazyProduct(Ue);
-      K.noalias() += Ue.transpose().lazyProduct(KU);
+      S.noalias() = (wW * st.dPdF).lazyProduct(D);
+      K.noalias() += D.transpose().lazyProduct(S);
     }
   }
   out.internal = internal;
@@ -153,7 +183,8 @@ void uniform_group_stiffness_fixed(const CouplingGroup& grp, const std::vector<D
   };
   constexpr int kMaxOwners = 4;  // a tet touches at most four domains
   const int owners = static_cast<int>(grp.owners.size());
-  Block H[kMaxOwners][kMaxOwners];
+  // Per-thread, not on the stack: at r = 40 the sixteen blocks are ~260 KB.
+  thread_local Block H[kMaxOwners][kMaxOwners];
   bool free_owner[kMaxOwners];
   for (int s = 0; s < owners; ++s) {
     free_owner[s] = domains[grp.owners[s]].nq > R;
