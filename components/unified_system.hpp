@@ -54,6 +54,10 @@ struct UnifiedSystem {
   VecX scratch_rhs, scratch_x;  ///< (N) per-body scratch of the contact solve (sized once, reused)
   VecX external_before, force_before, external_solved, force_solved;  ///< (N) the contact passes' copies
   BlockCholesky block;
+  /// Domain pairs (i, j) whose block of A may be nonzero, both orders and the diagonal: the
+  /// dense N × N passes of the assembly visit only these (armadillo_101k's 11 domains: 61 of
+  /// 121 blocks). Empty until analyze_unified_system: every block.
+  std::vector<std::pair<int, int>> blocks;
   SparseCholesky sparse{SparseBackend::Cholmod};
   SparseMat A_sparse;                  ///< block-sparse copy for the CHOLMOD comparison
   Eigen::PartialPivLU<MatX> lu;

@@ -183,6 +183,11 @@ Status read_simulation(Table& t, WorldSettings& s) {
   else if (rec == "surface") s.reconstruct = ReconstructMode::Surface;
   else if (rec == "all") s.reconstruct = ReconstructMode::All;
   else return t.error(*t.find("reconstruct"), "reconstruct", "expected \"probes\", \"surface\" or \"all\", got \"" + rec + "\"");
+  QUILT_TRY(par, t.string("parallel", "auto"));
+  if (par == "auto") s.parallel = BodyParallelism::Auto;
+  else if (par == "bodies") s.parallel = BodyParallelism::Bodies;
+  else if (par == "domains") s.parallel = BodyParallelism::Domains;
+  else return t.error(*t.find("parallel"), "parallel", "expected \"auto\", \"bodies\" or \"domains\", got \"" + par + "\"");
   return t.check_unknown();
 }
 

@@ -32,6 +32,14 @@ enum class TangentModel {
               ///< gyroscopic terms, which the solve then takes implicitly; A is not symmetric (LU)
   Symmetric,  ///< the paper's: M̃ + hD̃ + h²(Uᵀ K U, Gᵀ K G), explicit inertial terms (Cholesky)
 };
+/// How a step's work is spread over threads when several bodies are in domains
+/// ([simulation] parallel).
+enum class BodyParallelism {
+  Auto,     ///< side by side when there are at least as many bodies as threads and none of
+            ///< them holds more than its thread's share of the work; inside each body otherwise
+  Bodies,   ///< always one body per thread at a time (each body's own loops then run serially)
+  Domains,  ///< always one body after another, each spread over its domains and groups
+};
 enum class ReducedSolver {
   Block,    ///< block Cholesky in domain-connectivity order (engine/linalg/block_cholesky)
   Cholmod,  ///< CHOLMOD supernodal on the same block-sparse matrix (comparison)
@@ -57,6 +65,7 @@ struct WorldSettings {
   /// external forces; a step that gains more fails as unstable.  [solver] max_energy_growth (0: off)
   double max_energy_growth = 0.5;
   ReconstructMode reconstruct = ReconstructMode::Surface;  ///< [simulation] reconstruct = "probes" | "surface" | "all"
+  BodyParallelism parallel = BodyParallelism::Auto;  ///< [simulation] parallel = "auto" | "bodies" | "domains"
   SparseBackend linear_solver = SparseBackend::Auto;  ///< [solver] linear_solver = "auto" | "cholmod" | "ldlt"
 };
 

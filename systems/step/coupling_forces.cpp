@@ -1,4 +1,5 @@
 #include "systems/step/coupling_forces.hpp"
+#include "systems/step/body_parallel.hpp"
 
 #include <algorithm>
 
@@ -134,15 +135,15 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
 }
 
 StepStatus CouplingForces::run(Registry& registry, const StepContext&) {
-  StepStatus status;
-  registry.view<SubspaceModel, UnifiedSystem>().each([&](Entity, SubspaceModel& model, UnifiedSystem& sys) {
+  return for_each_body_in_domains<UnifiedSystem>(registry, [&](Entity, SubspaceModel& model, UnifiedSystem& sys) {
+    StepStatus status;
     thread_local std::vector<DomainRef> domains;
     gather_domains(registry, model, *model.partition, domains);
     evaluate_coupling(model, domains, true, sys.project_stiffness, sys);
     for (const auto& c : sys.coupling)
       if (c.clamped_elements > 0) status.set(StepFlag::ElementsClamped);
+    return status;
   });
-  return status;
 }
 
 }  // namespace quilt

@@ -7,6 +7,7 @@
 
 #include "quilt/components/fem_model.hpp"
 #include "quilt/components/unified_system.hpp"
+#include "systems/step/body_parallel.hpp"
 #include "systems/step/cubature_evaluation.hpp"
 #include "systems/step/fixed_modes.hpp"
 
@@ -122,18 +123,18 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
 }
 
 StepStatus DomainElasticity::run(Registry& registry, const StepContext&) {
-  StepStatus status;
-  registry.view<SubspaceModel>().each([&](Entity e, SubspaceModel& model) {
-    thread_local std::vector<DomainRef> domains;
-    gather_domains(registry, model, *model.partition, domains);
-    UnifiedSystem& sys = registry.get<UnifiedSystem>(e);
-    // Rayleigh βK must dissipate, so a body with β > 0 always uses the projected stiffness.
-    sys.project_stiffness = registry.get<FemModel>(e).damping.beta != 0.0;
-    evaluate_domain_elasticity(model, domains, true, sys.project_stiffness);
-    for (const DomainRef& d : domains)
-      if (d.forces->clamped_elements > 0) status.set(StepFlag::ElementsClamped);
-  });
-  return status;
+  return for_each_body_in_domains<UnifiedSystem, FemModel>(
+      registry, [&](Entity, SubspaceModel& model, UnifiedSystem& sys, FemModel& fem) {
+        StepStatus status;
+        thread_local std::vector<DomainRef> domains;
+        gather_domains(registry, model, *model.partition, domains);
+        // Rayleigh βK must dissipate, so a body with β > 0 always uses the projected stiffness.
+        sys.project_stiffness = fem.damping.beta != 0.0;
+        evaluate_domain_elasticity(model, domains, true, sys.project_stiffness);
+        for (const DomainRef& d : domains)
+          if (d.forces->clamped_elements > 0) status.set(StepFlag::ElementsClamped);
+        return status;
+      });
 }
 
 }  // namespace quilt

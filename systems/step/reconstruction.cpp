@@ -1,4 +1,5 @@
 #include "systems/step/reconstruction.hpp"
+#include "systems/step/body_parallel.hpp"
 
 #include "quilt/engine/util/parallel.hpp"
 #include "systems/step/fixed_modes.hpp"
@@ -66,10 +67,10 @@ void reconstruct_body(Registry& registry, const SubspaceModel& model, const std:
 }
 
 StepStatus Reconstruction::run(Registry& registry, const StepContext&) {
-  registry.view<SubspaceModel, FullSpaceState>().each([&](Entity, SubspaceModel& model, FullSpaceState& state) {
+  return for_each_body_in_domains<FullSpaceState>(registry, [&](Entity, SubspaceModel& model, FullSpaceState& state) {
     reconstruct_body(registry, model, model.reconstruct == ReconstructMode::All ? nullptr : &model.read_vertices, state);
+    return StepStatus{};
   });
-  return {};
 }
 
 }  // namespace quilt

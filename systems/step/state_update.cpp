@@ -1,4 +1,5 @@
 #include "systems/step/state_update.hpp"
+#include "systems/step/body_parallel.hpp"
 
 #include <cmath>
 
@@ -162,23 +163,21 @@ StepStatus ReducedNewton::run(Registry& registry, const StepContext& ctx) {
 }
 
 StepStatus StateUpdate::run(Registry& registry, const StepContext& ctx) {
-  StepStatus status;
-  registry.view<Body, SubspaceModel, UnifiedSystem>().each(
-      [&](Entity, Body& body, SubspaceModel& model, UnifiedSystem& sys) {
+  return for_each_body_in_domains<Body, UnifiedSystem>(
+      registry, [&](Entity, SubspaceModel& model, Body& body, UnifiedSystem& sys) {
+        StepStatus status;
         thread_local std::vector<DomainRef> domains;
         gather_domains(registry, model, *model.partition, domains);
         const int bad = first_bad_domain(domains, sys.solution);
         if (bad >= 0) {
-          if (status.ok()) {
-            status.set(StepFlag::NonFiniteState);
-            status.message = "state_update: body '" + body.name + "', domain " + std::to_string(bad) +
-                             ": non-finite velocity from the unified solve";
-          }
-          return;
+          status.set(StepFlag::NonFiniteState);
+          status.message = "state_update: body '" + body.name + "', domain " + std::to_string(bad) +
+                           ": non-finite velocity from the unified solve";
+          return status;
         }
         advance_domains(domains, sys.solution, ctx.h, step_motion(model, sys));
+        return status;
       });
-  return status;
 }
 
 }  // namespace quilt

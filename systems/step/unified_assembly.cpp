@@ -1,4 +1,5 @@
 #include "systems/step/unified_assembly.hpp"
+#include "systems/step/body_parallel.hpp"
 
 #include <algorithm>
 
@@ -22,6 +23,21 @@ void init_unified_system(const SubspaceModel& model, UnifiedSystem& sys) {
   sys.explicit_force.setZero(N);
   if (model.full_tangent) sys.fictitious_jacobian.setZero(N, N), sys.inertial_stiffness.setZero(N, N);
 }
+
+namespace {
+
+// f(rows, cols) on every block of the N × N pattern sys.blocks names (rows and cols are
+// (offset, size) pairs), or once on the whole matrix before the pattern is known.
+template <class F>
+void for_each_block(const SubspaceModel& model, const UnifiedSystem& sys, F&& f) {
+  if (sys.blocks.empty()) {
+    f(0, model.dimension, 0, model.dimension);
+    return;
+  }
+  for (const auto& [i, j] : sys.blocks) f(model.offset[i], model.size[i], model.offset[j], model.size[j]);
+}
+
+}  // namespace
 
 void gather_velocity(const std::vector<DomainRef>& domains, VecX& Q) {
   for (const DomainRef& d : domains) {
@@ -47,7 +63,8 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
   if (explicit_terms) sys.full_step = model.full_tangent && forces.contacts.empty();
   const bool full = sys.full_step;
   if (explicit_terms && full) sys.fictitious_jacobian.setZero(), sys.inertial_stiffness.setZero();
-  if (stiffness) sys.stiffness.setZero();
+  if (stiffness)
+    for_each_block(model, sys, [&](int r0, int nr, int c0, int nc) { sys.stiffness.block(r0, c0, nr, nc).setZero(); });
   if (stiffness && full) {
     if (sys.external_stiffness.rows() != model.dimension) sys.external_stiffness.resize(model.dimension, model.dimension);
     sys.external_stiffness.setZero();
@@ -291,7 +308,7 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
   sys.predicted = false;
   thread_local MatX Mi;  // per-thread scratch, as large as the largest domain (grown, never shrunk)
   thread_local VecX MQ;
-  sys.mass.setZero();
+  // Only the diagonal blocks are ever written (each whole, by domain_mass_matrix).
   int largest = 0;
   for (const DomainRef& d : domains) {
     domain_mass_matrix(d, model.inertia, sys.mass.block(d.offset, d.offset, d.nq, d.nq));
@@ -316,7 +333,10 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
   sys.peak_energy = std::max(sys.peak_energy, sys.start_energy);
   // β damps the body's own stiffness only: the contact springs are in sys.stiffness too, and
   // β K_contact would damp the body against a resting rigid body as if it were part of it.
-  sys.damping = damping.alpha * sys.mass + damping.beta * sys.stiffness;
+  for_each_block(model, sys, [&](int r0, int nr, int c0, int nc) {
+    sys.damping.block(r0, c0, nr, nc) =
+        damping.alpha * sys.mass.block(r0, c0, nr, nc) + damping.beta * sys.stiffness.block(r0, c0, nr, nc);
+  });
   if (damping.beta != 0.0) {
     if (sys.full_step && sys.external_stiffness.size() != 0) sys.damping -= damping.beta * sys.external_stiffness;
     else if (sys.contact_stiffness.size() != 0) sys.damping -= damping.beta * sys.contact_stiffness;
@@ -326,8 +346,14 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
     assemble_predicted(model, domains, h, sys);
     return;
   }
-  sys.A = sys.mass + h * sys.damping + (h * h) * sys.stiffness;
-  sys.b.noalias() = sys.mass * sys.velocity;
+  // Block by block: outside the pattern A stays zero (as it was made), and M̃ is block diagonal.
+  for_each_block(model, sys, [&](int r0, int nr, int c0, int nc) {
+    sys.A.block(r0, c0, nr, nc) = sys.mass.block(r0, c0, nr, nc) + h * sys.damping.block(r0, c0, nr, nc) +
+                                  (h * h) * sys.stiffness.block(r0, c0, nr, nc);
+  });
+  for (const DomainRef& d : domains)
+    sys.b.segment(d.offset, d.nq).noalias() =
+        sys.mass.block(d.offset, d.offset, d.nq, d.nq) * sys.velocity.segment(d.offset, d.nq);
   sys.b += h * sys.force;
   if (sys.full_step) {
     // The inertial terms linearised at the step-start velocities Q: F(Q') ≈ F(Q) + J (Q' − Q).
@@ -339,16 +365,16 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
 
 StepStatus UnifiedAssembly::run(Registry& registry, const StepContext& ctx) {
   const Vec3 g = registry.context<WorldSettings>().gravity;
-  registry.view<SubspaceModel, UnifiedSystem, StepForces, FemModel>().each(
-      [&](Entity, SubspaceModel& model, UnifiedSystem& sys, StepForces& forces, FemModel& fem) {
+  return for_each_body_in_domains<UnifiedSystem, StepForces, FemModel>(
+      registry, [&](Entity, SubspaceModel& model, UnifiedSystem& sys, StepForces& forces, FemModel& fem) {
         thread_local std::vector<DomainRef> domains;
         gather_domains(registry, model, *model.partition, domains);
         sys.newton_iterations = 0;
         sys.end_elastic_known = false;
         assemble_force_and_stiffness(model, domains, forces, g, true, sys);
         assemble_step_start(model, domains, fem.damping, ctx.h, sys);
+        return StepStatus{};
       });
-  return {};
 }
 
 }  // namespace quilt

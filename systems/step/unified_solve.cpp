@@ -1,4 +1,5 @@
 #include "systems/step/unified_solve.hpp"
+#include "systems/step/body_parallel.hpp"
 
 #include "quilt/components/contact.hpp"
 #include "quilt/engine/contact/rigid_world.hpp"
@@ -29,6 +30,7 @@ void analyze_unified_system(const SubspaceModel& model, UnifiedSystem& sys) {
   std::set<std::pair<int, int>> blocks;
   for (int i = 0; i < static_cast<int>(model.size.size()); ++i) blocks.insert({i, i});
   for (const auto& [a, b] : p.off_diagonal) blocks.insert({a, b}), blocks.insert({b, a});
+  sys.blocks.assign(blocks.begin(), blocks.end());
   std::vector<Eigen::Triplet<double>> trip;
   for (const auto& [a, b] : blocks)
     for (int j = 0; j < model.size[b]; ++j)
@@ -422,11 +424,16 @@ SolverComparison compare_reduced_solvers(const SubspaceModel& model, UnifiedSyst
 }
 
 StepStatus UnifiedSolve::run(Registry& registry, const StepContext& ctx) {
-  StepStatus status;
   const Vec3 g = registry.context<WorldSettings>().gravity;
   const RigidScenery* scenery = registry.try_context<RigidScenery>();
-  registry.view<Body, SubspaceModel, UnifiedSystem, StepForces, FemModel>().each(
-      [&](Entity entity, Body& body, SubspaceModel& model, UnifiedSystem& sys, StepForces& forces, FemModel& fem) {
+  // Bodies in contact couple through Bullet queries, kept on one thread.
+  bool any_contact = false;
+  registry.view<SubspaceModel, StepForces>().each(
+      [&](Entity, SubspaceModel&, StepForces& forces) { any_contact = any_contact || !forces.contacts.empty(); });
+  return for_each_body_in_domains<Body, UnifiedSystem, StepForces, FemModel>(
+      registry,
+      [&](Entity entity, SubspaceModel& model, Body& body, UnifiedSystem& sys, StepForces& forces, FemModel& fem) {
+        StepStatus status;
         std::string message;
         bool solved = solve_step(model, sys, message);
         auto couple = [&] {
@@ -473,12 +480,13 @@ StepStatus UnifiedSolve::run(Registry& registry, const StepContext& ctx) {
           solved = solve_step(model, sys, message);
         }
         couple();
-        if (!solved && status.ok()) {
+        if (!solved) {
           status.set(StepFlag::FactorizationFailed);
           status.message = "unified_solve: body '" + body.name + "': " + message;
         }
-      });
-  return status;
+        return status;
+      },
+      !any_contact);
 }
 
 }  // namespace quilt

@@ -188,6 +188,15 @@ TEST(SceneToml, StringWhereNumberInSimulation) {
   expect_error(text, {}, 3, "simulation.dt", "expected a number");
 }
 
+TEST(SceneToml, ParallelModes) {
+  EXPECT_EQ(parse_ok(scene()).settings.parallel, BodyParallelism::Auto);
+  EXPECT_EQ(parse_ok(scene("parallel = \"bodies\"\n")).settings.parallel, BodyParallelism::Bodies);
+  EXPECT_EQ(parse_ok(scene("parallel = \"domains\"\n")).settings.parallel, BodyParallelism::Domains);
+  const std::string text = scene("parallel = \"threads\"\n");
+  expect_error(text, {}, line_with(text, "parallel"), "simulation.parallel",
+               "expected \"auto\", \"bodies\" or \"domains\", got \"threads\"");
+}
+
 TEST(SceneToml, NumberWhereTable) {
   const std::string text = scene("", "damping = 0.5\n");
   expect_error(text, {}, line_with(text, "damping"), "body.beam.damping", "expected a table");
