@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "commands/commands.hpp"
+#include "commands/bench_flops.hpp"
 #include "commands/common.hpp"
 #include "quilt/engine/io/mesh_io.hpp"
 #include "quilt/components/subspace_model.hpp"
@@ -62,25 +63,15 @@ void add_bench_command(CLI::App& app, int& exit_code) {
       exit_code = 2;
       return;
     }
-    std::vector<double> ms;
-    for (int s = 0; s <= so->steps; ++s) {
-      const auto t0 = std::chrono::steady_clock::now();
-      const StepStatus st = world->step();
-      const double dt = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-      if (st.failed()) {
-        std::fprintf(stderr, "error: step %d failed: %s\n", s, st.message.c_str());
-        exit_code = 3;
-        return;
-      }
-      if (s == 0) {
-        world->reset_timings();  // warm-up: first factorization, page faults
-        continue;
-      }
-      ms.push_back(dt);
+    const std::vector<double> ms = timed_steps(*world, so->steps, so->scene);
+    if (ms.empty()) {
+      exit_code = 3;
+      return;
     }
     std::printf("%s: %d timed steps, median %.3f ms/step (min %.3f, max %.3f)\n\n", so->scene.c_str(), so->steps,
                 median(ms), *std::min_element(ms.begin(), ms.end()), *std::max_element(ms.begin(), ms.end()));
     std::printf("%s\n", world->timing_table().c_str());
+    print_stage_rates(*world);
     for (int b = 0; b < world->body_count(); ++b) {
       auto* model = world->registry().try_get<SubspaceModel>(world->entity(b));
       if (!model) continue;
@@ -303,6 +294,8 @@ void add_bench_command(CLI::App& app, int& exit_code) {
   add_bench_tables_command(*bench, exit_code);     // bench_tables.cpp
   add_bench_energy_command(*bench, exit_code);     // bench_energy.cpp
   add_bench_soak_command(*bench, exit_code);       // bench_soak.cpp
+  add_bench_scaling_command(*bench, exit_code);    // bench_scaling.cpp
+  add_bench_bodies_command(*bench, exit_code);     // bench_bodies.cpp
 }
 
 }  // namespace quilt::cli

@@ -1,5 +1,6 @@
 // Small helpers shared by the subcommands: loading a world with messages, trace CSV.
 #pragma once
+#include <chrono>
 #include <cstdio>
 #include <memory>
 #include <sstream>
@@ -25,6 +26,29 @@ inline std::unique_ptr<World> load_world(const std::string& scene,
     return nullptr;
   }
   return std::move(world.value());
+}
+
+/// Steps `world` 1 + `steps` times and returns the ms of all but the first, the warm-up (first
+/// factorization, page faults), after which the stage timings are reset. An empty list after
+/// printing which step failed and why, prefixed by `what`.
+inline std::vector<double> timed_steps(World& world, int steps, const std::string& what) {
+  std::vector<double> ms;
+  ms.reserve(static_cast<std::size_t>(steps));
+  for (int s = 0; s <= steps; ++s) {
+    const auto t0 = std::chrono::steady_clock::now();
+    const StepStatus st = world.step();
+    const double dt = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    if (st.failed()) {
+      std::fprintf(stderr, "error: %s: step %d failed: %s\n", what.c_str(), s, st.message.c_str());
+      return {};
+    }
+    if (s == 0) {
+      world.reset_timings();
+      continue;
+    }
+    ms.push_back(dt);
+  }
+  return ms;
 }
 
 /// Accumulates `step,time,probe,x,y,z` rows; written atomically at the end.
