@@ -31,27 +31,24 @@ inline constexpr double kElementStiffnessMacs = 756;
 
 inline double design_bound(double r) { return 2.0 * 12 * 12 * r + 2.0 * 12 * r * r; }
 
-// One uniform interface element (uniform_group_stiffness_fixed), slots of its four vertices.
+// One uniform interface element (uniform_group_stiffness_fixed), slots of its four vertices:
+// per owner pair (u ≤ w) it touches, 9r per vertex pair for K G_e's q columns, one rank-3n_u
+// update of the r × r block, and the rigid rows and columns.
 inline double uniform_element_macs(const CouplingGroup& grp, const SubspaceModel& m, const std::array<int, 4>& tet) {
-  const int owners = static_cast<int>(grp.owners.size());
   auto r_of = [&](int slot) { return double(m.modes[grp.owners[slot]]); };
   auto free_of = [&](int slot) { return m.size[grp.owners[slot]] > m.modes[grp.owners[slot]]; };
+  std::map<int, int> count;  // slot → the element's vertices in it
+  for (int v : tet) ++count[grp.vertex_slot[v]];
   double macs = kElementStiffnessMacs;
-  for (int a = 0; a < 4; ++a) {
-    const int sa = grp.vertex_slot[tet[a]];
-    const double ra = r_of(sa);
-    macs += 3 * ra;  // force rows
-    for (int b = 0; b < 4; ++b) {
-      const int sb = grp.vertex_slot[tet[b]];
-      if (sb < sa) continue;
-      macs += 9 * r_of(sb) + (free_of(sb) ? 36 : 0);
+  for (int v : tet) macs += 3 * r_of(grp.vertex_slot[v]);  // force rows
+  for (auto u = count.begin(); u != count.end(); ++u)
+    for (auto w = u; w != count.end(); ++w) {
+      const double ru = r_of(u->first), rw = r_of(w->first), nu = u->second, nw = w->second;
+      macs += nu * nw * (9 * rw + (free_of(w->first) ? 36 : 0));  // K G_e rows
+      macs += 3 * nu * ru * rw;                                      // q × q block
+      if (free_of(w->first)) macs += nu * 18 * ru;                   // q × (v, ω)
+      if (free_of(u->first)) macs += nu * (12 * rw + (free_of(w->first) ? 108 : 0));
     }
-    for (int t = sa; t < owners; ++t) {
-      const double rt = r_of(t);
-      macs += 3 * ra * rt + (free_of(t) ? 18 * ra : 0);
-      if (free_of(sa)) macs += 12 * rt + (free_of(t) ? 108 : 0);
-    }
-  }
   return macs;
 }
 

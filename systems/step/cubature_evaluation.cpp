@@ -196,58 +196,87 @@ void uniform_group_stiffness_fixed(const CouplingGroup& grp, const std::vector<D
   }
   const FemAssembly& fem = *grp.assembly;
   auto rt = [&](int v) { return Eigen::Map<const MatR3>(c.rule_ru.data() + c.rule_ru_offset[v]); };  // (R U)ᵀ
-  MatR3 KGq_t[kMaxOwners];  // (rows of K G_e for vertex a, q columns of owner t)ᵀ
-  Mat3 KGv[kMaxOwners], KGw[kMaxOwners];
+  // One owner's vertices of an element stacked: r × 3n, n ≤ 3 for a straddling element (4 kept
+  // for safety).
+  Eigen::Matrix<double, R, 12> RTs, KGs;
   for (std::size_t j = 0; j < rule.elements.size(); ++j) {
     const int e = rule.elements[j];
-    const double w = rule.weights[static_cast<Eigen::Index>(j)];
+    const double w_e = rule.weights[static_cast<Eigen::Index>(j)];
     const auto& tet = fem.tets[e];
     Vec12 xe;
     for (int a = 0; a < 4; ++a) xe.segment<3>(3 * a) = c.positions.segment<3>(3 * tet[a]);
     const ElementResult res = compute_element(fem.material, fem.rest[e], xe, flags);
-    c.energy += w * res.energy;
+    c.energy += w_e * res.energy;
     c.clamped_elements += res.clamped ? 1 : 0;
     for (int a = 0; a < 4; ++a) {
       const int v = tet[a], slot = grp.vertex_slot[v], off = grp.owner_offset[slot];
-      const Vec3 fa = w * res.force.segment<3>(3 * a);
-      c.force.segment<R>(off).noalias() += rt(v) * fa;
+      const Vec3 fa = w_e * res.force.segment<3>(3 * a);
+      c.force.segment<R>(off).noalias() += rt(v).lazyProduct(fa);
       if (free_owner[slot]) {
         c.force.segment<3>(off + R) += fa;
         c.force.segment<3>(off + R + 3) += c.lever.col(v).cross(fa);
       }
       if (geometric) c.vertex_force.segment<3>(3 * v) += fa;
     }
+    // The element's owners (ascending) and its vertices in each: the blocks of owner pairs
+    // it does not touch get nothing, and each pair's q × q block takes one rank-3n update
+    // (n: the element's vertices in the row owner) instead of n rank-3 updates.
+    int present = 0, slot_of[4], count[4] = {0, 0, 0, 0}, vertex_at[4][4];
     for (int a = 0; a < 4; ++a) {
-      const int va = tet[a], sa = grp.vertex_slot[va];
-      for (int t = sa; t < owners; ++t) KGq_t[t].setZero(), KGv[t].setZero(), KGw[t].setZero();
-      for (int b = 0; b < 4; ++b) {
-        const int vb = tet[b], sb = grp.vertex_slot[vb];
-        if (sb < sa) continue;
-        const Mat3 Kab = w * res.stiffness.block<3, 3>(3 * a, 3 * b);
-        KGq_t[sb].noalias() += rt(vb).lazyProduct(Kab.transpose());
-        if (free_owner[sb]) {
-          KGv[sb] += Kab;
-          KGw[sb].noalias() -= Kab * skew(c.lever.col(vb));
+      const int sa = grp.vertex_slot[tet[a]];
+      int u = 0;
+      while (u < present && slot_of[u] < sa) ++u;
+      if (u == present || slot_of[u] != sa) {
+        for (int k = present; k > u; --k) {
+          slot_of[k] = slot_of[k - 1], count[k] = count[k - 1];
+          for (int m = 0; m < count[k]; ++m) vertex_at[k][m] = vertex_at[k - 1][m];
         }
+        slot_of[u] = sa, count[u] = 0, ++present;
       }
-      const auto RTa = rt(va);
-      const Mat3 La = skew(c.lever.col(va));
-      for (int t = sa; t < owners; ++t) {
-        Block& B = H[sa][t];
-        B.qq.noalias() += RTa.lazyProduct(KGq_t[t].transpose());  // not GEMM (see domain_rule_fixed)
-        if (free_owner[t]) {
-          B.qv.noalias() += RTa.lazyProduct(KGv[t]);
-          B.qw.noalias() += RTa.lazyProduct(KGw[t]);
-        }
-        if (free_owner[sa]) {
-          B.vq_t += KGq_t[t];
-          B.wq_t.noalias() += KGq_t[t].lazyProduct(La.transpose());
-          if (free_owner[t]) {
-            B.vv += KGv[t];
-            B.vw += KGw[t];
-            B.wv.noalias() += La * KGv[t];
-            B.ww.noalias() += La * KGw[t];
+      vertex_at[u][count[u]++] = a;
+    }
+    for (int u = 0; u < present; ++u) {
+      const int su = slot_of[u], nu = count[u];
+      for (int m = 0; m < nu; ++m) RTs.template middleCols<3>(3 * m) = rt(tet[vertex_at[u][m]]);
+      for (int w = u; w < present; ++w) {
+        const int tw = slot_of[w];
+        Block& B = H[su][tw];
+        for (int m = 0; m < nu; ++m) {
+          const int a = vertex_at[u][m], va = tet[a];
+          auto KGq = KGs.template middleCols<3>(3 * m);  // (rows of K G_e for a, q columns of tw)ᵀ
+          KGq.setZero();
+          Mat3 KGv = Mat3::Zero(), KGw = Mat3::Zero();
+          for (int k = 0; k < count[w]; ++k) {
+            const int vb = tet[vertex_at[w][k]];
+            const Mat3 Kab = w_e * res.stiffness.block<3, 3>(3 * a, 3 * vertex_at[w][k]);
+            KGq.noalias() += rt(vb).lazyProduct(Kab.transpose());
+            if (free_owner[tw]) {
+              KGv += Kab;
+              KGw.noalias() -= Kab * skew(c.lever.col(vb));
+            }
           }
+          const auto RTa = rt(va);
+          const Mat3 La = skew(c.lever.col(va));
+          if (free_owner[tw]) {
+            B.qv.noalias() += RTa.lazyProduct(KGv);
+            B.qw.noalias() += RTa.lazyProduct(KGw);
+          }
+          if (free_owner[su]) {
+            B.vq_t += KGq;
+            B.wq_t.noalias() += KGq.lazyProduct(La.transpose());
+            if (free_owner[tw]) {
+              B.vv += KGv;
+              B.vw += KGw;
+              B.wv.noalias() += La * KGv;
+              B.ww.noalias() += La * KGw;
+            }
+          }
+        }
+        switch (nu) {  // not GEMM (see domain_rule_fixed)
+          case 1: B.qq.noalias() += RTs.template leftCols<3>().lazyProduct(KGs.template leftCols<3>().transpose()); break;
+          case 2: B.qq.noalias() += RTs.template leftCols<6>().lazyProduct(KGs.template leftCols<6>().transpose()); break;
+          case 3: B.qq.noalias() += RTs.template leftCols<9>().lazyProduct(KGs.template leftCols<9>().transpose()); break;
+          default: B.qq.noalias() += RTs.lazyProduct(KGs.transpose()); break;
         }
       }
     }
