@@ -23,7 +23,7 @@ struct DomainForces {
   std::vector<int> local_needed;
   bool local_all = true;
   const void* local_needed_for = nullptr;
-  /// The domain rule's ∂vec(F)/∂q per rule element (9 × r column-major, element after
+  /// The domain rule's (∂vec(F)/∂q)ᵀ per rule element (r × 9 column-major, element after
   /// element): constant, since F is affine in q in the local frame. Built on the first step
   /// with a rule (`rule_dfdq_for` = the rule and the basis rows it came from).
   VecX rule_dfdq;

@@ -9,8 +9,9 @@ namespace quilt {
 
 namespace {
 
-// ∂vec(F)/∂q of every rule element, 9 × r each: dF_sc/dx_{k,s} = B(k, c), so row s + 3c of
-// D is Σ_k B(k, c) U(3 tet[k] + s, ·). Once per rule and basis.
+// (∂vec(F)/∂q)ᵀ of every rule element, r × 9 each (stored transposed so the products below
+// run down contiguous r-long columns): dF_sc/dx_{k,s} = B(k, c), so column s + 3c is
+// Σ_k B(k, c) (row s of U_k)ᵀ. Once per rule and basis.
 template <int R>
 void build_rule_dfdq(const FemAssembly& fem, const DomainRef& d, const ElementRule& rule, DomainForces& out) {
   using Rows = Eigen::Matrix<double, 3, R, Eigen::RowMajor>;
@@ -22,10 +23,11 @@ void build_rule_dfdq(const FemAssembly& fem, const DomainRef& d, const ElementRu
     Eigen::Matrix<double, 4, 3> B;
     B.bottomRows<3>() = Dm_inv;
     B.row(0) = -Dm_inv.colwise().sum();
-    Eigen::Map<Eigen::Matrix<double, 9, R>> D(out.rule_dfdq.data() + 9 * R * static_cast<Eigen::Index>(j));
+    Eigen::Map<Eigen::Matrix<double, R, 9>> Dt(out.rule_dfdq.data() + 9 * R * static_cast<Eigen::Index>(j));
     for (int k = 0; k < 4; ++k) {
       const Eigen::Map<const Rows> Uk(d.rows->data() + 3 * static_cast<Eigen::Index>(tet[k]) * R);
-      for (int c = 0; c < 3; ++c) D.template middleRows<3>(3 * c) += B(k, c) * Uk;
+      for (int c = 0; c < 3; ++c)
+        for (int sd = 0; sd < 3; ++sd) Dt.col(sd + 3 * c) += B(k, c) * Uk.row(sd).transpose();
     }
   }
 }
@@ -45,7 +47,7 @@ void domain_rule_fixed(const FemAssembly& fem, const DomainRef& d, const Element
   }
   Eigen::Matrix<double, R, 1> internal = Eigen::Matrix<double, R, 1>::Zero();
   Eigen::Matrix<double, R, R> K = Eigen::Matrix<double, R, R>::Zero();
-  Eigen::Matrix<double, 9, R> S;
+  Eigen::Matrix<double, R, 9> T;
   for (std::size_t j = 0; j < rule.elements.size(); ++j) {
     const int e = rule.elements[j];
     const double w = rule.weights[static_cast<Eigen::Index>(j)];
@@ -57,13 +59,16 @@ void domain_rule_fixed(const FemAssembly& fem, const DomainRef& d, const Element
     const double wW = w * rest.volume;
     out.energy += wW * st.psi;
     out.clamped_elements += st.clamped ? 1 : 0;
-    const Eigen::Map<const Eigen::Matrix<double, 9, R>> D(out.rule_dfdq.data() + 9 * R * static_cast<Eigen::Index>(j));
-    internal.noalias() -= D.transpose() * (wW * Eigen::Map<const Vec9>(st.P.data()));
+    const Eigen::Map<const Eigen::Matrix<double, R, 9>> Dt(out.rule_dfdq.data() + 9 * R * static_cast<Eigen::Index>(j));
+    const Vec9 P = wW * Eigen::Map<const Vec9>(st.P.data());
+    internal.noalias() -= Dt.lazyProduct(P);
     if (stiffness) {
       // lazyProduct: Eigen sends even fixed-size products this large (rows + cols + depth ≥ 20)
-      // to its blocked GEMM, whose packing costs more than the arithmetic here.
-      S.noalias() = (wW * st.dPdF).lazyProduct(D);
-      K.noalias() += D.transpose().lazyProduct(S);
+      // to its blocked GEMM, whose packing costs more than the arithmetic here. The weight
+      // goes on the 81 entries of ∂P/∂F once, not into every product term.
+      const Mat9 C = wW * st.dPdF;
+      T.noalias() = Dt.lazyProduct(C);
+      K.noalias() += T.lazyProduct(Dt.transpose());
     }
   }
   out.internal = internal;
