@@ -15,7 +15,8 @@ namespace {
 template <int R>
 void build_rule_dfdq(const FemAssembly& fem, const DomainRef& d, const ElementRule& rule, DomainForces& out) {
   using Rows = Eigen::Matrix<double, 3, R, Eigen::RowMajor>;
-  out.rule_dfdq.setZero(static_cast<Eigen::Index>(9 * R * rule.elements.size()));
+  constexpr int RP = padded_modes(R);  // rows R..RP stay zero
+  out.rule_dfdq.setZero(static_cast<Eigen::Index>(9 * RP * rule.elements.size()));
   for (std::size_t j = 0; j < rule.elements.size(); ++j) {
     const int e = rule.elements[j];
     const auto& tet = fem.tets[e];
@@ -23,11 +24,11 @@ void build_rule_dfdq(const FemAssembly& fem, const DomainRef& d, const ElementRu
     Eigen::Matrix<double, 4, 3> B;
     B.bottomRows<3>() = Dm_inv;
     B.row(0) = -Dm_inv.colwise().sum();
-    Eigen::Map<Eigen::Matrix<double, R, 9>> Dt(out.rule_dfdq.data() + 9 * R * static_cast<Eigen::Index>(j));
+    Eigen::Map<Eigen::Matrix<double, RP, 9>> Dt(out.rule_dfdq.data() + 9 * RP * static_cast<Eigen::Index>(j));
     for (int k = 0; k < 4; ++k) {
       const Eigen::Map<const Rows> Uk(d.rows->data() + 3 * static_cast<Eigen::Index>(tet[k]) * R);
       for (int c = 0; c < 3; ++c)
-        for (int sd = 0; sd < 3; ++sd) Dt.col(sd + 3 * c) += B(k, c) * Uk.row(sd).transpose();
+        for (int sd = 0; sd < 3; ++sd) Dt.col(sd + 3 * c).template head<R>() += B(k, c) * Uk.row(sd).transpose();
     }
   }
 }
@@ -39,15 +40,16 @@ void build_rule_dfdq(const FemAssembly& fem, const DomainRef& d, const ElementRu
 template <int R>
 void domain_rule_fixed(const FemAssembly& fem, const DomainRef& d, const ElementRule& rule, bool stiffness,
                        unsigned flags, DomainForces& out) {
+  constexpr int RP = padded_modes(R);
   if (out.rule_dfdq_for[0] != &rule || out.rule_dfdq_for[1] != d.rows->data() ||
-      out.rule_dfdq.size() != static_cast<Eigen::Index>(9 * R * rule.elements.size())) {
+      out.rule_dfdq.size() != static_cast<Eigen::Index>(9 * RP * rule.elements.size())) {
     build_rule_dfdq<R>(fem, d, rule, out);
     out.rule_dfdq_for[0] = &rule;
     out.rule_dfdq_for[1] = d.rows->data();
   }
-  Eigen::Matrix<double, R, 1> internal = Eigen::Matrix<double, R, 1>::Zero();
-  Eigen::Matrix<double, R, R> K = Eigen::Matrix<double, R, R>::Zero();
-  Eigen::Matrix<double, R, 9> T;
+  Eigen::Matrix<double, RP, 1> internal = Eigen::Matrix<double, RP, 1>::Zero();
+  Eigen::Matrix<double, RP, RP> K = Eigen::Matrix<double, RP, RP>::Zero();
+  Eigen::Matrix<double, RP, 9> T;
   for (std::size_t j = 0; j < rule.elements.size(); ++j) {
     const int e = rule.elements[j];
     const double w = rule.weights[static_cast<Eigen::Index>(j)];
@@ -59,7 +61,7 @@ void domain_rule_fixed(const FemAssembly& fem, const DomainRef& d, const Element
     const double wW = w * rest.volume;
     out.energy += wW * st.psi;
     out.clamped_elements += st.clamped ? 1 : 0;
-    const Eigen::Map<const Eigen::Matrix<double, R, 9>> Dt(out.rule_dfdq.data() + 9 * R * static_cast<Eigen::Index>(j));
+    const Eigen::Map<const Eigen::Matrix<double, RP, 9>> Dt(out.rule_dfdq.data() + 9 * RP * static_cast<Eigen::Index>(j));
     const Vec9 P = wW * Eigen::Map<const Vec9>(st.P.data());
     internal.noalias() -= Dt.lazyProduct(P);
     if (stiffness) {
@@ -71,8 +73,8 @@ void domain_rule_fixed(const FemAssembly& fem, const DomainRef& d, const Element
       K.noalias() += T.lazyProduct(Dt.transpose());
     }
   }
-  out.internal = internal;
-  if (stiffness) out.stiffness = K;
+  out.internal = internal.template head<R>();
+  if (stiffness) out.stiffness = K.template topLeftCorner<R, R>();
 }
 
 }  // namespace
@@ -177,9 +179,11 @@ void uniform_group_stiffness_fixed(const CouplingGroup& grp, const std::vector<D
                                    const ElementRule& rule, unsigned flags, bool geometric, CouplingTerms& c) {
   // Everything with r rows is kept r × 3 or r × r column-major (the q-rows of K G_e
   // transposed, the rigid-rows-by-q-columns blocks transposed), so every product runs down
-  // contiguous r-long columns.
-  using MatR3 = Eigen::Matrix<double, R, 3>;
-  using MatRR = Eigen::Matrix<double, R, R>;
+  // contiguous r-long columns; padded to RP rows (zeros below r) where r is not a multiple of
+  // the vector width (padded_modes), and only the leading r rows written out.
+  constexpr int RP = padded_modes(R);
+  using MatR3 = Eigen::Matrix<double, RP, 3>;
+  using MatRR = Eigen::Matrix<double, RP, RP>;
   struct Block {
     MatRR qq;
     MatR3 qv, qw;      // q rows × v, ω columns
@@ -200,10 +204,22 @@ void uniform_group_stiffness_fixed(const CouplingGroup& grp, const std::vector<D
     }
   }
   const FemAssembly& fem = *grp.assembly;
-  auto rt = [&](int v) { return Eigen::Map<const MatR3>(c.rule_ru.data() + c.rule_ru_offset[v]); };  // (R U)ᵀ
+  // (R U)ᵀ of the rule's vertices, r × 3 each in c.rule_ru (every owner has r = R here);
+  // copied to RP rows once per evaluation when padded.
+  const double* ru = c.rule_ru.data();
+  if constexpr (RP != R) {
+    thread_local VecX padded;
+    const Eigen::Index vertices = c.rule_ru.size() / (3 * R);
+    if (padded.size() < 3 * RP * vertices) padded.setZero(3 * RP * vertices);  // rows R..RP stay zero
+    for (Eigen::Index k = 0; k < vertices; ++k)
+      Eigen::Map<Eigen::Matrix<double, RP, 3>>(padded.data() + 3 * RP * k).template topRows<R>() =
+          Eigen::Map<const Eigen::Matrix<double, R, 3>>(c.rule_ru.data() + 3 * R * k);
+    ru = padded.data();
+  }
+  auto rt = [&](int v) { return Eigen::Map<const MatR3>(ru + c.rule_ru_offset[v] / R * RP); };
   // One owner's vertices of an element stacked: r × 3n, n ≤ 3 for a straddling element (4 kept
   // for safety).
-  Eigen::Matrix<double, R, 12> RTs, KGs;
+  Eigen::Matrix<double, RP, 12> RTs = Eigen::Matrix<double, RP, 12>::Zero(), KGs = RTs;  // rows R..RP stay zero
   for (std::size_t j = 0; j < rule.elements.size(); ++j) {
     const int e = rule.elements[j];
     const double w_e = rule.weights[static_cast<Eigen::Index>(j)];
@@ -216,7 +232,7 @@ void uniform_group_stiffness_fixed(const CouplingGroup& grp, const std::vector<D
     for (int a = 0; a < 4; ++a) {
       const int v = tet[a], slot = grp.vertex_slot[v], off = grp.owner_offset[slot];
       const Vec3 fa = w_e * res.force.segment<3>(3 * a);
-      c.force.segment<R>(off).noalias() += rt(v).lazyProduct(fa);
+      c.force.segment<R>(off).noalias() += rt(v).template topRows<R>().lazyProduct(fa);
       if (free_owner[slot]) {
         c.force.segment<3>(off + R) += fa;
         c.force.segment<3>(off + R + 3) += c.lever.col(v).cross(fa);
@@ -294,10 +310,10 @@ void uniform_group_stiffness_fixed(const CouplingGroup& grp, const std::vector<D
         c.stiffness.block(os + r0, ot + c0, m.rows(), m.cols()) = m;
         if (s != t) c.stiffness.block(ot + c0, os + r0, m.cols(), m.rows()) = m.transpose();
       };
-      put(0, 0, B.qq);
-      if (free_owner[t]) put(0, R, B.qv), put(0, R + 3, B.qw);
+      put(0, 0, B.qq.template topLeftCorner<R, R>());
+      if (free_owner[t]) put(0, R, B.qv.template topRows<R>()), put(0, R + 3, B.qw.template topRows<R>());
       if (free_owner[s]) {
-        put(R, 0, B.vq_t.transpose()), put(R + 3, 0, B.wq_t.transpose());
+        put(R, 0, B.vq_t.template topRows<R>().transpose()), put(R + 3, 0, B.wq_t.template topRows<R>().transpose());
         if (free_owner[t]) put(R, R, B.vv), put(R, R + 3, B.vw), put(R + 3, R, B.wv), put(R + 3, R + 3, B.ww);
       }
     }

@@ -21,4 +21,11 @@ bool with_fixed_modes(int r, F&& f) {
   }
 }
 
+/// Rows the rule kernels keep r-long columns in: 30 → 32 (zeros below). armadillo_101k 11 × 30
+/// (-march=native, 2 threads): 5.43 ms/step unpadded, the domain and coupling kernels at 19 and
+/// 28 GFLOP/s against 44 and 72 at r = 40 (the 2 odd rows of each column in scalar code); 3.8–4.1
+/// padded. Padding 20 → 24 measured slower (2.24–2.35 against 1.91–1.97 ms): 20 rows are two
+/// 8-wide vectors and a 4-wide one, and the 20% more arithmetic costs more than it saves.
+constexpr int padded_modes(int r) { return r == 30 ? 32 : r; }
+
 }  // namespace quilt

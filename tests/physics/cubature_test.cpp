@@ -83,13 +83,15 @@ double weight_one_difference(World& w) {
   return worst;
 }
 
-// r = 12 takes the rule kernels' dynamic-size path, r = 10 their fixed-size one.
+// r = 12 takes the rule kernels' dynamic-size path, r = 10 their fixed-size one, r = 30 the fixed
+// one with its columns padded to 32 rows (padded_modes).
 TEST(Cubature, EveryElementAtWeightOneIsExact) {
-  for (int modes : {12, 10}) {
+  for (int modes : {12, 10, 30}) {
     test::BeamSpec b = small_beam();
     b.modes = modes;
     auto w = make(b);
     ASSERT_TRUE(w);
+    for (int r : w->registry().get<SubspaceModel>(w->entity(0)).modes) ASSERT_EQ(r, modes);  // the path meant
     for (int s = 0; s < 15; ++s) ASSERT_TRUE(w->step().ok());  // a bent, moving state
     const double worst = weight_one_difference(*w);
     std::printf("r = %d, all elements at weight 1: largest relative difference from the exact terms %.2e\n", modes, worst);
@@ -100,7 +102,7 @@ TEST(Cubature, EveryElementAtWeightOneIsExact) {
 // The same on a free, spinning body whose four domains meet along an edge (groups of two,
 // three and four owners, every owner free, the full tangent on).
 TEST(Cubature, EveryElementAtWeightOneIsExactWithFourFreeDomainsMeetingAtAnEdge) {
-  for (int modes : {12, 10}) {
+  for (int modes : {12, 10, 30}) {
   test::BeamSpec b = small_beam();
   b.modes = modes;
   b.cells = {10, 4, 4};
@@ -113,6 +115,7 @@ TEST(Cubature, EveryElementAtWeightOneIsExactWithFourFreeDomainsMeetingAtAnEdge)
   ASSERT_TRUE(w) << err;
   const SubspaceModel& model = w->registry().get<SubspaceModel>(w->entity(0));
   ASSERT_EQ(model.domains.size(), 4u);
+  for (int r : model.modes) ASSERT_EQ(r, modes);
   ASSERT_TRUE(model.full_tangent);
   std::size_t widest = 0;
   for (const auto& g : model.groups) widest = std::max(widest, g.owners.size());
