@@ -220,6 +220,7 @@ TEST(CliBench, SceneTableAndCubatureCurve) {
   EXPECT_NE(run.out.find("stage (Table 3)"), std::string::npos) << run.out;
   EXPECT_NE(run.out.find("domain dynamics"), std::string::npos) << run.out;
   EXPECT_NE(run.out.find("block Cholesky (domain order): 0 fill blocks"), std::string::npos) << run.out;
+  EXPECT_NE(run.out.find("MFLOP/step"), std::string::npos) << run.out;  // the per-stage arithmetic table
   const std::string csv = dir + "/fig5.csv";
   std::filesystem::remove(csv);
   ProcResult cub = run_quilt("bench cubature " + scene + " " + set +
@@ -228,6 +229,34 @@ TEST(CliBench, SceneTableAndCubatureCurve) {
   const std::string table = read_file(csv);
   EXPECT_EQ(table.rfind("samples,domain_max", 0), 0u) << table;
   EXPECT_EQ(std::count(table.begin(), table.end(), '\n'), 3);
+}
+
+// `quilt bench bodies`: one row per count, each with both ways and what auto picks; `quilt
+// bench scaling`: one row per mesh, with every stage's column, and its chart.
+TEST(CliBench, BodiesAndScalingWriteTheirTables) {
+  const std::string dir = test::scratch_dir("cli/bench_bodies");
+  const std::string scene = quote(QUILT_SOURCE_DIR "/assets/scenes/beam_two_domains.toml");
+  const std::string set = "--set " + quote("simulation.bake_dir=\"" + dir + "/bakes\"") +
+                          " --set body.beam.modes=8 --set body.beam.basis.linear_modes=6";
+  const std::string csv = dir + "/bodies.csv";
+  std::filesystem::remove(csv);
+  ProcResult bodies = run_quilt("bench bodies " + scene + " " + set + " --counts 1 2 --steps 2 --csv " + quote(csv));
+  ASSERT_EQ(bodies.code, 0) << bodies.err;
+  const std::string table = read_file(csv);
+  EXPECT_EQ(table.rfind("bodies,threads,steps,ms_domains,ms_bodies,ms_auto,auto_choice\n1,", 0), 0u) << table;
+  EXPECT_EQ(std::count(table.begin(), table.end(), '\n'), 3) << table;
+  EXPECT_NE(table.find("\n2,"), std::string::npos) << table;
+
+  const std::string out = dir + "/scaling";
+  std::filesystem::remove_all(out);
+  ProcResult scaling = run_quilt("bench scaling " + quote(QUILT_SOURCE_DIR "/assets/meshes/mat40x40/mat40x40.msh") +
+                                 " --domains 3 --modes 8 --steps 2 --out " + quote(out));
+  ASSERT_EQ(scaling.code, 0) << scaling.err;
+  const std::string rows = read_file(out + "/scaling.csv");
+  EXPECT_EQ(rows.rfind("mesh,vertices,tets,domains,modes,", 0), 0u) << rows;
+  EXPECT_NE(rows.find("coupling_ms"), std::string::npos) << rows;
+  EXPECT_EQ(std::count(rows.begin(), rows.end(), '\n'), 2) << rows;
+  EXPECT_NE(rows.find(",3,8,"), std::string::npos) << rows;  // domains, modes
 }
 
 TEST(CliBake, BuildsThenLoadsFromCacheAndExportsPartition) {
