@@ -36,7 +36,7 @@ enum class TangentModel {
 /// ([simulation] parallel).
 enum class BodyParallelism {
   Auto,     ///< side by side when there are at least as many bodies as threads and none of
-            ///< them holds more than its thread's share of the work; inside each body otherwise
+            ///< them holds more than 1.25× its thread's share of the work; inside each body otherwise
   Bodies,   ///< always one body per thread at a time (each body's own loops then run serially)
   Domains,  ///< always one body after another, each spread over its domains and groups
 };
