@@ -31,8 +31,8 @@ struct CouplingTerms {
   /// position and G are needed), and the rule they were gathered for.
   std::vector<int> rule_vertices;
   const void* rule_of_vertices = nullptr;
-  /// Uniform rules: per rule vertex, (R U_k)ᵀ of its owner (r × 3 column-major, contiguous,
-  /// from rule_ru_offset[v]; −1 for vertices no rule element uses; stored transposed so the
+  /// Uniform rules: per rule vertex, (R U_k)ᵀ of its owner (r × 3 column-major, columns
+  /// padded_modes(r) apart with zeros between, from rule_ru_offset[v]; −1 for vertices no rule element uses; stored transposed so the
   /// r-long columns vectorise) and its lever R x̃_k about the owner's centre (3 × n_g): the
   /// nonzero pieces of its row of G, without the dense 3 n_g × dim G.
   VecX rule_ru;

@@ -204,19 +204,8 @@ void uniform_group_stiffness_fixed(const CouplingGroup& grp, const std::vector<D
     }
   }
   const FemAssembly& fem = *grp.assembly;
-  // (R U)ᵀ of the rule's vertices, r × 3 each in c.rule_ru (every owner has r = R here);
-  // copied to RP rows once per evaluation when padded.
-  const double* ru = c.rule_ru.data();
-  if constexpr (RP != R) {
-    thread_local VecX padded;
-    const Eigen::Index vertices = c.rule_ru.size() / (3 * R);
-    if (padded.size() < 3 * RP * vertices) padded.setZero(3 * RP * vertices);  // rows R..RP stay zero
-    for (Eigen::Index k = 0; k < vertices; ++k)
-      Eigen::Map<Eigen::Matrix<double, RP, 3>>(padded.data() + 3 * RP * k).template topRows<R>() =
-          Eigen::Map<const Eigen::Matrix<double, R, 3>>(c.rule_ru.data() + 3 * R * k);
-    ru = padded.data();
-  }
-  auto rt = [&](int v) { return Eigen::Map<const MatR3>(ru + c.rule_ru_offset[v] / R * RP); };
+  // (R U)ᵀ of the rule's vertices, laid out RP × 3 (rows R..RP zero) by evaluate_uniform_group_rule.
+  auto rt = [&](int v) { return Eigen::Map<const MatR3>(c.rule_ru.data() + c.rule_ru_offset[v]); };
   // One owner's vertices of an element stacked: r × 3n, n ≤ 3 for a straddling element (4 kept
   // for safety).
   Eigen::Matrix<double, RP, 12> RTs = Eigen::Matrix<double, RP, 12>::Zero(), KGs = RTs;  // rows R..RP stay zero
@@ -319,6 +308,13 @@ void uniform_group_stiffness_fixed(const CouplingGroup& grp, const std::vector<D
     }
 }
 
+// Vertex v's (R U)ᵀ in c.rule_ru: r × 3, its columns padded_modes(r) apart (the rows between
+// stay zero), so the fixed-size kernels read it as padded columns without a copy.
+using RuMap = Eigen::Map<const MatX, 0, Eigen::OuterStride<>>;
+RuMap ru_of(const CouplingTerms& c, int v, int r) {
+  return RuMap(c.rule_ru.data() + c.rule_ru_offset[v], r, 3, Eigen::OuterStride<>(padded_modes(r)));
+}
+
 // Uniform weights: G_e is never formed. Vertex a of owner o has the row block
 // G_a = [R_o U_a | I | −[ℓ_a]×] over o's columns only (ℓ_a = R_o x̃_a, none of the rigid part for
 // an anchored owner), so per element K G_e is built from 3 × nq_b pieces per vertex pair and
@@ -337,7 +333,7 @@ void evaluate_uniform_group_rule(const SubspaceModel& model, const std::vector<D
     int cols = 0;
     for (int v : c.rule_vertices) {
       c.rule_ru_offset[v] = cols;
-      cols += 3 * domains[grp.owners[grp.vertex_slot[v]]].r;
+      cols += 3 * padded_modes(domains[grp.owners[grp.vertex_slot[v]]].r);
     }
     c.rule_ru.setZero(cols);
     c.lever.setZero(3, n);
@@ -352,11 +348,11 @@ void evaluate_uniform_group_rule(const SubspaceModel& model, const std::vector<D
     const bool fixed = d.rows && with_fixed_modes(d.r, [&](auto R) {
       constexpr int r = decltype(R)::value;
       using Rows = Eigen::Matrix<double, 3, r, Eigen::RowMajor>;
-      Eigen::Map<Eigen::Matrix<double, r, 3>>(rt_data).noalias() =
+      Eigen::Map<Eigen::Matrix<double, r, 3>, 0, Eigen::OuterStride<padded_modes(r)>>(rt_data).noalias() =
           Eigen::Map<const Rows>(d.rows->data() + 3 * static_cast<Eigen::Index>(k) * r).transpose() * d.frame->R.transpose();
     });
     if (!fixed) {
-      Eigen::Map<MatX> rt(rt_data, d.r, 3);
+      Eigen::Map<MatX, 0, Eigen::OuterStride<>> rt(rt_data, d.r, 3, Eigen::OuterStride<>(padded_modes(d.r)));
       if (d.rows)
         rt.noalias() = d.rows->middleRows<3>(3 * k).transpose().lazyProduct(d.frame->R.transpose());
       else
@@ -394,7 +390,7 @@ void evaluate_uniform_group_rule(const SubspaceModel& model, const std::vector<D
       const int v = tet[a], slot = grp.vertex_slot[v], off = grp.owner_offset[slot];
       const DomainRef& d = domains[grp.owners[slot]];
       const Vec3 fa = w * res.force.segment<3>(3 * a);
-      c.force.segment(off, d.r).noalias() += Eigen::Map<const MatX>(c.rule_ru.data() + c.rule_ru_offset[v], d.r, 3) * fa;
+      c.force.segment(off, d.r).noalias() += ru_of(c, v, d.r) * fa;
       if (d.nq > d.r) {
         c.force.segment<3>(off + d.r) += fa;
         c.force.segment<3>(off + d.r + 3) += c.lever.col(v).cross(fa);
@@ -413,7 +409,7 @@ void evaluate_uniform_group_rule(const SubspaceModel& model, const std::vector<D
         const DomainRef& db = domains[grp.owners[slot_b]];
         const Mat3 Kab = w * res.stiffness.block<3, 3>(3 * a, 3 * b);
         KGa.middleCols(off_b, db.r).noalias() +=
-            Kab.lazyProduct(Eigen::Map<const MatX>(c.rule_ru.data() + c.rule_ru_offset[vb], db.r, 3).transpose());
+            Kab.lazyProduct(ru_of(c, vb, db.r).transpose());
         if (db.nq > db.r) {
           KGa.middleCols<3>(off_b + db.r) += Kab;
           KGa.middleCols<3>(off_b + db.r + 3) -= Kab * skew(c.lever.col(vb));
@@ -423,7 +419,7 @@ void evaluate_uniform_group_rule(const SubspaceModel& model, const std::vector<D
       const int cols = dim - off_a;
       auto H = c.stiffness.block(off_a, off_a, da.nq, cols);
       H.topRows(da.r).noalias() +=
-          Eigen::Map<const MatX>(c.rule_ru.data() + c.rule_ru_offset[va], da.r, 3).lazyProduct(KGa.rightCols(cols));
+          ru_of(c, va, da.r).lazyProduct(KGa.rightCols(cols));
       if (da.nq > da.r) {
         H.middleRows<3>(da.r) += KGa.rightCols(cols);
         H.middleRows<3>(da.r + 3).noalias() += skew(c.lever.col(va)).lazyProduct(KGa.rightCols(cols));
