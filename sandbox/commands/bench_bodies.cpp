@@ -14,7 +14,10 @@
 #include "commands/commands.hpp"
 #include "commands/common.hpp"
 #include "quilt/engine/io/scene_toml.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/engine/ecs/registry.hpp"
 #include "quilt/engine/util/profile.hpp"
+#include "systems/step/body_parallel.hpp"
 
 namespace quilt::cli {
 
@@ -77,30 +80,39 @@ void add_bench_bodies_command(CLI::App& bench, int& exit_code) {
     }
     const int axis = o->axis == "x" ? 0 : o->axis == "y" ? 1 : 2;
     double spacing = 0.0;
-    auto run = [&](int count, BodyParallelism mode, double& ms_out) -> bool {
+    auto build = [&](int count, BodyParallelism mode) -> std::unique_ptr<World> {
       Warnings w;
       auto made = World::create(copies_of(base, count, axis, spacing, mode), w);
       if (!made.ok()) {
         std::fprintf(stderr, "error: %s\n", made.error().to_string().c_str());
-        return false;
+        return nullptr;
       }
-      World& world = *made.value();
-      if (spacing == 0.0) {
-        // One body extent and a half along the axis (from the first build, before any step).
-        const Mat3X x = world.positions(world.body_ids().front());
-        const Vec3 extent = x.rowwise().maxCoeff() - x.rowwise().minCoeff();
-        spacing = extent[axis] + 0.5 * extent.maxCoeff();
+      return std::move(made.value());
+    };
+    // `across`: what the stages decide for this world (bodies_side_by_side, the rule they apply).
+    auto run = [&](int count, BodyParallelism mode, double& ms_out, bool* across = nullptr) -> bool {
+      auto world = build(count, mode);
+      if (!world) return false;
+      if (across) {
+        std::vector<Entity> bodies;
+        world->registry().view<SubspaceModel>().each([&](Entity e, SubspaceModel&) { bodies.push_back(e); });
+        *across = bodies.size() > 1 && bodies_side_by_side(world->registry(), bodies, mode);
       }
-      const std::vector<double> ms = timed_steps(world, o->steps, std::to_string(count) + " bodies");
+      const std::vector<double> ms = timed_steps(*world, o->steps, std::to_string(count) + " bodies");
       if (ms.empty()) return false;
       ms_out = median(ms);
       return true;
     };
-    // The spacing comes from one body; measure it before any row.
-    double probe_ms = 0;
-    if (!run(1, BodyParallelism::Auto, probe_ms)) {
-      exit_code = 3;
-      return;
+    {
+      // One body extent and a half along the axis, from one body before any step.
+      auto one = build(1, BodyParallelism::Auto);
+      if (!one) {
+        exit_code = 3;
+        return;
+      }
+      const Mat3X x = one->positions(one->body_ids().front());
+      const Vec3 extent = x.rowwise().maxCoeff() - x.rowwise().minCoeff();
+      spacing = extent[axis] + 0.5 * extent.maxCoeff();
     }
     std::ostringstream csv;
     csv << "bodies,threads,steps,ms_domains,ms_bodies,ms_auto,auto_choice\n";
@@ -109,13 +121,12 @@ void add_bench_bodies_command(CLI::App& bench, int& exit_code) {
     std::printf("%8s %14s %14s %14s %12s %14s\n", "bodies", "inside ms", "across ms", "auto ms", "auto picks", "auto ms/body");
     for (int count : o->counts) {
       double inside = 0, across = 0, automatic = 0;
+      bool picks_across = false;
       if (!run(count, BodyParallelism::Domains, inside) || !run(count, BodyParallelism::Bodies, across) ||
-          !run(count, BodyParallelism::Auto, automatic)) {
+          !run(count, BodyParallelism::Auto, automatic, &picks_across)) {
         exit_code = 3;
         return;
       }
-      // Which one auto takes for equal copies (bodies_side_by_side: as many bodies as threads).
-      const bool picks_across = count >= omp_get_max_threads() && count > 1;
       std::printf("%8d %14.3f %14.3f %14.3f %12s %14.3f\n", count, inside, across, automatic,
                   picks_across ? "across" : "inside", automatic / count);
       csv << count << ',' << omp_get_max_threads() << ',' << o->steps << ',' << inside << ',' << across << ','
