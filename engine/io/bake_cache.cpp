@@ -48,9 +48,10 @@ class Reader {
 }  // namespace
 
 std::string basis_data_problem(const BasisData& b) {
-  if (b.U.cols() < 1 || b.U.rows() < 3 || b.U.rows() % 3 != 0 || b.U.cols() > b.U.rows())
+  // Zero columns is a rigid domain.
+  if (b.U.rows() < 3 || b.U.rows() % 3 != 0 || b.U.cols() > b.U.rows())
     return "basis is " + std::to_string(b.U.rows()) + " x " + std::to_string(b.U.cols()) +
-           " (expected 3n rows and 1..3n modes)";
+           " (expected 3n rows and 0..3n modes)";
   if (!b.U.allFinite()) return "basis holds non-finite values";
   for (Eigen::Index k = 0; k < b.U.cols(); ++k)
     if (!(b.U.col(k).squaredNorm() > 0.0)) return "mode " + std::to_string(k) + " is zero";

@@ -556,7 +556,9 @@ Status read_domains_and_basis(Table& t, const std::filesystem::path& scene_dir, 
       QUILT_TRY(d, o.integer("domain", -1));
       QUILT_TRY(m, o.integer("modes", -1));
       if (d < 0) return o.error_here("missing or negative 'domain'");
-      if (m < 1) return o.error_here("missing 'modes' (at least 1)");
+      if (!o.find("modes")) return o.error_here("missing 'modes' (0 makes the domain rigid)");
+      // 0 makes the domain rigid: it keeps its frame's six rigid velocities and no deformation.
+      if (m < 0) return o.error(*o.find("modes"), "modes", "must be at least 0 (0 makes the domain rigid)");
       s.domain_modes.emplace_back(d, m);
       QUILT_TRY_STATUS(o.check_unknown());
     }

@@ -243,6 +243,14 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
       if (dom == d) r = m;
     return r;
   };
+  // The pool must hold the largest per-domain count: L linear modes give L + L(L+1)/2 vectors
+  // with derivatives, L without. Raising L only where it is short leaves other bakes unchanged.
+  int max_modes = settings.modes;
+  for (const auto& [dom, m] : settings.domain_modes) max_modes = std::max(max_modes, m);
+  int linear_modes = settings.linear_modes;
+  if (settings.method != BasisMethod::Complete)
+    while ((derivatives ? linear_modes + linear_modes * (linear_modes + 1) / 2 : linear_modes) < max_modes)
+      ++linear_modes;
   const std::vector<char> no_pins(mesh.vertex_count(), 0);
   const std::vector<char>& pins = pinned.empty() ? no_pins : pinned;
 
@@ -254,8 +262,8 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
     report("whole-body modes and derivatives", 0.0);
     auto pool = pool_source
                     ? compute_mode_pool(*pool_source->mesh, material, *pool_source->vertex_mass,
-                                        *pool_source->pinned, settings.linear_modes, derivatives, warnings)
-                    : compute_mode_pool(mesh, material, vertex_mass, pins, settings.linear_modes, derivatives, warnings);
+                                        *pool_source->pinned, linear_modes, derivatives, warnings)
+                    : compute_mode_pool(mesh, material, vertex_mass, pins, linear_modes, derivatives, warnings);
     if (!pool.ok()) return pool.error();
     whole = std::move(pool.value());
   }
@@ -266,6 +274,21 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
     const int nd = static_cast<int>(dom.vertices.size());
     const std::string name = "domain " + std::to_string(d);
     report(name, static_cast<double>(d) / d_count);
+
+    if (modes_of(d) == 0) {
+      // A rigid domain: no deformation columns; its frame's rigid motion is all it has.
+      Mat3X X_hat(3, nd);
+      VecX m(nd);
+      for (int k = 0; k < nd; ++k) {
+        X_hat.col(k) = mesh.rest_positions.col(dom.vertices[k]) - dom.rest_com;
+        m[k] = vertex_mass[dom.vertices[k]];
+      }
+      auto basis = std::make_shared<BasisData>();
+      basis->U = MatX::Zero(3 * nd, 0);
+      out[d].sandwich = std::make_shared<SandwichData>(compute_sandwich_terms(basis->U, X_hat, m));
+      out[d].basis = std::move(basis);
+      continue;
+    }
 
     // Pool rows for this domain's vertices (zero for vertices outside the pool's mesh).
     MatX Yd;
@@ -307,7 +330,7 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
         sub_pins[i] = pins[sub.global[i]];
       }
       Warnings w;
-      auto pool = compute_mode_pool(sub.mesh, material, sub_mass, sub_pins, settings.linear_modes, derivatives, w);
+      auto pool = compute_mode_pool(sub.mesh, material, sub_mass, sub_pins, linear_modes, derivatives, w);
       for (auto& s : w) warnings.push_back(name + ": " + s);
       if (!pool.ok()) {
         Error e = pool.error();

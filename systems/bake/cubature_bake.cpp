@@ -409,6 +409,10 @@ Result<CubatureData> fit_cubature(Registry& registry, Entity body, const Cubatur
   if (s.domain == DomainCubature::Optimized) {
     for (std::size_t d = 0; d < pd.refs.size(); ++d) {
       report("cubature: domain " + std::to_string(d), 0.5 * static_cast<double>(d) / pd.refs.size());
+      if (pd.refs[d].r == 0) {
+        out.domain.emplace_back();  // a rigid domain has no reduced force to fit
+        continue;
+      }
       const DomainTraining t = domain_training(model, pd, static_cast<int>(d), poses);
       VecX g(t.r);
       auto column = [&](int j, Eigen::Ref<VecX> col) {

@@ -78,6 +78,14 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
     DomainRef& d = domains[i];
     DomainForces& out = *d.forces;
     const FemAssembly& fem = *model.domain_assembly[i];
+    if (d.r == 0) {
+      // A rigid domain: its own elements keep their rest shape, so they hold no energy and
+      // give no reduced force; only the coupling elements see it move.
+      compute_local_positions(model.assembly->rest_x, *d.info, *d.basis, d.reduced->q, out.local_positions);
+      out.energy = 0.0;
+      out.clamped_elements = out.inverted_elements = 0;
+      return;
+    }
     update_needed_vertices(model, i, out);
     if (out.local_all || !d.rows) {
       compute_local_positions(model.assembly->rest_x, *d.info, *d.basis, d.reduced->q, out.local_positions);

@@ -578,7 +578,7 @@ Status build_subspace_model(BodyBuild& b) {
       b.warnings.push_back(b.scene.path + ": '" + b.key("cubature") + "': interface group " + std::to_string(g) +
                            " got an empty rule (its training forces were zero); it is evaluated exactly");
   for (std::size_t d = 0; d < sm.cubature->domain.size(); ++d)
-    if (sm.cubature->domain[d].elements.empty() && !sm.domain_assembly[d]->tets.empty())
+    if (sm.cubature->domain[d].elements.empty() && !sm.domain_assembly[d]->tets.empty() && sm.modes[d] > 0)
       b.warnings.push_back(b.scene.path + ": '" + b.key("cubature") + "': domain " + std::to_string(d) +
                            " got an empty rule (its training forces were zero); it is evaluated exactly");
   // Non-uniform interface weights make A asymmetric: Cholesky no longer applies.

@@ -32,7 +32,8 @@ std::string write(const std::string& dir, const std::string& name, const std::st
 
 // fuzz_bake_cache: a domain with no frequencies or no pool singular values (both optional)
 // made the reader memcpy zero bytes to an empty Eigen vector's null data(), undefined
-// behaviour. Such a bake loads; one whose basis has no columns is refused by name.
+// behaviour. Such a bake loads, and so does one whose basis has no columns (a rigid domain,
+// `modes = 0`: its U is 3n × 0 with null data); one with no rows is refused by name.
 TEST(FuzzFindings, BakeWithEmptyArraysLoadsOrIsRefusedByName) {
   const std::string dir = scratch();
   BasisData b;
@@ -45,12 +46,21 @@ TEST(FuzzFindings, BakeWithEmptyArraysLoadsOrIsRefusedByName) {
   EXPECT_EQ((*loaded)[0].frequencies_hz.size(), 0);
   EXPECT_EQ((*loaded)[0].pool_singular_values.size(), 0);
 
+  BasisData rigid;
+  rigid.U.resize(6, 0);
+  ASSERT_TRUE(save_bake_cache(path, 7, {b, rigid}).ok());
+  auto both = load_bake_cache(path, 7);
+  ASSERT_TRUE(both.ok()) << both.error().to_string();
+  ASSERT_EQ(both->size(), 2u);
+  EXPECT_EQ((*both)[1].U.rows(), 6);
+  EXPECT_EQ((*both)[1].U.cols(), 0);
+
   BasisData none;
-  none.U.resize(6, 0);
-  ASSERT_TRUE(save_bake_cache(path, 7, {none}).ok());
+  none.U.resize(0, 0);
+  ASSERT_TRUE(save_bake_cache(path, 7, {b, none}).ok());
   auto refused = load_bake_cache(path, 7);
   ASSERT_FALSE(refused.ok());
-  EXPECT_NE(refused.error().message.find("domain 0: basis is 6 x 0"), std::string::npos) << refused.error().to_string();
+  EXPECT_NE(refused.error().message.find("domain 1: basis is 0 x 0"), std::string::npos) << refused.error().to_string();
 }
 
 const std::string kScene =

@@ -197,6 +197,15 @@ TEST(SceneToml, ParallelModes) {
                "expected \"auto\", \"bodies\" or \"domains\", got \"threads\"");
 }
 
+TEST(SceneToml, PerDomainModesAllowZeroForARigidDomain) {
+  const std::string rigid = scene() + "\n[[body.basis.domain]]\ndomain = 1\nmodes = 0\n";
+  EXPECT_EQ(parse_ok(rigid).bodies[0].basis.domain_modes, (std::vector<std::pair<int, int>>{{1, 0}}));
+  const std::string negative = scene() + "\n[[body.basis.domain]]\ndomain = 1\nmodes = -2\n";
+  expect_error(negative, {}, line_with(negative, "modes = -2"), "body.beam.basis.domain[0].modes", "must be at least 0");
+  const std::string missing = scene() + "\n[[body.basis.domain]]\ndomain = 1\n";
+  expect_error(missing, {}, -1, "body.beam.basis.domain[0]", "missing 'modes'");
+}
+
 TEST(SceneToml, NumberWhereTable) {
   const std::string text = scene("", "damping = 0.5\n");
   expect_error(text, {}, line_with(text, "damping"), "body.beam.damping", "expected a table");
