@@ -74,11 +74,18 @@ struct ContextSlot final : ContextSlotBase {
 /// The view borrows the registry's pools: do not add or remove components of the viewed types,
 /// nor destroy entities, while iterating (swap-and-pop would skip or revisit elements).
 /// Modifying component values is fine.
+/// `registry.view<A, B>(Exclude<Asleep>{})`: the entities holding A and B but no Asleep (at
+/// most kMaxExcluded types).
+template <class... X>
+struct Exclude {};
+
 template <class... C>
 class View {
   static_assert(sizeof...(C) > 0, "View needs at least one component type");
 
  public:
+  static constexpr std::size_t kMaxExcluded = 2;
+
   explicit View(Pool<std::remove_const_t<C>>*... pools) : pools_(pools...) {
     std::size_t best = static_cast<std::size_t>(-1);
     // Smallest pool leads; ties go to the first listed, so the choice is deterministic.
@@ -96,7 +103,14 @@ class View {
   }
 
   bool contains(Entity e) const {
-    return std::apply([&](auto*... p) { return (p->contains(e) && ...); }, pools_);
+    return std::apply([&](auto*... p) { return (p->contains(e) && ...); }, pools_) && !excluded(e);
+  }
+
+  /// Leaves out the entities that hold a component of `pool`'s type.
+  View& exclude(const PoolBase* pool) {
+    QUILT_ASSERT(excluded_count_ < kMaxExcluded, "View::exclude: too many excluded types");
+    excluded_[excluded_count_++] = pool;
+    return *this;
   }
 
   /// Component T (one of C..., with its constness) of an entity in the view (asserted).
@@ -147,6 +161,7 @@ class View {
     const std::vector<Entity>& owners = *lead_;
     for (std::size_t i = 0; i < owners.size(); ++i) {
       const Entity e = owners[i];
+      if (excluded(e)) continue;
       // One lookup per pool: try_get both tests membership and yields the component.
       const std::tuple<C*...> ptrs{std::get<I>(pools_)->try_get(e)...};
       if (((std::get<I>(ptrs) == nullptr) || ...)) continue;
@@ -158,8 +173,16 @@ class View {
     }
   }
 
+  bool excluded(Entity e) const {
+    for (std::size_t k = 0; k < excluded_count_; ++k)
+      if (excluded_[k]->contains(e)) return true;
+    return false;
+  }
+
   std::tuple<Pool<std::remove_const_t<C>>*...> pools_;
   const std::vector<Entity>* lead_ = nullptr;
+  const PoolBase* excluded_[kMaxExcluded] = {};
+  std::size_t excluded_count_ = 0;
 };
 
 /// Owns all entities and components of one world.
@@ -238,6 +261,14 @@ class Registry {
   template <class... C>
   View<C...> view() {
     return View<C...>(&assure<std::remove_const_t<C>>()...);
+  }
+  /// The same, leaving out the entities that hold any of X...
+  template <class... C, class... X>
+  View<C...> view(Exclude<X...>) {
+    static_assert(sizeof...(X) <= View<C...>::kMaxExcluded, "exclude at most View::kMaxExcluded types");
+    View<C...> v(&assure<std::remove_const_t<C>>()...);
+    (v.exclude(&assure<std::remove_cvref_t<X>>()), ...);
+    return v;
   }
 
   /// Direct access to one type's storage (dense arrays, e.g. for OpenMP loops).

@@ -285,6 +285,35 @@ TEST(View, OneTwoThreeComponents) {
   EXPECT_EQ(none, 0);
 }
 
+// Exclude<X...>: the entities holding X drop out of each(), range-for and contains(), whichever
+// pool leads, and come back when X is removed.
+TEST(View, ExcludeLeavesOutTheEntitiesHoldingTheExcludedTypes) {
+  Registry reg;
+  std::vector<Entity> es;
+  for (int i = 0; i < 10; ++i) {
+    es.push_back(reg.create());
+    reg.emplace<Tag>(es.back(), i);
+    if (i % 2 == 0) reg.emplace<Velocity>(es.back(), double(i));
+    if (i % 3 == 0) reg.emplace<Position>(es.back(), double(i), 0.0);  // 0, 3, 6, 9
+  }
+  std::vector<int> seen;
+  reg.view<Tag>(Exclude<Position>{}).each([&](Tag& t) { seen.push_back(t.id); });
+  EXPECT_EQ(seen, (std::vector<int>{1, 2, 4, 5, 7, 8}));
+  seen.clear();
+  reg.view<Tag>(Exclude<Position, Velocity>{}).each([&](Tag& t) { seen.push_back(t.id); });
+  EXPECT_EQ(seen, (std::vector<int>{1, 5, 7}));
+  std::vector<Entity> ranged;
+  for (Entity e : reg.view<Tag, Velocity>(Exclude<Position>{})) ranged.push_back(e);
+  EXPECT_EQ(ranged, (std::vector<Entity>{es[2], es[4], es[8]}));
+  EXPECT_FALSE(reg.view<Tag>(Exclude<Position>{}).contains(es[3]));
+  reg.remove<Position>(es[3]);
+  EXPECT_TRUE(reg.view<Tag>(Exclude<Position>{}).contains(es[3]));
+  // A type nobody has excludes nothing.
+  int all = 0;
+  reg.view<Tag>(Exclude<Named>{}).each([&](Tag&) { ++all; });
+  EXPECT_EQ(all, 10);
+}
+
 TEST(View, ConstComponentsAndWrites) {
   Registry reg;
   const Entity e = reg.create();
