@@ -154,7 +154,7 @@ target_link_libraries(quilt_internal INTERFACE quilt quilt_render quilt_io_assim
 set(QUILT_PUBLIC_INTERNAL_HEADERS
   components/basis.hpp components/body.hpp components/contact.hpp components/cubature.hpp
   components/fem_model.hpp components/material.hpp components/partition.hpp
-  components/pins.hpp components/render_surface.hpp components/tet_mesh.hpp
+  components/pins.hpp components/render_surface.hpp components/sleep.hpp components/tet_mesh.hpp
   engine/ecs/entity.hpp engine/error.hpp engine/fem/fem_assembly.hpp
   engine/fem/modal_analysis.hpp engine/fem/static_solve.hpp engine/fem/tet_kernel.hpp
   engine/fixed_step_clock.hpp engine/io/rigid_desc.hpp engine/io/scene_desc.hpp

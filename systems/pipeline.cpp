@@ -14,6 +14,7 @@
 #include "systems/step/contact_detection.hpp"
 #include "systems/step/coupling_forces.hpp"
 #include "systems/step/rigid_dynamics.hpp"
+#include "systems/step/sleep.hpp"
 #include "systems/step/domain_elasticity.hpp"
 #include "systems/step/external_forces.hpp"
 #include "systems/step/fictitious_forces.hpp"
@@ -27,6 +28,7 @@
 namespace quilt {
 
 void build_pipeline(Scheduler& scheduler) {
+  scheduler.add<SleepWake>();          // 0. sleeping bodies a moving rigid body reaches wake
   scheduler.add<FictitiousForces>();   // 1. explicit fictitious forces (sandwich terms)
   scheduler.add<DomainElasticity>();   // 2. domain internal forces and reduced stiffness
   scheduler.add<CouplingForces>();     // 2. coupling forces and Jacobians
@@ -41,6 +43,7 @@ void build_pipeline(Scheduler& scheduler) {
   scheduler.add<Reconstruction>();     // 7. the vertices someone reads
   scheduler.add<FullSpaceImplicit>();  // reference: full-space backward Euler, Newton to tolerance
   scheduler.add<RigidDynamics>();      // contact reactions on Bullet bodies, one Bullet step
+  scheduler.add<SleepUpdate>();        // 8. bodies still long enough fall asleep
 }
 
 std::vector<ComponentId> loader_components() {
@@ -53,7 +56,7 @@ std::vector<ComponentId> loader_components() {
           ComponentId::of<SandwichTerms>(), ComponentId::of<RigidFrame>(),
           ComponentId::of<ReducedState>(),  ComponentId::of<SubspaceModel>(),
           ComponentId::of<DomainForces>(),  ComponentId::of<UnifiedSystem>(),
-          ComponentId::of<ContactProxies>()};
+          ComponentId::of<ContactProxies>(), ComponentId::of<SleepState>()};
 }
 
 }  // namespace quilt

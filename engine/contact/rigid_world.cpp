@@ -683,6 +683,42 @@ void RigidWorld::set_pose(int body, const RigidPose& p) {
                                                                                 impl_->world->getDispatcher());
 }
 
+void RigidWorld::set_asleep(int body, bool asleep) {
+  if (!impl_->valid(body) || !impl_->bodies[body].dynamic) return;
+  btRigidBody& rb = *impl_->bodies[body].rigid;
+  if (asleep) {
+    rb.setLinearVelocity(btVector3(0, 0, 0));
+    rb.setAngularVelocity(btVector3(0, 0, 0));
+    rb.setInterpolationLinearVelocity(btVector3(0, 0, 0));
+    rb.setInterpolationAngularVelocity(btVector3(0, 0, 0));
+    rb.clearForces();
+    rb.forceActivationState(ISLAND_SLEEPING);
+  } else {
+    // Back to what make_body and adopt set: Bullet never puts it to sleep on its own.
+    rb.forceActivationState(DISABLE_DEACTIVATION);
+  }
+}
+
+bool RigidWorld::asleep(int body) const {
+  return impl_->valid(body) && impl_->bodies[body].dynamic &&
+         impl_->bodies[body].rigid->getActivationState() == ISLAND_SLEEPING;
+}
+
+void RigidWorld::bounds(int body, Vec3& lo, Vec3& hi) const {
+  lo = Vec3::Constant(-kInf);
+  hi = Vec3::Constant(kInf);
+  if (!impl_->valid(body)) {
+    lo = Vec3::Constant(kInf), hi = Vec3::Constant(-kInf);  // empty
+    return;
+  }
+  const Body& b = impl_->bodies[body];
+  if (b.desc.shape == RigidShape::Plane) return;
+  btVector3 mn, mx;
+  b.shape->getAabb(impl_->xf(body), mn, mx);
+  lo = to_eigen(mn);
+  hi = to_eigen(mx);
+}
+
 void RigidWorld::apply_force(int body, const Vec3& force, const Vec3& world_point) {
   QUILT_ASSERT(impl_->valid(body), "rigid body index out of range");
   if (!impl_->valid(body) || !impl_->bodies[body].dynamic) return;

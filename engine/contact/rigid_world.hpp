@@ -80,6 +80,15 @@ class RigidWorld {
   const RigidDesc& desc(int body) const;    ///< as given to create (plane normal normalised)
   bool is_dynamic(int body) const;
 
+  /// Sleeping (a deformable body's island, components/sleep.hpp): a dynamic body put to sleep
+  /// stops with zero velocity, and Bullet neither integrates it nor applies forces to it until
+  /// set_asleep(false), or until Bullet wakes it because an awake body touched it — then
+  /// asleep() is false again. Ignored for static, kinematic and removed bodies.
+  void set_asleep(int body, bool asleep);
+  bool asleep(int body) const;
+  /// World-axis bounds of the shape at its pose; a plane's are unbounded.
+  void bounds(int body, Vec3& lo, Vec3& hi) const;
+
   RigidPose pose(int body) const;
   double mass(int body) const;           ///< kg; 0 for static bodies
   Mat3 world_inertia(int body) const;    ///< kg·m² about the centre, world axes, at the current pose

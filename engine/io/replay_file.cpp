@@ -1,5 +1,6 @@
 #include "quilt/engine/io/replay_file.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 #include <cstring>
@@ -109,6 +110,8 @@ std::string encode_header(const ReplayHeader& h) {
   return std::move(o.bytes());
 }
 
+std::size_t island_bytes(int rigid_count) { return (static_cast<std::size_t>(std::max(rigid_count, 0)) + 7) / 8; }
+
 std::string layout_mismatch(const ReplayHeader& h, const WorldState& s) {
   if (s.bodies.size() != h.bodies.size()) return "frame has " + std::to_string(s.bodies.size()) + " bodies";
   if (static_cast<int>(s.rigids.size()) != h.rigid_count) return "frame has " + std::to_string(s.rigids.size()) + " rigid bodies";
@@ -123,6 +126,8 @@ std::string layout_mismatch(const ReplayHeader& h, const WorldState& s) {
     } else if (b.x.size() != 3 * L.vertices || b.v.size() != 3 * L.vertices) {
       return "body '" + L.name + "': vertex count differs";
     }
+    for (int r : b.island)
+      if (r < 0 || r >= h.rigid_count) return "body '" + L.name + "': island names rigid body " + std::to_string(r);
   }
   return {};
 }
@@ -196,6 +201,13 @@ Status ReplayWriter::append(const WorldState& s) {
       o.vec(d.q);
       o.vec(d.qd);
     }
+    o.pod(static_cast<std::uint8_t>(b.asleep));
+    o.pod(b.quiet_time);
+    o.v3(b.sleep_lo);
+    o.v3(b.sleep_hi);
+    std::vector<std::uint8_t> bits(island_bytes(header_.rigid_count), 0);
+    for (int i : b.island) bits[static_cast<std::size_t>(i) / 8] |= static_cast<std::uint8_t>(1u << (i % 8));
+    for (std::uint8_t x : bits) o.pod(x);
   }
   for (const auto& r : s.rigids) {
     o.v3(r.position);
@@ -299,6 +311,7 @@ Result<Replay> read_replay(const std::string& path) {
   for (const auto& b : h.bodies) {
     if (!b.subspace) frame_bytes += 6 * 8 * static_cast<std::uint64_t>(b.vertices);
     for (int m : b.domain_modes) frame_bytes += (3 + 9 + 3 + 3 + 3) * 8 + 2 * 8 * static_cast<std::uint64_t>(m);
+    frame_bytes += 1 + 7 * 8 + island_bytes(rigid_count);
   }
   if (frame_count > 0 && (frame_bytes > in.left() || frame_count != in.left() / frame_bytes || in.left() % frame_bytes != 0))
     return bad("footer declares " + std::to_string(frame_count) + " frames of " + std::to_string(frame_bytes) +
@@ -325,6 +338,20 @@ Result<Replay> read_replay(const std::string& path) {
                in.vec(D.q, L.domain_modes[d]) && in.vec(D.qd, L.domain_modes[d]);
         }
       }
+      std::uint8_t asleep = 0;
+      ok = ok && in.pod(asleep) && in.pod(B.quiet_time) && in.v3(B.sleep_lo) && in.v3(B.sleep_hi);
+      for (std::size_t k = 0; ok && k < island_bytes(h.rigid_count); ++k) {
+        std::uint8_t x = 0;
+        ok = in.pod(x);
+        for (int bit = 0; bit < 8; ++bit)
+          if (x & (1u << bit)) {
+            const int rigid = static_cast<int>(8 * k) + bit;
+            if (rigid >= h.rigid_count) return bad("frame " + std::to_string(i) + ": island names a rigid body the header lacks");
+            B.island.push_back(rigid);
+          }
+      }
+      if (asleep > 1) return bad("frame " + std::to_string(i) + ": bad sleep flag");
+      B.asleep = asleep != 0;
       if (!ok) return bad("truncated frame " + std::to_string(i));
     }
     s.rigids.resize(static_cast<std::size_t>(h.rigid_count));
@@ -336,7 +363,8 @@ Result<Replay> read_replay(const std::string& path) {
     }
     bool finite = std::isfinite(s.time) && (r.frames.empty() || s.time >= r.frames.back().time);
     for (const auto& B : s.bodies) {
-      finite = finite && B.x.allFinite() && B.v.allFinite();
+      finite = finite && B.x.allFinite() && B.v.allFinite() && std::isfinite(B.quiet_time) && B.quiet_time >= 0.0 &&
+               B.sleep_lo.allFinite() && B.sleep_hi.allFinite();
       for (const auto& D : B.domains)
         finite = finite && D.c.allFinite() && D.R.allFinite() && D.v.allFinite() && D.w.allFinite() &&
                  D.w_local_prev.allFinite() && D.q.allFinite() && D.qd.allFinite();

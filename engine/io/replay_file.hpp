@@ -3,8 +3,9 @@
 //
 //   "QRP\0" u32 version | header: scene path, overrides, scene hash, dt, threads,
 //                          per body: name, kind, vertices, modes per domain; rigid count
-//   frames: u64 step, f64 time, per body (x, v) or per domain (c, R, v, ω, ω̂_prev, q, q̇),
-//           per rigid (position, quaternion wxyz, v, ω)
+//   frames: u64 step, f64 time, per body (x, v) or per domain (c, R, v, ω, ω̂_prev, q, q̇)
+//           then its sleep state (u8 asleep, f64 quiet time, bounds lo, hi, one bit per rigid
+//           body of its island), per rigid (position, quaternion wxyz, v, ω)
 //   footer: "QEND" u64 frame count, u64 FNV-1a of every byte before the footer
 //
 // Little-endian doubles as stored in memory (x86-64, aarch64). The writer streams to
@@ -24,7 +25,7 @@
 
 namespace quilt {
 
-inline constexpr std::uint32_t kReplayFormatVersion = 1;
+inline constexpr std::uint32_t kReplayFormatVersion = 2;  // 2: per body sleep state
 
 struct ReplayBodyLayout {
   std::string name;

@@ -14,6 +14,7 @@
 #include "quilt/components/cubature.hpp"
 #include "quilt/components/fem_model.hpp"
 #include "quilt/components/material.hpp"
+#include "quilt/components/sleep.hpp"
 #include "quilt/components/partition.hpp"
 #include "quilt/components/tet_mesh.hpp"
 #include "quilt/engine/io/rigid_desc.hpp"
@@ -88,6 +89,10 @@ struct BodyDesc {
   BodyInitial initial;             ///< [body.initial]
   ContactSettings contact;         ///< [body.contact] (used when the scene has [[rigid]])
   bool contact_enabled = true;     ///< [body.contact] enabled
+  /// [body.sleep]: `enabled` unset (sleep_auto) means on for a body in a scene with rigid
+  /// bodies (contact), off otherwise.
+  SleepSettings sleep;
+  bool sleep_auto = true;
   std::string render_surface;      ///< [body] surface: detailed triangle mesh embedded in the tets
 };
 

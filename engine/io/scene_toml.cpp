@@ -312,6 +312,24 @@ Status read_contact(Table& body, BodyDesc& b) {
   return ct->check_unknown();
 }
 
+Status read_sleep(Table& body, BodyDesc& b) {
+  QUILT_TRY(st, body.table("sleep"));
+  if (!st) return Ok{};
+  if (st->find("enabled")) {
+    QUILT_TRY(enabled, st->boolean("enabled", b.sleep.enabled));
+    b.sleep.enabled = enabled;
+    b.sleep_auto = false;
+  }
+  QUILT_TRY(energy, st->number("energy", b.sleep.energy));
+  if (!(energy > 0.0) || !std::isfinite(energy))
+    return st->error(*st->find("energy"), "energy", "must be positive (kinetic energy per kilogram, J/kg)");
+  QUILT_TRY(time, st->number("time", b.sleep.time));
+  if (!(time >= 0.0) || !std::isfinite(time)) return st->error(*st->find("time"), "time", "must be non-negative (s)");
+  b.sleep.energy = energy;
+  b.sleep.time = time;
+  return st->check_unknown();
+}
+
 Status read_initial(Table& body, BodyInitial& init) {
   QUILT_TRY(it, body.table("initial"));
   if (!it) return Ok{};
@@ -576,6 +594,7 @@ Status read_body(Table& t, const std::filesystem::path& scene_dir, const LoadLim
   QUILT_TRY_STATUS(read_tetrahedralize(t, b.mesh));
   QUILT_TRY_STATUS(read_initial(t, b.initial));
   QUILT_TRY_STATUS(read_contact(t, b));
+  QUILT_TRY_STATUS(read_sleep(t, b));
   if (const Value* sv = t.find("surface")) {
     if (!sv->is_string()) return t.error(*sv, "surface", "expected a file path (a triangle surface)");
     std::filesystem::path p = sv->as_string().str;

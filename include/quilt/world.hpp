@@ -54,6 +54,7 @@ struct WorldStats {
   std::int64_t clamped_steps = 0;
   std::int64_t unconverged_steps = 0;
   int last_newton_iterations = 0;  ///< summed over bodies, last step
+  int sleeping_bodies = 0;         ///< after the last step ([body.sleep])
   std::int64_t newton_iterations = 0;  ///< summed over bodies and successful steps
 };
 
@@ -158,6 +159,13 @@ class World {
   /// Drops the body's queued and held forces.
   void clear_forces(BodyId);
   /// Replace a body's positions and velocities (3n each), e.g. to start from a bent shape.
+  /// Sleeping ([body.sleep]): a body still for long enough, with the dynamic rigid bodies
+  /// resting on it, leaves the step until a moving rigid body reaches it, a user force, a
+  /// state change or an edit of the rigid scenery wakes it (or wake()). sleep() puts it to
+  /// sleep now, whatever its motion (its velocities are zeroed).
+  Status wake(BodyId);
+  Status sleep(BodyId);
+  bool asleep(BodyId) const;
   Status set_state(BodyId, const VecX& x, const VecX& v);
 
   /// The dynamic state (time, every domain's frame and q, full-space x and v). Restoring it

@@ -24,6 +24,12 @@ struct DomainStateRecord {
 struct BodyStateRecord {
   VecX x, v;
   std::vector<DomainStateRecord> domains;
+  /// Sleeping (World::asleep): how long the body has been still and, while it sleeps, the
+  /// dynamic rigid bodies asleep with it (ascending indices) and the bounds that wake it.
+  bool asleep = false;
+  double quiet_time = 0.0;  ///< s
+  std::vector<int> island;
+  Vec3 sleep_lo = Vec3::Zero(), sleep_hi = Vec3::Zero();  ///< m
 };
 
 /// A Bullet rigid body's pose and velocity.

@@ -296,6 +296,7 @@ void add_bench_command(CLI::App& app, int& exit_code) {
   add_bench_soak_command(*bench, exit_code);       // bench_soak.cpp
   add_bench_scaling_command(*bench, exit_code);    // bench_scaling.cpp
   add_bench_bodies_command(*bench, exit_code);     // bench_bodies.cpp
+  add_bench_sleep_command(*bench, exit_code);      // bench_sleep.cpp
 }
 
 }  // namespace quilt::cli

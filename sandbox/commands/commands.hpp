@@ -16,6 +16,7 @@ void add_bench_energy_command(CLI::App& bench, int& exit_code);     // bench_ene
 void add_bench_soak_command(CLI::App& bench, int& exit_code);       // bench_soak.cpp
 void add_bench_scaling_command(CLI::App& bench, int& exit_code);    // bench_scaling.cpp
 void add_bench_bodies_command(CLI::App& bench, int& exit_code);     // bench_bodies.cpp
+void add_bench_sleep_command(CLI::App& bench, int& exit_code);      // bench_sleep.cpp
 void add_bake_command(CLI::App& app, int& exit_code);
 void add_capture_command(CLI::App& app, int& exit_code);
 void add_replay_command(CLI::App& app, int& exit_code);

@@ -94,6 +94,8 @@ void add_run_command(CLI::App& app, int& exit_code) {
       std::fprintf(stderr, "%lld steps, %.2f Newton iterations per step\n",
                    static_cast<long long>(stats.steps),
                    static_cast<double>(stats.newton_iterations) / stats.steps);
+    if (stats.sleeping_bodies > 0)
+      std::fprintf(stderr, "%d of %d bodies asleep at the end ([body.sleep])\n", stats.sleeping_bodies, world->body_count());
     if (stats.unconverged_steps > 0)
       std::fprintf(stderr, "warning: Newton did not converge in %lld of %lld steps\n",
                    static_cast<long long>(stats.unconverged_steps), static_cast<long long>(stats.steps));

@@ -1,5 +1,7 @@
 #include "systems/reference/full_space_implicit.hpp"
 
+#include "systems/step/sleep.hpp"
+
 #include <cmath>
 
 namespace quilt {
@@ -226,7 +228,7 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_
 StepStatus FullSpaceImplicit::run(Registry& registry, const StepContext& ctx) {
   const WorldSettings& settings = registry.context<WorldSettings>();
   StepStatus all;
-  registry.view<Body, FemModel, Pins, StepForces, FullSpaceState, FullSpaceWorkspace>().each(
+  registry.view<Body, FemModel, Pins, StepForces, FullSpaceState, FullSpaceWorkspace>(kAwakeOnly).each(
       [&](Entity, Body& body, FemModel& fem, Pins& pins, StepForces& forces,
           FullSpaceState& state, FullSpaceWorkspace& ws) {
         if (body.method != BodyMethod::Full || all.failed()) return;

@@ -9,6 +9,7 @@
 // direction is a descent direction and the backtracking line search on Φ is well defined.
 // Then v' = (x'−x)/h.
 #pragma once
+#include "quilt/components/sleep.hpp"
 #include "quilt/components/body.hpp"
 #include "quilt/components/fem_model.hpp"
 #include "quilt/components/full_space_state.hpp"
@@ -38,7 +39,7 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& ex
 struct FullSpaceImplicit {
   static constexpr std::string_view name = "full_space_implicit";
   static constexpr std::string_view stage = "full space";
-  using reads = Reads<Body, FemModel, Pins, StepForces>;
+  using reads = Reads<Body, FemModel, Pins, StepForces, Asleep>;
   using writes = Writes<FullSpaceState, FullSpaceWorkspace>;
   StepStatus run(Registry& registry, const StepContext& ctx);
 };

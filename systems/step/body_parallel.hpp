@@ -9,6 +9,7 @@
 
 #include <vector>
 
+#include "quilt/components/sleep.hpp"
 #include "quilt/components/subspace_model.hpp"
 #include "quilt/engine/ecs/registry.hpp"
 #include "quilt/engine/step_status.hpp"
@@ -25,8 +26,8 @@ double body_step_cost(const SubspaceModel& model);
 /// thread count.
 bool bodies_side_by_side(Registry& registry, const std::vector<Entity>& bodies, BodyParallelism mode);
 
-/// f(entity, SubspaceModel&, C&...) → StepStatus for every body in domains that also holds
-/// every C, side by side when bodies_side_by_side() says so, one after another otherwise; the
+/// f(entity, SubspaceModel&, C&...) → StepStatus for every awake body in domains (no Asleep)
+/// that also holds every C, side by side when bodies_side_by_side() says so, one after another otherwise; the
 /// statuses merged in body order (the first failure's message wins, as in a serial loop).
 /// `side_by_side_ok` lets a stage keep bodies serial for a step (e.g. while one is in contact,
 /// since the Bullet queries are not known to be thread-safe).
@@ -40,7 +41,7 @@ StepStatus for_each_body_in_domains(Registry& registry, F&& f, bool side_by_side
   std::vector<Entity>& bodies = list;
   std::vector<StepStatus>& statuses = results;
   bodies.clear();
-  registry.view<SubspaceModel, C...>().each([&](Entity e, SubspaceModel&, C&...) { bodies.push_back(e); });
+  registry.view<SubspaceModel, C...>(Exclude<Asleep>{}).each([&](Entity e, SubspaceModel&, C&...) { bodies.push_back(e); });
   const int n = static_cast<int>(bodies.size());
   if (statuses.size() < bodies.size()) statuses.resize(bodies.size());
   const WorldSettings* settings = registry.try_context<WorldSettings>();

@@ -1,5 +1,7 @@
 #include "systems/step/contact_detection.hpp"
 
+#include "systems/step/sleep.hpp"
+
 #include <algorithm>
 #include <cmath>
 
@@ -25,7 +27,7 @@ double fastest_rigid_motion(const RigidWorld& world, double reach) {
 
 StepStatus ContactDetection::run(Registry& registry, const StepContext& ctx) {
   const RigidScenery* scenery = registry.try_context<RigidScenery>();
-  registry.view<ContactProxies, StepForces, FullSpaceState, FemModel>().each(
+  registry.view<ContactProxies, StepForces, FullSpaceState, FemModel>(kAwakeOnly).each(
       [&](Entity e, ContactProxies& proxies, StepForces& forces, FullSpaceState& state, FemModel& fem) {
         forces.contacts.clear();
         if (!scenery || !scenery->world || (proxies.vertices.empty() && proxies.attached.empty())) return;

@@ -5,6 +5,7 @@
 // Culling: one Bullet query per domain, whose points' bounding box is tested against each
 // shape's first.
 #pragma once
+#include "quilt/components/sleep.hpp"
 #include "quilt/components/body.hpp"
 #include "quilt/components/contact.hpp"
 #include "quilt/components/fem_model.hpp"
@@ -21,7 +22,7 @@ namespace quilt {
 struct ContactDetection {
   static constexpr std::string_view name = "contact_detection";
   static constexpr std::string_view stage = "contact";
-  using reads = Reads<ContactProxies, FullSpaceState, FemModel, SubspaceModel, RigidFrame, ReducedState, Basis>;
+  using reads = Reads<ContactProxies, FullSpaceState, FemModel, SubspaceModel, RigidFrame, ReducedState, Basis, Asleep>;
   using writes = Writes<StepForces>;
   StepStatus run(Registry& registry, const StepContext& ctx);
 };

@@ -5,6 +5,7 @@
 // G_eᵀ f_e are the paper's reduced coupling forces F, net forces f and torques τ.
 // Method springs adds zero-length springs between duplicated vertices the same way.
 #pragma once
+#include "quilt/components/sleep.hpp"
 #include <vector>
 
 #include "quilt/components/subspace_model.hpp"
@@ -27,7 +28,7 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
 struct CouplingForces {
   static constexpr std::string_view name = "coupling_forces";
   static constexpr std::string_view stage = "coupling";
-  using reads = Reads<SubspaceModel, RigidFrame, ReducedState, DomainForces>;
+  using reads = Reads<SubspaceModel, RigidFrame, ReducedState, DomainForces, Asleep>;
   using writes = Writes<UnifiedSystem>;
   StepStatus run(Registry& registry, const StepContext& ctx);
 };

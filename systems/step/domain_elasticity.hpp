@@ -8,6 +8,7 @@
 // stiffness 0.48% — the projection changes the tangent of the one Newton step.
 // Cubature (the next stage of the project) replaces the sum over all elements.
 #pragma once
+#include "quilt/components/sleep.hpp"
 #include <vector>
 
 #include "quilt/components/domain_forces.hpp"
@@ -36,7 +37,7 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
 struct DomainElasticity {
   static constexpr std::string_view name = "domain_elasticity";
   static constexpr std::string_view stage = "domain dynamics";
-  using reads = Reads<SubspaceModel, ReducedState, Basis, FemModel>;
+  using reads = Reads<SubspaceModel, ReducedState, Basis, FemModel, Asleep>;
   using writes = Writes<DomainForces, UnifiedSystem>;
   StepStatus run(Registry& registry, const StepContext& ctx);
 };

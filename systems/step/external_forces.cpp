@@ -1,12 +1,14 @@
 #include "systems/step/external_forces.hpp"
 
+#include "systems/step/sleep.hpp"
+
 #include "quilt/world_settings.hpp"
 
 namespace quilt {
 
 StepStatus ExternalForces::run(Registry& registry, const StepContext&) {
   const Vec3 g = registry.context<WorldSettings>().gravity;
-  registry.view<Body, FemModel, UserForces, StepForces>().each(
+  registry.view<Body, FemModel, UserForces, StepForces>(kAwakeOnly).each(
       [&](Entity, Body& body, FemModel& fem, UserForces& user, StepForces& out) {
         out.point.swap(user.pending);
         user.pending.clear();

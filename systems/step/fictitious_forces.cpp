@@ -1,5 +1,7 @@
 #include "systems/step/fictitious_forces.hpp"
 
+#include "systems/step/sleep.hpp"
+
 namespace quilt {
 
 void compute_fictitious_force(const SandwichData& s, const Vec3& w, const Vec3& wd,
@@ -117,7 +119,7 @@ void fictitious_velocity_jacobian(const DomainRef& d, InertiaModel inertia, cons
 
 StepStatus FictitiousForces::run(Registry& registry, const StepContext& ctx) {
   const bool euler = registry.context<WorldSettings>().inertia == InertiaModel::Paper;
-  registry.view<Domain, RigidFrame, ReducedState, SandwichTerms, DomainForces>().each(
+  registry.view<Domain, RigidFrame, ReducedState, SandwichTerms, DomainForces>(kAwakeOnly).each(
       [&](Entity, Domain&, RigidFrame& frame, ReducedState& state, SandwichTerms& sandwich,
           DomainForces& out) {
         if (frame.anchored) {

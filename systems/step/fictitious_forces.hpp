@@ -3,6 +3,7 @@
 //   Uᵀf_fic = −Σ_a ω̂̇_a (s_a + S_a q) − 2 Σ_a ω̂_a S_a q̇ − Σ_ab ω̂_a ω̂_b (t_ab + T_ab q).
 // With inertia = "exact" the Euler term (ω̂̇) is carried by the mass matrix instead.
 #pragma once
+#include "quilt/components/sleep.hpp"
 #include "quilt/components/domain.hpp"
 #include "quilt/components/domain_forces.hpp"
 #include "quilt/components/reduced_state.hpp"
@@ -37,7 +38,7 @@ void fictitious_velocity_jacobian(const DomainRef& d, InertiaModel inertia, cons
 struct FictitiousForces {
   static constexpr std::string_view name = "fictitious_forces";
   static constexpr std::string_view stage = "domain dynamics";
-  using reads = Reads<Domain, RigidFrame, ReducedState, SandwichTerms>;
+  using reads = Reads<Domain, RigidFrame, ReducedState, SandwichTerms, Asleep>;
   using writes = Writes<DomainForces>;
   StepStatus run(Registry& registry, const StepContext& ctx);
 };

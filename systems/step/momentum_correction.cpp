@@ -1,5 +1,7 @@
 #include "systems/step/momentum_correction.hpp"
 
+#include "systems/step/sleep.hpp"
+
 #include <algorithm>
 #include <cmath>
 
@@ -100,7 +102,7 @@ struct Trial {
 }  // namespace
 
 StepStatus MomentumCorrection::run(Registry& registry, const StepContext& ctx) {
-  registry.view<SubspaceModel, UnifiedSystem, StepForces, FemModel>().each(
+  registry.view<SubspaceModel, UnifiedSystem, StepForces, FemModel>(kAwakeOnly).each(
       [&](Entity, SubspaceModel& model, UnifiedSystem& sys, StepForces& forces, FemModel& fem) {
         if (!model.conserve_angular_momentum || !forces.contacts.empty()) return;
         if (!sys.solution.allFinite()) return;  // the state update reports it

@@ -18,6 +18,7 @@
 // It stands aside on a step with contacts (their impulses and the reactions sent to Bullet come
 // from the solve's velocities), and for bodies with pins or the two-step baseline (set at load).
 #pragma once
+#include "quilt/components/sleep.hpp"
 #include <vector>
 
 #include "quilt/components/fem_model.hpp"
@@ -58,7 +59,7 @@ Vec3 generalized_torque(const std::vector<DomainRef>& domains, const VecX& F, co
 // reads: SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState · writes: UnifiedSystem
 struct MomentumCorrection {
   static constexpr std::string_view name = "momentum_correction";
-  using reads = Reads<SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState>;
+  using reads = Reads<SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState, Asleep>;
   using writes = Writes<UnifiedSystem>;
   StepStatus run(Registry& registry, const StepContext& ctx);
 };

@@ -2,6 +2,7 @@
 // (SubspaceModel::read_vertices: probes, and the render surface unless reconstruct = "probes"),
 // or of every vertex with reconstruct = "all", into the body's FullSpaceState.
 #pragma once
+#include "quilt/components/sleep.hpp"
 #include "quilt/components/full_space_state.hpp"
 #include "quilt/components/subspace_model.hpp"
 #include "quilt/engine/ecs/registry.hpp"
@@ -19,7 +20,7 @@ void reconstruct_body(Registry& registry, const SubspaceModel& model, const std:
 struct Reconstruction {
   static constexpr std::string_view name = "reconstruction";
   static constexpr std::string_view stage = "reconstruction";
-  using reads = Reads<SubspaceModel, RigidFrame, ReducedState, Basis>;
+  using reads = Reads<SubspaceModel, RigidFrame, ReducedState, Basis, Asleep>;
   using writes = Writes<FullSpaceState>;
   StepStatus run(Registry& registry, const StepContext& ctx);
 };

@@ -1,5 +1,7 @@
 #include "systems/step/rigid_dynamics.hpp"
 
+#include "systems/step/sleep.hpp"
+
 #include "quilt/engine/contact/rigid_world.hpp"
 #include "systems/step/domain_kinematics.hpp"
 
@@ -11,7 +13,7 @@ StepStatus RigidDynamics::run(Registry& registry, const StepContext& ctx) {
   RigidWorld& world = *scenery->world;
   const double h = ctx.h;
   Vec3 impulse = Vec3::Zero();
-  registry.view<StepForces>().each([&](Entity e, StepForces& forces) {
+  registry.view<StepForces>(kAwakeOnly).each([&](Entity e, StepForces& forces) {
     if (forces.contacts.empty()) return;
     const SubspaceModel* model = registry.try_get<SubspaceModel>(e);
     const UnifiedSystem* sys = registry.try_get<UnifiedSystem>(e);

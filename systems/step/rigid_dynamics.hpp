@@ -3,6 +3,7 @@
 // equal and opposite, to its rigid body at the contact point, then Bullet takes exactly one
 // step of h. Runs last, so a failed step never advances the rigid bodies.
 #pragma once
+#include "quilt/components/sleep.hpp"
 #include "quilt/components/contact.hpp"
 #include "quilt/components/step_forces.hpp"
 #include "quilt/components/subspace_model.hpp"
@@ -17,7 +18,7 @@ namespace quilt {
 struct RigidDynamics {
   static constexpr std::string_view name = "rigid_dynamics";
   static constexpr std::string_view stage = "contact";
-  using reads = Reads<UnifiedSystem, SubspaceModel, Basis>;
+  using reads = Reads<UnifiedSystem, SubspaceModel, Basis, Asleep>;
   using writes = Writes<StepForces>;
   StepStatus run(Registry& registry, const StepContext& ctx);
 };

@@ -1,5 +1,7 @@
 #include "systems/step/stability_check.hpp"
 
+#include "systems/step/sleep.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -57,7 +59,7 @@ double predicted_elastic_energy(const UnifiedSystem& sys, double h) {
 StepStatus StabilityCheck::run(Registry& registry, const StepContext& ctx) {
   StepStatus status;
   const double growth = registry.context<WorldSettings>().max_energy_growth;
-  registry.view<Body, SubspaceModel, UnifiedSystem>().each(
+  registry.view<Body, SubspaceModel, UnifiedSystem>(kAwakeOnly).each(
       [&](Entity, Body& body, SubspaceModel& model, UnifiedSystem& sys) {
         thread_local std::vector<DomainRef> domains;
         gather_domains(registry, model, *model.partition, domains);

@@ -10,6 +10,7 @@
 // energy again at the step end cost 30% of the step on the paper's beam (0.89 of 2.99 ms);
 // a blow-up shows in the kinetic energy, which is exact here.
 #pragma once
+#include "quilt/components/sleep.hpp"
 #include "quilt/components/body.hpp"
 #include "quilt/components/subspace_model.hpp"
 #include "quilt/components/unified_system.hpp"
@@ -29,7 +30,7 @@ double predicted_elastic_energy(const UnifiedSystem& sys, double h);
 // reads: Body, SubspaceModel, RigidFrame, ReducedState, WorldSettings · writes: UnifiedSystem (energies)
 struct StabilityCheck {
   static constexpr std::string_view name = "stability_check";
-  using reads = Reads<Body, SubspaceModel, RigidFrame, ReducedState>;
+  using reads = Reads<Body, SubspaceModel, RigidFrame, ReducedState, Asleep>;
   using writes = Writes<UnifiedSystem>;
   StepStatus run(Registry& registry, const StepContext& ctx);
 };

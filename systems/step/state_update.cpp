@@ -1,4 +1,6 @@
 #include "systems/step/state_update.hpp"
+
+#include "systems/step/sleep.hpp"
 #include "systems/step/body_parallel.hpp"
 
 #include <cmath>
@@ -82,7 +84,7 @@ double residual_norm(const UnifiedSystem& sys, const VecX& r) {
 StepStatus ReducedNewton::run(Registry& registry, const StepContext& ctx) {
   const WorldSettings& settings = registry.context<WorldSettings>();
   StepStatus status;
-  registry.view<Body, SubspaceModel, UnifiedSystem, StepForces, FemModel>().each(
+  registry.view<Body, SubspaceModel, UnifiedSystem, StepForces, FemModel>(kAwakeOnly).each(
       [&](Entity, Body& body, SubspaceModel& model, UnifiedSystem& sys, StepForces& forces, FemModel&) {
         sys.newton_iterations = 1;
         if (model.newton_iterations <= 1 || model.scheme == CouplingScheme::TwoStep || !status.ok()) return;

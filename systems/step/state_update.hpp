@@ -2,6 +2,7 @@
 //   q' = q + h q̇',  c' = c + h v',  R' = exp(h[ω']×) R  (re-orthonormalised).
 // Also ReducedNewton, the optional extra Newton iterations on the same step (paper: one).
 #pragma once
+#include "quilt/components/sleep.hpp"
 #include <vector>
 
 #include "quilt/components/body.hpp"
@@ -41,7 +42,7 @@ inline CommonMotion step_motion(const SubspaceModel& model, const UnifiedSystem&
 struct ReducedNewton {
   static constexpr std::string_view name = "reduced_newton";
   static constexpr std::string_view stage = "newton iterations";
-  using reads = Reads<Body, SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState>;
+  using reads = Reads<Body, SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState, Asleep>;
   using writes = Writes<UnifiedSystem, DomainForces>;
   StepStatus run(Registry& registry, const StepContext& ctx);
 };
@@ -49,7 +50,7 @@ struct ReducedNewton {
 // reads: Body, SubspaceModel, UnifiedSystem · writes: RigidFrame, ReducedState
 struct StateUpdate {
   static constexpr std::string_view name = "state_update";
-  using reads = Reads<Body, SubspaceModel, UnifiedSystem>;
+  using reads = Reads<Body, SubspaceModel, UnifiedSystem, Asleep>;
   using writes = Writes<RigidFrame, ReducedState>;
   StepStatus run(Registry& registry, const StepContext& ctx);
 };

@@ -5,6 +5,7 @@
 // start), F = F_int + Σ G_eᵀ f_e + F_fic + F_ext − gyroscopic. M̃ is the paper's block-diagonal
 // rest inertia or the exact floating-frame mass (WorldSettings::inertia).
 #pragma once
+#include "quilt/components/sleep.hpp"
 #include <vector>
 
 #include "quilt/components/fem_model.hpp"
@@ -41,7 +42,7 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
 // reads: SubspaceModel, DomainForces, RigidFrame, ReducedState, StepForces, FemModel, WorldSettings · writes: UnifiedSystem
 struct UnifiedAssembly {
   static constexpr std::string_view name = "unified_assembly";
-  using reads = Reads<SubspaceModel, DomainForces, RigidFrame, ReducedState, StepForces, FemModel>;
+  using reads = Reads<SubspaceModel, DomainForces, RigidFrame, ReducedState, StepForces, FemModel, Asleep>;
   using writes = Writes<UnifiedSystem>;
   StepStatus run(Registry& registry, const StepContext& ctx);
 };

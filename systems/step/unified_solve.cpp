@@ -1,4 +1,6 @@
 #include "systems/step/unified_solve.hpp"
+
+#include "systems/step/sleep.hpp"
 #include "systems/step/body_parallel.hpp"
 
 #include "quilt/components/contact.hpp"
@@ -428,7 +430,7 @@ StepStatus UnifiedSolve::run(Registry& registry, const StepContext& ctx) {
   const RigidScenery* scenery = registry.try_context<RigidScenery>();
   // Bodies in contact couple through Bullet queries, kept on one thread.
   bool any_contact = false;
-  registry.view<SubspaceModel, StepForces>().each(
+  registry.view<SubspaceModel, StepForces>(kAwakeOnly).each(
       [&](Entity, SubspaceModel&, StepForces& forces) { any_contact = any_contact || !forces.contacts.empty(); });
   return for_each_body_in_domains<Body, UnifiedSystem, StepForces, FemModel>(
       registry,

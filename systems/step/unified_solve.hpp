@@ -5,6 +5,7 @@
 // factor, the step's stiffness is rebuilt PSD-projected and factored again. Method twostep solves the rigid rows first with the
 // deformation frozen, then the deformation rows with the new rigid velocities (paper §4.3).
 #pragma once
+#include "quilt/components/sleep.hpp"
 #include "quilt/components/body.hpp"
 #include "quilt/components/domain_forces.hpp"
 #include "quilt/components/fem_model.hpp"
@@ -44,7 +45,7 @@ SolverComparison compare_reduced_solvers(const SubspaceModel& model, UnifiedSyst
 struct UnifiedSolve {
   static constexpr std::string_view name = "unified_solve";
   static constexpr std::string_view stage = "factorization";
-  using reads = Reads<Body, SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState>;
+  using reads = Reads<Body, SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState, Asleep>;
   using writes = Writes<UnifiedSystem, DomainForces>;
   StepStatus run(Registry& registry, const StepContext& ctx);
 };

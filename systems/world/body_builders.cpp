@@ -1,6 +1,8 @@
 // The body builders (body_builders.hpp): World::create's stages, one per function.
 #include "systems/world/body_builders.hpp"
 
+#include "quilt/components/sleep.hpp"
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -13,6 +15,7 @@
 #include "quilt/components/domain.hpp"
 #include "quilt/components/partition.hpp"
 #include "quilt/components/sandwich_terms.hpp"
+#include "quilt/components/sleep.hpp"
 #include "quilt/components/fem_model.hpp"
 #include "quilt/components/full_space_state.hpp"
 #include "quilt/components/full_space_workspace.hpp"
@@ -260,6 +263,14 @@ Status build_probes_and_state(BodyBuild& b) {
   state.v = VecX::Zero(3 * n);
   b.registry.emplace<StepForces>(b.entity).external = VecX::Zero(3 * n);
   b.registry.emplace<UserForces>(b.entity);
+  {
+    // Sleeping is on by default where something can come to rest on the body: a scene with
+    // rigid bodies (or one built to take them).
+    const RigidScenery* rs = b.registry.try_context<RigidScenery>();
+    SleepState& sleep = b.registry.emplace<SleepState>(b.entity);
+    sleep.settings = b.desc.sleep;
+    if (b.desc.sleep_auto) sleep.settings.enabled = rs && rs->world;
+  }
   if (b.desc.method == BodyMethod::Full) {
     FullSpaceWorkspace& ws = b.registry.emplace<FullSpaceWorkspace>(b.entity);
     ws.solver = SparseCholesky(b.scene.settings.linear_solver);

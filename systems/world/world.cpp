@@ -31,6 +31,7 @@
 #include "quilt/engine/io/scene_toml.hpp"
 #include "quilt/engine/schedule/scheduler.hpp"
 #include "systems/pipeline.hpp"
+#include "systems/step/sleep.hpp"
 #include "systems/step/reconstruction.hpp"
 #include "systems/step/subspace_body.hpp"
 #include "quilt/bullet.hpp"
@@ -174,7 +175,10 @@ StepStatus World::step() {
   Impl& w = *impl_;
   // Held forces join this step's user forces; the ones whose time is up leave afterwards.
   for (const Impl::HeldForce& f : w.held)
-    if (const int p = w.pos(f.body); p >= 0) w.registry.get<UserForces>(w.bodies[p]).pending.push_back({f.vertex, f.force});
+    if (const int p = w.pos(f.body); p >= 0) {
+      w.registry.get<UserForces>(w.bodies[p]).pending.push_back({f.vertex, f.force});
+      wake_body(w.registry, w.bodies[p]);
+    }
   const ThreadScope threads(w.threads);
   w.snapshot.resize(w.bodies.size());
   for (std::size_t i = 0; i < w.bodies.size(); ++i) {
@@ -215,6 +219,9 @@ StepStatus World::step() {
     return status;
   }
   w.stats.newton_iterations += newton;
+  w.stats.sleeping_bodies = 0;
+  for (Entity e : w.bodies)
+    if (const SleepState* sl = w.registry.try_get<SleepState>(e); sl && sl->asleep) ++w.stats.sleeping_bodies;
   if (status.has(StepFlag::ElementsClamped)) ++w.stats.clamped_steps;
   if (status.has(StepFlag::NewtonNotConverged)) ++w.stats.unconverged_steps;
   ++w.stats.steps;
@@ -334,6 +341,7 @@ Status World::apply_vertex_force(BodyId b, int vertex, const Vec3& force, double
     return Error{"", 0, "", "body '" + impl_->names[p] + "' has no vertex " + std::to_string(vertex)};
   if (!force.allFinite()) return Error{"", 0, "", "the force is not finite"};
   if (!(duration >= 0.0) || !std::isfinite(duration)) return Error{"", 0, "", "the duration must be finite and >= 0"};
+  wake_body(impl_->registry, impl_->bodies[p]);
   if (duration > 0.0)
     impl_->held.push_back({b, vertex, force, duration});
   else
@@ -353,6 +361,27 @@ void World::clear_forces(BodyId b) {
   impl_->registry.get<UserForces>(impl_->bodies[p]).pending.clear();
 }
 
+Status World::wake(BodyId b) {
+  const int p = impl_->pos(b);
+  if (p < 0) return bad_body(b);
+  wake_body(impl_->registry, impl_->bodies[p]);
+  return Ok{};
+}
+
+Status World::sleep(BodyId b) {
+  const int p = impl_->pos(b);
+  if (p < 0) return bad_body(b);
+  sleep_body(impl_->registry, impl_->bodies[p]);
+  return Ok{};
+}
+
+bool World::asleep(BodyId b) const {
+  const int p = impl_->pos(b);
+  if (p < 0) return false;
+  const SleepState* s = impl_->registry.try_get<SleepState>(impl_->bodies[p]);
+  return s && s->asleep;
+}
+
 Status World::set_state(BodyId b, const VecX& x, const VecX& v) {
   const int p = impl_->pos(b);
   if (p < 0) return bad_body(b);
@@ -361,6 +390,7 @@ Status World::set_state(BodyId b, const VecX& x, const VecX& v) {
     return Error{"", 0, "", "set_state: body '" + impl_->names[p] + "' needs " + std::to_string(s.x.size()) +
                                 " positions and velocities"};
   if (!x.allFinite() || !v.allFinite()) return Error{"", 0, "", "set_state: the state is not finite"};
+  wake_body(impl_->registry, impl_->bodies[p]);
   s.x = x;
   s.v = v;
   if (const SubspaceModel* m = impl_->subspace_at(p)) {
@@ -389,6 +419,13 @@ WorldState World::state() const {
       const auto& s = w.registry.get<FullSpaceState>(w.bodies[i]);
       rec.x = s.x;
       rec.v = s.v;
+    }
+    if (const SleepState* sl = w.registry.try_get<SleepState>(w.bodies[i])) {
+      rec.asleep = sl->asleep;
+      rec.quiet_time = sl->quiet_time;
+      rec.island = sl->island;
+      rec.sleep_lo = sl->lo;
+      rec.sleep_hi = sl->hi;
     }
   }
   if (const RigidScenery* rs = w.registry.try_context<RigidScenery>(); rs && rs->world)
@@ -437,7 +474,14 @@ Status World::restore(const WorldState& state) {
                         std::to_string(rec.x.size() / 3));
       if (!rec.x.allFinite() || !rec.v.allFinite()) return mismatch("body '" + name + "' is not finite");
     }
+    if (!std::isfinite(rec.quiet_time) || rec.quiet_time < 0.0 || !rec.sleep_lo.allFinite() || !rec.sleep_hi.allFinite())
+      return mismatch("body '" + name + "': its sleep state is not finite");
+    for (int r : rec.island)
+      if (r < 0 || static_cast<std::size_t>(r) >= rigid_count)
+        return mismatch("body '" + name + "' sleeps with rigid body " + std::to_string(r) + ", which this world lacks");
   }
+  // Everyone awake first (their islands too); the state's sleepers fall asleep again below.
+  for (Entity e : w.bodies) wake_body(w.registry, e);
   for (std::size_t i = 0; i < w.bodies.size(); ++i) {
     const BodyStateRecord& rec = state.bodies[i];
     auto& s = w.registry.get<FullSpaceState>(w.bodies[i]);
@@ -464,6 +508,14 @@ Status World::restore(const WorldState& state) {
     const auto& r = state.rigids[i];
     if (!scenery->world->alive(static_cast<int>(i))) continue;
     scenery->world->set_pose(static_cast<int>(i), {r.position, r.orientation, r.velocity, r.angular_velocity});
+  }
+  for (std::size_t i = 0; i < w.bodies.size(); ++i) {
+    const BodyStateRecord& rec = state.bodies[i];
+    SleepState* sl = w.registry.try_get<SleepState>(w.bodies[i]);
+    if (!sl) continue;
+    sl->quiet_time = rec.quiet_time;
+    if (!rec.asleep) continue;
+    restore_sleep(w.registry, w.bodies[i], rec.island, rec.sleep_lo, rec.sleep_hi);
   }
   w.stats.steps = state.step;
   w.time = state.time;
@@ -539,7 +591,9 @@ Result<int> World::add_rigid(const RigidDesc& desc, Warnings& warnings) {
   if (!rs || !rs->world)
     return Error{"", 0, "", "this world has no rigid scenery: create it with a [[rigid]] entry or "
                             "CreateOptions::rigid_scenery = true"};
-  return rs->world->add(desc, warnings);
+  auto added = rs->world->add(desc, warnings);
+  if (added.ok()) wake_bodies_at_rigid(impl_->registry, added.value());
+  return added;
 }
 
 Status World::remove_rigid(int rigid) {
@@ -550,12 +604,16 @@ Status World::remove_rigid(int rigid) {
         if (av.rigid == rigid)
           return Error{"", 0, "", "body '" + impl_->names[p] + "' is attached to rigid body " + std::to_string(rigid) +
                                       "; remove the body first"};
+  wake_bodies_at_rigid(impl_->registry, rigid);  // what rested on it, or slept with it, falls
   return impl_->registry.context<RigidScenery>().world->remove(rigid);
 }
 
 Status World::move_kinematic(int rigid, const Vec3& velocity, const Vec3& angular_velocity) {
   if (!has_rigid(rigid)) return Error{"", 0, "", "no rigid body " + std::to_string(rigid)};
-  return impl_->registry.context<RigidScenery>().world->set_kinematic_motion(rigid, velocity, angular_velocity);
+  if (auto st = impl_->registry.context<RigidScenery>().world->set_kinematic_motion(rigid, velocity, angular_velocity); !st.ok())
+    return st;
+  wake_bodies_at_rigid(impl_->registry, rigid);
+  return Ok{};
 }
 
 Status World::set_rigid_state(int rigid, const RigidStateRecord& s) {
@@ -563,7 +621,9 @@ Status World::set_rigid_state(int rigid, const RigidStateRecord& s) {
   if (!s.position.allFinite() || !s.orientation.coeffs().allFinite() || !(s.orientation.norm() > 0.0) ||
       !s.velocity.allFinite() || !s.angular_velocity.allFinite())
     return Error{"", 0, "", "set_rigid_state: the state is not finite"};
+  wake_bodies_at_rigid(impl_->registry, rigid);  // where it was
   impl_->registry.context<RigidScenery>().world->set_pose(rigid, {s.position, s.orientation, s.velocity, s.angular_velocity});
+  wake_bodies_at_rigid(impl_->registry, rigid);  // and where it is now
   return Ok{};
 }
 
@@ -654,6 +714,7 @@ Status World::set_gravity(const Vec3& g) {
   impl_->settings.gravity = g;
   impl_->registry.context<WorldSettings>().gravity = g;
   if (RigidScenery* rs = impl_->registry.try_context<RigidScenery>(); rs && rs->world) rs->world->set_gravity(g);
+  for (Entity e : impl_->bodies) wake_body(impl_->registry, e);  // what rested no longer does
   return Ok{};
 }
 

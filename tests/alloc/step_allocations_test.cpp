@@ -4,7 +4,8 @@
 // libraries quilt calls (libgomp, Bullet, Eigen) are counted too. Not covered: method `full`,
 // the offline reference (Eigen's SimplicialLDLT permutes into a fresh matrix at every
 // factorization and CHOLMOD allocates its own workspace: 27 allocations per step on the
-// cantilever), extra Newton iterations (`[solver] newton_iterations > 1`) and attachments.
+// cantilever), extra Newton iterations (`[solver] newton_iterations > 1`), attachments, and
+// the steps in which a body falls asleep or wakes ([body.sleep]).
 #include <gtest/gtest.h>
 
 #include <string>
@@ -17,7 +18,7 @@ namespace quilt {
 namespace {
 
 long long allocations_per_steps(const std::string& scene, const std::vector<std::string>& overrides, int warm_up,
-                                int steps) {
+                                int steps, bool asleep) {
   Warnings warnings;
   auto world = World::load(QUILT_SOURCE_DIR "/assets/scenes/" + scene, overrides, warnings);
   EXPECT_TRUE(world.ok()) << (world.ok() ? "" : world.error().to_string());
@@ -25,10 +26,12 @@ long long allocations_per_steps(const std::string& scene, const std::vector<std:
   World& w = *world.value();
   // Warm-up: workspaces and per-thread scratch grow to their size here, first contacts included.
   for (int i = 0; i < warm_up; ++i) EXPECT_FALSE(w.step().failed());
+  EXPECT_EQ(w.asleep(0), asleep) << "after the warm-up";
   test::start_counting_allocations();
   for (int i = 0; i < steps; ++i)
     if (w.step().failed()) break;
   const long long n = test::stop_counting_allocations();
+  EXPECT_EQ(w.asleep(0), asleep) << "after the counted steps";
   EXPECT_EQ(w.stats().failed_steps, 0);
   return n;
 }
@@ -38,6 +41,7 @@ struct Case {
   const char* scene;
   std::vector<std::string> overrides;
   int warm_up = 5;  ///< steps; past the first contact where the scene has one
+  bool asleep = false;  ///< the first body sleeps through the counted steps
 };
 
 class StepAllocations : public testing::TestWithParam<Case> {};
@@ -46,7 +50,7 @@ TEST_P(StepAllocations, NoneAfterWarmUp) {
   const Case& c = GetParam();
   std::vector<std::string> o = c.overrides;
   o.push_back("simulation.bake_dir=\"" + std::string(QUILT_BINARY_DIR) + "/alloc-bakes\"");
-  EXPECT_EQ(allocations_per_steps(c.scene, o, c.warm_up, 100), 0) << c.name << ": allocations in 100 steps";
+  EXPECT_EQ(allocations_per_steps(c.scene, o, c.warm_up, 100, c.asleep), 0) << c.name << ": allocations in 100 steps";
 }
 
 INSTANTIATE_TEST_SUITE_P(
@@ -60,7 +64,10 @@ INSTANTIATE_TEST_SUITE_P(
                          {"body.beam.method=\"springs\"", "body.beam.coupling.spring_stiffness=1e6"}, 5},
                     Case{"beam3_subspace", "beam3_tet.toml", {"body.beam3.method=\"subspace\""}, 5},
                     Case{"hammock", "paper/hammock.toml", {}, 5},
-                    Case{"drop_contact", "contact/drop.toml", {}, 60},
+                    // Awake throughout, and asleep (it sleeps after ~2 s; falling asleep and waking
+                    // may allocate the first time, as the Asleep tags' pool grows).
+                    Case{"drop_contact", "contact/drop.toml", {"body.block.sleep.enabled=false"}, 60},
+                    Case{"drop_contact_asleep", "contact/drop.toml", {}, 400, true},
                     Case{"thrown_bar", "thrown_bar.toml", {}, 5},  // full tangent, block LU, momentum correction
                     Case{"hammock_box", "contact/box_on_hammock.toml", {}, 60}),
     [](const testing::TestParamInfo<Case>& i) { return std::string(i.param.name); });

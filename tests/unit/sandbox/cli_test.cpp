@@ -259,6 +259,25 @@ TEST(CliBench, BodiesAndScalingWriteTheirTables) {
   EXPECT_NE(rows.find(",3,8,"), std::string::npos) << rows;  // domains, modes
 }
 
+// quilt bench sleep: runs the block drop until the block sleeps and times both ways; a scene
+// whose body never sleeps (sleeping off) is an error that names the keys.
+TEST(CliBench, SleepTimesAnAsleepAndAnAwakeBody) {
+  const std::string dir = test::scratch_dir("cli/bench_sleep");
+  const std::string scene = quote(QUILT_SOURCE_DIR "/assets/scenes/contact/drop.toml");
+  const std::string set = "--set " + quote("simulation.bake_dir=\"" + dir + "/bakes\"");
+  const std::string csv = dir + "/sleep.csv";
+  std::filesystem::remove(csv);
+  ProcResult ok = run_quilt("bench sleep " + scene + " " + set + " --steps 3 --csv " + quote(csv));
+  ASSERT_EQ(ok.code, 0) << ok.err;
+  const std::string table = read_file(csv);
+  EXPECT_EQ(table.rfind("scene,body,settle_steps,threads,steps,ms_awake,ms_asleep\n", 0), 0u) << table;
+  EXPECT_NE(table.find(",block,"), std::string::npos) << table;
+  EXPECT_EQ(std::count(table.begin(), table.end(), '\n'), 2) << table;
+  ProcResult never = run_quilt("bench sleep " + scene + " " + set + " --set body.block.sleep.enabled=false --steps 3 --max-steps 50");
+  EXPECT_NE(never.code, 0);
+  EXPECT_NE(never.err.find("did not fall asleep in 50 steps"), std::string::npos) << never.err;
+}
+
 TEST(CliBake, BuildsThenLoadsFromCacheAndExportsPartition) {
   const std::string dir = test::scratch_dir("cli/bake");
   std::filesystem::remove_all(dir + "/bakes");

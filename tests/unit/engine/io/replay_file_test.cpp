@@ -54,6 +54,14 @@ WorldState random_state(std::mt19937_64& rng, std::int64_t step) {
     d.qd = vec(r);
     s.bodies[1].domains.push_back(d);
   }
+  // Every other frame the domain body sleeps with the one rigid body in its island.
+  for (auto& b : s.bodies) {
+    b.quiet_time = 0.5 * (u(rng) + 1.0);
+    b.sleep_lo = vec(3);
+    b.sleep_hi = vec(3);
+  }
+  s.bodies[1].asleep = step % 2 == 1;
+  if (s.bodies[1].asleep) s.bodies[1].island = {0};
   RigidStateRecord rg;
   rg.position = vec(3);
   rg.orientation = Eigen::Quaterniond(Eigen::Vector4d(vec(4)).normalized());
@@ -72,6 +80,10 @@ bool bit_equal(const WorldState& a, const WorldState& b) {
     return false;
   for (std::size_t i = 0; i < a.bodies.size(); ++i) {
     if (!same(a.bodies[i].x, b.bodies[i].x) || !same(a.bodies[i].v, b.bodies[i].v)) return false;
+    if (a.bodies[i].asleep != b.bodies[i].asleep || a.bodies[i].island != b.bodies[i].island ||
+        std::memcmp(&a.bodies[i].quiet_time, &b.bodies[i].quiet_time, sizeof(double)) != 0 ||
+        !same(a.bodies[i].sleep_lo, b.bodies[i].sleep_lo) || !same(a.bodies[i].sleep_hi, b.bodies[i].sleep_hi))
+      return false;
     if (a.bodies[i].domains.size() != b.bodies[i].domains.size()) return false;
     for (std::size_t d = 0; d < a.bodies[i].domains.size(); ++d) {
       const auto &p = a.bodies[i].domains[d], &q = b.bodies[i].domains[d];
