@@ -684,6 +684,7 @@ Status World::remove_body(BodyId b) {
   Impl& w = *impl_;
   const int p = w.pos(b);
   if (p < 0) return bad_body(b);
+  wake_body(w.registry, w.bodies[p]);  // the rigid bodies resting on it fall
   destroy_body_entities(w.registry, w.bodies[p]);
   const std::size_t up = static_cast<std::size_t>(p);
   w.bodies.erase(w.bodies.begin() + p);

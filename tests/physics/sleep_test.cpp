@@ -199,6 +199,22 @@ TEST(Sleep, SleepIsPartOfTheStateAndRestoresBitForBit) {
   EXPECT_TRUE(a->rigid_state(0).value().position == b->rigid_state(0).value().position);
 }
 
+// Removing a sleeping body wakes what rests on it: the crate falls.
+TEST(Sleep, RemovingASleepingBodyLetsWhatRestsOnItFall) {
+  const std::string extra =
+      "[[rigid]]\nname = \"crate\"\nshape = \"box\"\nhalf_extents = [0.05, 0.05, 0.03]\nposition = [0, 0, 0.135]\nmass = 0.3\n";
+  auto w = world_from(block_scene(extra), "remove_body", true);
+  ASSERT_TRUE(w);
+  ASSERT_GT(steps_until_asleep(*w, 900), 0);
+  const int crate = w->find_rigid("crate");
+  const double z0 = w->rigid_state(crate).value().position.z();
+  ASSERT_TRUE(w->remove_body(0).ok());
+  for (int s = 0; s < 10; ++s) ASSERT_TRUE(w->step().ok());
+  // Free fall for 10 steps (Bullet's symplectic Euler): g h² · 55.
+  const double h = w->settings().dt;
+  EXPECT_NEAR(z0 - w->rigid_state(crate).value().position.z(), 9.81 * h * h * 55.0, 1e-3);
+}
+
 // The scene (box_on_hammock): the box comes to rest on the sheet and both fall asleep
 // together; a second box dropped beside it a second later wakes the hammock in the step it
 // lands. What sleeping changes is the freeze alone: the sleeping run then equals, bit for bit, a
