@@ -20,12 +20,14 @@ struct SleepSettings {
 /// Tag: the entity (a body, or a domain of one) takes no part in the step.
 struct Asleep {};
 
-/// On every body entity: how long it has been still and, while it sleeps, what it holds.
+/// On every body entity: how long it has been still and, while it sleeps (the Asleep tag on
+/// it), what it holds.
 struct SleepState {
   SleepSettings settings;
   double quiet_time = 0.0;    ///< s the body (and its island) has been below the threshold
-  bool asleep = false;        ///< mirrors the Asleep tag (for readers without a registry view)
-  std::vector<int> island;    ///< dynamic rigid bodies put to sleep with it (RigidWorld indices)
+  /// While the body holds the Asleep tag: the dynamic rigid bodies put to sleep with it
+  /// (RigidWorld indices, ascending).
+  std::vector<int> island;
   /// Bounds of its contact vertices when it fell asleep, grown by the contact margin: a rigid
   /// body moving into them wakes it.
   Vec3 lo = Vec3::Zero(), hi = Vec3::Zero();

@@ -56,7 +56,8 @@ std::vector<ComponentId> loader_components() {
           ComponentId::of<SandwichTerms>(), ComponentId::of<RigidFrame>(),
           ComponentId::of<ReducedState>(),  ComponentId::of<SubspaceModel>(),
           ComponentId::of<DomainForces>(),  ComponentId::of<UnifiedSystem>(),
-          ComponentId::of<ContactProxies>(), ComponentId::of<SleepState>()};
+          ComponentId::of<ContactProxies>(), ComponentId::of<SleepState>(),
+          ComponentId::of<Asleep>()};  // World::wake / sleep / restore tag bodies between steps
 }
 
 }  // namespace quilt

@@ -705,14 +705,15 @@ bool RigidWorld::asleep(int body) const {
 }
 
 void RigidWorld::bounds(int body, Vec3& lo, Vec3& hi) const {
-  lo = Vec3::Constant(-kInf);
-  hi = Vec3::Constant(kInf);
   if (!impl_->valid(body)) {
     lo = Vec3::Constant(kInf), hi = Vec3::Constant(-kInf);  // empty
     return;
   }
   const Body& b = impl_->bodies[body];
-  if (b.desc.shape == RigidShape::Plane) return;
+  if (b.desc.shape == RigidShape::Plane) {
+    lo = Vec3::Constant(-kInf), hi = Vec3::Constant(kInf);
+    return;
+  }
   btVector3 mn, mx;
   b.shape->getAabb(impl_->xf(body), mn, mx);
   lo = to_eigen(mn);

@@ -126,8 +126,9 @@ std::string layout_mismatch(const ReplayHeader& h, const WorldState& s) {
     } else if (b.x.size() != 3 * L.vertices || b.v.size() != 3 * L.vertices) {
       return "body '" + L.name + "': vertex count differs";
     }
-    for (int r : b.island)
-      if (r < 0 || r >= h.rigid_count) return "body '" + L.name + "': island names rigid body " + std::to_string(r);
+    for (std::size_t k = 0; k < b.island.size(); ++k)
+      if (b.island[k] < 0 || b.island[k] >= h.rigid_count || (k > 0 && b.island[k] <= b.island[k - 1]))
+        return "body '" + L.name + "': island is not ascending rigid body indices below " + std::to_string(h.rigid_count);
   }
   return {};
 }
@@ -205,9 +206,13 @@ Status ReplayWriter::append(const WorldState& s) {
     o.pod(b.quiet_time);
     o.v3(b.sleep_lo);
     o.v3(b.sleep_hi);
-    std::vector<std::uint8_t> bits(island_bytes(header_.rigid_count), 0);
-    for (int i : b.island) bits[static_cast<std::size_t>(i) / 8] |= static_cast<std::uint8_t>(1u << (i % 8));
-    for (std::uint8_t x : bits) o.pod(x);
+    std::size_t next = 0;  // the island is ascending: each byte takes the members below its end
+    for (std::size_t k = 0; k < island_bytes(header_.rigid_count); ++k) {
+      std::uint8_t x = 0;
+      for (; next < b.island.size() && static_cast<std::size_t>(b.island[next]) < 8 * (k + 1); ++next)
+        x |= static_cast<std::uint8_t>(1u << (b.island[next] % 8));
+      o.pod(x);
+    }
   }
   for (const auto& r : s.rigids) {
     o.v3(r.position);

@@ -275,14 +275,15 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
     const std::string name = "domain " + std::to_string(d);
     report(name, static_cast<double>(d) / d_count);
 
+    // Local rest coordinates and masses.
+    Mat3X X_hat(3, nd);
+    VecX m(nd);
+    for (int k = 0; k < nd; ++k) {
+      X_hat.col(k) = mesh.rest_positions.col(dom.vertices[k]) - dom.rest_com;
+      m[k] = vertex_mass[dom.vertices[k]];
+    }
     if (modes_of(d) == 0) {
       // A rigid domain: no deformation columns; its frame's rigid motion is all it has.
-      Mat3X X_hat(3, nd);
-      VecX m(nd);
-      for (int k = 0; k < nd; ++k) {
-        X_hat.col(k) = mesh.rest_positions.col(dom.vertices[k]) - dom.rest_com;
-        m[k] = vertex_mass[dom.vertices[k]];
-      }
       auto basis = std::make_shared<BasisData>();
       basis->U = MatX::Zero(3 * nd, 0);
       out[d].sandwich = std::make_shared<SandwichData>(compute_sandwich_terms(basis->U, X_hat, m));
@@ -349,13 +350,6 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
                            " vertices belong to no own element; they follow the frame rigidly");
     }
 
-    // Local rest coordinates and masses.
-    Mat3X X_hat(3, nd);
-    VecX m(nd);
-    for (int k = 0; k < nd; ++k) {
-      X_hat.col(k) = mesh.rest_positions.col(dom.vertices[k]) - dom.rest_com;
-      m[k] = vertex_mass[dom.vertices[k]];
-    }
     const VecX m3 = dof_masses(m);
     const VecX w = m3.cwiseSqrt();
     MatX Pr;

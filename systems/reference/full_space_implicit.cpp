@@ -1,8 +1,8 @@
 #include "systems/reference/full_space_implicit.hpp"
 
-#include "systems/step/sleep.hpp"
-
 #include <cmath>
+
+#include "systems/step/sleep.hpp"
 
 namespace quilt {
 

@@ -1,12 +1,11 @@
 #include "systems/step/contact_detection.hpp"
 
-#include "systems/step/sleep.hpp"
-
 #include <algorithm>
 #include <cmath>
 
 #include "quilt/engine/contact/rigid_world.hpp"
 #include "systems/step/domain_kinematics.hpp"
+#include "systems/step/sleep.hpp"
 
 namespace quilt {
 
@@ -39,7 +38,7 @@ StepStatus ContactDetection::run(Registry& registry, const StepContext& ctx) {
         const ContactSettings& cs = proxies.settings;
         const double h = ctx.h;
         const double rigid_motion = fastest_rigid_motion(world, 1.0);
-        const double shell = 0.01 * proxies.mean_edge;
+        const double shell = contact_shell(proxies);
         // Per-thread scratch as large as the largest domain group (grown, never shrunk), so a
         // warm step allocates nothing here.
         thread_local Mat3X point_buffer, velocity_buffer;

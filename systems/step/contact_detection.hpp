@@ -19,6 +19,10 @@
 namespace quilt {
 
 // reads: ContactProxies, FullSpaceState, FemModel, SubspaceModel, RigidFrame, ReducedState, Basis, RigidScenery · writes: StepForces (contacts)
+/// The thin shell outside the shapes (a hundredth of a boundary edge) inside which a proxy
+/// still counts as touching; the detection and the sleeping bodies' wake bounds both use it.
+inline double contact_shell(const ContactProxies& p) { return 0.01 * p.mean_edge; }
+
 struct ContactDetection {
   static constexpr std::string_view name = "contact_detection";
   static constexpr std::string_view stage = "contact";

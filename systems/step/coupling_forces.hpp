@@ -5,9 +5,9 @@
 // G_eᵀ f_e are the paper's reduced coupling forces F, net forces f and torques τ.
 // Method springs adds zero-length springs between duplicated vertices the same way.
 #pragma once
-#include "quilt/components/sleep.hpp"
 #include <vector>
 
+#include "quilt/components/sleep.hpp"
 #include "quilt/components/subspace_model.hpp"
 #include "quilt/components/unified_system.hpp"
 #include "quilt/engine/ecs/registry.hpp"

@@ -68,8 +68,9 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
   const int count = static_cast<int>(domains.size());
   std::size_t elements = 0;
   for (std::size_t i = 0; i < domains.size(); ++i)
-    elements += model.cubature && !model.cubature->domain.empty() ? 8 * model.cubature->domain[i].elements.size()
-                                                                  : domains[i].info->elements.size();
+    if (domains[i].r > 0)  // a rigid domain evaluates nothing
+      elements += model.cubature && !model.cubature->domain.empty() ? 8 * model.cubature->domain[i].elements.size()
+                                                                    : domains[i].info->elements.size();
   // Across domains when there are several (each domain's assembly then runs on one thread:
   // OpenMP does not nest), inside the one domain's assembly otherwise. Small bodies stay on
   // one thread: a parallel region costs more than their whole evaluation, and far more on
@@ -80,8 +81,8 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
     const FemAssembly& fem = *model.domain_assembly[i];
     if (d.r == 0) {
       // A rigid domain: its own elements keep their rest shape, so they hold no energy and
-      // give no reduced force; only the coupling elements see it move.
-      compute_local_positions(model.assembly->rest_x, *d.info, *d.basis, d.reduced->q, out.local_positions);
+      // give no reduced force; only the coupling elements see it move. Its local positions
+      // are the rest ones make_subspace_body set, and q never changes them.
       out.energy = 0.0;
       out.clamped_elements = out.inverted_elements = 0;
       return;

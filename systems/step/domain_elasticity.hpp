@@ -8,12 +8,12 @@
 // stiffness 0.48% — the projection changes the tangent of the one Newton step.
 // Cubature (the next stage of the project) replaces the sum over all elements.
 #pragma once
-#include "quilt/components/sleep.hpp"
 #include <vector>
 
 #include "quilt/components/domain_forces.hpp"
 #include "quilt/components/fem_model.hpp"
 #include "quilt/components/reduced_state.hpp"
+#include "quilt/components/sleep.hpp"
 #include "quilt/components/subspace_model.hpp"
 #include "quilt/components/unified_system.hpp"
 #include "quilt/engine/ecs/registry.hpp"

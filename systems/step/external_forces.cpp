@@ -1,8 +1,7 @@
 #include "systems/step/external_forces.hpp"
 
-#include "systems/step/sleep.hpp"
-
 #include "quilt/world_settings.hpp"
+#include "systems/step/sleep.hpp"
 
 namespace quilt {
 

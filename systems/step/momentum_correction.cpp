@@ -1,11 +1,10 @@
 #include "systems/step/momentum_correction.hpp"
 
-#include "systems/step/sleep.hpp"
-
 #include <algorithm>
 #include <cmath>
 
 
+#include "systems/step/sleep.hpp"
 #include "systems/step/state_update.hpp"
 #include "systems/step/unified_assembly.hpp"
 

@@ -18,10 +18,10 @@
 // It stands aside on a step with contacts (their impulses and the reactions sent to Bullet come
 // from the solve's velocities), and for bodies with pins or the two-step baseline (set at load).
 #pragma once
-#include "quilt/components/sleep.hpp"
 #include <vector>
 
 #include "quilt/components/fem_model.hpp"
+#include "quilt/components/sleep.hpp"
 #include "quilt/components/step_forces.hpp"
 #include "quilt/components/subspace_model.hpp"
 #include "quilt/components/unified_system.hpp"

@@ -1,9 +1,8 @@
 #include "systems/step/rigid_dynamics.hpp"
 
-#include "systems/step/sleep.hpp"
-
 #include "quilt/engine/contact/rigid_world.hpp"
 #include "systems/step/domain_kinematics.hpp"
+#include "systems/step/sleep.hpp"
 
 namespace quilt {
 

@@ -9,6 +9,7 @@
 #include "quilt/components/rigid_frame.hpp"
 #include "quilt/components/reduced_state.hpp"
 #include "quilt/engine/contact/rigid_world.hpp"
+#include "systems/step/contact_detection.hpp"
 #include "systems/step/domain_kinematics.hpp"
 #include "systems/step/unified_assembly.hpp"
 
@@ -83,8 +84,7 @@ bool wake_body(Registry& registry, Entity body) {
   SleepState* s = registry.try_get<SleepState>(body);
   if (!s) return false;
   s->quiet_time = 0.0;
-  if (!s->asleep) return false;
-  s->asleep = false;
+  if (!registry.has<Asleep>(body)) return false;
   set_tags(registry, body, false);
   if (RigidWorld* world = rigid_world(registry))
     for (int i : s->island) world->set_asleep(i, false);
@@ -94,7 +94,7 @@ bool wake_body(Registry& registry, Entity body) {
 
 void sleep_body(Registry& registry, Entity body) {
   SleepState* s = registry.try_get<SleepState>(body);
-  if (!s || s->asleep) return;
+  if (!s || registry.has<Asleep>(body)) return;
   zero_velocities(registry, body);
   s->island.clear();
   RigidWorld* world = rigid_world(registry);
@@ -116,11 +116,10 @@ void sleep_body(Registry& registry, Entity body) {
       s->lo = s->lo.cwiseMin(st.x.segment<3>(3 * v));
       s->hi = s->hi.cwiseMax(st.x.segment<3>(3 * v));
     }
-    const double grow = p->settings.margin + 0.01 * p->mean_edge;
+    const double grow = p->settings.margin + contact_shell(*p);
     s->lo.array() -= grow;
     s->hi.array() += grow;
   }
-  s->asleep = true;
   set_tags(registry, body, true);
 }
 
@@ -132,8 +131,7 @@ void restore_sleep(Registry& registry, Entity body, const std::vector<int>& isla
   s->hi = hi;
   if (RigidWorld* world = rigid_world(registry))
     for (int i : s->island) world->set_asleep(i, true);
-  if (!s->asleep) set_tags(registry, body, true);
-  s->asleep = true;
+  if (!registry.has<Asleep>(body)) set_tags(registry, body, true);
 }
 
 int wake_bodies_at_rigid(Registry& registry, int rigid) {
@@ -142,8 +140,7 @@ int wake_bodies_at_rigid(Registry& registry, int rigid) {
   if (world && world->alive(rigid)) world->bounds(rigid, lo, hi);
   thread_local std::vector<Entity> woken;
   woken.clear();
-  registry.view<SleepState>().each([&](Entity e, SleepState& s) {
-    if (!s.asleep) return;
+  registry.view<SleepState, Asleep>().each([&](Entity e, SleepState& s, Asleep&) {
     const bool member = std::binary_search(s.island.begin(), s.island.end(), rigid);
     if (member || overlaps(lo, hi, s.lo, s.hi)) woken.push_back(e);
   });
@@ -156,8 +153,7 @@ StepStatus SleepWake::run(Registry& registry, const StepContext& ctx) {
   if (!world) return {};
   thread_local std::vector<Entity> woken;
   woken.clear();
-  registry.view<SleepState>().each([&](Entity e, SleepState& s) {
-    if (!s.asleep) return;
+  registry.view<SleepState, Asleep>().each([&](Entity e, SleepState& s, Asleep&) {
     // Bullet woke an island member: another rigid body hit it.
     for (int i : s.island)
       if (world->alive(i) && !world->asleep(i)) {
@@ -168,7 +164,7 @@ StepStatus SleepWake::run(Registry& registry, const StepContext& ctx) {
       if (!world->alive(i) || std::binary_search(s.island.begin(), s.island.end(), i)) continue;
       const bool kinematic = world->is_kinematic(i);
       if (!kinematic && !world->is_dynamic(i)) continue;  // static scenery never wakes anyone
-      if (world->is_dynamic(i) && world->asleep(i)) continue;
+      if (world->asleep(i)) continue;  // in another body's island
       const RigidPose p = world->pose(i);
       const bool moving = kinematic ? (p.velocity.squaredNorm() + p.angular_velocity.squaredNorm() > 0.0)
                                     : rigid_specific_energy(*world, i) > s.settings.energy;

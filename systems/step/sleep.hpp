@@ -40,10 +40,10 @@ void restore_sleep(Registry& registry, Entity body, const std::vector<int>& isla
 /// its shape (it was removed, moved or placed there). Returns how many woke.
 int wake_bodies_at_rigid(Registry& registry, int rigid);
 
-// reads: SleepState, RigidScenery · writes: Asleep, SleepState
+// reads: SleepState, Asleep, RigidScenery · writes: Asleep, SleepState
 struct SleepWake {
   static constexpr std::string_view name = "sleep_wake";
-  using reads = Reads<SleepState>;
+  using reads = Reads<SleepState, Asleep>;
   using writes = Writes<Asleep, SleepState>;
   StepStatus run(Registry& registry, const StepContext& ctx);
 };

@@ -1,12 +1,11 @@
 #include "systems/step/stability_check.hpp"
 
-#include "systems/step/sleep.hpp"
-
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 
 #include "quilt/world_settings.hpp"
+#include "systems/step/sleep.hpp"
 #include "systems/step/unified_assembly.hpp"
 
 namespace quilt {

@@ -2,11 +2,11 @@
 //   q' = q + h q̇',  c' = c + h v',  R' = exp(h[ω']×) R  (re-orthonormalised).
 // Also ReducedNewton, the optional extra Newton iterations on the same step (paper: one).
 #pragma once
-#include "quilt/components/sleep.hpp"
 #include <vector>
 
 #include "quilt/components/body.hpp"
 #include "quilt/components/fem_model.hpp"
+#include "quilt/components/sleep.hpp"
 #include "quilt/components/step_forces.hpp"
 #include "quilt/components/subspace_model.hpp"
 #include "quilt/components/unified_system.hpp"

@@ -5,10 +5,10 @@
 // start), F = F_int + Σ G_eᵀ f_e + F_fic + F_ext − gyroscopic. M̃ is the paper's block-diagonal
 // rest inertia or the exact floating-frame mass (WorldSettings::inertia).
 #pragma once
-#include "quilt/components/sleep.hpp"
 #include <vector>
 
 #include "quilt/components/fem_model.hpp"
+#include "quilt/components/sleep.hpp"
 #include "quilt/components/step_forces.hpp"
 #include "quilt/components/subspace_model.hpp"
 #include "quilt/components/unified_system.hpp"

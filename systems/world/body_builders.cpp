@@ -1,8 +1,6 @@
 // The body builders (body_builders.hpp): World::create's stages, one per function.
 #include "systems/world/body_builders.hpp"
 
-#include "quilt/components/sleep.hpp"
-
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -23,6 +21,7 @@
 #include "quilt/components/probe.hpp"
 #include "quilt/components/render_surface.hpp"
 #include "quilt/engine/fem/boundary_faces.hpp"
+#include "quilt/components/sleep.hpp"
 #include "quilt/components/step_forces.hpp"
 #include "quilt/components/tet_mesh.hpp"
 #include "quilt/engine/ecs/registry.hpp"

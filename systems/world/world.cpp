@@ -221,7 +221,7 @@ StepStatus World::step() {
   w.stats.newton_iterations += newton;
   w.stats.sleeping_bodies = 0;
   for (Entity e : w.bodies)
-    if (const SleepState* sl = w.registry.try_get<SleepState>(e); sl && sl->asleep) ++w.stats.sleeping_bodies;
+    if (w.registry.has<Asleep>(e)) ++w.stats.sleeping_bodies;
   if (status.has(StepFlag::ElementsClamped)) ++w.stats.clamped_steps;
   if (status.has(StepFlag::NewtonNotConverged)) ++w.stats.unconverged_steps;
   ++w.stats.steps;
@@ -378,8 +378,7 @@ Status World::sleep(BodyId b) {
 bool World::asleep(BodyId b) const {
   const int p = impl_->pos(b);
   if (p < 0) return false;
-  const SleepState* s = impl_->registry.try_get<SleepState>(impl_->bodies[p]);
-  return s && s->asleep;
+  return impl_->registry.has<Asleep>(impl_->bodies[p]);
 }
 
 Status World::set_state(BodyId b, const VecX& x, const VecX& v) {
@@ -421,7 +420,7 @@ WorldState World::state() const {
       rec.v = s.v;
     }
     if (const SleepState* sl = w.registry.try_get<SleepState>(w.bodies[i])) {
-      rec.asleep = sl->asleep;
+      rec.asleep = w.registry.has<Asleep>(w.bodies[i]);
       rec.quiet_time = sl->quiet_time;
       rec.island = sl->island;
       rec.sleep_lo = sl->lo;
@@ -476,9 +475,12 @@ Status World::restore(const WorldState& state) {
     }
     if (!std::isfinite(rec.quiet_time) || rec.quiet_time < 0.0 || !rec.sleep_lo.allFinite() || !rec.sleep_hi.allFinite())
       return mismatch("body '" + name + "': its sleep state is not finite");
-    for (int r : rec.island)
+    for (std::size_t k = 0; k < rec.island.size(); ++k) {
+      const int r = rec.island[k];
       if (r < 0 || static_cast<std::size_t>(r) >= rigid_count)
         return mismatch("body '" + name + "' sleeps with rigid body " + std::to_string(r) + ", which this world lacks");
+      if (k > 0 && r <= rec.island[k - 1]) return mismatch("body '" + name + "': its island is not in ascending order");
+    }
   }
   // Everyone awake first (their islands too); the state's sleepers fall asleep again below.
   for (Entity e : w.bodies) wake_body(w.registry, e);

@@ -11,7 +11,6 @@
 
 #include "quilt/components/fem_model.hpp"
 #include "quilt/engine/ecs/registry.hpp"
-#include "quilt/engine/io/scene_toml.hpp"
 #include "quilt/world.hpp"
 #include "tests/support/domain_scenes.hpp"
 #include "tests/support/test_meshes.hpp"
@@ -20,14 +19,7 @@ namespace quilt {
 namespace {
 
 std::unique_ptr<World> world_from(const std::string& text, const std::string& name) {
-  const std::string dir = test::scratch_dir("contact/" + name);
-  auto scene = parse_scene(text, dir + "/" + name + ".toml");
-  EXPECT_TRUE(scene.ok()) << (scene.ok() ? "" : scene.error().to_string());
-  if (!scene.ok()) return nullptr;
-  Warnings warnings;
-  auto w = World::create(scene.value(), warnings);
-  EXPECT_TRUE(w.ok()) << (w.ok() ? "" : w.error().to_string());
-  return w.ok() ? std::move(w.value()) : nullptr;
+  return test::world_from_toml(text, "contact/" + name);
 }
 
 double kinetic(World& w) { return test::kinetic_energy(w); }

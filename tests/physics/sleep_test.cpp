@@ -10,8 +10,8 @@
 
 #include "quilt/components/fem_model.hpp"
 #include "quilt/engine/ecs/registry.hpp"
-#include "quilt/engine/io/scene_toml.hpp"
 #include "quilt/world.hpp"
+#include "tests/support/domain_scenes.hpp"
 #include "tests/support/test_meshes.hpp"
 
 namespace quilt {
@@ -19,15 +19,7 @@ namespace {
 
 std::unique_ptr<World> world_from(const std::string& text, const std::string& name, bool sleep,
                                   const std::string& body = "block") {
-  const std::string dir = test::scratch_dir("sleep/" + name);
-  auto scene = parse_scene(text, dir + "/" + name + ".toml",
-                           {"body." + body + ".sleep.enabled=" + (sleep ? "true" : "false")});
-  EXPECT_TRUE(scene.ok()) << (scene.ok() ? "" : scene.error().to_string());
-  if (!scene.ok()) return nullptr;
-  Warnings warnings;
-  auto w = World::create(scene.value(), warnings);
-  EXPECT_TRUE(w.ok()) << (w.ok() ? "" : w.error().to_string());
-  return w.ok() ? std::move(w.value()) : nullptr;
+  return test::world_from_toml(text, "sleep/" + name, {"body." + body + ".sleep.enabled=" + (sleep ? "true" : "false")});
 }
 
 // A soft 0.4 × 0.2 × 0.1 m block in two domains resting on a static platform box (the top at

@@ -1,7 +1,13 @@
 #include "tests/support/domain_scenes.hpp"
 
+#include <gtest/gtest.h>
+
+#include <filesystem>
+
 #include "quilt/components/fem_model.hpp"
 #include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/io/scene_toml.hpp"
+#include "tests/support/test_meshes.hpp"
 
 namespace quilt::test {
 
@@ -51,6 +57,18 @@ std::unique_ptr<World> make_world(const SceneDesc& scene, std::string* error) {
     return nullptr;
   }
   return std::move(r.value());
+}
+
+std::unique_ptr<World> world_from_toml(const std::string& text, const std::string& dir,
+                                       const std::vector<std::string>& overrides) {
+  const std::string name = std::filesystem::path(dir).filename().string();
+  auto scene = parse_scene(text, scratch_dir(dir) + "/" + name + ".toml", overrides);
+  EXPECT_TRUE(scene.ok()) << (scene.ok() ? "" : scene.error().to_string());
+  if (!scene.ok()) return nullptr;
+  std::string error;
+  auto w = make_world(scene.value(), &error);
+  EXPECT_TRUE(w) << error;
+  return w;
 }
 
 int nearest_vertex(const World& world, const Vec3& p) {

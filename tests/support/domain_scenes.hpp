@@ -31,6 +31,10 @@ BeamSpec default_beam();
 SceneDesc make_beam_scene(const BeamSpec& spec);
 /// World::create or a test failure message in `error`.
 std::unique_ptr<World> make_world(const SceneDesc& scene, std::string* error = nullptr);
+/// A world from scene TOML text (with `--set` overrides), as if it were the file
+/// scratch_dir(dir)/<last part of dir>.toml; null after a test failure naming the error.
+std::unique_ptr<World> world_from_toml(const std::string& text, const std::string& dir,
+                                       const std::vector<std::string>& overrides = {});
 
 /// Index of the body vertex nearest p.
 int nearest_vertex(const World& world, const Vec3& p);
