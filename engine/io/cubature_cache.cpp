@@ -84,7 +84,7 @@ struct Reader {
 
 }  // namespace
 
-Status save_cubature_cache(const std::string& path, std::uint64_t key, const CubatureData& data) {
+std::string cubature_cache_bytes(std::uint64_t key, const CubatureData& data) {
   std::string out(kMagic, 8);
   put(out, kCubatureFormatVersion);
   put(out, key);
@@ -93,7 +93,11 @@ Status save_cubature_cache(const std::string& path, std::uint64_t key, const Cub
   put_rules(out, data.domain);
   put_rules(out, data.group);
   put(out, Hasher().bytes(out.data(), out.size()).digest());
-  return write_file_atomic(path, out);
+  return out;
+}
+
+Status save_cubature_cache(const std::string& path, std::uint64_t key, const CubatureData& data) {
+  return write_file_atomic(path, cubature_cache_bytes(key, data));
 }
 
 Result<CubatureData> load_cubature_cache(const std::string& path, std::uint64_t key) {

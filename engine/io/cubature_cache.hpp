@@ -19,6 +19,8 @@ namespace quilt {
 /// version-2 caches (separate f and τ sets) are rebuilt.
 inline constexpr std::uint32_t kCubatureFormatVersion = 3;
 
+/// The file's bytes (what save_cubature_cache writes), for CreateOptions::bakes.
+std::string cubature_cache_bytes(std::uint64_t key, const CubatureData& data);
 Status save_cubature_cache(const std::string& path, std::uint64_t key, const CubatureData& data);
 Result<CubatureData> load_cubature_cache(const std::string& path, std::uint64_t key);
 /// The same from a file's bytes held in memory (a game's asset pack); `name` is for messages.

@@ -67,6 +67,25 @@ struct AttachmentDesc {
   double damping_ratio = 1.0;
 };
 
+/// `[body.budget]`: the bake chooses the model (per-domain modes, 0 = rigid; Newton iterations;
+/// cubature tolerance) that meets `error` at least cost, measured against a full-space run of
+/// the budget protocol (systems/world/budget_search.hpp). `error` = 0: no budget.
+struct BudgetDesc {
+  double error = 0.0;        ///< RMS vertex distance / rest bounding-box diagonal   error
+  double max_ms = 0.0;       ///< ms/step the choice should not exceed (0: no limit)   max_ms
+  int max_modes = 40;        ///< most modes per domain the search may give              max_modes
+  /// Steps of the protocol's full-space reference; 0: one second of simulated time (at
+  /// least 24 steps).                                                              reference_steps
+  int reference_steps = 0;
+  /// [body.domains] count = "auto", candidates = [...]: METIS domain counts the search tries
+  /// (the cheapest that meets `error` wins). Empty: the body's own partition.
+  std::vector<int> domain_counts;
+  /// Try one domain too (no coupling: the cheapest model whenever it meets the target; on the
+  /// paper's hammock at 1e-2 it costs a third of the five domains').             single_domain
+  bool single_domain = true;
+  bool given() const { return error > 0.0; }
+};
+
 struct ProbeDesc {
   std::string name;
   Vec3 point = Vec3::Zero();    ///< m; tracks the vertex nearest this rest point
@@ -93,6 +112,10 @@ struct BodyDesc {
   /// bodies (contact), off otherwise.
   SleepSettings sleep;
   bool sleep_auto = true;
+  BudgetDesc budget;               ///< [body.budget]
+  /// [body] newton_iterations: this body's Newton iterations per step (subspace methods);
+  /// 0 = [solver] newton_iterations. A budget sets it when the single step is the floor.
+  int newton_iterations = 0;
   std::string render_surface;      ///< [body] surface: detailed triangle mesh embedded in the tets
 };
 

@@ -330,6 +330,30 @@ Status read_sleep(Table& body, BodyDesc& b) {
   return st->check_unknown();
 }
 
+Status read_budget(Table& body, BodyDesc& b) {
+  QUILT_TRY(bt, body.table("budget"));
+  if (!bt) return Ok{};
+  BudgetDesc& g = b.budget;
+  QUILT_TRY(error, bt->number("error", 0.0, true));
+  if (!(error > 0.0 && error < 0.5))
+    return bt->error(*bt->find("error"), "error", "must lie in (0, 0.5) (RMS vertex distance over the rest bounding-box diagonal)");
+  QUILT_TRY(ms, bt->number("max_ms", 0.0));
+  if (!(ms >= 0.0) || !std::isfinite(ms)) return bt->error(*bt->find("max_ms"), "max_ms", "must be non-negative (ms per step; 0 = no limit)");
+  QUILT_TRY(modes, bt->integer("max_modes", g.max_modes));
+  if (modes < 1 || modes > 200) return bt->error(*bt->find("max_modes"), "max_modes", "must lie in [1, 200] (modes per domain)");
+  QUILT_TRY(steps, bt->integer("reference_steps", g.reference_steps));
+  if (bt->find("reference_steps") && (steps < 4 || steps > 2000))  // absent: 0, one second
+    return bt->error(*bt->find("reference_steps"), "reference_steps", "must lie in [4, 2000]");
+  QUILT_TRY(single, bt->boolean("single_domain", g.single_domain));
+  g.error = error, g.max_ms = ms, g.max_modes = modes, g.reference_steps = steps, g.single_domain = single;
+  QUILT_TRY_STATUS(bt->check_unknown());
+  if (b.method == BodyMethod::Full || b.method == BodyMethod::Springs)
+    return bt->error_here("a budget chooses a reduced model: it applies to methods subspace, multidomain and twostep");
+  if (!b.attachments.empty())
+    return bt->error_here("a budget's full-space reference does not model attachments to rigid bodies; give the modes by hand");
+  return Ok{};
+}
+
 Status read_initial(Table& body, BodyInitial& init) {
   QUILT_TRY(it, body.table("initial"));
   if (!it) return Ok{};
@@ -504,7 +528,25 @@ Status read_domains_and_basis(Table& t, const std::filesystem::path& scene_dir, 
     else if (method == "labels") p.method = PartitionMethod::Labels;
     else if (method == "single") p.method = PartitionMethod::Single;
     else return dom->error(*dom->find("method"), "method", "expected \"metis\", \"planes\", \"boxes\", \"labels\" or \"single\", got \"" + method + "\"");
-    QUILT_TRY(count, dom->integer("count", p.method == PartitionMethod::Metis ? 0 : 1));
+    // count = "auto": the budget chooses among `candidates` (read_budget checks there is one).
+    const Value* count_value = dom->find("count");
+    if (count_value && count_value->is_string()) {
+      if (count_value->as_string().str != "auto" || p.method != PartitionMethod::Metis)
+        return dom->error(*count_value, "count", "expected a whole number, or \"auto\" with method = \"metis\" and candidates = [k, ...]");
+      const Value* cand = dom->find("candidates");
+      if (!cand || !cand->is_array() || cand->as_array().empty())
+        return dom->error(*count_value, "count", "count = \"auto\" needs candidates = [k, ...] (domain counts to try)");
+      for (const auto& c : cand->as_array()) {
+        if (!c.is_integer() || c.as_integer() < 1 || c.as_integer() > 1000)
+          return dom->error(*cand, "candidates", "each candidate is a domain count in [1, 1000]");
+        b.budget.domain_counts.push_back(static_cast<int>(c.as_integer()));
+      }
+      p.count = b.budget.domain_counts.front();
+    } else if (dom->find("candidates")) {
+      return dom->error(*dom->find("candidates"), "candidates", "candidates go with count = \"auto\"");
+    }
+    QUILT_TRY(count, count_value && count_value->is_string() ? Result<int>(p.count)
+                                                             : dom->integer("count", p.method == PartitionMethod::Metis ? 0 : 1));
     if (p.method == PartitionMethod::Metis && count < 1)
       return count == 0 ? dom->error_here("method \"metis\" needs 'count' (the number of domains)")
                         : dom->error(*dom->find("count"), "count", "must be at least 1");
@@ -706,6 +748,13 @@ Status read_body(Table& t, const std::filesystem::path& scene_dir, const LoadLim
     QUILT_TRY_STATUS(p.check_unknown());
   }
   QUILT_TRY_STATUS(read_domains_and_basis(t, scene_dir, b));
+  QUILT_TRY(newton, t.integer("newton_iterations", 0));
+  if (newton < 0 || newton > 50)
+    return t.error(*t.find("newton_iterations"), "newton_iterations", "must lie in [1, 50] (or 0 for [solver] newton_iterations)");
+  b.newton_iterations = static_cast<int>(newton);
+  QUILT_TRY_STATUS(read_budget(t, b));
+  if (!b.budget.domain_counts.empty() && !b.budget.given())
+    return t.error(*t.find("domains"), "domains", "count = \"auto\" is chosen by an error budget: add [" + t.key("budget") + "] error = ...");
   QUILT_TRY(probes, t.tables("probes"));
   for (auto& p : probes) {
     QUILT_TRY(pname, p.string("name", "", true));

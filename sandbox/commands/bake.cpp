@@ -1,4 +1,5 @@
-// quilt bake SCENE.toml [--set k=v]... [--force] [--export-partition FILE.ply]
+// quilt bake SCENE.toml [--set k=v]... [--force] [--budget E] [--export-partition FILE.ply]
+#include <cmath>
 #include <cstdio>
 
 #include "commands/commands.hpp"
@@ -6,6 +7,7 @@
 #include "commands/common.hpp"
 #include "quilt/components/subspace_model.hpp"
 #include "quilt/components/basis.hpp"
+#include "quilt/components/budget.hpp"
 #include "quilt/components/domain.hpp"
 #include "quilt/components/partition.hpp"
 #include "quilt/engine/ecs/registry.hpp"
@@ -19,12 +21,16 @@ void add_bake_command(CLI::App& app, int& exit_code) {
     std::string scene, ply;
     std::vector<std::string> sets;
     bool force = false;
+    double budget = 0.0;
   };
   auto o = std::make_shared<Opts>();
   CLI::App* cmd = app.add_subcommand("bake", "partition bodies into domains and build their bases (cached)");
   cmd->add_option("scene", o->scene, "scene file (TOML)")->required();
   cmd->add_option("--set", o->sets, "override a scene key");
   cmd->add_flag("--force", o->force, "rebuild even when the cache is valid");
+  cmd->add_option("--budget", o->budget,
+                  "error budget for every reduced body ([body.budget] error: RMS vertex error over the rest "
+                  "bounding-box diagonal): the bake chooses its modes, Newton iterations and cubature tolerance");
   cmd->add_option("--export-partition", o->ply, "write the first baked body's vertices coloured by domain (.ply)");
   cmd->callback([o, &exit_code] {
     auto scene = load_scene(o->scene, o->sets);
@@ -32,6 +38,23 @@ void add_bake_command(CLI::App& app, int& exit_code) {
       std::fprintf(stderr, "error: %s\n", scene.error().to_string().c_str());
       exit_code = 2;
       return;
+    }
+    if (o->budget != 0.0) {
+      if (!(o->budget > 0.0 && o->budget < 0.5) || !std::isfinite(o->budget)) {
+        std::fprintf(stderr, "error: --budget must lie in (0, 0.5), got %g\n", o->budget);
+        exit_code = 2;
+        return;
+      }
+      for (BodyDesc& b : scene->bodies) {
+        if (b.method == BodyMethod::Full || b.method == BodyMethod::Springs) continue;
+        if (!b.attachments.empty()) {
+          std::fprintf(stderr, "error: --budget: body '%s' has attachments, which the budget's full-space reference does not model\n",
+                       b.name.c_str());
+          exit_code = 2;
+          return;
+        }
+        b.budget.error = o->budget;
+      }
     }
     CreateOptions opts;
     opts.force_bake = o->force;
@@ -60,6 +83,18 @@ void add_bake_command(CLI::App& app, int& exit_code) {
                   world.value()->body_name(b).c_str(), p.domain_count(), p.coupling_elements.size(),
                   p.interfaces.size(), rep.partition_seconds, rep.basis_seconds,
                   rep.from_cache ? "from cache" : "built");
+      if (const auto* bud = reg.try_get<BudgetReport>(e)) {
+        std::string modes;
+        for (int m : bud->modes) modes += (modes.empty() ? "" : " ") + std::to_string(m);
+        std::printf("  budget %.3g: modes [%s], %d Newton iteration%s, %s; predicted error %.3g (%s), %.3g ms/step\n",
+                    bud->target, modes.c_str(), bud->newton_iterations, bud->newton_iterations == 1 ? "" : "s",
+                    bud->cubature ? ("cubature tolerance " + std::to_string(bud->cubature_tolerance)).c_str() : "exact forces",
+                    bud->predicted_error, bud->met ? "met" : "NOT met", bud->predicted_ms);
+        std::printf("    exact forces %.3g, max_modes %.3g at %.3g ms/step; search %.1f s (%d runs, full-space reference %.1f s)%s\n",
+                    bud->exact_error, bud->finest_error, bud->finest_ms, bud->search_seconds, bud->simulations,
+                    bud->reference_seconds, bud->from_cache ? " when it was searched" : "");
+        if (bud->from_cache) std::printf("    (choice read from %s)\n", bud->file.c_str());
+      }
       const BakeFiles files = world.value()->bake_files(b);
       const std::string dir = files.directory.empty() ? std::string() : files.directory + "/";
       std::printf("  bases: %s%s\n", dir.c_str(), files.bases.c_str());

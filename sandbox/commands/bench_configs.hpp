@@ -25,6 +25,9 @@ struct MethodConfig {
   int samples = 200;             ///< cubature budget per rule
   double tolerance = -1;         ///< rule training tolerance; < 0: the scene's (0: the budget decides)
   double spring_stiffness = 0;   ///< N/m (springs)
+  /// > 0: the scene's domains with [body.budget] error = budget (`auto` points): the bake
+  /// chooses the modes, Newton iterations and tolerance; `modes` is then max_modes.
+  double budget = 0;
 };
 
 /// A name unique to everything `configure` bakes from, so pareto and tables runs sharing a bake
@@ -32,6 +35,11 @@ struct MethodConfig {
 inline std::string config_tag(const MethodConfig& c) {
   std::string t = std::string(to_string(c.method));
   if (c.method == BodyMethod::Full) return t;
+  if (c.budget > 0) {
+    char b[48];
+    std::snprintf(b, sizeof b, "-auto%g-%s", c.budget, c.cubature.c_str());
+    return t + b;
+  }
   t += "-r" + std::to_string(c.modes);
   if (c.method == BodyMethod::Springs) {
     char k[32];
@@ -79,6 +87,13 @@ inline SceneDesc configure(const SceneDesc& base, const MethodConfig& c, const s
     if (c.cubature == "nonuniform") b.cubature.interface = InterfaceCubature::Nonuniform;
   }
   if (c.method == BodyMethod::Springs) b.spring_stiffness = c.spring_stiffness;
+  // The scene's own budget (e.g. a --set of reference_steps) applies to the auto points only.
+  if (c.budget > 0) {
+    b.budget.error = c.budget;
+    b.budget.max_modes = c.modes;
+  } else {
+    b.budget.error = 0.0;
+  }
   s.bake_dir = bake_dir;
   const std::string stem = std::filesystem::path(base.path).stem().string();
   s.path = (std::filesystem::path(bake_dir) / (stem + "-" + config_tag(c) + ".toml")).string();

@@ -14,6 +14,9 @@
 //                tolerance 0: the budget binds), and 200 samples at the scene's tolerance
 //   springs      element-based domains joined by springs, k = 0.1, 1, 10, 100 × E·l̄ (l̄ mean edge)
 //   twostep      rigid solve then deformation solve, exact and uniform cubature
+//   auto         [body.budget] error = 3e-3, 1e-2, 3e-2 (max_modes 40, domain + uniform interface
+//                cubature): the bake's own choice; charted, left out of the front, and each
+//                compared in a budget table with the cheapest swept row meeting its target
 // DIR/pareto.csv: one row per configuration (scene, method, cubature, config, …, pareto = 1 on the
 // front: no other row of the scene is both faster and more accurate); DIR/pareto.png: log-log
 // error against ms/step per scene with the front drawn. --peer adds the rows of `quilt bench peer`'s
@@ -43,6 +46,7 @@
 #include "commands/bench_output.hpp"
 #include "commands/commands.hpp"
 #include "commands/common.hpp"
+#include "quilt/components/budget.hpp"
 #include "quilt/components/tet_mesh.hpp"
 #include "quilt/engine/io/scene_toml.hpp"
 #include "quilt/engine/io/atomic_file.hpp"
@@ -66,6 +70,7 @@ struct ParetoRow {
   int failed_step = -1;
   bool pareto = false;
   std::string note;
+  double target = 0, predicted = 0, search_s = 0;  ///< auto rows: the budget and what its search said
 };
 
 double mean_edge_length(const TetMesh& m) {
@@ -84,7 +89,8 @@ std::string config_label(const MethodConfig& c) {
     case BodyMethod::Springs: std::snprintf(buf, sizeof buf, "k=%.3g N/m, r=%d", c.spring_stiffness, c.modes); return buf;
     default: break;
   }
-  if (c.cubature == "exact") std::snprintf(buf, sizeof buf, "r=%d, exact", c.modes);
+  if (c.budget > 0) std::snprintf(buf, sizeof buf, "auto %g", c.budget);
+  else if (c.cubature == "exact") std::snprintf(buf, sizeof buf, "r=%d, exact", c.modes);
   else if (c.cubature == "domain") std::snprintf(buf, sizeof buf, "r=%d, domain cubature %d, interface exact", c.modes, c.samples);
   else if (c.tolerance == 0) std::snprintf(buf, sizeof buf, "r=%d, %s cubature %d, tol 0", c.modes, c.cubature.c_str(), c.samples);
   else std::snprintf(buf, sizeof buf, "r=%d, %s cubature %d", c.modes, c.cubature.c_str(), c.samples);
@@ -216,17 +222,22 @@ std::vector<MethodConfig> sweep(int r0, int same_dofs, double edge_stiffness, bo
   }
   add(BodyMethod::TwoStep, "exact", r0, 200, 0);
   add(BodyMethod::TwoStep, "uniform", r0, 200, 0);
+  // auto: the scene's domains under an error budget, up to 40 modes a domain (the sweep's largest).
+  for (double target : quick ? std::vector<double>{1e-2} : std::vector<double>{3e-3, 1e-2, 3e-2}) {
+    add(BodyMethod::Multidomain, "uniform", 40, 200, 0);
+    out.back().budget = target;
+  }
   return out;
 }
 
 void mark_front(std::vector<ParetoRow>& rows, std::size_t begin) {
   for (std::size_t i = begin; i < rows.size(); ++i) {
     ParetoRow& a = rows[i];
-    if (a.method == "full" || !(a.rms_error > 0) || !(a.ms_per_step > 0)) continue;
+    if (a.method == "full" || a.method == "auto" || !(a.rms_error > 0) || !(a.ms_per_step > 0)) continue;
     a.pareto = true;
     for (std::size_t j = begin; j < rows.size() && a.pareto; ++j) {
       const ParetoRow& b = rows[j];
-      if (j == i || b.method == "full" || !(b.rms_error > 0) || !(b.ms_per_step > 0)) continue;
+      if (j == i || b.method == "full" || b.method == "auto" || !(b.rms_error > 0) || !(b.ms_per_step > 0)) continue;
       if (b.ms_per_step <= a.ms_per_step && b.rms_error <= a.rms_error &&
           (b.ms_per_step < a.ms_per_step || b.rms_error < a.rms_error))
         a.pareto = false;
@@ -332,6 +343,7 @@ std::string chart(const std::vector<ParetoRow>& rows, const std::vector<std::str
       {"multidomain/nonuniform", "multidomain, non-uniform cubature"},
       {"springs", "springs"},
       {"twostep", "two-step"},
+      {"auto", "auto (error budget 3e-3, 1e-2, 3e-2)"},
       {"peer", "Bullet (bench peer)"}};
   auto key_of = [](const ParetoRow& r) {
     if (r.scene == "peer beam" && r.method.rfind("bullet", 0) == 0) return std::string("peer");
@@ -479,7 +491,8 @@ void add_bench_pareto_command(CLI::App& bench, int& exit_code) {
       const std::size_t first = rows.size();
       const auto t_scene = Clock::now();
       auto build = [&](const MethodConfig& cfg, ParetoRow& row) -> std::unique_ptr<World> {
-        row.scene = name, row.method = std::string(to_string(cfg.method)), row.cubature = cubature_column(cfg);
+        row.scene = name, row.method = cfg.budget > 0 ? "auto" : std::string(to_string(cfg.method));
+        row.cubature = cubature_column(cfg), row.target = cfg.budget;
         row.config = config_label(cfg), row.modes = cfg.method == BodyMethod::Full ? 0 : cfg.modes;
         row.samples = cfg.cubature == "exact" ? 0 : cfg.samples, row.spring_stiffness = cfg.spring_stiffness;
         Warnings w;
@@ -495,6 +508,15 @@ void add_bench_pareto_command(CLI::App& bench, int& exit_code) {
           return nullptr;
         }
         auto world = std::move(r.value());
+        if (const auto* bud = world->registry().try_get<BudgetReport>(world->entity(0))) {
+          std::string modes;
+          for (int m : bud->modes) modes += (modes.empty() ? "" : " ") + std::to_string(m);
+          char buf[160];
+          std::snprintf(buf, sizeof buf, " [%s] n=%d tol=%.3g", modes.c_str(), bud->newton_iterations, bud->cubature_tolerance);
+          row.config += buf;
+          row.predicted = bud->predicted_error, row.search_s = bud->search_seconds;
+          if (!bud->cubature) row.cubature = "exact";
+        }
         row.dofs = degrees_of_freedom(*world, 0);
         row.cubature_tets = cubature_counts(*world, 0).total_samples;
         return world;
@@ -570,6 +592,24 @@ void add_bench_pareto_command(CLI::App& bench, int& exit_code) {
         rows.push_back(row);
       }
       mark_front(rows, first);
+      // The budget table: each auto row against the cheapest other row meeting its target.
+      for (std::size_t i = first; i < rows.size(); ++i) {
+        const ParetoRow& a = rows[i];
+        if (a.method != "auto") continue;
+        const ParetoRow* best = nullptr;
+        for (std::size_t j = first; j < rows.size(); ++j) {
+          const ParetoRow& b = rows[j];
+          if (b.method == "auto" || b.method == "full" || !(b.rms_error <= a.target) || !(b.ms_per_step > 0)) continue;
+          if (!best || b.ms_per_step < best->ms_per_step) best = &b;
+        }
+        std::fprintf(stderr, "%s: budget %.0e: error %.3e (%.2f x target; predicted %.3e), %.3f ms/step", name.c_str(),
+                     a.target, a.rms_error, a.rms_error / a.target, a.predicted, a.ms_per_step);
+        if (best)
+          std::fprintf(stderr, " vs %.3f ms (%.2f x) for %s %s; search %.1f s\n", best->ms_per_step,
+                       a.ms_per_step / best->ms_per_step, best->method.c_str(), best->config.c_str(), a.search_s);
+        else
+          std::fprintf(stderr, "; no other configuration meets the target; search %.1f s\n", a.search_s);
+      }
       std::fprintf(stderr, "%s: %.0f s\n", name.c_str(), seconds_since(t_scene));
     }
     if (!peer_rows.empty()) {

@@ -27,7 +27,9 @@ void make_subspace_body(Registry& registry, Entity body, const SubspaceBodyInput
   model.reconstruct = settings.reconstruct;
   model.solver = settings.reduced_solver;
   model.scheme = in.method == BodyMethod::TwoStep ? CouplingScheme::TwoStep : CouplingScheme::OneStep;
-  model.newton_iterations = settings.newton_iterations > 0 ? settings.newton_iterations : 1;
+  model.newton_iterations = in.newton_iterations > 0    ? in.newton_iterations
+                            : settings.newton_iterations > 0 ? settings.newton_iterations
+                                                             : 1;
   const PartitionData& part = *in.partition;
   const VecX& rest = in.assembly->rest_x;
 

@@ -25,6 +25,7 @@ struct SubspaceBodyInputs {
   double spring_stiffness = 0.0;
   std::vector<Entity> domains;                     ///< entities with Domain, Basis, SandwichTerms
   std::vector<int> read_vertices;                  ///< body vertices reconstructed each step
+  int newton_iterations = 0;                       ///< the body's own count; 0: the settings'
 };
 
 /// Emplaces SubspaceModel and UnifiedSystem on `body` and the runtime components on each

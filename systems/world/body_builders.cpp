@@ -524,6 +524,7 @@ Status build_subspace_model(BodyBuild& b) {
   }
   in.domains = b.domains;
   in.spring_stiffness = desc.spring_stiffness;
+  in.newton_iterations = desc.newton_iterations;
   std::vector<char> read(n, 0);
   for (const auto& p : b.registry.get<Probes>(b.entity).list) read[p.vertex] = 1;
   // Contact proxies and attached vertices: contact_detection reads them from FullSpaceState.

@@ -11,6 +11,7 @@
 #include <filesystem>
 
 #include "quilt/components/body.hpp"
+#include "quilt/components/budget.hpp"
 #include "quilt/components/contact.hpp"
 #include "quilt/components/fem_model.hpp"
 #include "quilt/components/partition.hpp"
@@ -36,6 +37,7 @@
 #include "systems/step/subspace_body.hpp"
 #include "quilt/bullet.hpp"
 #include "systems/world/body_builders.hpp"
+#include "systems/world/budget_search.hpp"
 
 namespace quilt {
 namespace {
@@ -139,6 +141,46 @@ World::World() : impl_(std::make_unique<Impl>()) {}
 World::~World() = default;
 
 
+namespace {
+
+/// build_body, for a body with [body.budget] from the description its budget resolves to
+/// (the search's bases and rules handed over in memory), with its BudgetReport.
+Result<Entity> build_body_within_budget(const SceneDesc& scene, const BodyDesc& desc, const CreateOptions& options,
+                                        Warnings& warnings, Registry& registry) {
+  if (!desc.budget.given()) {
+    BodyBuild b{scene, desc, options, warnings, registry};
+    if (auto st = build_body(b); !st.ok()) return st.error();
+    return b.entity;
+  }
+  CreateOptions o = options;
+  for (int attempt = 0; attempt < 2; ++attempt) {
+    std::map<std::string, std::string> bakes;
+    auto choice = resolve_budget(scene, desc, o, warnings, bakes);
+    if (!choice.ok()) return choice.error();
+    const BodyDesc resolved = apply_budget(desc, choice.value());
+    CreateOptions with = o;
+    for (auto& [name, bytes] : bakes) with.bakes.insert_or_assign(name, std::move(bytes));
+    BodyBuild b{scene, resolved, with, warnings, registry};
+    const Status st = build_body(b);
+    // A cached choice is untrusted: one the body cannot be built with, or that does not give it
+    // the counts it names, is searched again.
+    const SubspaceModel* m = st.ok() ? registry.try_get<SubspaceModel>(b.entity) : nullptr;
+    const bool fits = m && m->modes == choice->modes;
+    if (st.ok() && fits) {
+      registry.emplace<BudgetReport>(b.entity, std::move(choice.value()));
+      return b.entity;
+    }
+    if (st.ok()) destroy_body_entities(registry, b.entity);
+    if (!choice->from_cache) return st.ok() ? Error{scene.path, 0, "body." + desc.name + ".budget", "the budget's choice does not fit the body"} : st.error();
+    warnings.push_back(scene.path + ": " + choice->file + ": the cached budget choice does not fit the body (" +
+                       (st.ok() ? "its mode counts differ" : st.error().to_string()) + "); searching again");
+    o.force_bake = true;
+  }
+  return Error{scene.path, 0, "body." + desc.name + ".budget", "the budget's choice does not fit the body"};
+}
+
+}  // namespace
+
 Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& warnings,
                                              const CreateOptions& options) {
   std::unique_ptr<World> world(new World());
@@ -150,9 +192,9 @@ Result<std::unique_ptr<World>> World::create(const SceneDesc& scene, Warnings& w
   if (auto st = build_rigid_scenery(scene, w.registry, warnings, options.rigid_scenery); !st.ok()) return st.error();
 
   for (const BodyDesc& desc : scene.bodies) {
-    BodyBuild b{scene, desc, options, warnings, w.registry};
-    if (auto st = build_body(b); !st.ok()) return st.error();
-    w.add(b.entity, desc.name);
+    auto e = build_body_within_budget(scene, desc, options, warnings, w.registry);
+    if (!e.ok()) return e.error();
+    w.add(e.value(), desc.name);
   }
 
   build_pipeline(w.scheduler);
@@ -675,9 +717,9 @@ Result<BodyId> World::add_body(const BodyDesc& desc, Warnings& warnings) {
       return Error{"", 0, "body." + desc.name + ".attachments", "no rigid body '" + a.rigid + "'"};
   // A failure part-way destroys what the builders made, so the world is as it was.
   const CreateOptions options;
-  BodyBuild b(w.scene, desc, options, warnings, w.registry);
-  if (auto st = build_body(b); !st.ok()) return st.error();
-  const BodyId id = w.add(b.entity, desc.name);
+  auto e = build_body_within_budget(w.scene, desc, options, warnings, w.registry);
+  if (!e.ok()) return e.error();
+  const BodyId id = w.add(e.value(), desc.name);
   apply_initial_velocity(*this, id, desc.initial);
   return id;
 }

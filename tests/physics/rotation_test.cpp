@@ -29,19 +29,7 @@ namespace {
 
 // An unstructured 1 × 0.1 × 0.1 m bar along x (TetGen on the box's surface), ~3.5K tets.
 std::shared_ptr<const TetMesh> unstructured_bar() {
-  static std::shared_ptr<const TetMesh> mesh = [] {
-    const TetMesh box = make_box_tet_mesh(Vec3(1.0, 0.1, 0.1), 10, 1, 1);
-    SurfaceMesh s;
-    s.positions = box.rest_positions;
-    s.triangles = compute_boundary_faces(box);
-    s.source = "bar surface";
-    TetrahedralizeSettings t;
-    t.max_volume = 7e-6;
-    Warnings w;
-    auto r = tetrahedralize_surface(s, t, test::scratch_dir("rotation_mesh"), w);
-    EXPECT_TRUE(r.ok()) << (r.ok() ? "" : r.error().to_string());
-    return r.ok() ? std::make_shared<const TetMesh>(std::move(r.value())) : nullptr;
-  }();
+  static std::shared_ptr<const TetMesh> mesh = test::unstructured_bar(7e-6, "rotation_mesh");
   return mesh;
 }
 

@@ -1,5 +1,6 @@
 // Small generated meshes shared by tests and benchmarks, and the path to ../shared/data.
 #pragma once
+#include <memory>
 #include <optional>
 #include <string>
 
@@ -15,6 +16,10 @@ std::optional<std::string> shared_mesh_path(const std::string& rel);
 inline TetMesh make_cantilever(int nx, int nyz) {
   return make_box_tet_mesh(Vec3(1.0, 0.1, 0.1), nx, nyz, nyz);
 }
+
+/// An unstructured 1 × 0.1 × 0.1 m bar along x, at the origin: TetGen on the box's surface with
+/// tets of at most `max_volume` m³ (7e-6: ~3.5K tets; 3e-5: ~1K). Null after a test failure.
+std::shared_ptr<const TetMesh> unstructured_bar(double max_volume, const std::string& scratch);
 
 /// A directory for test outputs under the build tree (created).
 std::string scratch_dir(const std::string& name);

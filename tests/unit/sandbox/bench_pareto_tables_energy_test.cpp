@@ -65,8 +65,15 @@ TEST_F(BenchParetoTablesEnergy, ParetoQuickBeamHasEveryMethodAndANonDominatedFro
     if (m == "multidomain" && csv.text(i, "cubature") == "exact" && csv.number(i, "modes") == 10)
       multidomain_exact = e;  // --quick sweeps r = 10 and 40
     if (m == "twostep" && csv.text(i, "cubature") == "exact") twostep_exact = e;
+    // --quick has one auto point, an error budget of 1e-2 (the search's protocol is not this
+    // run's: its choice must still hold here, within the 1.25 × target).
+    if (m == "auto") {
+      EXPECT_EQ(csv.text(i, "config").rfind("auto 0.01 [", 0), 0u) << csv.text(i, "config");
+      EXPECT_LE(e, 1.25e-2) << csv.text(i, "config");
+      EXPECT_NE(csv.number(i, "pareto"), 1.0) << "auto points are charted, not part of the swept front";
+    }
   }
-  EXPECT_EQ(methods, (std::set<std::string>{"full", "subspace", "multidomain", "springs", "twostep"}));
+  EXPECT_EQ(methods, (std::set<std::string>{"full", "subspace", "multidomain", "springs", "twostep", "auto"}));
   EXPECT_EQ(cubatures, (std::set<std::string>{"exact", "domain", "uniform", "nonuniform"}));
   // The clamped beam's tip is within 0.6% of full space (multidomain_accuracy_test); over the
   // whole run and every vertex the RMS error stays well under 1% of the diagonal.
@@ -79,7 +86,7 @@ TEST_F(BenchParetoTablesEnergy, ParetoQuickBeamHasEveryMethodAndANonDominatedFro
     if (csv.number(i, "pareto") != 1.0) continue;
     ++front;
     for (std::size_t j = 0; j < csv.rows.size(); ++j) {
-      if (j == i || csv.text(j, "method") == "full") continue;
+      if (j == i || csv.text(j, "method") == "full" || csv.text(j, "method") == "auto") continue;
       const bool faster = csv.number(j, "ms_per_step") < csv.number(i, "ms_per_step");
       const bool better = csv.number(j, "rms_error_over_diagonal") < csv.number(i, "rms_error_over_diagonal");
       EXPECT_FALSE(faster && better) << csv.text(j, "config") << " dominates front row " << csv.text(i, "config");

@@ -300,6 +300,27 @@ TEST(CliBake, BuildsThenLoadsFromCacheAndExportsPartition) {
   EXPECT_NE(bad.err.find("body.beam.domains.method"), std::string::npos) << bad.err;
 }
 
+// `quilt bake --budget E`: the choice, its prediction and the search's cost are printed; a
+// second bake reads the choice back; a budget out of range is refused before anything is built.
+TEST(CliBake, BudgetPrintsTheChoiceAndReadsItBack) {
+  const std::string dir = test::scratch_dir("cli/bake_budget");
+  std::filesystem::remove_all(dir + "/bakes");
+  const std::string scene = quote(QUILT_SOURCE_DIR "/assets/scenes/beam_two_domains.toml");
+  const std::string set = "--set " + quote("simulation.bake_dir=\"" + dir + "/bakes\"") +
+                          " --set body.beam.basis.linear_modes=6 --set body.beam.budget.error=0.05 --set body.beam.budget.max_modes=10";
+  ProcResult first = run_quilt("bake " + scene + " " + set + " --budget 0.01");
+  ASSERT_EQ(first.code, 0) << first.err;
+  EXPECT_NE(first.out.find("budget 0.01: modes ["), std::string::npos) << first.out;
+  EXPECT_NE(first.out.find("predicted error"), std::string::npos) << first.out;
+  EXPECT_NE(first.out.find("full-space reference"), std::string::npos) << first.out;
+  ProcResult second = run_quilt("bake " + scene + " " + set + " --budget 0.01");
+  ASSERT_EQ(second.code, 0) << second.err;
+  EXPECT_NE(second.out.find("choice read from"), std::string::npos) << second.out;
+  ProcResult bad = run_quilt("bake " + scene + " --budget 0.7");
+  EXPECT_EQ(bad.code, 2);
+  EXPECT_NE(bad.err.find("--budget"), std::string::npos) << bad.err;
+}
+
 }  // namespace
 }  // namespace quilt
 

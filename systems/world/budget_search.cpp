@@ -1,0 +1,683 @@
+#include "systems/world/budget_search.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <limits>
+#include <random>
+#include <sstream>
+
+#include "quilt/components/basis.hpp"
+#include "quilt/components/fem_model.hpp"
+#include "quilt/components/partition.hpp"
+#include "quilt/components/pins.hpp"
+#include "quilt/components/reduced_state.hpp"
+#include "quilt/components/subspace_model.hpp"
+#include "quilt/components/tet_mesh.hpp"
+#include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/io/atomic_file.hpp"
+#include "quilt/engine/io/bake_cache.hpp"
+#include "quilt/engine/io/cubature_cache.hpp"
+#include "quilt/engine/util/hash.hpp"
+#include "quilt/engine/util/profile.hpp"
+#include "systems/bake/body_bake.hpp"
+
+namespace quilt {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+const double kInf = std::numeric_limits<double>::infinity();
+
+constexpr char kMagic[8] = {'Q', 'U', 'I', 'L', 'T', 'B', 'G', 'T'};
+constexpr std::uint32_t kBudgetFormatVersion = 1;
+// The training protocol's forces (reduced_training.cpp): a random acceleration of up to 2 g
+// per domain, held 12 steps.
+constexpr int kStepsPerForce = 12;
+// Of the budget, what the mode search may use when cubature is to be added after it.
+constexpr double kModeShare = 0.8;
+// Halvings of the allowance tried before the search takes max_modes everywhere.
+constexpr int kMaxHalvings = 6;
+
+bool wants_cubature(const CubatureSettingsDesc& c) {
+  return c.domain != DomainCubature::Exact || c.interface != InterfaceCubature::Exact;
+}
+
+// The pool's linear modes for `max_modes` per domain (build_domain_bases raises them the same way).
+int pool_linear_modes(const BasisSettings& b, int max_modes) {
+  int L = b.linear_modes;
+  const bool derivatives = b.method != BasisMethod::Linear;
+  while ((derivatives ? L + L * (L + 1) / 2 : L) < max_modes) ++L;
+  return L;
+}
+
+/// One body's run of the budget protocol.
+struct Run {
+  double error = kInf;           ///< RMS / diagonal against the reference (inf: failed)
+  double ms = 0.0;               ///< median ms/step after the first
+  std::vector<std::vector<VecX>> q;  ///< per step, per domain (recorded on request)
+  std::string failure;
+};
+
+/// The protocol's loads: per force change, an acceleration field a(x) = a₀ + A ξ, ξ = (x − centre)
+/// ./ half-extent of the rest bounding box (each component in [−1, 1]), with |a₀| and each column
+/// of A up to 2 g in random directions. Smooth and the same whatever the partition (so domain
+/// counts compare on one reference); it bends, twists and stretches the body as a whole.
+struct Protocol {
+  int steps = 0;
+  double dt = 0.0, diagonal = 1.0;
+  VecX mass;
+  std::vector<Mat3X> accel;      ///< per force change: 3 × n, m/s²
+  std::vector<Mat3X> reference;  ///< full-space positions after each step
+};
+
+std::vector<Mat3X> protocol_loads(const Mat3X& rest, int steps, int seed) {
+  std::mt19937_64 rng(static_cast<std::uint64_t>(seed));
+  auto uniform = [&] { return static_cast<double>(rng() >> 11) * 0x1.0p-53; };
+  auto random_vector = [&](double scale) {
+    Vec3 a(uniform() - 0.5, uniform() - 0.5, uniform() - 0.5);
+    return Vec3(a * (scale * uniform() / std::max(a.norm(), 1e-12)));
+  };
+  const Vec3 lo = rest.rowwise().minCoeff(), hi = rest.rowwise().maxCoeff();
+  const Vec3 centre = 0.5 * (lo + hi), half = (0.5 * (hi - lo)).cwiseMax(1e-12);
+  std::vector<Mat3X> out;
+  for (int s = 0; s < steps; s += kStepsPerForce) {
+    const Vec3 a0 = random_vector(2.0 * 9.81);
+    Mat3 A;
+    for (int c = 0; c < 3; ++c) A.col(c) = random_vector(2.0 * 9.81);
+    Mat3X a(3, rest.cols());
+    for (Eigen::Index v = 0; v < rest.cols(); ++v)
+      a.col(v) = a0 + A * (rest.col(v) - centre).cwiseQuotient(half);
+    out.push_back(std::move(a));
+  }
+  return out;
+}
+
+/// Runs `world`'s body 0 through the protocol; compares each step's positions with the
+/// reference (`compare`) or appends them to `record`.
+Run run_protocol(World& world, const Protocol& p, bool record_q, bool compare, std::vector<Mat3X>* record = nullptr,
+                 const std::function<void(double)>& on_step = {}) {
+  Run run;
+  std::vector<double> ms;
+  double sum2 = 0.0;
+  long count = 0;
+  const Registry& reg = world.registry();
+  const SubspaceModel* model = reg.try_get<SubspaceModel>(world.entity(0));
+  for (int s = 0; s < p.steps; ++s) {
+    if (s % kStepsPerForce == 0) {
+      world.clear_forces(0);
+      const Mat3X& acc = p.accel[static_cast<std::size_t>(s / kStepsPerForce)];
+      for (int v = 0; v < static_cast<int>(p.mass.size()); ++v)
+        (void)world.apply_vertex_force(0, v, p.mass[v] * acc.col(v), (kStepsPerForce - 0.5) * p.dt);
+    }
+    const auto t0 = Clock::now();
+    const StepStatus st = world.step();
+    const double t = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+    if (st.failed()) {
+      run.failure = "step " + std::to_string(s) + " failed: " + st.message;
+      run.error = kInf;
+      return run;
+    }
+    if (s > 0) ms.push_back(t);
+    if (record_q && model) {
+      std::vector<VecX> qs;
+      for (Entity de : model->domains) qs.push_back(reg.get<ReducedState>(de).q);
+      run.q.push_back(std::move(qs));
+    }
+    if (record) record->push_back(world.positions(0));
+    if (on_step) on_step(static_cast<double>(s + 1) / p.steps);
+    if (compare) {
+      const Mat3X x = world.positions(0);
+      const double d2 = (x - p.reference[static_cast<std::size_t>(s)]).colwise().squaredNorm().sum();
+      if (!std::isfinite(d2)) {
+        run.failure = "non-finite positions at step " + std::to_string(s);
+        return run;
+      }
+      sum2 += d2, count += x.cols();
+    }
+  }
+  run.ms = ms.empty() ? 0.0 : median(ms);
+  run.error = count > 0 ? std::sqrt(sum2 / count) / p.diagonal : 0.0;
+  return run;
+}
+
+// Squared truncation error of each domain's run for r = 0..R: Σ_t ‖U[:, r:] q[r:]‖² (the
+// frame's rotation leaves the norm alone), made non-increasing in r.
+std::vector<std::vector<double>> truncation_curves(const std::vector<std::vector<VecX>>& q,
+                                                   const std::vector<const MatX*>& U) {
+  std::vector<std::vector<double>> curves(U.size());
+  for (std::size_t d = 0; d < U.size(); ++d) {
+    const int R = static_cast<int>(U[d]->cols());
+    std::vector<double>& c = curves[d];
+    c.assign(static_cast<std::size_t>(R) + 1, 0.0);
+    for (const auto& step : q) {
+      const VecX& qd = step[d];
+      for (int r = 0; r < R; ++r) c[static_cast<std::size_t>(r)] += (U[d]->rightCols(R - r) * qd.tail(R - r)).squaredNorm();
+    }
+    for (int r = R - 1; r >= 0; --r) c[static_cast<std::size_t>(r)] = std::max(c[static_cast<std::size_t>(r)], c[static_cast<std::size_t>(r) + 1]);
+  }
+  return curves;
+}
+
+// "<stem>.<16 hex>.<ext>" → the key.
+bool key_from_name(const std::string& name, std::uint64_t& key) {
+  const auto dot = name.rfind('.');
+  if (dot == std::string::npos || dot < 17 || name[dot - 17] != '.') return false;
+  const std::string hex = name.substr(dot - 16, 16);
+  char* end = nullptr;
+  key = std::strtoull(hex.c_str(), &end, 16);
+  return end == hex.c_str() + 16;
+}
+
+void put_u32(std::string& b, std::uint32_t v) { b.append(reinterpret_cast<const char*>(&v), 4); }
+void put_f64(std::string& b, double v) { b.append(reinterpret_cast<const char*>(&v), 8); }
+
+}  // namespace
+
+std::string budget_file_bytes(std::uint64_t key, const BudgetReport& c) {
+  std::string b(kMagic, 8);
+  put_u32(b, kBudgetFormatVersion);
+  b.append(reinterpret_cast<const char*>(&key), 8);
+  put_u32(b, static_cast<std::uint32_t>(c.domain_count));
+  put_u32(b, static_cast<std::uint32_t>(c.modes.size()));
+  for (int m : c.modes) put_u32(b, static_cast<std::uint32_t>(m));
+  put_u32(b, static_cast<std::uint32_t>(c.linear_modes));
+  put_u32(b, static_cast<std::uint32_t>(c.newton_iterations));
+  put_u32(b, (c.cubature ? 1u : 0u) | (c.met ? 2u : 0u));
+  for (double v : {c.target, c.cubature_tolerance, c.predicted_error, c.exact_error, c.finest_error, c.predicted_ms,
+                   c.finest_ms, c.reference_seconds, c.search_seconds})
+    put_f64(b, v);
+  put_u32(b, static_cast<std::uint32_t>(c.simulations));
+  const std::uint64_t sum = Hasher().bytes(b.data(), b.size()).digest();
+  b.append(reinterpret_cast<const char*>(&sum), 8);
+  return b;
+}
+
+Result<BudgetReport> load_budget_file_bytes(const std::string& b, std::uint64_t key, const std::string& name) {
+  auto bad = [&](const std::string& why) { return Error{name, 0, "", "not a usable budget file: " + why}; };
+  std::size_t at = 0;
+  auto take = [&](void* out, std::size_t n) {
+    if (b.size() < at + n) return false;
+    std::memcpy(out, b.data() + at, n);
+    at += n;
+    return true;
+  };
+  char magic[8];
+  std::uint32_t version = 0, domain_count = 0, count = 0;
+  std::uint64_t stored = 0;
+  if (!take(magic, 8) || std::memcmp(magic, kMagic, 8) != 0) return bad("wrong magic");
+  if (!take(&version, 4) || version != kBudgetFormatVersion) return bad("format version " + std::to_string(version));
+  if (!take(&stored, 8) || stored != key) return bad("made for other settings (key differs)");
+  if (!take(&domain_count, 4) || domain_count > 1000) return bad("domain count " + std::to_string(domain_count));
+  if (!take(&count, 4) || count < 1 || count > 1000 || (domain_count != 0 && count != domain_count))
+    return bad(std::to_string(count) + " mode counts");
+  if (b.size() != 8 + 4 + 8 + 4 + 4 + 4 * static_cast<std::size_t>(count) + 3 * 4 + 9 * 8 + 4 + 8) return bad("wrong size");
+  std::uint64_t sum = 0;
+  std::memcpy(&sum, b.data() + b.size() - 8, 8);
+  if (Hasher().bytes(b.data(), b.size() - 8).digest() != sum) return bad("checksum mismatch");
+  BudgetReport c;
+  c.domain_count = static_cast<int>(domain_count);
+  for (std::uint32_t d = 0; d < count; ++d) {
+    std::uint32_t m = 0;
+    take(&m, 4);
+    if (m > 200) return bad("domain " + std::to_string(d) + " has " + std::to_string(m) + " modes");
+    c.modes.push_back(static_cast<int>(m));
+  }
+  std::uint32_t lin = 0, newton = 0, flags = 0, sims = 0;
+  take(&lin, 4), take(&newton, 4), take(&flags, 4);
+  if (lin < 1 || lin > 200) return bad("linear_modes " + std::to_string(lin));
+  if (newton < 1 || newton > 50) return bad("newton_iterations " + std::to_string(newton));
+  if (flags > 3) return bad("flags");
+  double* fields[] = {&c.target, &c.cubature_tolerance, &c.predicted_error, &c.exact_error, &c.finest_error,
+                      &c.predicted_ms, &c.finest_ms, &c.reference_seconds, &c.search_seconds};
+  for (double* f : fields) {
+    take(f, 8);
+    if (!std::isfinite(*f) || *f < 0.0) return bad("a negative or non-finite value");
+  }
+  if (c.cubature_tolerance >= 1.0) return bad("cubature tolerance " + std::to_string(c.cubature_tolerance));
+  take(&sims, 4);
+  c.linear_modes = static_cast<int>(lin);
+  c.newton_iterations = static_cast<int>(newton);
+  c.cubature = flags & 1u;
+  c.met = flags & 2u;
+  c.simulations = static_cast<int>(sims);
+  c.file = name;
+  return c;
+}
+
+BodyDesc apply_budget(const BodyDesc& desc, const BudgetReport& c) {
+  BodyDesc d = desc;
+  d.budget = BudgetDesc{};
+  if (c.domain_count > 0) {
+    // A candidate count of 1 is one domain (METIS wants two parts or more).
+    d.partition.method = c.domain_count == 1 ? PartitionMethod::Single : PartitionMethod::Metis;
+    d.partition.count = c.domain_count;
+  }
+  d.basis.modes = c.modes.empty() ? d.basis.modes : std::max(1, *std::max_element(c.modes.begin(), c.modes.end()));
+  d.basis.linear_modes = c.linear_modes;
+  d.basis.domain_modes.clear();
+  for (int k = 0; k < static_cast<int>(c.modes.size()); ++k) d.basis.domain_modes.emplace_back(k, c.modes[k]);
+  d.newton_iterations = c.newton_iterations;
+  d.cubature.tolerance = c.cubature_tolerance;
+  return d;
+}
+
+std::vector<int> cheapest_modes(const std::vector<std::vector<double>>& curves, double allowance2) {
+  std::vector<int> r(curves.size(), 0);
+  double total = 0.0;
+  for (const auto& c : curves) total += c.front();
+  auto cost = [](int m) { return static_cast<double>((m + 6) * (m + 6)); };
+  while (total > allowance2) {
+    int best = -1;
+    double best_rate = -1.0;
+    for (std::size_t d = 0; d < curves.size(); ++d) {
+      const int m = r[d];
+      // Look ahead a few modes: a curve can be flat for one mode and fall at the next (a
+      // symmetric pair), which a one-mode rate would never buy.
+      for (int k = 1; k <= 4 && m + k < static_cast<int>(curves[d].size()); ++k) {
+        const double rate = (curves[d][m] - curves[d][m + k]) / (cost(m + k) - cost(m));
+        if (rate > best_rate) best_rate = rate, best = static_cast<int>(d);
+      }
+    }
+    if (best < 0) break;  // every domain at its largest count
+    // Take one mode of the best domain (the look-ahead only ranks).
+    total -= curves[best][r[best]] - curves[best][r[best] + 1];
+    ++r[best];
+  }
+  return r;
+}
+
+namespace {
+
+/// What one partition's search needs from the caller.
+struct SearchContext {
+  const SceneDesc& sub;          ///< the scene runs are built in (bodies replaced)
+  const CreateOptions& options;
+  const Protocol& protocol;
+  Warnings& warnings;
+  std::function<void(const std::string&, double)> progress;  ///< fraction of this search
+  bool first_world = true;       ///< only the first world's warnings are the body's
+};
+
+Result<std::unique_ptr<World>> make_world(SearchContext& ctx, const BodyDesc& d, const CreateOptions& o) {
+  SceneDesc s = ctx.sub;
+  s.bodies = {d};
+  Warnings w;
+  auto made = World::create(s, w, o);
+  if (ctx.first_world)
+    for (auto& m : w) ctx.warnings.push_back(m);
+  ctx.first_world = false;
+  return made;
+}
+
+/// The search on one partition (`base`'s, or METIS into `domain_count` when > 0): the choice and,
+/// in `bakes`, its bases and rules by file name.
+Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, int domain_count,
+                                      std::map<std::string, std::string>& bakes) {
+  const BudgetDesc& budget = base.budget;
+  const int R = budget.max_modes;
+  const int L = pool_linear_modes(base.basis, R);
+  const bool cubature = wants_cubature(base.cubature);
+  const int newton0 = base.newton_iterations > 0 ? base.newton_iterations
+                      : ctx.sub.settings.newton_iterations > 0 ? ctx.sub.settings.newton_iterations
+                                                               : 1;
+  BodyDesc body = base;
+  body.budget = BudgetDesc{};
+  BudgetReport shape;  // what apply_budget needs for the partition
+  shape.domain_count = domain_count;
+  shape.linear_modes = L;
+  shape.newton_iterations = newton0;
+  shape.cubature_tolerance = base.cubature.tolerance;
+  BodyDesc exact = body;
+  exact.cubature.domain = DomainCubature::Exact;
+  exact.cubature.interface = InterfaceCubature::Exact;
+
+  // The finest model: max_modes everywhere (the scene's per-domain overrides are upper bounds
+  // too), exact forces. Its bake is the one every candidate truncates.
+  BodyDesc finest_desc = apply_budget(exact, shape);
+  finest_desc.basis.modes = R;
+  finest_desc.basis.domain_modes = base.basis.domain_modes;
+  for (auto& [d, m] : finest_desc.basis.domain_modes) m = std::min(m, R);
+  CreateOptions finest_options = ctx.options;
+  finest_options.bake_progress = [&](const std::string&, const std::string& stage, double f) { ctx.progress(stage, 0.1 * f); };
+  auto finest_made = make_world(ctx, finest_desc, finest_options);
+  if (!finest_made.ok()) return finest_made.error();
+  World& finest = *finest_made.value();
+  const Registry& freg = finest.registry();
+  const Entity fe = finest.entity(0);
+  const SubspaceModel& fmodel = freg.get<SubspaceModel>(fe);
+  const PartitionData& part = *freg.get<Partition>(fe).data;
+  const TetMesh& mesh = freg.get<TetMesh>(fe);
+  const int D = part.domain_count();
+  if (fmodel.vertex_mass.size() != ctx.protocol.mass.size())
+    return Error{"", 0, "", "the budget search needs a body whose domains cover its own vertices"};
+  std::vector<const BasisData*> full_bases;
+  for (Entity de : fmodel.domains) full_bases.push_back(freg.get<Basis>(de).data.get());
+  std::vector<int> cap(static_cast<std::size_t>(D));
+  for (int d = 0; d < D; ++d) cap[d] = static_cast<int>(full_bases[d]->U.cols());
+
+  // The bases of a choice: leading columns of the finest (exact: the pool is the same, and the
+  // PCA's columns and their re-orthonormalisation nest), under the name its own bake would have.
+  const std::vector<char>& fixed = freg.get<Pins>(fe).is_pinned;
+  auto hand_over_bases = [&](const BudgetReport& c, std::map<std::string, std::string>& into) {
+    const BodyDesc d = apply_budget(body, c);
+    const std::uint64_t bkey = compute_bake_key(mesh, base.material, fixed, part, d.basis);
+    std::vector<BasisData> bases;
+    for (int k = 0; k < D; ++k) {
+      BasisData b;
+      b.U = full_bases[k]->U.leftCols(c.modes[k]);
+      b.pool_singular_values = full_bases[k]->pool_singular_values.head(
+          std::min<Eigen::Index>(full_bases[k]->pool_singular_values.size(), c.modes[k] + 1));
+      bases.push_back(std::move(b));
+    }
+    const std::string name = bake_file_name(base.name, bkey, ".qbake");
+    into[name] = bake_cache_bytes(bkey, bases);
+    return name;
+  };
+
+  BudgetReport report = shape;
+  report.target = budget.error;
+  report.cubature = cubature;
+  int simulations = 0;
+  // A candidate: its counts, Newton iterations and (when `with_cubature`) tolerance, built with
+  // its bases handed over, run on the protocol.
+  auto evaluate = [&](const BudgetReport& c, bool with_cubature, bool record_q, std::unique_ptr<World>* keep) -> Run {
+    ++simulations;
+    CreateOptions o;
+    o.bakes = ctx.options.bakes;
+    hand_over_bases(c, o.bakes);
+    auto made = make_world(ctx, apply_budget(with_cubature ? body : exact, c), o);
+    if (!made.ok()) {
+      Run r;
+      r.failure = made.error().to_string();
+      return r;
+    }
+    Run r = run_protocol(*made.value(), ctx.protocol, record_q, true);
+    if (keep) *keep = std::move(made.value());
+    return r;
+  };
+
+  const double mode_budget = (cubature ? kModeShare : 1.0) * budget.error;
+  BudgetReport c = report;
+  c.modes = cap;
+  ctx.progress("max_modes, exact forces", 0.15);
+  Run top = evaluate(c, false, true, nullptr);
+  if (top.error > mode_budget && newton0 < 3) {
+    BudgetReport c3 = c;
+    c3.newton_iterations = 3;
+    ctx.progress("max_modes, 3 Newton iterations", 0.25);
+    Run top3 = evaluate(c3, false, true, nullptr);
+    if (top3.error < top.error) top = std::move(top3), c = c3;
+  }
+  if (!std::isfinite(top.error)) return Error{"", 0, "", "the model at max_modes failed on the budget protocol: " + top.failure};
+  report.finest_error = top.error;
+  report.finest_ms = top.ms;
+  BudgetReport chosen = c;
+  double chosen_error = top.error;
+  if (top.error <= mode_budget) {
+    std::vector<const MatX*> U;
+    for (const BasisData* b : full_bases) U.push_back(&b->U);
+    const auto curves = truncation_curves(top.q, U);
+    const double n_samples = static_cast<double>(ctx.protocol.steps) * mesh.vertex_count();
+    auto counts_for = [&](double allowance) {
+      const double a = allowance * ctx.protocol.diagonal;
+      return cheapest_modes(curves, a * a * n_samples);
+    };
+    // Halve the allowance from the mode share until a candidate meets it; the first that does
+    // is the cheapest this search finds (a bisection step between it and the last failure
+    // then buys back what the halving overshot).
+    double fail_a = 0.0, ok_a = 0.0;
+    for (int k = 0; k <= kMaxHalvings; ++k) {
+      const double a = mode_budget * std::ldexp(1.0, -k);
+      BudgetReport cand = c;
+      cand.modes = counts_for(a);
+      ctx.progress("modes for allowance " + std::to_string(a), 0.3 + 0.06 * k);
+      const Run r = evaluate(cand, false, false, nullptr);
+      if (r.error <= mode_budget) {
+        chosen = cand, chosen_error = r.error, ok_a = a;
+        break;
+      }
+      fail_a = a;
+    }
+    if (ok_a > 0.0 && fail_a > 0.0) {
+      const double a = std::sqrt(ok_a * fail_a);
+      BudgetReport cand = c;
+      cand.modes = counts_for(a);
+      if (cand.modes != chosen.modes) {
+        const Run r = evaluate(cand, false, false, nullptr);
+        if (r.error <= mode_budget) chosen = cand, chosen_error = r.error;
+      }
+    }
+  }
+  report.modes = chosen.modes;
+  report.newton_iterations = chosen.newton_iterations;
+  report.exact_error = report.predicted_error = chosen_error;
+
+  // Cubature for the chosen counts: the scene's tolerance, then a third and a ninth of it.
+  if (cubature) {
+    double tol = base.cubature.tolerance;
+    for (int k = 0; k < 3; ++k) {
+      BudgetReport cand = report;
+      cand.cubature_tolerance = tol;
+      ctx.progress("cubature at tolerance " + std::to_string(tol), 0.8 + 0.06 * k);
+      std::unique_ptr<World> kept;
+      const Run r = evaluate(cand, true, false, &kept);
+      if (std::isfinite(r.error)) {
+        report.cubature_tolerance = tol;
+        report.predicted_error = r.error;
+        report.predicted_ms = r.ms;
+        // Hand the trained rules to the body's own build (the bake folder has them too).
+        const BakeFiles f = kept->bake_files(0);
+        const auto* m = kept->registry().try_get<SubspaceModel>(kept->entity(0));
+        std::uint64_t ckey = 0;
+        if (m && m->cubature && !f.cubature.empty() && key_from_name(f.cubature, ckey))
+          bakes[f.cubature] = cubature_cache_bytes(ckey, *m->cubature);
+        if (r.error <= budget.error) break;
+      }
+      if (tol <= 0.0) break;
+      tol /= 3.0;
+    }
+  } else {
+    // Time the chosen model (the search's runs timed other candidates).
+    const Run r = evaluate(report, false, false, nullptr);
+    report.predicted_ms = r.ms;
+    if (std::isfinite(r.error)) report.predicted_error = r.error;
+  }
+  report.met = report.predicted_error <= budget.error;
+  report.simulations = simulations;
+  hand_over_bases(report, bakes);
+  return report;
+}
+
+}  // namespace
+
+Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc, const CreateOptions& options,
+                                    Warnings& warnings, std::map<std::string, std::string>& bakes) {
+  const auto t_start = Clock::now();
+  const BudgetDesc& budget = desc.budget;
+  const std::string where = scene.path + ": body." + desc.name + ".budget";
+  auto blame = [&](const std::string& why) { return Error{scene.path, 0, "body." + desc.name + ".budget", why}; };
+  // A description made in code is checked as the scene parser checks one.
+  if (desc.method == BodyMethod::Full || desc.method == BodyMethod::Springs)
+    return blame("a budget chooses a reduced model: it applies to methods subspace, multidomain and twostep");
+  if (!desc.attachments.empty())
+    return blame("a budget's full-space reference does not model attachments to rigid bodies; give the modes by hand");
+  if (!(budget.error > 0.0 && budget.error < 0.5) || budget.max_modes < 1 || budget.max_modes > 200 ||
+      (budget.reference_steps != 0 && (budget.reference_steps < 4 || budget.reference_steps > 2000)) ||
+      !(budget.max_ms >= 0.0) || budget.domain_counts.size() > 16)
+    return blame("error must lie in (0, 0.5), max_modes in [1, 200], reference_steps in [4, 2000] (or 0), max_ms >= 0, "
+                 "at most 16 domain counts");
+  for (int k : budget.domain_counts)
+    if (k < 1 || k > 1000) return blame("domain counts lie in [1, 1000]");
+  auto progress = [&](const std::string& stage, double f) {
+    if (options.bake_progress) options.bake_progress(desc.name, "budget: " + stage, f);
+  };
+
+  // The scene every run of the search is built in: this body alone, no rigid bodies, no
+  // contact, at rest (the protocol starts there), the scene's dt and gravity.
+  SceneDesc sub;
+  sub.path = scene.path;
+  sub.key_lines = scene.key_lines;
+  sub.settings = scene.settings;
+  sub.bake_dir = scene.bake_dir;
+  BodyDesc base = desc;
+  base.contact_enabled = false;
+  base.sleep_auto = false;
+  base.sleep.enabled = false;
+  base.initial.velocity = base.initial.angular_velocity = Vec3::Zero();
+
+  // The full-space body: the reference, and the mesh, masses and pins the key is made of.
+  BodyDesc full = base;
+  full.budget = BudgetDesc{};
+  full.method = BodyMethod::Full;
+  full.has_domains = false;
+  full.cubature = CubatureSettingsDesc{};
+  SceneDesc full_scene = sub;
+  full_scene.bodies = {full};
+  Warnings ignored;
+  auto full_made = World::create(full_scene, ignored, CreateOptions{});
+  if (!full_made.ok()) return blame("the full-space reference could not be built: " + full_made.error().to_string());
+  World& fw = *full_made.value();
+  const TetMesh& mesh = fw.registry().get<TetMesh>(fw.entity(0));
+
+  // What the choice depends on: the body (mesh, pins, material, damping, partition, basis,
+  // cubature), the protocol and solver settings, the budget. A change to any of them searches again.
+  Hasher hk;
+  hk.value(kBudgetFormatVersion).matrix(mesh.rest_positions).vector(mesh.tets);
+  hk.vector(fw.registry().get<Pins>(fw.entity(0)).is_pinned);
+  hk.value(static_cast<int>(desc.method)).value(static_cast<int>(desc.material.model)).value(desc.material.youngs_modulus);
+  hk.value(desc.material.poisson_ratio).value(desc.material.density).value(desc.damping.alpha).value(desc.damping.beta);
+  const PartitionSettings& ps = desc.partition;
+  hk.value(desc.has_domains).value(static_cast<int>(ps.method)).value(ps.count).value(ps.seed);
+  for (const auto& pl : ps.planes) hk.matrix(pl);
+  for (const auto& [lo, hi] : ps.boxes) hk.matrix(lo).matrix(hi);
+  hk.string(ps.labels_path).vector(ps.label_values).vector(budget.domain_counts).value(budget.single_domain);
+  if (!ps.labels_path.empty() && std::filesystem::exists(ps.labels_path)) {
+    std::ifstream in(ps.labels_path, std::ios::binary);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    hk.string(ss.str());
+  }
+  hk.value(static_cast<int>(desc.basis.method)).value(static_cast<int>(desc.basis.region)).value(desc.basis.linear_modes);
+  hk.vector(desc.basis.domain_modes);
+  hk.value(budget.error).value(budget.max_ms).value(budget.max_modes).value(budget.reference_steps);
+  hk.value(scene.settings.dt).matrix(scene.settings.gravity).value(scene.settings.newton_iterations).value(desc.newton_iterations);
+  hk.value(static_cast<int>(scene.settings.inertia)).value(static_cast<int>(scene.settings.tangent));
+  hk.value(static_cast<int>(scene.settings.angular_momentum)).value(scene.settings.newton_tolerance);
+  const auto& cs = desc.cubature;
+  hk.value(static_cast<int>(cs.domain)).value(static_cast<int>(cs.interface)).value(cs.samples).value(cs.tolerance);
+  hk.value(cs.training_poses).value(static_cast<int>(cs.training)).value(cs.seed);
+  const std::uint64_t key = hk.digest();
+  const std::string file = bake_file_name(desc.name, key, ".qbudget");
+  const std::string path = scene.bake_dir.empty() ? std::string() : (std::filesystem::path(scene.bake_dir) / file).string();
+
+  // A valid earlier choice: memory first (a game's asset pack), then the bake folder. Its bases
+  // and rules are there too (written by the search); the body's build checks that they fit.
+  if (!options.force_bake) {
+    const std::string* bytes = nullptr;
+    std::string from_file;
+    if (auto it = options.bakes.find(file); it != options.bakes.end()) {
+      bytes = &it->second;
+    } else if (!path.empty() && std::filesystem::exists(path)) {
+      std::ifstream in(path, std::ios::binary);
+      std::stringstream ss;
+      ss << in.rdbuf();
+      from_file = ss.str();
+      bytes = &from_file;
+    }
+    if (bytes) {
+      auto cached = load_budget_file_bytes(*bytes, key, path.empty() ? file : path);
+      if (cached.ok()) {
+        cached->from_cache = true;
+        cached->file = file;
+        return cached;
+      }
+      warnings.push_back(cached.error().to_string() + "; searching again");
+    }
+  }
+
+  // The protocol and its full-space reference.
+  Protocol protocol;
+  protocol.steps = budget.reference_steps > 0 ? budget.reference_steps
+                                              : std::max(24, static_cast<int>(std::ceil(1.0 / scene.settings.dt - 1e-9)));
+  protocol.dt = scene.settings.dt;
+  protocol.mass = fw.registry().get<FemModel>(fw.entity(0)).vertex_mass;
+  protocol.accel = protocol_loads(mesh.rest_positions, protocol.steps, desc.cubature.seed);
+  protocol.diagonal = (mesh.rest_positions.rowwise().maxCoeff() - mesh.rest_positions.rowwise().minCoeff()).norm();
+  double reference_seconds = 0.0;
+  {
+    progress("full-space reference", 0.0);
+    const auto t0 = Clock::now();
+    const Run r = run_protocol(fw, protocol, false, false, &protocol.reference,
+                               [&](double f) { progress("full-space reference", 0.3 * f); });
+    if (!r.failure.empty()) return blame("the full-space reference failed: " + r.failure);
+    reference_seconds = seconds_since(t0);
+  }
+
+  // Each partition's search; the cheapest that meets the target wins (else the most accurate).
+  std::vector<int> counts = budget.domain_counts;
+  if (counts.empty()) counts = {0};
+  const bool single_already = !desc.has_domains || desc.partition.method == PartitionMethod::Single ||
+                              std::find(counts.begin(), counts.end(), 1) != counts.end();
+  if (budget.single_domain && !single_already) counts.push_back(1);
+  BudgetReport best;
+  std::map<std::string, std::string> best_bakes;
+  bool have = false;
+  int simulations = 0;
+  for (std::size_t i = 0; i < counts.size(); ++i) {
+    const double f0 = 0.3 + 0.7 * i / counts.size(), f1 = 0.3 + 0.7 * (i + 1) / counts.size();
+    const std::string label = counts[i] > 0 ? std::to_string(counts[i]) + " domains: " : std::string();
+    SearchContext ctx{sub, options, protocol, warnings,
+                      [&](const std::string& stage, double f) { progress(label + stage, f0 + (f1 - f0) * f); }};
+    std::map<std::string, std::string> found;
+    auto r = search_partition(ctx, base, counts[i], found);
+    if (!r.ok()) return blame((counts[i] > 0 ? std::to_string(counts[i]) + " domains: " : std::string()) + r.error().to_string());
+    simulations += r->simulations;
+    const bool better = !have || (r->met && !best.met) ||
+                        (r->met == best.met && (r->met ? r->predicted_ms < best.predicted_ms
+                                                       : r->predicted_error < best.predicted_error));
+    if (better) best = std::move(r.value()), best_bakes = std::move(found), have = true;
+  }
+  best.simulations = simulations;
+  best.reference_seconds = reference_seconds;
+  best.search_seconds = seconds_since(t_start);
+  best.file = file;
+  char buf[320];
+  if (best.finest_error > (best.cubature ? kModeShare : 1.0) * budget.error) {
+    std::snprintf(buf, sizeof buf, "%s: the budget error %.3g cannot be met: max_modes = %d with %d Newton iterations gives %.3g; using it",
+                  where.c_str(), budget.error, budget.max_modes, best.newton_iterations, best.finest_error);
+    warnings.push_back(buf);
+  } else if (!best.met) {
+    std::snprintf(buf, sizeof buf, "%s: the budget error %.3g is not met with cubature (%.3g at tolerance %.3g; exact forces %.3g)",
+                  where.c_str(), budget.error, best.predicted_error, best.cubature_tolerance, best.exact_error);
+    warnings.push_back(buf);
+  }
+  if (budget.max_ms > 0.0 && best.predicted_ms > budget.max_ms) {
+    std::snprintf(buf, sizeof buf, "%s: the model meeting error %.3g takes %.3g ms/step here, over max_ms = %.3g",
+                  where.c_str(), budget.error, best.predicted_ms, budget.max_ms);
+    warnings.push_back(buf);
+  }
+  progress("done", 1.0);
+  bakes = std::move(best_bakes);
+  const std::string bytes = budget_file_bytes(key, best);
+  bakes[file] = bytes;
+  if (!scene.bake_dir.empty()) {
+    // The chosen bases under their own name (its rules were written by the search's world), so
+    // a later load finds all three files.
+    for (const auto& [name, b] : bakes) {
+      if (name == file || name.size() < 6 || name.compare(name.size() - 6, 6, ".qbake") != 0) continue;
+      const std::string bpath = (std::filesystem::path(scene.bake_dir) / name).string();
+      if (!std::filesystem::exists(bpath))
+        if (auto st = write_file_atomic(bpath, b); !st.ok()) warnings.push_back("bake cache not written: " + st.error().to_string());
+    }
+    if (auto st = write_file_atomic(path, bytes); !st.ok()) warnings.push_back("budget file not written: " + st.error().to_string());
+  }
+  return best;
+}
+
+}  // namespace quilt

@@ -1,0 +1,65 @@
+// The error budget's search (issue 18): from `[body.budget] error = E`, the bake chooses
+// each domain's mode count (0 = rigid), the Newton iteration count and the cubature tolerance
+// that meet E at least cost, and says what it predicts.
+//
+// The measure is the pareto's (RMS over a run of every vertex's distance to the reference,
+// over the rest bounding-box diagonal), on the budget protocol: the scene's dt and gravity
+// plus a smooth random load (an affine acceleration field over the bounding box, up to 2 g,
+// changed every 12 steps), for `reference_steps` steps (default one second) from rest, against
+// the same run in full space. The full-space run is the search's one expensive part (a Newton
+// solve a step; on a 100K-tet body about 5 s each); everything else is reduced simulation.
+// The load does not depend on the partition, so one reference serves every candidate
+// partition: the body's own, one domain (`single_domain`), METIS counts (`count = "auto"`);
+// the cheapest that meets the target wins.
+//
+// The search: bake once at max_modes per domain (one pool, so every smaller count is a
+// leading subset of its columns: truncations are exact bakes of that count, handed over in
+// memory, never re-baked); simulate it with exact forces (if it misses the mode share of the
+// budget with one Newton step, with three); from its run, each domain's truncation error
+// curve — how much of its deformation the first r modes leave out; for an allowance a, the
+// cheapest counts whose summed truncation error is below a (greedy on error removed per
+// unit of cost, cost (r + 6)² per domain); the allowance is found by simulating candidates,
+// halving from the mode share until one meets it (truncation error underestimates the
+// simulated error: a domain's missing deformation moves everything beyond it). Cubature is
+// trained last, for the chosen counts, at the scene's tolerance, then a third and a ninth of
+// it until the total meets E. The predicted error is the chosen model's measured error on
+// the protocol (cubature included); the predicted ms/step, its median on this machine.
+//
+// A choice is cached in the bake folder (<body>.<key>.qbudget, the key covering what the
+// search depends on) with its bases and rules, so a scene loads it instead of searching again;
+// the file is untrusted input: checked field by field, and searched again when anything is off
+// or the body cannot be built with it.
+#pragma once
+#include <map>
+#include <string>
+#include <vector>
+
+#include "quilt/components/budget.hpp"
+#include "quilt/engine/error.hpp"
+#include "quilt/engine/io/scene_desc.hpp"
+#include "quilt/world.hpp"
+
+namespace quilt {
+
+/// The budget file's bytes for `choice`, and the choice back from them (why not, naming
+/// `name`, when they are not a budget file of this key). Whether its counts fit the body's
+/// partition is the body's build to check (World::create searches again when they do not).
+std::string budget_file_bytes(std::uint64_t key, const BudgetReport& choice);
+Result<BudgetReport> load_budget_file_bytes(const std::string& bytes, std::uint64_t key, const std::string& name);
+
+/// `desc` with the choice applied: per-domain modes (all of them, as overrides), the pool,
+/// Newton iterations and cubature tolerance; the budget cleared.
+BodyDesc apply_budget(const BodyDesc& desc, const BudgetReport& choice);
+
+/// The cheapest per-domain counts (each ≤ its `curves[d].size() − 1`) whose summed squared
+/// truncation error Σ_d curves[d][r_d] is at most `allowance2`: greedy on the error removed
+/// per unit of cost (r + 6)². `curves[d][r]` must not rise with r.
+std::vector<int> cheapest_modes(const std::vector<std::vector<double>>& curves, double allowance2);
+
+/// The choice for `desc` (which has a budget): from the bake folder or memory when a valid one
+/// is there (unless options.force_bake), else searched (and written there). `bakes` receives the chosen bases (and the
+/// budget file) by file name, for the body's build to read instead of baking again.
+Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc, const CreateOptions& options,
+                                    Warnings& warnings, std::map<std::string, std::string>& bakes);
+
+}  // namespace quilt
