@@ -35,7 +35,8 @@ double seconds_since(Clock::time_point t0) { return std::chrono::duration<double
 const double kInf = std::numeric_limits<double>::infinity();
 
 constexpr char kMagic[8] = {'Q', 'U', 'I', 'L', 'T', 'B', 'G', 'T'};
-constexpr std::uint32_t kBudgetFormatVersion = 1;
+// 2: the search also tries equal counts (bisection); a choice of an earlier search is searched again.
+constexpr std::uint32_t kBudgetFormatVersion = 2;
 // The training protocol's forces (reduced_training.cpp): a random acceleration of up to 2 g
 // per domain, held 12 steps.
 constexpr int kStepsPerForce = 12;
@@ -43,6 +44,8 @@ constexpr int kStepsPerForce = 12;
 constexpr double kModeShare = 0.8;
 // Halvings of the allowance tried before the search takes max_modes everywhere.
 constexpr int kMaxHalvings = 6;
+// Steps timed per candidate (after its protocol run).
+constexpr int kTimedSteps = 9;
 
 bool wants_cubature(const CubatureSettingsDesc& c) {
   return c.domain != DomainCubature::Exact || c.interface != InterfaceCubature::Exact;
@@ -139,6 +142,17 @@ Run run_protocol(World& world, const Protocol& p, bool record_q, bool compare, s
         return run;
       }
       sum2 += d2, count += x.cols();
+    }
+  }
+  // The protocol holds a force on every vertex, which a scene does not: the reported cost is
+  // that of a few steps after the loads are released (a step's cost does not depend on the state).
+  if (compare) {
+    world.clear_forces(0);
+    ms.clear();
+    for (int s = 0; s < kTimedSteps; ++s) {
+      const auto t0 = Clock::now();
+      if (world.step().failed()) break;
+      ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
     }
   }
   run.ms = ms.empty() ? 0.0 : median(ms);
@@ -452,6 +466,30 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
         const Run r = evaluate(cand, false, false, nullptr);
         if (r.error <= mode_budget) chosen = cand, chosen_error = r.error;
       }
+    }
+    // The same count in every domain, by bisection: the truncation curves measure each domain's
+    // own deformation, not what it moves beyond it (a root's bending swings the whole limb), and
+    // on armadillo_101k's 11 domains every allowance above failed. Whichever of the two costs
+    // less wins.
+    if (D > 1) {
+      auto cost = [](const std::vector<int>& m) {
+        double x = 0;
+        for (int r : m) x += (r + 6.0) * (r + 6.0);
+        return x;
+      };
+      int lo = 0, hi = R;
+      std::vector<int> best_uniform = cap;
+      double best_uniform_error = top.error;
+      while (hi - lo > 1) {
+        const int mid = (lo + hi) / 2;
+        BudgetReport cand = c;
+        for (int d = 0; d < D; ++d) cand.modes[d] = std::min(mid, cap[d]);
+        ctx.progress("uniform " + std::to_string(mid) + " modes", 0.6 + 0.02 * (R - hi + lo));
+        const Run r = evaluate(cand, false, false, nullptr);
+        if (r.error <= mode_budget) hi = mid, best_uniform = cand.modes, best_uniform_error = r.error;
+        else lo = mid;
+      }
+      if (cost(best_uniform) < cost(chosen.modes)) chosen.modes = best_uniform, chosen_error = best_uniform_error;
     }
   }
   report.modes = chosen.modes;

@@ -20,7 +20,9 @@
 // cheapest counts whose summed truncation error is below a (greedy on error removed per
 // unit of cost, cost (r + 6)² per domain); the allowance is found by simulating candidates,
 // halving from the mode share until one meets it (truncation error underestimates the
-// simulated error: a domain's missing deformation moves everything beyond it). Cubature is
+// simulated error: a domain's missing deformation moves everything beyond it); and, with
+// several domains, the smallest equal count meeting it by bisection — the cheaper of the two
+// (by the cost model) is taken. Cubature is
 // trained last, for the chosen counts, at the scene's tolerance, then a third and a ninth of
 // it until the total meets E. The predicted error is the chosen model's measured error on
 // the protocol (cubature included); the predicted ms/step, its median on this machine.
