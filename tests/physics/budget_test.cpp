@@ -37,6 +37,8 @@ SceneDesc bar_scene(double target, bool cubature, const std::string& scratch) {
   b.mesh = MeshSource{};
   b.mesh.tets = test::unstructured_bar(3e-5, "budget_mesh");
   if (target > 0) b.budget.error = target;
+  b.budget.max_modes = 16;       // the targets here need at most 9; 40 (the default) only costs time
+  b.budget.reference_steps = 30; // half the default second: the sag check below runs 1.5 s
   if (cubature) {
     b.cubature.domain = DomainCubature::Optimized;
     b.cubature.interface = InterfaceCubature::Uniform;
@@ -103,7 +105,7 @@ TEST(Budget, TheChoiceMeetsItsTargetOnTheScenesOwnSag) {
     EXPECT_EQ(r->cubature, k.cubature);
     if (!k.single_domain) EXPECT_EQ(r->modes.size(), 3u);
     // Cheaper than the model it searched down from.
-    EXPECT_LT(total_modes(*r), static_cast<int>(r->modes.size()) * 40);
+    EXPECT_LT(total_modes(*r), static_cast<int>(r->modes.size()) * scene.bodies[0].budget.max_modes);
     // The body runs what the report says: its domains' mode counts.
     const SubspaceModel& m = w->registry().get<SubspaceModel>(w->entity(0));
     EXPECT_EQ(m.modes, r->modes);
@@ -151,7 +153,8 @@ TEST(Budget, AnUnmeetableTargetWarnsAndKeepsTheFinestModel) {
 }
 
 TEST(Budget, TheChoiceIsCachedReloadedBitExactAndAHostileFileIsSearchedAgain) {
-  const SceneDesc scene = bar_scene(1e-2, true, "budget_cache");
+  SceneDesc scene = bar_scene(1e-2, true, "budget_cache");
+  scene.bodies[0].budget.single_domain = false;  // one partition: the file, not the search, is tested
   clear(scene.bake_dir);
   auto first = build(scene);
   ASSERT_TRUE(first);
