@@ -477,14 +477,14 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
         for (int r : m) x += (r + 6.0) * (r + 6.0);
         return x;
       };
-      int lo = 0, hi = R;
+      int lo = 0, hi = R, step = 0;
       std::vector<int> best_uniform = cap;
       double best_uniform_error = top.error;
       while (hi - lo > 1) {
         const int mid = (lo + hi) / 2;
         BudgetReport cand = c;
         for (int d = 0; d < D; ++d) cand.modes[d] = std::min(mid, cap[d]);
-        ctx.progress("uniform " + std::to_string(mid) + " modes", 0.6 + 0.02 * (R - hi + lo));
+        ctx.progress("uniform " + std::to_string(mid) + " modes", std::min(0.8, 0.6 + 0.03 * step++));
         const Run r = evaluate(cand, false, false, nullptr);
         if (r.error <= mode_budget) hi = mid, best_uniform = cand.modes, best_uniform_error = r.error;
         else lo = mid;
