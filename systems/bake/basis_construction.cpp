@@ -220,6 +220,13 @@ Result<ModePool> compute_mode_pool(const TetMesh& mesh, const Material& material
   return pool;
 }
 
+int pool_linear_modes(const BasisSettings& settings, int max_modes) {
+  const bool derivatives = settings.method != BasisMethod::Linear;
+  int L = settings.linear_modes;
+  while ((derivatives ? L + L * (L + 1) / 2 : L) < max_modes) ++L;
+  return L;
+}
+
 Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const Material& material,
                                                     const VecX& vertex_mass,
                                                     const std::vector<char>& pinned,
@@ -243,14 +250,11 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
       if (dom == d) r = m;
     return r;
   };
-  // The pool must hold the largest per-domain count: L linear modes give L + L(L+1)/2 vectors
-  // with derivatives, L without. Raising L only where it is short leaves other bakes unchanged.
+  // The pool must hold the largest per-domain count.
   int max_modes = settings.modes;
   for (const auto& [dom, m] : settings.domain_modes) max_modes = std::max(max_modes, m);
-  int linear_modes = settings.linear_modes;
-  if (settings.method != BasisMethod::Complete)
-    while ((derivatives ? linear_modes + linear_modes * (linear_modes + 1) / 2 : linear_modes) < max_modes)
-      ++linear_modes;
+  const int linear_modes =
+      settings.method == BasisMethod::Complete ? settings.linear_modes : pool_linear_modes(settings, max_modes);
   const std::vector<char> no_pins(mesh.vertex_count(), 0);
   const std::vector<char>& pins = pinned.empty() ? no_pins : pinned;
 

@@ -41,6 +41,11 @@ struct PoolSource {
   const std::vector<int>* vertex = nullptr;
 };
 
+/// The pool's linear modes L for `max_modes` per domain: settings.linear_modes, raised until the
+/// pool (L + L(L+1)/2 with derivatives, L without) holds max_modes vectors. Raising L only where
+/// it is short leaves other bakes unchanged.
+int pool_linear_modes(const BasisSettings& settings, int max_modes);
+
 Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const Material& material,
                                                     const VecX& vertex_mass,
                                                     const std::vector<char>& pinned,

@@ -24,6 +24,7 @@
 #include "quilt/engine/io/cubature_cache.hpp"
 #include "quilt/engine/util/hash.hpp"
 #include "quilt/engine/util/profile.hpp"
+#include "systems/bake/basis_construction.hpp"
 #include "systems/bake/body_bake.hpp"
 
 namespace quilt {
@@ -49,14 +50,6 @@ constexpr int kTimedSteps = 9;
 
 bool wants_cubature(const CubatureSettingsDesc& c) {
   return c.domain != DomainCubature::Exact || c.interface != InterfaceCubature::Exact;
-}
-
-// The pool's linear modes for `max_modes` per domain (build_domain_bases raises them the same way).
-int pool_linear_modes(const BasisSettings& b, int max_modes) {
-  int L = b.linear_modes;
-  const bool derivatives = b.method != BasisMethod::Linear;
-  while ((derivatives ? L + L * (L + 1) / 2 : L) < max_modes) ++L;
-  return L;
 }
 
 /// One body's run of the budget protocol.
