@@ -31,6 +31,11 @@ struct DomainForces {
   VecX vertex_force;
   SparseMat vertex_stiffness;
   MatX stiffness_basis;
+  /// A full-space domain (DomainInfo::full_space): the column of U holding each of its 3n
+  /// dofs (−1: pinned) and U's entry there (1/√m), so Uᵀf and UᵀKU are read off f and the
+  /// sparse K in O(nnz) instead of the dense products' O(n³).
+  std::vector<int> dof_column;
+  VecX dof_scale;
 };
 
 }  // namespace quilt

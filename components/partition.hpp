@@ -18,7 +18,13 @@ struct DomainInfo {
   double mass = 0.0;           ///< Σ m_k, kg
   Vec3 rest_com = Vec3::Zero();       ///< c̄_i, m
   Mat3 rest_inertia = Mat3::Zero();   ///< J_i = Σ m_k (|X̂_k|² I − X̂_k X̂_kᵀ) about c̄_i, kg m²
-  bool anchored = false;       ///< holds a pinned vertex: no rigid unknowns
+  bool anchored = false;       ///< holds a pinned vertex, or is full-space: no rigid unknowns
+  /// Simulated in full space (paper §7, interface domains): its vertices' world velocities
+  /// are unknowns of the unified solve. Kept in the domain layout as an anchored domain
+  /// (frame fixed at rest, R = I) whose basis is the complete mass-scaled identity
+  /// U = M^(-1/2) over its free vertices, so q = M^(1/2) u and q̇ = M^(1/2) u̇ — the same
+  /// rows, coupling and solve as any domain, with no rigid motion of its own.
+  bool full_space = false;
   int pieces = 1;              ///< connected pieces (via own elements); > 1 is warned about
 };
 
@@ -55,6 +61,16 @@ struct PartitionSettings {
   std::vector<std::pair<Vec3, Vec3>> boxes;  ///< Boxes: (min, max) corners, m
   std::string labels_path;             ///< Labels: text file, one integer per vertex (any ids; renumbered densely in order of first appearance)
   std::vector<int> label_values;       ///< Labels without a file: one label per vertex, in memory
+  /// Full-space domains (paper §7): the vertices inside any of these boxes (rest positions
+  /// after [body.initial], m) leave the method's partition and form full-space domains, one
+  /// per connected region.                                         [[body.full_space]] box
+  std::vector<std::pair<Vec3, Vec3>> full_space_boxes;
+  /// Also every coupling layer of the method's partition (the vertices of its coupling
+  /// tets), grown by `full_space_rings` rings of tets.   [body.domains] full_space_interfaces
+  bool full_space_interfaces = false;
+  int full_space_rings = 0;                                   ///< [body.domains] full_space_rings
+
+  bool has_full_space() const { return !full_space_boxes.empty() || full_space_interfaces; }
 };
 
 /// How a body's bake went (for `quilt bake` and messages).

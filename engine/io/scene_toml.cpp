@@ -591,6 +591,15 @@ Status read_domains_and_basis(Table& t, const std::filesystem::path& scene_dir, 
     }
     if (p.method == PartitionMethod::Labels && p.labels_path.empty())
       return dom->error_here("method \"labels\" needs 'labels = \"FILE\"' (one integer per vertex)");
+    QUILT_TRY(fsi, dom->boolean("full_space_interfaces", false));
+    QUILT_TRY(rings, dom->integer("full_space_rings", 0));
+    if (rings < 0 || rings > 64) return dom->error(*dom->find("full_space_rings"), "full_space_rings", "must lie in [0, 64] (rings of tets)");
+    if (dom->find("full_space_rings") && !fsi)
+      return dom->error(*dom->find("full_space_rings"), "full_space_rings", "grows the full-space interfaces: set full_space_interfaces = true");
+    if (fsi && b.method != BodyMethod::Multidomain)
+      return dom->error(*dom->find("full_space_interfaces"), "full_space_interfaces", "needs method \"multidomain\" (its coupling layers become full-space domains)");
+    p.full_space_interfaces = fsi;
+    p.full_space_rings = static_cast<int>(rings);
     QUILT_TRY_STATUS(dom->check_unknown());
   }
   QUILT_TRY(basis, t.table("basis"));
@@ -748,6 +757,15 @@ Status read_body(Table& t, const std::filesystem::path& scene_dir, const LoadLim
     QUILT_TRY_STATUS(p.check_unknown());
   }
   QUILT_TRY_STATUS(read_domains_and_basis(t, scene_dir, b));
+  QUILT_TRY(full_space, t.tables("full_space"));
+  for (auto& f : full_space) {
+    Vec3 lo, hi;
+    QUILT_TRY_STATUS(read_box(f, lo, hi));
+    if (b.method != BodyMethod::Multidomain && b.method != BodyMethod::Subspace)
+      return f.error_here("full-space domains apply to methods \"multidomain\" and \"subspace\"");
+    b.partition.full_space_boxes.emplace_back(lo, hi);
+    QUILT_TRY_STATUS(f.check_unknown());
+  }
   QUILT_TRY(newton, t.integer("newton_iterations", 0));
   if (newton < 0 || newton > 50)
     return t.error(*t.find("newton_iterations"), "newton_iterations", "must lie in [1, 50] (or 0 for [solver] newton_iterations)");

@@ -116,6 +116,7 @@ void add_bake_command(CLI::App& app, int& exit_code) {
           freqs += buf;
         }
         if (bd.U.cols() == 0) freqs = "rigid";
+        if (p.domains[d].full_space) freqs = "full space (every vertex dof)";
         std::printf("  %6d %8zu %8zu %9zu %6ld %8s  %s\n", d, p.domains[d].vertices.size(),
                     p.domains[d].elements.size(), iface, static_cast<long>(bd.U.cols()),
                     p.domains[d].anchored ? "yes" : "no", freqs.c_str());
@@ -127,7 +128,8 @@ void add_bake_command(CLI::App& app, int& exit_code) {
         const CubatureData& c = *model->cubature;
         std::printf("  cubature: training %.1f s, optimization %.1f s\n", c.training_seconds, c.optimization_seconds);
         for (std::size_t d = 0; d < c.domain.size(); ++d)
-          if (bases[d]->data->U.cols() == 0) std::printf("    domain %zu: rigid, no rule\n", d);
+          if (p.domains[d].full_space) std::printf("    domain %zu: full space, exact\n", d);
+          else if (bases[d]->data->U.cols() == 0) std::printf("    domain %zu: rigid, no rule\n", d);
           else std::printf("    domain %zu: %zu of %zu elements, training error %.4f\n", d, c.domain[d].elements.size(),
                       p.domains[d].elements.size(), c.domain[d].training_error);
         for (std::size_t g = 0; g < c.group.size(); ++g) {

@@ -286,6 +286,22 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
       X_hat.col(k) = mesh.rest_positions.col(dom.vertices[k]) - dom.rest_com;
       m[k] = vertex_mass[dom.vertices[k]];
     }
+    if (dom.full_space) {
+      // A full-space domain (paper §7): every free vertex's three world displacements,
+      // mass-scaled so UᵀMU = I like any basis. No rigid projection (its frame stays at rest)
+      // and no sandwich terms (an anchored frame has no fictitious forces); no PCA, so the
+      // mode overrides do not apply to it.
+      int free_dofs = 0;
+      for (int k = 0; k < nd; ++k) free_dofs += pins[dom.vertices[k]] ? 0 : 3;
+      auto basis = std::make_shared<BasisData>();
+      basis->U = MatX::Zero(3 * nd, free_dofs);
+      for (int k = 0, j = 0; k < nd; ++k)
+        if (!pins[dom.vertices[k]])
+          for (int a = 0; a < 3; ++a) basis->U(3 * k + a, j++) = 1.0 / std::sqrt(m[k]);
+      out[d].sandwich = std::make_shared<SandwichData>(compute_sandwich_terms(MatX::Zero(3 * nd, 0), X_hat, m));
+      out[d].basis = std::move(basis);
+      continue;
+    }
     if (modes_of(d) == 0) {
       // A rigid domain: no deformation columns; its frame's rigid motion is all it has.
       auto basis = std::make_shared<BasisData>();

@@ -19,6 +19,12 @@ std::uint64_t compute_bake_key(const TetMesh& mesh, const Material& material,
   h.value(static_cast<int>(material.model)).value(material.youngs_modulus);
   h.value(material.poisson_ratio).value(material.density);
   h.vector(pinned).vector(partition.domain_of_vertex);
+  // Which domains are full-space (a box partition can give the same labels without them);
+  // hashed only when there are some, so the keys of every other bake stay as they were.
+  std::vector<int> full_space;
+  for (int d = 0; d < partition.domain_count(); ++d)
+    if (partition.domains[d].full_space) full_space.push_back(d);
+  if (!full_space.empty()) h.string("full_space").vector(full_space);
   h.value(static_cast<int>(basis.method)).value(static_cast<int>(basis.region));
   h.value(basis.modes).value(basis.linear_modes).vector(basis.domain_modes);
   return h.digest();
@@ -120,7 +126,9 @@ Result<BodyBake> bake_body(const TetMesh& mesh, const Material& material, const 
         m[k] = vertex_mass[dom.vertices[k]];
       }
       DomainBasis db;
-      db.sandwich = std::make_shared<const SandwichData>(compute_sandwich_terms(bases[d].U, X_hat, m));
+      // A full-space domain's frame is anchored: no fictitious forces, no sandwich terms.
+      db.sandwich = std::make_shared<const SandwichData>(
+          compute_sandwich_terms(dom.full_space ? MatX::Zero(3 * nd, 0) : bases[d].U, X_hat, m));
       db.basis = std::make_shared<const BasisData>(std::move(bases[d]));
       out.domains.push_back(std::move(db));
     }

@@ -381,8 +381,9 @@ double group_rule_error(Registry& registry, Entity body, int g, const ElementRul
 
 int training_pose_count(const CubatureSettingsDesc& s, const SubspaceModel& model) {
   if (s.training_poses > 0) return s.training_poses;
-  int r = 0;
-  for (int m : model.modes) r = std::max(r, m);
+  int r = 0;  // full-space domains get no rule: their r does not count
+  for (std::size_t d = 0; d < model.modes.size(); ++d)
+    if (!model.partition->domains[d].full_space) r = std::max(r, model.modes[d]);
   return std::max(40, 2 * r);
 }
 
@@ -409,8 +410,10 @@ Result<CubatureData> fit_cubature(Registry& registry, Entity body, const Cubatur
   if (s.domain == DomainCubature::Optimized) {
     for (std::size_t d = 0; d < pd.refs.size(); ++d) {
       report("cubature: domain " + std::to_string(d), 0.5 * static_cast<double>(d) / pd.refs.size());
-      if (pd.refs[d].r == 0) {
-        out.domain.emplace_back();  // a rigid domain has no reduced force to fit
+      if (pd.refs[d].r == 0 || pd.refs[d].info->full_space) {
+        // A rigid domain has no reduced force to fit; a full-space one is always exact (paper
+        // §7: cuts change its elements, and a rule per vertex dof would save nothing).
+        out.domain.emplace_back();
         continue;
       }
       const DomainTraining t = domain_training(model, pd, static_cast<int>(d), poses);
@@ -431,8 +434,12 @@ Result<CubatureData> fit_cubature(Registry& registry, Entity body, const Cubatur
   }
   if (s.interface != InterfaceCubature::Exact) {
     for (std::size_t g = 0; g < model.groups.size(); ++g) {
-      if (!model.groups[g].assembly) {
-        out.group.emplace_back();
+      const auto& owners = model.groups[g].owners;
+      const bool touches_full_space = std::any_of(owners.begin(), owners.end(), [&](int o) {
+        return model.partition->domains[o].full_space;
+      });
+      if (!model.groups[g].assembly || touches_full_space) {
+        out.group.emplace_back();  // coupling with a full-space domain is always exact (issue 17)
         continue;
       }
       report("cubature: interface group " + std::to_string(g), 0.5 + 0.5 * static_cast<double>(g) / model.groups.size());

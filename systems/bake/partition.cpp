@@ -333,6 +333,66 @@ Result<std::vector<int>> file_labels(const TetMesh& mesh, const PartitionSetting
   return renumber_dense(raw);
 }
 
+// Paper §7: the vertices in the full-space boxes, and with full_space_interfaces those of the
+// method's coupling tets grown by `rings` rings of tets, leave the method's domains and form
+// full-space domains, one per region connected through shared tets. The method's domains keep
+// their order (renumbered densely: one the carve empties vanishes); the regions follow, in the
+// order of their smallest vertex. `flag` marks the full-space vertices.
+Status carve_full_space(const TetMesh& mesh, const PartitionSettings& s, std::vector<int>& label,
+                        std::vector<char>& flag) {
+  const int n = mesh.vertex_count();
+  for (size_t b = 0; b < s.full_space_boxes.size(); ++b) {
+    const auto& [lo, hi] = s.full_space_boxes[b];
+    if (!lo.allFinite() || !hi.allFinite() || (lo.array() > hi.array()).any())
+      return Error{"", 0, "full_space", "box " + std::to_string(b) + " needs finite corners with min <= max"};
+  }
+  if (s.full_space_rings < 0 || s.full_space_rings > 64)
+    return settings_error("full_space_rings " + std::to_string(s.full_space_rings) + " must lie in [0, 64]");
+  flag.assign(static_cast<size_t>(n), 0);
+  for (int v = 0; v < n; ++v) {
+    const Vec3 x = mesh.rest_positions.col(v);
+    for (const auto& [lo, hi] : s.full_space_boxes)
+      if ((x.array() >= lo.array()).all() && (x.array() <= hi.array()).all()) flag[v] = 1;
+  }
+  if (s.full_space_interfaces) {
+    for (const auto& t : mesh.tets)
+      if (label[t[0]] != label[t[1]] || label[t[0]] != label[t[2]] || label[t[0]] != label[t[3]])
+        for (int v : t) flag[v] = 1;
+    for (int ring = 0; ring < s.full_space_rings; ++ring) {
+      std::vector<char> grown = flag;
+      for (const auto& t : mesh.tets)
+        if (flag[t[0]] || flag[t[1]] || flag[t[2]] || flag[t[3]])
+          for (int v : t) grown[v] = 1;
+      flag.swap(grown);
+    }
+  }
+  const int flagged = static_cast<int>(std::count(flag.begin(), flag.end(), 1));
+  if (flagged == 0)
+    return Error{"", 0, s.full_space_boxes.empty() ? kKey : "full_space",
+                 s.full_space_boxes.empty() ? "full_space_interfaces: the partition has no coupling tets (one domain)"
+                                            : "no vertex lies inside the full-space boxes"};
+  DisjointSets sets(n);
+  for (const auto& t : mesh.tets)
+    for (int a = 0; a < 4; ++a)
+      for (int b = a + 1; b < 4; ++b)
+        if (flag[t[a]] && flag[t[b]]) sets.unite(t[a], t[b]);
+  std::vector<int> rest_raw;  // the method's labels of the vertices that stay, in vertex order
+  for (int v = 0; v < n; ++v)
+    if (!flag[v]) rest_raw.push_back(label[v]);
+  const std::vector<int> rest = renumber_dense(rest_raw);
+  const int kept = rest.empty() ? 0 : *std::max_element(rest.begin(), rest.end()) + 1;
+  std::unordered_map<int, int> region;  // root → domain id
+  for (int v = 0, i = 0; v < n; ++v) {
+    if (!flag[v]) {
+      label[v] = rest[i++];
+      continue;
+    }
+    auto [it, fresh] = region.try_emplace(sets.find(v), kept + static_cast<int>(region.size()));
+    label[v] = it->second;
+  }
+  return Ok{};
+}
+
 }  // namespace
 
 Result<PartitionData> compute_partition(const TetMesh& mesh, const VecX& vertex_mass,
@@ -388,11 +448,18 @@ Result<PartitionData> compute_partition(const TetMesh& mesh, const VecX& vertex_
 
   PartitionData out;
   out.domain_of_vertex = std::move(labels).value();
+  const int method_domains = n == 0 ? 0 : *std::max_element(out.domain_of_vertex.begin(),
+                                                            out.domain_of_vertex.end()) + 1;
+  if (method == PartitionMethod::Metis && method_domains != settings.count)
+    warnings.push_back("metis: asked for " + std::to_string(settings.count) + " domains, got " +
+                       std::to_string(method_domains) + " non-empty ones");
+  std::vector<char> full_space;
+  if (settings.has_full_space()) {
+    auto carved = carve_full_space(mesh, settings, out.domain_of_vertex, full_space);
+    if (!carved.ok()) return carved.error();
+  }
   const int d = n == 0 ? 0 : *std::max_element(out.domain_of_vertex.begin(),
                                                out.domain_of_vertex.end()) + 1;
-  if (method == PartitionMethod::Metis && d != settings.count)
-    warnings.push_back("metis: asked for " + std::to_string(settings.count) + " domains, got " +
-                       std::to_string(d) + " non-empty ones");
 
   // ---- 2. vertices and local indices ---------------------------------------------------------
   out.domains.resize(static_cast<size_t>(d));
@@ -441,9 +508,10 @@ Result<PartitionData> compute_partition(const TetMesh& mesh, const VecX& vertex_
   for (int i = 0; i < d; ++i) {
     DomainInfo& dom = out.domains[i];
     const int nv = static_cast<int>(dom.vertices.size());
+    if (!full_space.empty() && nv > 0 && full_space[dom.vertices.front()]) dom.full_space = dom.anchored = true;
     if (nv < 4 || dom.elements.empty())
-      return Error{"", 0, kKey,
-                   "domain " + std::to_string(i) + " (" + mname + "): " + std::to_string(nv) +
+      return Error{"", 0, dom.full_space ? "full_space" : kKey,
+                   "domain " + std::to_string(i) + " (" + (dom.full_space ? "full-space" : mname) + "): " + std::to_string(nv) +
                        (nv == 1 ? " vertex and " : " vertices and ") +
                        std::to_string(dom.elements.size()) +
                        " own elements; a domain needs at least 4 vertices and one own element"};

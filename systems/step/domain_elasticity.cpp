@@ -24,6 +24,16 @@ void init_domain_forces(const SubspaceModel& model, std::vector<DomainRef>& doma
     f.internal.setZero(d.r);
     f.stiffness.setZero(d.r, d.r);
     f.fictitious.setZero(d.r);
+    f.dof_column.clear();
+    if (d.info->full_space) {
+      // The basis is the mass-scaled identity (build_domain_bases): one entry per column.
+      const MatX& U = d.basis->U;
+      f.dof_column.assign(U.rows(), -1);
+      f.dof_scale.setZero(U.rows());
+      for (Eigen::Index j = 0; j < U.cols(); ++j)
+        for (Eigen::Index i = 0; i < U.rows(); ++i)
+          if (U(i, j) != 0.0) f.dof_column[i] = static_cast<int>(j), f.dof_scale[i] = U(i, j);
+    }
   }
 }
 
@@ -88,7 +98,13 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
       return;
     }
     update_needed_vertices(model, i, out);
-    if (out.local_all || !d.rows) {
+    if (!out.dof_column.empty()) {
+      const VecX& rest = model.assembly->rest_x;
+      for (std::size_t k = 0; k < d.info->vertices.size(); ++k)
+        out.local_positions.segment<3>(3 * k) = rest_local(rest, *d.info, d.info->vertices[k]);
+      for (std::size_t j = 0; j < out.dof_column.size(); ++j)
+        if (out.dof_column[j] >= 0) out.local_positions[j] += out.dof_scale[j] * d.reduced->q[out.dof_column[j]];
+    } else if (out.local_all || !d.rows) {
       compute_local_positions(model.assembly->rest_x, *d.info, *d.basis, d.reduced->q, out.local_positions);
     } else {
       // A few hundred vertices' contiguous rows instead of streaming all of U (≈0.9 MB a domain).
@@ -117,6 +133,26 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
     out.energy = st.energy;
     out.clamped_elements = st.clamped_elements;
     out.inverted_elements = st.inverted_elements;
+    if (!out.dof_column.empty()) {
+      // Full-space domain: Uᵀf and UᵀKU entry by entry (U = M^(-1/2) on the free dofs).
+      out.internal.setZero();
+      for (std::size_t i = 0; i < out.dof_column.size(); ++i)
+        if (out.dof_column[i] >= 0) out.internal[out.dof_column[i]] = out.dof_scale[i] * out.vertex_force[i];
+      if (stiffness) {
+        out.stiffness.setZero();
+        const SparseMat& K = out.vertex_stiffness;
+        for (int j = 0; j < K.outerSize(); ++j) {
+          const int cj = out.dof_column[j];
+          if (cj < 0) continue;
+          for (SparseMat::InnerIterator it(K, j); it; ++it) {
+            const int ci = out.dof_column[it.index()];
+            if (ci >= 0) out.stiffness(ci, cj) += out.dof_scale[it.index()] * it.value() * out.dof_scale[j];
+          }
+        }
+        symmetrize(out.stiffness);
+      }
+      return;
+    }
     const MatX& U = d.basis->U;
     out.internal.noalias() = U.transpose() * out.vertex_force;
     if (stiffness) {

@@ -7,6 +7,7 @@
 #include "quilt/engine/contact/rigid_world.hpp"
 
 #include <chrono>
+#include <algorithm>
 #include <set>
 
 #include <Eigen/Cholesky>
@@ -33,10 +34,67 @@ void analyze_unified_system(const SubspaceModel& model, UnifiedSystem& sys) {
   for (int i = 0; i < static_cast<int>(model.size.size()); ++i) blocks.insert({i, i});
   for (const auto& [a, b] : p.off_diagonal) blocks.insert({a, b}), blocks.insert({b, a});
   sys.blocks.assign(blocks.begin(), blocks.end());
+  // A full-space domain's block is sparse: its entries are those of K between vertices that
+  // share a tet (own or coupling), and a coupling group joins the rows of its full-space
+  // vertices to every column of a subspace owner (dense there) or to the other full-space
+  // vertices of the group. The dense blocks stay whole.
+  const PartitionData& part = *model.partition;
+  auto full = [&](int d) { return part.domains[d].full_space; };
+  // Column of U holding a full-space domain's local dof (−1: pinned): U = M^(-1/2) on the free dofs.
+  auto column = [&](int d, int dof) {
+    const RowMatX& U = model.basis_rows[d];
+    for (Eigen::Index j = 0; j < U.cols(); ++j)
+      if (U(dof, j) != 0.0) return static_cast<int>(j);
+    return -1;
+  };
+  std::vector<std::vector<int>> dof_column(model.size.size());
+  for (std::size_t d = 0; d < model.size.size(); ++d)
+    if (full(static_cast<int>(d))) {
+      dof_column[d].resize(model.basis_rows[d].rows());
+      for (int k = 0; k < static_cast<int>(dof_column[d].size()); ++k) dof_column[d][k] = column(static_cast<int>(d), k);
+    }
   std::vector<Eigen::Triplet<double>> trip;
-  for (const auto& [a, b] : blocks)
+  // Rows (global) of the unknowns that (domain d, local vertex k) moves.
+  auto vertex_rows = [&](int d, int k, std::vector<int>& rows) {
+    rows.clear();
+    if (!full(d)) {
+      for (int i = 0; i < model.size[d]; ++i) rows.push_back(model.offset[d] + i);
+      return;
+    }
+    for (int a = 0; a < 3; ++a)
+      if (const int c = dof_column[d][3 * k + a]; c >= 0) rows.push_back(model.offset[d] + c);
+  };
+  std::vector<int> ra, rb;
+  for (std::size_t d = 0; d < model.size.size(); ++d) {
+    if (!full(static_cast<int>(d))) continue;
+    for (const auto& t : model.domain_assembly[d]->tets)
+      for (int a : t)
+        for (int b : t) {
+          vertex_rows(static_cast<int>(d), a, ra);
+          vertex_rows(static_cast<int>(d), b, rb);
+          for (int i : ra)
+            for (int j : rb) trip.emplace_back(i, j, 1.0);
+        }
+  }
+  for (const CouplingGroup& g : model.groups) {
+    const bool any_full = std::any_of(g.owners.begin(), g.owners.end(), full);
+    if (!any_full || !g.assembly) continue;
+    for (const auto& t : g.assembly->tets)
+      for (int a : t)
+        for (int b : t) {
+          const int da = g.owners[g.vertex_slot[a]], db = g.owners[g.vertex_slot[b]];
+          if (!full(da) && !full(db)) continue;  // a dense block below
+          vertex_rows(da, g.vertex_local[a], ra);
+          vertex_rows(db, g.vertex_local[b], rb);
+          for (int i : ra)
+            for (int j : rb) trip.emplace_back(i, j, 1.0);
+        }
+  }
+  for (const auto& [a, b] : blocks) {
+    if (full(a) || full(b)) continue;
     for (int j = 0; j < model.size[b]; ++j)
       for (int i = 0; i < model.size[a]; ++i) trip.emplace_back(model.offset[a] + i, model.offset[b] + j, 1.0);
+  }
   sys.A_sparse.resize(model.dimension, model.dimension);
   sys.A_sparse.setFromTriplets(trip.begin(), trip.end());
   sys.A_sparse.makeCompressed();

@@ -585,11 +585,14 @@ Status build_subspace_model(BodyBuild& b) {
   SubspaceModel& sm = b.registry.get<SubspaceModel>(b.entity);
   sm.cubature = std::make_shared<const CubatureData>(std::move(cub.value()));
   for (std::size_t g = 0; g < sm.cubature->group.size() && g < sm.groups.size(); ++g)
-    if (sm.groups[g].assembly && sm.cubature->group[g].elements.empty())
+    if (sm.groups[g].assembly && sm.cubature->group[g].elements.empty() &&
+        std::none_of(sm.groups[g].owners.begin(), sm.groups[g].owners.end(),
+                     [&](int o) { return sm.partition->domains[o].full_space; }))
       b.warnings.push_back(b.scene.path + ": '" + b.key("cubature") + "': interface group " + std::to_string(g) +
                            " got an empty rule (its training forces were zero); it is evaluated exactly");
   for (std::size_t d = 0; d < sm.cubature->domain.size(); ++d)
-    if (sm.cubature->domain[d].elements.empty() && !sm.domain_assembly[d]->tets.empty() && sm.modes[d] > 0)
+    if (sm.cubature->domain[d].elements.empty() && !sm.domain_assembly[d]->tets.empty() && sm.modes[d] > 0 &&
+        !sm.partition->domains[d].full_space)
       b.warnings.push_back(b.scene.path + ": '" + b.key("cubature") + "': domain " + std::to_string(d) +
                            " got an empty rule (its training forces were zero); it is evaluated exactly");
   // Non-uniform interface weights make A asymmetric: Cholesky no longer applies.

@@ -538,6 +538,9 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
     return blame("a budget chooses a reduced model: it applies to methods subspace, multidomain and twostep");
   if (!desc.attachments.empty())
     return blame("a budget's full-space reference does not model attachments to rigid bodies; give the modes by hand");
+  if (desc.partition.has_full_space())
+    return blame("a budget does not yet choose modes around full-space domains ([[body.full_space]], full_space_interfaces); "
+                 "give the modes by hand");
   if (!(budget.error > 0.0 && budget.error < 0.5) || budget.max_modes < 1 || budget.max_modes > 200 ||
       (budget.reference_steps != 0 && (budget.reference_steps < 4 || budget.reference_steps > 2000)) ||
       !(budget.max_ms >= 0.0) || budget.domain_counts.size() > 16)

@@ -51,7 +51,7 @@ TEST(SceneAssets, EveryCommittedSceneParses) {
 
 TEST(SceneAssets, ShippedScenesBuildAndStep) {
   const std::set<std::string> scenes = {"cantilever.toml", "beam_two_domains.toml", "beam.toml", "hammock.toml",
-                                        "drop.toml", "box_on_hammock.toml"};
+                                        "drop.toml", "box_on_hammock.toml", "beam_full_space.toml"};
   int built = 0;
   for (const fs::path& p : committed_scenes()) {
     if (!scenes.count(p.filename().string()) || reads_shared(p)) continue;
