@@ -87,6 +87,15 @@ struct CreateOptions {
   LoadLimits limits;
 };
 
+/// What World::cut did.
+struct CutResult {
+  int domain = -1;            ///< the full-space domain that was cut
+  int separated_faces = 0;    ///< tet faces parted
+  int new_vertices = 0;       ///< vertex copies made: body vertex ids from the old count on
+  std::vector<int> pieces;    ///< vertex count of each connected piece of the body, largest first
+  std::string warning;        ///< non-empty when the cut parted nothing (then nothing changed)
+};
+
 class World {
  public:
   /// Builds a world from a parsed scene: loads meshes, applies pins and probes, bakes.
@@ -167,6 +176,16 @@ class World {
   Status sleep(BodyId);
   bool asleep(BodyId) const;
   Status set_state(BodyId, const VecX& x, const VecX& v);
+  /// Cuts the body (paper §7): inside the disc of `radius` (0: the whole plane) through `point`
+  /// with `normal` (world coordinates, now), the faces between tets of the full-space domain
+  /// nearest `point` whose centroids lie on opposite sides are parted, and each vertex on them
+  /// is split into one copy per group of its tets still joined through faces. Copies take
+  /// their original's position and velocity (mass and momenta are unchanged); the surface
+  /// gains the cut faces; vertex ids below the old count keep naming the same vertices. Refused,
+  /// changing nothing, when the point lies in a subspace domain or the disc would part a
+  /// subspace domain's tets (a subspace basis spans the uncut mesh only). Wakes the body.
+  /// States saved before a cut no longer restore (the layout changed).
+  Result<CutResult> cut(BodyId, const Vec3& point, const Vec3& normal, double radius = 0.0);
 
   /// The dynamic state (time, every domain's frame and q, full-space x and v). Restoring it
   /// and stepping gives bit-identical results to never having left it.

@@ -77,7 +77,9 @@ StepStatus StabilityCheck::run(Registry& registry, const StepContext& ctx) {
           // passing the energy bounds). Since UᵀMU = I, ‖q‖/√m is the RMS vertex displacement.
           const double size = std::sqrt(d.info->rest_inertia.trace() / (2.0 * d.info->mass));
           const double rms = d.reduced->q.norm() / std::sqrt(d.info->mass);
-          if (d.info->mass > 0.0 && rms > 10.0 * size) {
+          // A full-space domain's q is its world displacement (a cut-off piece falls far), not a
+          // deformation: the energy bounds below stand for it.
+          if (d.info->mass > 0.0 && rms > 10.0 * size && !d.info->full_space) {
             if (status.ok()) {
               status.set(StepFlag::EnergyJump);
               char buf[160];

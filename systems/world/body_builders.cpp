@@ -395,6 +395,32 @@ Status build_render_surface(BodyBuild& b) {
     surf.embedding = std::move(emb);
     return Ok{};
   }
+  if (desc.method == BodyMethod::Springs) {
+    // Boundary faces over the body's vertices, domains through the split's runtime copies.
+    std::vector<int> owner;
+    const auto faces = compute_boundary_faces(m, &owner);
+    std::vector<int> local(n, -1);
+    for (const auto& f : faces)
+      for (int v : f) local[v] = 0;
+    for (int v = 0; v < n; ++v)
+      if (local[v] == 0) {
+        local[v] = static_cast<int>(surf.vertices.size());
+        surf.vertices.push_back(v);
+      }
+    surf.point_count = static_cast<int>(surf.vertices.size());
+    surf.triangles.reserve(faces.size());
+    for (const auto& f : faces) surf.triangles.push_back({local[f[0]], local[f[1]], local[f[2]]});
+    for (int v : surf.vertices) surf.vertex_domain.push_back(domain_of(v));
+    surf.coupling_triangle.assign(faces.size(), 0);
+    return Ok{};
+  }
+  fill_boundary_surface(m, partition.get(), surf);
+  return Ok{};
+}
+
+void fill_boundary_surface(const TetMesh& m, const PartitionData* partition, RenderSurface& surf) {
+  const int n = m.vertex_count();
+  surf = RenderSurface{};
   // Boundary faces, re-indexed over the vertices they use.
   std::vector<int> owner;
   const auto faces = compute_boundary_faces(m, &owner);
@@ -411,11 +437,14 @@ Status build_render_surface(BodyBuild& b) {
   for (const auto& f : faces) surf.triangles.push_back({local[f[0]], local[f[1]], local[f[2]]});
   if (partition) {
     // Domains of the surface vertices and the faces of coupling elements (paper Fig. 4a).
-    for (int v : surf.vertices) surf.vertex_domain.push_back(domain_of(v));
+    const auto& dv = partition->domain_of_vertex;
+    for (int v : surf.vertices) surf.vertex_domain.push_back(dv[v]);
     surf.coupling_triangle.assign(faces.size(), 0);
-    for (std::size_t f = 0; f < faces.size(); ++f) surf.coupling_triangle[f] = coupling_tet(owner[f]);
+    for (std::size_t f = 0; f < faces.size(); ++f) {
+      const auto& tet = m.tets[static_cast<std::size_t>(owner[f])];
+      surf.coupling_triangle[f] = dv[tet[1]] != dv[tet[0]] || dv[tet[2]] != dv[tet[0]] || dv[tet[3]] != dv[tet[0]];
+    }
   }
-  return Ok{};
 }
 
 Status build_contact_proxies(BodyBuild& b) {

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "quilt/components/partition.hpp"
+#include "quilt/components/render_surface.hpp"
 #include "quilt/components/tet_mesh.hpp"
 #include "quilt/engine/ecs/entity.hpp"
 #include "quilt/engine/error.hpp"
@@ -58,6 +59,9 @@ Status build_probes_and_state(BodyBuild& b);
 Status build_partition_and_bake(BodyBuild& b);
 /// The render surface: a detailed skin embedded in the tets, or the boundary faces.
 Status build_render_surface(BodyBuild& b);
+/// The tet mesh's boundary faces as `surf` (each surface vertex a body vertex), with the
+/// vertices' domains and the coupling faces when there is a partition (over the same vertices).
+void fill_boundary_surface(const TetMesh& mesh, const PartitionData* partition, RenderSurface& surf);
 /// Contact proxies (free boundary vertices by domain) and attached vertices, when the scene
 /// has rigid scenery.
 Status build_contact_proxies(BodyBuild& b);

@@ -37,6 +37,7 @@
 #include "systems/step/subspace_body.hpp"
 #include "quilt/bullet.hpp"
 #include "systems/world/body_builders.hpp"
+#include "systems/world/body_cut.hpp"
 #include "systems/world/budget_search.hpp"
 
 namespace quilt {
@@ -439,6 +440,19 @@ Status World::set_state(BodyId b, const VecX& x, const VecX& v) {
     reconstruct_body(impl_->registry, *m, nullptr, s);  // what the domains can represent
   }
   return Ok{};
+}
+
+Result<CutResult> World::cut(BodyId b, const Vec3& point, const Vec3& normal, double radius) {
+  const int p = impl_->pos(b);
+  if (p < 0) return bad_body(b);
+  auto r = cut_body(impl_->registry, impl_->bodies[p], point, normal, radius);
+  if (!r.ok()) {
+    Error e = r.error();
+    e.message = "cut: body '" + impl_->names[p] + "': " + e.message;
+    return e;
+  }
+  if (r->separated_faces > 0) wake_body(impl_->registry, impl_->bodies[p]);
+  return r;
 }
 
 WorldState World::state() const {
