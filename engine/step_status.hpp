@@ -13,6 +13,7 @@ enum class StepFlag : std::uint32_t {
   ElementsClamped = 1u << 3,      ///< an invertibility clamp was active in some element (kept)
   MaxSubStepsReached = 1u << 4,   ///< the fixed-step clock dropped time (frame too slow)
   EnergyJump = 1u << 5,           ///< energy grew beyond the bound: step rolled back
+  EventRefused = 1u << 6,         ///< a scene event (a cut) was refused: the step did not run
 };
 
 /// Flags for a step plus a message naming the system and body at fault when it failed.
@@ -26,7 +27,8 @@ struct StepStatus {
   bool failed() const {
     constexpr std::uint32_t kFatal = static_cast<std::uint32_t>(StepFlag::NonFiniteState) |
                                      static_cast<std::uint32_t>(StepFlag::FactorizationFailed) |
-                                     static_cast<std::uint32_t>(StepFlag::EnergyJump);
+                                     static_cast<std::uint32_t>(StepFlag::EnergyJump) |
+                                     static_cast<std::uint32_t>(StepFlag::EventRefused);
     return (flags & kFatal) != 0;
   }
   bool ok() const { return !failed(); }

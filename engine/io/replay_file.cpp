@@ -182,10 +182,36 @@ Status ReplayWriter::write(const std::string& bytes) {
   return Ok{};
 }
 
-Status ReplayWriter::append(const WorldState& s) {
-  if (const std::string bad = layout_mismatch(header_, s); !bad.empty())
+Status ReplayWriter::append(const WorldState& s, const std::vector<ReplayCut>& cuts) {
+  ReplayHeader layout = header_;
+  for (const ReplayCut& c : cuts)
+    if (c.body < 0 || c.body >= static_cast<int>(layout.bodies.size()) || !c.point.allFinite() ||
+        !c.normal.allFinite() || !std::isfinite(c.radius))
+      return Error{path_, 0, "", "replay cut names no body or is not finite"};
+  if (!cuts.empty() && s.bodies.size() == layout.bodies.size())
+    for (std::size_t i = 0; i < s.bodies.size(); ++i) {  // the layout the cuts left, from the frame
+      ReplayBodyLayout& L = layout.bodies[i];
+      L.vertices = L.subspace ? 0 : static_cast<int>(s.bodies[i].x.size() / 3);
+      L.domain_modes.clear();
+      for (const auto& d : s.bodies[i].domains) L.domain_modes.push_back(static_cast<int>(d.q.size()));
+    }
+  if (const std::string bad = layout_mismatch(layout, s); !bad.empty())
     return Error{path_, 0, "", "replay frame does not fit the header: " + bad};
   Out o;
+  o.pod(static_cast<std::uint32_t>(cuts.size()));
+  for (const ReplayCut& c : cuts) {
+    o.pod(static_cast<std::uint32_t>(c.body));
+    o.v3(c.point);
+    o.v3(c.normal);
+    o.pod(c.radius);
+  }
+  if (!cuts.empty())
+    for (const auto& L : layout.bodies) {
+      o.pod(static_cast<std::int32_t>(L.vertices));
+      o.pod(static_cast<std::uint32_t>(L.domain_modes.size()));
+      for (int r : L.domain_modes) o.pod(static_cast<std::int32_t>(r));
+    }
+  header_ = std::move(layout);
   o.pod(static_cast<std::int64_t>(s.step));
   o.pod(s.time);
   for (const auto& b : s.bodies) {
@@ -311,30 +337,57 @@ Result<Replay> read_replay(const std::string& path) {
   }
   if (!in.pod(rigid_count) || rigid_count < 0) return bad("truncated header");
   h.rigid_count = rigid_count;
-  // Bytes of one frame, from the header alone; every declared size must fit the file.
-  std::uint64_t frame_bytes = 16 + static_cast<std::uint64_t>(rigid_count) * 13 * 8;
-  for (const auto& b : h.bodies) {
-    if (!b.subspace) frame_bytes += 6 * 8 * static_cast<std::uint64_t>(b.vertices);
-    for (int m : b.domain_modes) frame_bytes += (3 + 9 + 3 + 3 + 3) * 8 + 2 * 8 * static_cast<std::uint64_t>(m);
-    frame_bytes += 1 + 7 * 8 + island_bytes(rigid_count);
-  }
-  if (frame_count > 0 && (frame_bytes > in.left() || frame_count != in.left() / frame_bytes || in.left() % frame_bytes != 0))
-    return bad("footer declares " + std::to_string(frame_count) + " frames of " + std::to_string(frame_bytes) +
-               " bytes; the file holds " + std::to_string(in.left()) + " bytes of frames");
+  // A frame holds at least its cut count, step, time and each body's sleep state: the declared
+  // count must fit the file before anything is reserved for it. Sizes are then checked frame
+  // by frame, each against the layout its cuts left.
+  const std::uint64_t min_frame_bytes = 4 + 16 + h.bodies.size() * (1 + 7 * 8);
+  if (frame_count > in.left() / min_frame_bytes)
+    return bad("footer declares " + std::to_string(frame_count) + " frames; the file holds " + std::to_string(in.left()) +
+               " bytes of frames");
+  ReplayHeader layout = h;  // the current frame's layout
 
   r.frames.reserve(static_cast<std::size_t>(frame_count));
+  r.cuts.reserve(static_cast<std::size_t>(frame_count));
   for (std::uint64_t i = 0; i < frame_count; ++i) {
+    std::uint32_t n_cuts = 0;
+    if (!in.pod(n_cuts) || !in.fits(n_cuts, 4 + 7 * 8)) return bad("frame " + std::to_string(i) + ": bad cut count");
+    std::vector<ReplayCut> cuts(n_cuts);
+    for (ReplayCut& c : cuts) {
+      std::uint32_t body = 0;
+      if (!in.pod(body) || !in.v3(c.point) || !in.v3(c.normal) || !in.pod(c.radius))
+        return bad("truncated frame " + std::to_string(i));
+      if (body >= h.bodies.size()) return bad("frame " + std::to_string(i) + ": a cut names body " + std::to_string(body));
+      if (!c.point.allFinite() || !c.normal.allFinite() || !(c.normal.norm() > 0.0) || !(c.radius >= 0.0) ||
+          !std::isfinite(c.radius))
+        return bad("frame " + std::to_string(i) + ": a cut is not finite");
+      c.body = static_cast<int>(body);
+    }
+    if (n_cuts > 0)
+      for (auto& L : layout.bodies) {
+        std::int32_t verts = 0;
+        std::uint32_t nd = 0;
+        if (!in.pod(verts) || !in.pod(nd) || verts < 0 || (L.subspace ? verts != 0 : nd != 0) || !in.fits(nd, 4))
+          return bad("frame " + std::to_string(i) + ": bad layout after its cuts");
+        L.vertices = verts;
+        L.domain_modes.resize(nd);
+        for (int& m : L.domain_modes) {
+          std::int32_t x = 0;
+          if (!in.pod(x) || x < 0) return bad("frame " + std::to_string(i) + ": bad layout after its cuts");
+          m = x;
+        }
+      }
+    r.cuts.push_back(std::move(cuts));
     WorldState s;
     std::int64_t step = 0;
     if (!in.pod(step) || !in.pod(s.time)) return bad("truncated frame " + std::to_string(i));
     s.step = step;
-    s.bodies.resize(h.bodies.size());
-    for (std::size_t b = 0; b < h.bodies.size(); ++b) {
-      const auto& L = h.bodies[b];
+    s.bodies.resize(layout.bodies.size());
+    for (std::size_t b = 0; b < layout.bodies.size(); ++b) {
+      const auto& L = layout.bodies[b];
       auto& B = s.bodies[b];
       bool ok = true;
       if (!L.subspace) {
-        ok = in.vec(B.x, 3 * L.vertices) && in.vec(B.v, 3 * L.vertices);
+        ok = in.vec(B.x, 3 * static_cast<Eigen::Index>(L.vertices)) && in.vec(B.v, 3 * static_cast<Eigen::Index>(L.vertices));
       } else {
         B.domains.resize(L.domain_modes.size());
         for (std::size_t d = 0; d < B.domains.size() && ok; ++d) {

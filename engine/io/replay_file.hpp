@@ -3,7 +3,9 @@
 //
 //   "QRP\0" u32 version | header: scene path, overrides, scene hash, dt, threads,
 //                          per body: name, kind, vertices, modes per domain; rigid count
-//   frames: u64 step, f64 time, per body (x, v) or per domain (c, R, v, ω, ω̂_prev, q, q̇)
+//   frames: u32 cut count, per cut (u32 body, point, normal, radius) and, after any cut, every
+//           body's layout again (vertices, modes per domain: a cut changes them);
+//           u64 step, f64 time, per body (x, v) or per domain (c, R, v, ω, ω̂_prev, q, q̇)
 //           then its sleep state (u8 asleep, f64 quiet time, bounds lo, hi, one bit per rigid
 //           body of its island), per rigid (position, quaternion wxyz, v, ω)
 //   footer: "QEND" u64 frame count, u64 FNV-1a of every byte before the footer
@@ -25,7 +27,7 @@
 
 namespace quilt {
 
-inline constexpr std::uint32_t kReplayFormatVersion = 2;  // 2: per body sleep state
+inline constexpr std::uint32_t kReplayFormatVersion = 3;  // 2: per body sleep state; 3: cuts between frames
 
 struct ReplayBodyLayout {
   std::string name;
@@ -44,9 +46,18 @@ struct ReplayHeader {
   int rigid_count = 0;
 };
 
+/// A cut made between two frames (World::cut_log): made on the state of the frame before it,
+/// it gives the layout of the frame after it.
+struct ReplayCut {
+  int body = 0;  ///< index among the header's bodies
+  Vec3 point = Vec3::Zero(), normal = Vec3::UnitX();
+  double radius = 0.0;
+};
+
 struct Replay {
   ReplayHeader header;
   std::vector<WorldState> frames;
+  std::vector<std::vector<ReplayCut>> cuts;  ///< per frame: the cuts made just before it
 };
 
 class ReplayWriter {
@@ -56,8 +67,9 @@ class ReplayWriter {
   ReplayWriter& operator=(ReplayWriter&&) noexcept;
   ~ReplayWriter();  ///< without close(): removes the temporary file
 
-  /// Appends one frame; it must match the header's layout.
-  Status append(const WorldState& state);
+  /// Appends one frame; it must match the header's layout, or the layout the frame's cuts
+  /// (made since the last frame) left.
+  Status append(const WorldState& state, const std::vector<ReplayCut>& cuts = {});
   /// Writes the footer and renames the temporary file to FILE.
   Status close();
   /// Same, but to `path` instead (a failed run's partial replay, beside FILE).

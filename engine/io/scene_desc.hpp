@@ -148,12 +148,25 @@ struct CaptureDesc {
   double ground_z = 0.0;          ///< m; default: lowest point reached
 };
 
+/// [[events]]: something that happens to the world at a time (World::step applies it at the
+/// start of the first step that begins at or after `time`).
+enum class SceneEventAction { Cut };
+struct SceneEvent {
+  double time = 0.0;                  ///< s
+  SceneEventAction action = SceneEventAction::Cut;
+  std::string body;                   ///< the body's name
+  Vec3 point = Vec3::Zero();          ///< cut: a point of the plane, world coordinates, m
+  Vec3 normal = Vec3::UnitX();        ///< cut: the plane's normal
+  double radius = 0.0;                ///< cut: the disc's radius, m (0: the whole plane)
+};
+
 struct SceneDesc {
   std::string path;             ///< scene file (for messages)
   WorldSettings settings;
   std::string bake_dir;         ///< where bake caches live ([simulation] bake_dir, relative to the scene)
   std::vector<BodyDesc> bodies;
   std::vector<RigidDesc> rigids;  ///< [[rigid]]
+  std::vector<SceneEvent> events;  ///< [[events]], in time order (stable for equal times)
   CameraDesc camera;
   LightDesc light;
   CaptureDesc capture;

@@ -5,6 +5,7 @@
 #include "quilt/engine/util/hash.hpp"
 
 #include <algorithm>
+#include <charconv>
 #include <cctype>
 #include <cstdint>
 #include <cstdio>
@@ -1018,6 +1019,33 @@ Result<SceneDesc> parse_scene(const std::string& text, const std::string& name,
         return Error{name, 0, "body." + scene.bodies[bi].name + ".attachments[" + std::to_string(a) + "].rigid",
                      "no [[rigid]] named \"" + want + "\""};
     }
+  QUILT_TRY(events, top.tables("events"));
+  for (auto& et : events) {
+    SceneEvent ev;
+    QUILT_TRY(time, et.number("time", 0.0, true));
+    if (!(time >= 0.0) || !std::isfinite(time)) return et.error(*et.find("time"), "time", "must be a finite time >= 0 (s)");
+    ev.time = time;
+    QUILT_TRY(action, et.string("action", "", true));
+    if (action != "cut") return et.error(*et.find("action"), "action", "expected \"cut\", got \"" + action + "\"");
+    QUILT_TRY(body, et.string("body", "", true));
+    const auto named = std::find_if(scene.bodies.begin(), scene.bodies.end(), [&](const BodyDesc& b) { return b.name == body; });
+    if (named == scene.bodies.end()) return et.error(*et.find("body"), "body", "no [[body]] named \"" + body + "\"");
+    if (!named->partition.has_full_space())
+      return et.error(*et.find("body"), "body", "body \"" + body + "\" has no full-space domain to cut ([[body.full_space]])");
+    ev.body = body;
+    QUILT_TRY(point, et.vec3("point", Vec3::Zero(), true));
+    QUILT_TRY(normal, et.vec3("normal", Vec3::Zero(), true));
+    if (!(normal.norm() > 0.0)) return et.error(*et.find("normal"), "normal", "must not be zero");
+    QUILT_TRY(radius, et.number("radius", 0.0));
+    if (!(radius >= 0.0) || !std::isfinite(radius)) return et.error(*et.find("radius"), "radius", "must be >= 0 (m; 0: the whole plane)");
+    ev.point = point;
+    ev.normal = normal;
+    ev.radius = radius;
+    QUILT_TRY_STATUS(et.check_unknown());
+    scene.events.push_back(ev);
+  }
+  std::stable_sort(scene.events.begin(), scene.events.end(),
+                   [](const SceneEvent& a, const SceneEvent& b) { return a.time < b.time; });
   QUILT_TRY(camera, top.table("camera"));
   if (camera) QUILT_TRY_STATUS(read_camera(*camera, scene.camera));
   QUILT_TRY(light, top.table("light"));
@@ -1031,6 +1059,45 @@ Result<SceneDesc> parse_scene(const std::string& text, const std::string& name,
   scene.source_hash = h.digest();
   scene.overrides = overrides;
   return scene;
+}
+
+Status add_cut_event(SceneDesc& scene, const std::string& spec) {
+  auto bad = [&](const std::string& why) {
+    return Error{"--cut", 0, "", "'" + spec + "': " + why + " (expected TIME:BODY:px,py,pz:nx,ny,nz[:radius])"};
+  };
+  std::vector<std::string> parts;
+  for (std::size_t start = 0;;) {
+    const std::size_t colon = spec.find(':', start);
+    parts.push_back(spec.substr(start, colon == std::string::npos ? std::string::npos : colon - start));
+    if (colon == std::string::npos) break;
+    start = colon + 1;
+  }
+  if (parts.size() != 4 && parts.size() != 5) return bad("needs 4 or 5 fields separated by ':'");
+  auto number = [](const std::string& text, double& out) {
+    if (text.empty()) return false;
+    const char* end = text.data() + text.size();
+    const auto [p, ec] = std::from_chars(text.data(), end, out);
+    return ec == std::errc() && p == end && std::isfinite(out);
+  };
+  auto triple = [&](const std::string& text, Vec3& out) {
+    std::size_t a = text.find(','), b = a == std::string::npos ? a : text.find(',', a + 1);
+    if (b == std::string::npos || text.find(',', b + 1) != std::string::npos) return false;
+    return number(text.substr(0, a), out.x()) && number(text.substr(a + 1, b - a - 1), out.y()) &&
+           number(text.substr(b + 1), out.z());
+  };
+  SceneEvent ev;
+  if (!number(parts[0], ev.time) || ev.time < 0.0) return bad("TIME must be a number >= 0 (s)");
+  ev.body = parts[1];
+  if (!triple(parts[2], ev.point)) return bad("the point must be three numbers px,py,pz");
+  if (!triple(parts[3], ev.normal) || !(ev.normal.norm() > 0.0)) return bad("the normal must be three numbers, not all zero");
+  if (parts.size() == 5 && (!number(parts[4], ev.radius) || ev.radius < 0.0)) return bad("the radius must be a number >= 0 (m)");
+  const auto named = std::find_if(scene.bodies.begin(), scene.bodies.end(), [&](const BodyDesc& b) { return b.name == ev.body; });
+  if (named == scene.bodies.end()) return bad("the scene has no body named \"" + ev.body + "\"");
+  if (!named->partition.has_full_space()) return bad("body \"" + ev.body + "\" has no full-space domain to cut ([[body.full_space]])");
+  scene.events.insert(std::upper_bound(scene.events.begin(), scene.events.end(), ev,
+                                       [](const SceneEvent& a, const SceneEvent& b) { return a.time < b.time; }),
+                      ev);
+  return Ok{};
 }
 
 Result<SceneDesc> load_scene(const std::string& path, const std::vector<std::string>& overrides,

@@ -22,4 +22,9 @@ Result<SceneDesc> parse_scene(const std::string& text, const std::string& name,
                               const std::vector<std::string>& overrides = {},
                               const LoadLimits& limits = {});
 
+/// A cut event from the command line, "TIME:BODY:px,py,pz:nx,ny,nz[:radius]" (quilt run --cut),
+/// added to `scene` in time order; refused, naming what is wrong, for a malformed spec, a body
+/// the scene lacks or one without full-space domains.
+Status add_cut_event(SceneDesc& scene, const std::string& spec);
+
 }  // namespace quilt

@@ -96,6 +96,15 @@ struct CutResult {
   std::string warning;        ///< non-empty when the cut parted nothing (then nothing changed)
 };
 
+/// A cut that parted faces, as World::cut_log keeps it (what a replay records).
+struct CutEvent {
+  std::int64_t step = 0;  ///< steps taken before it: it acts from the next step on
+  double time = 0.0;      ///< s
+  BodyId body = -1;
+  Vec3 point = Vec3::Zero(), normal = Vec3::UnitX();
+  double radius = 0.0;
+};
+
 class World {
  public:
   /// Builds a world from a parsed scene: loads meshes, applies pins and probes, bakes.
@@ -185,7 +194,11 @@ class World {
   /// changing nothing, when the point lies in a subspace domain or the disc would part a
   /// subspace domain's tets (a subspace basis spans the uncut mesh only). Wakes the body.
   /// States saved before a cut no longer restore (the layout changed).
+  /// The scene's [[events]] cuts are made this way at the start of the first step at or after
+  /// their time (a refused one fails that step, flag EventRefused, before it runs).
   Result<CutResult> cut(BodyId, const Vec3& point, const Vec3& normal, double radius = 0.0);
+  /// Every cut so far that parted faces, in order.
+  const std::vector<CutEvent>& cut_log() const;
 
   /// The dynamic state (time, every domain's frame and q, full-space x and v). Restoring it
   /// and stepping gives bit-identical results to never having left it.

@@ -1,5 +1,6 @@
 // quilt bake SCENE.toml [--set k=v]... [--force] [--budget E] [--export-partition FILE.ply]
 #include <cmath>
+#include <algorithm>
 #include <cstdio>
 
 #include "commands/commands.hpp"
@@ -135,6 +136,11 @@ void add_bake_command(CLI::App& app, int& exit_code) {
         for (std::size_t g = 0; g < c.group.size(); ++g) {
           std::string owners;
           for (int o : model->groups[g].owners) owners += (owners.empty() ? "" : "-") + std::to_string(o);
+          const auto& own = model->groups[g].owners;
+          if (std::any_of(own.begin(), own.end(), [&](int o) { return p.domains[o].full_space; })) {
+            std::printf("    interface %s: %zu elements, full space, exact\n", owners.c_str(), model->groups[g].elements.size());
+            continue;
+          }
           std::printf("    interface %s: %zu of %zu elements, training error %.4f%s\n", owners.c_str(), c.group[g].elements.size(),
                       model->groups[g].elements.size(), c.group[g].training_error,
                       c.group[g].component_weights.empty() ? "" : " (uniform; non-uniform weights per component)");

@@ -87,7 +87,7 @@ int run_process(const std::vector<std::string>& args, int& errno_out) {
 void add_capture_command(CLI::App& app, int& exit_code) {
   struct Opts {
     std::string scene, out, mp4;
-    std::vector<std::string> sets;
+    std::vector<std::string> sets, cuts;
     int width = -1, height = -1, steps = -1;  // -1: the scene's [capture]
     double fps = -1.0;
     double ground_z = std::numeric_limits<double>::quiet_NaN();  // NaN: automatic
@@ -105,6 +105,7 @@ void add_capture_command(CLI::App& app, int& exit_code) {
   cmd->add_flag("--domains", o->domains, "colour subspace bodies by domain");
   cmd->add_flag("--coupling", o->coupling, "highlight the faces of coupling elements");
   cmd->add_option("--set", o->sets, "override a scene key, e.g. body.beam.material.youngs_modulus=2e6");
+  cmd->add_option("--cut", o->cuts, "cut a body at a time, TIME:BODY:px,py,pz:nx,ny,nz[:radius] (as quilt run --cut)");
   cmd->add_option("--ground-z", o->ground_z, "ground grid height in m (default: lowest point reached)");
   cmd->add_flag("--quiet,-q", o->quiet, "no progress output");
   cmd->callback([o, &exit_code] {
@@ -125,8 +126,8 @@ void add_capture_command(CLI::App& app, int& exit_code) {
     std::optional<Replay> replay;
     std::unique_ptr<World> world;
     if (from_replay) {
-      if (!o->sets.empty()) {
-        std::fprintf(stderr, "error: --set does not apply to a replay (it replays what was recorded)\n");
+      if (!o->sets.empty() || !o->cuts.empty()) {
+        std::fprintf(stderr, "error: --set and --cut do not apply to a replay (it replays what was recorded)\n");
         exit_code = 2;
         return;
       }
@@ -147,7 +148,7 @@ void add_capture_command(CLI::App& app, int& exit_code) {
       world = std::move(w.value());
       replay.emplace(std::move(r.value()));
     } else {
-      world = load_world(o->scene, o->sets);
+      world = load_world(o->scene, o->sets, o->cuts);
       if (!world) {
         exit_code = 2;
         return;
@@ -199,12 +200,21 @@ void add_capture_command(CLI::App& app, int& exit_code) {
     // lowest z any body reaches during the capture (the rest z when nothing falls).
     const int bodies = world->body_count();
     std::vector<std::vector<Eigen::Matrix3Xf>> frames;
+    // A cut changes a body's surface: each body's surfaces in order, and per frame which one.
+    std::vector<std::vector<RenderSurface>> surfaces(static_cast<std::size_t>(bodies));
+    std::vector<std::vector<int>> frame_surface;
     Vec3 lo = Vec3::Constant(std::numeric_limits<double>::infinity()), hi = -lo;
     Mat3X x;
     std::vector<Mat3X> rigid;
     auto keep = [&] {
       std::vector<Eigen::Matrix3Xf> f;
+      std::vector<int> which;
       for (BodyId b = 0; b < bodies; ++b) {
+        auto& list = surfaces[static_cast<std::size_t>(b)];
+        const RenderSurface& now = world->surface(b);
+        if (list.empty() || list.back().point_count != now.point_count || list.back().triangles != now.triangles)
+          list.push_back(now);
+        which.push_back(static_cast<int>(list.size()) - 1);
         world->surface_positions(b, x);
         if (x.cols() > 0) {
           lo = lo.cwiseMin(x.rowwise().minCoeff());
@@ -216,13 +226,15 @@ void add_capture_command(CLI::App& app, int& exit_code) {
       capture->rigid_positions(*world, rigid);
       for (const Mat3X& r : rigid) f.push_back(r.cast<float>());
       frames.push_back(std::move(f));
+      frame_surface.push_back(std::move(which));
     };
     const auto t_sim = Clock::now();
     ProgressBar sim_bar(from_replay ? "replaying" : "simulating", steps, o->quiet);
     if (from_replay) {
+      std::size_t cuts_made = 0;
       for (int s = 0; s <= steps; ++s) {
         if (s % stride != 0) continue;
-        if (auto st = world->restore(replay->frames[static_cast<std::size_t>(s)]); !st.ok()) {
+        if (auto st = restore_replay_frame(*world, *replay, static_cast<std::size_t>(s), cuts_made); !st.ok()) {
           sim_bar.finish_early();
           std::fprintf(stderr, "error: %s: frame %d: %s\n", o->scene.c_str(), s, st.error().to_string().c_str());
           exit_code = 2;
@@ -257,7 +269,13 @@ void add_capture_command(CLI::App& app, int& exit_code) {
     double render_s = 0.0;
     ProgressBar render_bar("rendering", static_cast<long>(frames.size()), o->quiet);
     std::vector<Mat3X> positions(frames.empty() ? 0 : frames[0].size());
+    std::vector<int> drawn(static_cast<std::size_t>(bodies), 0);  // the capture starts with surface 0
     for (std::size_t i = 0; i < frames.size(); ++i) {
+      for (BodyId b = 0; b < bodies; ++b)
+        if (const int k = frame_surface[i][static_cast<std::size_t>(b)]; k != drawn[static_cast<std::size_t>(b)]) {
+          capture->set_surface(b, surfaces[static_cast<std::size_t>(b)][static_cast<std::size_t>(k)]);
+          drawn[static_cast<std::size_t>(b)] = k;
+        }
       for (std::size_t b = 0; b < positions.size(); ++b) positions[b] = frames[i][b].cast<double>();
       const auto t0 = Clock::now();
       auto image = capture->render(positions);

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "quilt/engine/io/atomic_file.hpp"
+#include "quilt/engine/io/scene_toml.hpp"
 #include "quilt/world.hpp"
 
 namespace quilt::cli {
@@ -17,9 +18,20 @@ inline void print_warnings(const Warnings& w) {
 }
 
 inline std::unique_ptr<World> load_world(const std::string& scene,
-                                         const std::vector<std::string>& sets) {
+                                         const std::vector<std::string>& sets,
+                                         const std::vector<std::string>& cuts = {}) {
   Warnings warnings;
-  auto world = World::load(scene, sets, warnings);
+  auto desc = load_scene(scene, sets);
+  if (!desc.ok()) {
+    std::fprintf(stderr, "error: %s\n", desc.error().to_string().c_str());
+    return nullptr;
+  }
+  for (const std::string& c : cuts)
+    if (auto st = add_cut_event(desc.value(), c); !st.ok()) {
+      std::fprintf(stderr, "error: %s\n", st.error().to_string().c_str());
+      return nullptr;
+    }
+  auto world = World::create(desc.value(), warnings);
   print_warnings(warnings);
   if (!world.ok()) {
     std::fprintf(stderr, "error: %s\n", world.error().to_string().c_str());

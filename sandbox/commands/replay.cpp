@@ -38,6 +38,11 @@ void add_replay_command(CLI::App& app, int& exit_code) {
         else std::printf("body %s: full space, %d vertices\n", b.name.c_str(), b.vertices);
       }
       std::printf("rigid bodies: %d\n", h.rigid_count);
+      for (std::size_t i = 0; i < replay->cuts.size(); ++i)
+        for (const ReplayCut& c : replay->cuts[i])
+          std::printf("cut before frame %zu (t = %.6g s): body %s, point [%.6g, %.6g, %.6g], normal [%.6g, %.6g, %.6g], radius %.6g\n",
+                      i, replay->frames[i].time, h.bodies[static_cast<std::size_t>(c.body)].name.c_str(), c.point.x(),
+                      c.point.y(), c.point.z(), c.normal.x(), c.normal.y(), c.normal.z(), c.radius);
     }
     if (o->trace.empty()) return;
     Warnings warnings;
@@ -49,9 +54,10 @@ void add_replay_command(CLI::App& app, int& exit_code) {
       return;
     }
     TraceWriter trace((*world)->body_count());
+    std::size_t cuts_made = 0;
     for (std::size_t i = 0; i < replay->frames.size(); ++i) {
       const WorldState& s = replay->frames[i];
-      if (auto st = (*world)->restore(s); !st.ok()) {
+      if (auto st = restore_replay_frame(**world, *replay, i, cuts_made); !st.ok()) {
         std::fprintf(stderr, "error: %s: frame %zu: %s\n", o->file.c_str(), i, st.error().to_string().c_str());
         exit_code = 2;
         return;

@@ -1,4 +1,4 @@
-// quilt run SCENE.toml [--steps N] [--set k=v]... [--trace FILE.csv] [--record FILE.qrp] [--profile]
+// quilt run SCENE.toml [--steps N] [--set k=v]... [--cut T:BODY:P:N[:R]]... [--trace FILE.csv] [--record FILE.qrp] [--profile]
 #include <cstdio>
 #include <optional>
 
@@ -12,7 +12,7 @@ namespace quilt::cli {
 void add_run_command(CLI::App& app, int& exit_code) {
   struct Opts {
     std::string scene, trace, record;
-    std::vector<std::string> sets;
+    std::vector<std::string> sets, cuts;
     int steps = -1;
     bool profile = false, quiet = false;
   };
@@ -21,12 +21,13 @@ void add_run_command(CLI::App& app, int& exit_code) {
   cmd->add_option("scene", o->scene, "scene file (TOML)")->required();
   cmd->add_option("--steps", o->steps, "number of steps (default: [simulation] steps)")->check(CLI::Range(0, 2147483647));
   cmd->add_option("--set", o->sets, "override a scene key, e.g. body.beam.material.youngs_modulus=2e6");
+  cmd->add_option("--cut", o->cuts, "cut a body at a time, TIME:BODY:px,py,pz:nx,ny,nz[:radius] (as [[events]] action = \"cut\")");
   cmd->add_option("--trace", o->trace, "write every probe's position at every step as CSV");
   cmd->add_option("--record", o->record, "write every step's state to a replay file (.qrp)");
   cmd->add_flag("--profile", o->profile, "print the per-system timing table");
   cmd->add_flag("--quiet,-q", o->quiet, "no progress output");
   cmd->callback([o, &exit_code] {
-    auto world = load_world(o->scene, o->sets);
+    auto world = load_world(o->scene, o->sets, o->cuts);
     if (!world) {
       exit_code = 2;
       return;
@@ -35,6 +36,7 @@ void add_run_command(CLI::App& app, int& exit_code) {
     TraceWriter trace(world->body_count());
     trace.add(0, 0.0, world->probe_samples());
     std::optional<ReplayWriter> replay;
+    std::size_t cuts_recorded = 0;
     if (!o->record.empty()) {
       auto rw = ReplayWriter::open(o->record, make_replay_header(*world));
       if (!rw.ok() || !rw->append(world->state()).ok()) {
@@ -78,7 +80,7 @@ void add_run_command(CLI::App& app, int& exit_code) {
       }
       trace.add(s, world->time(), world->probe_samples());
       if (replay) {
-        if (auto st = replay->append(world->state()); !st.ok()) {
+        if (auto st = replay->append(world->state(), replay_cuts_since(*world, cuts_recorded)); !st.ok()) {
           std::fprintf(stderr, "error: %s\n", st.error().to_string().c_str());
           forget_temporary(replay->temporary_path());
           exit_code = 4;

@@ -63,22 +63,16 @@ Result<RenderCapture> RenderCapture::create(World& world, const CaptureSettings&
   Vec3 lo = Vec3::Constant(std::numeric_limits<double>::infinity());
   Vec3 hi = -lo;
   Mat3X x;
+  cap.domain_colours_ = settings.domain_colours;
+  cap.highlight_coupling_ = settings.highlight_coupling;
+  const std::size_t bodies = static_cast<std::size_t>(world.body_count());
+  cap.faces_.resize(bodies);
+  cap.point_counts_.resize(bodies);
+  cap.vertex_colours_.resize(bodies);
+  cap.highlighted_.resize(bodies);
   for (BodyId b = 0; b < world.body_count(); ++b) {
-    const RenderSurface& surf = world.surface(b);
-    cap.faces_.push_back(surf.triangles);
-    cap.point_counts_.push_back(surf.point_count);
     cap.colours_.push_back(kPalette[static_cast<std::size_t>(b) % std::size(kPalette)]);
-    Mat3X vc;
-    if (settings.domain_colours && !surf.vertex_domain.empty()) {
-      vc.resize(3, surf.point_count);
-      for (int i = 0; i < surf.point_count; ++i) vc.col(i) = domain_colour(surf.vertex_domain[i]);
-    }
-    cap.vertex_colours_.push_back(std::move(vc));
-    std::vector<int> hl;
-    if (settings.highlight_coupling)
-      for (std::size_t f = 0; f < surf.coupling_triangle.size(); ++f)
-        if (surf.coupling_triangle[f]) hl.push_back(static_cast<int>(f));
-    cap.highlighted_.push_back(std::move(hl));
+    cap.set_surface(b, world.surface(b));
     world.surface_positions(b, x);
     if (x.cols() > 0) {
       lo = lo.cwiseMin(x.rowwise().minCoeff());
@@ -124,6 +118,23 @@ void RenderCapture::frame(const Vec3& lo, const Vec3& hi) {
 }
 
 void RenderCapture::set_body_colour(BodyId body, const Vec3& srgb) { colours_.at(body) = srgb; }
+
+void RenderCapture::set_surface(BodyId b, const RenderSurface& surf) {
+  const std::size_t i = static_cast<std::size_t>(b);
+  faces_.at(i) = surf.triangles;
+  point_counts_.at(i) = surf.point_count;
+  Mat3X vc;
+  if (domain_colours_ && !surf.vertex_domain.empty()) {
+    vc.resize(3, surf.point_count);
+    for (int k = 0; k < surf.point_count; ++k) vc.col(k) = domain_colour(surf.vertex_domain[k]);
+  }
+  vertex_colours_.at(i) = std::move(vc);
+  std::vector<int> hl;
+  if (highlight_coupling_)
+    for (std::size_t f = 0; f < surf.coupling_triangle.size(); ++f)
+      if (surf.coupling_triangle[f]) hl.push_back(static_cast<int>(f));
+  highlighted_.at(i) = std::move(hl);
+}
 
 void RenderCapture::rigid_positions(const World& world, std::vector<Mat3X>& out) const {
   std::vector<std::array<int, 3>> tris;

@@ -2,6 +2,7 @@
 // positions) headless to RGB8 images (DESIGN §3 capture). Owns the EGL context and renderer.
 // Not a pipeline stage: it reads World state between steps and never writes it.
 #pragma once
+#include "quilt/components/render_surface.hpp"
 #include <array>
 #include <optional>
 #include <vector>
@@ -53,6 +54,8 @@ class RenderCapture {
   std::optional<double> ground_z() const { return ground_z_; }
   /// Per-body sRGB colour (defaults from a fixed palette by BodyId).
   void set_body_colour(BodyId body, const Vec3& srgb);
+  /// Draws body `b` with this surface from now on (its triangles changed: a cut).
+  void set_surface(BodyId b, const RenderSurface& surface);
   /// The sRGB colour of domain d under domain_colours.
   static Vec3 domain_colour(int d);
 
@@ -73,6 +76,7 @@ class RenderCapture {
   std::vector<Vec3> colours_;
   std::vector<Mat3X> vertex_colours_;       // per body; empty: uniform colour
   std::vector<std::vector<int>> highlighted_;
+  bool domain_colours_ = false, highlight_coupling_ = false;
   // Rigid scenery drawn as meshes (a horizontal plane is the ground grid instead).
   std::vector<int> rigid_ids_;
   std::vector<std::vector<std::array<int, 3>>> rigid_faces_;

@@ -2,6 +2,7 @@
 
 #include <omp.h>
 
+#include <algorithm>
 #include <filesystem>
 
 #include "quilt/engine/io/scene_toml.hpp"
@@ -54,6 +55,36 @@ Result<std::unique_ptr<World>> load_replay_world(const ReplayHeader& header, War
   if (!same)
     return Error{header.scene_path, 0, "", "the scene now builds bodies of another layout than the replay's"};
   return std::move(world.value());
+}
+
+std::vector<ReplayCut> replay_cuts_since(const World& world, std::size_t& seen) {
+  std::vector<ReplayCut> out;
+  const auto& log = world.cut_log();
+  const std::vector<BodyId> ids = world.body_ids();
+  for (; seen < log.size(); ++seen) {
+    const CutEvent& c = log[seen];
+    const auto it = std::find(ids.begin(), ids.end(), c.body);
+    if (it == ids.end()) continue;  // the body was removed since
+    out.push_back({static_cast<int>(it - ids.begin()), c.point, c.normal, c.radius});
+  }
+  return out;
+}
+
+Status restore_replay_frame(World& world, const Replay& replay, std::size_t frame, std::size_t& made) {
+  if (frame >= replay.frames.size()) return Error{"", 0, "", "the replay has no frame " + std::to_string(frame)};
+  if (frame + 1 < made) return Error{"", 0, "", "replay frames are restored in order"};
+  for (; made <= frame; ++made) {
+    if (made >= replay.cuts.size() || replay.cuts[made].empty()) continue;
+    if (made == 0) return Error{"", 0, "", "a replay cut before its first frame"};
+    if (auto st = world.restore(replay.frames[made - 1]); !st.ok()) return st;
+    const std::vector<BodyId> ids = world.body_ids();
+    for (const ReplayCut& c : replay.cuts[made]) {
+      if (c.body < 0 || c.body >= static_cast<int>(ids.size())) return Error{"", 0, "", "a replay cut names no body"};
+      auto r = world.cut(ids[static_cast<std::size_t>(c.body)], c.point, c.normal, c.radius);
+      if (!r.ok()) return r.error();
+    }
+  }
+  return world.restore(replay.frames[frame]);
 }
 
 }  // namespace quilt

@@ -82,6 +82,83 @@ void add_springs(const SubspaceModel& model, const CouplingGroup& grp, const std
   }
 }
 
+// A group with a full-space owner (issue 17): a full-space vertex's row of G is its three
+// scaled unit columns and the group vector holds every dof of that domain, so Gᵀf and GᵀKG
+// are gathered entry by entry from the sparse K (only the subspace owners' rows of G are
+// formed) instead of the dense 3n_g × dim products, which grow with the domain squared.
+void evaluate_full_space_group(const SubspaceModel& model, const CouplingGroup& grp, const std::vector<DomainRef>& domains,
+                               bool stiffness, bool project, CouplingTerms& c) {
+  const int n = grp.assembly->vertex_count;
+  for (int i = 0; i < n; ++i) {
+    const int slot = grp.vertex_slot[i], k = grp.vertex_local[i];
+    const DomainRef& d = domains[grp.owners[slot]];
+    const Vec3 xl = d.forces->local_positions.segment<3>(3 * k);
+    c.positions.segment<3>(3 * i) = d.frame->c + d.frame->R * xl;
+    if (!d.info->full_space) velocity_map(d, k, xl, c.G.block(3 * i, grp.owner_offset[slot], 3, d.nq));
+  }
+  const AssemblyStats st =
+      stiffness ? compute_forces_and_stiffness(*grp.assembly, c.positions, c.vertex_force, c.vertex_stiffness, project)
+                : compute_elastic_forces(*grp.assembly, c.positions, c.vertex_force);
+  c.energy = st.energy;
+  c.clamped_elements = st.clamped_elements;
+  // Per group dof: its column in the group vector and U's entry (full-space vertices), or −1
+  // with the owner's offset and width (subspace vertices: a row of G there).
+  auto full_column = [&](int dof, double& scale) {
+    const int i = dof / 3, slot = grp.vertex_slot[i];
+    const DomainRef& d = domains[grp.owners[slot]];
+    if (!d.info->full_space) return -2;
+    const int local = 3 * grp.vertex_local[i] + dof % 3;
+    const int col = d.forces->dof_column[local];
+    scale = d.forces->dof_scale[local];
+    return col < 0 ? -1 : grp.owner_offset[slot] + col;
+  };
+  for (int dof = 0; dof < 3 * n; ++dof) {
+    double s = 0.0;
+    const int col = full_column(dof, s);
+    if (col >= 0) {
+      c.force[col] += s * c.vertex_force[dof];
+    } else if (col == -2) {
+      const int slot = grp.vertex_slot[dof / 3], off = grp.owner_offset[slot], nq = domains[grp.owners[slot]].nq;
+      c.force.segment(off, nq) += c.vertex_force[dof] * c.G.row(dof).segment(off, nq).transpose();
+    }
+  }
+  if (!stiffness) return;
+  const SparseMat& K = c.vertex_stiffness;
+  for (int j = 0; j < K.outerSize(); ++j) {
+    double sj = 0.0;
+    const int cj = full_column(j, sj);
+    if (cj == -1) continue;  // a pinned dof
+    const int slot_j = grp.vertex_slot[j / 3], off_j = grp.owner_offset[slot_j], nq_j = domains[grp.owners[slot_j]].nq;
+    for (SparseMat::InnerIterator it(K, j); it; ++it) {
+      const int i = static_cast<int>(it.index());
+      double si = 0.0;
+      const int ci = full_column(i, si);
+      if (ci == -1) continue;
+      const int slot_i = grp.vertex_slot[i / 3], off_i = grp.owner_offset[slot_i], nq_i = domains[grp.owners[slot_i]].nq;
+      const double k = it.value();
+      if (ci >= 0 && cj >= 0) {
+        c.stiffness(ci, cj) += si * k * sj;
+      } else if (ci >= 0) {
+        c.stiffness.row(ci).segment(off_j, nq_j) += (si * k) * c.G.row(j).segment(off_j, nq_j);
+      } else if (cj >= 0) {
+        c.stiffness.col(cj).segment(off_i, nq_i) += (k * sj) * c.G.row(i).segment(off_i, nq_i).transpose();
+      } else {
+        c.stiffness.block(off_i, off_j, nq_i, nq_j).noalias() +=
+            (k * c.G.row(i).segment(off_i, nq_i).transpose()) * c.G.row(j).segment(off_j, nq_j);
+      }
+    }
+  }
+  symmetrize(c.stiffness);
+  if (model.full_tangent)
+    for (int i = 0; i < n; ++i) {
+      const int slot = grp.vertex_slot[i], k = grp.vertex_local[i];
+      const DomainRef& d = domains[grp.owners[slot]];
+      const int o = grp.owner_offset[slot];
+      add_geometric_stiffness(d, k, d.forces->local_positions.segment<3>(3 * k), c.vertex_force.segment<3>(3 * i),
+                              c.geometric.block(o, o, d.nq, d.nq));
+    }
+}
+
 }  // namespace
 
 void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>& domains,
@@ -105,6 +182,9 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
     if (grp.assembly && model.cubature && !model.cubature->group.empty() &&
         !model.cubature->group[c.group].elements.empty()) {
       evaluate_group_rule(model, domains, model.cubature->group[c.group], stiffness, project, c);
+    } else if (grp.assembly && std::any_of(grp.owners.begin(), grp.owners.end(),
+                                           [&](int o) { return domains[o].info->full_space; })) {
+      evaluate_full_space_group(model, grp, domains, stiffness, project, c);
     } else if (grp.assembly) {
       fill_group_kinematics(grp, domains, c);
       const AssemblyStats st =

@@ -166,34 +166,57 @@ Result<CutResult> cut_body(Registry& registry, Entity body, const Vec3& point, c
   for (int t = 0; t < mesh.tet_count(); ++t)
     for (int v : mesh.tets[t])
       if (auto it = tets_of.find(v); it != tets_of.end()) it->second.push_back(t);
+  std::vector<std::array<int, 4>> tets = mesh.tets;  // the cut mesh, committed once it is allowed
   std::vector<std::array<int, 2>> copies;  // (original, copy)
   int next = n;
-  for (const auto& [v, tets] : tets_of) {
-    Sets groups(static_cast<int>(tets.size()));
-    for (std::size_t a = 0; a < tets.size(); ++a)
-      for (std::size_t b = a + 1; b < tets.size(); ++b) {
+  for (const auto& [v, incident] : tets_of) {
+    Sets groups(static_cast<int>(incident.size()));
+    for (std::size_t a = 0; a < incident.size(); ++a)
+      for (std::size_t b = a + 1; b < incident.size(); ++b) {
         // Tets sharing a face through v (three common vertices) stay together unless it is cut.
         Face common{};
         int k = 0;
-        for (int x : mesh.tets[tets[a]])
-          if (std::find(mesh.tets[tets[b]].begin(), mesh.tets[tets[b]].end(), x) != mesh.tets[tets[b]].end() && k < 3)
+        for (int x : mesh.tets[incident[a]])
+          if (std::find(mesh.tets[incident[b]].begin(), mesh.tets[incident[b]].end(), x) != mesh.tets[incident[b]].end() && k < 3)
             common[k++] = x;
         if (k != 3) continue;
         std::sort(common.begin(), common.end());
         if (!separated.count(common)) groups.unite(static_cast<int>(a), static_cast<int>(b));
       }
     std::map<int, int> copy_of_group;  // group root → vertex id
-    for (std::size_t a = 0; a < tets.size(); ++a) {
+    for (std::size_t a = 0; a < incident.size(); ++a) {
       const int g = groups.find(static_cast<int>(a));
       if (g == 0) continue;  // the first tet's group keeps v
       auto [it, fresh] = copy_of_group.try_emplace(g, next);
       if (fresh) copies.push_back({v, next++});
-      for (int& x : mesh.tets[tets[a]])
+      for (int& x : tets[incident[a]])
         if (x == v) x = it->second;
     }
   }
   result.new_vertices = static_cast<int>(copies.size());
   const int n2 = next;
+  {
+    // The paper's rule: a subspace domain must stay in one piece (its frame and basis move the
+    // uncut mesh). A cut that parts the body across one — the full-space domain does not
+    // separate its two sides — is refused.
+    Sets pieces(n2);
+    for (const auto& t : tets) pieces.unite(t[0], t[1]), pieces.unite(t[0], t[2]), pieces.unite(t[0], t[3]);
+    std::string split;
+    for (int d = 0; d < part.domain_count(); ++d) {
+      if (part.domains[d].full_space || part.domains[d].vertices.empty()) continue;
+      const int root = pieces.find(part.domains[d].vertices.front());
+      for (int v : part.domains[d].vertices)
+        if (pieces.find(v) != root) {
+          split += (split.empty() ? "" : ", ") + std::to_string(d);
+          break;
+        }
+    }
+    if (!split.empty())
+      return refuse("the cut would leave subspace domain" + std::string(split.find(',') != std::string::npos ? "s " : " ") +
+                    split + " in two pieces (a subspace basis moves the uncut mesh); cut where full-space domain " +
+                    std::to_string(region) + " separates the domains on its two sides");
+  }
+  mesh.tets = std::move(tets);
 
   // Mesh, masses, pins, state.
   mesh.rest_positions.conservativeResize(3, n2);

@@ -131,6 +131,8 @@ struct World::Impl {
   std::vector<HeldForce> held;
   int threads = 0;  ///< OpenMP threads inside a step; 0: the process default
   // Render read-back scratch, per body position, sized on first use (no allocation after).
+  std::size_t next_event = 0;    ///< the first of scene.events not yet made
+  std::vector<CutEvent> cut_log;
   mutable std::vector<Mat3X> render_positions;
   mutable std::vector<Mat3X> render_normals;
   /// The body's surface positions in its read-back scratch, once the id and the caller's
@@ -222,6 +224,21 @@ StepStatus World::step() {
       w.registry.get<UserForces>(w.bodies[p]).pending.push_back({f.vertex, f.force});
       wake_body(w.registry, w.bodies[p]);
     }
+  // Scene events due by this step's start (half a step early: times are sums of dt).
+  while (w.next_event < w.scene.events.size() && w.scene.events[w.next_event].time <= w.time + 0.5 * w.settings.dt) {
+    const SceneEvent& ev = w.scene.events[w.next_event++];
+    const BodyId b = find_body(ev.body);
+    auto made = b < 0 ? Result<CutResult>(Error{"", 0, "", "no body named '" + ev.body + "'"})
+                      : cut(b, ev.point, ev.normal, ev.radius);
+    if (!made.ok()) {
+      StepStatus refused;
+      refused.set(StepFlag::EventRefused);
+      char when[64];
+      std::snprintf(when, sizeof when, "%.6g", ev.time);
+      refused.message = w.scene.path + ": [[events]] cut of '" + ev.body + "' at t = " + when + " s: " + made.error().to_string();
+      return refused;
+    }
+  }
   const ThreadScope threads(w.threads);
   w.snapshot.resize(w.bodies.size());
   for (std::size_t i = 0; i < w.bodies.size(); ++i) {
@@ -451,9 +468,14 @@ Result<CutResult> World::cut(BodyId b, const Vec3& point, const Vec3& normal, do
     e.message = "cut: body '" + impl_->names[p] + "': " + e.message;
     return e;
   }
-  if (r->separated_faces > 0) wake_body(impl_->registry, impl_->bodies[p]);
+  if (r->separated_faces > 0) {
+    wake_body(impl_->registry, impl_->bodies[p]);
+    impl_->cut_log.push_back({impl_->stats.steps, impl_->time, b, point, normal, radius});
+  }
   return r;
 }
+
+const std::vector<CutEvent>& World::cut_log() const { return impl_->cut_log; }
 
 WorldState World::state() const {
   const Impl& w = *impl_;
@@ -577,6 +599,11 @@ Status World::restore(const WorldState& state) {
   }
   w.stats.steps = state.step;
   w.time = state.time;
+  // Events at or after the restored time are due again (a cut at t happens at the start of the
+  // step from t; a state recorded after that step is past it).
+  w.next_event = 0;
+  while (w.next_event < w.scene.events.size() && w.scene.events[w.next_event].time <= w.time - 0.5 * w.settings.dt)
+    ++w.next_event;
   return Ok{};
 }
 

@@ -155,6 +155,16 @@ TEST(Cut, RefusedInASubspaceDomainOrAcrossOneAndWarnsWhenItPartsNothing) {
   auto bad = w->cut(0, Vec3(0.5, 0.05, 0.05), Vec3::Zero());
   EXPECT_FALSE(bad.ok());
   for (int s = 0; s < 5; ++s) ASSERT_TRUE(w->step().ok());
+
+  // A full-space domain inside subspace domain 1: parting it would leave domain 1 in two pieces.
+  SceneDesc inner = test::make_beam_scene(test::default_beam());
+  inner.bodies[0].partition.full_space_boxes = {{Vec3(0.7 - 1e-9, -1, -1), Vec3(0.8 + 1e-9, 1, 1)}};
+  auto w2 = test::make_world(inner);
+  ASSERT_TRUE(w2);
+  auto splits = w2->cut(0, Vec3(0.75, 0.05, 0.05), Vec3(1, 0, 0));
+  ASSERT_FALSE(splits.ok());
+  EXPECT_NE(splits.error().to_string().find("subspace domain 1 in two pieces"), std::string::npos) << splits.error().to_string();
+  EXPECT_EQ(w2->vertex_count(0), n0);
 }
 
 TEST(Cut, TwoBodiesCutAtTheSameStepBothDropTheirTips) {
@@ -179,6 +189,52 @@ TEST(Cut, TwoBodiesCutAtTheSameStepBothDropTheirTips) {
   const auto after = w->probe_samples();
   ASSERT_EQ(before.size(), 2u);
   for (std::size_t i = 0; i < 2; ++i) EXPECT_LT(after[i].position.z(), before[i].position.z() - 0.3);
+}
+
+// [[events]] action = "cut" is World::cut at the start of the first step at or after its time.
+TEST(Cut, SceneEventIsTheSameCutAtItsTime) {
+  const std::string scene = R"(
+[simulation]
+dt = 0.01
+[[body]]
+name = "bar"
+mesh = { box = [0.4, 0.1, 0.1], cells = [8, 2, 2] }
+method = "multidomain"
+modes = 6
+[body.domains]
+method = "planes"
+planes = [[1, 0, 0, 0.2]]
+[[body.full_space]]
+box = [[0.149, -1, -1], [0.251, 1, 1]]
+[[body.pins]]
+box = [[-0.001, -1, -1], [0.001, 1, 1]]
+)";
+  const std::string event = "[[events]]\ntime = 0.1\naction = \"cut\"\nbody = \"bar\"\npoint = [0.2, 0.05, 0.04]\nnormal = [1, 0, 0]\n";
+  auto a = test::world_from_toml(scene + event, "cut/event");
+  auto b = test::world_from_toml(scene, "cut/api");
+  ASSERT_TRUE(a && b);
+  for (int s = 0; s < 20; ++s) {
+    if (s == 10) {
+      ASSERT_TRUE(a->cut_log().empty());
+      auto r = b->cut(0, Vec3(0.2, 0.05, 0.04), Vec3(1, 0, 0));
+      ASSERT_TRUE(r.ok()) << r.error().to_string();
+    }
+    ASSERT_TRUE(a->step().ok());
+    ASSERT_TRUE(b->step().ok());
+  }
+  ASSERT_EQ(a->cut_log().size(), 1u);
+  EXPECT_EQ(a->cut_log()[0].step, 10);
+  EXPECT_EQ(a->vertex_count(0), b->vertex_count(0));
+  EXPECT_TRUE((a->positions(0).array() == b->positions(0).array()).all());
+  // A refused event fails its step, naming the event, and the run can go on without it.
+  auto c = test::world_from_toml(scene + "[[events]]\ntime = 0.05\naction = \"cut\"\nbody = \"bar\"\n"
+                                         "point = [0.05, 0.05, 0.05]\nnormal = [1, 0, 0]\n", "cut/refused");
+  ASSERT_TRUE(c);
+  StepStatus st;
+  for (int s = 0; s < 6 && st.ok(); ++s) st = c->step();
+  EXPECT_TRUE(st.has(StepFlag::EventRefused));
+  EXPECT_NE(st.message.find("[[events]] cut of 'bar'"), std::string::npos) << st.message;
+  EXPECT_TRUE(c->step().ok());
 }
 
 }  // namespace

@@ -146,5 +146,65 @@ TEST_F(Replay, CaptureRendersAReplay) {
   EXPECT_EQ(quilt("capture " + quote(path("a.qrp")) + " --out " + quote(path("f2")) + " --set simulation.dt=1").code, 2);
 }
 
+// A clamped bar in two domains with a full-space layer, cut through it at t = 0.1 s by a scene
+// event: the replay records the cut and reproduces the run bit for bit; --cut is the same cut.
+const char* kCutScene = R"(
+[simulation]
+dt = 0.01
+steps = 25
+
+[[body]]
+name = "bar"
+mesh = { box = [0.4, 0.1, 0.1], cells = [8, 2, 2] }
+method = "multidomain"
+modes = 6
+[body.material]
+youngs_modulus = 2e5
+[body.domains]
+method = "planes"
+planes = [[1, 0, 0, 0.2]]
+[[body.full_space]]
+box = [[0.149, -1, -1], [0.251, 1, 1]]
+[[body.pins]]
+box = [[-0.001, -1, -1], [0.001, 1, 1]]
+[[body.probes]]
+name = "tip"
+point = [0.4, 0.05, 0.05]
+)";
+
+TEST_F(Replay, CutRunReplaysBitForBitAndCaptureDrawsIt) {
+  std::ofstream(path("cut.toml")) << kCutScene << "[[events]]\ntime = 0.1\naction = \"cut\"\nbody = \"bar\"\n"
+                                              << "point = [0.2, 0.05, 0.04]\nnormal = [1, 0, 0]\n";
+  std::ofstream(path("nocut.toml")) << kCutScene;
+  const test::ProcResult run = quilt("run " + quote(path("cut.toml")) + " -q --trace " + quote(path("sim.csv")) + " --record " +
+                                     quote(path("a.qrp")));
+  ASSERT_EQ(run.code, 0) << run.err;
+  const test::ProcResult r = quilt("replay " + quote(path("a.qrp")) + " --info --trace " + quote(path("replay.csv")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("cut before frame 11 (t = 0.11 s): body bar"), std::string::npos) << r.out;
+  const std::string sim = test::read_file(path("sim.csv"));
+  ASSERT_GT(sim.size(), 100u);
+  EXPECT_EQ(sim, test::read_file(path("replay.csv")));
+  // The same cut from the command line gives the same run; without it the tip does not fall.
+  ASSERT_EQ(quilt("run " + quote(path("nocut.toml")) + " -q --cut 0.1:bar:0.2,0.05,0.04:1,0,0 --trace " + quote(path("cli.csv"))).code, 0);
+  EXPECT_EQ(sim, test::read_file(path("cli.csv")));
+  ASSERT_EQ(quilt("run " + quote(path("nocut.toml")) + " -q --trace " + quote(path("none.csv"))).code, 0);
+  EXPECT_NE(sim, test::read_file(path("none.csv")));
+  const test::ProcResult bad = quilt("run " + quote(path("nocut.toml")) + " -q --cut 0.1:beam:0.2,0.05,0.04:1,0,0");
+  EXPECT_EQ(bad.code, 2);
+  EXPECT_NE(bad.err.find("no body named \"beam\""), std::string::npos) << bad.err;
+
+  // Capture from the scene and from the replay: the same pictures, before and after the cut.
+  const std::string opts = " --fps 20 --width 64 --height 48 --domains -q";
+  const test::ProcResult c1 = quilt("capture " + quote(path("cut.toml")) + " --out " + quote(path("f_run")) + opts);
+  if (c1.code == 5) GTEST_SKIP() << "no headless GL: " << c1.err;
+  ASSERT_EQ(c1.code, 0) << c1.err;
+  ASSERT_EQ(quilt("capture " + quote(path("a.qrp")) + " --out " + quote(path("f_replay")) + opts).code, 0);
+  ASSERT_EQ(quilt("capture " + quote(path("nocut.toml")) + " --out " + quote(path("f_none")) + opts).code, 0);
+  for (const char* frame : {"frame_00000.png", "frame_00004.png"})
+    EXPECT_EQ(test::read_file(path(std::string("f_run/") + frame)), test::read_file(path(std::string("f_replay/") + frame))) << frame;
+  EXPECT_NE(test::read_file(path("f_run/frame_00004.png")), test::read_file(path("f_none/frame_00004.png")));
+}
+
 }  // namespace
 }  // namespace quilt
