@@ -103,6 +103,7 @@ struct CutEvent {
   BodyId body = -1;
   Vec3 point = Vec3::Zero(), normal = Vec3::UnitX();
   double radius = 0.0;
+  CutResult result;       ///< what it parted, and the pieces it left
 };
 
 class World {

@@ -48,17 +48,18 @@ void add_bench_command(CLI::App& app, int& exit_code) {
   bench->require_subcommand(1);
   struct SceneOpts {
     std::string scene, csv;
-    std::vector<std::string> sets;
+    std::vector<std::string> sets, cuts;
     int steps = 30;
   };
   auto so = std::make_shared<SceneOpts>();
   CLI::App* sc = bench->add_subcommand("scene", "ms/step of a scene with the Table 3 breakdown, and the reduced solvers compared");
   sc->add_option("scene", so->scene, "scene file (TOML)")->required();
   sc->add_option("--set", so->sets, "override a scene key (e.g. body.armadillo.mesh=PATH)");
+  sc->add_option("--cut", so->cuts, "cut a body first (TIME:BODY:px,py,pz:nx,ny,nz[:radius], as quilt run --cut)");
   sc->add_option("--steps", so->steps, "timed steps after one warm-up step (default 30)")->check(CLI::Range(1, 1000000));
   sc->add_option("--csv", so->csv, "also write ms/step per stage as CSV");
   sc->callback([so, &exit_code] {
-    auto world = load_world(so->scene, so->sets);
+    auto world = load_world(so->scene, so->sets, so->cuts);
     if (!world) {
       exit_code = 2;
       return;

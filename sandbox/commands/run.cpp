@@ -36,7 +36,7 @@ void add_run_command(CLI::App& app, int& exit_code) {
     TraceWriter trace(world->body_count());
     trace.add(0, 0.0, world->probe_samples());
     std::optional<ReplayWriter> replay;
-    std::size_t cuts_recorded = 0;
+    std::size_t cuts_recorded = 0, cuts_reported = 0;
     if (!o->record.empty()) {
       auto rw = ReplayWriter::open(o->record, make_replay_header(*world));
       if (!rw.ok() || !rw->append(world->state()).ok()) {
@@ -77,6 +77,15 @@ void add_run_command(CLI::App& app, int& exit_code) {
         finish_outputs(/*failed=*/true);
         exit_code = 3;
         return;
+      }
+      for (; cuts_reported < world->cut_log().size(); ++cuts_reported) {
+        const CutEvent& c = world->cut_log()[cuts_reported];
+        std::string pieces;
+        for (int p : c.result.pieces) pieces += (pieces.empty() ? "" : " + ") + std::to_string(p);
+        if (!o->quiet) std::fprintf(stderr, "\n");
+        std::fprintf(stderr, "t = %.6g s: cut body '%s' in full-space domain %d: %d faces parted, %d vertex copies; pieces of %s vertices\n",
+                     c.time, world->body_name(c.body).c_str(), c.result.domain, c.result.separated_faces,
+                     c.result.new_vertices, pieces.c_str());
       }
       trace.add(s, world->time(), world->probe_samples());
       if (replay) {

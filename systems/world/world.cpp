@@ -470,7 +470,7 @@ Result<CutResult> World::cut(BodyId b, const Vec3& point, const Vec3& normal, do
   }
   if (r->separated_faces > 0) {
     wake_body(impl_->registry, impl_->bodies[p]);
-    impl_->cut_log.push_back({impl_->stats.steps, impl_->time, b, point, normal, radius});
+    impl_->cut_log.push_back({impl_->stats.steps, impl_->time, b, point, normal, radius, r.value()});
   }
   return r;
 }

@@ -134,6 +134,38 @@ TEST(Cut, ClampedBeamCutThroughItsLayerDropsTheTipHalf) {
   EXPECT_LT(x_end.col(tip).z(), x_before.col(tip).z() - 1.0);  // g t²/2 = 1.23 m in 0.5 s
 }
 
+// Two cuts through the layer leave a slice of full-space vertices only: it keeps simulating
+// and, with nothing holding it, its centre of mass falls at g.
+TEST(Cut, ASliceOfFullSpaceVerticesAloneFallsFreely) {
+  SceneDesc scene = test::make_beam_scene(test::default_beam());
+  scene.bodies[0].partition.full_space_boxes = {{Vec3(0.40 - 1e-9, -1, -1), Vec3(0.60 + 1e-9, 1, 1)}};
+  auto w = test::make_world(scene);
+  ASSERT_TRUE(w);
+  for (int s = 0; s < 10; ++s) ASSERT_TRUE(w->step().ok());
+  for (double x : {0.45, 0.55}) {
+    const Vec3 at = w->positions(0).col(test::nearest_vertex(*w, Vec3(x, 0.05, 0.05)));
+    auto cut = w->cut(0, at, Vec3(1, 0, 0));
+    ASSERT_TRUE(cut.ok()) << cut.error().to_string();
+  }
+  ASSERT_EQ(w->cut_log().size(), 2u);
+  EXPECT_EQ(w->cut_log().back().result.pieces.size(), 3u);
+  const std::vector<char> slice = piece_of(w->registry().get<TetMesh>(w->entity(0)), test::nearest_vertex(*w, Vec3(0.5, 0.05, 0.05)));
+  const PartitionData& part = *w->registry().get<Partition>(w->entity(0)).data;
+  for (int v = 0; v < static_cast<int>(slice.size()); ++v)
+    if (slice[v]) ASSERT_TRUE(part.domains[part.domain_of_vertex[v]].full_space) << v;
+  const double h = w->settings().dt;
+  const Vec3 g = w->settings().gravity;
+  PieceMotion a = motion_of(*w, 0, slice), b = a;
+  double worst = 0.0;
+  for (int s = 0; s < 20; ++s) {
+    ASSERT_TRUE(w->step().ok());
+    const PieceMotion c = motion_of(*w, 0, slice);
+    if (s > 0) worst = std::max(worst, ((c.com - 2 * b.com + a.com) / (h * h) - g).norm());
+    a = b, b = c;
+  }
+  EXPECT_LT(worst, 1e-9 * g.norm());
+}
+
 TEST(Cut, RefusedInASubspaceDomainOrAcrossOneAndWarnsWhenItPartsNothing) {
   auto w = test::make_world(layered_beam_scene());
   ASSERT_TRUE(w);
