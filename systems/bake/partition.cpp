@@ -366,6 +366,24 @@ Status carve_full_space(const TetMesh& mesh, const PartitionSettings& s, std::ve
       flag.swap(grown);
     }
   }
+  // A vertex the carve leaves in no own element of its domain (each of its tets holds a
+  // full-space vertex or another domain's) would be a stray piece of that domain, moved only by
+  // its basis: it joins the full-space vertices (the octopus's arm box left 8 such).
+  for (int pass = 0; pass < 8; ++pass) {
+    std::vector<char> has_own(static_cast<std::size_t>(n), 0), touches(static_cast<std::size_t>(n), 0);
+    for (const auto& t : mesh.tets) {
+      const bool any = flag[t[0]] || flag[t[1]] || flag[t[2]] || flag[t[3]];
+      const bool own = !any && label[t[0]] == label[t[1]] && label[t[0]] == label[t[2]] && label[t[0]] == label[t[3]];
+      for (int v : t) {
+        has_own[v] = has_own[v] || own;
+        touches[v] = touches[v] || any;
+      }
+    }
+    bool changed = false;
+    for (int v = 0; v < n; ++v)
+      if (!flag[v] && !has_own[v] && touches[v]) flag[v] = 1, changed = true;
+    if (!changed) break;
+  }
   const int flagged = static_cast<int>(std::count(flag.begin(), flag.end(), 1));
   if (flagged == 0)
     return Error{"", 0, s.full_space_boxes.empty() ? kKey : "full_space",
