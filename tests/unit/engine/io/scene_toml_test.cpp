@@ -750,3 +750,58 @@ TEST(SceneTomlScenery, RenderSurfaceMustBeATriangleMesh) {
 
 }  // namespace
 }  // namespace quilt
+
+namespace quilt {
+namespace {
+
+// [[events]] and `--cut`: each bad field is refused naming its key (or the --cut text).
+TEST(SceneEvents, CutEventsAreCheckedByKeyAndCutSpecsByField) {
+  const std::string body =
+      "[[body]]\nname = \"bar\"\nmesh = { box = [0.4, 0.1, 0.1], cells = [8, 1, 1] }\nmethod = \"multidomain\"\n"
+      "[body.domains]\nmethod = \"planes\"\nplanes = [[1, 0, 0, 0.2]]\n"
+      "[[body.full_space]]\nbox = [[0.149, -1, -1], [0.251, 1, 1]]\n"
+      "[[body]]\nname = \"plain\"\nmesh = { box = [0.4, 0.1, 0.1], cells = [8, 1, 1] }\n";
+  auto event = [&](const std::string& fields) { return body + "[[events]]\n" + fields; };
+  const std::string good = "time = 0.5\naction = \"cut\"\nbody = \"bar\"\npoint = [0.2, 0.05, 0.05]\nnormal = [1, 0, 0]\n";
+  auto ok = parse_scene(event(good) + "[[events]]\ntime = 0.1\naction = \"cut\"\nbody = \"bar\"\npoint = [0.2, 0, 0]\n"
+                                      "normal = [0, 0, 1]\nradius = 0.02\n",
+                        "events.toml");
+  ASSERT_TRUE(ok.ok()) << ok.error().to_string();
+  ASSERT_EQ(ok->events.size(), 2u);
+  EXPECT_EQ(ok->events[0].time, 0.1);  // in time order
+  EXPECT_EQ(ok->events[0].radius, 0.02);
+  EXPECT_EQ(ok->events[1].body, "bar");
+  const std::pair<std::string, std::string> bad[] = {
+      {"action = \"cut\"\nbody = \"bar\"\npoint = [0, 0, 0]\nnormal = [1, 0, 0]\n", "events[0].time"},
+      {"time = -1\naction = \"cut\"\nbody = \"bar\"\npoint = [0, 0, 0]\nnormal = [1, 0, 0]\n", "events[0].time"},
+      {"time = 1\naction = \"melt\"\nbody = \"bar\"\npoint = [0, 0, 0]\nnormal = [1, 0, 0]\n", "events[0].action"},
+      {"time = 1\naction = \"cut\"\nbody = \"nobody\"\npoint = [0, 0, 0]\nnormal = [1, 0, 0]\n", "events[0].body"},
+      {"time = 1\naction = \"cut\"\nbody = \"plain\"\npoint = [0, 0, 0]\nnormal = [1, 0, 0]\n", "events[0].body"},
+      {"time = 1\naction = \"cut\"\nbody = \"bar\"\npoint = [0, 0, 0]\nnormal = [0, 0, 0]\n", "events[0].normal"},
+      {"time = 1\naction = \"cut\"\nbody = \"bar\"\npoint = [0, 0, 0]\nnormal = [1, 0, 0]\nradius = -1\n", "events[0].radius"},
+      {"time = 1\naction = \"cut\"\nbody = \"bar\"\npoint = [0, 0, 0]\nnormal = [1, 0, 0]\nspeed = 3\n", "events[0].speed"},
+  };
+  for (const auto& [fields, key] : bad) {
+    auto r = parse_scene(event(fields), "events.toml");
+    ASSERT_FALSE(r.ok()) << fields;
+    EXPECT_NE(r.error().to_string().find(key), std::string::npos) << r.error().to_string();
+  }
+
+  SceneDesc s = ok.value();
+  EXPECT_TRUE(add_cut_event(s, "0.3:bar:0.2,0.05,0.05:1,0,0").ok());
+  EXPECT_TRUE(add_cut_event(s, "0:bar:0.2,0.05,0.05:1,0,0:0.01").ok());
+  ASSERT_EQ(s.events.size(), 4u);
+  EXPECT_EQ(s.events[0].time, 0.0);
+  EXPECT_EQ(s.events[2].time, 0.3);
+  for (const char* spec : {"", "0.3:bar", "x:bar:0,0,0:1,0,0", "-1:bar:0,0,0:1,0,0", "0.3:bar:0,0:1,0,0",
+                           "0.3:bar:0,0,0,0:1,0,0", "0.3:bar:0,0,nan:1,0,0", "0.3:bar:0,0,0:0,0,0", "0.3:bar:0,0,0:1,0,0:-2",
+                           "0.3:bar:0,0,0:1,0,0:1:2", "0.3:nobody:0,0,0:1,0,0", "0.3:plain:0,0,0:1,0,0", "1e400:bar:0,0,0:1,0,0"}) {
+    auto st = add_cut_event(s, spec);
+    ASSERT_FALSE(st.ok()) << spec;
+    EXPECT_EQ(st.error().file, "--cut") << spec;
+  }
+  EXPECT_EQ(s.events.size(), 4u);
+}
+
+}  // namespace
+}  // namespace quilt
