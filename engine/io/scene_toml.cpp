@@ -219,11 +219,12 @@ Status read_solver(Table& t, WorldSettings& s) {
   else if (tangent == "full") s.tangent = TangentModel::Full;
   else if (tangent == "symmetric") s.tangent = TangentModel::Symmetric;
   else return t.error(*t.find("tangent"), "tangent", "expected \"auto\", \"full\" or \"symmetric\", got \"" + tangent + "\"");
-  QUILT_TRY(rs, t.string("reduced_solver", "block"));
-  if (rs == "block") s.reduced_solver = ReducedSolver::Block;
+  QUILT_TRY(rs, t.string("reduced_solver", "auto"));
+  if (rs == "auto") s.reduced_solver = ReducedSolver::Auto;
+  else if (rs == "block") s.reduced_solver = ReducedSolver::Block;
   else if (rs == "cholmod") s.reduced_solver = ReducedSolver::Cholmod;
   else if (rs == "lu") s.reduced_solver = ReducedSolver::Lu;
-  else return t.error(*t.find("reduced_solver"), "reduced_solver", "expected \"block\", \"cholmod\" or \"lu\", got \"" + rs + "\"");
+  else return t.error(*t.find("reduced_solver"), "reduced_solver", "expected \"auto\", \"block\", \"cholmod\" or \"lu\", got \"" + rs + "\"");
   QUILT_TRY(growth, t.number("max_energy_growth", s.max_energy_growth));
   if (!(growth >= 0)) return t.error(*t.find("max_energy_growth"), "max_energy_growth", "must be non-negative (0 disables the check)");
   s.max_energy_growth = growth;

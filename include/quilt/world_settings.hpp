@@ -41,6 +41,7 @@ enum class BodyParallelism {
   Domains,  ///< always one body after another, each spread over its domains and groups
 };
 enum class ReducedSolver {
+  Auto,     ///< Block, or Cholmod for a body with over 700 full-space dofs (resolved per body at load)
   Block,    ///< block Cholesky in domain-connectivity order (engine/linalg/block_cholesky)
   Cholmod,  ///< CHOLMOD supernodal on the same block-sparse matrix (comparison)
   Lu,       ///< dense partial-pivot LU (ready for asymmetric A from non-uniform cubature)
@@ -60,7 +61,7 @@ struct WorldSettings {
   InertiaModel inertia = InertiaModel::Paper;        ///< [solver] inertia = "paper" | "exact"
   AngularMomentum angular_momentum = AngularMomentum::Conserve;  ///< [solver] angular_momentum = "conserve" | "solver"
   TangentModel tangent = TangentModel::Auto;  ///< [solver] tangent = "auto" | "full" | "symmetric"
-  ReducedSolver reduced_solver = ReducedSolver::Block;  ///< [solver] reduced_solver = "block" | "cholmod" | "lu"
+  ReducedSolver reduced_solver = ReducedSolver::Auto;  ///< [solver] reduced_solver = "auto" | "block" | "cholmod" | "lu"
   /// Largest energy gain in one step, relative to the body's energy, beyond the work of
   /// external forces; a step that gains more fails as unstable.  [solver] max_energy_growth (0: off)
   double max_energy_growth = 0.5;

@@ -71,14 +71,14 @@ void make_subspace_body(Registry& registry, Entity body, const SubspaceBodyInput
   model.dimension = offset;
   // A large full-space domain is one big sparse block: block Cholesky factors it dense. Measured
   // factor + solve (bench scene): the paper's beam with a 225-dof layer, block 0.41 ms, CHOLMOD
-  // 1.8 ms; a 525-dof layer 3.3 / 4.9 ms; the octopus with a 1,128-dof arm layer 27.2 / 9.6 ms.
+  // 1.8 ms; a 525-dof layer 3.3 / 4.9 ms; the octopus with a 1,146-dof arm layer 28.9 / 9.3 ms.
   // DEVIATION(issue 17 asks for the faster of a Schur complement on the sparse block and a sparse
   // factorization of the whole): the whole, by CHOLMOD on A's element pattern, above 700 dofs.
   int full_space_dofs = 0;
   for (std::size_t i = 0; i < part.domains.size(); ++i)
     if (part.domains[i].full_space) full_space_dofs += model.size[i];
-  if (model.solver == ReducedSolver::Block && full_space_dofs > 700 && in.method != BodyMethod::TwoStep)
-    model.solver = ReducedSolver::Cholmod;
+  if (model.solver == ReducedSolver::Auto)
+    model.solver = full_space_dofs > 700 && in.method != BodyMethod::TwoStep ? ReducedSolver::Cholmod : ReducedSolver::Block;
   // Pins exert reaction torques the correction cannot see, and the two-step baseline is kept
   // as the paper describes it (its artificial damping is what it shows).
   const bool free = std::none_of(part.domains.begin(), part.domains.end(), [](const DomainInfo& d) { return d.anchored; });

@@ -110,6 +110,7 @@ bool factorize_unified(const SubspaceModel& model, UnifiedSystem& sys) {
     return std::isfinite(sys.lu.rcond()) && sys.lu.rcond() > 1e-300;
   }
   switch (model.solver) {
+    case ReducedSolver::Auto:  // resolved by make_subspace_body; never seen here
     case ReducedSolver::Block:
       return sys.block.factorize(sys.A);
     case ReducedSolver::Cholmod: {
@@ -136,6 +137,7 @@ void solve_factorized(const SubspaceModel& model, UnifiedSystem& sys, const VecX
     return;
   }
   switch (model.solver) {
+    case ReducedSolver::Auto:  // resolved by make_subspace_body; never seen here
     case ReducedSolver::Block:
       x = rhs;
       sys.block.solve(x);
