@@ -340,7 +340,8 @@ Result<Replay> read_replay(const std::string& path) {
   // A frame holds at least its cut count, step, time and each body's sleep state: the declared
   // count must fit the file before anything is reserved for it. Sizes are then checked frame
   // by frame, each against the layout its cuts left.
-  const std::uint64_t min_frame_bytes = 4 + 16 + h.bodies.size() * (1 + 7 * 8);
+  const std::uint64_t min_frame_bytes = 4 + 16 + static_cast<std::uint64_t>(rigid_count) * 13 * 8 +
+                                        h.bodies.size() * (1 + 7 * 8 + island_bytes(rigid_count));
   if (frame_count > in.left() / min_frame_bytes)
     return bad("footer declares " + std::to_string(frame_count) + " frames; the file holds " + std::to_string(in.left()) +
                " bytes of frames");
@@ -389,6 +390,8 @@ Result<Replay> read_replay(const std::string& path) {
       if (!L.subspace) {
         ok = in.vec(B.x, 3 * static_cast<Eigen::Index>(L.vertices)) && in.vec(B.v, 3 * static_cast<Eigen::Index>(L.vertices));
       } else {
+        // A domain's frame alone is 21 doubles: the count must fit what is left before it is allocated.
+        if (!in.fits(L.domain_modes.size(), (3 + 9 + 3 + 3 + 3) * 8)) return bad("truncated frame " + std::to_string(i));
         B.domains.resize(L.domain_modes.size());
         for (std::size_t d = 0; d < B.domains.size() && ok; ++d) {
           auto& D = B.domains[d];
@@ -412,6 +415,7 @@ Result<Replay> read_replay(const std::string& path) {
       B.asleep = asleep != 0;
       if (!ok) return bad("truncated frame " + std::to_string(i));
     }
+    if (!in.fits(static_cast<std::uint64_t>(h.rigid_count), 13 * 8)) return bad("truncated frame " + std::to_string(i));
     s.rigids.resize(static_cast<std::size_t>(h.rigid_count));
     for (auto& rg : s.rigids) {
       double q[4];

@@ -314,6 +314,7 @@ TEST(HostileInput, ReplayWithHostileCountsOrValuesIsRefused) {
       {"frame back in time", patched<double>(good, kSecondFrameTime, -1.0)},
       {"sleep flag 7", patched<std::uint8_t>(good, kSleepFlag, 7)},
       {"cut count", patched<std::uint32_t>(good, kCutCount, 0xffffffffu)},
+      {"rigid count", patched<std::int32_t>(good, kCutCount - 4, 0x7fffffff)},  // fuzz_replay: 146 GB per frame
       {"one cut of no body", patched<std::uint32_t>(good, kCutCount, 1u)},
       {"quiet time NaN", patched<double>(good, kQuietTime, nan)},
       {"quiet time < 0", patched<double>(good, kQuietTime, -1.0)},
