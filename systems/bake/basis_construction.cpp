@@ -220,6 +220,22 @@ Result<ModePool> compute_mode_pool(const TetMesh& mesh, const Material& material
   return pool;
 }
 
+DomainBasis full_space_domain_basis(const std::vector<int>& vertices, const VecX& vertex_mass,
+                                    const std::vector<char>& pinned) {
+  const int nd = static_cast<int>(vertices.size());
+  int free_dofs = 0;
+  for (int v : vertices) free_dofs += !pinned.empty() && pinned[v] ? 0 : 3;
+  auto basis = std::make_shared<BasisData>();
+  basis->U = MatX::Zero(3 * nd, free_dofs);
+  for (int k = 0, j = 0; k < nd; ++k)
+    if (pinned.empty() || !pinned[vertices[k]])
+      for (int a = 0; a < 3; ++a) basis->U(3 * k + a, j++) = 1.0 / std::sqrt(vertex_mass[vertices[k]]);
+  DomainBasis out;
+  out.basis = std::move(basis);
+  out.sandwich = std::make_shared<SandwichData>(compute_sandwich_terms(MatX::Zero(3 * nd, 0), Mat3X::Zero(3, nd), VecX::Zero(nd)));
+  return out;
+}
+
 int pool_linear_modes(const BasisSettings& settings, int max_modes) {
   const bool derivatives = settings.method != BasisMethod::Linear;
   int L = settings.linear_modes;
@@ -287,19 +303,8 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
       m[k] = vertex_mass[dom.vertices[k]];
     }
     if (dom.full_space) {
-      // A full-space domain (paper §7): every free vertex's three world displacements,
-      // mass-scaled so UᵀMU = I like any basis. No rigid projection (its frame stays at rest)
-      // and no sandwich terms (an anchored frame has no fictitious forces); no PCA, so the
-      // mode overrides do not apply to it.
-      int free_dofs = 0;
-      for (int k = 0; k < nd; ++k) free_dofs += pins[dom.vertices[k]] ? 0 : 3;
-      auto basis = std::make_shared<BasisData>();
-      basis->U = MatX::Zero(3 * nd, free_dofs);
-      for (int k = 0, j = 0; k < nd; ++k)
-        if (!pins[dom.vertices[k]])
-          for (int a = 0; a < 3; ++a) basis->U(3 * k + a, j++) = 1.0 / std::sqrt(m[k]);
-      out[d].sandwich = std::make_shared<SandwichData>(compute_sandwich_terms(MatX::Zero(3 * nd, 0), X_hat, m));
-      out[d].basis = std::move(basis);
+      // No rigid projection (its frame stays at rest) and no PCA: the mode overrides do not apply.
+      out[d] = full_space_domain_basis(dom.vertices, vertex_mass, pins);
       continue;
     }
     if (modes_of(d) == 0) {

@@ -58,6 +58,13 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
 /// Sandwich terms of one domain from its basis (rows in DomainInfo::vertices order).
 SandwichData compute_sandwich_terms(const MatX& U, const Mat3X& X_hat, const VecX& mass);
 
+/// A full-space domain's basis (paper §7) over `vertices` (DomainInfo::vertices order): every
+/// free vertex's three world displacements, mass-scaled, U = M^(-1/2), so UᵀMU = I like any
+/// basis; pinned vertices get no columns. No sandwich terms: its anchored frame has no
+/// fictitious forces. Used by the bake and by a cut, which changes the vertices and masses.
+DomainBasis full_space_domain_basis(const std::vector<int>& vertices, const VecX& vertex_mass,
+                                    const std::vector<char>& pinned);
+
 /// Linear modes (+ derivatives) pool of a mesh: (3n × P) scaled columns as described above,
 /// and the linear eigenvalues. Exposed for tests.
 struct ModePool {

@@ -25,16 +25,16 @@ void init_domain_forces(const SubspaceModel& model, std::vector<DomainRef>& doma
     f.stiffness.setZero(d.r, d.r);
     f.fictitious.setZero(d.r);
     f.dof_column.clear();
-    if (d.info->full_space) {
-      // The basis is the mass-scaled identity (build_domain_bases): one entry per column.
-      const MatX& U = d.basis->U;
-      f.dof_column.assign(U.rows(), -1);
-      f.dof_scale.setZero(U.rows());
-      for (Eigen::Index j = 0; j < U.cols(); ++j)
-        for (Eigen::Index i = 0; i < U.rows(); ++i)
-          if (U(i, j) != 0.0) f.dof_column[i] = static_cast<int>(j), f.dof_scale[i] = U(i, j);
-    }
+    if (d.info->full_space) full_space_dof_columns(d.basis->U, f.dof_column, f.dof_scale);
   }
+}
+
+void full_space_dof_columns(const Eigen::Ref<const MatX>& U, std::vector<int>& column, VecX& scale) {
+  column.assign(static_cast<std::size_t>(U.rows()), -1);
+  scale.setZero(U.rows());
+  for (Eigen::Index j = 0; j < U.cols(); ++j)
+    for (Eigen::Index i = 0; i < U.rows(); ++i)
+      if (U(i, j) != 0.0) column[static_cast<std::size_t>(i)] = static_cast<int>(j), scale[i] = U(i, j);
 }
 
 namespace {

@@ -28,6 +28,10 @@ inline constexpr std::size_t kParallelBodyElements = 1024;
 /// Sizes every domain's force vector, stiffness pattern and products once.
 void init_domain_forces(const SubspaceModel& model, std::vector<DomainRef>& domains);
 
+/// A full-space domain's basis (full_space_domain_basis, one entry per column): the column of
+/// each row's entry, −1 for a pinned dof, and the entry (1/√m) — DomainForces::dof_column/scale.
+void full_space_dof_columns(const Eigen::Ref<const MatX>& U, std::vector<int>& column, VecX& scale);
+
 /// Local positions, F_int, K̃ (when `stiffness`; element stiffness PSD-projected when
 /// `project`) and energy of every domain, at each domain's ReducedState.
 void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRef>& domains,

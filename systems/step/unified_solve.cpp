@@ -40,19 +40,11 @@ void analyze_unified_system(const SubspaceModel& model, UnifiedSystem& sys) {
   // vertices of the group. The dense blocks stay whole.
   const PartitionData& part = *model.partition;
   auto full = [&](int d) { return part.domains[d].full_space; };
-  // Column of U holding a full-space domain's local dof (−1: pinned): U = M^(-1/2) on the free dofs.
-  auto column = [&](int d, int dof) {
-    const RowMatX& U = model.basis_rows[d];
-    for (Eigen::Index j = 0; j < U.cols(); ++j)
-      if (U(dof, j) != 0.0) return static_cast<int>(j);
-    return -1;
-  };
+  // Column of U holding each of a full-space domain's local dofs (−1: pinned).
   std::vector<std::vector<int>> dof_column(model.size.size());
+  VecX scale;
   for (std::size_t d = 0; d < model.size.size(); ++d)
-    if (full(static_cast<int>(d))) {
-      dof_column[d].resize(model.basis_rows[d].rows());
-      for (int k = 0; k < static_cast<int>(dof_column[d].size()); ++k) dof_column[d][k] = column(static_cast<int>(d), k);
-    }
+    if (full(static_cast<int>(d))) full_space_dof_columns(MatX(model.basis_rows[d]), dof_column[d], scale);
   std::vector<Eigen::Triplet<double>> trip;
   // Rows (global) of the unknowns that (domain d, local vertex k) moves.
   auto vertex_rows = [&](int d, int k, std::vector<int>& rows) {

@@ -395,30 +395,28 @@ Status build_render_surface(BodyBuild& b) {
     surf.embedding = std::move(emb);
     return Ok{};
   }
-  if (desc.method == BodyMethod::Springs) {
-    // Boundary faces over the body's vertices, domains through the split's runtime copies.
-    std::vector<int> owner;
-    const auto faces = compute_boundary_faces(m, &owner);
-    std::vector<int> local(n, -1);
-    for (const auto& f : faces)
-      for (int v : f) local[v] = 0;
-    for (int v = 0; v < n; ++v)
-      if (local[v] == 0) {
-        local[v] = static_cast<int>(surf.vertices.size());
-        surf.vertices.push_back(v);
-      }
-    surf.point_count = static_cast<int>(surf.vertices.size());
-    surf.triangles.reserve(faces.size());
-    for (const auto& f : faces) surf.triangles.push_back({local[f[0]], local[f[1]], local[f[2]]});
-    for (int v : surf.vertices) surf.vertex_domain.push_back(domain_of(v));
-    surf.coupling_triangle.assign(faces.size(), 0);
-    return Ok{};
-  }
-  fill_boundary_surface(m, partition.get(), surf);
+  fill_boundary_surface(m, partition.get(), b.springs.runtime_vertex, surf);
   return Ok{};
 }
 
-void fill_boundary_surface(const TetMesh& m, const PartitionData* partition, RenderSurface& surf) {
+std::vector<int> read_vertices(const Registry& registry, Entity body, int vertex_count, ReconstructMode reconstruct) {
+  std::vector<char> read(static_cast<std::size_t>(vertex_count), 0);
+  for (const auto& p : registry.get<Probes>(body).list) read[p.vertex] = 1;
+  // Contact proxies and attached vertices: contact_detection reads them from FullSpaceState.
+  if (const ContactProxies* cp = registry.try_get<ContactProxies>(body)) {
+    for (int v : cp->vertices) read[v] = 1;
+    for (const AttachedVertex& av : cp->attached) read[av.vertex] = 1;
+  }
+  if (reconstruct != ReconstructMode::Probes)
+    for (int v : registry.get<RenderSurface>(body).vertices) read[v] = 1;
+  std::vector<int> out;
+  for (int v = 0; v < vertex_count; ++v)
+    if (read[v]) out.push_back(v);
+  return out;
+}
+
+void fill_boundary_surface(const TetMesh& m, const PartitionData* partition, const std::vector<int>& runtime_vertex,
+                           RenderSurface& surf) {
   const int n = m.vertex_count();
   surf = RenderSurface{};
   // Boundary faces, re-indexed over the vertices they use.
@@ -438,9 +436,10 @@ void fill_boundary_surface(const TetMesh& m, const PartitionData* partition, Ren
   if (partition) {
     // Domains of the surface vertices and the faces of coupling elements (paper Fig. 4a).
     const auto& dv = partition->domain_of_vertex;
-    for (int v : surf.vertices) surf.vertex_domain.push_back(dv[v]);
+    for (int v : surf.vertices) surf.vertex_domain.push_back(dv[runtime_vertex.empty() ? v : runtime_vertex[v]]);
     surf.coupling_triangle.assign(faces.size(), 0);
-    for (std::size_t f = 0; f < faces.size(); ++f) {
+    // Method springs (a runtime copy per vertex) has no coupling tets: its domains meet in springs.
+    for (std::size_t f = 0; f < faces.size() && runtime_vertex.empty(); ++f) {
       const auto& tet = m.tets[static_cast<std::size_t>(owner[f])];
       surf.coupling_triangle[f] = dv[tet[1]] != dv[tet[0]] || dv[tet[2]] != dv[tet[0]] || dv[tet[3]] != dv[tet[0]];
     }
@@ -554,17 +553,7 @@ Status build_subspace_model(BodyBuild& b) {
   in.domains = b.domains;
   in.spring_stiffness = desc.spring_stiffness;
   in.newton_iterations = desc.newton_iterations;
-  std::vector<char> read(n, 0);
-  for (const auto& p : b.registry.get<Probes>(b.entity).list) read[p.vertex] = 1;
-  // Contact proxies and attached vertices: contact_detection reads them from FullSpaceState.
-  if (const ContactProxies* cp = b.registry.try_get<ContactProxies>(b.entity)) {
-    for (int v : cp->vertices) read[v] = 1;
-    for (const AttachedVertex& av : cp->attached) read[av.vertex] = 1;
-  }
-  if (b.scene.settings.reconstruct != ReconstructMode::Probes)
-    for (int v : b.registry.get<RenderSurface>(b.entity).vertices) read[v] = 1;
-  for (int v = 0; v < n; ++v)
-    if (read[v]) in.read_vertices.push_back(v);
+  in.read_vertices = read_vertices(b.registry, b.entity, n, b.scene.settings.reconstruct);
   make_subspace_body(b.registry, b.entity, in, b.scene.settings);
 
   // Cubature rules through their cache.

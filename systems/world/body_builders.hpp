@@ -60,8 +60,14 @@ Status build_partition_and_bake(BodyBuild& b);
 /// The render surface: a detailed skin embedded in the tets, or the boundary faces.
 Status build_render_surface(BodyBuild& b);
 /// The tet mesh's boundary faces as `surf` (each surface vertex a body vertex), with the
-/// vertices' domains and the coupling faces when there is a partition (over the same vertices).
-void fill_boundary_surface(const TetMesh& mesh, const PartitionData* partition, RenderSurface& surf);
+/// vertices' domains and the coupling faces when there is a partition (over the same vertices,
+/// or over the runtime copies `runtime_vertex` names: method springs, which has no coupling tets).
+void fill_boundary_surface(const TetMesh& mesh, const PartitionData* partition, const std::vector<int>& runtime_vertex,
+                           RenderSurface& surf);
+/// The body vertices a subspace body reconstructs each step (SubspaceModel::read_vertices):
+/// probes, contact proxies and attached vertices, and the render surface's unless `reconstruct`
+/// is Probes; ascending.
+std::vector<int> read_vertices(const Registry& registry, Entity body, int vertex_count, ReconstructMode reconstruct);
 /// Contact proxies (free boundary vertices by domain) and attached vertices, when the scene
 /// has rigid scenery.
 Status build_contact_proxies(BodyBuild& b);

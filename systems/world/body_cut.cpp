@@ -279,36 +279,18 @@ Result<CutResult> cut_body(Registry& registry, Entity body, const Vec3& point, c
     std::sort(result.pieces.begin(), result.pieces.end(), std::greater<int>());
   }
 
-  // The cut domain's basis over its new vertices and masses (build_domain_bases' full-space case).
+  // The cut domain's basis over its new vertices and masses.
+  const DomainBasis cut_basis = full_space_domain_basis(cut_domain.vertices, fem.vertex_mass, pins.is_pinned);
+  const BasisData* basis = cut_basis.basis.get();
   const int nd = static_cast<int>(cut_domain.vertices.size());
-  auto basis = std::make_shared<BasisData>();
-  {
-    int free_dofs = 0;
-    for (int v : cut_domain.vertices) free_dofs += pins.is_pinned[v] ? 0 : 3;
-    basis->U = MatX::Zero(3 * nd, free_dofs);
-    for (int k = 0, j = 0; k < nd; ++k) {
-      const int v = cut_domain.vertices[k];
-      if (!pins.is_pinned[v])
-        for (int a = 0; a < 3; ++a) basis->U(3 * k + a, j++) = 1.0 / std::sqrt(fem.vertex_mass[v]);
-    }
-  }
   const Entity region_entity = model->domains[region];
-  registry.get<Basis>(region_entity) = Basis{basis};
-  {
-    Mat3X X_hat(3, nd);
-    VecX m(nd);
-    for (int k = 0; k < nd; ++k) {
-      X_hat.col(k) = mesh.rest_positions.col(cut_domain.vertices[k]) - cut_domain.rest_com;
-      m[k] = fem.vertex_mass[cut_domain.vertices[k]];
-    }
-    registry.get<SandwichTerms>(region_entity) =
-        SandwichTerms{std::make_shared<SandwichData>(compute_sandwich_terms(MatX::Zero(3 * nd, 0), X_hat, m))};
-  }
+  registry.get<Basis>(region_entity) = Basis{cut_basis.basis};
+  registry.get<SandwichTerms>(region_entity) = SandwichTerms{cut_basis.sandwich};
 
   // Surfaces and proxies over the new mesh (the cut faces are boundary faces now).
   RenderSurface& surf = registry.get<RenderSurface>(body);
   if (!surf.embedding) {
-    fill_boundary_surface(mesh, data.get(), surf);
+    fill_boundary_surface(mesh, data.get(), {}, surf);
   } else {
     // An embedded skin rides its tets, whose corners are now the right copies; it draws no cut faces.
     std::vector<char> used(static_cast<std::size_t>(n2), 0);
@@ -320,7 +302,6 @@ Result<CutResult> cut_body(Registry& registry, Entity body, const Vec3& point, c
       if (used[v]) surf.vertices.push_back(v);
     result.warning = "the embedded render surface draws no cut faces";
   }
-  std::vector<int> read;
   if (ContactProxies* cp = registry.try_get<ContactProxies>(body)) {
     const bool enabled = !cp->vertices.empty();
     std::vector<char> attached(static_cast<std::size_t>(n2), 0);
@@ -336,8 +317,6 @@ Result<CutResult> cut_body(Registry& registry, Entity body, const Vec3& point, c
         cp->vertices.push_back(v);
       }
     forces.contacts.reserve(2 * cp->vertices.size() + cp->attached.size());
-    for (int v : cp->vertices) read.push_back(v);
-    for (const AttachedVertex& av : cp->attached) read.push_back(av.vertex);
   }
 
   // The model over the new vertices; every domain but the cut one keeps its state.
@@ -358,11 +337,7 @@ Result<CutResult> cut_body(Registry& registry, Entity body, const Vec3& point, c
   in.spring_stiffness = model->spring_stiffness;
   in.domains = model->domains;
   in.newton_iterations = model->newton_iterations;
-  for (const Probe& p : registry.get<Probes>(body).list) read.push_back(p.vertex);
-  if (reconstruct != ReconstructMode::Probes) read.insert(read.end(), surf.vertices.begin(), surf.vertices.end());
-  std::sort(read.begin(), read.end());
-  read.erase(std::unique(read.begin(), read.end()), read.end());
-  in.read_vertices = std::move(read);
+  in.read_vertices = read_vertices(registry, body, n2, reconstruct);
   registry.emplace<Partition>(body, Partition{data});
   make_subspace_body(registry, body, in, registry.context<WorldSettings>());
   model = &registry.get<SubspaceModel>(body);
