@@ -105,6 +105,9 @@ std::string encode_header(const ReplayHeader& h) {
     o.pod(static_cast<std::int32_t>(b.vertices));
     o.pod(static_cast<std::uint32_t>(b.domain_modes.size()));
     for (int r : b.domain_modes) o.pod(static_cast<std::int32_t>(r));
+    o.pod(static_cast<std::uint32_t>(b.level_modes.size()));
+    for (const auto& level : b.level_modes)
+      for (std::size_t d = 0; d < b.domain_modes.size(); ++d) o.pod(static_cast<std::int32_t>(d < level.size() ? level[d] : -1));
   }
   o.pod(static_cast<std::int32_t>(h.rigid_count));
   return std::move(o.bytes());
@@ -120,8 +123,11 @@ std::string layout_mismatch(const ReplayHeader& h, const WorldState& s) {
     const auto& b = s.bodies[i];
     if (L.subspace) {
       if (b.domains.size() != L.domain_modes.size()) return "body '" + L.name + "': domain count differs";
+      if (b.level < 0 || (b.level > 0 && static_cast<std::size_t>(b.level) >= L.level_modes.size()))
+        return "body '" + L.name + "': it has no detail level " + std::to_string(b.level);
+      const std::vector<int>& modes = L.level_modes.empty() ? L.domain_modes : L.level_modes[static_cast<std::size_t>(b.level)];
       for (std::size_t d = 0; d < b.domains.size(); ++d)
-        if (b.domains[d].q.size() != L.domain_modes[d] || b.domains[d].qd.size() != L.domain_modes[d])
+        if (b.domains[d].q.size() != modes[d] || b.domains[d].qd.size() != modes[d])
           return "body '" + L.name + "' domain " + std::to_string(d) + ": mode count differs";
     } else if (b.x.size() != 3 * L.vertices || b.v.size() != 3 * L.vertices) {
       return "body '" + L.name + "': vertex count differs";
@@ -191,6 +197,7 @@ Status ReplayWriter::append(const WorldState& s, const std::vector<ReplayCut>& c
   if (!cuts.empty() && s.bodies.size() == layout.bodies.size())
     for (std::size_t i = 0; i < s.bodies.size(); ++i) {  // the layout the cuts left, from the frame
       ReplayBodyLayout& L = layout.bodies[i];
+      if (!L.level_modes.empty()) continue;  // a body with levels is never cut (no full-space domains)
       L.vertices = L.subspace ? 0 : static_cast<int>(s.bodies[i].x.size() / 3);
       L.domain_modes.clear();
       for (const auto& d : s.bodies[i].domains) L.domain_modes.push_back(static_cast<int>(d.q.size()));
@@ -219,6 +226,7 @@ Status ReplayWriter::append(const WorldState& s, const std::vector<ReplayCut>& c
       o.vec(b.x);
       o.vec(b.v);
     }
+    if (!b.domains.empty()) o.pod(static_cast<std::uint32_t>(b.level));
     for (const auto& d : b.domains) {
       o.v3(d.c);
       o.doubles(d.R.data(), 9);
@@ -334,6 +342,18 @@ Result<Replay> read_replay(const std::string& path) {
       m = x;
     }
     if (verts < 0) return bad("bad body layout");
+    std::uint32_t n_levels = 0;
+    if (!in.pod(n_levels) || n_levels > 64 || !in.fits(static_cast<std::uint64_t>(n_levels) * nd, 4))
+      return bad("body '" + b.name + "': bad detail level count");
+    if (n_levels > 0 && (!b.subspace || n_levels < 2)) return bad("body '" + b.name + "': bad detail levels");
+    b.level_modes.assign(n_levels, std::vector<int>(nd, 0));
+    for (auto& level : b.level_modes)
+      for (int& m : level) {
+        std::int32_t x = 0;
+        if (!in.pod(x) || x < 0) return bad("body '" + b.name + "': bad detail level layout");
+        m = x;
+      }
+    if (n_levels > 0 && b.level_modes[0] != b.domain_modes) return bad("body '" + b.name + "': level 0 is not the body's layout");
   }
   if (!in.pod(rigid_count) || rigid_count < 0) return bad("truncated header");
   h.rigid_count = rigid_count;
@@ -390,13 +410,19 @@ Result<Replay> read_replay(const std::string& path) {
       if (!L.subspace) {
         ok = in.vec(B.x, 3 * static_cast<Eigen::Index>(L.vertices)) && in.vec(B.v, 3 * static_cast<Eigen::Index>(L.vertices));
       } else {
+        std::uint32_t level = 0;
+        if (!in.pod(level)) return bad("truncated frame " + std::to_string(i));
+        if (level > 0 && level >= L.level_modes.size())
+          return bad("frame " + std::to_string(i) + ": body '" + L.name + "' has no detail level " + std::to_string(level));
+        B.level = static_cast<int>(level);
+        const std::vector<int>& modes = L.level_modes.empty() ? L.domain_modes : L.level_modes[level];
         // A domain's frame alone is 21 doubles: the count must fit what is left before it is allocated.
         if (!in.fits(L.domain_modes.size(), (3 + 9 + 3 + 3 + 3) * 8)) return bad("truncated frame " + std::to_string(i));
         B.domains.resize(L.domain_modes.size());
         for (std::size_t d = 0; d < B.domains.size() && ok; ++d) {
           auto& D = B.domains[d];
           ok = in.v3(D.c) && in.doubles(D.R.data(), 9) && in.v3(D.v) && in.v3(D.w) && in.v3(D.w_local_prev) &&
-               in.vec(D.q, L.domain_modes[d]) && in.vec(D.qd, L.domain_modes[d]);
+               in.vec(D.q, modes[d]) && in.vec(D.qd, modes[d]);
         }
       }
       std::uint8_t asleep = 0;

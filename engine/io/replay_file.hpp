@@ -2,10 +2,12 @@
 // can redraw a run without simulating it.
 //
 //   "QRP\0" u32 version | header: scene path, overrides, scene hash, dt, threads,
-//                          per body: name, kind, vertices, modes per domain; rigid count
+//                          per body: name, kind, vertices, modes per domain, per detail level
+//                          (u32 count, 0: none) modes per domain; rigid count
 //   frames: u32 cut count, per cut (u32 body, point, normal, radius) and, after any cut, every
 //           body's layout again (vertices, modes per domain: a cut changes them);
-//           u64 step, f64 time, per body (x, v) or per domain (c, R, v, ω, ω̂_prev, q, q̇)
+//           u64 step, f64 time, per body (x, v) or u32 detail level and per domain (c, R, v,
+//           ω, ω̂_prev, q, q̇: as many modes as the level has)
 //           then its sleep state (u8 asleep, f64 quiet time, bounds lo, hi, one bit per rigid
 //           body of its island), per rigid (position, quaternion wxyz, v, ω)
 //   footer: "QEND" u64 frame count, u64 FNV-1a of every byte before the footer
@@ -27,13 +29,17 @@
 
 namespace quilt {
 
-inline constexpr std::uint32_t kReplayFormatVersion = 3;  // 2: per body sleep state; 3: cuts between frames
+// 2: per body sleep state; 3: cuts between frames; 4: detail levels (header and frames)
+inline constexpr std::uint32_t kReplayFormatVersion = 4;
 
 struct ReplayBodyLayout {
   std::string name;
   bool subspace = false;
   int vertices = 0;               ///< full-space bodies: n (x and v are 3n)
-  std::vector<int> domain_modes;  ///< subspace bodies: r per domain
+  std::vector<int> domain_modes;  ///< subspace bodies: r per domain (with levels: level 0's)
+  /// Detail levels ([body.budget] levels): r per domain of each, finest first (empty: none; a
+  /// frame's level then is 0 and its modes `domain_modes`).
+  std::vector<std::vector<int>> level_modes;
 };
 
 struct ReplayHeader {

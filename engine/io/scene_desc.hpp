@@ -83,6 +83,16 @@ struct BudgetDesc {
   /// Try one domain too (no coupling: the cheapest model whenever it meets the target; on the
   /// paper's hammock at 1e-2 it costs a third of the five domains').             single_domain
   bool single_domain = true;
+  /// Detail levels (World::set_level): errors finest first; level 0's is `error`. Each coarser
+  /// level is chosen with no domain above the next finer level's count (so its basis is a
+  /// leading subset of it) on the finest level's partition.               levels
+  std::vector<double> levels;
+  /// The automatic policy (World::set_detail_point): level k from distance level_distances[k − 1]
+  /// of the body's centre to the point (one fewer than levels; empty: no policy).   level_distances
+  std::vector<double> level_distances;
+  /// A switch to a coarser level waits while the modes it drops hold more than this share of
+  /// the body's elastic energy (their elastic and kinetic energy).      level_energy_share
+  double level_energy_share = 0.01;
   bool given() const { return error > 0.0; }
 };
 
@@ -150,7 +160,7 @@ struct CaptureDesc {
 
 /// [[events]]: something that happens to the world at a time (World::step applies it at the
 /// start of the first step that begins at or after `time`).
-enum class SceneEventAction { Cut };
+enum class SceneEventAction { Cut, Level };
 struct SceneEvent {
   double time = 0.0;                  ///< s
   SceneEventAction action = SceneEventAction::Cut;
@@ -158,6 +168,7 @@ struct SceneEvent {
   Vec3 point = Vec3::Zero();          ///< cut: a point of the plane, world coordinates, m
   Vec3 normal = Vec3::UnitX();        ///< cut: the plane's normal
   double radius = 0.0;                ///< cut: the disc's radius, m (0: the whole plane)
+  int level = 0;                      ///< level: the detail level to switch to (World::set_level)
 };
 
 struct SceneDesc {

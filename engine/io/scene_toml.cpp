@@ -336,7 +336,39 @@ Status read_budget(Table& body, BodyDesc& b) {
   QUILT_TRY(bt, body.table("budget"));
   if (!bt) return Ok{};
   BudgetDesc& g = b.budget;
-  QUILT_TRY(error, bt->number("error", 0.0, true));
+  // Detail levels: errors finest first, each its own budget over the next finer level's modes.
+  if (const Value* lv = bt->find("levels")) {
+    if (bt->find("error")) return bt->error(*lv, "levels", "give error or levels, not both (levels[0] is the finest level's error)");
+    if (!lv->is_array() || lv->as_array().size() < 2 || lv->as_array().size() > 8)
+      return bt->error(*lv, "levels", "expected 2 to 8 errors, finest first, e.g. levels = [0.003, 0.01, 0.03]");
+    for (const auto& e : lv->as_array()) {
+      const double x = e.is_integer() ? static_cast<double>(e.as_integer()) : e.is_floating() ? e.as_floating() : -1.0;
+      if (!(x > 0.0 && x < 0.5))
+        return bt->error(*lv, "levels", "each level's error lies in (0, 0.5) (RMS vertex distance over the rest bounding-box diagonal)");
+      if (!g.levels.empty() && !(x > g.levels.back()))
+        return bt->error(*lv, "levels", "errors must rise from level to level (finest first)");
+      g.levels.push_back(x);
+    }
+  }
+  if (const Value* dv = bt->find("level_distances")) {
+    if (g.levels.empty()) return bt->error(*dv, "level_distances", "level_distances go with levels = [...]");
+    if (!dv->is_array() || dv->as_array().size() + 1 != g.levels.size())
+      return bt->error(*dv, "level_distances", "expected one distance fewer than levels (" + std::to_string(g.levels.size() - 1) +
+                                                   "): level k beyond distance k − 1 from the detail point, m");
+    for (const auto& e : dv->as_array()) {
+      const double x = e.is_integer() ? static_cast<double>(e.as_integer()) : e.is_floating() ? e.as_floating() : -1.0;
+      if (!(x > 0.0) || !std::isfinite(x) || (!g.level_distances.empty() && !(x > g.level_distances.back())))
+        return bt->error(*dv, "level_distances", "distances are positive and rise from level to level (m)");
+      g.level_distances.push_back(x);
+    }
+  }
+  QUILT_TRY(share, bt->number("level_energy_share", g.level_energy_share));
+  if (bt->find("level_energy_share") && g.levels.empty())
+    return bt->error(*bt->find("level_energy_share"), "level_energy_share", "level_energy_share goes with levels = [...]");
+  if (!(share >= 0.0) || !std::isfinite(share))
+    return bt->error(*bt->find("level_energy_share"), "level_energy_share", "must be a finite share >= 0 (0.01 = 1% of the elastic energy)");
+  g.level_energy_share = share;
+  QUILT_TRY(error, bt->number("error", g.levels.empty() ? 0.0 : g.levels.front(), g.levels.empty()));
   if (!(error > 0.0 && error < 0.5))
     return bt->error(*bt->find("error"), "error", "must lie in (0, 0.5) (RMS vertex distance over the rest bounding-box diagonal)");
   QUILT_TRY(ms, bt->number("max_ms", 0.0));
@@ -1027,10 +1059,26 @@ Result<SceneDesc> parse_scene(const std::string& text, const std::string& name,
     if (!(time >= 0.0) || !std::isfinite(time)) return et.error(*et.find("time"), "time", "must be a finite time >= 0 (s)");
     ev.time = time;
     QUILT_TRY(action, et.string("action", "", true));
-    if (action != "cut") return et.error(*et.find("action"), "action", "expected \"cut\", got \"" + action + "\"");
+    if (action != "cut" && action != "level")
+      return et.error(*et.find("action"), "action", "expected \"cut\" or \"level\", got \"" + action + "\"");
     QUILT_TRY(body, et.string("body", "", true));
     const auto named = std::find_if(scene.bodies.begin(), scene.bodies.end(), [&](const BodyDesc& b) { return b.name == body; });
     if (named == scene.bodies.end()) return et.error(*et.find("body"), "body", "no [[body]] named \"" + body + "\"");
+    ev.body = body;
+    if (action == "level") {
+      ev.action = SceneEventAction::Level;
+      if (named->budget.levels.empty())
+        return et.error(*et.find("body"), "body", "body \"" + body + "\" has no detail levels ([body.budget] levels = [...])");
+      if (!et.has("level")) return et.error_here("missing required key '" + et.key("level") + "'");
+      QUILT_TRY(level, et.integer("level", 0));
+      if (level < 0 || level >= static_cast<int>(named->budget.levels.size()))
+        return et.error(*et.find("level"), "level", "body \"" + body + "\" has levels 0 to " +
+                                                       std::to_string(named->budget.levels.size() - 1));
+      ev.level = level;
+      QUILT_TRY_STATUS(et.check_unknown());
+      scene.events.push_back(ev);
+      continue;
+    }
     if (!named->partition.has_full_space())
       return et.error(*et.find("body"), "body", "body \"" + body + "\" has no full-space domain to cut ([[body.full_space]])");
     ev.body = body;

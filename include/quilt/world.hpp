@@ -56,6 +56,19 @@ struct WorldStats {
   int last_newton_iterations = 0;  ///< summed over bodies, last step
   int sleeping_bodies = 0;         ///< after the last step ([body.sleep])
   std::int64_t newton_iterations = 0;  ///< summed over bodies and successful steps
+  std::int64_t level_switches = 0;     ///< detail levels changed (World::set_level, policy, events)
+  std::int64_t deferred_level_steps = 0;  ///< steps a coarser level waited for its dropped modes to calm
+};
+
+/// One detail level of a body ([body.budget] levels): what its budget chose and predicts.
+struct LevelInfo {
+  double target = 0.0;           ///< its error budget
+  std::vector<int> modes;        ///< per domain (0: rigid)
+  int newton_iterations = 1;
+  bool cubature = false;
+  double cubature_tolerance = 0.0;
+  double predicted_error = 0.0;  ///< on the budget protocol, against full space
+  double predicted_ms = 0.0;     ///< median ms/step where it was searched
 };
 
 /// A body's bake caches (World::bake_files). They are named by a hash of what they hold, not
@@ -200,6 +213,23 @@ class World {
   Result<CutResult> cut(BodyId, const Vec3& point, const Vec3& normal, double radius = 0.0);
   /// Every cut so far that parted faces, in order.
   const std::vector<CutEvent>& cut_log() const;
+
+  /// Detail levels ([body.budget] levels = [e₀, e₁, ...], finest first): nested models, all
+  /// built at load. A finer level applies now and exactly (q is extended with zeros); a
+  /// coarser one projects q onto its basis, now if the modes it drops hold at most 1% of the
+  /// body's elastic energy, else at the start of the first step when they do (requested_level
+  /// says it waits; StepStats count the waiting steps). Returns whether it applied now.
+  /// The scene's [[events]] action = "level" and the distance policy act the same way.
+  Result<bool> set_level(BodyId, int level);
+  int level(BodyId) const;             ///< the body's current level (0 without levels)
+  int level_count(BodyId) const;       ///< 0: the body has no levels
+  int requested_level(BodyId) const;   ///< a coarser level waiting (−1: none)
+  Result<LevelInfo> level_info(BodyId, int level) const;
+  /// The distance policy: each step, a body with [body.budget] level_distances takes the level
+  /// its centre's distance to `point` gives (e.g. the camera; leaving a level takes 10% past
+  /// its distance). Off until set, and again after clear_detail_point().
+  void set_detail_point(const Vec3& point);
+  void clear_detail_point();
 
   /// The dynamic state (time, every domain's frame and q, full-space x and v). Restoring it
   /// and stepping gives bit-identical results to never having left it.

@@ -24,6 +24,7 @@ struct DomainStateRecord {
 struct BodyStateRecord {
   VecX x, v;
   std::vector<DomainStateRecord> domains;
+  int level = 0;            ///< detail level (World::set_level); its modes are the domains' q sizes
   /// Sleeping (World::asleep): how long the body has been still and, while it sleeps, the
   /// dynamic rigid bodies asleep with it (ascending indices) and the bounds that wake it.
   bool asleep = false;

@@ -95,6 +95,15 @@ void add_bake_command(CLI::App& app, int& exit_code) {
                     bud->exact_error, bud->finest_error, bud->finest_ms, bud->search_seconds, bud->simulations,
                     bud->reference_seconds, bud->from_cache ? " when it was searched" : "");
         if (bud->from_cache) std::printf("    (choice read from %s)\n", bud->file.c_str());
+        for (int k = 1; k < world.value()->level_count(b); ++k) {
+          const LevelInfo li = world.value()->level_info(b, k).value();
+          std::string lm;
+          for (int m : li.modes) lm += (lm.empty() ? "" : " ") + std::to_string(m);
+          std::printf("  level %d, budget %.3g: modes [%s], %d Newton iteration%s, %s; predicted error %.3g, %.3g ms/step\n", k,
+                      li.target, lm.c_str(), li.newton_iterations, li.newton_iterations == 1 ? "" : "s",
+                      li.cubature ? ("cubature tolerance " + std::to_string(li.cubature_tolerance)).c_str() : "exact forces",
+                      li.predicted_error, li.predicted_ms);
+        }
       }
       const BakeFiles files = world.value()->bake_files(b);
       const std::string dir = files.directory.empty() ? std::string() : files.directory + "/";

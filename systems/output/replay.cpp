@@ -27,6 +27,8 @@ ReplayHeader make_replay_header(const World& world) {
     L.subspace = !rec.domains.empty();
     L.vertices = L.subspace ? 0 : static_cast<int>(rec.x.size() / 3);
     for (const auto& d : rec.domains) L.domain_modes.push_back(static_cast<int>(d.q.size()));
+    for (int k = 0; k < world.level_count(b); ++k) L.level_modes.push_back(world.level_info(b, k)->modes);
+    if (!L.level_modes.empty()) L.domain_modes = L.level_modes.front();  // the layout a fresh load has
     h.bodies.push_back(std::move(L));
   }
   h.rigid_count = static_cast<int>(s.rigids.size());
@@ -51,7 +53,8 @@ Result<std::unique_ptr<World>> load_replay_world(const ReplayHeader& header, War
   for (std::size_t i = 0; same && i < now.bodies.size(); ++i)
     same = now.bodies[i].name == header.bodies[i].name && now.bodies[i].subspace == header.bodies[i].subspace &&
            now.bodies[i].vertices == header.bodies[i].vertices &&
-           now.bodies[i].domain_modes == header.bodies[i].domain_modes;
+           now.bodies[i].domain_modes == header.bodies[i].domain_modes &&
+           now.bodies[i].level_modes == header.bodies[i].level_modes;
   if (!same)
     return Error{header.scene_path, 0, "", "the scene now builds bodies of another layout than the replay's"};
   return std::move(world.value());

@@ -12,6 +12,7 @@
 
 #include "quilt/components/body.hpp"
 #include "quilt/components/budget.hpp"
+#include "quilt/components/detail_levels.hpp"
 #include "quilt/components/contact.hpp"
 #include "quilt/components/fem_model.hpp"
 #include "quilt/components/partition.hpp"
@@ -39,6 +40,7 @@
 #include "systems/world/body_builders.hpp"
 #include "systems/world/body_cut.hpp"
 #include "systems/world/budget_search.hpp"
+#include "systems/world/detail_levels.hpp"
 
 namespace quilt {
 namespace {
@@ -133,6 +135,7 @@ struct World::Impl {
   // Render read-back scratch, per body position, sized on first use (no allocation after).
   std::size_t next_event = 0;    ///< the first of scene.events not yet made
   std::vector<CutEvent> cut_log;
+  std::optional<Vec3> detail_point;  ///< the detail levels' distance policy (set_detail_point)
   mutable std::vector<Mat3X> render_positions;
   mutable std::vector<Mat3X> render_normals;
   /// The body's surface positions in its read-back scratch, once the id and the caller's
@@ -148,8 +151,23 @@ namespace {
 
 /// build_body, for a body with [body.budget] from the description its budget resolves to
 /// (the search's bases and rules handed over in memory), with its BudgetReport.
-Result<Entity> build_body_within_budget(const SceneDesc& scene, const BodyDesc& desc, const CreateOptions& options,
+Result<Entity> build_body_within_budget(const SceneDesc& scene, const BodyDesc& desc_in, const CreateOptions& options,
                                         Warnings& warnings, Registry& registry) {
+  BodyDesc desc = desc_in;
+  if (const auto& lv = desc.budget.levels; !lv.empty()) {
+    // A description made in code is checked as the scene parser checks one.
+    const auto& dist = desc.budget.level_distances;
+    bool ok = lv.size() >= 2 && lv.size() <= 8 && (desc.budget.error == 0.0 || desc.budget.error == lv.front()) &&
+              (dist.empty() || dist.size() + 1 == lv.size());
+    for (std::size_t k = 0; ok && k < lv.size(); ++k) ok = lv[k] > 0.0 && lv[k] < 0.5 && (k == 0 || lv[k] > lv[k - 1]);
+    for (std::size_t k = 0; ok && k < dist.size(); ++k) ok = dist[k] > 0.0 && std::isfinite(dist[k]) && (k == 0 || dist[k] > dist[k - 1]);
+    ok = ok && desc.budget.level_energy_share >= 0.0 && std::isfinite(desc.budget.level_energy_share);
+    if (!ok)
+      return Error{scene.path, 0, "body." + desc.name + ".budget.levels",
+                   "2 to 8 errors in (0, 0.5), rising (finest first; error, if given, is the first), and one "
+                   "rising positive distance fewer (or none)"};
+    desc.budget.error = lv.front();
+  }
   if (!desc.budget.given()) {
     BodyBuild b{scene, desc, options, warnings, registry};
     if (auto st = build_body(b); !st.ok()) return st.error();
@@ -171,6 +189,10 @@ Result<Entity> build_body_within_budget(const SceneDesc& scene, const BodyDesc& 
     const bool fits = m && m->modes == choice->modes;
     if (st.ok() && fits) {
       registry.emplace<BudgetReport>(b.entity, std::move(choice.value()));
+      if (auto lv = add_detail_levels(scene, desc, o, warnings, registry, b.entity); !lv.ok()) {
+        destroy_body_entities(registry, b.entity);
+        return lv.error();
+      }
       return b.entity;
     }
     if (st.ok()) destroy_body_entities(registry, b.entity);
@@ -228,16 +250,29 @@ StepStatus World::step() {
   while (w.next_event < w.scene.events.size() && w.scene.events[w.next_event].time <= w.time + 0.5 * w.settings.dt) {
     const SceneEvent& ev = w.scene.events[w.next_event++];
     const BodyId b = find_body(ev.body);
-    auto made = b < 0 ? Result<CutResult>(Error{"", 0, "", "no body named '" + ev.body + "'"})
-                      : cut(b, ev.point, ev.normal, ev.radius);
+    const bool is_cut = ev.action == SceneEventAction::Cut;
+    Status made = Ok{};
+    if (b < 0) made = Error{"", 0, "", "no body named '" + ev.body + "'"};
+    else if (is_cut) {
+      if (auto r = cut(b, ev.point, ev.normal, ev.radius); !r.ok()) made = r.error();
+    } else if (auto r = set_level(b, ev.level); !r.ok()) {
+      made = r.error();  // a coarser level that waits is not a refusal
+    }
     if (!made.ok()) {
       StepStatus refused;
       refused.set(StepFlag::EventRefused);
       char when[64];
       std::snprintf(when, sizeof when, "%.6g", ev.time);
-      refused.message = w.scene.path + ": [[events]] cut of '" + ev.body + "' at t = " + when + " s: " + made.error().to_string();
+      refused.message = w.scene.path + ": [[events]] " + (is_cut ? "cut" : "level") + " of '" + ev.body + "' at t = " + when +
+                        " s: " + made.error().to_string();
       return refused;
     }
+  }
+  // Waiting coarser levels, and the distance policy.
+  {
+    const LevelUpdate lu = update_detail_levels(w.registry, w.bodies, w.detail_point, w.settings.gravity);
+    w.stats.level_switches += lu.switched;
+    w.stats.deferred_level_steps += lu.deferred;
   }
   const ThreadScope threads(w.threads);
   w.snapshot.resize(w.bodies.size());
@@ -477,6 +512,52 @@ Result<CutResult> World::cut(BodyId b, const Vec3& point, const Vec3& normal, do
 
 const std::vector<CutEvent>& World::cut_log() const { return impl_->cut_log; }
 
+Result<bool> World::set_level(BodyId b, int level) {
+  const int p = impl_->pos(b);
+  if (p < 0) return bad_body(b);
+  const int before = level_count(b) > 0 ? this->level(b) : 0;
+  auto r = request_detail_level(impl_->registry, impl_->bodies[p], level, impl_->settings.gravity, false);
+  if (!r.ok()) {
+    Error e = r.error();
+    e.message = "set_level: body '" + impl_->names[p] + "': " + e.message;
+    return e;
+  }
+  if (r.value() && level != before) ++impl_->stats.level_switches;
+  return r;
+}
+
+int World::level(BodyId b) const {
+  const int p = impl_->pos(b);
+  const DetailLevels* dl = p < 0 ? nullptr : impl_->registry.try_get<DetailLevels>(impl_->bodies[p]);
+  return dl ? dl->current : 0;
+}
+
+int World::level_count(BodyId b) const {
+  const int p = impl_->pos(b);
+  const DetailLevels* dl = p < 0 ? nullptr : impl_->registry.try_get<DetailLevels>(impl_->bodies[p]);
+  return dl ? static_cast<int>(dl->levels.size()) : 0;
+}
+
+int World::requested_level(BodyId b) const {
+  const int p = impl_->pos(b);
+  const DetailLevels* dl = p < 0 ? nullptr : impl_->registry.try_get<DetailLevels>(impl_->bodies[p]);
+  return dl ? dl->requested : -1;
+}
+
+Result<LevelInfo> World::level_info(BodyId b, int level) const {
+  const int p = impl_->pos(b);
+  if (p < 0) return bad_body(b);
+  const DetailLevels* dl = impl_->registry.try_get<DetailLevels>(impl_->bodies[p]);
+  if (!dl) return Error{"", 0, "", "level_info: body '" + impl_->names[p] + "' has no detail levels"};
+  if (level < 0 || level >= static_cast<int>(dl->levels.size()))
+    return Error{"", 0, "", "level_info: body '" + impl_->names[p] + "' has no level " + std::to_string(level)};
+  const BudgetReport& c = dl->levels[static_cast<std::size_t>(level)].choice;
+  return LevelInfo{c.target, c.modes, c.newton_iterations, c.cubature, c.cubature_tolerance, c.predicted_error, c.predicted_ms};
+}
+
+void World::set_detail_point(const Vec3& point) { impl_->detail_point = point; }
+void World::clear_detail_point() { impl_->detail_point.reset(); }
+
 WorldState World::state() const {
   const Impl& w = *impl_;
   WorldState out;
@@ -492,6 +573,7 @@ WorldState World::state() const {
         const auto& r = w.registry.get<ReducedState>(m->domains[d]);
         rec.domains[d] = {f.c, f.R, f.v, f.w, f.w_local_prev, r.q, r.qd};
       }
+      if (const DetailLevels* dl = w.registry.try_get<DetailLevels>(w.bodies[i])) rec.level = dl->current;
     } else {
       const auto& s = w.registry.get<FullSpaceState>(w.bodies[i]);
       rec.x = s.x;
@@ -534,11 +616,17 @@ Status World::restore(const WorldState& state) {
       if (rec.domains.size() != m->domains.size())
         return mismatch("body '" + name + "' has " + std::to_string(m->domains.size()) + " domains, the state " +
                         std::to_string(rec.domains.size()));
+      // A state names its detail level; the domains' mode counts are that level's.
+      const DetailLevels* dl = w.registry.try_get<DetailLevels>(w.bodies[i]);
+      const int levels = dl ? static_cast<int>(dl->levels.size()) : 1;
+      if (rec.level < 0 || rec.level >= levels)
+        return mismatch("body '" + name + "' has no detail level " + std::to_string(rec.level));
       for (std::size_t d = 0; d < m->domains.size(); ++d) {
-        const auto& r = w.registry.get<ReducedState>(m->domains[d]);
         const auto& dr = rec.domains[d];
-        if (dr.q.size() != r.q.size() || dr.qd.size() != r.qd.size())
-          return mismatch("body '" + name + "' domain " + std::to_string(d) + " has " + std::to_string(r.q.size()) +
+        const Eigen::Index r = dl ? dl->levels[static_cast<std::size_t>(rec.level)].choice.modes[d]
+                                  : w.registry.get<ReducedState>(m->domains[d]).q.size();
+        if (dr.q.size() != r || dr.qd.size() != r)
+          return mismatch("body '" + name + "' domain " + std::to_string(d) + " has " + std::to_string(r) +
                           " modes, the state " + std::to_string(dr.q.size()));
         if (!dr.q.allFinite() || !dr.qd.allFinite() || !dr.c.allFinite() || !dr.R.allFinite() ||
             !dr.v.allFinite() || !dr.w.allFinite() || !dr.w_local_prev.allFinite())
@@ -565,6 +653,9 @@ Status World::restore(const WorldState& state) {
   for (std::size_t i = 0; i < w.bodies.size(); ++i) {
     const BodyStateRecord& rec = state.bodies[i];
     auto& s = w.registry.get<FullSpaceState>(w.bodies[i]);
+    if (const DetailLevels* dl = w.registry.try_get<DetailLevels>(w.bodies[i]); dl && dl->current != rec.level)
+      (void)request_detail_level(w.registry, w.bodies[i], rec.level, w.settings.gravity, true);  // checked above
+    if (DetailLevels* dl = w.registry.try_get<DetailLevels>(w.bodies[i])) dl->requested = -1;
     if (const SubspaceModel* m = w.subspace_at(i)) {
       for (std::size_t d = 0; d < m->domains.size(); ++d) {
         auto& f = w.registry.get<RigidFrame>(m->domains[d]);

@@ -281,10 +281,11 @@ std::string small_replay(const std::string& path) {
 }
 
 // Header offsets of small_replay(): magic+version 8, path "s" 5, overrides 4, hash 8, dt 8,
-// threads 4, body count 4, name "b" 5, kind 1, vertices 4, domains 4, rigids 4 → frames of 125
-// bytes (cut count 4, step, time, x, v, then the sleep state: flag 1, quiet time 8, bounds 48) at 59.
-constexpr std::size_t kOverrides = 13, kDt = 25, kBodies = 37, kVertices = 47, kFrame = 125, kCutCount = 59,
-                      kSecondFrameTime = 59 + kFrame + 4 + 8, kSleepFlag = 59 + 4 + 64, kQuietTime = kSleepFlag + 1;
+// threads 4, body count 4, name "b" 5, kind 1, vertices 4, domains 4, detail levels 4, rigids 4
+// → frames of 125 bytes (cut count 4, step, time, x, v, then the sleep state: flag 1, quiet time
+// 8, bounds 48) at 63.
+constexpr std::size_t kOverrides = 13, kDt = 25, kBodies = 37, kVertices = 47, kLevels = 55, kFrame = 125, kCutCount = 63,
+                      kSecondFrameTime = 63 + kFrame + 4 + 8, kSleepFlag = 63 + 4 + 64, kQuietTime = kSleepFlag + 1;
 
 template <class T>
 std::string patched(std::string bytes, std::size_t at, T value) {
@@ -314,6 +315,8 @@ TEST(HostileInput, ReplayWithHostileCountsOrValuesIsRefused) {
       {"frame back in time", patched<double>(good, kSecondFrameTime, -1.0)},
       {"sleep flag 7", patched<std::uint8_t>(good, kSleepFlag, 7)},
       {"cut count", patched<std::uint32_t>(good, kCutCount, 0xffffffffu)},
+      {"detail levels on a full-space body", patched<std::uint32_t>(good, kLevels, 2u)},
+      {"detail level count", patched<std::uint32_t>(good, kLevels, 0xffffffffu)},
       {"rigid count", patched<std::int32_t>(good, kCutCount - 4, 0x7fffffff)},  // fuzz_replay: 146 GB per frame
       {"one cut of no body", patched<std::uint32_t>(good, kCutCount, 1u)},
       {"quiet time NaN", patched<double>(good, kQuietTime, nan)},
