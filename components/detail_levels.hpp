@@ -34,11 +34,11 @@ struct DetailLevels {
   std::vector<DetailLevel> levels;  ///< finest first
   int current = 0;
   int requested = -1;               ///< a coarser level waiting for its dropped modes to calm (−1: none)
-  /// Per domain, K̂₀ = U₀ᵀ K(rest) U₀ over its own elements (r₀ × r₀): the elastic energy
-  /// ½ (P q)ᵀ K̂₀ (P q) of any level's q, what decides whether a coarser level may drop modes.
+  /// Per domain, K̂₀ = U₀ᵀ K(rest) U₀ over its own elements (r₀ × r₀): the energy norm of a
+  /// switch made before the body's first step (no K̃ yet).
   std::vector<MatX> rest_stiffness;
-  /// A switch to a coarser level waits while the energy it would drop (the dropped modes'
-  /// elastic and kinetic energy) exceeds this share of the body's elastic energy.
+  /// A switch to a coarser level waits while it would change the body's exact energy (elastic,
+  /// kinetic, gravitational) by more than this share of its elastic and kinetic energy.
   double defer_share = 0.01;
   /// J: held energy below this is round-off (the kinetic energy of the body moving 1e-6 of its
   /// size per step), never a reason to wait.

@@ -216,9 +216,10 @@ class World {
 
   /// Detail levels ([body.budget] levels = [e₀, e₁, ...], finest first): nested models, all
   /// built at load. A finer level applies now and exactly (q is extended with zeros); a
-  /// coarser one projects q onto its basis, now if the modes it drops hold at most 1% of the
-  /// body's elastic energy, else at the start of the first step when they do (requested_level
-  /// says it waits; StepStats count the waiting steps). Returns whether it applied now.
+  /// coarser one takes the state closest in the energy norm, now if that changes the body's
+  /// exact energy by at most [body.budget] level_energy_share (1%) of its elastic and kinetic
+  /// energy, else at the start of the first step where it does (requested_level says it waits;
+  /// WorldStats count the waiting steps). Returns whether it applied now.
   /// The scene's [[events]] action = "level" and the distance policy act the same way.
   Result<bool> set_level(BodyId, int level);
   int level(BodyId) const;             ///< the body's current level (0 without levels)

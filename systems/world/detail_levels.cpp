@@ -16,6 +16,8 @@
 #include "quilt/components/reduced_state.hpp"
 #include "quilt/components/rigid_frame.hpp"
 #include "quilt/engine/fem/fem_assembly.hpp"
+#include "quilt/components/partition.hpp"
+#include "quilt/engine/math/types.hpp"
 #include "systems/step/domain_kinematics.hpp"
 #include "systems/step/reconstruction.hpp"
 #include "systems/step/subspace_body.hpp"
@@ -204,16 +206,22 @@ VecX map_velocities(const DetailLevels& dl, int a, int b, int domain, const VecX
   return Pb.transpose() * (Pa * qd);
 }
 
-/// Level b's q of every domain from level a's, and what the dropped modes hold. Going finer,
-/// the exact embedding P_bᵀ P_a q_a. Going coarser, the q_b closest to q_a in the energy norm
-/// of the whole body — every domain together, since the coupling tets between two domains
-/// are strained by any mismatch of their projections (projected one by one, the unstructured
-/// bar of the tests gained 3.3× its elastic energy at one switch; jointly, 3.1×, which the
-// estimate below predicts to 1%: the frames staying put is what strains the coupling tets): q_b = (TᵀKT)⁻¹ TᵀK q_a,
-/// T = blockdiag(P_aᵀ P_b), K the q rows and columns of the last step's K̃ (domains' UᵀKU and
-/// coupling GᵀKG; before any step, the domains' rest stiffness). Held: ½ eᵀKe, e = q_a − T q_b.
+/// Level b's q of every domain from level a's, the frames' shift, and what the dropped modes
+/// hold by the quadratic model. Going finer, the exact embedding P_bᵀ P_a q_a, frames kept.
+/// Going coarser, the state closest to the current one in the energy norm of the whole body:
+/// every domain's q_b and each free domain's frame shift (Δc, Δθ) together, since the
+/// coupling tets between two domains are strained by any mismatch of their projections. On the
+/// unstructured bar of the tests, sagging, level 0 → 2 raised the exact energy by 2.3× its
+/// elastic energy projected one domain at a time, 2.1× jointly with the frames kept, 0.10×
+/// with them free. With z = (q_b, Δc, Δθ) per domain and B the map into level a's unknowns
+/// (q blocks T = P_aᵀ P_b, frame blocks I):
+///   z = (BᵀK̃B + εI_frames)⁻¹ BᵀK̃ s₀,  s₀ = (q_a, 0, 0),
+/// K̃ the last step's stiffness (domains' UᵀKU and coupling GᵀKG in the Q layout; before any
+/// step, the domains' rest stiffness and no frame shift), ε a tiny weight that picks the least
+/// shift along the body's own rigid motions (K̃'s null space for a free body).
 struct Mapped {
   std::vector<VecX> q, qd;
+  std::vector<Vec3> dc, dtheta;  ///< per domain, the frame's shift (world; zero when anchored)
   double held = 0.0, elastic = 0.0;
 };
 
@@ -221,75 +229,142 @@ Mapped map_state(const Registry& registry, Entity body, const DetailLevels& dl, 
   Mapped out;
   const SubspaceModel& model = registry.get<SubspaceModel>(body);
   const UnifiedSystem& sys = registry.get<UnifiedSystem>(body);
+  const PartitionData& part = *model.partition;
   const int a = dl.current;
   const std::size_t D = model.domains.size();
+  auto P = [&](int level, std::size_t d) -> const MatX& { return dl.levels[static_cast<std::size_t>(level)].in_finest[d]; };
   std::vector<const ReducedState*> s(D);
   for (std::size_t d = 0; d < D; ++d) s[d] = &registry.get<ReducedState>(model.domains[d]);
+  out.dc.assign(D, Vec3::Zero());
+  out.dtheta.assign(D, Vec3::Zero());
   for (std::size_t d = 0; d < D; ++d) {
     out.qd.push_back(map_velocities(dl, a, b, static_cast<int>(d), s[d]->qd));
-    const VecX kept = dl.levels[static_cast<std::size_t>(b)].in_finest[d] * out.qd.back();
-    const VecX v = dl.levels[static_cast<std::size_t>(a)].in_finest[d] * s[d]->qd;
-    out.held += 0.5 * (v - kept).squaredNorm();
+    const VecX v = P(a, d) * s[d]->qd;
+    out.held += 0.5 * (v - P(b, d) * out.qd.back()).squaredNorm();
   }
-  // Level a's q stacked, its K, and T.
-  std::vector<int> at_a(D + 1, 0), at_b(D + 1, 0);
-  for (std::size_t d = 0; d < D; ++d) {
-    at_a[d + 1] = at_a[d] + static_cast<int>(s[d]->q.size());
-    at_b[d + 1] = at_b[d] + static_cast<int>(dl.levels[static_cast<std::size_t>(b)].in_finest[d].cols());
-  }
-  VecX q(at_a[D]);
-  for (std::size_t d = 0; d < D; ++d) q.segment(at_a[d], at_a[d + 1] - at_a[d]) = s[d]->q;
-  MatX K = MatX::Zero(at_a[D], at_a[D]);
-  const bool stepped = sys.stiffness.rows() == model.dimension && sys.stiffness.cwiseAbs().maxCoeff() > 0.0;
-  for (std::size_t i = 0; i < D; ++i) {
-    const int ri = at_a[i + 1] - at_a[i];
-    if (!stepped) {
-      const MatX& Pa = dl.levels[static_cast<std::size_t>(a)].in_finest[i];
-      K.block(at_a[i], at_a[i], ri, ri) = Pa.transpose() * dl.rest_stiffness[i] * Pa;
-      continue;
-    }
-    for (std::size_t j = 0; j < D; ++j)
-      K.block(at_a[i], at_a[j], ri, at_a[j + 1] - at_a[j]) =
-          sys.stiffness.block(model.offset[i], model.offset[j], ri, at_a[j + 1] - at_a[j]);
-  }
-  K = 0.5 * (K + K.transpose()).eval();
-  out.elastic = quadratic(K, q);
   if (b < a) {  // finer: exact
-    for (std::size_t d = 0; d < D; ++d) {
-      const MatX& Pa = dl.levels[static_cast<std::size_t>(a)].in_finest[d];
-      const MatX& Pb = dl.levels[static_cast<std::size_t>(b)].in_finest[d];
-      out.q.push_back(Pb.transpose() * (Pa * s[d]->q));
-    }
+    for (std::size_t d = 0; d < D; ++d) out.q.push_back(P(b, d).transpose() * (P(a, d) * s[d]->q));
+    // The elastic energy the share is measured against, from the rest stiffness.
+    for (std::size_t d = 0; d < D; ++d) out.elastic += quadratic(dl.rest_stiffness[d], P(a, d) * s[d]->q);
     return out;
   }
-  MatX T = MatX::Zero(at_a[D], at_b[D]);
+  const bool stepped = sys.stiffness.rows() == model.dimension && model.dimension > 0 &&
+                       sys.stiffness.cwiseAbs().maxCoeff() > 0.0;
+  // Level b's unknowns z, laid out domain after domain: q_b, then Δc, Δθ for a free domain
+  // (only after a step: before one there is no coupling stiffness to shift frames against).
+  std::vector<int> at_b(D + 1, 0);
+  for (std::size_t d = 0; d < D; ++d)
+    at_b[d + 1] = at_b[d] + static_cast<int>(P(b, d).cols()) + (stepped && !part.domains[d].anchored ? 6 : 0);
+  const int Na = model.dimension, Nb = at_b[D];
+  VecX s0 = VecX::Zero(Na);
+  MatX K = MatX::Zero(Na, Na), B = MatX::Zero(Na, Nb);
   for (std::size_t d = 0; d < D; ++d) {
-    const MatX& Pa = dl.levels[static_cast<std::size_t>(a)].in_finest[d];
-    const MatX& Pb = dl.levels[static_cast<std::size_t>(b)].in_finest[d];
-    T.block(at_a[d], at_b[d], Pa.cols(), Pb.cols()) = Pa.transpose() * Pb;
+    const int ra = model.modes[d], rb = static_cast<int>(P(b, d).cols());
+    s0.segment(model.offset[d], ra) = s[d]->q;
+    B.block(model.offset[d], at_b[d], ra, rb) = P(a, d).transpose() * P(b, d);
+    if (stepped && !part.domains[d].anchored) B.block(model.offset[d] + ra, at_b[d] + rb, 6, 6).setIdentity();
+    if (!stepped) K.block(model.offset[d], model.offset[d], ra, ra) = P(a, d).transpose() * dl.rest_stiffness[d] * P(a, d);
   }
-  VecX qb = VecX::Zero(at_b[D]);
-  if (at_b[D] > 0) {
-    const MatX KT = K * T;
-    const Eigen::LDLT<MatX> ldlt(T.transpose() * KT);
-    if (ldlt.info() == Eigen::Success && ldlt.vectorD().minCoeff() > 0.0) qb = ldlt.solve(KT.transpose() * q);
-    else qb = T.transpose() * q;  // no energy norm to speak of: the mass norm
+  if (stepped) K = 0.5 * (sys.stiffness + sys.stiffness.transpose());
+  out.elastic = quadratic(K, s0);
+  VecX z = VecX::Zero(Nb);
+  if (Nb > 0) {
+    const MatX KB = K * B;
+    MatX H = B.transpose() * KB;
+    const double eps = 1e-9 * std::max(K.cwiseAbs().maxCoeff(), 1e-300);
+    for (std::size_t d = 0; d < D; ++d)
+      for (int k = at_b[d] + static_cast<int>(P(b, d).cols()); k < at_b[d + 1]; ++k) H(k, k) += eps;
+    const Eigen::LDLT<MatX> ldlt(H);
+    if (ldlt.info() == Eigen::Success && ldlt.vectorD().minCoeff() > 0.0) {
+      z = ldlt.solve(KB.transpose() * s0);
+    } else {  // no energy norm to speak of: the mass norm, frames kept
+      for (std::size_t d = 0; d < D; ++d)
+        z.segment(at_b[d], P(b, d).cols()) = P(b, d).transpose() * (P(a, d) * s[d]->q);
+    }
   }
-  const VecX e = q - T * qb;
+  const VecX e = B * z - s0;
   out.held += quadratic(K, e);
-  for (std::size_t d = 0; d < D; ++d) out.q.push_back(qb.segment(at_b[d], at_b[d + 1] - at_b[d]));
+  for (std::size_t d = 0; d < D; ++d) {
+    const int rb = static_cast<int>(P(b, d).cols());
+    out.q.push_back(z.segment(at_b[d], rb));
+    if (at_b[d + 1] - at_b[d] == rb + 6) {
+      out.dc[d] = z.segment<3>(at_b[d] + rb);
+      out.dtheta[d] = z.segment<3>(at_b[d] + rb + 3);
+    }
+  }
   return out;
 }
 
 }  // namespace
 
+namespace {
+
+/// Every vertex's position and velocity (3n, body ids) with the given frames, bases and states:
+/// x = c + R(X̂ + U q), v = v_c + ω × R(X̂ + U q) + R U q̇.
+void reconstruct_with(const SubspaceModel& model, const std::vector<RigidFrame>& frames, const std::vector<const MatX*>& U,
+                      const std::vector<VecX>& q, const std::vector<VecX>& qd, VecX& x, VecX& v) {
+  const PartitionData& part = *model.partition;
+  const VecX& rest = model.assembly->rest_x;
+  x.resize(rest.size());
+  v.resize(rest.size());
+  for (std::size_t d = 0; d < frames.size(); ++d) {
+    const DomainInfo& info = part.domains[d];
+    const RigidFrame& fr = frames[d];
+    const VecX u = *U[d] * q[d], ud = *U[d] * qd[d];
+    for (std::size_t k = 0; k < info.vertices.size(); ++k) {
+      const int vtx = info.vertices[k];
+      const Vec3 rl = fr.R * (rest_local(rest, info, vtx) + u.segment<3>(3 * static_cast<Eigen::Index>(k)));
+      x.segment<3>(3 * vtx) = fr.c + rl;
+      v.segment<3>(3 * vtx) = fr.R * ud.segment<3>(3 * static_cast<Eigen::Index>(k)) + fr.v + fr.w.cross(rl);
+    }
+  }
+}
+
+}  // namespace
+
 LevelSwitchEnergy level_switch_energy(const Registry& registry, Entity body, int level, const Vec3& gravity) {
-  // Near an equilibrium of the finer model the held energy is the jump of the total energy
-  // (elastic and gravitational) to second order: the gradient there is zero.
-  (void)gravity;
+  // The exact energy (elastic of every tet, kinetic, gravitational) of the state now and of the
+  // state the switch would leave: the quadratic model of the mapping misjudged it (K̃ lacks the
+  // geometric terms of the frames' shift: on the tests' sagging bar it predicted 0.048 J for a
+  // 0.177 J jump), and this is what the jump is. Two energy evaluations of the body.
   const DetailLevels& dl = registry.get<DetailLevels>(body);
+  const SubspaceModel& model = registry.get<SubspaceModel>(body);
   const Mapped m = map_state(registry, body, dl, level);
-  return {m.held, m.elastic};
+  const std::size_t D = model.domains.size();
+  std::vector<RigidFrame> now(D), next(D);
+  std::vector<const MatX*> Ua(D), Ub(D);
+  std::vector<VecX> qa(D), qda(D);
+  for (std::size_t d = 0; d < D; ++d) {
+    now[d] = registry.get<RigidFrame>(model.domains[d]);
+    next[d] = now[d];
+    if (m.dc[d] != Vec3::Zero() || m.dtheta[d] != Vec3::Zero()) {
+      const double angle = m.dtheta[d].norm();
+      next[d].c += m.dc[d];
+      if (angle > 0.0) next[d].R = Mat3(Eigen::AngleAxisd(angle, m.dtheta[d] / angle)) * next[d].R;
+    }
+    Ua[d] = &registry.get<Basis>(model.domains[d]).data->U;
+    Ub[d] = level == dl.current ? Ua[d] : &dl.levels[static_cast<std::size_t>(level)].basis[d].data->U;
+    qa[d] = registry.get<ReducedState>(model.domains[d]).q;
+    qda[d] = registry.get<ReducedState>(model.domains[d]).qd;
+  }
+  const FemAssembly& fem = *model.assembly;
+  auto energy = [&](const VecX& x, const VecX& v, double* motion) {
+    const double psi = compute_elastic_energy(fem, x);
+    double kinetic = 0.0, potential = 0.0;
+    for (Eigen::Index k = 0; k < model.vertex_mass.size(); ++k) {
+      kinetic += 0.5 * model.vertex_mass[k] * v.segment<3>(3 * k).squaredNorm();
+      potential -= model.vertex_mass[k] * gravity.dot(x.segment<3>(3 * k));
+    }
+    if (motion) *motion = psi + kinetic;
+    return psi + kinetic + potential;
+  };
+  VecX x, v;
+  LevelSwitchEnergy out;
+  reconstruct_with(model, now, Ua, qa, qda, x, v);
+  const double before = energy(x, v, &out.elastic);
+  reconstruct_with(model, next, Ub, m.q, m.qd, x, v);
+  out.dropped = std::abs(energy(x, v, nullptr) - before);
+  return out;
 }
 
 Result<bool> request_detail_level(Registry& registry, Entity body, int level, const Vec3& gravity, bool force) {
@@ -332,6 +407,16 @@ Result<bool> request_detail_level(Registry& registry, Entity body, int level, co
     ReducedState& s = registry.get<ReducedState>(domains[d]);
     s.q = std::move(q[d]);
     s.qd = std::move(qd[d]);
+    // The frame's shift: c' = c + Δc, R' = exp([Δθ]×) R (world), the same world ω_prev.
+    RigidFrame& fr = registry.get<RigidFrame>(domains[d]);
+    if (m.dc[d] != Vec3::Zero() || m.dtheta[d] != Vec3::Zero()) {
+      const double angle = m.dtheta[d].norm();
+      const Mat3 dR = angle > 0.0 ? Mat3(Eigen::AngleAxisd(angle, m.dtheta[d] / angle)) : Mat3::Identity();
+      const Vec3 w_prev = fr.R * fr.w_local_prev;
+      fr.c += m.dc[d];
+      fr.R = dR * fr.R;
+      fr.w_local_prev = fr.R.transpose() * w_prev;
+    }
   }
   const SubspaceModel& now = registry.get<SubspaceModel>(body);
   for (DomainRef& d : gather_domains(registry, now, *now.partition))

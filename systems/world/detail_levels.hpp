@@ -6,9 +6,9 @@
 // a switch swaps them in and maps the state:
 //   q_b = P_bᵀ P_a q_a, q̇ likewise, P_k = U₀ᵀ M U_k,
 // exact going to a finer level (the coarser span lies in the finer one) and the M-orthogonal
-// projection going to a coarser one — which waits while the modes it drops hold more than
-// DetailLevels::defer_share of the body's elastic energy (their elastic energy by the rest
-// stiffness K̂₀ and their kinetic energy; near an equilibrium, the jump of the total energy).
+// projection going to a coarser one (the body's state closest in the energy norm, frames
+// free to shift) — which waits while it would change the body's exact energy by more than
+// DetailLevels::defer_share of its elastic and kinetic energy.
 //
 // reads/writes at a switch: DetailLevels, SubspaceModel, UnifiedSystem, Basis, SandwichTerms,
 // DomainForces, ReducedState, FullSpaceState (the read vertices, reconstructed again). Never
@@ -30,15 +30,16 @@ namespace quilt {
 Status add_detail_levels(const SceneDesc& scene, const BodyDesc& desc, const CreateOptions& options, Warnings& warnings,
                          Registry& registry, Entity body);
 
-/// The energy the modes a switch to `level` drops hold now (J) and the body's elastic energy it
-/// is measured against, both from the rest-stiffness quadratic form.
+/// The jump of the body's exact energy (elastic, kinetic, gravitational) a switch to `level`
+/// would make now, |E_after − E_before| (J), and its elastic plus kinetic energy now, which the
+/// share is measured against (`elastic`).
 struct LevelSwitchEnergy {
   double dropped = 0.0, elastic = 0.0;
 };
 LevelSwitchEnergy level_switch_energy(const Registry& registry, Entity body, int level, const Vec3& gravity);
 
 /// Switches the body to `level` now when it is finer, or coarser and the energy it drops is
-/// within defer_share of its elastic energy, or `force` (a restored state names its level);
+/// within defer_share of its elastic and kinetic energy, or `force` (a restored state names its level);
 /// otherwise records the request (tried again at each step's start) and returns false.
 /// Requesting the current level cancels a waiting request.
 Result<bool> request_detail_level(Registry& registry, Entity body, int level, const Vec3& gravity, bool force);

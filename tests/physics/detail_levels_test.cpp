@@ -186,13 +186,13 @@ TEST(DetailLevels, AFinerLevelIsExactACoarserOneWaitsForItsModesToCalm) {
   // step, the criterion the step start applies; when it passes, the switch is made here (the
   // same decision the step would make) to measure the exact energy on both sides of it.
   const DetailLevels& dl = w->registry().get<DetailLevels>(w->entity(0));
-  double before = 0.0, after = 0.0, elastic_before = 0.0;
+  double before = 0.0, after = 0.0, motion_before = 0.0;
   int waited = 0;
   for (; waited < 600; ++waited) {
     const LevelSwitchEnergy e = level_switch_energy(w->registry(), w->entity(0), 1, g);
     if (e.dropped <= dl.defer_share * e.elastic || e.dropped <= dl.rest_floor) {
-      before = energy(*w, g);
-      elastic_before = elastic(*w);
+      before = energy(*w, g);  // no gravity: elastic + kinetic
+      motion_before = before;
       ASSERT_TRUE(w->set_level(0, 1).value());
       after = energy(*w, g);
       break;
@@ -204,12 +204,11 @@ TEST(DetailLevels, AFinerLevelIsExactACoarserOneWaitsForItsModesToCalm) {
   EXPECT_GT(waited, 1);
   EXPECT_EQ(w->stats().deferred_level_steps, waited);
   EXPECT_EQ(w->requested_level(0), -1);
-  std::printf("coarser switch after %d steps: energy %.6e -> %.6e J (elastic %.6e J), jump %.3f%% of the elastic energy\n",
-              waited, before, after, elastic_before, 100.0 * (before - after) / elastic_before);
-  EXPECT_GT(elastic_before, 0.0);
-  // Within 1% of the elastic energy, or, once the motion is below the rest floor (the kinetic
-  // energy of moving 1e-6 of the body's size per step), within the floor itself.
-  EXPECT_LE(std::abs(after - before), std::max(0.01 * elastic_before, 2.0 * dl.rest_floor));
+  std::printf("coarser switch after %d steps: energy %.6e -> %.6e J, jump %.3f%% (the rest floor %.2e J)\n", waited, before,
+              after, 100.0 * (after - before) / motion_before, dl.rest_floor);
+  EXPECT_GT(motion_before, 100.0 * dl.rest_floor) << "it waited until the body was at rest";
+  // Within 1% of the body's elastic and kinetic energy, measured from the reconstructed state.
+  EXPECT_LE(std::abs(after - before), 0.01 * motion_before);
   for (int s = 0; s < 30; ++s) ASSERT_FALSE(w->step().failed());
   EXPECT_FALSE(w->set_level(0, 3).ok());
   EXPECT_FALSE(w->set_level(0, -1).ok());
@@ -230,9 +229,8 @@ TEST(DetailLevels, UnderALoadTheCoarserLevelCannotCarryItWaitsUnlessItsShareAllo
   EXPECT_TRUE(w->set_level(0, 0).value());
   EXPECT_EQ(w->requested_level(0), -1);
 
-  // With a larger share it goes, and the exact energy rises by what the switch predicted the
-  // dropped modes held (near an equilibrium, ½ eᵀ K̃ e to second order: mostly the coupling
-  // tets' strain, since each domain's frame stays where it was).
+  // With a larger share it goes, and the exact energy changes by what the check evaluated for
+  // that state (the switch applies the very mapping it judged, frames' shift included).
   SceneDesc loose = scene;
   loose.bodies[0].budget.level_energy_share = 10.0;
   auto l = build(loose);
@@ -243,10 +241,10 @@ TEST(DetailLevels, UnderALoadTheCoarserLevelCannotCarryItWaitsUnlessItsShareAllo
   const double before = energy(*l, g), elastic_before = elastic(*l);
   ASSERT_TRUE(l->set_level(0, 2).value());
   const double jump = energy(*l, g) - before;  // away from an equilibrium: the energy rises
-  std::printf("sag: level 0 -> 2 holds %.4e J = %.1f%% of the elastic energy %.4e J; exact jump %.4e J\n", held,
-              100.0 * held / elastic_before, elastic_before, jump);
+  std::printf("sag: level 0 -> 2 would change the energy by %.4e J = %.1f%% of the elastic energy %.4e J; exact jump %.4e J\n",
+              held, 100.0 * held / elastic_before, elastic_before, jump);
   EXPECT_GT(held, 0.01 * elastic_before);
-  EXPECT_NEAR(jump, held, 0.1 * held);
+  EXPECT_NEAR(std::abs(jump), held, 1e-9 * std::abs(before));
   for (int s = 0; s < 30; ++s) ASSERT_FALSE(l->step().failed());
 }
 
