@@ -206,5 +206,66 @@ TEST_F(Replay, CutRunReplaysBitForBitAndCaptureDrawsIt) {
   EXPECT_NE(test::read_file(path("f_run/frame_00004.png")), test::read_file(path("f_none/frame_00004.png")));
 }
 
+// A bar with three detail levels switched by scene events: the replay carries each frame's
+// level, so `quilt replay` reproduces the run's trace exactly across the switches.
+const char* kLevelScene = R"(
+[simulation]
+dt = 0.01
+steps = 30
+
+[[body]]
+name = "bar"
+mesh = { box = [0.4, 0.1, 0.1], cells = [8, 2, 2] }
+method = "multidomain"
+[body.material]
+youngs_modulus = 2e5
+[body.domains]
+method = "planes"
+planes = [[1, 0, 0, 0.2]]
+[body.budget]
+levels = [0.003, 0.01, 0.03]
+max_modes = 8
+reference_steps = 20
+single_domain = false
+level_energy_share = 1.0
+[[body.pins]]
+box = [[-0.001, -1, -1], [0.001, 1, 1]]
+[[body.probes]]
+name = "tip"
+point = [0.4, 0.05, 0.05]
+
+[[events]]
+time = 0.05
+action = "level"
+body = "bar"
+level = 2
+[[events]]
+time = 0.15
+action = "level"
+body = "bar"
+level = 0
+)";
+
+TEST_F(Replay, LevelChangesReplayExactly) {
+  std::ofstream(path("levels.toml")) << kLevelScene;
+  const test::ProcResult bake = quilt("bake " + quote(path("levels.toml")));
+  ASSERT_EQ(bake.code, 0) << bake.err;
+  EXPECT_NE(bake.out.find("level 2, budget 0.03"), std::string::npos) << bake.out;
+  const test::ProcResult run = quilt("run " + quote(path("levels.toml")) + " -q --trace " + quote(path("sim.csv")) + " --record " +
+                                     quote(path("l.qrp")));
+  ASSERT_EQ(run.code, 0) << run.err;
+  const test::ProcResult r = quilt("replay " + quote(path("l.qrp")) + " --trace " + quote(path("replay.csv")));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const std::string sim = test::read_file(path("sim.csv"));
+  ASSERT_GT(sim.size(), 100u);
+  EXPECT_EQ(sim, test::read_file(path("replay.csv")));
+  // The switches change the run (level 2 sags otherwise than level 0).
+  std::string still = kLevelScene;
+  still.resize(still.find("[[events]]"));
+  std::ofstream(path("still.toml")) << still;
+  ASSERT_EQ(quilt("run " + quote(path("still.toml")) + " -q --trace " + quote(path("still.csv"))).code, 0);
+  EXPECT_NE(sim, test::read_file(path("still.csv")));
+}
+
 }  // namespace
 }  // namespace quilt
