@@ -36,7 +36,17 @@ void add_replay_command(CLI::App& app, int& exit_code) {
         for (int m : b.domain_modes) r += m;
         if (b.subspace) std::printf("body %s: %zu domains, %d modes\n", b.name.c_str(), b.domain_modes.size(), r);
         else std::printf("body %s: full space, %d vertices\n", b.name.c_str(), b.vertices);
+        for (std::size_t k = 0; k < b.level_modes.size(); ++k) {
+          std::string modes;
+          for (int m : b.level_modes[k]) modes += (modes.empty() ? "" : " ") + std::to_string(m);
+          std::printf("  detail level %zu: modes [%s]\n", k, modes.c_str());
+        }
       }
+      for (std::size_t i = 1; i < replay->frames.size(); ++i)
+        for (std::size_t b = 0; b < h.bodies.size(); ++b)
+          if (replay->frames[i].bodies[b].level != replay->frames[i - 1].bodies[b].level)
+            std::printf("level %d from frame %zu (t = %.6g s): body %s\n", replay->frames[i].bodies[b].level, i,
+                        replay->frames[i].time, h.bodies[b].name.c_str());
       std::printf("rigid bodies: %d\n", h.rigid_count);
       for (std::size_t i = 0; i < replay->cuts.size(); ++i)
         for (const ReplayCut& c : replay->cuts[i])

@@ -37,17 +37,12 @@
 #include <vector>
 
 #include "quilt/components/budget.hpp"
+#include "quilt/engine/io/budget_file.hpp"
 #include "quilt/engine/error.hpp"
 #include "quilt/engine/io/scene_desc.hpp"
 #include "quilt/world.hpp"
 
 namespace quilt {
-
-/// The budget file's bytes for `choice`, and the choice back from them (why not, naming
-/// `name`, when they are not a budget file of this key). Whether its counts fit the body's
-/// partition is the body's build to check (World::create searches again when they do not).
-std::string budget_file_bytes(std::uint64_t key, const BudgetReport& choice);
-Result<BudgetReport> load_budget_file_bytes(const std::string& bytes, std::uint64_t key, const std::string& name);
 
 /// `desc` with the choice applied: per-domain modes (all of them, as overrides), the pool,
 /// Newton iterations and cubature tolerance; the budget cleared.

@@ -1,5 +1,5 @@
-# libFuzzer targets for the readers of untrusted input (meshes, scenes, replays, bake and
-# cubature caches), built on their own: the top-level CMakeLists.txt comes here before its
+# libFuzzer targets for the readers of untrusted input (meshes, scenes, replays, bake,
+# cubature and budget caches), built on their own: the top-level CMakeLists.txt comes here before its
 # find_package block when QUILT_BUILD_FUZZERS is ON, so nothing else of quilt is configured.
 if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
   message(FATAL_ERROR "QUILT_BUILD_FUZZERS needs Clang for libFuzzer (found ${CMAKE_CXX_COMPILER_ID}); "
@@ -34,10 +34,11 @@ set(QUILT_FUZZ_COMPILE_FLAGS -fsanitize=fuzzer-no-link,address,undefined -fno-sa
                              -fno-omit-frame-pointer -g -O1)
 set(QUILT_FUZZ_LINK_FLAGS -fsanitize=fuzzer,address,undefined)
 
-# Only what the five readers reach, so that a fuzz build takes a minute, not the whole engine.
+# Only what the six readers reach, so that a fuzz build takes a minute, not the whole engine.
 add_library(quilt_fuzz_readers STATIC
   ${PROJECT_SOURCE_DIR}/engine/io/atomic_file.cpp
   ${PROJECT_SOURCE_DIR}/engine/io/bake_cache.cpp
+  ${PROJECT_SOURCE_DIR}/engine/io/budget_file.cpp
   ${PROJECT_SOURCE_DIR}/engine/io/cubature_cache.cpp
   ${PROJECT_SOURCE_DIR}/engine/io/mesh_check.cpp
   ${PROJECT_SOURCE_DIR}/engine/io/mesh_io.cpp
@@ -52,7 +53,7 @@ target_compile_definitions(quilt_fuzz_readers PUBLIC EIGEN_MAX_ALIGN_BYTES=64 EI
 target_compile_options(quilt_fuzz_readers PUBLIC ${QUILT_FUZZ_COMPILE_FLAGS})
 target_link_libraries(quilt_fuzz_readers PUBLIC Eigen3::Eigen PRIVATE toml11::toml11 CHOLMOD::CHOLMOD)
 
-set(QUILT_FUZZ_TARGETS fuzz_mesh_loaders fuzz_scene fuzz_replay fuzz_bake_cache fuzz_cubature_cache)
+set(QUILT_FUZZ_TARGETS fuzz_mesh_loaders fuzz_scene fuzz_replay fuzz_bake_cache fuzz_cubature_cache fuzz_budget_file)
 
 # Extra read-only seeds that live elsewhere in the repository, copied (or, for the mesh target,
 # given its format byte) into the build tree at configure time so they track the originals.

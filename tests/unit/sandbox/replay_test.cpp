@@ -254,8 +254,11 @@ TEST_F(Replay, LevelChangesReplayExactly) {
   const test::ProcResult run = quilt("run " + quote(path("levels.toml")) + " -q --trace " + quote(path("sim.csv")) + " --record " +
                                      quote(path("l.qrp")));
   ASSERT_EQ(run.code, 0) << run.err;
-  const test::ProcResult r = quilt("replay " + quote(path("l.qrp")) + " --trace " + quote(path("replay.csv")));
+  const test::ProcResult r = quilt("replay " + quote(path("l.qrp")) + " --info --trace " + quote(path("replay.csv")));
   ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("detail level 2: modes ["), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("level 2 from frame "), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("level 0 from frame "), std::string::npos) << r.out;
   const std::string sim = test::read_file(path("sim.csv"));
   ASSERT_GT(sim.size(), 100u);
   EXPECT_EQ(sim, test::read_file(path("replay.csv")));
