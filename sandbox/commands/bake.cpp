@@ -55,6 +55,8 @@ void add_bake_command(CLI::App& app, int& exit_code) {
           return;
         }
         b.budget.error = o->budget;
+        b.budget.levels.clear();  // one level at E: --budget overrides the scene's levels too
+        b.budget.level_distances.clear();
       }
     }
     CreateOptions opts;
