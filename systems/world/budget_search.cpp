@@ -452,8 +452,14 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
 
 }  // namespace
 
+struct BudgetReference {
+  std::uint64_t key = 0;
+  Protocol protocol;
+};
+
 Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc, const CreateOptions& options,
-                                    Warnings& warnings, std::map<std::string, std::string>& bakes) {
+                                    Warnings& warnings, std::map<std::string, std::string>& bakes,
+                                    std::shared_ptr<const BudgetReference>* shared) {
   const auto t_start = Clock::now();
   const BudgetDesc& budget = desc.budget;
   const std::string where = scene.path + ": body." + desc.name + ".budget";
@@ -561,22 +567,38 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
   }
 
   // The protocol and its full-space reference.
-  Protocol protocol;
-  protocol.steps = budget.reference_steps > 0 ? budget.reference_steps
-                                              : std::max(24, static_cast<int>(std::ceil(1.0 / scene.settings.dt - 1e-9)));
-  protocol.dt = scene.settings.dt;
-  protocol.mass = fw.registry().get<FemModel>(fw.entity(0)).vertex_mass;
-  protocol.accel = protocol_loads(mesh.rest_positions, protocol.steps, desc.cubature.seed);
-  protocol.diagonal = (mesh.rest_positions.rowwise().maxCoeff() - mesh.rest_positions.rowwise().minCoeff()).norm();
+  // The protocol and its full-space reference, or the one an earlier search of this body (its
+  // finer detail level) ran on the same mesh, material, pins, steps, loads and gravity.
+  const int steps = budget.reference_steps > 0 ? budget.reference_steps
+                                               : std::max(24, static_cast<int>(std::ceil(1.0 / scene.settings.dt - 1e-9)));
+  Hasher hr;
+  hr.matrix(mesh.rest_positions).vector(mesh.tets).vector(fw.registry().get<Pins>(fw.entity(0)).is_pinned);
+  hr.value(static_cast<int>(desc.material.model)).value(desc.material.youngs_modulus).value(desc.material.poisson_ratio);
+  hr.value(desc.material.density).value(desc.damping.alpha).value(desc.damping.beta).value(scene.settings.dt);
+  hr.matrix(scene.settings.gravity).value(steps).value(desc.cubature.seed);
+  const std::uint64_t reference_key = hr.digest();
   double reference_seconds = 0.0;
-  {
+  std::shared_ptr<const BudgetReference> made_reference;
+  if (shared && *shared && (*shared)->key == reference_key) {
+    made_reference = *shared;
+  } else {
+    auto fresh = std::make_shared<BudgetReference>();
+    fresh->key = reference_key;
+    Protocol& p = fresh->protocol;
+    p.steps = steps;
+    p.dt = scene.settings.dt;
+    p.mass = fw.registry().get<FemModel>(fw.entity(0)).vertex_mass;
+    p.accel = protocol_loads(mesh.rest_positions, p.steps, desc.cubature.seed);
+    p.diagonal = (mesh.rest_positions.rowwise().maxCoeff() - mesh.rest_positions.rowwise().minCoeff()).norm();
     progress("full-space reference", 0.0);
     const auto t0 = Clock::now();
-    const Run r = run_protocol(fw, protocol, false, false, &protocol.reference,
-                               [&](double f) { progress("full-space reference", 0.3 * f); });
+    const Run r = run_protocol(fw, p, false, false, &p.reference, [&](double f) { progress("full-space reference", 0.3 * f); });
     if (!r.failure.empty()) return blame("the full-space reference failed: " + r.failure);
     reference_seconds = seconds_since(t0);
+    made_reference = fresh;
+    if (shared) *shared = fresh;
   }
+  const Protocol& protocol = made_reference->protocol;
 
   // Each partition's search; the cheapest that meets the target wins (else the most accurate).
   std::vector<int> counts = budget.domain_counts;

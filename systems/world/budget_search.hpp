@@ -33,6 +33,7 @@
 // or the body cannot be built with it.
 #pragma once
 #include <map>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -53,10 +54,17 @@ BodyDesc apply_budget(const BodyDesc& desc, const BudgetReport& choice);
 /// per unit of cost (r + 6)². `curves[d][r]` must not rise with r.
 std::vector<int> cheapest_modes(const std::vector<std::vector<double>>& curves, double allowance2);
 
+/// The budget protocol's full-space reference (opaque), which several searches of one body —
+/// its detail levels — share: the protocol does not depend on the partition or the counts.
+struct BudgetReference;
+
 /// The choice for `desc` (which has a budget): from the bake folder or memory when a valid one
 /// is there (unless options.force_bake), else searched (and written there). `bakes` receives the chosen bases (and the
-/// budget file) by file name, for the body's build to read instead of baking again.
+/// budget file) by file name, for the body's build to read instead of baking again. With
+/// `shared`, a reference it holds for the same protocol is used instead of running one, and
+/// the one this search runs is left there.
 Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc, const CreateOptions& options,
-                                    Warnings& warnings, std::map<std::string, std::string>& bakes);
+                                    Warnings& warnings, std::map<std::string, std::string>& bakes,
+                                    std::shared_ptr<const BudgetReference>* shared = nullptr);
 
 }  // namespace quilt

@@ -68,7 +68,7 @@ double quadratic(const MatX& K, const VecX& p) { return 0.5 * p.dot(K * p); }
 }  // namespace
 
 Status add_detail_levels(const SceneDesc& scene, const BodyDesc& desc, const CreateOptions& options, Warnings& warnings,
-                         Registry& registry, Entity body) {
+                         Registry& registry, Entity body, std::shared_ptr<const BudgetReference>* reference) {
   const std::vector<double>& targets = desc.budget.levels;
   if (targets.size() < 2) return Ok{};
   auto blame = [&](const std::string& why) { return Error{scene.path, 0, "body." + desc.name + ".budget.levels", why}; };
@@ -99,7 +99,7 @@ Status add_detail_levels(const SceneDesc& scene, const BodyDesc& desc, const Cre
     dk.basis.domain_modes.clear();
     for (int d = 0; d < D; ++d) dk.basis.domain_modes.emplace_back(d, finer.modes[static_cast<std::size_t>(d)]);
     std::map<std::string, std::string> bakes;
-    auto choice = resolve_budget(scene, dk, options, warnings, bakes);
+    auto choice = resolve_budget(scene, dk, options, warnings, bakes, reference);
     if (!choice.ok()) return blame("level " + std::to_string(k) + ": " + choice.error().to_string());
     bool nested = static_cast<int>(choice->modes.size()) == D;
     for (int d = 0; nested && d < D; ++d) nested = choice->modes[static_cast<std::size_t>(d)] <= finer.modes[static_cast<std::size_t>(d)];

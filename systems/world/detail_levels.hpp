@@ -15,6 +15,7 @@
 // runs inside a step: World calls it before a step's snapshot, from set_level, restore and
 // the scene's level events.
 #pragma once
+#include <memory>
 #include <optional>
 
 #include "quilt/engine/ecs/registry.hpp"
@@ -24,11 +25,14 @@
 
 namespace quilt {
 
+struct BudgetReference;
+
 /// For a body just built at its finest level (with its BudgetReport): resolves and lays out
 /// every coarser level of desc.budget.levels. The coarser levels' searches are cached beside
 /// the finest one's, each under its own key.
+/// `reference`: the finest level's budget reference, which every level's search reuses.
 Status add_detail_levels(const SceneDesc& scene, const BodyDesc& desc, const CreateOptions& options, Warnings& warnings,
-                         Registry& registry, Entity body);
+                         Registry& registry, Entity body, std::shared_ptr<const BudgetReference>* reference = nullptr);
 
 /// The jump of the body's exact energy (elastic, kinetic, gravitational) a switch to `level`
 /// would make now, |E_after − E_before| (J), and its elastic plus kinetic energy now, which the

@@ -174,9 +174,10 @@ Result<Entity> build_body_within_budget(const SceneDesc& scene, const BodyDesc& 
     return b.entity;
   }
   CreateOptions o = options;
+  std::shared_ptr<const BudgetReference> reference;  // one full-space reference for every level
   for (int attempt = 0; attempt < 2; ++attempt) {
     std::map<std::string, std::string> bakes;
-    auto choice = resolve_budget(scene, desc, o, warnings, bakes);
+    auto choice = resolve_budget(scene, desc, o, warnings, bakes, &reference);
     if (!choice.ok()) return choice.error();
     const BodyDesc resolved = apply_budget(desc, choice.value());
     CreateOptions with = o;
@@ -189,7 +190,7 @@ Result<Entity> build_body_within_budget(const SceneDesc& scene, const BodyDesc& 
     const bool fits = m && m->modes == choice->modes;
     if (st.ok() && fits) {
       registry.emplace<BudgetReport>(b.entity, std::move(choice.value()));
-      if (auto lv = add_detail_levels(scene, desc, o, warnings, registry, b.entity); !lv.ok()) {
+      if (auto lv = add_detail_levels(scene, desc, o, warnings, registry, b.entity, &reference); !lv.ok()) {
         destroy_body_entities(registry, b.entity);
         return lv.error();
       }

@@ -109,6 +109,9 @@ TEST(DetailLevels, LevelsNestAndEachMeetsItsTargetAgainstFullSpace) {
       }
       EXPECT_LE(total, previous_total);
       previous_total = total;
+      // The coarser levels' searches reuse the finest one's full-space reference.
+      const BudgetReport& choice = dl.levels[static_cast<std::size_t>(k)].choice;
+      if (k > 0 && !choice.from_cache) EXPECT_EQ(choice.reference_seconds, 0.0) << "level " << k;
     }
     const LevelInfo finest = w->level_info(0, 0).value();
     EXPECT_LT(previous_total, std::accumulate(finest.modes.begin(), finest.modes.end(), 0));  // targets a decade apart
