@@ -116,6 +116,10 @@ Status add_detail_levels(const SceneDesc& scene, const BodyDesc& desc, const Cre
     Warnings aside_warnings;
     BodyBuild b{scene, built, with, aside_warnings, aside};
     if (auto st = build_body(b); !st.ok()) return blame("level " + std::to_string(k) + ": " + st.error().to_string());
+    // Its own warnings (an empty cubature rule, say); the mesh's were the finest level's already.
+    for (const std::string& w : aside_warnings)
+      if (std::find(warnings.begin(), warnings.end(), w) == warnings.end())
+        warnings.push_back("detail level " + std::to_string(k) + ": " + w);
     const SubspaceModel& am = aside.get<SubspaceModel>(b.entity);
     if (am.modes != choice->modes || static_cast<int>(am.domains.size()) != D)
       return blame("level " + std::to_string(k) + " builds other mode counts than its budget chose");
