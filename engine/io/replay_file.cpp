@@ -396,6 +396,9 @@ Result<Replay> read_replay(const std::string& path) {
           if (!in.pod(x) || x < 0) return bad("frame " + std::to_string(i) + ": bad layout after its cuts");
           m = x;
         }
+        // A body with detail levels is never cut: its layout stays level 0's.
+        if (!L.level_modes.empty() && L.domain_modes != L.level_modes[0])
+          return bad("frame " + std::to_string(i) + ": a cut changed body '" + L.name + "', which has detail levels");
       }
     r.cuts.push_back(std::move(cuts));
     WorldState s;
@@ -416,6 +419,8 @@ Result<Replay> read_replay(const std::string& path) {
           return bad("frame " + std::to_string(i) + ": body '" + L.name + "' has no detail level " + std::to_string(level));
         B.level = static_cast<int>(level);
         const std::vector<int>& modes = L.level_modes.empty() ? L.domain_modes : L.level_modes[level];
+        if (modes.size() != L.domain_modes.size())  // fuzz_replay: a cut's layout gave it other domains
+          return bad("frame " + std::to_string(i) + ": body '" + L.name + "': its detail levels do not fit its domains");
         // A domain's frame alone is 21 doubles: the count must fit what is left before it is allocated.
         if (!in.fits(L.domain_modes.size(), (3 + 9 + 3 + 3 + 3) * 8)) return bad("truncated frame " + std::to_string(i));
         B.domains.resize(L.domain_modes.size());

@@ -4,6 +4,7 @@
 // against the undefined behaviour that the fuzzers stopped on.
 #include <gtest/gtest.h>
 
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <string>
@@ -11,6 +12,8 @@
 
 #include "quilt/engine/io/bake_cache.hpp"
 #include "quilt/engine/io/mesh_io.hpp"
+#include "quilt/engine/io/replay_file.hpp"
+#include "quilt/engine/util/hash.hpp"
 #include "quilt/engine/io/scene_toml.hpp"
 #include "tests/support/test_meshes.hpp"
 
@@ -110,6 +113,52 @@ TEST(FuzzFindings, GmshTagsAndCountsNearTheIntegerLimits) {
   ASSERT_FALSE(c.ok());
   EXPECT_EQ(c.error().line, 15) << c.error().to_string();
   EXPECT_NE(c.error().message.find("node blocks hold more nodes than the 5"), std::string::npos) << c.error().to_string();
+}
+
+// fuzz_replay: a body with detail levels whose layout a cut's record changed to more domains
+// than its levels list made the reader index a level's mode counts past their end. A cut of
+// such a body, or levels that do not fit the frame's domains, is refused by name.
+TEST(FuzzFindings, ReplayCutOfABodyWithDetailLevelsIsRefused) {
+  const std::string dir = scratch();
+  // One subspace body of one domain; after a cut (frame 1) it has two. Written without levels,
+  // then the header's level count (offset 59: see hostile_input_test's offsets, plus one mode)
+  // made two levels of one domain each.
+  ReplayHeader h;
+  h.scene_path = "s";
+  h.dt = 0.01;
+  h.threads = 1;
+  h.bodies = {{"b", true, 0, {1}, {}}};
+  const std::string path = (fs::path(dir) / "levels_cut.qrp").string();
+  {
+    auto w = ReplayWriter::open(path, h);
+    ASSERT_TRUE(w.ok());
+    for (int i = 0; i < 2; ++i) {
+      WorldState s;
+      s.step = i;
+      s.time = 0.01 * i;
+      s.bodies.resize(1);
+      s.bodies[0].domains.resize(static_cast<std::size_t>(i + 1));
+      for (auto& d : s.bodies[0].domains) d.q = d.qd = VecX::Zero(1);
+      ASSERT_TRUE(w->append(s, i == 1 ? std::vector<ReplayCut>{ReplayCut{}} : std::vector<ReplayCut>{}).ok());
+    }
+    ASSERT_TRUE(w->close().ok());
+  }
+  std::string bytes;
+  {
+    std::ifstream in(path, std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  ASSERT_TRUE(read_replay(path).ok());
+  std::uint32_t zero = 1;
+  std::memcpy(&zero, bytes.data() + 59, 4);
+  ASSERT_EQ(zero, 0u) << "the header's layout moved: update the offset";
+  const std::int32_t levels[3] = {2, 1, 0};  // two levels: [1], [0]
+  bytes.replace(59, 4, reinterpret_cast<const char*>(levels), sizeof levels);
+  const std::uint64_t sum = Hasher().bytes(bytes.data(), bytes.size() - 20).digest();
+  std::memcpy(bytes.data() + bytes.size() - 8, &sum, 8);
+  auto r = read_replay(write(dir, "forged.qrp", bytes));
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.error().message.find("detail levels"), std::string::npos) << r.error().to_string();
 }
 
 }  // namespace
