@@ -63,8 +63,6 @@ MatX mass_inner(const MatX& U0, const MatX& Uk, const DomainInfo& info, const Ve
   return U0.transpose() * MUk;
 }
 
-double quadratic(const MatX& K, const VecX& p) { return 0.5 * p.dot(K * p); }
-
 }  // namespace
 
 Status add_detail_levels(const SceneDesc& scene, const BodyDesc& desc, const CreateOptions& options, Warnings& warnings,
@@ -210,8 +208,7 @@ VecX map_velocities(const DetailLevels& dl, int a, int b, int domain, const VecX
   return Pb.transpose() * (Pa * qd);
 }
 
-/// Level b's q of every domain from level a's, the frames' shift, and what the dropped modes
-/// hold by the quadratic model. Going finer, the exact embedding P_bᵀ P_a q_a, frames kept.
+/// Level b's q and q̇ of every domain from level a's, and the frames' shift. Going finer, the exact embedding P_bᵀ P_a q_a, frames kept.
 /// Going coarser, the state closest to the current one in the energy norm of the whole body:
 /// every domain's q_b and each free domain's frame shift (Δc, Δθ) together, since the
 /// coupling tets between two domains are strained by any mismatch of their projections. On the
@@ -226,7 +223,6 @@ VecX map_velocities(const DetailLevels& dl, int a, int b, int domain, const VecX
 struct Mapped {
   std::vector<VecX> q, qd;
   std::vector<Vec3> dc, dtheta;  ///< per domain, the frame's shift (world; zero when anchored)
-  double held = 0.0, elastic = 0.0;
 };
 
 Mapped map_state(const Registry& registry, Entity body, const DetailLevels& dl, int b) {
@@ -241,15 +237,9 @@ Mapped map_state(const Registry& registry, Entity body, const DetailLevels& dl, 
   for (std::size_t d = 0; d < D; ++d) s[d] = &registry.get<ReducedState>(model.domains[d]);
   out.dc.assign(D, Vec3::Zero());
   out.dtheta.assign(D, Vec3::Zero());
-  for (std::size_t d = 0; d < D; ++d) {
-    out.qd.push_back(map_velocities(dl, a, b, static_cast<int>(d), s[d]->qd));
-    const VecX v = P(a, d) * s[d]->qd;
-    out.held += 0.5 * (v - P(b, d) * out.qd.back()).squaredNorm();
-  }
+  for (std::size_t d = 0; d < D; ++d) out.qd.push_back(map_velocities(dl, a, b, static_cast<int>(d), s[d]->qd));
   if (b < a) {  // finer: exact
     for (std::size_t d = 0; d < D; ++d) out.q.push_back(P(b, d).transpose() * (P(a, d) * s[d]->q));
-    // The elastic energy the share is measured against, from the rest stiffness.
-    for (std::size_t d = 0; d < D; ++d) out.elastic += quadratic(dl.rest_stiffness[d], P(a, d) * s[d]->q);
     return out;
   }
   const bool stepped = sys.stiffness.rows() == model.dimension && model.dimension > 0 &&
@@ -270,7 +260,6 @@ Mapped map_state(const Registry& registry, Entity body, const DetailLevels& dl, 
     if (!stepped) K.block(model.offset[d], model.offset[d], ra, ra) = P(a, d).transpose() * dl.rest_stiffness[d] * P(a, d);
   }
   if (stepped) K = 0.5 * (sys.stiffness + sys.stiffness.transpose());
-  out.elastic = quadratic(K, s0);
   VecX z = VecX::Zero(Nb);
   if (Nb > 0) {
     const MatX KB = K * B;
@@ -286,8 +275,6 @@ Mapped map_state(const Registry& registry, Entity body, const DetailLevels& dl, 
         z.segment(at_b[d], P(b, d).cols()) = P(b, d).transpose() * (P(a, d) * s[d]->q);
     }
   }
-  const VecX e = B * z - s0;
-  out.held += quadratic(K, e);
   for (std::size_t d = 0; d < D; ++d) {
     const int rb = static_cast<int>(P(b, d).cols());
     out.q.push_back(z.segment(at_b[d], rb));
@@ -365,9 +352,9 @@ LevelSwitchEnergy level_switch_energy(const Registry& registry, Entity body, int
   VecX x, v;
   LevelSwitchEnergy out;
   reconstruct_with(model, now, Ua, qa, qda, x, v);
-  const double before = energy(x, v, &out.elastic);
+  const double before = energy(x, v, &out.motion);
   reconstruct_with(model, next, Ub, m.q, m.qd, x, v);
-  out.dropped = std::abs(energy(x, v, nullptr) - before);
+  out.jump = std::abs(energy(x, v, nullptr) - before);
   return out;
 }
 
@@ -387,7 +374,7 @@ Result<bool> request_detail_level(Registry& registry, Entity body, int level, co
   }
   if (level > a && !force) {
     const LevelSwitchEnergy e = level_switch_energy(registry, body, level, gravity);
-    if (e.dropped > dl->defer_share * e.elastic && e.dropped > dl->rest_floor) {
+    if (e.jump > dl->defer_share * e.motion && e.jump > dl->rest_floor) {
       dl->requested = level;
       return false;
     }

@@ -36,9 +36,9 @@ Status add_detail_levels(const SceneDesc& scene, const BodyDesc& desc, const Cre
 
 /// The jump of the body's exact energy (elastic, kinetic, gravitational) a switch to `level`
 /// would make now, |E_after − E_before| (J), and its elastic plus kinetic energy now, which the
-/// share is measured against (`elastic`).
+/// share is measured against.
 struct LevelSwitchEnergy {
-  double dropped = 0.0, elastic = 0.0;
+  double jump = 0.0, motion = 0.0;
 };
 LevelSwitchEnergy level_switch_energy(const Registry& registry, Entity body, int level, const Vec3& gravity);
 

@@ -102,16 +102,22 @@ TEST(DetailLevels, LevelsNestAndEachMeetsItsTargetAgainstFullSpace) {
       int total = 0;
       for (std::size_t d = 0; d < 3; ++d) {
         total += info.modes[d];
-        if (k > 0) EXPECT_LE(info.modes[d], w->level_info(0, k - 1)->modes[d]) << "level " << k << " domain " << d;
+        if (k > 0) {
+          EXPECT_LE(info.modes[d], w->level_info(0, k - 1)->modes[d]) << "level " << k << " domain " << d;
+        }
         // The coarser basis lies in the finest one: PᵀP = I.
         const MatX& P = dl.levels[static_cast<std::size_t>(k)].in_finest[d];
-        if (P.cols() > 0) EXPECT_LT((P.transpose() * P - MatX::Identity(P.cols(), P.cols())).cwiseAbs().maxCoeff(), 1e-8);
+        if (P.cols() > 0) {
+          EXPECT_LT((P.transpose() * P - MatX::Identity(P.cols(), P.cols())).cwiseAbs().maxCoeff(), 1e-8);
+        }
       }
       EXPECT_LE(total, previous_total);
       previous_total = total;
       // The coarser levels' searches reuse the finest one's full-space reference.
       const BudgetReport& choice = dl.levels[static_cast<std::size_t>(k)].choice;
-      if (k > 0 && !choice.from_cache) EXPECT_EQ(choice.reference_seconds, 0.0) << "level " << k;
+      if (k > 0 && !choice.from_cache) {
+        EXPECT_EQ(choice.reference_seconds, 0.0) << "level " << k;
+      }
     }
     const LevelInfo finest = w->level_info(0, 0).value();
     EXPECT_LT(previous_total, std::accumulate(finest.modes.begin(), finest.modes.end(), 0));  // targets a decade apart
@@ -193,7 +199,7 @@ TEST(DetailLevels, AFinerLevelIsExactACoarserOneWaitsForItsModesToCalm) {
   int waited = 0;
   for (; waited < 600; ++waited) {
     const LevelSwitchEnergy e = level_switch_energy(w->registry(), w->entity(0), 1, g);
-    if (e.dropped <= dl.defer_share * e.elastic || e.dropped <= dl.rest_floor) {
+    if (e.jump <= dl.defer_share * e.motion || e.jump <= dl.rest_floor) {
       before = energy(*w, g);  // no gravity: elastic + kinetic
       motion_before = before;
       ASSERT_TRUE(w->set_level(0, 1).value());
@@ -240,7 +246,7 @@ TEST(DetailLevels, UnderALoadTheCoarserLevelCannotCarryItWaitsUnlessItsShareAllo
   ASSERT_TRUE(l);
   ASSERT_TRUE(l->restore(w->state()).ok());
   ASSERT_FALSE(l->step().failed());  // the estimate reads the last step's K̃
-  const double held = level_switch_energy(l->registry(), l->entity(0), 2, g).dropped;
+  const double held = level_switch_energy(l->registry(), l->entity(0), 2, g).jump;
   const double before = energy(*l, g), elastic_before = elastic(*l);
   ASSERT_TRUE(l->set_level(0, 2).value());
   const double jump = energy(*l, g) - before;  // away from an equilibrium: the energy rises
