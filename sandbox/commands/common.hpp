@@ -37,6 +37,9 @@ inline std::unique_ptr<World> load_world(const std::string& scene,
     std::fprintf(stderr, "error: %s\n", world.error().to_string().c_str());
     return nullptr;
   }
+  // The scene's camera is where detail is wanted: bodies with [body.budget] level_distances
+  // take their level from its distance.
+  if (desc->camera.given) world.value()->set_detail_point(desc->camera.position);
   return std::move(world.value());
 }
 

@@ -38,7 +38,10 @@ void add_replay_command(CLI::App& app, int& exit_code) {
         else std::printf("body %s: full space, %d vertices\n", b.name.c_str(), b.vertices);
         for (std::size_t k = 0; k < b.level_modes.size(); ++k) {
           std::string modes;
-          for (int m : b.level_modes[k]) modes += (modes.empty() ? "" : " ") + std::to_string(m);
+          for (int m : b.level_modes[k]) {
+            if (!modes.empty()) modes += ' ';
+            modes += std::to_string(m);
+          }
           std::printf("  detail level %zu: modes [%s]\n", k, modes.c_str());
         }
       }

@@ -107,12 +107,12 @@ void add_run_command(CLI::App& app, int& exit_code) {
                    static_cast<double>(stats.newton_iterations) / stats.steps);
     if (stats.sleeping_bodies > 0)
       std::fprintf(stderr, "%d of %d bodies asleep at the end ([body.sleep])\n", stats.sleeping_bodies, world->body_count());
-    if (stats.level_switches > 0 || stats.deferred_level_steps > 0) {
-      std::string levels;
-      for (BodyId b : world->body_ids())
-        if (world->level_count(b) > 0)
-          levels += (levels.empty() ? "" : ", ") + world->body_name(b) + " at level " + std::to_string(world->level(b)) +
-                    (world->requested_level(b) >= 0 ? " (level " + std::to_string(world->requested_level(b)) + " waiting)" : "");
+    std::string levels;
+    for (BodyId b : world->body_ids())
+      if (world->level_count(b) > 0)
+        levels += (levels.empty() ? "" : ", ") + world->body_name(b) + " at level " + std::to_string(world->level(b)) +
+                  (world->requested_level(b) >= 0 ? " (level " + std::to_string(world->requested_level(b)) + " waiting)" : "");
+    if (!levels.empty()) {
       std::fprintf(stderr, "%lld detail level switches, %lld steps a coarser level waited; at the end %s\n",
                    static_cast<long long>(stats.level_switches), static_cast<long long>(stats.deferred_level_steps), levels.c_str());
     }

@@ -268,6 +268,18 @@ TEST_F(Replay, LevelChangesReplayExactly) {
   std::ofstream(path("still.toml")) << still;
   ASSERT_EQ(quilt("run " + quote(path("still.toml")) + " -q --trace " + quote(path("still.csv"))).code, 0);
   EXPECT_NE(sim, test::read_file(path("still.csv")));
+
+  // The distance policy from the scene's camera: 5 m away, past level_distances = [0.5, 1], the
+  // bar runs at its coarsest level; 0.3 m away, at its finest.
+  for (const auto& [eye, level] : {std::pair<const char*, const char*>{"[0.2, -5, 0.05]", "level 2"}, {"[0.2, -0.3, 0.05]", "level 0"}}) {
+    std::string far = still;
+    far.replace(far.find("level_energy_share"), 0, "level_distances = [0.5, 1.0]\n");
+    far += std::string("[camera]\nposition = ") + eye + "\ntarget = [0.2, 0.05, 0.05]\n";
+    std::ofstream(path("far.toml")) << far;
+    const test::ProcResult f = quilt("run " + quote(path("far.toml")) + " -q");
+    ASSERT_EQ(f.code, 0) << f.err;
+    EXPECT_NE(f.err.find(std::string("at the end bar at ") + level), std::string::npos) << eye << ": " << f.err;
+  }
 }
 
 }  // namespace
