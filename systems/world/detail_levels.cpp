@@ -213,7 +213,7 @@ VecX map_velocities(const DetailLevels& dl, int a, int b, int domain, const VecX
 /// every domain's q_b and each free domain's frame shift (Δc, Δθ) together, since the
 /// coupling tets between two domains are strained by any mismatch of their projections. On the
 /// unstructured bar of the tests, sagging, level 0 → 2 raised the exact energy by 2.3× its
-/// elastic energy projected one domain at a time, 2.1× jointly with the frames kept, 0.10×
+/// elastic energy projected one domain at a time, 2.1× jointly with the frames kept, 0.19×
 /// with them free. With z = (q_b, Δc, Δθ) per domain and B the map into level a's unknowns
 /// (q blocks T = P_aᵀ P_b, frame blocks I):
 ///   z = (BᵀK̃B + εI_frames)⁻¹ BᵀK̃ s₀,  s₀ = (q_a, 0, 0),
