@@ -44,8 +44,6 @@ struct DetailLevels {
   /// size per step), never a reason to wait.
   double rest_floor = 0.0;
   std::vector<double> distances;    ///< [body.budget] level_distances (empty: no automatic policy)
-  int switches = 0;                 ///< levels changed so far
-  int deferred_steps = 0;           ///< steps a requested switch waited
 };
 
 }  // namespace quilt

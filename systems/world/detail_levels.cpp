@@ -286,12 +286,20 @@ Mapped map_state(const Registry& registry, Entity body, const DetailLevels& dl, 
   return out;
 }
 
-}  // namespace
-
-namespace {
+/// The frame after the switch's shift: c' = c + Δc, R' = exp([Δθ]×) R (world), the same world
+/// ω_prev.
+RigidFrame shifted(const RigidFrame& fr, const Vec3& dc, const Vec3& dtheta) {
+  RigidFrame out = fr;
+  if (dc == Vec3::Zero() && dtheta == Vec3::Zero()) return out;
+  out.c += dc;
+  out.R = rotation_exp(dtheta) * fr.R;
+  out.w_local_prev = out.R.transpose() * (fr.R * fr.w_local_prev);
+  return out;
+}
 
 /// Every vertex's position and velocity (3n, body ids) with the given frames, bases and states:
-/// x = c + R(X̂ + U q), v = v_c + ω × R(X̂ + U q) + R U q̇.
+/// x = c + R(X̂ + U q), v = v_c + ω × R(X̂ + U q) + R U q̇. reconstruct_body's kinematics, for a
+/// state that is not the registry's (the candidate a switch would leave, judged before it is made).
 void reconstruct_with(const SubspaceModel& model, const std::vector<RigidFrame>& frames, const std::vector<const MatX*>& U,
                       const std::vector<VecX>& q, const std::vector<VecX>& qd, VecX& x, VecX& v) {
   const PartitionData& part = *model.partition;
@@ -313,26 +321,23 @@ void reconstruct_with(const SubspaceModel& model, const std::vector<RigidFrame>&
 
 }  // namespace
 
-LevelSwitchEnergy level_switch_energy(const Registry& registry, Entity body, int level, const Vec3& gravity) {
+namespace {
+
+/// The jump of the exact energy from the body's state to the candidate `m` at `level`.
+LevelSwitchEnergy switch_energy(const Registry& registry, Entity body, int level, const Mapped& m, const Vec3& gravity) {
   // The exact energy (elastic of every tet, kinetic, gravitational) of the state now and of the
   // state the switch would leave: the quadratic model of the mapping misjudged it (K̃ lacks the
   // geometric terms of the frames' shift: on the tests' sagging bar it predicted 0.048 J for a
   // 0.177 J jump), and this is what the jump is. Two energy evaluations of the body.
   const DetailLevels& dl = registry.get<DetailLevels>(body);
   const SubspaceModel& model = registry.get<SubspaceModel>(body);
-  const Mapped m = map_state(registry, body, dl, level);
   const std::size_t D = model.domains.size();
   std::vector<RigidFrame> now(D), next(D);
   std::vector<const MatX*> Ua(D), Ub(D);
   std::vector<VecX> qa(D), qda(D);
   for (std::size_t d = 0; d < D; ++d) {
     now[d] = registry.get<RigidFrame>(model.domains[d]);
-    next[d] = now[d];
-    if (m.dc[d] != Vec3::Zero() || m.dtheta[d] != Vec3::Zero()) {
-      const double angle = m.dtheta[d].norm();
-      next[d].c += m.dc[d];
-      if (angle > 0.0) next[d].R = Mat3(Eigen::AngleAxisd(angle, m.dtheta[d] / angle)) * next[d].R;
-    }
+    next[d] = shifted(now[d], m.dc[d], m.dtheta[d]);
     Ua[d] = &registry.get<Basis>(model.domains[d]).data->U;
     Ub[d] = level == dl.current ? Ua[d] : &dl.levels[static_cast<std::size_t>(level)].basis[d].data->U;
     qa[d] = registry.get<ReducedState>(model.domains[d]).q;
@@ -358,6 +363,12 @@ LevelSwitchEnergy level_switch_energy(const Registry& registry, Entity body, int
   return out;
 }
 
+}  // namespace
+
+LevelSwitchEnergy level_switch_energy(const Registry& registry, Entity body, int level, const Vec3& gravity) {
+  return switch_energy(registry, body, level, map_state(registry, body, registry.get<DetailLevels>(body), level), gravity);
+}
+
 Result<bool> request_detail_level(Registry& registry, Entity body, int level, const Vec3& gravity, bool force) {
   DetailLevels* dl = registry.try_get<DetailLevels>(body);
   if (!dl) {
@@ -372,18 +383,16 @@ Result<bool> request_detail_level(Registry& registry, Entity body, int level, co
     dl->requested = -1;
     return true;
   }
+  // The state in the new level's coordinates, taken before the layouts move.
+  Mapped m = map_state(registry, body, *dl, level);
   if (level > a && !force) {
-    const LevelSwitchEnergy e = level_switch_energy(registry, body, level, gravity);
+    const LevelSwitchEnergy e = switch_energy(registry, body, level, m, gravity);
     if (e.jump > dl->defer_share * e.motion && e.jump > dl->rest_floor) {
       dl->requested = level;
       return false;
     }
   }
-  // The state in the new level's coordinates, taken before the layouts move.
   const std::vector<Entity> domains = registry.get<SubspaceModel>(body).domains;
-  Mapped m = map_state(registry, body, *dl, level);
-  std::vector<VecX>& q = m.q;
-  std::vector<VecX>& qd = m.qd;
   // The stability check's history goes with the body, not with the level.
   const UnifiedSystem& was = registry.get<UnifiedSystem>(body);
   const double peak = was.peak_energy, work = was.work_done;
@@ -393,21 +402,12 @@ Result<bool> request_detail_level(Registry& registry, Entity body, int level, co
   sys.peak_energy = peak, sys.work_done = work;
   dl->current = level;
   dl->requested = -1;
-  ++dl->switches;
   for (std::size_t d = 0; d < domains.size(); ++d) {
     ReducedState& s = registry.get<ReducedState>(domains[d]);
-    s.q = std::move(q[d]);
-    s.qd = std::move(qd[d]);
-    // The frame's shift: c' = c + Δc, R' = exp([Δθ]×) R (world), the same world ω_prev.
+    s.q = std::move(m.q[d]);
+    s.qd = std::move(m.qd[d]);
     RigidFrame& fr = registry.get<RigidFrame>(domains[d]);
-    if (m.dc[d] != Vec3::Zero() || m.dtheta[d] != Vec3::Zero()) {
-      const double angle = m.dtheta[d].norm();
-      const Mat3 dR = angle > 0.0 ? Mat3(Eigen::AngleAxisd(angle, m.dtheta[d] / angle)) : Mat3::Identity();
-      const Vec3 w_prev = fr.R * fr.w_local_prev;
-      fr.c += m.dc[d];
-      fr.R = dR * fr.R;
-      fr.w_local_prev = fr.R.transpose() * w_prev;
-    }
+    fr = shifted(fr, m.dc[d], m.dtheta[d]);
   }
   const SubspaceModel& now = registry.get<SubspaceModel>(body);
   for (DomainRef& d : gather_domains(registry, now, *now.partition))
@@ -450,7 +450,7 @@ LevelUpdate update_detail_levels(Registry& registry, const std::vector<Entity>& 
     auto made = request_detail_level(registry, body, want, gravity, false);
     if (!made.ok()) continue;
     if (made.value()) ++out.switched;
-    else ++out.deferred, ++dl->deferred_steps;
+    else ++out.deferred;
   }
   return out;
 }

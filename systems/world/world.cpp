@@ -106,6 +106,11 @@ struct World::Impl {
     return slots[slot].position;
   }
   const SubspaceModel* subspace_at(std::size_t p) const { return registry.try_get<SubspaceModel>(bodies[p]); }
+  /// The body's detail levels, or null (a bad id, or a body without levels).
+  const DetailLevels* levels_of(BodyId b) const {
+    const int p = pos(b);
+    return p < 0 ? nullptr : registry.try_get<DetailLevels>(bodies[static_cast<std::size_t>(p)]);
+  }
   BodyId add(Entity e, const std::string& name) {
     int slot;
     if (!free_slots.empty()) {
@@ -516,7 +521,7 @@ const std::vector<CutEvent>& World::cut_log() const { return impl_->cut_log; }
 Result<bool> World::set_level(BodyId b, int level) {
   const int p = impl_->pos(b);
   if (p < 0) return bad_body(b);
-  const int before = level_count(b) > 0 ? this->level(b) : 0;
+  const int before = this->level(b);
   auto r = request_detail_level(impl_->registry, impl_->bodies[p], level, impl_->settings.gravity, false);
   if (!r.ok()) {
     Error e = r.error();
@@ -528,27 +533,24 @@ Result<bool> World::set_level(BodyId b, int level) {
 }
 
 int World::level(BodyId b) const {
-  const int p = impl_->pos(b);
-  const DetailLevels* dl = p < 0 ? nullptr : impl_->registry.try_get<DetailLevels>(impl_->bodies[p]);
+  const DetailLevels* dl = impl_->levels_of(b);
   return dl ? dl->current : 0;
 }
 
 int World::level_count(BodyId b) const {
-  const int p = impl_->pos(b);
-  const DetailLevels* dl = p < 0 ? nullptr : impl_->registry.try_get<DetailLevels>(impl_->bodies[p]);
+  const DetailLevels* dl = impl_->levels_of(b);
   return dl ? static_cast<int>(dl->levels.size()) : 0;
 }
 
 int World::requested_level(BodyId b) const {
-  const int p = impl_->pos(b);
-  const DetailLevels* dl = p < 0 ? nullptr : impl_->registry.try_get<DetailLevels>(impl_->bodies[p]);
+  const DetailLevels* dl = impl_->levels_of(b);
   return dl ? dl->requested : -1;
 }
 
 Result<LevelInfo> World::level_info(BodyId b, int level) const {
   const int p = impl_->pos(b);
   if (p < 0) return bad_body(b);
-  const DetailLevels* dl = impl_->registry.try_get<DetailLevels>(impl_->bodies[p]);
+  const DetailLevels* dl = impl_->levels_of(b);
   if (!dl) return Error{"", 0, "", "level_info: body '" + impl_->names[p] + "' has no detail levels"};
   if (level < 0 || level >= static_cast<int>(dl->levels.size()))
     return Error{"", 0, "", "level_info: body '" + impl_->names[p] + "' has no level " + std::to_string(level)};
@@ -654,9 +656,11 @@ Status World::restore(const WorldState& state) {
   for (std::size_t i = 0; i < w.bodies.size(); ++i) {
     const BodyStateRecord& rec = state.bodies[i];
     auto& s = w.registry.get<FullSpaceState>(w.bodies[i]);
-    if (const DetailLevels* dl = w.registry.try_get<DetailLevels>(w.bodies[i]); dl && dl->current != rec.level)
-      (void)request_detail_level(w.registry, w.bodies[i], rec.level, w.settings.gravity, true);  // checked above
-    if (DetailLevels* dl = w.registry.try_get<DetailLevels>(w.bodies[i])) dl->requested = -1;
+    if (DetailLevels* dl = w.registry.try_get<DetailLevels>(w.bodies[i])) {
+      if (dl->current != rec.level)
+        (void)request_detail_level(w.registry, w.bodies[i], rec.level, w.settings.gravity, true);  // checked above
+      dl->requested = -1;
+    }
     if (const SubspaceModel* m = w.subspace_at(i)) {
       for (std::size_t d = 0; d < m->domains.size(); ++d) {
         auto& f = w.registry.get<RigidFrame>(m->domains[d]);
