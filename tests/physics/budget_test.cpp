@@ -29,22 +29,13 @@ namespace fs = std::filesystem;
 
 // A clamped unstructured bar (~1K tets) in three plane domains, StVK E = 1e7, h = 1/60.
 SceneDesc bar_scene(double target, bool cubature, const std::string& scratch) {
-  test::BeamSpec spec = test::default_beam();
-  spec.cuts = {1.0 / 3.0, 2.0 / 3.0};
-  spec.dt = 1.0 / 60.0;
-  SceneDesc s = test::make_beam_scene(spec);
+  SceneDesc s = test::budget_bar_scene("budget_mesh", scratch);
   BodyDesc& b = s.bodies[0];
-  b.mesh = MeshSource{};
-  b.mesh.tets = test::unstructured_bar(3e-5, "budget_mesh");
   if (target > 0) b.budget.error = target;
-  b.budget.max_modes = 16;       // the targets here need at most 9; 40 (the default) only costs time
-  b.budget.reference_steps = 30; // half the default second: the sag check below runs 1.5 s
   if (cubature) {
     b.cubature.domain = DomainCubature::Optimized;
     b.cubature.interface = InterfaceCubature::Uniform;
   }
-  s.bake_dir = test::scratch_dir(scratch);
-  s.path = s.bake_dir + "/bar.toml";
   return s;
 }
 
@@ -58,12 +49,7 @@ std::unique_ptr<World> build(const SceneDesc& s, Warnings* warnings = nullptr) {
 // RMS over `steps` steps of the sag from rest of every vertex's distance to the full-space
 // run of the same scene, over the rest bounding-box diagonal (the pareto's measure).
 double sag_error(World& model, const SceneDesc& scene, int steps) {
-  SceneDesc full = scene;
-  full.bodies[0].method = BodyMethod::Full;
-  full.bodies[0].has_domains = false;
-  full.bodies[0].budget = BudgetDesc{};
-  full.bodies[0].cubature = CubatureSettingsDesc{};
-  auto ref = build(full);
+  auto ref = build(test::full_space_twin(scene));
   if (!ref) return 1e300;
   const Mat3X rest = ref->positions(0);
   const double diagonal = (rest.rowwise().maxCoeff() - rest.rowwise().minCoeff()).norm();

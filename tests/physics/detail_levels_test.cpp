@@ -32,25 +32,16 @@ const std::vector<double> kLevels = {3e-3, 1e-2, 3e-2};
 // The budget tests' bar: clamped at x = 0, StVK E = 1e7, h = 1/60, three plane domains, a
 // little stiffness damping so vibrations settle (what lets a deferred switch happen).
 SceneDesc bar_scene(bool cubature) {
-  test::BeamSpec spec = test::default_beam();
-  spec.cuts = {1.0 / 3.0, 2.0 / 3.0};
-  spec.dt = 1.0 / 60.0;
-  SceneDesc s = test::make_beam_scene(spec);
+  SceneDesc s = test::budget_bar_scene("levels_mesh", cubature ? "levels_cubature" : "levels_exact");
   BodyDesc& b = s.bodies[0];
   b.name = "bar";
-  b.mesh = MeshSource{};
-  b.mesh.tets = test::unstructured_bar(3e-5, "levels_mesh");
   b.damping.beta = 0.01;
   b.budget.levels = kLevels;
-  b.budget.max_modes = 16;
-  b.budget.reference_steps = 30;
   b.budget.single_domain = false;  // the three domains at every level: per-domain nesting is tested
   if (cubature) {
     b.cubature.domain = DomainCubature::Optimized;
     b.cubature.interface = InterfaceCubature::Uniform;
   }
-  s.bake_dir = test::scratch_dir(cubature ? "levels_cubature" : "levels_exact");
-  s.path = s.bake_dir + "/bar.toml";
   return s;
 }
 
@@ -61,14 +52,7 @@ std::unique_ptr<World> build(const SceneDesc& s, Warnings* warnings = nullptr) {
   return r.ok() ? std::move(r.value()) : nullptr;
 }
 
-std::unique_ptr<World> full_space(const SceneDesc& scene) {
-  SceneDesc full = scene;
-  full.bodies[0].method = BodyMethod::Full;
-  full.bodies[0].has_domains = false;
-  full.bodies[0].budget = BudgetDesc{};
-  full.bodies[0].cubature = CubatureSettingsDesc{};
-  return build(full);
-}
+std::unique_ptr<World> full_space(const SceneDesc& scene) { return build(test::full_space_twin(scene)); }
 
 // The exact mechanical energy of the reconstructed state: ½ Σ m |v|² + Ψ(x) − Σ m g·x.
 double energy(World& w, const Vec3& g) {

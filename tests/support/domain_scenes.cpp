@@ -49,6 +49,31 @@ SceneDesc make_beam_scene(const BeamSpec& spec) {
   return s;
 }
 
+SceneDesc budget_bar_scene(const std::string& mesh_scratch, const std::string& scratch) {
+  BeamSpec spec = default_beam();
+  spec.cuts = {1.0 / 3.0, 2.0 / 3.0};
+  spec.dt = 1.0 / 60.0;
+  SceneDesc s = make_beam_scene(spec);
+  BodyDesc& b = s.bodies[0];
+  b.mesh = MeshSource{};
+  b.mesh.tets = unstructured_bar(3e-5, mesh_scratch);
+  b.budget.max_modes = 16;        // the targets here need at most 9; 40 (the default) only costs time
+  b.budget.reference_steps = 30;  // half the default second
+  s.bake_dir = scratch_dir(scratch);
+  s.path = s.bake_dir + "/bar.toml";
+  return s;
+}
+
+SceneDesc full_space_twin(const SceneDesc& scene) {
+  SceneDesc full = scene;
+  BodyDesc& b = full.bodies[0];
+  b.method = BodyMethod::Full;
+  b.has_domains = false;
+  b.budget = BudgetDesc{};
+  b.cubature = CubatureSettingsDesc{};
+  return full;
+}
+
 std::unique_ptr<World> make_world(const SceneDesc& scene, std::string* error) {
   Warnings w;
   auto r = World::create(scene, w);

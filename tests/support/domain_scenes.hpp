@@ -29,6 +29,13 @@ struct BeamSpec {
 
 BeamSpec default_beam();
 SceneDesc make_beam_scene(const BeamSpec& spec);
+/// The error budget tests' body: an unstructured TetGen bar (~1K tets, generated in
+/// scratch_dir(`mesh_scratch`)), clamped at x = 0, three plane domains, h = 1/60; max_modes 16
+/// and a 30-step protocol keep the searches short (no budget error is set). Bake folder and
+/// scene path under scratch_dir(`scratch`).
+SceneDesc budget_bar_scene(const std::string& mesh_scratch, const std::string& scratch);
+/// `scene` with its first body in full space (no domains, budget or cubature): the reference.
+SceneDesc full_space_twin(const SceneDesc& scene);
 /// World::create or a test failure message in `error`.
 std::unique_ptr<World> make_world(const SceneDesc& scene, std::string* error = nullptr);
 /// A world from scene TOML text (with `--set` overrides), as if it were the file
