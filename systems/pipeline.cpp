@@ -1,5 +1,7 @@
 #include "systems/pipeline.hpp"
 
+#include "quilt/world_settings.hpp"
+
 #include "quilt/components/body.hpp"
 #include "quilt/components/domain.hpp"
 #include "quilt/components/fem_model.hpp"
@@ -57,7 +59,9 @@ std::vector<ComponentId> loader_components() {
           ComponentId::of<ReducedState>(),  ComponentId::of<SubspaceModel>(),
           ComponentId::of<DomainForces>(),  ComponentId::of<UnifiedSystem>(),
           ComponentId::of<ContactProxies>(), ComponentId::of<SleepState>(),
-          ComponentId::of<Asleep>()};  // World::wake / sleep / restore tag bodies between steps
+          ComponentId::of<Asleep>(),  // World::wake / sleep / restore tag bodies between steps
+          // Context values World sets before the first step.
+          ComponentId::of<WorldSettings>(), ComponentId::of<RigidScenery>()};
 }
 
 }  // namespace quilt

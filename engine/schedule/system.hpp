@@ -8,16 +8,12 @@
 #include <utility>
 #include <vector>
 
+#include "quilt/engine/ecs/access.hpp"
 #include "quilt/engine/ecs/registry.hpp"
 #include "quilt/engine/step_status.hpp"
 
 namespace quilt {
 
-/// Type-level access declarations: `using reads = Reads<Basis, RigidFrame>;`.
-template <class... C>
-struct Reads {};
-template <class... C>
-struct Writes {};
 
 /// What every system sees of the current step.
 struct StepContext {
@@ -65,18 +61,42 @@ class System {
   virtual std::string_view stage() const { return "other"; }
 };
 
+namespace detail {
+template <class S>
+auto reads_of() {
+  if constexpr (requires { typename S::reads; }) {
+    return typename S::reads{};
+  } else {
+    return Reads<>{};
+  }
+}
+template <class S>
+auto writes_of() {
+  if constexpr (requires { typename S::writes; }) {
+    return typename S::writes{};
+  } else {
+    return Writes<>{};
+  }
+}
+}  // namespace detail
+
+/// The registry as system S may see it: what it declares, nothing more.
+template <class S>
+using SystemAccess = Access<decltype(detail::reads_of<S>()), decltype(detail::writes_of<S>())>;
+
 /// Wraps a plain struct S:
 ///
-///   // reads: RigidFrame · writes: StepForces
 ///   struct ExternalForces {
 ///     static constexpr std::string_view name = "external_forces";
 ///     using reads  = Reads<RigidFrame>;
 ///     using writes = Writes<StepForces>;
-///     StepStatus run(Registry&, const StepContext&);   // `void run(...)` also accepted
+///     StepStatus run(Access<reads, writes> registry, const StepContext&);  // or void run(...)
 ///   };
 ///
-/// A missing `reads` or `writes` alias means "none"; an optional `static constexpr
-/// std::string_view stage` names its Table 3 column. The adapter owns its S.
+/// run() receives only the declared components (engine/ecs/access.hpp), so the declarations the
+/// scheduler validates are the accesses the system can make. A missing `reads` or `writes`
+/// alias means "none"; an optional `static constexpr std::string_view stage` names its Table 3
+/// column. The adapter owns its S.
 template <class S>
 class SystemAdapter final : public System {
  public:
@@ -110,11 +130,12 @@ class SystemAdapter final : public System {
   }
 
   StepStatus run(Registry& registry, const StepContext& ctx) override {
-    if constexpr (std::is_void_v<decltype(s_.run(registry, ctx))>) {
-      s_.run(registry, ctx);
+    const SystemAccess<S> access(registry);
+    if constexpr (std::is_void_v<decltype(s_.run(access, ctx))>) {
+      s_.run(access, ctx);
       return {};
     } else {
-      return s_.run(registry, ctx);
+      return s_.run(access, ctx);
     }
   }
 

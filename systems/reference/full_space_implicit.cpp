@@ -225,11 +225,11 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_
   return status;
 }
 
-StepStatus FullSpaceImplicit::run(Registry& registry, const StepContext& ctx) {
-  const WorldSettings& settings = registry.context<WorldSettings>();
+StepStatus FullSpaceImplicit::run(Access<reads, writes> registry, const StepContext& ctx) {
+  const WorldSettings& settings = registry.context<const WorldSettings>();
   StepStatus all;
-  registry.view<Body, FemModel, Pins, StepForces, FullSpaceState, FullSpaceWorkspace>(kAwakeOnly).each(
-      [&](Entity, Body& body, FemModel& fem, Pins& pins, StepForces& forces,
+  registry.view<const Body, const FemModel, const Pins, StepForces, FullSpaceState, FullSpaceWorkspace>(kAwakeOnly).each(
+      [&](Entity, const Body& body, const FemModel& fem, const Pins& pins, StepForces& forces,
           FullSpaceState& state, FullSpaceWorkspace& ws) {
         if (body.method != BodyMethod::Full || all.failed()) return;
         StepStatus s = step_full_space(fem, pins, forces.external, settings, ctx.h, state, ws, &forces.contacts);

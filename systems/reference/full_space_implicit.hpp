@@ -35,13 +35,14 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& ex
                            const WorldSettings& settings, double h, FullSpaceState& state,
                            FullSpaceWorkspace& ws, std::vector<VertexContact>* contacts = nullptr);
 
-// reads: Body, FemModel, Pins, StepForces, WorldSettings · writes: FullSpaceState, FullSpaceWorkspace
+// reads: Body, FemModel, Pins, WorldSettings · writes: FullSpaceState, FullSpaceWorkspace,
+// StepForces (the contacts' applied forces)
 struct FullSpaceImplicit {
   static constexpr std::string_view name = "full_space_implicit";
   static constexpr std::string_view stage = "full space";
-  using reads = Reads<Body, FemModel, Pins, StepForces, Asleep>;
-  using writes = Writes<FullSpaceState, FullSpaceWorkspace>;
-  StepStatus run(Registry& registry, const StepContext& ctx);
+  using reads = Reads<Body, FemModel, Pins, Asleep, WorldSettings>;
+  using writes = Writes<FullSpaceState, FullSpaceWorkspace, StepForces>;
+  StepStatus run(Access<reads, writes> registry, const StepContext& ctx);
 };
 
 }  // namespace quilt

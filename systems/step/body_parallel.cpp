@@ -21,7 +21,8 @@ double body_step_cost(const SubspaceModel& model) {
   return cost + 8.0 * static_cast<double>(model.dimension);
 }
 
-bool bodies_side_by_side(Registry& registry, const std::vector<Entity>& bodies, BodyParallelism mode) {
+bool bodies_side_by_side(Access<Reads<SubspaceModel>, Writes<>> registry, const std::vector<Entity>& bodies,
+                         BodyParallelism mode) {
   if (mode == BodyParallelism::Domains) return false;
   if (mode == BodyParallelism::Bodies) return true;
   const int threads = omp_get_max_threads();
@@ -30,7 +31,7 @@ bool bodies_side_by_side(Registry& registry, const std::vector<Entity>& bodies, 
   // ones is better spread over its own domains.
   double total = 0.0, largest = 0.0;
   for (Entity e : bodies) {
-    const double c = body_step_cost(registry.get<SubspaceModel>(e));
+    const double c = body_step_cost(registry.get<const SubspaceModel>(e));
     total += c;
     largest = std::max(largest, c);
   }

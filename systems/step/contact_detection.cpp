@@ -24,14 +24,14 @@ double fastest_rigid_motion(const RigidWorld& world, double reach) {
 
 }  // namespace
 
-StepStatus ContactDetection::run(Registry& registry, const StepContext& ctx) {
-  const RigidScenery* scenery = registry.try_context<RigidScenery>();
-  registry.view<ContactProxies, StepForces, FullSpaceState, FemModel>(kAwakeOnly).each(
-      [&](Entity e, ContactProxies& proxies, StepForces& forces, FullSpaceState& state, FemModel& fem) {
+StepStatus ContactDetection::run(Access<reads, writes> registry, const StepContext& ctx) {
+  const RigidScenery* scenery = registry.try_context<const RigidScenery>();
+  registry.view<const ContactProxies, StepForces, const FullSpaceState, const FemModel>(kAwakeOnly).each(
+      [&](Entity e, const ContactProxies& proxies, StepForces& forces, const FullSpaceState& state, const FemModel& fem) {
         forces.contacts.clear();
         if (!scenery || !scenery->world || (proxies.vertices.empty() && proxies.attached.empty())) return;
         const RigidWorld& world = *scenery->world;
-        const SubspaceModel* model = registry.try_get<SubspaceModel>(e);
+        const SubspaceModel* model = registry.try_get<const SubspaceModel>(e);
         thread_local std::vector<DomainRef> domains;
         domains.clear();
         if (model) gather_domains(registry, *model, *model->partition, domains);

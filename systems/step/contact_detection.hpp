@@ -26,9 +26,10 @@ inline double contact_shell(const ContactProxies& p) { return 0.01 * p.mean_edge
 struct ContactDetection {
   static constexpr std::string_view name = "contact_detection";
   static constexpr std::string_view stage = "contact";
-  using reads = Reads<ContactProxies, FullSpaceState, FemModel, SubspaceModel, RigidFrame, ReducedState, Basis, Asleep>;
+  using reads = Reads<ContactProxies, FullSpaceState, FemModel, SubspaceModel, RigidFrame, ReducedState, Basis,
+                      SandwichTerms, DomainForces, Asleep, RigidScenery>;
   using writes = Writes<StepForces>;
-  StepStatus run(Registry& registry, const StepContext& ctx);
+  StepStatus run(Access<reads, writes> registry, const StepContext& ctx);
 };
 
 }  // namespace quilt

@@ -214,8 +214,8 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
   });
 }
 
-StepStatus CouplingForces::run(Registry& registry, const StepContext&) {
-  return for_each_body_in_domains<UnifiedSystem>(registry, [&](Entity, SubspaceModel& model, UnifiedSystem& sys) {
+StepStatus CouplingForces::run(Access<reads, writes> registry, const StepContext&) {
+  return for_each_body_in_domains<UnifiedSystem>(registry, [&](Entity, const SubspaceModel& model, UnifiedSystem& sys) {
     StepStatus status;
     thread_local std::vector<DomainRef> domains;
     gather_domains(registry, model, *model.partition, domains);

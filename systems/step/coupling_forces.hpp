@@ -28,9 +28,9 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
 struct CouplingForces {
   static constexpr std::string_view name = "coupling_forces";
   static constexpr std::string_view stage = "coupling";
-  using reads = Reads<SubspaceModel, RigidFrame, ReducedState, DomainForces, Asleep>;
+  using reads = Reads<SubspaceModel, RigidFrame, ReducedState, DomainForces, Basis, SandwichTerms, Asleep, WorldSettings>;
   using writes = Writes<UnifiedSystem>;
-  StepStatus run(Registry& registry, const StepContext& ctx);
+  StepStatus run(Access<reads, writes> registry, const StepContext& ctx);
 };
 
 }  // namespace quilt

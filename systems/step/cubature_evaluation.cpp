@@ -80,8 +80,8 @@ void domain_rule_fixed(const FemAssembly& fem, const DomainRef& d, const Element
 }  // namespace
 
 void evaluate_domain_rule(const SubspaceModel& model, int domain, const DomainRef& d, const ElementRule& rule,
-                          bool stiffness, bool project) {
-  DomainForces& out = *d.forces;
+                          bool stiffness, bool project, WriteKey<DomainForces> key) {
+  DomainForces& out = d.forces_for(key);
   const FemAssembly& fem = *model.domain_assembly[domain];
   const unsigned flags = kEnergy | kForce | (stiffness ? kStiffness | (project ? kProjectPsd : 0u) : 0u);
   out.internal.setZero(d.r);

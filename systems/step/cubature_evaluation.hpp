@@ -14,7 +14,7 @@ namespace quilt {
 /// Domain `d` (DomainForces::local_positions must be current): internal, stiffness (when
 /// `stiffness`), energy and clamp counts from `rule`.
 void evaluate_domain_rule(const SubspaceModel& model, int domain, const DomainRef& d, const ElementRule& rule,
-                          bool stiffness, bool project);
+                          bool stiffness, bool project, WriteKey<DomainForces> key);
 
 /// One coupling group's terms from `rule` (positions and G of its vertices are filled first).
 void evaluate_group_rule(const SubspaceModel& model, const std::vector<DomainRef>& domains,

@@ -13,10 +13,10 @@
 
 namespace quilt {
 
-void init_domain_forces(const SubspaceModel& model, std::vector<DomainRef>& domains) {
+void init_domain_forces(const SubspaceModel& model, std::vector<DomainRef>& domains, WriteKey<DomainForces> key) {
   for (std::size_t i = 0; i < domains.size(); ++i) {
     DomainRef& d = domains[i];
-    DomainForces& f = *d.forces;
+    DomainForces& f = d.forces_for(key);
     const FemAssembly& fem = *model.domain_assembly[i];
     f.vertex_force.setZero(3 * fem.vertex_count);
     f.vertex_stiffness = fem.pattern;
@@ -74,7 +74,7 @@ void update_needed_vertices(const SubspaceModel& model, int i, DomainForces& out
 }  // namespace
 
 void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRef>& domains,
-                                bool stiffness, bool project) {
+                                bool stiffness, bool project, WriteKey<DomainForces> key) {
   const int count = static_cast<int>(domains.size());
   std::size_t elements = 0;
   for (std::size_t i = 0; i < domains.size(); ++i)
@@ -87,7 +87,7 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
   // shared cores (measured: a 192-tet bar took 10× longer per step under ctest -j2).
   for_each_index_dynamic(static_cast<int>(count), count > 1 && elements >= kParallelBodyElements, [&](int i) {
     DomainRef& d = domains[i];
-    DomainForces& out = *d.forces;
+    DomainForces& out = d.forces_for(key);
     const FemAssembly& fem = *model.domain_assembly[i];
     if (d.r == 0) {
       // A rigid domain: its own elements keep their rest shape, so they hold no energy and
@@ -124,7 +124,7 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
               rest_local(rest, *d.info, d.info->vertices[k]) + d.rows->middleRows<3>(3 * k) * d.reduced->q;
     }
     if (model.cubature && !model.cubature->domain.empty() && !model.cubature->domain[i].elements.empty()) {
-      evaluate_domain_rule(model, i, d, model.cubature->domain[i], stiffness, project);
+      evaluate_domain_rule(model, i, d, model.cubature->domain[i], stiffness, project, key);
       return;
     }
     const AssemblyStats st =
@@ -167,15 +167,15 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
   });
 }
 
-StepStatus DomainElasticity::run(Registry& registry, const StepContext&) {
-  return for_each_body_in_domains<UnifiedSystem, FemModel>(
-      registry, [&](Entity, SubspaceModel& model, UnifiedSystem& sys, FemModel& fem) {
+StepStatus DomainElasticity::run(Access<reads, writes> registry, const StepContext&) {
+  return for_each_body_in_domains<UnifiedSystem, const FemModel>(
+      registry, [&](Entity, const SubspaceModel& model, UnifiedSystem& sys, const FemModel& fem) {
         StepStatus status;
         thread_local std::vector<DomainRef> domains;
         gather_domains(registry, model, *model.partition, domains);
         // Rayleigh βK must dissipate, so a body with β > 0 always uses the projected stiffness.
         sys.project_stiffness = fem.damping.beta != 0.0;
-        evaluate_domain_elasticity(model, domains, true, sys.project_stiffness);
+        evaluate_domain_elasticity(model, domains, true, sys.project_stiffness, registry.key<DomainForces>());
         for (const DomainRef& d : domains)
           if (d.forces->clamped_elements > 0) status.set(StepFlag::ElementsClamped);
         return status;

@@ -26,7 +26,7 @@ namespace quilt {
 inline constexpr std::size_t kParallelBodyElements = 1024;
 
 /// Sizes every domain's force vector, stiffness pattern and products once.
-void init_domain_forces(const SubspaceModel& model, std::vector<DomainRef>& domains);
+void init_domain_forces(const SubspaceModel& model, std::vector<DomainRef>& domains, WriteKey<DomainForces> key);
 
 /// A full-space domain's basis (full_space_domain_basis, one entry per column): the column of
 /// each row's entry, −1 for a pinned dof, and the entry (1/√m) — DomainForces::dof_column/scale.
@@ -35,15 +35,16 @@ void full_space_dof_columns(const Eigen::Ref<const MatX>& U, std::vector<int>& c
 /// Local positions, F_int, K̃ (when `stiffness`; element stiffness PSD-projected when
 /// `project`) and energy of every domain, at each domain's ReducedState.
 void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRef>& domains,
-                                bool stiffness, bool project);
+                                bool stiffness, bool project, WriteKey<DomainForces> key);
 
-// reads: SubspaceModel, ReducedState, Basis, FemModel · writes: DomainForces, UnifiedSystem (projection flag)
+// reads: SubspaceModel, ReducedState, Basis, FemModel (and the rest of each domain, gathered)
+// writes: DomainForces, UnifiedSystem (projection flag)
 struct DomainElasticity {
   static constexpr std::string_view name = "domain_elasticity";
   static constexpr std::string_view stage = "domain dynamics";
-  using reads = Reads<SubspaceModel, ReducedState, Basis, FemModel, Asleep>;
+  using reads = Reads<SubspaceModel, ReducedState, Basis, SandwichTerms, RigidFrame, FemModel, Asleep, WorldSettings>;
   using writes = Writes<DomainForces, UnifiedSystem>;
-  StepStatus run(Registry& registry, const StepContext& ctx);
+  StepStatus run(Access<reads, writes> registry, const StepContext& ctx);
 };
 
 }  // namespace quilt

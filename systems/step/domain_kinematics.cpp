@@ -20,26 +20,28 @@ Mat3 nearest_rotation(const Mat3& M) {
   return U * svd.matrixV().transpose();
 }
 
-std::vector<DomainRef> gather_domains(Registry& registry, const SubspaceModel& model,
+std::vector<DomainRef> gather_domains(DomainReads registry, const SubspaceModel& model,
                                       const PartitionData& partition) {
   std::vector<DomainRef> out;
   gather_domains(registry, model, partition, out);
   return out;
 }
 
-void gather_domains(Registry& registry, const SubspaceModel& model, const PartitionData& partition,
+void gather_domains(DomainReads registry, const SubspaceModel& model, const PartitionData& partition,
                     std::vector<DomainRef>& out) {
   out.resize(model.domains.size());
   for (std::size_t i = 0; i < model.domains.size(); ++i) {
     const Entity e = model.domains[i];
     DomainRef& d = out[i];
     d.info = &partition.domains[i];
-    d.basis = registry.get<Basis>(e).data.get();
+    d.basis = registry.get<const Basis>(e).data.get();
     d.rows = i < model.basis_rows.size() ? &model.basis_rows[i] : nullptr;
-    d.sandwich = registry.get<SandwichTerms>(e).data.get();
-    d.frame = &registry.get<RigidFrame>(e);
-    d.reduced = &registry.get<ReducedState>(e);
-    d.forces = &registry.get<DomainForces>(e);
+    d.sandwich = registry.get<const SandwichTerms>(e).data.get();
+    // The pools hold non-const objects; DomainRef hands the mutable pointers out only against
+    // a WriteKey, which only a writer's Access makes.
+    d.bind(const_cast<RigidFrame*>(&registry.get<const RigidFrame>(e)),
+           const_cast<ReducedState*>(&registry.get<const ReducedState>(e)),
+           const_cast<DomainForces*>(&registry.get<const DomainForces>(e)));
     d.r = model.modes[i];
     d.nq = model.size[i];
     d.offset = model.offset[i];

@@ -11,6 +11,7 @@
 #include "quilt/components/rigid_frame.hpp"
 #include "quilt/components/sandwich_terms.hpp"
 #include "quilt/components/subspace_model.hpp"
+#include "quilt/engine/ecs/access.hpp"
 #include "quilt/engine/ecs/registry.hpp"
 
 namespace quilt {
@@ -21,26 +22,78 @@ Mat3 rotation_exp(const Vec3& theta);
 Mat3 nearest_rotation(const Mat3& M);
 
 /// One domain of a body, as the stages see it (pointers into the registry's pools; valid for
-/// the duration of one system run).
+/// the duration of one system run). Its state is read-only; a stage that writes the frame, the
+/// reduced state or the forces shows the WriteKey its own Access gives (`registry.key<C>()`),
+/// so a stage that only declares a read cannot write through a DomainRef either.
 struct DomainRef {
   const DomainInfo* info = nullptr;
   const BasisData* basis = nullptr;
   const RowMatX* rows = nullptr;  ///< the same U row-major (SubspaceModel::basis_rows)
   const SandwichData* sandwich = nullptr;
-  RigidFrame* frame = nullptr;
-  ReducedState* reduced = nullptr;
-  DomainForces* forces = nullptr;
+  const RigidFrame* frame = nullptr;
+  const ReducedState* reduced = nullptr;
+  const DomainForces* forces = nullptr;
   int r = 0;
   int nq = 0;       ///< r, or r + 6 when free
   int offset = 0;   ///< in the unified vector
+
+  RigidFrame& frame_for(WriteKey<RigidFrame>) const { return *frame_mut_; }
+  ReducedState& reduced_for(WriteKey<ReducedState>) const { return *reduced_mut_; }
+  DomainForces& forces_for(WriteKey<DomainForces>) const { return *forces_mut_; }
+
+  /// Points the state at these components (gather_domains; tests that build a domain by hand).
+  void bind(RigidFrame* f, ReducedState* s, DomainForces* d) {
+    frame = frame_mut_ = f;
+    reduced = reduced_mut_ = s;
+    forces = forces_mut_ = d;
+    scratch_ = false;
+  }
+  /// Points the frame and reduced state at a stage's own trial copies (Newton trials, the
+  /// momentum correction's search), which StateWrite::scratch() may write without a key.
+  void bind_scratch(RigidFrame* f, ReducedState* s) {
+    frame = frame_mut_ = f;
+    reduced = reduced_mut_ = s;
+    scratch_ = true;
+  }
+
+ private:
+  friend class StateWrite;
+  RigidFrame* frame_mut_ = nullptr;
+  ReducedState* reduced_mut_ = nullptr;
+  DomainForces* forces_mut_ = nullptr;
+  bool scratch_ = false;
 };
 
+/// What advance_domains may write: the registry's frames and reduced states (a writer's keys),
+/// or only trial copies (scratch(): writing a registry-bound domain through it is an error).
+class StateWrite {
+ public:
+  StateWrite(WriteKey<RigidFrame>, WriteKey<ReducedState>) {}
+  static StateWrite scratch() { return StateWrite(true); }
+
+  RigidFrame& frame(const DomainRef& d) const {
+    QUILT_ASSERT(!scratch_ || d.scratch_, "StateWrite::scratch on a domain bound to the registry");
+    return *d.frame_mut_;
+  }
+  ReducedState& reduced(const DomainRef& d) const {
+    QUILT_ASSERT(!scratch_ || d.scratch_, "StateWrite::scratch on a domain bound to the registry");
+    return *d.reduced_mut_;
+  }
+
+ private:
+  explicit StateWrite(bool scratch) : scratch_(scratch) {}
+  bool scratch_ = false;
+};
+
+/// What gather_domains reads.
+using DomainReads = Access<Reads<Basis, SandwichTerms, RigidFrame, ReducedState, DomainForces>, Writes<>>;
+
 /// The domains of one body in index order.
-std::vector<DomainRef> gather_domains(Registry& registry, const SubspaceModel& model,
+std::vector<DomainRef> gather_domains(DomainReads registry, const SubspaceModel& model,
                                       const PartitionData& partition);
 /// The same into `out`, reusing its storage (the step's stages keep one per thread, so a warm
 /// step allocates nothing here).
-void gather_domains(Registry& registry, const SubspaceModel& model, const PartitionData& partition,
+void gather_domains(DomainReads registry, const SubspaceModel& model, const PartitionData& partition,
                     std::vector<DomainRef>& out);
 
 /// Rest local coordinates X̂_k of vertex k (global id) of domain `d`.

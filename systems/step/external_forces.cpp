@@ -5,10 +5,10 @@
 
 namespace quilt {
 
-StepStatus ExternalForces::run(Registry& registry, const StepContext&) {
-  const Vec3 g = registry.context<WorldSettings>().gravity;
-  registry.view<Body, FemModel, UserForces, StepForces>(kAwakeOnly).each(
-      [&](Entity, Body& body, FemModel& fem, UserForces& user, StepForces& out) {
+StepStatus ExternalForces::run(Access<reads, writes> registry, const StepContext&) {
+  const Vec3 g = registry.context<const WorldSettings>().gravity;
+  registry.view<const Body, const FemModel, UserForces, StepForces>(kAwakeOnly).each(
+      [&](Entity, const Body& body, const FemModel& fem, UserForces& user, StepForces& out) {
         out.point.swap(user.pending);
         user.pending.clear();
         // Subspace bodies take gravity per domain (m_i g) and the point forces through G_kᵀ:

@@ -5,16 +5,17 @@
 #include "quilt/components/fem_model.hpp"
 #include "quilt/components/step_forces.hpp"
 #include "quilt/engine/ecs/registry.hpp"
+#include "quilt/world_settings.hpp"
 #include "quilt/engine/schedule/system.hpp"
 
 namespace quilt {
 
-// reads: Body, FemModel, UserForces, WorldSettings · writes: StepForces, UserForces (cleared)
+// reads: Body, FemModel, WorldSettings · writes: StepForces, UserForces (taken and cleared)
 struct ExternalForces {
   static constexpr std::string_view name = "external_forces";
-  using reads = Reads<Body, FemModel, UserForces, Asleep>;
+  using reads = Reads<Body, FemModel, Asleep, WorldSettings>;
   using writes = Writes<StepForces, UserForces>;
-  StepStatus run(Registry& registry, const StepContext& ctx);
+  StepStatus run(Access<reads, writes> registry, const StepContext& ctx);
 };
 
 }  // namespace quilt

@@ -117,10 +117,10 @@ void fictitious_velocity_jacobian(const DomainRef& d, InertiaModel inertia, cons
   }
 }
 
-StepStatus FictitiousForces::run(Registry& registry, const StepContext& ctx) {
-  const bool euler = registry.context<WorldSettings>().inertia == InertiaModel::Paper;
-  registry.view<Domain, RigidFrame, ReducedState, SandwichTerms, DomainForces>(kAwakeOnly).each(
-      [&](Entity, Domain&, RigidFrame& frame, ReducedState& state, SandwichTerms& sandwich,
+StepStatus FictitiousForces::run(Access<reads, writes> registry, const StepContext& ctx) {
+  const bool euler = registry.context<const WorldSettings>().inertia == InertiaModel::Paper;
+  registry.view<const Domain, const RigidFrame, const ReducedState, const SandwichTerms, DomainForces>(kAwakeOnly).each(
+      [&](Entity, const Domain&, const RigidFrame& frame, const ReducedState& state, const SandwichTerms& sandwich,
           DomainForces& out) {
         if (frame.anchored) {
           out.fictitious.setZero(state.q.size());

@@ -38,9 +38,9 @@ void fictitious_velocity_jacobian(const DomainRef& d, InertiaModel inertia, cons
 struct FictitiousForces {
   static constexpr std::string_view name = "fictitious_forces";
   static constexpr std::string_view stage = "domain dynamics";
-  using reads = Reads<Domain, RigidFrame, ReducedState, SandwichTerms, Asleep>;
+  using reads = Reads<Domain, RigidFrame, ReducedState, SandwichTerms, Asleep, WorldSettings>;
   using writes = Writes<DomainForces>;
-  StepStatus run(Registry& registry, const StepContext& ctx);
+  StepStatus run(Access<reads, writes> registry, const StepContext& ctx);
 };
 
 }  // namespace quilt

@@ -100,9 +100,9 @@ struct Trial {
 
 }  // namespace
 
-StepStatus MomentumCorrection::run(Registry& registry, const StepContext& ctx) {
-  registry.view<SubspaceModel, UnifiedSystem, StepForces, FemModel>(kAwakeOnly).each(
-      [&](Entity, SubspaceModel& model, UnifiedSystem& sys, StepForces& forces, FemModel& fem) {
+StepStatus MomentumCorrection::run(Access<reads, writes> registry, const StepContext& ctx) {
+  registry.view<const SubspaceModel, UnifiedSystem, const StepForces, const FemModel>(kAwakeOnly).each(
+      [&](Entity, const SubspaceModel& model, UnifiedSystem& sys, const StepForces& forces, const FemModel& fem) {
         if (!model.conserve_angular_momentum || !forces.contacts.empty()) return;
         if (!sys.solution.allFinite()) return;  // the state update reports it
         const double h = ctx.h;
@@ -112,10 +112,7 @@ StepStatus MomentumCorrection::run(Registry& registry, const StepContext& ctx) {
         t.frames.resize(domains.size());
         t.reduced.resize(domains.size());
         t.domains = domains;
-        for (std::size_t i = 0; i < domains.size(); ++i) {
-          t.domains[i].frame = &t.frames[i];
-          t.domains[i].reduced = &t.reduced[i];
-        }
+        for (std::size_t i = 0; i < domains.size(); ++i) t.domains[i].bind_scratch(&t.frames[i], &t.reduced[i]);
         const Vec3 c0 = domains_centre_of_mass(domains);
         const Vec3 L0 = domains_angular_momentum(domains, c0);
         const Vec3 T_ext = generalized_torque(domains, sys.external, c0);
@@ -147,7 +144,7 @@ StepStatus MomentumCorrection::run(Registry& registry, const StepContext& ctx) {
             t.reduced[i].q = domains[i].reduced->q;  // assignment keeps the trial's storage
             t.reduced[i].qd = domains[i].reduced->qd;
           }
-          advance_domains(t.domains, t.Q, h, motion, &start);
+          advance_domains(t.domains, t.Q, h, motion, StateWrite::scratch(), &start);
           const Vec3 L = domains_angular_momentum(t.domains, domains_centre_of_mass(t.domains));
           if (n == Vec3::Zero()) n = I.ldlt().solve(target.normalized());
           return L.norm() - target.norm();

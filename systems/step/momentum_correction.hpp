@@ -59,9 +59,10 @@ Vec3 generalized_torque(const std::vector<DomainRef>& domains, const VecX& F, co
 // reads: SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState · writes: UnifiedSystem
 struct MomentumCorrection {
   static constexpr std::string_view name = "momentum_correction";
-  using reads = Reads<SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState, Asleep>;
+  using reads = Reads<SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState, Basis, SandwichTerms, DomainForces,
+                      Asleep>;
   using writes = Writes<UnifiedSystem>;
-  StepStatus run(Registry& registry, const StepContext& ctx);
+  StepStatus run(Access<reads, writes> registry, const StepContext& ctx);
 };
 
 }  // namespace quilt

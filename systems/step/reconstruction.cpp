@@ -6,7 +6,7 @@
 
 namespace quilt {
 
-void reconstruct_body(Registry& registry, const SubspaceModel& model, const std::vector<int>* vertices,
+void reconstruct_body(DomainReads registry, const SubspaceModel& model, const std::vector<int>* vertices,
                       FullSpaceState& state) {
   thread_local std::vector<DomainRef> scratch;
   // The loop below may run on OpenMP workers, whose own thread_local copy is empty: they must
@@ -66,8 +66,8 @@ void reconstruct_body(Registry& registry, const SubspaceModel& model, const std:
   run(one);
 }
 
-StepStatus Reconstruction::run(Registry& registry, const StepContext&) {
-  return for_each_body_in_domains<FullSpaceState>(registry, [&](Entity, SubspaceModel& model, FullSpaceState& state) {
+StepStatus Reconstruction::run(Access<reads, writes> registry, const StepContext&) {
+  return for_each_body_in_domains<FullSpaceState>(registry, [&](Entity, const SubspaceModel& model, FullSpaceState& state) {
     reconstruct_body(registry, model, model.reconstruct == ReconstructMode::All ? nullptr : &model.read_vertices, state);
     return StepStatus{};
   });

@@ -13,16 +13,16 @@ namespace quilt {
 
 /// Positions and velocities of the body's vertices in `vertices` (body ids; every vertex when
 /// null) from its domains, into state (3n each).
-void reconstruct_body(Registry& registry, const SubspaceModel& model, const std::vector<int>* vertices,
+void reconstruct_body(DomainReads registry, const SubspaceModel& model, const std::vector<int>* vertices,
                       FullSpaceState& state);
 
 // reads: SubspaceModel, RigidFrame, ReducedState, Basis · writes: FullSpaceState
 struct Reconstruction {
   static constexpr std::string_view name = "reconstruction";
   static constexpr std::string_view stage = "reconstruction";
-  using reads = Reads<SubspaceModel, RigidFrame, ReducedState, Basis, Asleep>;
+  using reads = Reads<SubspaceModel, RigidFrame, ReducedState, Basis, SandwichTerms, DomainForces, Asleep, WorldSettings>;
   using writes = Writes<FullSpaceState>;
-  StepStatus run(Registry& registry, const StepContext& ctx);
+  StepStatus run(Access<reads, writes> registry, const StepContext& ctx);
 };
 
 }  // namespace quilt

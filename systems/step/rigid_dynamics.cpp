@@ -6,7 +6,7 @@
 
 namespace quilt {
 
-StepStatus RigidDynamics::run(Registry& registry, const StepContext& ctx) {
+StepStatus RigidDynamics::run(Access<reads, writes> registry, const StepContext& ctx) {
   RigidScenery* scenery = registry.try_context<RigidScenery>();
   if (!scenery || !scenery->world) return {};
   RigidWorld& world = *scenery->world;
@@ -14,8 +14,8 @@ StepStatus RigidDynamics::run(Registry& registry, const StepContext& ctx) {
   Vec3 impulse = Vec3::Zero();
   registry.view<StepForces>(kAwakeOnly).each([&](Entity e, StepForces& forces) {
     if (forces.contacts.empty()) return;
-    const SubspaceModel* model = registry.try_get<SubspaceModel>(e);
-    const UnifiedSystem* sys = registry.try_get<UnifiedSystem>(e);
+    const SubspaceModel* model = registry.try_get<const SubspaceModel>(e);
+    const UnifiedSystem* sys = registry.try_get<const UnifiedSystem>(e);
     thread_local std::vector<DomainRef> domains;
     domains.clear();
     if (model) gather_domains(registry, *model, *model->partition, domains);

@@ -18,9 +18,9 @@ namespace quilt {
 struct RigidDynamics {
   static constexpr std::string_view name = "rigid_dynamics";
   static constexpr std::string_view stage = "contact";
-  using reads = Reads<UnifiedSystem, SubspaceModel, Basis, Asleep>;
-  using writes = Writes<StepForces>;
-  StepStatus run(Registry& registry, const StepContext& ctx);
+  using reads = Reads<UnifiedSystem, SubspaceModel, Basis, SandwichTerms, RigidFrame, ReducedState, DomainForces, Asleep>;
+  using writes = Writes<StepForces, RigidScenery>;
+  StepStatus run(Access<reads, writes> registry, const StepContext& ctx);
 };
 
 }  // namespace quilt

@@ -17,18 +17,21 @@ namespace quilt {
 
 namespace {
 
-RigidWorld* rigid_world(Registry& registry) {
-  RigidScenery* rs = registry.try_context<RigidScenery>();
+// Sleeping and waking change Bullet's own sleep flags: RigidScenery is written.
+template <class A>
+RigidWorld* rigid_world(A registry) {
+  RigidScenery* rs = registry.template try_context<RigidScenery>();
   return rs && rs->world ? rs->world.get() : nullptr;
 }
 
-void set_tags(Registry& registry, Entity body, bool asleep) {
+template <class A>
+void set_tags(A registry, Entity body, bool asleep) {
   auto apply = [&](Entity e) {
-    if (asleep) registry.emplace<Asleep>(e);
-    else registry.remove<Asleep>(e);
+    if (asleep) registry.template emplace<Asleep>(e);
+    else registry.template remove<Asleep>(e);
   };
   apply(body);
-  if (const SubspaceModel* model = registry.try_get<SubspaceModel>(body))
+  if (const SubspaceModel* model = registry.template try_get<const SubspaceModel>(body))
     for (Entity d : model->domains) apply(d);
 }
 
@@ -42,10 +45,11 @@ double rigid_specific_energy(const RigidWorld& world, int i) {
 
 // Kinetic energy per kilogram of a body at the step end, J/kg: ½ QᵀM̃Q over its domains (M̃
 // as the step assembled it), or ½ Σ m v² in full space.
-double body_specific_energy(Registry& registry, Entity e, const FemModel& fem) {
+template <class A>
+double body_specific_energy(A registry, Entity e, const FemModel& fem) {
   if (!(fem.total_mass > 0.0)) return 0.0;
-  if (const SubspaceModel* model = registry.try_get<SubspaceModel>(e)) {
-    const UnifiedSystem* sys = registry.try_get<UnifiedSystem>(e);
+  if (const SubspaceModel* model = registry.template try_get<const SubspaceModel>(e)) {
+    const UnifiedSystem* sys = registry.template try_get<const UnifiedSystem>(e);
     if (!sys || sys->mass.rows() != model->dimension) return 0.0;
     thread_local std::vector<DomainRef> domains;  // per-thread scratch: a warm step allocates nothing
     thread_local VecX Q, MQ;
@@ -56,14 +60,14 @@ double body_specific_energy(Registry& registry, Entity e, const FemModel& fem) {
     MQ.noalias() = sys->mass * Q;
     return 0.5 * Q.dot(MQ) / fem.total_mass;
   }
-  const FullSpaceState& s = registry.get<FullSpaceState>(e);
+  const FullSpaceState& s = registry.template get<const FullSpaceState>(e);
   double k = 0.0;
   for (Eigen::Index i = 0; i < fem.vertex_mass.size(); ++i) k += fem.vertex_mass[i] * s.v.segment<3>(3 * i).squaredNorm();
   return 0.5 * k / fem.total_mass;
 }
 
-void zero_velocities(Registry& registry, Entity e) {
-  if (const SubspaceModel* model = registry.try_get<SubspaceModel>(e))
+void zero_velocities(SleepAccess registry, Entity e) {
+  if (const SubspaceModel* model = registry.try_get<const SubspaceModel>(e))
     for (Entity d : model->domains) {
       RigidFrame& fr = registry.get<RigidFrame>(d);
       fr.v.setZero();
@@ -80,7 +84,7 @@ bool overlaps(const Vec3& alo, const Vec3& ahi, const Vec3& blo, const Vec3& bhi
 
 }  // namespace
 
-bool wake_body(Registry& registry, Entity body) {
+bool wake_body(WakeAccess registry, Entity body) {
   SleepState* s = registry.try_get<SleepState>(body);
   if (!s) return false;
   s->quiet_time = 0.0;
@@ -92,13 +96,13 @@ bool wake_body(Registry& registry, Entity body) {
   return true;
 }
 
-void sleep_body(Registry& registry, Entity body) {
+void sleep_body(SleepAccess registry, Entity body) {
   SleepState* s = registry.try_get<SleepState>(body);
   if (!s || registry.has<Asleep>(body)) return;
   zero_velocities(registry, body);
   s->island.clear();
   RigidWorld* world = rigid_world(registry);
-  if (const StepForces* f = registry.try_get<StepForces>(body); f && world)
+  if (const StepForces* f = registry.try_get<const StepForces>(body); f && world)
     for (const VertexContact& c : f->contacts)
       if (world->alive(c.rigid) && world->is_dynamic(c.rigid)) s->island.push_back(c.rigid);
   std::sort(s->island.begin(), s->island.end());
@@ -108,10 +112,10 @@ void sleep_body(Registry& registry, Entity body) {
   // The contact vertices' bounds, grown by the contact margin (the shell the detection uses).
   s->lo = Vec3::Ones();  // empty (lo > hi) and finite, as replays want it, until proxies fill it
   s->hi = -Vec3::Ones();
-  if (const ContactProxies* p = registry.try_get<ContactProxies>(body); p && !p->vertices.empty()) {
+  if (const ContactProxies* p = registry.try_get<const ContactProxies>(body); p && !p->vertices.empty()) {
     s->lo = Vec3::Constant(std::numeric_limits<double>::infinity());
     s->hi = -s->lo;
-    const FullSpaceState& st = registry.get<FullSpaceState>(body);
+    const FullSpaceState& st = registry.get<const FullSpaceState>(body);
     for (int v : p->vertices) {
       s->lo = s->lo.cwiseMin(st.x.segment<3>(3 * v));
       s->hi = s->hi.cwiseMax(st.x.segment<3>(3 * v));
@@ -123,7 +127,7 @@ void sleep_body(Registry& registry, Entity body) {
   set_tags(registry, body, true);
 }
 
-void restore_sleep(Registry& registry, Entity body, const std::vector<int>& island, const Vec3& lo, const Vec3& hi) {
+void restore_sleep(SleepAccess registry, Entity body, const std::vector<int>& island, const Vec3& lo, const Vec3& hi) {
   SleepState* s = registry.try_get<SleepState>(body);
   if (!s) return;
   s->island = island;
@@ -134,13 +138,13 @@ void restore_sleep(Registry& registry, Entity body, const std::vector<int>& isla
   if (!registry.has<Asleep>(body)) set_tags(registry, body, true);
 }
 
-int wake_bodies_at_rigid(Registry& registry, int rigid) {
+int wake_bodies_at_rigid(WakeAccess registry, int rigid) {
   RigidWorld* world = rigid_world(registry);
   Vec3 lo = Vec3::Constant(std::numeric_limits<double>::infinity()), hi = -lo;
   if (world && world->alive(rigid)) world->bounds(rigid, lo, hi);
   thread_local std::vector<Entity> woken;
   woken.clear();
-  registry.view<SleepState, Asleep>().each([&](Entity e, SleepState& s, Asleep&) {
+  registry.view<const SleepState, const Asleep>().each([&](Entity e, const SleepState& s, const Asleep&) {
     const bool member = std::binary_search(s.island.begin(), s.island.end(), rigid);
     if (member || overlaps(lo, hi, s.lo, s.hi)) woken.push_back(e);
   });
@@ -148,12 +152,12 @@ int wake_bodies_at_rigid(Registry& registry, int rigid) {
   return static_cast<int>(woken.size());
 }
 
-StepStatus SleepWake::run(Registry& registry, const StepContext& ctx) {
+StepStatus SleepWake::run(Access<reads, writes> registry, const StepContext& ctx) {
   RigidWorld* world = rigid_world(registry);
   if (!world) return {};
   thread_local std::vector<Entity> woken;
   woken.clear();
-  registry.view<SleepState, Asleep>().each([&](Entity e, SleepState& s, Asleep&) {
+  registry.view<const SleepState, const Asleep>().each([&](Entity e, const SleepState& s, const Asleep&) {
     // Bullet woke an island member: another rigid body hit it.
     for (int i : s.island)
       if (world->alive(i) && !world->asleep(i)) {
@@ -195,21 +199,22 @@ StepStatus SleepWake::run(Registry& registry, const StepContext& ctx) {
   return {};
 }
 
-StepStatus SleepUpdate::run(Registry& registry, const StepContext& ctx) {
+StepStatus SleepUpdate::run(Access<reads, writes> registry, const StepContext& ctx) {
   RigidWorld* world = rigid_world(registry);
   thread_local std::vector<Entity> sleepy;
   sleepy.clear();
-  registry.view<Body, SleepState, FemModel>(kAwakeOnly).each([&](Entity e, Body&, SleepState& s, FemModel& fem) {
+  registry.view<const Body, SleepState, const FemModel>(kAwakeOnly).each([&](Entity e, const Body&, SleepState& s,
+                                                                            const FemModel& fem) {
     // An awake body pressing on a rigid body that sleeps in another body's island wakes it
     // (Bullet ignores forces on sleeping bodies); SleepWake then wakes that island's body.
     if (world)
-      if (const StepForces* f = registry.try_get<StepForces>(e))
+      if (const StepForces* f = registry.try_get<const StepForces>(e))
         for (const VertexContact& c : f->contacts)
           if (world->asleep(c.rigid) && c.force.squaredNorm() > 0.0) world->set_asleep(c.rigid, false);
     if (!s.settings.enabled) return;
     bool still = body_specific_energy(registry, e, fem) < s.settings.energy;
     if (still && world)
-      if (const StepForces* f = registry.try_get<StepForces>(e))
+      if (const StepForces* f = registry.try_get<const StepForces>(e))
         for (const VertexContact& c : f->contacts)
           if (world->alive(c.rigid) && rigid_specific_energy(*world, c.rigid) >= s.settings.energy) still = false;
     s.quiet_time = still ? s.quiet_time + ctx.h : 0.0;

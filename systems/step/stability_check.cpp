@@ -55,11 +55,11 @@ double predicted_elastic_energy(const UnifiedSystem& sys, double h) {
   return sys.start_elastic - h * linear + 0.5 * h * h * quadratic;
 }
 
-StepStatus StabilityCheck::run(Registry& registry, const StepContext& ctx) {
+StepStatus StabilityCheck::run(Access<reads, writes> registry, const StepContext& ctx) {
   StepStatus status;
-  const double growth = registry.context<WorldSettings>().max_energy_growth;
-  registry.view<Body, SubspaceModel, UnifiedSystem>(kAwakeOnly).each(
-      [&](Entity, Body& body, SubspaceModel& model, UnifiedSystem& sys) {
+  const double growth = registry.context<const WorldSettings>().max_energy_growth;
+  registry.view<const Body, const SubspaceModel, UnifiedSystem>(kAwakeOnly).each(
+      [&](Entity, const Body& body, const SubspaceModel& model, UnifiedSystem& sys) {
         thread_local std::vector<DomainRef> domains;
         gather_domains(registry, model, *model.partition, domains);
         for (std::size_t i = 0; i < domains.size(); ++i) {

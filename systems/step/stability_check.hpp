@@ -30,9 +30,10 @@ double predicted_elastic_energy(const UnifiedSystem& sys, double h);
 // reads: Body, SubspaceModel, RigidFrame, ReducedState, WorldSettings · writes: UnifiedSystem (energies)
 struct StabilityCheck {
   static constexpr std::string_view name = "stability_check";
-  using reads = Reads<Body, SubspaceModel, RigidFrame, ReducedState, Asleep>;
+  using reads = Reads<Body, SubspaceModel, RigidFrame, ReducedState, Basis, SandwichTerms, DomainForces, Asleep,
+                      WorldSettings>;
   using writes = Writes<UnifiedSystem>;
-  StepStatus run(Registry& registry, const StepContext& ctx);
+  StepStatus run(Access<reads, writes> registry, const StepContext& ctx);
 };
 
 }  // namespace quilt

@@ -15,7 +15,7 @@
 namespace quilt {
 
 void advance_domains(const std::vector<DomainRef>& domains, const VecX& Q, double h, CommonMotion common,
-                     const BodyMotion* start) {
+                     StateWrite write, const BodyMotion* start) {
   // The body's common rigid motion (centre-of-mass velocity v̄, ω̄ = I⁻¹L with exact inertia)
   // is integrated exactly, Δ = exp(h[ω̄]×) about the centre of mass c̄, and each domain's
   // motion relative to it linearly. Linearised about the prediction (the full tangent), the
@@ -39,8 +39,8 @@ void advance_domains(const std::vector<DomainRef>& domains, const VecX& Q, doubl
   }
   if (common != CommonMotion::None) turn = rotation_exp(h * m.w);
   for (const DomainRef& d : domains) {
-    RigidFrame& fr = *d.frame;
-    ReducedState& s = *d.reduced;
+    RigidFrame& fr = write.frame(d);
+    ReducedState& s = write.reduced(d);
     s.qd = Q.segment(d.offset, d.r);
     s.q += h * s.qd;
     if (d.nq == d.r) continue;
@@ -72,6 +72,17 @@ int first_bad_domain(const std::vector<DomainRef>& domains, const VecX& Q) {
   return -1;
 }
 
+// One thread's Newton scratch (grown to the largest body, never shrunk): trial copies of the
+// step-start state and the iteration's vectors, so a warm step with extra iterations
+// allocates nothing.
+struct NewtonScratch {
+  std::vector<DomainRef> domains, trial;
+  std::vector<RigidFrame> frames;
+  std::vector<ReducedState> reduced;
+  MatX MhD;
+  VecX inertial_offset, r, minus_r, dQ, Qt, rt;
+};
+
 // ‖r‖ in the inverse diagonal mass metric (consistent units across q̇, v and ω rows).
 double residual_norm(const UnifiedSystem& sys, const VecX& r) {
   double s = 0.0;
@@ -81,28 +92,32 @@ double residual_norm(const UnifiedSystem& sys, const VecX& r) {
 
 }  // namespace
 
-StepStatus ReducedNewton::run(Registry& registry, const StepContext& ctx) {
-  const WorldSettings& settings = registry.context<WorldSettings>();
+StepStatus ReducedNewton::run(Access<reads, writes> registry, const StepContext& ctx) {
+  const WorldSettings& settings = registry.context<const WorldSettings>();
   StepStatus status;
-  registry.view<Body, SubspaceModel, UnifiedSystem, StepForces, FemModel>(kAwakeOnly).each(
-      [&](Entity, Body& body, SubspaceModel& model, UnifiedSystem& sys, StepForces& forces, FemModel&) {
+  const WriteKey<DomainForces> forces_key = registry.key<DomainForces>();
+  registry.view<const Body, const SubspaceModel, UnifiedSystem, const StepForces>(kAwakeOnly).each(
+      [&](Entity, const Body& body, const SubspaceModel& model, UnifiedSystem& sys, const StepForces& forces) {
         sys.newton_iterations = 1;
         if (model.newton_iterations <= 1 || model.scheme == CouplingScheme::TwoStep || !status.ok()) return;
         const double h = ctx.h;
-        thread_local std::vector<DomainRef> domains;
+        thread_local NewtonScratch scratch;
+        std::vector<DomainRef>& domains = scratch.domains;
         gather_domains(registry, model, *model.partition, domains);
         // Trial copies of the step-start state; the evaluation stages see them through `trial`.
-        std::vector<RigidFrame> frames(domains.size());
-        std::vector<ReducedState> reduced(domains.size());
-        std::vector<DomainRef> trial = domains;
-        for (std::size_t i = 0; i < domains.size(); ++i) {
-          trial[i].frame = &frames[i];
-          trial[i].reduced = &reduced[i];
-        }
+        std::vector<RigidFrame>& frames = scratch.frames;
+        std::vector<ReducedState>& reduced = scratch.reduced;
+        std::vector<DomainRef>& trial = scratch.trial;
+        frames.resize(domains.size());
+        reduced.resize(domains.size());
+        trial.assign(domains.begin(), domains.end());
+        for (std::size_t i = 0; i < domains.size(); ++i) trial[i].bind_scratch(&frames[i], &reduced[i]);
         // With the full tangent the inertial terms are the step-start linearisation
         // F(Q0) + J (Q − Q0): their J part joins the linear operator, −hJ(−Q0) the constant.
-        MatX MhD = sys.mass + h * sys.damping;
-        VecX inertial_offset = VecX::Zero(model.dimension);
+        MatX& MhD = scratch.MhD;
+        VecX& inertial_offset = scratch.inertial_offset;
+        MhD = sys.mass + h * sys.damping;
+        inertial_offset.setZero(model.dimension);
         if (sys.full_step) {
           MhD -= h * sys.fictitious_jacobian;
           MhD += (h * h) * sys.inertial_stiffness;
@@ -115,8 +130,8 @@ StepStatus ReducedNewton::run(Registry& registry, const StepContext& ctx) {
             frames[i] = *domains[i].frame;
             reduced[i] = *domains[i].reduced;
           }
-          advance_domains(trial, Q, h, motion, &start_motion);
-          evaluate_domain_elasticity(model, trial, stiffness, sys.project_stiffness);
+          advance_domains(trial, Q, h, motion, StateWrite::scratch(), &start_motion);
+          evaluate_domain_elasticity(model, trial, stiffness, sys.project_stiffness, forces_key);
           evaluate_coupling(model, trial, stiffness, sys.project_stiffness, sys);
           assemble_force_and_stiffness(model, trial, forces, settings.gravity, stiffness, sys);
           r.noalias() = MhD * Q;
@@ -126,9 +141,16 @@ StepStatus ReducedNewton::run(Registry& registry, const StepContext& ctx) {
           return residual_norm(sys, r);
         };
         VecX& Q = sys.solution;
-        VecX r(model.dimension), dQ(model.dimension), Qt(model.dimension), rt(model.dimension);
+        VecX &r = scratch.r, &minus_r = scratch.minus_r, &dQ = scratch.dQ, &Qt = scratch.Qt, &rt = scratch.rt;
+        r.resize(model.dimension);
+        minus_r.resize(model.dimension);
+        dQ.resize(model.dimension);
+        Qt.resize(model.dimension);
+        rt.resize(model.dimension);
         const double r0 = residual_norm(sys, sys.b);  // ‖r(0)‖
         double rn = residual_at(Q, true, r);
+        if (sys.newton_residuals.capacity() < static_cast<std::size_t>(model.newton_iterations))
+          sys.newton_residuals.reserve(static_cast<std::size_t>(model.newton_iterations));  // once per body
         sys.newton_residuals.clear();
         sys.newton_residuals.push_back(r0 > 0 ? rn / r0 : 0.0);
         for (int it = 1; it < model.newton_iterations; ++it) {
@@ -140,7 +162,8 @@ StepStatus ReducedNewton::run(Registry& registry, const StepContext& ctx) {
             status.message = "reduced_newton: body '" + body.name + "': the Newton matrix could not be factorized";
             return;
           }
-          solve_factorized(model, sys, -r, dQ);
+          minus_r = -r;
+          solve_factorized(model, sys, minus_r, dQ);
           double s = 1.0, rt_norm = 0.0;
           for (int ls = 0; ls < 6; ++ls, s *= 0.5) {
             Qt = Q + s * dQ;
@@ -164,9 +187,10 @@ StepStatus ReducedNewton::run(Registry& registry, const StepContext& ctx) {
   return status;
 }
 
-StepStatus StateUpdate::run(Registry& registry, const StepContext& ctx) {
-  return for_each_body_in_domains<Body, UnifiedSystem>(
-      registry, [&](Entity, SubspaceModel& model, Body& body, UnifiedSystem& sys) {
+StepStatus StateUpdate::run(Access<reads, writes> registry, const StepContext& ctx) {
+  const StateWrite write(registry.key<RigidFrame>(), registry.key<ReducedState>());
+  return for_each_body_in_domains<const Body, const UnifiedSystem>(
+      registry, [&](Entity, const SubspaceModel& model, const Body& body, const UnifiedSystem& sys) {
         StepStatus status;
         thread_local std::vector<DomainRef> domains;
         gather_domains(registry, model, *model.partition, domains);
@@ -177,7 +201,7 @@ StepStatus StateUpdate::run(Registry& registry, const StepContext& ctx) {
                            ": non-finite velocity from the unified solve";
           return status;
         }
-        advance_domains(domains, sys.solution, ctx.h, step_motion(model, sys));
+        advance_domains(domains, sys.solution, ctx.h, step_motion(model, sys), write);
         return status;
       });
 }

@@ -25,7 +25,7 @@ struct BodyMotion;  // systems/step/momentum_correction.hpp
 /// advance copies of one start state many times (Newton trials, the momentum correction's
 /// root search) compute it once.
 void advance_domains(const std::vector<DomainRef>& domains, const VecX& Q, double h, CommonMotion common,
-                     const BodyMotion* start = nullptr);
+                     StateWrite write, const BodyMotion* start = nullptr);
 /// The common motion this step's solve was linearised for (about the prediction only when
 /// assemble_predicted ran; a contact step falls back to the start).
 inline CommonMotion step_motion(const SubspaceModel& model, const UnifiedSystem& sys) {
@@ -38,21 +38,23 @@ inline CommonMotion step_motion(const SubspaceModel& model, const UnifiedSystem&
 /// (F elastic, coupling and external at the trial state x(Q'); fictitious and gyroscopic terms
 /// frozen at the step start), J = M̃ + hD̃ + h²K̃(x(Q')), with a backtracking line search on
 /// the mass-weighted residual. The first iteration is the one-step solve itself.
-// reads: Body, SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState, WorldSettings · writes: UnifiedSystem, DomainForces
+// reads: Body, SubspaceModel, StepForces, RigidFrame, ReducedState, WorldSettings
+// writes: UnifiedSystem, DomainForces (the trial states' forces; the last is the accepted one's)
 struct ReducedNewton {
   static constexpr std::string_view name = "reduced_newton";
   static constexpr std::string_view stage = "newton iterations";
-  using reads = Reads<Body, SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState, Asleep>;
+  using reads = Reads<Body, SubspaceModel, StepForces, RigidFrame, ReducedState, Basis, SandwichTerms, Asleep,
+                      WorldSettings>;
   using writes = Writes<UnifiedSystem, DomainForces>;
-  StepStatus run(Registry& registry, const StepContext& ctx);
+  StepStatus run(Access<reads, writes> registry, const StepContext& ctx);
 };
 
 // reads: Body, SubspaceModel, UnifiedSystem · writes: RigidFrame, ReducedState
 struct StateUpdate {
   static constexpr std::string_view name = "state_update";
-  using reads = Reads<Body, SubspaceModel, UnifiedSystem, Asleep>;
+  using reads = Reads<Body, SubspaceModel, UnifiedSystem, Basis, SandwichTerms, DomainForces, Asleep, WorldSettings>;
   using writes = Writes<RigidFrame, ReducedState>;
-  StepStatus run(Registry& registry, const StepContext& ctx);
+  StepStatus run(Access<reads, writes> registry, const StepContext& ctx);
 };
 
 }  // namespace quilt

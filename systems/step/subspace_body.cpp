@@ -146,8 +146,10 @@ void make_subspace_body(Registry& registry, Entity body, const SubspaceBodyInput
   init_coupling_terms(model, sys);
   analyze_unified_system(model, sys);
   auto domains = gather_domains(registry, model, part);
-  init_domain_forces(model, domains);
-  for (DomainRef& d : domains) compute_local_positions(rest, *d.info, *d.basis, d.reduced->q, d.forces->local_positions);
+  const FullAccess owner(registry);
+  init_domain_forces(model, domains, owner.key<DomainForces>());
+  for (DomainRef& d : domains)
+    compute_local_positions(rest, *d.info, *d.basis, d.reduced->q, d.forces_for(owner.key<DomainForces>()).local_positions);
 }
 
 void project_state_to_domains(Registry& registry, Entity body, const VecX& x, const VecX& v) {
@@ -166,8 +168,8 @@ void project_state_to_domains(Registry& registry, Entity body, const VecX& x, co
     const int n = static_cast<int>(info.vertices.size());
     const auto X = [&](int k) { return x.segment<3>(3 * source[info.vertices[k]]); };
     const auto V = [&](int k) { return v.segment<3>(3 * source[info.vertices[k]]); };
-    RigidFrame& fr = *d.frame;
-    ReducedState& s = *d.reduced;
+    RigidFrame& fr = d.frame_for(FullAccess(registry).key<RigidFrame>());
+    ReducedState& s = d.reduced_for(FullAccess(registry).key<ReducedState>());
     if (!info.anchored) {
       Vec3 c = Vec3::Zero(), vc = Vec3::Zero();
       for (int k = 0; k < n; ++k) {

@@ -363,10 +363,10 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
   }
 }
 
-StepStatus UnifiedAssembly::run(Registry& registry, const StepContext& ctx) {
-  const Vec3 g = registry.context<WorldSettings>().gravity;
-  return for_each_body_in_domains<UnifiedSystem, StepForces, FemModel>(
-      registry, [&](Entity, SubspaceModel& model, UnifiedSystem& sys, StepForces& forces, FemModel& fem) {
+StepStatus UnifiedAssembly::run(Access<reads, writes> registry, const StepContext& ctx) {
+  const Vec3 g = registry.context<const WorldSettings>().gravity;
+  return for_each_body_in_domains<UnifiedSystem, const StepForces, const FemModel>(
+      registry, [&](Entity, const SubspaceModel& model, UnifiedSystem& sys, const StepForces& forces, const FemModel& fem) {
         thread_local std::vector<DomainRef> domains;
         gather_domains(registry, model, *model.partition, domains);
         sys.newton_iterations = 0;

@@ -42,9 +42,10 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
 // reads: SubspaceModel, DomainForces, RigidFrame, ReducedState, StepForces, FemModel, WorldSettings · writes: UnifiedSystem
 struct UnifiedAssembly {
   static constexpr std::string_view name = "unified_assembly";
-  using reads = Reads<SubspaceModel, DomainForces, RigidFrame, ReducedState, StepForces, FemModel, Asleep>;
+  using reads = Reads<SubspaceModel, DomainForces, RigidFrame, ReducedState, Basis, SandwichTerms, StepForces, FemModel,
+                      Asleep, WorldSettings>;
   using writes = Writes<UnifiedSystem>;
-  StepStatus run(Registry& registry, const StepContext& ctx);
+  StepStatus run(Access<reads, writes> registry, const StepContext& ctx);
 };
 
 }  // namespace quilt

@@ -477,16 +477,17 @@ SolverComparison compare_reduced_solvers(const SubspaceModel& model, UnifiedSyst
   return c;
 }
 
-StepStatus UnifiedSolve::run(Registry& registry, const StepContext& ctx) {
-  const Vec3 g = registry.context<WorldSettings>().gravity;
-  const RigidScenery* scenery = registry.try_context<RigidScenery>();
+StepStatus UnifiedSolve::run(Access<reads, writes> registry, const StepContext& ctx) {
+  const Vec3 g = registry.context<const WorldSettings>().gravity;
+  const RigidScenery* scenery = registry.try_context<const RigidScenery>();
   // Bodies in contact couple through Bullet queries, kept on one thread.
   bool any_contact = false;
-  registry.view<SubspaceModel, StepForces>(kAwakeOnly).each(
-      [&](Entity, SubspaceModel&, StepForces& forces) { any_contact = any_contact || !forces.contacts.empty(); });
-  return for_each_body_in_domains<Body, UnifiedSystem, StepForces, FemModel>(
+  registry.view<const SubspaceModel, const StepForces>(kAwakeOnly).each(
+      [&](Entity, const SubspaceModel&, const StepForces& forces) { any_contact = any_contact || !forces.contacts.empty(); });
+  return for_each_body_in_domains<const Body, UnifiedSystem, StepForces, const FemModel>(
       registry,
-      [&](Entity entity, SubspaceModel& model, Body& body, UnifiedSystem& sys, StepForces& forces, FemModel& fem) {
+      [&](Entity entity, const SubspaceModel& model, const Body& body, UnifiedSystem& sys, StepForces& forces,
+          const FemModel& fem) {
         StepStatus status;
         std::string message;
         bool solved = solve_step(model, sys, message);
@@ -500,7 +501,7 @@ StepStatus UnifiedSolve::run(Registry& registry, const StepContext& ctx) {
             couple_rigid_bodies(model, domains, *rigid, g, ctx.h, sys, forces.contacts);
             return;
           }
-          const double v_stick = registry.get<ContactProxies>(entity).settings.friction_velocity;
+          const double v_stick = registry.get<const ContactProxies>(entity).settings.friction_velocity;
           // Up to three passes of solve → drop pulling contacts, update friction → re-solve.
           for (int pass = 0;; ++pass) {
             sys.external_before = sys.external;  // copies into the body's own scratch: no allocation
@@ -527,7 +528,7 @@ StepStatus UnifiedSolve::run(Registry& registry, const StepContext& ctx) {
           ++sys.projected_steps;
           thread_local std::vector<DomainRef> domains;
           gather_domains(registry, model, *model.partition, domains);
-          evaluate_domain_elasticity(model, domains, true, true);
+          evaluate_domain_elasticity(model, domains, true, true, registry.key<DomainForces>());
           evaluate_coupling(model, domains, true, true, sys);
           assemble_force_and_stiffness(model, domains, forces, g, true, sys);
           assemble_step_start(model, domains, fem.damping, ctx.h, sys);

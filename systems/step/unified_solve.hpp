@@ -6,16 +6,20 @@
 // deformation frozen, then the deformation rows with the new rigid velocities (paper §4.3).
 #pragma once
 #include "quilt/components/sleep.hpp"
+#include "quilt/components/basis.hpp"
 #include "quilt/components/body.hpp"
+#include "quilt/components/contact.hpp"
 #include "quilt/components/domain_forces.hpp"
 #include "quilt/components/fem_model.hpp"
 #include "quilt/components/reduced_state.hpp"
 #include "quilt/components/rigid_frame.hpp"
+#include "quilt/components/sandwich_terms.hpp"
 #include "quilt/components/step_forces.hpp"
 #include "quilt/components/subspace_model.hpp"
 #include "quilt/components/unified_system.hpp"
 #include "quilt/engine/ecs/registry.hpp"
 #include "quilt/engine/schedule/system.hpp"
+#include "quilt/world_settings.hpp"
 
 namespace quilt {
 
@@ -41,13 +45,16 @@ struct SolverComparison {
 };
 SolverComparison compare_reduced_solvers(const SubspaceModel& model, UnifiedSystem& sys, int repeats);
 
-// reads: Body, SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState · writes: UnifiedSystem (factorization, solution), DomainForces (on the projection fallback)
+// reads: Body, SubspaceModel, FemModel, RigidFrame, ReducedState, ContactProxies, RigidScenery
+// writes: UnifiedSystem (factorization, solution), DomainForces (on the projection fallback),
+// StepForces (contact impulses and friction states)
 struct UnifiedSolve {
   static constexpr std::string_view name = "unified_solve";
   static constexpr std::string_view stage = "factorization";
-  using reads = Reads<Body, SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState, Asleep>;
-  using writes = Writes<UnifiedSystem, DomainForces>;
-  StepStatus run(Registry& registry, const StepContext& ctx);
+  using reads = Reads<Body, SubspaceModel, FemModel, RigidFrame, ReducedState, Basis, SandwichTerms, ContactProxies,
+                      Asleep, WorldSettings, RigidScenery>;
+  using writes = Writes<UnifiedSystem, DomainForces, StepForces>;
+  StepStatus run(Access<reads, writes> registry, const StepContext& ctx);
 };
 
 }  // namespace quilt

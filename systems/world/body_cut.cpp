@@ -363,7 +363,8 @@ Result<CutResult> cut_body(Registry& registry, Entity body, const Vec3& point, c
   }
   // make_subspace_body left every domain's local positions at rest: bring them to the kept state.
   for (DomainRef& d : gather_domains(registry, *model, *data))
-    compute_local_positions(model->assembly->rest_x, *d.info, *d.basis, d.reduced->q, d.forces->local_positions);
+    compute_local_positions(model->assembly->rest_x, *d.info, *d.basis, d.reduced->q,
+                            d.forces_for(FullAccess(registry).key<DomainForces>()).local_positions);
   reconstruct_body(registry, *model, nullptr, state);
   return result;
 }

@@ -411,7 +411,8 @@ Result<bool> request_detail_level(Registry& registry, Entity body, int level, co
   }
   const SubspaceModel& now = registry.get<SubspaceModel>(body);
   for (DomainRef& d : gather_domains(registry, now, *now.partition))
-    compute_local_positions(now.assembly->rest_x, *d.info, *d.basis, d.reduced->q, d.forces->local_positions);
+    compute_local_positions(now.assembly->rest_x, *d.info, *d.basis, d.reduced->q,
+                            d.forces_for(FullAccess(registry).key<DomainForces>()).local_positions);
   reconstruct_body(registry, now, nullptr, registry.get<FullSpaceState>(body));
   return true;
 }

@@ -45,7 +45,7 @@ double weight_one_difference(World& w) {
   SubspaceModel& model = reg.get<SubspaceModel>(w.entity(0));
   UnifiedSystem& sys = reg.get<UnifiedSystem>(w.entity(0));
   auto domains = gather_domains(reg, model, *model.partition);
-  evaluate_domain_elasticity(model, domains, true, false);
+  evaluate_domain_elasticity(model, domains, true, false, FullAccess(reg).key<DomainForces>());
   evaluate_coupling(model, domains, true, false, sys);
   std::vector<VecX> f;
   std::vector<MatX> K;
@@ -68,7 +68,7 @@ double weight_one_difference(World& w) {
     all->group.push_back(r);
   }
   model.cubature = all;
-  evaluate_domain_elasticity(model, domains, true, false);
+  evaluate_domain_elasticity(model, domains, true, false, FullAccess(reg).key<DomainForces>());
   evaluate_coupling(model, domains, true, false, sys);
   double worst = 0.0;
   for (std::size_t d = 0; d < domains.size(); ++d) {
@@ -300,7 +300,7 @@ TEST(Cubature, InterfaceRulesExertNoNetTorque) {
     UnifiedSystem& sys = reg.get<UnifiedSystem>(e);
     std::vector<DomainRef> domains;
     gather_domains(reg, model, *model.partition, domains);
-    evaluate_domain_elasticity(model, domains, true, false);
+    evaluate_domain_elasticity(model, domains, true, false, FullAccess(reg).key<DomainForces>());
     evaluate_coupling(model, domains, true, false, sys);
     sys.newton_iterations = 0;
     assemble_force_and_stiffness(model, domains, reg.get<StepForces>(e), Vec3::Zero(), true, sys);
@@ -339,7 +339,7 @@ TEST(Cubature, EmptyInterfaceRuleFallsBackToExactEvaluation) {
   UnifiedSystem& sys = reg.get<UnifiedSystem>(e);
   std::vector<DomainRef> domains;
   gather_domains(reg, model, *model.partition, domains);
-  evaluate_domain_elasticity(model, domains, false, false);
+  evaluate_domain_elasticity(model, domains, false, false, FullAccess(reg).key<DomainForces>());
   auto coupling_force = [&] {
     evaluate_coupling(model, domains, false, false, sys);
     return sys.coupling[0].force;

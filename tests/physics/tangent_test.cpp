@@ -31,23 +31,29 @@ struct Fixture {
   std::vector<RigidFrame> frames;
   std::vector<ReducedState> reduced;
 
+  // The test owns the registry: every right.
+  FullAccess owner() const { return FullAccess(world->registry()); }
+  RigidFrame& frame(const DomainRef& d) const { return d.frame_for(owner().key<RigidFrame>()); }
+  ReducedState& reduced_of(const DomainRef& d) const { return d.reduced_for(owner().key<ReducedState>()); }
+  DomainForces& forces_of(const DomainRef& d) const { return d.forces_for(owner().key<DomainForces>()); }
+
   void save() {
     frames.clear();
     reduced.clear();
     for (const DomainRef& d : domains) frames.push_back(*d.frame), reduced.push_back(*d.reduced);
   }
   void restore() {
-    for (std::size_t i = 0; i < domains.size(); ++i) *domains[i].frame = frames[i], *domains[i].reduced = reduced[i];
+    for (std::size_t i = 0; i < domains.size(); ++i) frame(domains[i]) = frames[i], reduced_of(domains[i]) = reduced[i];
   }
   // Every stage at the domains' current state (fictitious forces without the Euler term),
   // as one step of the pipeline evaluates them; leaves sys holding F, K̃ and J.
   void evaluate() {
     for (const DomainRef& d : domains) {
-      compute_local_positions(model->assembly->rest_x, *d.info, *d.basis, d.reduced->q, d.forces->local_positions);
+      compute_local_positions(model->assembly->rest_x, *d.info, *d.basis, d.reduced->q, forces_of(d).local_positions);
       compute_fictitious_force(*d.sandwich, d.frame->R.transpose() * d.frame->w, Vec3::Zero(), *d.reduced,
-                               d.forces->fictitious);
+                               forces_of(d).fictitious);
     }
-    evaluate_domain_elasticity(*model, domains, true, false);
+    evaluate_domain_elasticity(*model, domains, true, false, owner().key<DomainForces>());
     evaluate_coupling(*model, domains, true, false, *sys);
     sys->newton_iterations = 0;
     assemble_force_and_stiffness(*model, domains, *forces, Vec3::Zero(), true, *sys);
@@ -56,11 +62,12 @@ struct Fixture {
   // (in Q's units), with the saved velocities.
   VecX force_at(const VecX& delta) {
     restore();
-    advance_domains(domains, delta, 1.0, CommonMotion::None);  // the map whose derivative is hG
+    advance_domains(domains, delta, 1.0, CommonMotion::None,  // the map whose derivative is hG
+                    StateWrite(owner().key<RigidFrame>(), owner().key<ReducedState>()));
     for (std::size_t i = 0; i < domains.size(); ++i) {
-      domains[i].reduced->qd = reduced[i].qd;
-      domains[i].frame->v = frames[i].v;
-      domains[i].frame->w = frames[i].w;
+      reduced_of(domains[i]).qd = reduced[i].qd;
+      frame(domains[i]).v = frames[i].v;
+      frame(domains[i]).w = frames[i].w;
     }
     evaluate();
     VecX F = sys->force;
@@ -71,8 +78,8 @@ struct Fixture {
   VecX inertial_at(const VecX& Q) {
     restore();
     for (const DomainRef& d : domains) {
-      d.reduced->qd = Q.segment(d.offset, d.r);
-      if (d.nq > d.r) d.frame->v = Q.segment<3>(d.offset + d.r), d.frame->w = Q.segment<3>(d.offset + d.r + 3);
+      reduced_of(d).qd = Q.segment(d.offset, d.r);
+      if (d.nq > d.r) frame(d).v = Q.segment<3>(d.offset + d.r), frame(d).w = Q.segment<3>(d.offset + d.r + 3);
     }
     evaluate();
     VecX F = sys->explicit_force;

@@ -31,8 +31,9 @@ struct LoadForces {
   using writes = Writes<Forces>;
   explicit LoadForces(Log* log) : log(log) {}
   Log* log;
-  StepStatus run(Registry&, const StepContext&) {
+  StepStatus run(Access<reads, writes> registry, const StepContext&) {
     log->push_back("load_forces");
+    registry.view<const Mesh, Forces>().each([](const Mesh& m, Forces& f) { f.f = m.n; });
     return {};
   }
 };
@@ -44,7 +45,7 @@ struct Integrate {
   explicit Integrate(Log* log) : log(log) {}
   Log* log;
   int runs = 0;
-  void run(Registry&, const StepContext& ctx) {  // void run() is accepted too
+  void run(Access<reads, writes>, const StepContext& ctx) {  // void run() is accepted too
     ++runs;
     log->push_back("integrate@" + std::to_string(ctx.step_index));
   }
@@ -56,7 +57,7 @@ struct Failing {
   Log* log = nullptr;
   StepFlag flag = StepFlag::FactorizationFailed;
   std::string message = "factorize: not positive definite";
-  StepStatus run(Registry&, const StepContext&) {
+  StepStatus run(Access<Reads<>, writes>, const StepContext&) {
     log->push_back("failing");
     StepStatus s;
     s.set(flag);
@@ -67,7 +68,7 @@ struct Failing {
 
 struct Warn {
   static constexpr std::string_view name = "warn";
-  StepStatus run(Registry&, const StepContext&) {
+  StepStatus run(Access<Reads<>, Writes<>>, const StepContext&) {
     StepStatus s;
     s.set(StepFlag::NewtonNotConverged);
     s.message = "newton: 20 iterations";
