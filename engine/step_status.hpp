@@ -14,6 +14,9 @@ enum class StepFlag : std::uint32_t {
   MaxSubStepsReached = 1u << 4,   ///< the fixed-step clock dropped time (frame too slow)
   EnergyJump = 1u << 5,           ///< energy grew beyond the bound: step rolled back
   EventRefused = 1u << 6,         ///< a scene event (a cut) was refused: the step did not run
+  /// More contacts than the capacity reserved at creation (two per contact proxy, three per
+  /// attached vertex): the body's contact list grew, allocating once (kept; the new capacity holds)
+  ContactCapacityExceeded = 1u << 7,
 };
 
 /// Flags for a step plus a message naming the system and body at fault when it failed.

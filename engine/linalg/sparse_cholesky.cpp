@@ -17,9 +17,57 @@ std::string_view to_string(SparseBackend b) {
   return "?";
 }
 
+namespace {
+
+// Eigen's SimplicialLDLT with a refactorization that reuses the permuted matrix: its own
+// factorize() permutes A into a fresh matrix (and count vectors) every call.
+class ReusingLdlt : public Eigen::SimplicialLDLT<SparseMat, Eigen::Lower> {
+ public:
+  void analyze(const SparseMat& A) {
+    analyzePattern(A);
+    // Where each lower-triangle value of A lands in P A Pᵀ (upper storage): found by permuting
+    // a copy whose values are their own indices + 1, through Eigen's own permutation, once.
+    SparseMat marked = A;
+    for (Eigen::Index k = 0; k < marked.nonZeros(); ++k) marked.valuePtr()[k] = static_cast<double>(k + 1);
+    permuted_.resize(A.rows(), A.cols());
+    permuted_.template selfadjointView<Eigen::Upper>() = marked.template selfadjointView<Eigen::Lower>().twistedBy(m_P);
+    permuted_.makeCompressed();
+    map_.assign(static_cast<std::size_t>(A.nonZeros()), -1);
+    for (Eigen::Index p = 0; p < permuted_.nonZeros(); ++p)
+      map_[static_cast<std::size_t>(permuted_.valuePtr()[p]) - 1] = static_cast<int>(p);
+  }
+  void refactorize(const SparseMat& A) {
+    const double* a = A.valuePtr();
+    double* to = permuted_.valuePtr();
+    for (std::size_t k = 0; k < map_.size(); ++k)
+      if (map_[k] >= 0) to[map_[k]] = a[k];
+    factorize_preordered<true>(permuted_);
+  }
+  // vectorD() returns D by value (a heap copy per call).
+  bool positive_diagonal() const { return (m_diag.array() > 0.0).all(); }
+  // x = Pᵀ L⁻ᵀ D⁻¹ L⁻¹ P b through a kept vector: Eigen's own solve permutes the result in place,
+  // which allocates a mask.
+  void solve_into(const VecX& b, VecX& x) const {
+    work_.resize(b.size());
+    work_.noalias() = permutationP() * b;
+    matrixL().solveInPlace(work_);
+    work_.array() /= m_diag.array();
+    matrixU().solveInPlace(work_);
+    x.resize(b.size());
+    x.noalias() = permutationPinv() * work_;
+  }
+
+ private:
+  mutable VecX work_;
+  SparseMat permuted_;    // P A Pᵀ, upper triangle
+  std::vector<int> map_;  // A's value index → permuted_'s (−1: upper-triangle entry of A, unread)
+};
+
+}  // namespace
+
 struct SparseCholesky::Impl {
   Eigen::CholmodSupernodalLLT<SparseMat, Eigen::Lower> cholmod;
-  Eigen::SimplicialLDLT<SparseMat, Eigen::Lower> ldlt;
+  ReusingLdlt ldlt;
   bool analyzed = false;
   std::uint64_t pattern = 0;  // hash of the analysed sparsity pattern
 };
@@ -46,7 +94,7 @@ void SparseCholesky::analyze(const SparseMat& A) {
   if (backend_ == SparseBackend::Cholmod)
     impl_->cholmod.analyzePattern(A);
   else
-    impl_->ldlt.analyzePattern(A);
+    impl_->ldlt.analyze(A);
   impl_->analyzed = true;
   impl_->pattern = pattern_hash(A);
 }
@@ -58,15 +106,24 @@ bool SparseCholesky::factorize(const SparseMat& A) {
     impl_->cholmod.factorize(A);
     return impl_->cholmod.info() == Eigen::Success;
   }
-  impl_->ldlt.factorize(A);
+  impl_->ldlt.refactorize(A);
   if (impl_->ldlt.info() != Eigen::Success) return false;
   // LDLᵀ succeeds on indefinite matrices; the callers need SPD (a descent direction).
-  return (impl_->ldlt.vectorD().array() > 0.0).all();
+  return impl_->ldlt.positive_diagonal();
 }
 
 VecX SparseCholesky::solve(const VecX& b) const {
   if (backend_ == SparseBackend::Cholmod) return impl_->cholmod.solve(b);
   return impl_->ldlt.solve(b);
+}
+
+void SparseCholesky::solve(const VecX& b, VecX& x) const {
+  QUILT_ASSERT(&b != &x, "SparseCholesky::solve: b and x must differ");
+  if (backend_ == SparseBackend::Cholmod) {
+    x = impl_->cholmod.solve(b);
+    return;
+  }
+  impl_->ldlt.solve_into(b, x);
 }
 
 long SparseCholesky::factor_nonzeros() const {

@@ -1,6 +1,12 @@
 // Sparse symmetric positive-definite solver behind one interface: CHOLMOD (supernodal LLᵀ)
 // or Eigen's SimplicialLDLT. The symbolic analysis is done once per sparsity pattern; each
 // factorize() reuses it (full-space Newton refactors the same pattern every iteration).
+// With LDLᵀ a refactorization allocates nothing: the fill-reducing permutation of A's values
+// goes through a map built at analysis instead of Eigen's own permuted copy, which allocates a
+// matrix per factorization (the full-space step's 27 allocations per step, issue 14). CHOLMOD
+// allocates inside SuiteSparse (the supernodal numeric factorization's update matrix and, for a
+// lower-stored A, a transpose per call), so the bodies it serves (≥ kAutoCholmodDofs, or a
+// large full-space domain) still allocate per step.
 #pragma once
 #include <memory>
 #include <string_view>
@@ -38,6 +44,9 @@ class SparseCholesky {
   bool factorize(const SparseMat& A);
   /// x = A⁻¹ b with the last successful factorization.
   VecX solve(const VecX& b) const;
+  /// The same into x (sized like b), allocating nothing with the LDLᵀ backend once x has its
+  /// size; CHOLMOD allocates its result inside SuiteSparse.
+  void solve(const VecX& b, VecX& x) const;
   /// The backend in use (Auto resolves at the first analyze()).
   SparseBackend backend() const { return backend_; }
   /// Nonzeros of the factor (fill-in report), 0 if unknown.

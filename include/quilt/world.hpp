@@ -53,6 +53,8 @@ struct WorldStats {
   std::int64_t failed_steps = 0;
   std::int64_t clamped_steps = 0;
   std::int64_t unconverged_steps = 0;
+  /// Steps whose contacts outgrew the capacity reserved at creation (each such step allocates).
+  std::int64_t contact_overflow_steps = 0;
   int last_newton_iterations = 0;  ///< summed over bodies, last step
   int sleeping_bodies = 0;         ///< after the last step ([body.sleep])
   std::int64_t newton_iterations = 0;  ///< summed over bodies and successful steps

@@ -36,6 +36,25 @@ namespace {
 
 bool all_finite(const VecX& v) { return v.allFinite(); }
 
+// out += s K v, column by column: Eigen's sparse × dense product evaluates into a temporary.
+void add_sparse_product(const SparseMat& K, const VecX& v, double s, VecX& out) {
+  for (int j = 0; j < K.outerSize(); ++j) {
+    const double vj = s * v[j];
+    for (SparseMat::InnerIterator it(K, j); it; ++it) out[it.index()] += it.value() * vj;
+  }
+}
+
+// vᵀ K v without a temporary.
+double sparse_quadratic(const SparseMat& K, const VecX& v) {
+  double q = 0.0;
+  for (int j = 0; j < K.outerSize(); ++j) {
+    double column = 0.0;
+    for (SparseMat::InnerIterator it(K, j); it; ++it) column += it.value() * v[it.index()];
+    q += column * v[j];
+  }
+  return q;
+}
+
 double contact_potential(const std::vector<VertexContact>* contacts, const VecX& x, double h) {
   if (!contacts) return 0.0;
   double phi = 0.0;
@@ -62,7 +81,7 @@ double incremental_potential(const FemModel& fem, const VecX& x, const VecX& y, 
   phi += 0.5 * h * fem.damping.alpha * damping_mass;
   if (fem.damping.beta != 0.0) {
     scratch.noalias() = x - x0;
-    phi += 0.5 * h * fem.damping.beta * scratch.dot(K_damping * scratch);
+    phi += 0.5 * h * fem.damping.beta * sparse_quadratic(K_damping, scratch);
   }
   return phi + contact_potential(contacts, x, h);
 }
@@ -149,7 +168,7 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_
     ws.gradient.noalias() -= h * h * (ws.force + f_ext);
     if (beta != 0.0) {
       ws.scratch.noalias() = x - x0;
-      ws.gradient.noalias() += (h * beta) * (ws.K_damping * ws.scratch);
+      add_sparse_product(ws.K_damping, ws.scratch, h * beta, ws.gradient);
     }
     if (contacts)
       for (const VertexContact& c : *contacts) {
@@ -186,7 +205,8 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_
       status.message = "full_space_implicit: Newton matrix is not positive definite";
       return status;
     }
-    ws.dx = ws.solver.solve(-ws.gradient);
+    ws.scratch = -ws.gradient;
+    ws.solver.solve(ws.scratch, ws.dx);
     ++ws.newton_iterations;
     project = false;
 

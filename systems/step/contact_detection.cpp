@@ -26,9 +26,28 @@ double fastest_rigid_motion(const RigidWorld& world, double reach) {
 
 StepStatus ContactDetection::run(Access<reads, writes> registry, const StepContext& ctx) {
   const RigidScenery* scenery = registry.try_context<const RigidScenery>();
-  registry.view<const ContactProxies, StepForces, const FullSpaceState, const FemModel>(kAwakeOnly).each(
-      [&](Entity e, const ContactProxies& proxies, StepForces& forces, const FullSpaceState& state, const FemModel& fem) {
+  StepStatus status;
+  registry.view<const Body, const ContactProxies, StepForces, const FullSpaceState, const FemModel>(kAwakeOnly).each(
+      [&](Entity e, const Body& body, const ContactProxies& proxies, StepForces& forces, const FullSpaceState& state,
+          const FemModel& fem) {
         forces.contacts.clear();
+        // The capacity reserved at creation is the promise of an allocation-free step: going
+        // past it is reported, not hidden.
+        const std::size_t capacity = forces.contacts.capacity();
+        struct Report {
+          const std::size_t& capacity;
+          const StepForces& forces;
+          const Body& body;
+          StepStatus& status;
+          ~Report() {
+            if (forces.contacts.size() <= capacity) return;
+            status.set(StepFlag::ContactCapacityExceeded);
+            if (status.message.empty())
+              status.message = "contact_detection: body '" + body.name + "': " + std::to_string(forces.contacts.size()) +
+                               " contacts, more than the " + std::to_string(capacity) +
+                               " reserved at creation; the list grew";
+          }
+        } report{capacity, forces, body, status};
         if (!scenery || !scenery->world || (proxies.vertices.empty() && proxies.attached.empty())) return;
         const RigidWorld& world = *scenery->world;
         const SubspaceModel* model = registry.try_get<const SubspaceModel>(e);
@@ -154,7 +173,7 @@ StepStatus ContactDetection::run(Access<reads, writes> registry, const StepConte
           }
         }
       });
-  return {};
+  return status;
 }
 
 }  // namespace quilt

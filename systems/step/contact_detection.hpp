@@ -26,7 +26,7 @@ inline double contact_shell(const ContactProxies& p) { return 0.01 * p.mean_edge
 struct ContactDetection {
   static constexpr std::string_view name = "contact_detection";
   static constexpr std::string_view stage = "contact";
-  using reads = Reads<ContactProxies, FullSpaceState, FemModel, SubspaceModel, RigidFrame, ReducedState, Basis,
+  using reads = Reads<Body, ContactProxies, FullSpaceState, FemModel, SubspaceModel, RigidFrame, ReducedState, Basis,
                       SandwichTerms, DomainForces, Asleep, RigidScenery>;
   using writes = Writes<StepForces>;
   StepStatus run(Access<reads, writes> registry, const StepContext& ctx);

@@ -480,6 +480,31 @@ Status build_contact_proxies(BodyBuild& b) {
     cp.attached.push_back({v, r, pose.orientation.inverse() * (Vec3(m.rest_positions.col(v)) - pose.position), k,
                            ad.damping_ratio});
   }
+  // Only bodies in domains solve a dynamic rigid body together with themselves; a full-space or
+  // two-step body pulls it through forces applied after its own step, an explicit spring of
+  // stiffness Σk on the rigid body's mass, stable only while h√(Σk/m) < 2. Beyond it the pair
+  // blows up in a few dozen steps (a full-space 0.4 m bar, E = 2e5, on a 1 kg box with the
+  // default stiffness: h√(Σk/m) ≈ 470, the Newton matrix indefinite at step 21).
+  if (desc.method == BodyMethod::Full || desc.method == BodyMethod::TwoStep) {
+    std::vector<double> pull(static_cast<std::size_t>(rigid_world.body_count()), 0.0);
+    for (const AttachedVertex& av : cp.attached) pull[static_cast<std::size_t>(av.rigid)] += av.stiffness;
+    for (const AttachmentDesc& ad : desc.attachments) {
+      const int r = rigid_world.find(ad.rigid);
+      if (r < 0 || pull[static_cast<std::size_t>(r)] == 0.0 || !rigid_world.is_dynamic(r)) continue;
+      const double ratio = b.scene.settings.dt * std::sqrt(pull[static_cast<std::size_t>(r)] / rigid_world.mass(r));
+      if (ratio < 2.0) continue;
+      char buf[320];
+      std::snprintf(buf, sizeof buf,
+                    "%s: '%s': attached to the dynamic rigid body '%s' through forces applied after the step "
+                    "(method '%s'): h*sqrt(sum k / m) = %.3g >= 2, unstable; use a method in domains, which solves "
+                    "the rigid body with the body, or a total attachment stiffness below %.3g N/m",
+                    b.scene.path.c_str(), b.key("attachments").c_str(), ad.rigid.c_str(),
+                    std::string(to_string(desc.method)).c_str(), ratio,
+                    4.0 * rigid_world.mass(r) / (b.scene.settings.dt * b.scene.settings.dt));
+      b.warnings.push_back(buf);
+      pull[static_cast<std::size_t>(r)] = 0.0;  // once per rigid body
+    }
+  }
   for (int v = 0; v < n; ++v)
     if (on[v] && !pins.is_pinned[v] && b.attached_to[v] < 0 && desc.contact_enabled) {
       const int g = b.partition ? b.partition->domain_of_vertex[b.springs.runtime_vertex.empty() ? v : b.springs.runtime_vertex[v]] : 0;
@@ -488,7 +513,8 @@ Status build_contact_proxies(BodyBuild& b) {
     }
   // Room for every proxy touching two shapes at once, so the contact stage allocates nothing
   // while the set stays within it (DESIGN-facing note in README "Embedding").
-  b.registry.get<StepForces>(b.entity).contacts.reserve(2 * cp.vertices.size() + cp.attached.size());
+  // An attached vertex is three axis springs.
+  b.registry.get<StepForces>(b.entity).contacts.reserve(2 * cp.vertices.size() + 3 * cp.attached.size());
   return Ok{};
 }
 

@@ -325,6 +325,7 @@ StepStatus World::step() {
     if (w.registry.has<Asleep>(e)) ++w.stats.sleeping_bodies;
   if (status.has(StepFlag::ElementsClamped)) ++w.stats.clamped_steps;
   if (status.has(StepFlag::NewtonNotConverged)) ++w.stats.unconverged_steps;
+  if (status.has(StepFlag::ContactCapacityExceeded)) ++w.stats.contact_overflow_steps;
   ++w.stats.steps;
   w.time += w.settings.dt;
   return status;

@@ -10,6 +10,7 @@
 #include <filesystem>
 
 #include "quilt/components/fem_model.hpp"
+#include "quilt/components/step_forces.hpp"
 #include "quilt/engine/ecs/registry.hpp"
 #include "quilt/world.hpp"
 #include "tests/support/domain_scenes.hpp"
@@ -328,6 +329,41 @@ TEST(Contact, AttachedVerticesFollowTheirRigidBody) {
     } else {
       EXPECT_GT(tip_drop, 0.05);              // it sags from the holder...
       EXPECT_LT(tip_gap, 0.01 * tip_drop);    // ...as the pinned bar does
+    }
+  }
+}
+
+}  // namespace
+}  // namespace quilt
+
+namespace quilt {
+namespace {
+
+// The contact list's capacity is reserved at creation (two per proxy): a landing that needs
+// more is reported as StepFlag::ContactCapacityExceeded on that step, with the body named, and
+// counted in WorldStats; a body with the capacity it was created with never reports it.
+TEST(Contact, OutgrowingTheReservedContactCapacityIsReported) {
+  for (bool shrink : {false, true}) {
+    auto w = world_from(drop_scene("multidomain"), shrink ? "capacity_shrunk" : "capacity_kept");
+    ASSERT_TRUE(w);
+    if (shrink) std::vector<VertexContact>().swap(w->registry().get<StepForces>(w->entity(0)).contacts);
+    int first_contact = -1, flagged_at = -1;
+    for (int s = 0; s < 120 && first_contact < 0; ++s) {
+      const StepStatus st = w->step();
+      ASSERT_TRUE(st.ok()) << st.message;
+      if (st.has(StepFlag::ContactCapacityExceeded) && flagged_at < 0) {
+        flagged_at = s;
+        EXPECT_NE(st.message.find("'block'"), std::string::npos) << st.message;
+      }
+      if (w->contact_count(0) > 0) first_contact = s;
+    }
+    ASSERT_GE(first_contact, 0) << "the block never landed";
+    if (shrink) {
+      EXPECT_EQ(flagged_at, first_contact);
+      EXPECT_GE(w->stats().contact_overflow_steps, 1);
+    } else {
+      EXPECT_EQ(flagged_at, -1);
+      EXPECT_EQ(w->stats().contact_overflow_steps, 0);
     }
   }
 }
