@@ -565,7 +565,25 @@ struct RigidWorld::Impl {
   std::unique_ptr<btSequentialImpulseConstraintSolver> solver;
   Handle<btDiscreteDynamicsWorld> world;
   bool steps = true;  ///< step() advances the Bullet world (false: the game steps it)
-  std::vector<Body> bodies;
+  std::vector<Body> bodies;                 // by slot
+  std::vector<std::uint32_t> generations;   // by slot: bumped when its body is removed
+  std::vector<int> free_slots;              // removed bodies' slots, reused LIFO
+
+  // Where a new body goes: a freed slot (so a game that spawns and removes projectiles keeps
+  // its arrays and loops the size of what lives), or a new one.
+  int place(Body&& b) {
+    int slot;
+    if (!free_slots.empty()) {
+      slot = free_slots.back();
+      free_slots.pop_back();
+      bodies[static_cast<std::size_t>(slot)] = std::move(b);
+    } else {
+      slot = static_cast<int>(bodies.size());
+      bodies.push_back(std::move(b));
+      generations.push_back(0);
+    }
+    return slot;
+  }
 
   ~Impl() {
     for (auto& b : bodies)
@@ -600,12 +618,27 @@ Result<RigidWorld> RigidWorld::create(const std::vector<RigidDesc>& descs, const
     auto body = make_body(descs[i], label(descs[i], i), warnings);
     if (!body.ok()) return body.error();
     w->world->addRigidBody(body->rigid.get());
-    w->bodies.push_back(std::move(body.value()));
+    w->place(std::move(body.value()));
   }
   return RigidWorld(std::move(w));
 }
 
 int RigidWorld::body_count() const { return static_cast<int>(impl_->bodies.size()); }
+
+int RigidWorld::live_count() const { return body_count() - static_cast<int>(impl_->free_slots.size()); }
+
+int RigidWorld::handle(int slot) const {
+  if (!impl_->valid(slot)) return -1;
+  return slot | static_cast<int>(impl_->generations[static_cast<std::size_t>(slot)] << kSlotBits);
+}
+
+int RigidWorld::slot(int handle) const {
+  if (handle < 0) return -1;
+  const int s = handle & kSlotMask;
+  if (!impl_->valid(s) || impl_->generations[static_cast<std::size_t>(s)] != static_cast<std::uint32_t>(handle >> kSlotBits))
+    return -1;
+  return s;
+}
 
 int RigidWorld::find(const std::string& name) const {
   for (int i = 0; i < body_count(); ++i)
@@ -917,14 +950,13 @@ Vec3 RigidWorld::angular_momentum() const {
 }
 
 Result<int> RigidWorld::add(const RigidDesc& desc, Warnings& warnings) {
-  const int i = body_count();
+  const int i = impl_->free_slots.empty() ? body_count() : impl_->free_slots.back();
   if (!desc.name.empty() && find(desc.name) >= 0)
     return Error{"", 0, label(desc, i) + ".name", "names a second rigid body; names must be unique"};
   auto body = make_body(desc, label(desc, i), warnings);
   if (!body.ok()) return body.error();
   impl_->world->addRigidBody(body->rigid.get());
-  impl_->bodies.push_back(std::move(body.value()));
-  return i;
+  return impl_->place(std::move(body.value()));
 }
 
 Status RigidWorld::remove(int body) {
@@ -935,6 +967,9 @@ Status RigidWorld::remove(int body) {
   b.rigid.reset();
   b.shape.reset();
   b.mesh.reset();
+  // Every handle of the old body goes stale; the slot waits for the next add.
+  impl_->generations[static_cast<std::size_t>(body)] = (impl_->generations[static_cast<std::size_t>(body)] + 1) & kGenerationMask;
+  impl_->free_slots.push_back(body);
   return Ok{};
 }
 
@@ -1019,8 +1054,7 @@ Result<int> RigidWorld::adopt(btRigidBody* rb, const std::string& name) {
   rb->setActivationState(DISABLE_DEACTIVATION);
   b.shape = Handle<btCollisionShape>(const_cast<btCollisionShape*>(shape), MaybeDelete<btCollisionShape>{false});
   b.rigid = Handle<btRigidBody>(rb, MaybeDelete<btRigidBody>{false});
-  impl_->bodies.push_back(std::move(b));
-  return body_count() - 1;
+  return impl_->place(std::move(b));
 }
 
 Vec3 RigidWorld::gravity() const { return to_eigen(impl_->world->getGravity()); }

@@ -3,6 +3,7 @@
 // touch rigid shapes (query_points), pushes back with apply_force, and steps it once per quilt
 // step. Bullet stays out of this header so only rigid_world.cpp needs its include paths.
 #pragma once
+#include <cstdint>
 #include <Eigen/Geometry>
 #include <array>
 #include <memory>
@@ -53,7 +54,7 @@ class RigidWorld {
   static Result<RigidWorld> attach(btDiscreteDynamicsWorld* world, bool quilt_steps);
   /// Takes part a body the game made and keeps (box, sphere, capsule along z or static plane):
   /// quilt reads its shape, mass and pose, applies its contact reactions, and never deletes or
-  /// removes it. Sets DISABLE_DEACTIVATION on it. Returns its index.
+  /// removes it. Sets DISABLE_DEACTIVATION on it. Returns its slot.
   Result<int> adopt(btRigidBody* body, const std::string& name);
   Vec3 gravity() const;
 
@@ -63,19 +64,32 @@ class RigidWorld {
   RigidWorld& operator=(const RigidWorld&) = delete;
   ~RigidWorld();
 
-  /// Adds a body after the others (its index: the old body_count()). Errors as create's.
+  /// Bodies live in slots (the `int body` of every query below): create's bodies in its order,
+  /// then each added or adopted body in the slot a removed one left (the most recent first), or
+  /// a new one. Outside the world a body is named by a handle, slot | generation << kSlotBits;
+  /// removing a body bumps its slot's generation, so its old handles name nothing even once
+  /// the slot is reused. create's bodies have generation 0: their handles are their slots.
+  static constexpr int kSlotBits = 20;
+  static constexpr int kSlotMask = (1 << kSlotBits) - 1;
+  static constexpr std::uint32_t kGenerationMask = (1u << (31 - kSlotBits)) - 1;
+
+  /// Adds a body in a free slot (or a new one) and returns the slot. Errors as create's.
   Result<int> add(const RigidDesc& desc, Warnings& warnings);
-  /// Takes a body out of the simulation. Its index stays taken (indices never shift) and no
-  /// longer names a body: alive() is false, queries skip it, pose() is the default.
+  /// Takes a body out of the simulation; its slot is freed (a later add reuses it) and names
+  /// no body until then: alive() is false, queries skip it, pose() is the default.
   Status remove(int body);
   bool alive(int body) const;
+  /// The live body's handle (−1 for a free slot), and the slot a handle names (−1 when stale).
+  int handle(int slot) const;
+  int slot(int handle) const;
+  int live_count() const;
   /// Kinematic bodies (RigidDesc::kinematic) move by the velocity set here (or by set_pose),
   /// carried over each step; they push dynamic and deformable bodies and feel nothing.
   Status set_kinematic_motion(int body, const Vec3& velocity, const Vec3& angular_velocity);
   bool is_kinematic(int body) const;
   void set_gravity(const Vec3& g);
 
-  int body_count() const;                   ///< bodies ever added (removed ones included)
+  int body_count() const;                   ///< slots (live bodies and freed slots)
   int find(const std::string& name) const;  ///< body index, or -1
   const RigidDesc& desc(int body) const;    ///< as given to create (plane normal normalised)
   bool is_dynamic(int body) const;

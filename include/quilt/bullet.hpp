@@ -6,7 +6,7 @@
 //   quilt::CreateOptions o;  o.rigid_scenery = true;        // bodies get contact proxies
 //   auto world = quilt::World::create(scene, warnings, o);
 //   quilt::attach_bullet_world(*world, game_world, quilt::BulletStepping::Game);
-//   int ground = quilt::adopt_bullet_body(*world, *game_ground, "ground").value();
+//   quilt::RigidId ground = quilt::adopt_bullet_body(*world, *game_ground, "ground").value();
 //   each frame: world->step(); game_world.stepSimulation(h, 0, h);
 //
 // With BulletStepping::Game, quilt applies its contact reactions to the Bullet bodies during its
@@ -31,7 +31,7 @@ enum class BulletStepping {
 
 namespace detail {
 Status attach_bullet_world(World& world, void* bullet_world, std::size_t scalar_bytes, BulletStepping stepping);
-Result<int> adopt_bullet_body(World& world, void* body, std::size_t scalar_bytes, const std::string& name);
+Result<RigidId> adopt_bullet_body(World& world, void* body, std::size_t scalar_bytes, const std::string& name);
 }  // namespace detail
 
 /// Makes `bullet` this World's rigid world. Refused when the World owns rigid bodies already,
@@ -43,8 +43,8 @@ inline Status attach_bullet_world(World& world, btDiscreteDynamicsWorld& bullet,
 
 /// Lets a body of the game's world take part in contact (box, sphere, capsule along z, static
 /// plane at the identity transform): quilt reads its shape, mass, pose and velocity each step
-/// and applies its reactions; the body stays the game's. Returns its rigid index.
-inline Result<int> adopt_bullet_body(World& world, btRigidBody& body, const std::string& name) {
+/// and applies its reactions; the body stays the game's. Returns its RigidId.
+inline Result<RigidId> adopt_bullet_body(World& world, btRigidBody& body, const std::string& name) {
   return detail::adopt_bullet_body(world, &body, sizeof(btScalar), name);
 }
 

@@ -31,11 +31,13 @@ struct RenderSurface;
 /// order; a body removed with remove_body() leaves its id invalid for good (a generation count
 /// in the id's high bits), even when add_body() reuses its slot. -1 is never a body.
 using BodyId = int;
+/// A rigid body's handle (World::add_rigid, find_rigid): slot | generation << 20.
+using RigidId = int;
 
 /// One vertex–rigid contact of the last step (World::contacts).
 struct ContactPoint {
   BodyId body = -1;
-  int rigid = -1;               ///< rigid body index
+  RigidId rigid = -1;           ///< the rigid body
   int vertex = -1;              ///< body vertex
   Vec3 point = Vec3::Zero();    ///< the vertex at the step start, m
   Vec3 normal = Vec3::UnitZ();  ///< out of the rigid shape
@@ -245,26 +247,32 @@ class World {
   /// The scene this world was built from (paths, overrides, source hash).
   const SceneDesc& scene() const;
 
-  /// Rigid bodies: the scene's [[rigid]] entries in scene order, then those added, by index.
-  /// A removed rigid body's index is never reused, so a stale index names nothing.
-  int rigid_count() const;  ///< indices handed out so far (removed ones included)
-  bool has_rigid(int rigid) const;
+  /// Rigid bodies are named by RigidId handles, slot | generation << 20: the scene's [[rigid]]
+  /// entries are 0, 1, 2, ... in scene order; an added body takes a removed one's slot with its
+  /// generation bumped, so a removed body's id never names a body again (as BodyId).
+  int rigid_count() const;              ///< live rigid bodies
+  std::vector<RigidId> rigid_ids() const;  ///< live rigid bodies, by slot
+  bool has_rigid(RigidId rigid) const;
+  /// As given (a scene's [[rigid]] entry, add_rigid's desc, or what adopt read); null when
+  /// `rigid` names no body.
+  const RigidDesc* rigid_desc(RigidId rigid) const;
   /// Adds a static, dynamic or kinematic (desc.kinematic) rigid body; needs rigid scenery
-  /// (a [[rigid]] in the scene or CreateOptions::rigid_scenery). Returns its index.
-  Result<int> add_rigid(const RigidDesc& desc, Warnings& warnings);
-  /// Removes a rigid body (refused while a body is attached to it).
-  Status remove_rigid(int rigid);
+  /// (a [[rigid]] in the scene or CreateOptions::rigid_scenery). Returns its id.
+  Result<RigidId> add_rigid(const RigidDesc& desc, Warnings& warnings);
+  /// Removes a rigid body (refused while a body is attached to it); the last step's contacts
+  /// with it are dropped.
+  Status remove_rigid(RigidId rigid);
   /// A kinematic body's velocity (m/s) and angular velocity (rad/s) from now on; each step
   /// moves it by them. Its pose can be set with set_rigid_state.
-  Status move_kinematic(int rigid, const Vec3& velocity, const Vec3& angular_velocity);
+  Status move_kinematic(RigidId rigid, const Vec3& velocity, const Vec3& angular_velocity);
   /// Teleports a rigid body (pose and, for dynamic and kinematic bodies, velocity).
-  Status set_rigid_state(int rigid, const RigidStateRecord& state);
-  int find_rigid(const std::string& name) const;  ///< -1 if absent
-  /// Error when `rigid` names no rigid body of the scene.
-  Result<RigidStateRecord> rigid_state(int rigid) const;
+  Status set_rigid_state(RigidId rigid, const RigidStateRecord& state);
+  RigidId find_rigid(const std::string& name) const;  ///< -1 if absent
+  /// Error when `rigid` names no rigid body.
+  Result<RigidStateRecord> rigid_state(RigidId rigid) const;
   /// The rigid body's shape as outward triangles at its current pose (a plane: a square of side
   /// `plane_extent` around the point of the plane nearest `plane_centre`).
-  void rigid_surface(int rigid, Mat3X& positions, std::vector<std::array<int, 3>>& triangles,
+  void rigid_surface(RigidId rigid, Mat3X& positions, std::vector<std::array<int, 3>>& triangles,
                      double plane_extent = 10.0, const Vec3& plane_centre = Vec3::Zero()) const;
   /// Contacts of body b found at the last step's start (for tests and diagnostics).
   int contact_count(BodyId b) const;

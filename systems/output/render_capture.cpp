@@ -86,9 +86,10 @@ Result<RenderCapture> RenderCapture::create(World& world, const CaptureSettings&
   cap.plane_extent_ = std::max(4.0 * (hi - lo).norm(), 1.0);
   cap.plane_centre_ = 0.5 * (lo + hi);
   std::vector<std::array<int, 3>> tris;
-  for (int r = 0; r < world.rigid_count(); ++r) {
+  // Every live rigid body, added ones too (the scene's list holds only its own).
+  for (RigidId r : world.rigid_ids()) {
     world.rigid_surface(r, x, tris, cap.plane_extent_, cap.plane_centre_);
-    const RigidDesc& d = world.scene().rigids[static_cast<std::size_t>(r)];
+    const RigidDesc& d = *world.rigid_desc(r);
     if (d.shape == RigidShape::Plane && d.normal.z() > 1.0 - 1e-9) {
       if (!plane_ground) plane_ground = d.offset;
       continue;

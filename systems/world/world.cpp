@@ -718,34 +718,54 @@ const RigidWorld* rigid_world(const Registry& registry) {
   const RigidScenery* rs = registry.try_context<RigidScenery>();
   return rs ? rs->world.get() : nullptr;
 }
+// The slot a rigid handle names, −1 when it names nothing (stale, out of range, no scenery).
+int rigid_slot(const Registry& registry, RigidId rigid) {
+  const RigidWorld* rw = rigid_world(registry);
+  return rw ? rw->slot(rigid) : -1;
+}
 }  // namespace
 
 int World::rigid_count() const {
   const RigidWorld* rw = rigid_world(impl_->registry);
-  return rw ? rw->body_count() : 0;
+  return rw ? rw->live_count() : 0;
 }
 
-int World::find_rigid(const std::string& name) const {
+std::vector<RigidId> World::rigid_ids() const {
+  std::vector<RigidId> out;
+  if (const RigidWorld* rw = rigid_world(impl_->registry))
+    for (int s = 0; s < rw->body_count(); ++s)
+      if (rw->alive(s)) out.push_back(rw->handle(s));
+  return out;
+}
+
+RigidId World::find_rigid(const std::string& name) const {
   const RigidWorld* rw = rigid_world(impl_->registry);
-  return rw ? rw->find(name) : -1;
+  return rw ? rw->handle(rw->find(name)) : -1;
 }
 
-Result<RigidStateRecord> World::rigid_state(int rigid) const {
-  if (!has_rigid(rigid))
+const RigidDesc* World::rigid_desc(RigidId rigid) const {
+  const int s = rigid_slot(impl_->registry, rigid);
+  return s >= 0 ? &rigid_world(impl_->registry)->desc(s) : nullptr;
+}
+
+Result<RigidStateRecord> World::rigid_state(RigidId rigid) const {
+  const int s = rigid_slot(impl_->registry, rigid);
+  if (s < 0)
     return Error{"", 0, "", "no rigid body " + std::to_string(rigid) + " (the world has " +
                                 std::to_string(rigid_count()) + ")"};
-  const RigidPose p = rigid_world(impl_->registry)->pose(rigid);
+  const RigidPose p = rigid_world(impl_->registry)->pose(s);
   return RigidStateRecord{p.position, p.orientation, p.velocity, p.angular_velocity};
 }
 
-void World::rigid_surface(int rigid, Mat3X& positions, std::vector<std::array<int, 3>>& triangles,
+void World::rigid_surface(RigidId rigid, Mat3X& positions, std::vector<std::array<int, 3>>& triangles,
                           double plane_extent, const Vec3& plane_centre) const {
-  if (!has_rigid(rigid)) {
+  const int s = rigid_slot(impl_->registry, rigid);
+  if (s < 0) {
     positions.resize(3, 0);
     triangles.clear();
     return;
   }
-  rigid_world(impl_->registry)->surface_triangles(rigid, positions, triangles, plane_extent, plane_centre);
+  rigid_world(impl_->registry)->surface_triangles(s, positions, triangles, plane_extent, plane_centre);
 }
 
 double World::mass(BodyId b) const {
@@ -763,49 +783,56 @@ Vec3 World::linear_momentum(BodyId b) const {
   return sum;
 }
 
-bool World::has_rigid(int rigid) const {
-  const RigidWorld* rw = rigid_world(impl_->registry);
-  return rw && rw->alive(rigid);
-}
+bool World::has_rigid(RigidId rigid) const { return rigid_slot(impl_->registry, rigid) >= 0; }
 
-Result<int> World::add_rigid(const RigidDesc& desc, Warnings& warnings) {
+Result<RigidId> World::add_rigid(const RigidDesc& desc, Warnings& warnings) {
   RigidScenery* rs = impl_->registry.try_context<RigidScenery>();
   if (!rs || !rs->world)
     return Error{"", 0, "", "this world has no rigid scenery: create it with a [[rigid]] entry or "
                             "CreateOptions::rigid_scenery = true"};
   auto added = rs->world->add(desc, warnings);
-  if (added.ok()) wake_bodies_at_rigid(impl_->registry, added.value());
-  return added;
+  if (!added.ok()) return added.error();
+  wake_bodies_at_rigid(impl_->registry, added.value());
+  return rs->world->handle(added.value());
 }
 
-Status World::remove_rigid(int rigid) {
-  if (!has_rigid(rigid)) return Error{"", 0, "", "no rigid body " + std::to_string(rigid)};
+Status World::remove_rigid(RigidId rigid) {
+  const int s = rigid_slot(impl_->registry, rigid);
+  if (s < 0) return Error{"", 0, "", "no rigid body " + std::to_string(rigid)};
   for (std::size_t p = 0; p < impl_->bodies.size(); ++p)
     if (const ContactProxies* cp = impl_->registry.try_get<ContactProxies>(impl_->bodies[p]))
       for (const AttachedVertex& av : cp->attached)
-        if (av.rigid == rigid)
+        if (av.rigid == s)
           return Error{"", 0, "", "body '" + impl_->names[p] + "' is attached to rigid body " + std::to_string(rigid) +
                                       "; remove the body first"};
-  wake_bodies_at_rigid(impl_->registry, rigid);  // what rested on it, or slept with it, falls
-  return impl_->registry.context<RigidScenery>().world->remove(rigid);
+  wake_bodies_at_rigid(impl_->registry, s);  // what rested on it, or slept with it, falls
+  // The last step's contacts with it go too: its slot may name another body after the next add.
+  for (Entity e : impl_->bodies) {
+    auto& contacts = impl_->registry.get<StepForces>(e).contacts;
+    contacts.erase(std::remove_if(contacts.begin(), contacts.end(), [&](const VertexContact& c) { return c.rigid == s; }),
+                   contacts.end());
+  }
+  return impl_->registry.context<RigidScenery>().world->remove(s);
 }
 
-Status World::move_kinematic(int rigid, const Vec3& velocity, const Vec3& angular_velocity) {
-  if (!has_rigid(rigid)) return Error{"", 0, "", "no rigid body " + std::to_string(rigid)};
-  if (auto st = impl_->registry.context<RigidScenery>().world->set_kinematic_motion(rigid, velocity, angular_velocity); !st.ok())
+Status World::move_kinematic(RigidId rigid, const Vec3& velocity, const Vec3& angular_velocity) {
+  const int slot = rigid_slot(impl_->registry, rigid);
+  if (slot < 0) return Error{"", 0, "", "no rigid body " + std::to_string(rigid)};
+  if (auto st = impl_->registry.context<RigidScenery>().world->set_kinematic_motion(slot, velocity, angular_velocity); !st.ok())
     return st;
-  wake_bodies_at_rigid(impl_->registry, rigid);
+  wake_bodies_at_rigid(impl_->registry, slot);
   return Ok{};
 }
 
-Status World::set_rigid_state(int rigid, const RigidStateRecord& s) {
-  if (!has_rigid(rigid)) return Error{"", 0, "", "no rigid body " + std::to_string(rigid)};
+Status World::set_rigid_state(RigidId rigid, const RigidStateRecord& s) {
+  const int slot = rigid_slot(impl_->registry, rigid);
+  if (slot < 0) return Error{"", 0, "", "no rigid body " + std::to_string(rigid)};
   if (!s.position.allFinite() || !s.orientation.coeffs().allFinite() || !(s.orientation.norm() > 0.0) ||
       !s.velocity.allFinite() || !s.angular_velocity.allFinite())
     return Error{"", 0, "", "set_rigid_state: the state is not finite"};
-  wake_bodies_at_rigid(impl_->registry, rigid);  // where it was
-  impl_->registry.context<RigidScenery>().world->set_pose(rigid, {s.position, s.orientation, s.velocity, s.angular_velocity});
-  wake_bodies_at_rigid(impl_->registry, rigid);  // and where it is now
+  wake_bodies_at_rigid(impl_->registry, slot);  // where it was
+  impl_->registry.context<RigidScenery>().world->set_pose(slot, {s.position, s.orientation, s.velocity, s.angular_velocity});
+  wake_bodies_at_rigid(impl_->registry, slot);  // and where it is now
   return Ok{};
 }
 
@@ -992,7 +1019,8 @@ int World::contacts(BodyId b, std::span<ContactPoint> out) const {
   const std::size_t n = std::min(out.size(), list.size());
   for (std::size_t i = 0; i < n; ++i) {
     const VertexContact& c = list[i];
-    out[i] = ContactPoint{b, c.rigid, c.vertex, c.x0, c.normal, c.depth, c.force * impl_->settings.dt};
+    out[i] = ContactPoint{b, rigid_world(impl_->registry)->handle(c.rigid), c.vertex, c.x0, c.normal, c.depth,
+                          c.force * impl_->settings.dt};
   }
   return static_cast<int>(list.size());
 }
@@ -1029,11 +1057,13 @@ Status attach_bullet_world(World& world, void* bullet_world, std::size_t scalar_
   return Ok{};
 }
 
-Result<int> adopt_bullet_body(World& world, void* body, std::size_t scalar_bytes, const std::string& name) {
+Result<RigidId> adopt_bullet_body(World& world, void* body, std::size_t scalar_bytes, const std::string& name) {
   if (auto st = check_scalar(scalar_bytes); !st.ok()) return st.error();
   RigidScenery* rs = world.registry().try_context<RigidScenery>();
   if (!rs || !rs->world) return Error{"", 0, "", "adopt_bullet_body: attach a Bullet world first"};
-  return rs->world->adopt(static_cast<btRigidBody*>(body), name);
+  auto slot = rs->world->adopt(static_cast<btRigidBody*>(body), name);
+  if (!slot.ok()) return slot.error();
+  return rs->world->handle(slot.value());
 }
 
 }  // namespace detail

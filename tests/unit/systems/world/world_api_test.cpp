@@ -290,7 +290,64 @@ TEST(WorldApi, KinematicPaddlePushesABodyAndDynamicBoxesComeAndGo) {
   EXPECT_FALSE(world->has_rigid(p.value()));
   for (int i = 0; i < 5; ++i) ASSERT_FALSE(world->step().failed());
   EXPECT_EQ(world->contact_count(0), 0);
-  EXPECT_EQ(world->state().rigids.size(), 1u);  // the index stays taken
+  EXPECT_EQ(world->state().rigids.size(), 1u);  // the freed slot is still recorded (as empty)
+  EXPECT_EQ(world->rigid_count(), 0);
+}
+
+// Rigid handles carry a generation: a removed body's id never names a body again, though a
+// later add_rigid reuses its slot (a game spawning and removing projectiles keeps its rigid
+// arrays the size of what lives); contacts report the current ids.
+TEST(WorldApi, RigidIdsOfRemovedBodiesStayStaleWhenTheirSlotIsReused) {
+  SceneDesc s = empty_scene();
+  s.bodies.push_back(box_body("block", true, Vec3(-0.1, -0.05, 0.0)));
+  RigidDesc ground;
+  ground.name = "ground";
+  ground.shape = RigidShape::Plane;
+  ground.normal = Vec3::UnitZ();
+  ground.offset = -0.001;
+  s.rigids.push_back(ground);
+  auto world = make_world(s, true);
+  ASSERT_TRUE(world);
+  EXPECT_EQ(world->find_rigid("ground"), 0);  // scene bodies: their slot, generation 0
+  Warnings w;
+  RigidDesc ball;
+  ball.shape = RigidShape::Sphere;
+  ball.radius = 0.03;
+  ball.mass = 0.1;
+  ball.position = Vec3(0.0, 0.0, 0.5);
+  std::vector<RigidId> seen;
+  RigidId last = -1;
+  for (int round = 0; round < 50; ++round) {
+    ball.name = "ball" + std::to_string(round);
+    auto id = world->add_rigid(ball, w);
+    ASSERT_TRUE(id.ok()) << id.error().to_string();
+    for (RigidId old : seen) {
+      EXPECT_NE(id.value(), old);
+      EXPECT_FALSE(world->has_rigid(old));
+      EXPECT_FALSE(world->rigid_state(old).ok());
+      EXPECT_FALSE(world->set_rigid_state(old, {}).ok());
+      EXPECT_EQ(world->rigid_desc(old), nullptr);
+    }
+    ASSERT_TRUE(world->has_rigid(id.value()));
+    EXPECT_EQ(world->rigid_desc(id.value())->name, ball.name);
+    EXPECT_EQ(world->find_rigid(ball.name), id.value());
+    EXPECT_EQ(world->rigid_count(), 2);
+    EXPECT_EQ(world->rigid_ids(), (std::vector<RigidId>{0, id.value()}));
+    EXPECT_EQ(world->state().rigids.size(), 2u);  // one slot, reused: the arrays do not grow
+    last = id.value();
+    seen.push_back(last);
+    if (round + 1 < 50) ASSERT_TRUE(world->remove_rigid(last).ok());
+  }
+  // The last ball drops on the block: its contacts name its current id.
+  ASSERT_TRUE(world->set_rigid_state(last, {Vec3(0.0, 0.0, 0.15), Eigen::Quaterniond::Identity(), Vec3(0, 0, -1.0), Vec3::Zero()}).ok());
+  bool touched = false;
+  std::vector<ContactPoint> c(256);
+  for (int i = 0; i < 60 && !touched; ++i) {
+    ASSERT_FALSE(world->step().failed());
+    const int n = world->contacts(0, c);
+    for (int k = 0; k < n; ++k) touched = touched || c[static_cast<std::size_t>(k)].rigid == last;
+  }
+  EXPECT_TRUE(touched);
 }
 
 TEST(WorldApi, RemovingABodyInMidContactLeavesTheRigidBodyFallingOn) {
