@@ -14,7 +14,8 @@ class WorldJob {
  public:
   /// Starts building; the scene and options are copied into the job.
   static std::unique_ptr<WorldJob> start(const SceneDesc& scene, const CreateOptions& options = {});
-  ~WorldJob();  ///< waits for the build to finish (it cannot be interrupted part-way)
+  /// Cancels a build still running (cancel()) and waits for its thread to stop.
+  ~WorldJob();
   WorldJob(const WorldJob&) = delete;
   WorldJob& operator=(const WorldJob&) = delete;
 
@@ -29,6 +30,12 @@ class WorldJob {
   Result<std::unique_ptr<World>> take();
   /// The build's warnings (complete once done()).
   Warnings warnings() const;
+  /// Asks the build to stop: it does so at the bake's next progress point (within one
+  /// training pose, basis domain or cubature rule), take() then returns an Error saying it
+  /// was cancelled, and no bake file is left half-written (each is written whole or not at
+  /// all). A build already finished is not affected.
+  void cancel();
+  bool cancelled() const;
 
  private:
   WorldJob();

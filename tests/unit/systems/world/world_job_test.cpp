@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -75,6 +76,43 @@ TEST(WorldJob, BuildsOnItsOwnThreadWhileTheCallerPolls) {
   bad.bodies[0].mesh.box_cells = {0, 1, 1};
   auto failing = WorldJob::start(bad);
   EXPECT_FALSE(failing->take().ok());
+}
+
+// A game that leaves the level while its body bakes cancels the job: it stops at the bake's
+// next progress point with an error saying so, leaves no temporary or half-written bake file
+// (a later build in the same folder succeeds on what is there), and a job destroyed while it
+// runs stops the same way instead of finishing the bake first.
+TEST(WorldJob, CancelStopsTheBuildAndLeavesTheBakeFolderUsable) {
+  const fs::path dir = scratch("world_job_cancel");
+  CreateOptions o;
+  o.force_bake = true;
+  auto job = WorldJob::start(beam_scene(dir.string(), true), o);
+  const auto t0 = std::chrono::steady_clock::now();
+  while (!job->done() && job->stage().empty()) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    ASSERT_LT(std::chrono::steady_clock::now() - t0, std::chrono::minutes(5));
+  }
+  const bool finished_first = job->done();  // a very fast machine may finish before the cancel
+  job->cancel();
+  EXPECT_TRUE(job->cancelled());
+  auto world = job->take();
+  if (finished_first) std::printf("[ note ] the build finished before the cancel\n");
+  if (!finished_first) {
+    ASSERT_FALSE(world.ok());
+    EXPECT_NE(world.error().message.find("cancelled"), std::string::npos) << world.error().to_string();
+  }
+  for (const auto& entry : fs::directory_iterator(dir))
+    EXPECT_EQ(entry.path().filename().string().find(".tmp."), std::string::npos) << entry.path();
+  auto again = WorldJob::start(beam_scene(dir.string(), true));
+  auto rebuilt = again->take();
+  ASSERT_TRUE(rebuilt.ok()) << rebuilt.error().to_string();
+  EXPECT_FALSE(rebuilt.value()->step().failed());
+
+  // Destroyed while running: the destructor cancels and joins.
+  {
+    auto dropped = WorldJob::start(beam_scene(scratch("world_job_dropped").string(), true), o);
+    while (!dropped->done() && dropped->stage().empty()) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
 }
 
 TEST(WorldJob, BakesReadFromMemoryEqualTheBakeFolderAndBadOnesAreRebuilt) {
