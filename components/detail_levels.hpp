@@ -19,6 +19,7 @@ namespace quilt {
 
 struct DetailLevel {
   BudgetReport choice;              ///< what this level's budget chose and predicts
+  std::string bases_file, cubature_file;  ///< its own bake caches (BakeFiles::levels)
   /// Per domain, P = U₀ᵀ M U_k (r₀ × r_k): this level's basis in the finest one's coordinates
   /// (a leading block of the identity when the bases nest, as the bake makes them).
   std::vector<MatX> in_finest;

@@ -84,7 +84,23 @@ struct LevelInfo {
 struct BakeFiles {
   std::string bases;      ///< .qbake file name, the key of CreateOptions::bakes; empty: no domains
   std::string cubature;   ///< .qcub file name; empty: no cubature
+  std::string budget;     ///< .qbudget file name ([body.budget]: level 0's choice); empty: no budget
   std::string directory;  ///< the scene's bake folder (files not given in memory live there); empty: none
+  /// [body.budget] levels: each coarser level's own .qbudget, .qbake and .qcub (level 1 first).
+  struct Level {
+    std::string budget, bases, cubature;
+  };
+  std::vector<Level> levels;
+  /// Every file name above that is set: what a game ships for this body.
+  std::vector<std::string> all() const {
+    std::vector<std::string> out;
+    for (const std::string* f : {&bases, &cubature, &budget})
+      if (!f->empty()) out.push_back(*f);
+    for (const Level& l : levels)
+      for (const std::string* f : {&l.budget, &l.bases, &l.cubature})
+        if (!f->empty()) out.push_back(*f);
+    return out;
+  }
 };
 
 /// Options for building a world.

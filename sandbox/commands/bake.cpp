@@ -111,6 +111,12 @@ void add_bake_command(CLI::App& app, int& exit_code) {
       const std::string dir = files.directory.empty() ? std::string() : files.directory + "/";
       std::printf("  bases: %s%s\n", dir.c_str(), files.bases.c_str());
       if (!files.cubature.empty()) std::printf("  cubature: %s%s\n", dir.c_str(), files.cubature.c_str());
+      if (!files.budget.empty()) std::printf("  budget: %s%s\n", dir.c_str(), files.budget.c_str());
+      for (std::size_t k = 0; k < files.levels.size(); ++k) {
+        const BakeFiles::Level& l = files.levels[k];
+        std::printf("  level %zu: %s%s, %s%s%s%s\n", k + 1, dir.c_str(), l.budget.c_str(), dir.c_str(), l.bases.c_str(),
+                    l.cubature.empty() ? "" : (", " + dir).c_str(), l.cubature.c_str());
+      }
       std::printf("  %6s %8s %8s %9s %6s %8s  %s\n", "domain", "verts", "elems", "interface", "modes", "anchored", "lowest frequencies (Hz)");
       std::vector<const Basis*> bases(p.domain_count(), nullptr);
       reg.view<Domain, Basis>().each([&](Entity, Domain& d, Basis& basis) {

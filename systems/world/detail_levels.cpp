@@ -146,6 +146,10 @@ Status add_detail_levels(const SceneDesc& scene, const BodyDesc& desc, const Cre
       for (std::size_t g = 0; g < model.groups.size(); ++g)
         if (model.groups[g].owners == finest.groups[g].owners) model.groups[g].assembly = finest.groups[g].assembly;
     dl.levels[k].choice = choice.value();
+    if (const BakeReport* r = aside.try_get<BakeReport>(b.entity)) {
+      dl.levels[k].bases_file = r->bases_file;
+      dl.levels[k].cubature_file = r->cubature_file;
+    }
     park(registry, body, dl.levels[k]);
   }
 

@@ -710,7 +710,12 @@ BakeFiles World::bake_files(BodyId b) const {
   const Entity e = entity(b);
   const BakeReport* report = e == Entity{} ? nullptr : impl_->registry.try_get<BakeReport>(e);
   if (!report) return {};
-  return {report->bases_file, report->cubature_file, report->directory};
+  BakeFiles files{report->bases_file, report->cubature_file, {}, report->directory, {}};
+  if (const BudgetReport* budget = impl_->registry.try_get<BudgetReport>(e)) files.budget = budget->file;
+  if (const DetailLevels* dl = impl_->registry.try_get<DetailLevels>(e))
+    for (std::size_t k = 1; k < dl->levels.size(); ++k)
+      files.levels.push_back({dl->levels[k].choice.file, dl->levels[k].bases_file, dl->levels[k].cubature_file});
+  return files;
 }
 
 namespace {

@@ -141,6 +141,44 @@ int tip_vertex(World& w) {
   return static_cast<int>(k);
 }
 
+// What a game ships: BakeFiles names every level's budget, bases and rules; given only those
+// bytes (CreateOptions::bakes) and an empty bake folder, the body loads every level without
+// searching or baking again, and writes nothing.
+TEST(DetailLevels, BakeFilesNameEveryLevelsFilesAndTheyAloneLoadTheBody) {
+  const SceneDesc scene = bar_scene(true);
+  auto w = build(scene);
+  ASSERT_TRUE(w);
+  const BakeFiles files = w->bake_files(0);
+  EXPECT_FALSE(files.budget.empty());
+  EXPECT_FALSE(files.cubature.empty());
+  ASSERT_EQ(files.levels.size(), 2u);
+  for (const BakeFiles::Level& l : files.levels) {
+    EXPECT_FALSE(l.budget.empty());
+    EXPECT_FALSE(l.bases.empty());
+    EXPECT_FALSE(l.cubature.empty());
+    EXPECT_NE(l.budget, files.budget);
+  }
+  CreateOptions shipped;
+  for (const std::string& f : files.all()) {
+    const fs::path path = fs::path(files.directory) / f;
+    ASSERT_TRUE(fs::exists(path)) << path;
+    std::ifstream in(path, std::ios::binary);
+    shipped.bakes[f] = std::string(std::istreambuf_iterator<char>(in), {});
+  }
+  EXPECT_EQ(files.all().size(), 3u + 3u * 2u);
+  SceneDesc elsewhere = scene;
+  elsewhere.bake_dir = test::scratch_dir("levels_shipped");
+  fs::remove_all(elsewhere.bake_dir);
+  fs::create_directories(elsewhere.bake_dir);
+  Warnings warnings;
+  auto loaded = World::create(elsewhere, warnings, shipped);
+  ASSERT_TRUE(loaded.ok()) << loaded.error().to_string();
+  World& lw = *loaded.value();
+  EXPECT_TRUE(lw.registry().get<BudgetReport>(lw.entity(0)).from_cache);
+  for (int k = 0; k < 3; ++k) EXPECT_EQ(lw.level_info(0, k)->modes, w->level_info(0, k)->modes) << "level " << k;
+  EXPECT_TRUE(fs::is_empty(elsewhere.bake_dir)) << "loading from memory writes nothing";
+}
+
 TEST(DetailLevels, AFinerLevelIsExactACoarserOneWaitsForItsModesToCalm) {
   SceneDesc scene = bar_scene(false);
   scene.settings.gravity = Vec3::Zero();  // all the elastic energy is the vibration's
