@@ -32,22 +32,8 @@ StepStatus ContactDetection::run(Access<reads, writes> registry, const StepConte
           const FemModel& fem) {
         forces.contacts.clear();
         // The capacity reserved at creation is the promise of an allocation-free step: going
-        // past it is reported, not hidden.
+        // past it is reported below, not hidden.
         const std::size_t capacity = forces.contacts.capacity();
-        struct Report {
-          const std::size_t& capacity;
-          const StepForces& forces;
-          const Body& body;
-          StepStatus& status;
-          ~Report() {
-            if (forces.contacts.size() <= capacity) return;
-            status.set(StepFlag::ContactCapacityExceeded);
-            if (status.message.empty())
-              status.message = "contact_detection: body '" + body.name + "': " + std::to_string(forces.contacts.size()) +
-                               " contacts, more than the " + std::to_string(capacity) +
-                               " reserved at creation; the list grew";
-          }
-        } report{capacity, forces, body, status};
         if (!scenery || !scenery->world || (proxies.vertices.empty() && proxies.attached.empty())) return;
         const RigidWorld& world = *scenery->world;
         const SubspaceModel* model = registry.try_get<const SubspaceModel>(e);
@@ -171,6 +157,12 @@ StepStatus ContactDetection::run(Access<reads, writes> registry, const StepConte
             c.D = base.cn * c.normal * c.normal.transpose();
             forces.contacts.push_back(c);
           }
+        }
+        if (forces.contacts.size() > capacity) {
+          status.set(StepFlag::ContactCapacityExceeded);
+          if (status.message.empty())
+            status.message = "contact_detection: body '" + body.name + "': " + std::to_string(forces.contacts.size()) +
+                             " contacts, more than the " + std::to_string(capacity) + " reserved at creation; the list grew";
         }
       });
   return status;
