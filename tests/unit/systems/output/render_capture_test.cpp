@@ -121,5 +121,36 @@ TEST_F(RenderCaptureTest, CouplingElementsAreHighlighted) {
   EXPECT_LT(distance(lit->pixel(column_of(0.37), 50), plain->pixel(column_of(0.37), 50)), 6);
 }
 
+// A rigid body added while the world runs is drawn like a scene's own. The capture used to look
+// each rigid body up in the scene's [[rigid]] list by index, past its end for added ones.
+TEST_F(RenderCaptureTest, RigidBodiesAddedAtRuntimeAreDrawn) {
+  Warnings warnings;
+  CreateOptions o;
+  o.rigid_scenery = true;
+  auto made = World::create(scene_, warnings, o);
+  ASSERT_TRUE(made.ok()) << made.error().to_string();
+  World& w = *made.value();
+  RigidDesc box;
+  box.name = "crate";
+  box.shape = RigidShape::Box;
+  box.half_extents = Vec3(0.04, 0.04, 0.04);
+  box.position = Vec3(-0.25, 0.0, 0.05);
+  const auto id = w.add_rigid(box, warnings);
+  ASSERT_TRUE(id.ok()) << id.error().to_string();
+  CaptureSettings cs = capture_settings_from_scene(scene_);
+  auto cap = RenderCapture::create(w, cs);
+  if (!cap.ok() && cap.error().message.rfind("EGL:", 0) == 0) GTEST_SKIP() << cap.error().to_string();
+  ASSERT_TRUE(cap.ok()) << cap.error().to_string();
+  std::vector<Mat3X> rigid;
+  cap->rigid_positions(w, rigid);
+  ASSERT_EQ(rigid.size(), 1u);
+  EXPECT_EQ(rigid[0].cols(), 24);  // a box: four corners per face, for flat shading
+  auto img = cap->render(w);
+  ASSERT_TRUE(img.ok()) << img.error().to_string();
+  const std::uint8_t* sky = img->pixel(1, 50);
+  EXPECT_GT(distance(img->pixel(column_of(-0.25), 50), sky), 30) << "the crate is not drawn";
+  EXPECT_LT(distance(img->pixel(column_of(-0.07), 50), sky), 12);  // beside it, still the sky
+}
+
 }  // namespace
 }  // namespace quilt
