@@ -91,14 +91,17 @@ struct BakeFiles {
     std::string budget, bases, cubature;
   };
   std::vector<Level> levels;
-  /// Every file name above that is set: what a game ships for this body.
+  /// Every file name above that is set, once (levels with the same modes share their bases):
+  /// what a game ships for this body.
   std::vector<std::string> all() const {
     std::vector<std::string> out;
-    for (const std::string* f : {&bases, &cubature, &budget})
-      if (!f->empty()) out.push_back(*f);
-    for (const Level& l : levels)
-      for (const std::string* f : {&l.budget, &l.bases, &l.cubature})
-        if (!f->empty()) out.push_back(*f);
+    auto add = [&](const std::string& f) {
+      bool seen = f.empty();
+      for (const std::string& o : out) seen = seen || o == f;
+      if (!seen) out.push_back(f);
+    };
+    add(bases), add(cubature), add(budget);
+    for (const Level& l : levels) add(l.budget), add(l.bases), add(l.cubature);
     return out;
   }
 };
