@@ -304,6 +304,28 @@ Result<CutResult> cut_body(Registry& registry, Entity body, const Vec3& point, c
   }
   if (ContactProxies* cp = registry.try_get<ContactProxies>(body)) {
     const bool enabled = !cp->vertices.empty();
+    // An attached vertex's copies stay attached to the same anchor: its spring is shared among
+    // them by their new masses, so the piece on each side keeps its share of the hold and the
+    // total stays the original's.
+    {
+      std::map<int, std::vector<int>> copies_of;  // original → its copies
+      for (const auto& [v, c] : copies) copies_of[v].push_back(c);
+      const std::size_t before = cp->attached.size();
+      for (std::size_t a = 0; a < before; ++a) {
+        const auto it = copies_of.find(cp->attached[a].vertex);
+        if (it == copies_of.end()) continue;
+        double total = fem.vertex_mass[cp->attached[a].vertex];
+        for (int c : it->second) total += fem.vertex_mass[c];
+        const double k = cp->attached[a].stiffness;
+        for (int c : it->second) {
+          AttachedVertex copy = cp->attached[a];
+          copy.vertex = c;
+          copy.stiffness = k * fem.vertex_mass[c] / total;
+          cp->attached.push_back(copy);
+        }
+        cp->attached[a].stiffness = k * fem.vertex_mass[cp->attached[a].vertex] / total;
+      }
+    }
     std::vector<char> attached(static_cast<std::size_t>(n2), 0);
     for (const AttachedVertex& av : cp->attached) attached[av.vertex] = 1;
     cp->vertices.clear();
@@ -316,7 +338,7 @@ Result<CutResult> cut_body(Registry& registry, Entity body, const Vec3& point, c
         cp->by_domain[static_cast<std::size_t>(data->domain_of_vertex[v])].push_back(static_cast<int>(cp->vertices.size()));
         cp->vertices.push_back(v);
       }
-    forces.contacts.reserve(2 * cp->vertices.size() + cp->attached.size());
+    forces.contacts.reserve(2 * cp->vertices.size() + 3 * cp->attached.size());  // three axis springs each
   }
 
   // The model over the new vertices; every domain but the cut one keeps its state.

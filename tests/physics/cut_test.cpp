@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <numeric>
 
+#include "quilt/components/contact.hpp"
 #include "quilt/components/fem_model.hpp"
 #include "quilt/components/partition.hpp"
 #include "quilt/components/render_surface.hpp"
@@ -267,6 +268,65 @@ box = [[-0.001, -1, -1], [0.001, 1, 1]]
   EXPECT_TRUE(st.has(StepFlag::EventRefused));
   EXPECT_NE(st.message.find("[[events]] cut of 'bar'"), std::string::npos) << st.message;
   EXPECT_TRUE(c->step().ok());
+}
+
+}  // namespace
+}  // namespace quilt
+
+namespace quilt {
+namespace {
+
+// A beam held at its middle by an attachment to a static box, with the full-space layer
+// x ∈ [0.45, 0.55] there, is cut at x = 0.5 through the attached vertices: each split vertex's
+// copies stay attached to the same anchor, sharing its spring by mass (the total kept), so
+// both halves go on hanging from the box. Before, the copies were left free, and the half that
+// held them dropped away.
+TEST(Cut, AttachedVerticesCutApartStayAttachedOnBothSides) {
+  test::BeamSpec spec = test::default_beam();
+  spec.clamped = false;
+  spec.dt = 1.0 / 60.0;
+  spec.damping.alpha = 2.0;
+  SceneDesc scene = test::make_beam_scene(spec);
+  BodyDesc& b = scene.bodies[0];
+  b.partition.full_space_boxes = {{Vec3(0.45 - 1e-9, -1, -1), Vec3(0.55 + 1e-9, 1, 1)}};
+  b.contact_enabled = false;
+  b.attachments.push_back(AttachmentDesc{Vec3(0.5 - 1e-6, -1, -1), Vec3(0.5 + 1e-6, 1, 1), "holder", 0.0, 1.0});
+  RigidDesc holder;
+  holder.name = "holder";
+  holder.shape = RigidShape::Box;
+  holder.half_extents = Vec3(0.01, 0.2, 0.2);
+  holder.position = Vec3(0.5, 0.05, 0.05);
+  scene.rigids.push_back(holder);
+  auto w = test::make_world(scene);
+  ASSERT_TRUE(w);
+  for (int s = 0; s < 30; ++s) ASSERT_TRUE(w->step().ok());
+  const ContactProxies& before = w->registry().get<ContactProxies>(w->entity(0));
+  const std::size_t held = before.attached.size();
+  ASSERT_EQ(held, 25u);  // the 5 × 5 section at x = 0.5
+  double k_before = 0.0;
+  for (const AttachedVertex& av : before.attached) k_before += av.stiffness;
+
+  auto cut = w->cut(0, w->positions(0).col(test::nearest_vertex(*w, Vec3(0.5, 0.05, 0.05))), Vec3(1, 0, 0));
+  ASSERT_TRUE(cut.ok()) << cut.error().to_string();
+  ASSERT_EQ(cut->pieces.size(), 2u);
+  const ContactProxies& after = w->registry().get<ContactProxies>(w->entity(0));
+  EXPECT_EQ(after.attached.size(), held + static_cast<std::size_t>(cut->new_vertices));
+  double k_after = 0.0;
+  for (const AttachedVertex& av : after.attached) k_after += av.stiffness;
+  EXPECT_NEAR(k_after, k_before, 1e-12 * k_before);
+
+  // Both halves keep hanging: after 60 more steps (1 s, free fall would be 4.9 m) each half's
+  // centre of mass is within a few centimetres of where it was.
+  const TetMesh& mesh = w->registry().get<TetMesh>(w->entity(0));
+  const std::vector<char> left = piece_of(mesh, test::nearest_vertex(*w, Vec3(0.0, 0.05, 0.05)));
+  const std::vector<char> right = piece_of(mesh, test::nearest_vertex(*w, Vec3(1.0, 0.05, 0.05)));
+  const double z_left = motion_of(*w, 0, left).com.z(), z_right = motion_of(*w, 0, right).com.z();
+  for (int s = 0; s < 60; ++s) ASSERT_TRUE(w->step().ok()) << "step " << s;
+  const double drop_left = z_left - motion_of(*w, 0, left).com.z();
+  const double drop_right = z_right - motion_of(*w, 0, right).com.z();
+  std::printf("after the cut: the halves' centres dropped %.3g and %.3g m in 1 s\n", drop_left, drop_right);
+  EXPECT_LT(std::abs(drop_left), 0.05);
+  EXPECT_LT(std::abs(drop_right), 0.05);
 }
 
 }  // namespace
