@@ -325,7 +325,11 @@ Status build_partition_and_bake(BodyBuild& b) {
   if (!bake.ok()) return b.blame(bake.error(), "domains");
   if (!bake->from_cache && !bake->cache_note.empty()) b.warnings.push_back(bake->cache_note);
   b.registry.emplace<Partition>(b.entity, Partition{bake->partition});
-  BakeReport report{bake->from_cache, bake->cache_note, bake->partition_seconds, bake->basis_seconds};
+  BakeReport report;
+  report.from_cache = bake->from_cache;
+  report.cache_note = bake->cache_note;
+  report.partition_seconds = bake->partition_seconds;
+  report.basis_seconds = bake->basis_seconds;
   report.bases_file = bake->cache_name;
   report.bases_key = bake->key;
   report.directory = b.scene.bake_dir;
