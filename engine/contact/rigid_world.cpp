@@ -569,16 +569,15 @@ struct RigidWorld::Impl {
   std::vector<std::uint32_t> generations;   // by slot: bumped when its body is removed
   std::vector<int> free_slots;              // removed bodies' slots, reused LIFO
 
-  // Where a new body goes: a freed slot (so a game that spawns and removes projectiles keeps
-  // its arrays and loops the size of what lives), or a new one.
+  // Where the next body goes: the most recently freed slot (so a game that spawns and removes
+  // projectiles keeps its arrays and loops the size of what lives), or a new one.
+  int next_slot() const { return free_slots.empty() ? static_cast<int>(bodies.size()) : free_slots.back(); }
   int place(Body&& b) {
-    int slot;
+    const int slot = next_slot();
     if (!free_slots.empty()) {
-      slot = free_slots.back();
       free_slots.pop_back();
       bodies[static_cast<std::size_t>(slot)] = std::move(b);
     } else {
-      slot = static_cast<int>(bodies.size());
       bodies.push_back(std::move(b));
       generations.push_back(0);
     }
@@ -950,7 +949,7 @@ Vec3 RigidWorld::angular_momentum() const {
 }
 
 Result<int> RigidWorld::add(const RigidDesc& desc, Warnings& warnings) {
-  const int i = impl_->free_slots.empty() ? body_count() : impl_->free_slots.back();
+  const int i = impl_->next_slot();
   if (!desc.name.empty() && find(desc.name) >= 0)
     return Error{"", 0, label(desc, i) + ".name", "names a second rigid body; names must be unique"};
   auto body = make_body(desc, label(desc, i), warnings);

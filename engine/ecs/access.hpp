@@ -3,7 +3,8 @@
 // the declarations the scheduler validates are the accesses the code can make: a view, get or
 // context of an undeclared type, or a non-const one of a type only read, does not compile.
 //
-//   StepStatus run(SystemAccess<ExternalForces> registry, const StepContext& ctx) {
+//   using reads = Reads<Body>;  using writes = Writes<StepForces>;
+//   StepStatus run(Access<reads, writes> registry, const StepContext& ctx) {
 //     registry.view<const Body, StepForces>().each(...);   // Body read, StepForces written
 //
 // `const C` asks for read access (granted by Reads<C> or Writes<C>), plain `C` for write access

@@ -14,7 +14,6 @@
 
 namespace quilt {
 
-
 /// What every system sees of the current step.
 struct StepContext {
   double h = 0;                ///< step size [s]
@@ -113,21 +112,9 @@ class SystemAdapter final : public System {
     }
   }
 
-  std::vector<ComponentId> reads() const override {
-    if constexpr (requires { typename S::reads; }) {
-      return component_ids(typename S::reads{});
-    } else {
-      return {};
-    }
-  }
-
-  std::vector<ComponentId> writes() const override {
-    if constexpr (requires { typename S::writes; }) {
-      return component_ids(typename S::writes{});
-    } else {
-      return {};
-    }
-  }
+  // The same lists run() is given access to (SystemAccess<S>).
+  std::vector<ComponentId> reads() const override { return component_ids(detail::reads_of<S>()); }
+  std::vector<ComponentId> writes() const override { return component_ids(detail::writes_of<S>()); }
 
   StepStatus run(Registry& registry, const StepContext& ctx) override {
     const SystemAccess<S> access(registry);

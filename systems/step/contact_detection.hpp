@@ -23,6 +23,12 @@ namespace quilt {
 /// still counts as touching; the detection and the sleeping bodies' wake bounds both use it.
 inline double contact_shell(const ContactProxies& p) { return 0.01 * p.mean_edge; }
 
+/// The contact list's capacity, reserved when the proxies are built (and rebuilt by a cut):
+/// room for every proxy touching two shapes at once and the three axis springs of each
+/// attached vertex, so the detection allocates nothing while the set stays within it (it
+/// reports StepFlag::ContactCapacityExceeded when it does not).
+inline std::size_t reserved_contacts(const ContactProxies& p) { return 2 * p.vertices.size() + 3 * p.attached.size(); }
+
 struct ContactDetection {
   static constexpr std::string_view name = "contact_detection";
   static constexpr std::string_view stage = "contact";

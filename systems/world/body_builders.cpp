@@ -37,6 +37,7 @@
 #include "quilt/engine/io/scene_toml.hpp"
 #include "quilt/engine/schedule/scheduler.hpp"
 #include "systems/bake/body_bake.hpp"
+#include "systems/step/contact_detection.hpp"
 #include "systems/bake/cubature_bake.hpp"
 #include "quilt/engine/io/cubature_cache.hpp"
 #include "quilt/engine/util/hash.hpp"
@@ -488,7 +489,7 @@ Status build_contact_proxies(BodyBuild& b) {
   // two-step body pulls it through forces applied after its own step, an explicit spring of
   // stiffness Σk on the rigid body's mass, stable only while h√(Σk/m) < 2. Beyond it the pair
   // blows up in a few dozen steps (a full-space 0.4 m bar, E = 2e5, on a 1 kg box with the
-  // default stiffness: h√(Σk/m) ≈ 470, the Newton matrix indefinite at step 21).
+  // default stiffness: h√(Σk/m) = 159, the Newton matrix indefinite at step 21).
   if (desc.method == BodyMethod::Full || desc.method == BodyMethod::TwoStep) {
     std::vector<double> pull(static_cast<std::size_t>(rigid_world.body_count()), 0.0);
     for (const AttachedVertex& av : cp.attached) pull[static_cast<std::size_t>(av.rigid)] += av.stiffness;
@@ -515,10 +516,7 @@ Status build_contact_proxies(BodyBuild& b) {
       cp.by_domain[static_cast<std::size_t>(g)].push_back(static_cast<int>(cp.vertices.size()));
       cp.vertices.push_back(v);
     }
-  // Room for every proxy touching two shapes at once, so the contact stage allocates nothing
-  // while the set stays within it (DESIGN-facing note in README "Embedding").
-  // An attached vertex is three axis springs.
-  b.registry.get<StepForces>(b.entity).contacts.reserve(2 * cp.vertices.size() + 3 * cp.attached.size());
+  b.registry.get<StepForces>(b.entity).contacts.reserve(reserved_contacts(cp));
   return Ok{};
 }
 

@@ -29,6 +29,7 @@
 #include "quilt/engine/fem/fem_assembly.hpp"
 #include "quilt/world_settings.hpp"
 #include "systems/bake/basis_construction.hpp"
+#include "systems/step/contact_detection.hpp"
 #include "systems/step/domain_kinematics.hpp"
 #include "systems/step/reconstruction.hpp"
 #include "systems/step/subspace_body.hpp"
@@ -338,7 +339,7 @@ Result<CutResult> cut_body(Registry& registry, Entity body, const Vec3& point, c
         cp->by_domain[static_cast<std::size_t>(data->domain_of_vertex[v])].push_back(static_cast<int>(cp->vertices.size()));
         cp->vertices.push_back(v);
       }
-    forces.contacts.reserve(2 * cp->vertices.size() + 3 * cp->attached.size());  // three axis springs each
+    forces.contacts.reserve(reserved_contacts(*cp));
   }
 
   // The model over the new vertices; every domain but the cut one keeps its state.

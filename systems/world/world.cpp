@@ -1022,10 +1022,10 @@ int World::contacts(BodyId b, std::span<ContactPoint> out) const {
   if (p < 0) return 0;
   const auto& list = impl_->registry.get<StepForces>(impl_->bodies[p]).contacts;
   const std::size_t n = std::min(out.size(), list.size());
+  const RigidWorld* rw = rigid_world(impl_->registry);  // contacts exist only with one
   for (std::size_t i = 0; i < n; ++i) {
     const VertexContact& c = list[i];
-    out[i] = ContactPoint{b, rigid_world(impl_->registry)->handle(c.rigid), c.vertex, c.x0, c.normal, c.depth,
-                          c.force * impl_->settings.dt};
+    out[i] = ContactPoint{b, rw->handle(c.rigid), c.vertex, c.x0, c.normal, c.depth, c.force * impl_->settings.dt};
   }
   return static_cast<int>(list.size());
 }

@@ -50,6 +50,19 @@ TEST(PipelineAccess, DeclarationsValidateAndFailWithoutTheirProvider) {
   build_pipeline(scheduler);
   const std::vector<ComponentId> all = loader_components();
   EXPECT_TRUE(scheduler.validate(all).ok());
+  // Cases known from the stages themselves: every stage takes gravity and the solver settings
+  // from WorldSettings and nobody writes it; Body (names, methods) likewise; the first stage,
+  // SleepWake, tests and writes the Asleep tag, so World must provide it too.
+  for (const ComponentId& needed : {ComponentId::of<WorldSettings>(), ComponentId::of<Body>(), ComponentId::of<Asleep>()}) {
+    std::vector<ComponentId> fewer;
+    for (const ComponentId& c : all)
+      if (!(c == needed)) fewer.push_back(c);
+    const Status s = scheduler.validate(fewer);
+    ASSERT_FALSE(s.ok()) << needed.name;
+    EXPECT_NE(s.error().message.find(std::string(needed.name)), std::string::npos) << s.error().message;
+  }
+  // The rest, each left out in turn: it fails exactly when some stage reads it before any stage
+  // writes it.
   // Every type a stage reads that no earlier stage writes must come from a loader: leaving one
   // out fails, naming it.
   for (const ComponentId& left_out : all) {

@@ -39,6 +39,19 @@ SceneDesc empty_scene(const Vec3& g = Vec3(0.0, 0.0, -9.81)) {
   return s;
 }
 
+// The two-domain block of box_body resting on a ground plane at z = `ground_z`.
+SceneDesc block_on_ground(double ground_z) {
+  SceneDesc s = empty_scene();
+  s.bodies.push_back(box_body("block", true, Vec3(-0.1, -0.05, 0.0)));
+  RigidDesc ground;
+  ground.name = "ground";
+  ground.shape = RigidShape::Plane;
+  ground.normal = Vec3::UnitZ();
+  ground.offset = ground_z;
+  s.rigids.push_back(ground);
+  return s;
+}
+
 std::unique_ptr<World> make_world(const SceneDesc& s, bool rigid_scenery = false) {
   Warnings w;
   CreateOptions o;
@@ -298,15 +311,7 @@ TEST(WorldApi, KinematicPaddlePushesABodyAndDynamicBoxesComeAndGo) {
 // later add_rigid reuses its slot (a game spawning and removing projectiles keeps its rigid
 // arrays the size of what lives); contacts report the current ids.
 TEST(WorldApi, RigidIdsOfRemovedBodiesStayStaleWhenTheirSlotIsReused) {
-  SceneDesc s = empty_scene();
-  s.bodies.push_back(box_body("block", true, Vec3(-0.1, -0.05, 0.0)));
-  RigidDesc ground;
-  ground.name = "ground";
-  ground.shape = RigidShape::Plane;
-  ground.normal = Vec3::UnitZ();
-  ground.offset = -0.001;
-  s.rigids.push_back(ground);
-  auto world = make_world(s, true);
+  auto world = make_world(block_on_ground(-0.001), true);
   ASSERT_TRUE(world);
   EXPECT_EQ(world->find_rigid("ground"), 0);  // scene bodies: their slot, generation 0
   Warnings w;
@@ -351,18 +356,14 @@ TEST(WorldApi, RigidIdsOfRemovedBodiesStayStaleWhenTheirSlotIsReused) {
 }
 
 TEST(WorldApi, RemovingABodyInMidContactLeavesTheRigidBodyFallingOn) {
-  SceneDesc s = empty_scene();
-  s.bodies.push_back(box_body("block", true, Vec3(-0.1, -0.05, 0.0)));
-  RigidDesc ground;
-  ground.name = "ground";
-  ground.shape = RigidShape::Plane;
+  SceneDesc s = block_on_ground(0.0);
   RigidDesc box;
   box.name = "box";
   box.shape = RigidShape::Box;
   box.half_extents = Vec3::Constant(0.03);
   box.mass = 0.5;
   box.position = Vec3(0.0, 0.0, 0.14);
-  s.rigids = {ground, box};
+  s.rigids.push_back(box);
   auto world = make_world(s);
   ASSERT_TRUE(world);
   int touching = 0;

@@ -92,15 +92,14 @@ TEST(WorldJob, CancelStopsTheBuildAndLeavesTheBakeFolderUsable) {
     std::this_thread::sleep_for(std::chrono::milliseconds(1));
     ASSERT_LT(std::chrono::steady_clock::now() - t0, std::chrono::minutes(5));
   }
-  const bool finished_first = job->done();  // a very fast machine may finish before the cancel
+  // The first progress report comes at the start of the bake, whose basis and cubature
+  // training then take far longer than this loop's 1 ms poll: the cancel lands mid-bake.
+  ASSERT_FALSE(job->done()) << "the bake finished before the first progress report was seen";
   job->cancel();
   EXPECT_TRUE(job->cancelled());
   auto world = job->take();
-  if (finished_first) std::printf("[ note ] the build finished before the cancel\n");
-  if (!finished_first) {
-    ASSERT_FALSE(world.ok());
-    EXPECT_NE(world.error().message.find("cancelled"), std::string::npos) << world.error().to_string();
-  }
+  ASSERT_FALSE(world.ok());
+  EXPECT_NE(world.error().message.find("cancelled"), std::string::npos) << world.error().to_string();
   for (const auto& entry : fs::directory_iterator(dir))
     EXPECT_EQ(entry.path().filename().string().find(".tmp."), std::string::npos) << entry.path();
   auto again = WorldJob::start(beam_scene(dir.string(), true));
