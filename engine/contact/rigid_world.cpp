@@ -50,6 +50,11 @@ btMatrix3x3 to_bt_mat(const Mat3& m) {
                      m(2, 2));
 }
 
+/// `q` as given when it is a unit quaternion to round-off (a recorded pose), else normalized.
+Eigen::Quaterniond unit_quaternion(const Eigen::Quaterniond& q) {
+  return std::abs(q.squaredNorm() - 1.0) <= 8 * std::numeric_limits<double>::epsilon() ? q : q.normalized();
+}
+
 Mat3 rotation_xyz_deg(const Vec3& deg) {
   const double k = std::numbers::pi / 180.0;
   return (Eigen::AngleAxisd(deg.z() * k, Vec3::UnitZ()) *
@@ -285,9 +290,34 @@ struct Body {
   Vec3 inertia = Vec3::Zero();  // principal moments about the centre, body frame
   std::unique_ptr<TriMesh> mesh;
   bool adopted = false;     // the game's btRigidBody (RigidWorld::adopt): never removed or deleted
+  // The orientation as a unit quaternion, authoritative while the basis is still the one made
+  // from it (`canonical_basis`): a pose() read and set_pose() of that quaternion in another
+  // world give the same basis bit for bit, which a basis → quaternion → basis trip does not.
+  Eigen::Quaterniond orientation = Eigen::Quaterniond::Identity();
+  btMatrix3x3 canonical_basis = btMatrix3x3::getIdentity();
+  bool canonical = false;
   Handle<btCollisionShape> shape;
   Handle<btRigidBody> rigid;  // last: destroyed before the shape it uses
 };
+
+/// Makes the body's basis the one of its (unit) quaternion, and that quaternion authoritative.
+/// After every step: Bullet integrates a matrix, which a quaternion record cannot give back
+/// exactly; from here on the record can.
+void canonicalize(Body& b) {
+  if (b.removed || !b.rigid) return;
+  btTransform t = b.rigid->getWorldTransform();
+  if (b.canonical && t.getBasis() == b.canonical_basis) return;
+  b.orientation = Eigen::Quaterniond(to_eigen_mat(t.getBasis())).normalized();
+  b.canonical_basis = to_bt_mat(b.orientation.toRotationMatrix());
+  b.canonical = true;
+  t.setBasis(b.canonical_basis);
+  if (b.dynamic) {
+    b.rigid->setCenterOfMassTransform(t);  // also refreshes the world inertia tensor
+  } else {
+    b.rigid->setWorldTransform(t);
+    b.rigid->setInterpolationWorldTransform(t);
+  }
+}
 
 /// Signed distance of a body-frame point to an analytic or mesh shape, with the closest
 /// surface point and outward normal, all in the body frame.
@@ -553,6 +583,7 @@ static Result<Body> make_body(const RigidDesc& desc, const std::string& at, Warn
     b.rigid->setLinearVelocity(to_bt(d.velocity));
     b.rigid->setAngularVelocity(to_bt(d.angular_velocity));
   }
+  canonicalize(b);
   return b;
 }
 
@@ -672,8 +703,11 @@ RigidPose RigidWorld::pose(int body) const {
   const btRigidBody& rb = *impl_->bodies[body].rigid;
   const btTransform& t = rb.getWorldTransform();
   p.position = to_eigen(t.getOrigin());
-  const btQuaternion q = t.getRotation();
-  p.orientation = Eigen::Quaterniond(q.w(), q.x(), q.y(), q.z());
+  const Body& b = impl_->bodies[body];
+  // Otherwise as canonicalize() would make it (a game moved the body, or stepped its world).
+  p.orientation = b.canonical && t.getBasis() == b.canonical_basis
+                      ? b.orientation
+                      : Eigen::Quaterniond(to_eigen_mat(t.getBasis())).normalized();
   if (impl_->bodies[body].dynamic) {
     p.velocity = to_eigen(rb.getLinearVelocity());
     p.angular_velocity = to_eigen(rb.getAngularVelocity());
@@ -695,7 +729,10 @@ void RigidWorld::set_pose(int body, const RigidPose& p) {
   btRigidBody& rb = *b.rigid;
   btTransform t;
   t.setOrigin(to_bt(p.position));
-  t.setBasis(to_bt_mat(Mat3(p.orientation.normalized().toRotationMatrix())));
+  b.orientation = unit_quaternion(p.orientation);
+  b.canonical_basis = to_bt_mat(b.orientation.toRotationMatrix());
+  b.canonical = true;
+  t.setBasis(b.canonical_basis);
   if (b.dynamic) {
     rb.setCenterOfMassTransform(t);  // also refreshes the world inertia tensor
     rb.setLinearVelocity(to_bt(p.velocity));
@@ -778,7 +815,14 @@ void RigidWorld::step(double dt) {
   }
   // maxSubSteps = 0: one step of exactly dt, no interpolation; clears the forces after. A game
   // that stepping its own world (BulletStepping::Game) makes this call itself, right after.
-  if (impl_->steps) impl_->world->stepSimulation(dt, 0, dt);
+  if (!impl_->steps) return;
+  impl_->world->stepSimulation(dt, 0, dt);
+  canonicalize_orientations();
+}
+
+void RigidWorld::canonicalize_orientations() {
+  for (Body& b : impl_->bodies)
+    if (b.dynamic || b.kinematic) canonicalize(b);
 }
 
 void RigidWorld::query_points(const Eigen::Ref<const Mat3X>& points, double margin,

@@ -119,6 +119,12 @@ class RigidWorld {
   /// clears the applied forces. A non-positive or non-finite `dt` does nothing.
   void step(double dt);
 
+  /// Each moving body's orientation made that of a unit quaternion, which pose() then returns:
+  /// a pose read here and set in another world gives it the same basis bit for bit (Bullet
+  /// integrates a matrix, whose trip through a quaternion is not exact). step() does it after
+  /// Bullet's step; a world a game steps itself has it done at the next quilt step's start.
+  void canonicalize_orientations();
+
   /// Every (point, body) pair whose signed distance is below `margin`, ordered by body then
   /// point; `out` is cleared first and is the only allocation once its capacity suffices.
   /// Non-finite points and a non-finite margin give no contacts. Meshes use their nearest

@@ -295,6 +295,8 @@ StepStatus World::step() {
     }
   }
 
+  // A world the game steps itself: its bodies' orientations as quilt's own step leaves them.
+  if (RigidScenery* rs = w.registry.try_context<RigidScenery>(); rs && rs->world) rs->world->canonicalize_orientations();
   StepContext ctx{w.settings.dt, w.stats.steps, w.time};
   StepStatus status = w.scheduler.run_step(w.registry, ctx);
   for (Impl::HeldForce& f : w.held) f.remaining -= w.settings.dt;

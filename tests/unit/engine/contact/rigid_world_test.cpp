@@ -234,6 +234,42 @@ TEST(RigidWorld, OffCentreForceChangesAngularMomentumByTorqueImpulse) {
   EXPECT_LT((p.velocity * m - f * dt).norm(), 1e-14);
 }
 
+// A pose read from one world and set in another gives the same basis bit for bit, so the two
+// step alike: a tumbling box and a falling capsule, copied mid-flight, the capsule landing on a
+// tilted plane after. (Copied while touching, Bullet's own contact state — its manifolds'
+// warm-start impulses — is not in a pose: that stays a limit of restoring Bullet contacts.) Bullet
+// integrates the basis as a matrix, and a basis → quaternion → basis trip changes its last bits
+// (which a restored world then integrated on, apart from the original); each step now leaves
+// every moving body on its quaternion's basis (RigidWorld::canonicalize_orientations).
+TEST(RigidWorld, PoseCopiedToAnotherWorldStepsBitForBit) {
+  const std::vector<RigidDesc> bodies = {plane("floor", Vec3(0.1, 0.0, 1.0).normalized(), 0.0),
+                                         box("tumbler", Vec3(0.3, 0.2, 0.1), Vec3(0, 0, 3), Vec3(10, 20, 30), 2.0),
+                                         capsule("rod", 0.05, 0.4, Vec3(1, 0, 2.0), Vec3(40, 0, 15), 1.0)};
+  RigidWorld a = make(bodies), b = make(bodies);
+  a.set_pose(1, {Vec3(0, 0, 3), Eigen::Quaterniond(Eigen::AngleAxisd(0.3, Vec3(1, 2, 3).normalized())), Vec3(0.5, 0, 0),
+                 Vec3(3.0, -7.0, 11.0)});
+  for (int s = 0; s < 40; ++s) a.step(0.01);
+  int rotated = 0;
+  for (int i = 1; i < 3; ++i) {
+    const RigidPose p = a.pose(i);
+    b.set_pose(i, p);
+    rotated += std::abs(p.orientation.w()) < 0.999;
+  }
+  EXPECT_EQ(rotated, 2) << "both bodies have turned";
+  for (int s = 0; s < 60; ++s) {
+    a.step(0.01);
+    b.step(0.01);
+  }
+  EXPECT_LT(a.pose(2).position.z(), 0.4) << "the rod has come down onto the plane";
+  for (int i = 1; i < 3; ++i) {
+    const RigidPose pa = a.pose(i), pb = b.pose(i);
+    EXPECT_EQ(pa.position, pb.position) << bodies[i].name;
+    EXPECT_EQ(pa.orientation.coeffs(), pb.orientation.coeffs()) << bodies[i].name;
+    EXPECT_EQ(pa.velocity, pb.velocity) << bodies[i].name;
+    EXPECT_EQ(pa.angular_velocity, pb.angular_velocity) << bodies[i].name;
+  }
+}
+
 TEST(RigidWorld, RestingBodiesNeverSleep) {
   // Bullet puts bodies at rest for 2 s to sleep, and sleeping bodies ignore forces. On a
   // frictionless floor a push F for one step must still give exactly F·dt.
