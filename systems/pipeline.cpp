@@ -21,6 +21,7 @@
 #include "systems/step/external_forces.hpp"
 #include "systems/step/fictitious_forces.hpp"
 #include "systems/step/reconstruction.hpp"
+#include "systems/step/contact_impulses.hpp"
 #include "systems/step/momentum_correction.hpp"
 #include "systems/step/stability_check.hpp"
 #include "systems/step/state_update.hpp"
@@ -39,6 +40,7 @@ void build_pipeline(Scheduler& scheduler) {
   scheduler.add<UnifiedAssembly>();    // 4. one block system per body
   scheduler.add<UnifiedSolve>();       // 5. factorization and solve
   scheduler.add<ReducedNewton>();      // 5. optional further Newton iterations
+  scheduler.add<ContactImpulses>();    // 6. contact forces fixed from the solved velocities
   scheduler.add<MomentumCorrection>(); // 6. a free body keeps its angular momentum
   scheduler.add<StateUpdate>();        // 6. q, c, R
   scheduler.add<StabilityCheck>();     // 6. non-finite state or energy jump fails the step

@@ -103,9 +103,10 @@ struct Trial {
 StepStatus MomentumCorrection::run(Access<reads, writes> registry, const StepContext& ctx) {
   registry.view<const SubspaceModel, UnifiedSystem, const StepForces, const FemModel>(kAwakeOnly).each(
       [&](Entity, const SubspaceModel& model, UnifiedSystem& sys, const StepForces& forces, const FemModel& fem) {
-        if (!model.conserve_angular_momentum || !forces.contacts.empty()) return;
+        if (!model.conserve_angular_momentum) return;
         if (!sys.solution.allFinite()) return;  // the state update reports it
         const double h = ctx.h;
+        const bool contact_step = !forces.contacts.empty();
         thread_local std::vector<DomainRef> domains;
         thread_local Trial t;  // per-thread scratch: a warm step allocates nothing
         gather_domains(registry, model, *model.partition, domains);
@@ -115,27 +116,40 @@ StepStatus MomentumCorrection::run(Access<reads, writes> registry, const StepCon
         for (std::size_t i = 0; i < domains.size(); ++i) t.domains[i].bind_scratch(&t.frames[i], &t.reduced[i]);
         const Vec3 c0 = domains_centre_of_mass(domains);
         const Vec3 L0 = domains_angular_momentum(domains, c0);
-        const Vec3 T_ext = generalized_torque(domains, sys.external, c0);
         const bool damped = fem.damping.alpha != 0.0 || fem.damping.beta != 0.0;
+        // The torque the step's non-internal forces exert about the centre of mass. On a contact
+        // step the contact forces are fixed at the solve's velocities (ContactImpulses), so
+        // every velocity-dependent term is taken there: F_ext − D̃Q′ − h K_c Q′ is, contact by
+        // contact, the force f_k sent to Bullet, whose torque about c₀ is (x₀ − c₀) × f_k (G_k's
+        // arm); the rigid body takes −f_k at x₀, so the pair exchanges angular momentum exactly.
+        // The damping of the correction's own spin (α M̃ δω) is then left out of the target.
+        Vec3 T_fixed = generalized_torque(domains, sys.external, c0);
+        if (contact_step) {
+          t.DQ.noalias() = sys.damping * sys.solution;
+          T_fixed -= generalized_torque(domains, t.DQ, c0);
+          if (sys.contact_stiffness.rows() == sys.solution.size()) {
+            t.DQ.noalias() = sys.contact_stiffness * sys.solution;
+            T_fixed -= h * generalized_torque(domains, t.DQ, c0);
+          }
+        }
         Mat3 I;
         domains_angular_momentum(domains, sys.solution, c0, &I);
-        // δω = α n with n = I⁻¹L̂ (the rigid spin that adds momentum along L); f(α) is |L| after
-        // the state update minus |L(t) + h T(F_ext − D̃Q)|, Q = Q' + C δω.
         const CommonMotion motion = step_motion(model, sys);
         const BodyMotion start = motion == CommonMotion::AboutPrediction ? body_motion(domains) : BodyMotion{};
-        Vec3 n = Vec3::Zero();
         t.arms.resize(domains.size());
         for (std::size_t i = 0; i < domains.size(); ++i) t.arms[i] = domains[i].frame->c - c0;
-        auto f = [&](double alpha) {
-          const Vec3 dw = alpha * n;
+        // The body's angular momentum about its centre of mass after the state update with the
+        // common spin δω added (Q = Q′ + C δω), and the target it should equal.
+        Vec3 target = Vec3::Zero();
+        auto L_after = [&](const Vec3& dw) {
           t.Q = sys.solution;
           for (std::size_t i = 0; i < domains.size(); ++i) {
             const DomainRef& d = domains[i];
             t.Q.segment<3>(d.offset + d.r) += dw.cross(t.arms[i]);
             t.Q.segment<3>(d.offset + d.r + 3) += dw;
           }
-          Vec3 target = L0 + h * T_ext;
-          if (damped) {
+          target = L0 + h * T_fixed;
+          if (damped && !contact_step) {
             t.DQ.noalias() = sys.damping * t.Q;
             target -= h * generalized_torque(domains, t.DQ, c0);
           }
@@ -145,14 +159,11 @@ StepStatus MomentumCorrection::run(Access<reads, writes> registry, const StepCon
             t.reduced[i].qd = domains[i].reduced->qd;
           }
           advance_domains(t.domains, t.Q, h, motion, StateWrite::scratch(), &start);
-          const Vec3 L = domains_angular_momentum(t.domains, domains_centre_of_mass(t.domains));
-          if (n == Vec3::Zero()) n = I.ldlt().solve(target.normalized());
-          return L.norm() - target.norm();
+          return domains_angular_momentum(t.domains, domains_centre_of_mass(t.domains));
         };
-        const double scale = L0.norm();
-        if (!(scale > 0.0)) return;  // nothing spins: nothing to keep
-        double a0 = 0.0, f0 = f(0.0);
-        if (!std::isfinite(f0) || !n.allFinite()) return;
+        const Vec3 L_solve = L_after(Vec3::Zero());
+        const double scale = std::max({L0.norm(), target.norm(), L_solve.norm()});
+        if (!(scale > 0.0) || !L_solve.allFinite()) return;  // nothing spins: nothing to keep
         // The spin δω is an impulse spread over the step, so its velocity field δω × a is taken
         // with the arms a at the step's midpoint: halfway between the centres at the start and
         // where the step leaves them. Measured on the bar (10 rad/s, h = 1/60), time-averaged
@@ -163,8 +174,30 @@ StepStatus MomentumCorrection::run(Access<reads, writes> registry, const StepCon
           const Vec3 c1 = domains_centre_of_mass(t.domains);
           for (std::size_t i = 0; i < domains.size(); ++i) t.arms[i] = 0.5 * (t.arms[i] + (t.frames[i].c - c1));
         }
+        const Eigen::LDLT<Mat3> I_ldlt(I);
+        // The whole vector on a contact step and on a slow turn; |L| alone on a fast one, where
+        // the restored tilt feeds the solve's two-step oscillation (measured: see the header).
+        constexpr double kVectorTurn = 0.02;  // h|ω̄|, rad a step
+        const Vec3 w_body = I_ldlt.solve(L0);
+        if (contact_step || h * w_body.norm() <= kVectorTurn) {
+          // Newton on δω with the inertia as its Jacobian (exact up to the frames' O(h|ω|) turn).
+          Vec3 dw = Vec3::Zero(), res = L_solve - target;
+          for (int it = 0; it < 8 && res.norm() > 1e-15 * scale; ++it) {
+            dw -= I_ldlt.solve(res);
+            res = L_after(dw) - target;
+          }
+          if (!res.allFinite() || res.norm() > 1e-9 * scale) return;  // not converged: leave Q′
+          sys.solution = t.Q;
+          return;
+        }
+        // δω = α n with n = I⁻¹L̂ (the rigid spin that adds momentum along L); f(α) is |L| after
+        // the state update minus |L(t) + h T(F_ext − D̃Q)|.
+        const Vec3 n = I_ldlt.solve(target.normalized());
+        if (!n.allFinite()) return;
+        auto f = [&](double alpha) { return L_after(alpha * n).norm() - target.norm(); };
         // |L| is linear in α up to the O(h|ω|) turn of the frames: L̂·(I n) = 1 gives the first
         // guess, secant steps the rest (two or three to round-off).
+        double a0 = 0.0, f0 = L_solve.norm() - target.norm();
         double a1 = -f0, f1 = f(a1);
         for (int it = 0; it < 8 && std::abs(f1) > 1e-15 * scale && f1 != f0; ++it) {
           const double a2 = a1 - f1 * (a1 - a0) / (f1 - f0);

@@ -11,12 +11,19 @@
 // internal: their torque vanishes). L is measured exactly (deformed inertia and the
 // deformation–rotation coupling, whatever inertia model the solve uses); the frames' turn with
 // δω makes α a scalar root, found by secant steps to round-off.
-// Only the magnitude is restored; the direction is the solve's. Restoring the whole vector
-// (a 3 × 3 solve for δω) injects spin about the body's axis of least inertia whenever the
-// solve tilts L, and the next solve answers it with the opposite spin, larger: on the same bar
-// the twirl grew 3× a step and the bar blew up within 10 steps.
-// It stands aside on a step with contacts (their impulses and the reactions sent to Bullet come
-// from the solve's velocities), and for bodies with pins or the two-step baseline (set at load).
+// Only the magnitude is restored on a fast turn; the direction is the solve's. Restoring the
+// whole vector (a 3 × 3 Newton solve for δω) injects spin about the body's axis of least inertia
+// whenever the solve tilts L, and the next solve answers it with the opposite spin, larger: on
+// the same bar at 10 rad/s the twirl grew every step and the energy rose 38% in 1 s (stable up
+// to 7 rad/s, h|ω̄| = 0.117). The whole vector is restored where the magnitude cannot do:
+//  * on a contact step: the contact forces were fixed at Q′ (ContactImpulses) and their torque
+//    about the centre of mass, (x₀ − c) × f at the arm where the rigid body takes −f, joins the
+//    target, so the pair exchanges angular momentum exactly (a body hit at rest has no direction
+//    a magnitude could keep);
+//  * on a slow turn, h|ω̄| ≤ 0.02, where the angular momentum is mostly the vibration's and the
+//    solve tilts it (after a central hit: 3e-3 rad a step).
+// It stands aside for bodies with pins (their reactions are not known) and for the two-step
+// baseline (set at load).
 #pragma once
 #include <vector>
 
@@ -56,7 +63,7 @@ BodyMotion body_motion(const std::vector<DomainRef>& domains, const VecX& Q);
 /// Torque about `p` of a generalized force F over the unified vector: Σ_i τ_i + (c_i − p) × f_i.
 Vec3 generalized_torque(const std::vector<DomainRef>& domains, const VecX& F, const Vec3& p);
 
-// reads: SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState · writes: UnifiedSystem
+// reads: SubspaceModel, StepForces (fixed contact forces), FemModel, the domains · writes: UnifiedSystem
 struct MomentumCorrection {
   static constexpr std::string_view name = "momentum_correction";
   using reads = Reads<SubspaceModel, StepForces, FemModel, RigidFrame, ReducedState, Basis, SandwichTerms, DomainForces,

@@ -151,9 +151,10 @@ TEST(Contact, SphereHittingAFreeBodyConservesMomentum) {
 }
 
 // Momentum of the bar and the sphere, linear and angular about a fixed point q, which the hit
-// should only exchange. Linear momentum is kept to round-off. Angular momentum is reported, not
-// asserted: issue 16 asks for 1e-9 on a frictionless central hit and this measures 4e-5 (the
-// correction of the bar's spin stands aside on contact steps; where the rest leaks is open).
+// should only exchange. The contact impulses are fixed at the solve's velocities and the bar's
+// angular momentum correction counts their torque (x₀ − c) × f, the arm at which the sphere takes
+// −f (ContactImpulses, MomentumCorrection); before, the correction stood aside on contact steps
+// and the central hit leaked 4.0e-5 of |L|, the off-centre one 2.5e-4.
 struct HitMomentum {
   double p_drift = 0, L_drift = 0;
   int contact_steps = 0;
@@ -209,6 +210,10 @@ TEST(Contact, SphereHitKeepsLinearMomentumAndReportsAngular) {
   EXPECT_GT(off.contact_steps, 0);
   EXPECT_LT(central.p_drift, 1e-12);
   EXPECT_LT(off.p_drift, 1e-12);
+  EXPECT_LT(central.L_drift, 1e-9);
+  // Off-centre the bar leaves spinning at a few rad/s, where the correction keeps |L| alone (the
+  // solve's tilt of L stays): reported, and bounded where it measured 3.6e-7.
+  EXPECT_LT(off.L_drift, 2e-6);
 }
 
 // A block on a plane tilted by θ about y, with μ = 0.5·1.0 (friction angle 26.6°): R_y(θ) takes

@@ -220,6 +220,20 @@ TEST(Rotation, SpinningFreeBarKeepsItsSpin) {
   report("  two-step baseline (uncorrected)", two, tw);
 }
 
+// A slow turn (h|ω| = 0.017, under the correction's 0.02 bound) keeps the whole vector L, not
+// only its length: with |L| alone the solve tilted it by 3.2e-6 rad over the second.
+TEST(Rotation, SlowSpinKeepsTheDirectionOfL) {
+  SpinSpec s;
+  s.omega = 1.0;
+  const SpinResult r = spin(s);
+  report("3 domains × 20 modes, slow spin", s, r);
+  ASSERT_TRUE(r.ok) << r.message;
+  EXPECT_LT(r.L_drift, 1e-12);
+  EXPECT_LT(r.L_turn, 1e-12);
+  EXPECT_LT(r.energy_change, 0.01);
+  EXPECT_LT(r.p_drift, 1e-9);
+}
+
 TEST(Rotation, FastSpinAtHalfStep) {
   // 40 rad/s is 38° a step at h = 1/60, where the one linearised step still blows up (see the
   // closing note of issue 16); at h = 1/120 it holds. Physics predicts 0.968.
