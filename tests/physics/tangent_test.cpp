@@ -255,5 +255,85 @@ TEST(Tangent, NewtonConvergesQuadraticallyWithTheFullTangent) {
   EXPECT_GT(sym[1], 0.1 * sym[0]);
 }
 
+// Contacts in the full tangent: the linearised spring Gᵀkₙnnᵀ G and the contact force turning
+// with its domain's frame (∂Gᵀ/∂Q f), against finite differences of Gᵀ f(x(Q)) at three
+// penetrating vertices, one per domain, each pressed by a spring along its own normal. A step
+// with contacts keeps the paper's start-linearised symmetric terms (unified_assembly), so the
+// full terms are forced on here: this checks them, not the step that stands aside. Isolated as
+// (with contacts) − (without) in both the analytic matrix and the differences.
+TEST(Tangent, ContactTermsOfTheFullTangentMatchFiniteDifferences) {
+  Fixture f = spun_bar(InertiaModel::Paper, TangentModel::Full);
+  ASSERT_TRUE(f.model);
+  const int N = f.model->dimension;
+  const PartitionData& part = *f.model->partition;
+  const Mat3X x = f.world->positions(0);
+  f.forces->point.clear();
+  std::vector<VertexContact> contacts;
+  const Vec3 normals[3] = {Vec3(0.2, 0.1, 1.0).normalized(), Vec3(-0.5, 0.8, 0.3).normalized(), Vec3(0.0, -1.0, 0.4).normalized()};
+  for (int want = 0; want < 3; ++want) {
+    int v = 0;
+    while (part.domain_of_vertex[v] != want) ++v;
+    v += 3 * want;  // not the domain's first vertex
+    while (part.domain_of_vertex[v] != want) ++v;
+    VertexContact c;
+    c.vertex = v;
+    c.domain = want;
+    c.local = part.local_index[v];
+    c.normal = normals[want];
+    c.depth = 4e-3;
+    c.x0 = x.col(v) + Vec3(1e-3, -2e-3, 5e-4);  // off the vertex: the spring's point is not where it is now
+    c.kn = 3e4 * (want + 1);
+    contacts.push_back(c);
+  }
+  // F and K̃ of the elastic, coupling and contact terms at the state displaced by δ, the full
+  // terms forced (the Newton-iteration path: explicit terms and the contact flag left alone).
+  auto assemble = [&](const VecX& delta, bool with_contacts, MatX* K) {
+    f.restore();
+    advance_domains(f.domains, delta, 1.0, CommonMotion::None, StateWrite(f.owner().key<RigidFrame>(), f.owner().key<ReducedState>()));
+    for (const DomainRef& d : f.domains)
+      compute_local_positions(f.model->assembly->rest_x, *d.info, *d.basis, d.reduced->q, f.forces_of(d).local_positions);
+    evaluate_domain_elasticity(*f.model, f.domains, true, false, f.owner().key<DomainForces>());
+    evaluate_coupling(*f.model, f.domains, true, false, *f.sys);
+    f.forces->contacts = with_contacts ? contacts : std::vector<VertexContact>{};
+    f.sys->newton_iterations = 1;
+    f.sys->full_step = true;
+    assemble_force_and_stiffness(*f.model, f.domains, *f.forces, Vec3::Zero(), true, *f.sys);
+    VecX F = f.sys->force;
+    if (K) *K = f.sys->stiffness;
+    f.restore();
+    return F;
+  };
+  MatX Kw, Ko;
+  assemble(VecX::Zero(N), true, &Kw);
+  assemble(VecX::Zero(N), false, &Ko);
+  const MatX K = Kw - Ko;
+  MatX fd(N, N);
+  // The contact part is a small difference of large totals: at 1e-6 round-off dominates (3.5e-7),
+  // at 1e-3 truncation (3.8e-8); 1e-4 and 3e-4 both give 3.4e-9.
+  const double eps = 1e-4;
+  for (int j = 0; j < N; ++j) {
+    VecX d = VecX::Zero(N);
+    d[j] = eps;
+    const VecX Fp = assemble(d, true, nullptr) - assemble(d, false, nullptr);
+    const VecX Fm = assemble(-d, true, nullptr) - assemble(-d, false, nullptr);
+    fd.col(j) = -(Fp - Fm) / (2 * eps);
+  }
+  const double err = worst_block_error(f, fd, K, 1e-6 * K.norm());
+  // Without the contact force's turn with the frame (the spring alone, as a contact step has it).
+  MatX spring = MatX::Zero(N, N);
+  for (const VertexContact& c : contacts) {
+    const DomainRef& d = f.domains[static_cast<std::size_t>(c.domain)];
+    Eigen::Matrix<double, 3, Eigen::Dynamic> G = Eigen::Matrix<double, 3, Eigen::Dynamic>::Zero(3, d.nq);
+    const Vec3 local = rest_local(f.model->assembly->rest_x, *d.info, c.vertex) + d.basis->U.middleRows<3>(3 * c.local) * d.reduced->q;
+    velocity_map(d, c.local, local, G);
+    spring.block(d.offset, d.offset, d.nq, d.nq) += G.transpose() * (c.kn * c.normal * c.normal.transpose()) * G;
+  }
+  const double spring_err = worst_block_error(f, fd, spring, 1e-6 * K.norm());
+  std::printf("contact terms of the full tangent vs FD: worst block %.2e (the spring alone: %.2e); ‖K_contact‖ = %.3e\n",
+              err, spring_err, K.norm());
+  EXPECT_LT(err, 1e-7);
+  EXPECT_GT(spring_err, 100 * err);  // the turning force is there and measured
+}
+
 }  // namespace
 }  // namespace quilt
