@@ -228,6 +228,10 @@ Status read_solver(Table& t, WorldSettings& s) {
   QUILT_TRY(growth, t.number("max_energy_growth", s.max_energy_growth));
   if (!(growth >= 0)) return t.error(*t.find("max_energy_growth"), "max_energy_growth", "must be non-negative (0 disables the check)");
   s.max_energy_growth = growth;
+  QUILT_TRY(turn, t.number("max_turn", s.max_turn));
+  if (!(turn >= 0) || !std::isfinite(turn))
+    return t.error(*t.find("max_turn"), "max_turn", "must be a non-negative angle in radians (0 never substeps)");
+  s.max_turn = turn;
   return t.check_unknown();
 }
 

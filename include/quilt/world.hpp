@@ -62,6 +62,7 @@ struct WorldStats {
   std::int64_t newton_iterations = 0;  ///< summed over bodies and successful steps
   std::int64_t level_switches = 0;     ///< detail levels changed (World::set_level, policy, events)
   std::int64_t deferred_level_steps = 0;  ///< steps a coarser level waited for its dropped modes to calm
+  std::int64_t spin_substeps = 0;  ///< substeps beyond one per step, taken for fast spins ([solver] max_turn)
 };
 
 /// One detail level of a body ([body.budget] levels): what its budget chose and predicts.

@@ -65,6 +65,9 @@ struct WorldSettings {
   /// Largest energy gain in one step, relative to the body's energy, beyond the work of
   /// external forces; a step that gains more fails as unstable.  [solver] max_energy_growth (0: off)
   double max_energy_growth = 0.5;
+  /// Largest turn of a free body's common rotation in one step, rad: a step in which a body spins
+  /// faster is taken as k = ⌈h|ω̄|/max_turn⌉ substeps of h/k (at most 8). [solver] max_turn (0: never)
+  double max_turn = 0.2;
   ReconstructMode reconstruct = ReconstructMode::Surface;  ///< [simulation] reconstruct = "probes" | "surface" | "all"
   BodyParallelism parallel = BodyParallelism::Auto;  ///< [simulation] parallel = "auto" | "bodies" | "domains"
   SparseBackend linear_solver = SparseBackend::Auto;  ///< [solver] linear_solver = "auto" | "cholmod" | "ldlt"

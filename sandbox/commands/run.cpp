@@ -122,6 +122,9 @@ void add_run_command(CLI::App& app, int& exit_code) {
     if (stats.clamped_steps > 0)
       std::fprintf(stderr, "note: invertibility clamp active in %lld of %lld steps\n",
                    static_cast<long long>(stats.clamped_steps), static_cast<long long>(stats.steps));
+    if (stats.spin_substeps > 0)
+      std::fprintf(stderr, "note: %lld extra substeps for fast spins ([solver] max_turn = %g rad a step)\n",
+                   static_cast<long long>(stats.spin_substeps), world->settings().max_turn);
     if (stats.contact_overflow_steps > 0)
       std::fprintf(stderr, "note: contacts outgrew the capacity reserved at creation in %lld of %lld steps (each allocated)\n",
                    static_cast<long long>(stats.contact_overflow_steps), static_cast<long long>(stats.steps));

@@ -41,6 +41,7 @@
 #include "systems/world/body_cut.hpp"
 #include "systems/world/budget_search.hpp"
 #include "systems/world/detail_levels.hpp"
+#include "systems/world/spin_substeps.hpp"
 
 namespace quilt {
 namespace {
@@ -82,6 +83,9 @@ struct World::Impl {
     std::vector<ReducedState> reduced;
   };
   std::vector<Snapshot> snapshot;
+  // A fast spin's substeps: each body's user forces, and the rigid poses to roll back to.
+  std::vector<std::vector<VertexForce>> pending_copy;
+  std::vector<RigidPose> rigid_copy;
 
   // Body handles: BodyId = slot | generation << kSlotBits. The live bodies are `bodies`,
   // `names` and `ids` in creation order (the order of state(), probe_samples(), ...); a slot
@@ -296,9 +300,35 @@ StepStatus World::step() {
   }
 
   // A world the game steps itself: its bodies' orientations as quilt's own step leaves them.
-  if (RigidScenery* rs = w.registry.try_context<RigidScenery>(); rs && rs->world) rs->world->canonicalize_orientations();
-  StepContext ctx{w.settings.dt, w.stats.steps, w.time};
-  StepStatus status = w.scheduler.run_step(w.registry, ctx);
+  RigidWorld* rigid = nullptr;
+  if (RigidScenery* rs = w.registry.try_context<RigidScenery>(); rs && rs->world) rigid = rs->world.get();
+  if (rigid) rigid->canonicalize_orientations();
+  // A fast spin takes substeps (systems/world/spin_substeps.hpp); each sees the step's user
+  // forces again, and a failed one rolls the rigid bodies back too (RigidDynamics has stepped
+  // them in the substeps before it).
+  const int substeps = spin_substeps(w.registry, w.bodies, w.settings.dt, w.settings.max_turn);
+  StepStatus status;
+  if (substeps == 1) {
+    StepContext ctx{w.settings.dt, w.stats.steps, w.time};
+    status = w.scheduler.run_step(w.registry, ctx);
+  } else {
+    w.pending_copy.resize(w.bodies.size());
+    for (std::size_t i = 0; i < w.bodies.size(); ++i) w.pending_copy[i] = w.registry.get<UserForces>(w.bodies[i]).pending;
+    w.rigid_copy.clear();
+    if (rigid)
+      for (int i = 0; i < rigid->body_count(); ++i) w.rigid_copy.push_back(rigid->alive(i) ? rigid->pose(i) : RigidPose{});
+    const double h = w.settings.dt / substeps;
+    for (int k = 0; k < substeps && !status.failed(); ++k) {
+      if (k > 0)
+        for (std::size_t i = 0; i < w.bodies.size(); ++i) w.registry.get<UserForces>(w.bodies[i]).pending = w.pending_copy[i];
+      StepContext ctx{h, w.stats.steps, w.time + k * h};
+      status = w.scheduler.run_step(w.registry, ctx);
+    }
+    if (status.failed() && rigid)
+      for (int i = 0; i < static_cast<int>(w.rigid_copy.size()); ++i)
+        if (rigid->alive(i)) rigid->set_pose(i, w.rigid_copy[static_cast<std::size_t>(i)]);
+    if (!status.failed()) w.stats.spin_substeps += substeps - 1;
+  }
   for (Impl::HeldForce& f : w.held) f.remaining -= w.settings.dt;
   std::erase_if(w.held, [&](const Impl::HeldForce& f) { return f.remaining <= 0.5 * w.settings.dt || w.pos(f.body) < 0; });
   int newton = 0;

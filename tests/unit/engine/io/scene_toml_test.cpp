@@ -398,6 +398,19 @@ TEST(SceneToml, DomainsDefaultToMultidomainAndSubspaceParses) {
   }
 }
 
+TEST(SceneToml, MaxTurnParsesAndRefusesANegativeAngle) {
+  {
+    auto s = parse_scene(scene() + "[solver]\nmax_turn = 0.1\n", "s.toml", {});
+    ASSERT_TRUE(s.ok()) << s.error().to_string();
+    EXPECT_DOUBLE_EQ(s->settings.max_turn, 0.1);
+    auto d = parse_scene(scene(), "s.toml", {});
+    ASSERT_TRUE(d.ok());
+    EXPECT_DOUBLE_EQ(d->settings.max_turn, 0.2);
+  }
+  const std::string text = scene() + "[solver]\nmax_turn = -0.5\n";
+  expect_error(text, {}, line_with(text, "max_turn"), "solver.max_turn", "must be a non-negative angle");
+}
+
 TEST(SceneToml, UnknownLinearSolver) {
   const std::string text = scene() + "[solver]\nlinear_solver = \"umfpack\"\n";
   expect_error(text, {}, line_with(text, "linear_solver"), "solver.linear_solver",
