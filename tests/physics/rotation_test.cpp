@@ -305,6 +305,14 @@ TEST(Rotation, SpinningFreeBarWithCubatureKeepsItsSpin) {
     const SpinResult r = spin(s);
     report(ic == InterfaceCubature::Uniform ? "domain + uniform interface cubature" : "domain + non-uniform interface cubature", s, r);
     expect_kept(s, r, 0.99, 0.1);
+    // At 40 rad/s in substeps, as with exact forces (FastSpinTakesSubsteps).
+    s.omega = 40.0;
+    const SpinResult f = spin(s);
+    report("  the same at 40 rad/s", s, f);
+    ASSERT_TRUE(f.ok) << f.message;
+    EXPECT_GE(f.rate_ratio, 0.95);
+    EXPECT_LT(f.L_drift, 1e-9);
+    EXPECT_LT(f.energy_change, 0.015);
   }
 }
 
