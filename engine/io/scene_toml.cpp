@@ -708,9 +708,12 @@ Status read_body(Table& t, const std::filesystem::path& scene_dir, const LoadLim
     return t.error(*t.find("method"), "method", "method \"subspace\" simulates the body as one domain; remove [" + t.key("domains") + "] or use \"multidomain\"");
   QUILT_TRY(coupling, t.table("coupling"));
   if (coupling) {
-    QUILT_TRY(ks, coupling->number("spring_stiffness", b.spring_stiffness));
-    if (!(ks > 0)) return coupling->error(*coupling->find("spring_stiffness"), "spring_stiffness", "must be positive (N/m)");
-    b.spring_stiffness = ks;
+    // Absent, it stays unset (method springs requires it, below); given, it must be positive.
+    if (coupling->has("spring_stiffness")) {
+      QUILT_TRY(ks, coupling->number("spring_stiffness", b.spring_stiffness));
+      if (!(ks > 0)) return coupling->error(*coupling->find("spring_stiffness"), "spring_stiffness", "must be positive (N/m)");
+      b.spring_stiffness = ks;
+    }
     QUILT_TRY_STATUS(coupling->check_unknown());
   }
   QUILT_TRY(cub, t.table("cubature"));

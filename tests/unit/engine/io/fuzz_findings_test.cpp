@@ -4,6 +4,7 @@
 // against the undefined behaviour that the fuzzers stopped on.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -89,6 +90,30 @@ TEST(FuzzFindings, InvalidUtf8IsRefusedBeforeParsing) {
                         "/tmp/fuzz_findings/scene.toml");
   ASSERT_TRUE(ok.ok()) << ok.error().to_string();
   EXPECT_EQ(ok->bodies[0].probes[0].name, "tip \xc3\xa9\xe2\x82\xac\xf0\x9f\x98\x80");
+}
+
+// fuzz_scene: a [body.coupling] table without spring_stiffness took the default 0, failed the
+// positivity check and built its error from the missing key's (null) value: undefined
+// behaviour. The key is checked only when given; other keys in the table are refused by name,
+// a non-positive one by its line, and method springs still asks for it.
+TEST(FuzzFindings, CouplingTableWithoutSpringStiffness) {
+  const std::string multi = kScene + "[body.domains]\nmethod = \"planes\"\nplanes = [[1, 0, 0, 0.5]]\n";
+  auto other = parse_scene(multi + "[body.coupling]\ndomain = \"optimized\"\n", "/tmp/fuzz_findings/scene.toml");
+  ASSERT_FALSE(other.ok());
+  EXPECT_EQ(other.error().key, "body.beam.coupling.domain") << other.error().to_string();
+  auto empty = parse_scene(multi + "[body.coupling]\n", "/tmp/fuzz_findings/scene.toml");
+  EXPECT_TRUE(empty.ok()) << empty.error().to_string();
+  const std::string zero = multi + "[body.coupling]\nspring_stiffness = 0\n";
+  auto z = parse_scene(zero, "/tmp/fuzz_findings/scene.toml");
+  ASSERT_FALSE(z.ok());
+  EXPECT_EQ(z.error().line, std::count(zero.begin(), zero.begin() + static_cast<long>(zero.find("spring_stiffness")), '\n') + 1)
+      << z.error().to_string();
+  EXPECT_NE(z.error().message.find("must be positive"), std::string::npos) << z.error().to_string();
+  std::string with_springs = multi + "[body.coupling]\n";
+  with_springs.replace(with_springs.find("name = \"beam\"\n"), 14, "name = \"beam\"\nmethod = \"springs\"\n");
+  auto springs = parse_scene(with_springs, "/tmp/fuzz_findings/scene.toml");
+  ASSERT_FALSE(springs.ok());
+  EXPECT_NE(springs.error().message.find("needs"), std::string::npos) << springs.error().to_string();
 }
 
 // Found reading the Gmsh reader for fuzz_mesh_loaders: node tags at both ends of the 64-bit
