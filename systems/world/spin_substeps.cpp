@@ -10,10 +10,10 @@
 
 namespace quilt {
 
-int spin_substeps(Registry& registry, const std::vector<Entity>& bodies, double h, double max_turn) {
+int spin_substeps(Registry& registry, const std::vector<Entity>& bodies, double h, double max_turn,
+                  std::vector<DomainRef>& domains) {
   if (!(max_turn > 0.0) || !(h > 0.0)) return 1;
   double turn = 0.0;
-  thread_local std::vector<DomainRef> domains;  // scratch: a warm step allocates nothing
   for (Entity e : bodies) {
     const SubspaceModel* m = registry.try_get<SubspaceModel>(e);
     if (!m || m->common_motion == CommonMotion::None || registry.has<Asleep>(e)) continue;

@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "quilt/engine/ecs/registry.hpp"
+#include "systems/step/domain_kinematics.hpp"
 
 namespace quilt {
 
@@ -24,6 +25,8 @@ inline constexpr int kMaxSpinSubsteps = 8;
 
 /// k for this step: 1 when max_turn ≤ 0 or no awake free subspace body turns faster than
 /// max_turn / h (ω̄ = I⁻¹L of its domains, exact inertia about their centre of mass).
-int spin_substeps(Registry& registry, const std::vector<Entity>& bodies, double h, double max_turn);
+/// `domains` is the caller's scratch (kept, so a warm step allocates nothing).
+int spin_substeps(Registry& registry, const std::vector<Entity>& bodies, double h, double max_turn,
+                  std::vector<DomainRef>& domains);
 
 }  // namespace quilt

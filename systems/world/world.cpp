@@ -86,6 +86,7 @@ struct World::Impl {
   // A fast spin's substeps: each body's user forces, and the rigid poses to roll back to.
   std::vector<std::vector<VertexForce>> pending_copy;
   std::vector<RigidPose> rigid_copy;
+  std::vector<DomainRef> spin_domains;  // spin_substeps' scratch
 
   // Body handles: BodyId = slot | generation << kSlotBits. The live bodies are `bodies`,
   // `names` and `ids` in creation order (the order of state(), probe_samples(), ...); a slot
@@ -306,7 +307,7 @@ StepStatus World::step() {
   // A fast spin takes substeps (systems/world/spin_substeps.hpp); each sees the step's user
   // forces again, and a failed one rolls the rigid bodies back too (RigidDynamics has stepped
   // them in the substeps before it).
-  const int substeps = spin_substeps(w.registry, w.bodies, w.settings.dt, w.settings.max_turn);
+  const int substeps = spin_substeps(w.registry, w.bodies, w.settings.dt, w.settings.max_turn, w.spin_domains);
   StepStatus status;
   if (substeps == 1) {
     StepContext ctx{w.settings.dt, w.stats.steps, w.time};
