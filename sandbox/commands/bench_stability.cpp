@@ -77,6 +77,7 @@ struct BeamSpec {
   InertiaModel inertia = InertiaModel::Paper;
   TangentModel tangent = TangentModel::Auto;
   AngularMomentum momentum = AngularMomentum::Conserve;
+  double max_turn = WorldSettings{}.max_turn;  ///< [solver] max_turn (0: one step of h, whatever the spin)
   Vec3 angular_velocity = Vec3::Zero();
   std::string bake_dir;
 };
@@ -91,6 +92,7 @@ SceneDesc make_scene(const BeamSpec& s) {
   scene.settings.inertia = s.inertia;
   scene.settings.tangent = s.tangent;
   scene.settings.angular_momentum = s.momentum;
+  scene.settings.max_turn = s.max_turn;
   scene.settings.reconstruct = ReconstructMode::Probes;  // positions() reconstructs on demand
   BodyDesc b;
   b.name = "beam";
@@ -515,6 +517,9 @@ int run_stability(const StabilityOpts& o) {
     SpinRow rref = run_spin(*wref, "full h/16 (reference)", w, spin_steps, ref_sub, h_spin, tref);
     compare_spin(rref, tref, tref, base.size.x());
     spin.push_back(rref);
+    // Each variant takes one step of h (max_turn = 0), so the rows compare the schemes; the
+    // default row takes the substeps a fast spin gets by default, and the row after it shows
+    // the default scheme in one step.
     struct Variant {
       std::string name;
       BodyMethod method;
@@ -522,6 +527,7 @@ int run_stability(const StabilityOpts& o) {
       InertiaModel inertia;
       TangentModel tangent;
       AngularMomentum momentum;
+      double max_turn = 0.0;
     };
     const auto P = InertiaModel::Paper;
     const auto Sym = TangentModel::Symmetric, Full = TangentModel::Full;
@@ -533,11 +539,13 @@ int run_stability(const StabilityOpts& o) {
         {"multidomain exact inertia (paper)", BodyMethod::Multidomain, 1, InertiaModel::Exact, Sym, Solver},
         {"multidomain full tangent", BodyMethod::Multidomain, 1, P, Full, Solver},
         {"multidomain full tangent 3 Newton", BodyMethod::Multidomain, 3, P, Full, Solver},
-        {"multidomain default (full tangent + |L| kept)", BodyMethod::Multidomain, 1, P, Full, Keep}};
+        {"multidomain default (full tangent + |L| kept, substeps)", BodyMethod::Multidomain, 1, P, Full, Keep,
+         WorldSettings{}.max_turn},
+        {"multidomain default in one step (max_turn = 0)", BodyMethod::Multidomain, 1, P, Full, Keep}};
     for (const auto& v : variants) {
       BeamSpec s = base;
       s.method = v.method, s.newton_iterations = v.newton, s.inertia = v.inertia, s.tag = "spin_" + method_name(v.method);
-      s.tangent = v.tangent, s.momentum = v.momentum;
+      s.tangent = v.tangent, s.momentum = v.momentum, s.max_turn = v.max_turn;
       auto world = build(s);
       Trace tr;
       SpinRow r = run_spin(*world, v.name, w, spin_steps, 1, h_spin, tr);
