@@ -539,7 +539,7 @@ int run_stability(const StabilityOpts& o) {
         {"multidomain exact inertia (paper)", BodyMethod::Multidomain, 1, InertiaModel::Exact, Sym, Solver},
         {"multidomain full tangent", BodyMethod::Multidomain, 1, P, Full, Solver},
         {"multidomain full tangent 3 Newton", BodyMethod::Multidomain, 3, P, Full, Solver},
-        {"multidomain default (full tangent + |L| kept, substeps)", BodyMethod::Multidomain, 1, P, Full, Keep,
+        {"multidomain default (full tangent + |L| kept; substeps)", BodyMethod::Multidomain, 1, P, Full, Keep,
          WorldSettings{}.max_turn},
         {"multidomain default in one step (max_turn = 0)", BodyMethod::Multidomain, 1, P, Full, Keep}};
     for (const auto& v : variants) {
@@ -562,7 +562,7 @@ int run_stability(const StabilityOpts& o) {
     csv.precision(10);
     csv << "variant,omega,failed,fail_time,rms_length_error,max_length_error,rms_tip_error,final_length,L_ratio,reason\n";
     for (const auto& r : spin)
-      csv << r.variant << ',' << r.omega << ',' << (r.failed ? 1 : 0) << ','
+      csv << csv_safe(r.variant) << ',' << r.omega << ',' << (r.failed ? 1 : 0) << ','
           << (std::isnan(r.fail_time) ? std::string("") : fmt("%.6g", r.fail_time)) << ',' << r.rms_length_error << ','
           << r.max_length_error << ',' << r.rms_tip_error << ',' << r.final_length << ',' << r.L_ratio << ','
           << csv_safe(r.reason, "-") << '\n';
