@@ -53,6 +53,10 @@ struct SpinResult {
   double mean_stretch = 0;   ///< (tip-to-root length − rest) averaged over the last 0.5 s, m
   double static_stretch = 0; ///< the same at full-space equilibrium in the frame spinning at ω₀, m
   std::int64_t substeps = 0; ///< extra substeps the world took for the spin (WorldStats)
+  double energy_rise = 0;    ///< max (E(t) − E(0)) / E(0): how far the energy ever rose
+  double energy_end = 0;     ///< (E(1 s) − E(0)) / E(0)
+  double energy_after_transient = 0;  ///< max |E(t) − E(2h)| / E(0) over the steps after the second
+  double elastic_end = 0;    ///< elastic energy at 1 s / E(0)
   std::string message;
 };
 
@@ -125,6 +129,7 @@ SpinResult spin(const SpinSpec& spec) {
     out.static_stretch = axis(Eigen::Map<const Mat3X>(xs.data(), 3, X0.cols())).norm() - rest_length;
   }
   VecX force(3 * X0.cols());
+  double elastic = 0.0, E2 = 0.0;
   auto measure = [&](Vec3& L, Vec3& p, double& E) {
     const Mat3X x = w->positions(id), v = w->velocities(id);
     const Vec3 c = x * m / m.sum();
@@ -137,6 +142,7 @@ SpinResult spin(const SpinSpec& spec) {
     }
     const AssemblyStats st = compute_elastic_forces(fem, Eigen::Map<const VecX>(x.data(), x.size()), force);
     E = kinetic + st.energy;
+    elastic = st.energy;
   };
   Vec3 L0, p0;
   double E0;
@@ -166,6 +172,13 @@ SpinResult spin(const SpinSpec& spec) {
     out.L_turn = std::max(out.L_turn, std::acos(std::clamp(L.normalized().dot(L0.normalized()), -1.0, 1.0)));
     out.p_drift = std::max(out.p_drift, (p - p0).norm());
     out.energy_change = std::max(out.energy_change, std::abs(E - E0) / E0);
+    out.energy_rise = std::max(out.energy_rise, (E - E0) / E0);
+    if (s == 2) E2 = E;
+    if (s > 2) out.energy_after_transient = std::max(out.energy_after_transient, std::abs(E - E2) / E0);
+    if (s == steps) {
+      out.energy_end = (E - E0) / E0;
+      out.elastic_end = elastic / E0;
+    }
   }
   out.rate_ratio = (angle - angle_mark) / (window * spec.h) / spec.omega;
   out.mean_stretch = stretch_sum / (steps - late);
@@ -256,12 +269,19 @@ TEST(Rotation, FastSpinTakesSubsteps) {
   EXPECT_LE(r.rate_ratio, 1.0);
   EXPECT_LT(r.L_drift, 1e-9);
   EXPECT_LT(r.p_drift, 1e-9);
-  // Energy and stretch are the 20-mode model's own at this spin, not the stepping's: with 4, 6
-  // and 8 substeps the energy moves by at most 1.28%, 1.29%, 1.29% of its start and the stretch
-  // is −12.4%, −12.9%, −13.0% of the full mesh's steady state (2 substeps: 0.79%, −4.1%, by
-  // backward Euler's damping of the oscillation); with 40 modes −3.0% and 1.47%. The 1%
-  // and 10% are not met here; these bounds hold the measured values.
-  EXPECT_LT(r.energy_change, 0.015);
+  // The energy never rises. It drops once, in the first two steps, by the energy of the stretch
+  // vibration the spin-up from the unstretched bar sets off, which backward Euler damps out
+  // (h ω_axial > 1 even at h/8): for a linear rod spun at constant L that energy is the steady
+  // state's elastic energy U* (the centrifugal work ½ω²ΔI is 2U*, of which U* stays stored). Measured:
+  // −1.28% of E(0) against U* = 1.25% (one domain: −0.590% against 0.576%), 1.26% of it in the
+  // first step; after the second the energy holds to 1e-5 of E(0), with 4, 6 or 8 substeps alike.
+  EXPECT_LT(r.energy_rise, 1e-6);
+  EXPECT_NEAR(-r.energy_end / r.elastic_end, 1.0, 0.1);
+  EXPECT_LT(r.energy_after_transient, 1e-4);
+  std::printf("energy: rise %.1e, at 1 s %+.4f, elastic at 1 s %.4f (ratio %.3f), after the second step within %.1e of E(0)\n",
+              r.energy_rise, r.energy_end, r.elastic_end, -r.energy_end / r.elastic_end, r.energy_after_transient);
+  // The stretch is the 20-mode model's own: −12.4%, −12.9%, −13.0% of the full mesh's steady state
+  // with 4, 6 and 8 substeps (40 modes: −3.0%); the 10% is not met with 20 modes here.
   EXPECT_NEAR(r.mean_stretch, r.static_stretch, 0.15 * r.static_stretch);
 }
 
