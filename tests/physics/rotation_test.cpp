@@ -35,6 +35,7 @@ std::shared_ptr<const TetMesh> unstructured_bar() {
 
 struct SpinSpec {
   double omega = 10.0;  ///< rad/s about z
+  bool start_stretched = false;  ///< start at the full mesh's steady stretch instead of at rest length
   BodyMethod method = BodyMethod::Multidomain;
   int domains = 3;      ///< plane cuts along x
   double h = 1.0 / 60.0;
@@ -127,6 +128,17 @@ SpinResult spin(const SpinSpec& spec) {
     }
     const VecX& xs = st.value().x;
     out.static_stretch = axis(Eigen::Map<const Mat3X>(xs.data(), 3, X0.cols())).norm() - rest_length;
+    if (spec.start_stretched) {
+      // Spinning rigidly at the steady stretch about its own centre of mass.
+      const Eigen::Map<const Mat3X> xm(xs.data(), 3, X0.cols());
+      const Vec3 c = xm * m / m.sum();
+      VecX v(xs.size());
+      for (int k = 0; k < X0.cols(); ++k) v.segment<3>(3 * k) = Vec3(0, 0, spec.omega).cross(xm.col(k) - c);
+      if (!w->set_state(id, xs, v)) {
+        out.message = "set_state refused the stretched start";
+        return out;
+      }
+    }
   }
   VecX force(3 * X0.cols());
   double elastic = 0.0, E2 = 0.0;
@@ -280,6 +292,18 @@ TEST(Rotation, FastSpinTakesSubsteps) {
   EXPECT_LT(r.energy_after_transient, 1e-4);
   std::printf("energy: rise %.1e, at 1 s %+.4f, elastic at 1 s %.4f (ratio %.3f), after the second step within %.1e of E(0)\n",
               r.energy_rise, r.energy_end, r.elastic_end, -r.energy_end / r.elastic_end, r.energy_after_transient);
+  // Started at the full mesh's steady stretch instead (spinning rigidly there), little vibration
+  // is set off: measured, energy within 0.26% of its start, stretch −7.2%, spin 1.0031 (the
+  // inertia no longer grows), |L| 2.7e-15.
+  SpinSpec st = s;
+  st.start_stretched = true;
+  const SpinResult rs = spin(st);
+  report("  started at the steady stretch", st, rs);
+  ASSERT_TRUE(rs.ok) << rs.message;
+  EXPECT_LT(rs.energy_change, 0.01);
+  EXPECT_LT(rs.L_drift, 1e-9);
+  EXPECT_NEAR(rs.rate_ratio, 1.0, 0.01);
+  EXPECT_NEAR(rs.mean_stretch, rs.static_stretch, 0.1 * rs.static_stretch);
   // The stretch is the 20-mode model's own: −12.4%, −12.9%, −13.0% of the full mesh's steady state
   // with 4, 6 and 8 substeps (40 modes: −3.0%); the 10% is not met with 20 modes here.
   EXPECT_NEAR(r.mean_stretch, r.static_stretch, 0.15 * r.static_stretch);
