@@ -291,14 +291,24 @@ struct Body {
   std::unique_ptr<TriMesh> mesh;
   bool adopted = false;     // the game's btRigidBody (RigidWorld::adopt): never removed or deleted
   // The orientation as a unit quaternion, authoritative while the basis is still the one made
-  // from it (`canonical_basis`): a pose() read and set_pose() of that quaternion in another
-  // world give the same basis bit for bit, which a basis → quaternion → basis trip does not.
+  // from it (`canonical_basis`; the identity's matrix is exactly the identity): a pose() read
+  // and set_pose() of that quaternion in another world give the same basis bit for bit, which a
+  // basis → quaternion → basis trip does not.
   Eigen::Quaterniond orientation = Eigen::Quaterniond::Identity();
   btMatrix3x3 canonical_basis = btMatrix3x3::getIdentity();
-  bool canonical = false;
   Handle<btCollisionShape> shape;
   Handle<btRigidBody> rigid;  // last: destroyed before the shape it uses
 };
+
+/// The unit quaternion of a basis, as pose() reports one it did not make.
+Eigen::Quaterniond quaternion_of(const btMatrix3x3& basis) { return Eigen::Quaterniond(to_eigen_mat(basis)).normalized(); }
+
+/// Makes `q` the body's authoritative orientation; returns the basis made from it.
+const btMatrix3x3& set_orientation(Body& b, const Eigen::Quaterniond& q) {
+  b.orientation = q;
+  b.canonical_basis = to_bt_mat(q.toRotationMatrix());
+  return b.canonical_basis;
+}
 
 /// Makes the body's basis the one of its (unit) quaternion, and that quaternion authoritative.
 /// After every step: Bullet integrates a matrix, which a quaternion record cannot give back
@@ -306,11 +316,8 @@ struct Body {
 void canonicalize(Body& b) {
   if (b.removed || !b.rigid) return;
   btTransform t = b.rigid->getWorldTransform();
-  if (b.canonical && t.getBasis() == b.canonical_basis) return;
-  b.orientation = Eigen::Quaterniond(to_eigen_mat(t.getBasis())).normalized();
-  b.canonical_basis = to_bt_mat(b.orientation.toRotationMatrix());
-  b.canonical = true;
-  t.setBasis(b.canonical_basis);
+  if (t.getBasis() == b.canonical_basis) return;
+  t.setBasis(set_orientation(b, quaternion_of(t.getBasis())));
   if (b.dynamic) {
     b.rigid->setCenterOfMassTransform(t);  // also refreshes the world inertia tensor
   } else {
@@ -705,9 +712,7 @@ RigidPose RigidWorld::pose(int body) const {
   p.position = to_eigen(t.getOrigin());
   const Body& b = impl_->bodies[body];
   // Otherwise as canonicalize() would make it (a game moved the body, or stepped its world).
-  p.orientation = b.canonical && t.getBasis() == b.canonical_basis
-                      ? b.orientation
-                      : Eigen::Quaterniond(to_eigen_mat(t.getBasis())).normalized();
+  p.orientation = t.getBasis() == b.canonical_basis ? b.orientation : quaternion_of(t.getBasis());
   if (impl_->bodies[body].dynamic) {
     p.velocity = to_eigen(rb.getLinearVelocity());
     p.angular_velocity = to_eigen(rb.getAngularVelocity());
@@ -729,10 +734,7 @@ void RigidWorld::set_pose(int body, const RigidPose& p) {
   btRigidBody& rb = *b.rigid;
   btTransform t;
   t.setOrigin(to_bt(p.position));
-  b.orientation = unit_quaternion(p.orientation);
-  b.canonical_basis = to_bt_mat(b.orientation.toRotationMatrix());
-  b.canonical = true;
-  t.setBasis(b.canonical_basis);
+  t.setBasis(set_orientation(b, unit_quaternion(p.orientation)));
   if (b.dynamic) {
     rb.setCenterOfMassTransform(t);  // also refreshes the world inertia tensor
     rb.setLinearVelocity(to_bt(p.velocity));
