@@ -42,7 +42,7 @@ struct ContactPoint {
   Vec3 point = Vec3::Zero();    ///< the vertex at the step start, m
   Vec3 normal = Vec3::UnitZ();  ///< out of the rigid shape
   double depth = 0.0;           ///< penetration at the step start, m
-  Vec3 impulse = Vec3::Zero();  ///< on the body over the step, N·s
+  Vec3 impulse = Vec3::Zero();  ///< on the body over the step (the substep, see contacts()), N·s
 };
 
 struct ProbeSample {
@@ -297,6 +297,7 @@ class World {
   /// Contacts of body b found at the last step's start (for tests and diagnostics).
   int contact_count(BodyId b) const;
   /// The last step's contacts of body b, as many as fit in `out`; returns how many there were.
+  /// A step taken in substeps for a fast spin ([solver] max_turn) reports its last substep's.
   int contacts(BodyId b, std::span<ContactPoint> out) const;
 
   std::vector<ProbeSample> probe_samples() const;

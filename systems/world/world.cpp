@@ -87,6 +87,7 @@ struct World::Impl {
   std::vector<std::vector<VertexForce>> pending_copy;
   std::vector<RigidPose> rigid_copy;
   std::vector<DomainRef> spin_domains;  // spin_substeps' scratch
+  double last_h = 1.0 / 60.0;  // the last pipeline run's step: dt, or dt / k in a fast spin's substeps
 
   // Body handles: BodyId = slot | generation << kSlotBits. The live bodies are `bodies`,
   // `names` and `ids` in creation order (the order of state(), probe_samples(), ...); a slot
@@ -308,28 +309,25 @@ StepStatus World::step() {
   // forces again, and a failed one rolls the rigid bodies back too (RigidDynamics has stepped
   // them in the substeps before it).
   const int substeps = spin_substeps(w.registry, w.bodies, w.settings.dt, w.settings.max_turn, w.spin_domains);
-  StepStatus status;
-  if (substeps == 1) {
-    StepContext ctx{w.settings.dt, w.stats.steps, w.time};
-    status = w.scheduler.run_step(w.registry, ctx);
-  } else {
+  if (substeps > 1) {
     w.pending_copy.resize(w.bodies.size());
     for (std::size_t i = 0; i < w.bodies.size(); ++i) w.pending_copy[i] = w.registry.get<UserForces>(w.bodies[i]).pending;
     w.rigid_copy.clear();
     if (rigid)
       for (int i = 0; i < rigid->body_count(); ++i) w.rigid_copy.push_back(rigid->alive(i) ? rigid->pose(i) : RigidPose{});
-    const double h = w.settings.dt / substeps;
-    for (int k = 0; k < substeps && !status.failed(); ++k) {
-      if (k > 0)
-        for (std::size_t i = 0; i < w.bodies.size(); ++i) w.registry.get<UserForces>(w.bodies[i]).pending = w.pending_copy[i];
-      StepContext ctx{h, w.stats.steps, w.time + k * h};
-      status = w.scheduler.run_step(w.registry, ctx);
-    }
-    if (status.failed() && rigid)
-      for (int i = 0; i < static_cast<int>(w.rigid_copy.size()); ++i)
-        if (rigid->alive(i)) rigid->set_pose(i, w.rigid_copy[static_cast<std::size_t>(i)]);
-    if (!status.failed()) w.stats.spin_substeps += substeps - 1;
   }
+  w.last_h = w.settings.dt / substeps;
+  StepStatus status;
+  for (int k = 0; k < substeps && !status.failed(); ++k) {
+    if (k > 0)
+      for (std::size_t i = 0; i < w.bodies.size(); ++i) w.registry.get<UserForces>(w.bodies[i]).pending = w.pending_copy[i];
+    StepContext ctx{w.last_h, w.stats.steps, w.time + k * w.last_h};
+    status = w.scheduler.run_step(w.registry, ctx);
+  }
+  if (substeps > 1 && status.failed() && rigid)
+    for (int i = 0; i < static_cast<int>(w.rigid_copy.size()); ++i)
+      if (rigid->alive(i)) rigid->set_pose(i, w.rigid_copy[static_cast<std::size_t>(i)]);
+  if (!status.failed()) w.stats.spin_substeps += substeps - 1;
   for (Impl::HeldForce& f : w.held) f.remaining -= w.settings.dt;
   std::erase_if(w.held, [&](const Impl::HeldForce& f) { return f.remaining <= 0.5 * w.settings.dt || w.pos(f.body) < 0; });
   int newton = 0;
@@ -1058,7 +1056,7 @@ int World::contacts(BodyId b, std::span<ContactPoint> out) const {
   const RigidWorld* rw = rigid_world(impl_->registry);  // contacts exist only with one
   for (std::size_t i = 0; i < n; ++i) {
     const VertexContact& c = list[i];
-    out[i] = ContactPoint{b, rw->handle(c.rigid), c.vertex, c.x0, c.normal, c.depth, c.force * impl_->settings.dt};
+    out[i] = ContactPoint{b, rw->handle(c.rigid), c.vertex, c.x0, c.normal, c.depth, c.force * impl_->last_h};
   }
   return static_cast<int>(list.size());
 }
