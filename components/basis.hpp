@@ -30,6 +30,11 @@ struct BasisSettings {
   BasisRegion region = BasisRegion::Whole;
   int modes = 20;          ///< r per domain                               [body] modes
   int linear_modes = 15;   ///< linear modes feeding the derivatives/PCA   [body.basis] linear_modes
+  /// Free bodies: add the static responses to the six spin (centrifugal) loads m_k A x_k, A
+  /// symmetric, to the pool (interface-aware and free-interface bases), so a spinning body
+  /// stretches as the full mesh does about any axis. Off: the paper's modes and derivatives
+  /// only. Pinned bodies never get them.                                 [body.basis] spin_modes
+  bool spin_modes = true;
   std::vector<std::pair<int, int>> domain_modes;  ///< (domain, r) overrides
 };
 

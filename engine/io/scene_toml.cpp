@@ -658,6 +658,11 @@ Status read_domains_and_basis(Table& t, const std::filesystem::path& scene_dir, 
     QUILT_TRY(lin, basis->integer("linear_modes", s.linear_modes));
     if (lin < 1) return basis->error(*basis->find("linear_modes"), "linear_modes", "must be at least 1");
     s.linear_modes = lin;
+    QUILT_TRY(spin, basis->boolean("spin_modes", s.spin_modes));
+    if (basis->find("spin_modes") && spin && (s.method == BasisMethod::Linear || s.method == BasisMethod::Complete))
+      return basis->error(*basis->find("spin_modes"), "spin_modes",
+                          "adds to the pool of modes and derivatives: needs method \"interface_aware\" or \"free_interface\"");
+    s.spin_modes = spin;
     QUILT_TRY(overrides, basis->tables("domain"));
     for (auto& o : overrides) {
       QUILT_TRY(d, o.integer("domain", -1));

@@ -128,7 +128,8 @@ SandwichData compute_sandwich_terms(const MatX& U, const Mat3X& X_hat, const Vec
 
 Result<ModePool> compute_mode_pool(const TetMesh& mesh, const Material& material,
                                    const VecX& vertex_mass, const std::vector<char>& pinned,
-                                   int linear_modes, bool derivatives, Warnings& warnings) {
+                                   int linear_modes, bool derivatives, Warnings& warnings,
+                                   bool spin_responses) {
   const int n = mesh.vertex_count();
   const auto fem = make_fem_assembly(mesh, material);
   // A mesh in several pieces (a domain's own elements can be) has six more zero modes per free
@@ -148,7 +149,8 @@ Result<ModePool> compute_mode_pool(const TetMesh& mesh, const Material& material
   pool.linear_modes = modal->modes.rightCols(linear_modes);
   const int L = static_cast<int>(pool.eigenvalues.size());
   const double lambda1 = pool.eigenvalues[0];
-  const int P = derivatives ? L + L * (L + 1) / 2 : L;
+  const int spin_columns = derivatives && spin_responses ? 6 : 0;
+  const int P = (derivatives ? L + L * (L + 1) / 2 : L) + spin_columns;
   pool.Y.resize(3 * n, P);
   for (int i = 0; i < L; ++i) pool.Y.col(i) = pool.linear_modes.col(i) * (lambda1 / pool.eigenvalues[i]);
   if (!derivatives) return pool;
@@ -183,6 +185,32 @@ Result<ModePool> compute_mode_pool(const TetMesh& mesh, const Material& material
   MatX Pr;
   if (free_body) Pr = rigid_modes(mesh.rest_positions, vertex_mass);
 
+  // A load with no component on the null space (free: the rigid modes; pinned: no pinned rows).
+  auto rhs = [&](VecX b) {
+    if (free_body) b -= (m3.asDiagonal() * Pr) * (Pr.transpose() * b);
+    else
+      for (int d = 0; d < 3 * n; ++d)
+        if (pinned_dof[d]) b[d] = 0.0;
+    if (null_modes.cols() > 0) b -= (m3.asDiagonal() * null_modes) * (null_modes.transpose() * b);
+    return b;
+  };
+  auto project = [&](VecX& x) {
+    if (free_body) x -= Pr * (Pr.transpose() * m3.cwiseProduct(x));
+    if (null_modes.cols() > 0) x -= null_modes * (null_modes.transpose() * m3.cwiseProduct(x));
+  };
+  auto solve = [&](const VecX& b) {
+    VecX x = solver.solve(b);
+    project(x);
+    if (free_body) {
+      VecX r = b - K0 * x;
+      r -= (m3.asDiagonal() * Pr) * (Pr.transpose() * r);
+      if (null_modes.cols() > 0) r -= (m3.asDiagonal() * null_modes) * (null_modes.transpose() * r);
+      x += solver.solve(r);
+      project(x);
+    }
+    return x;
+  };
+
   // ∂K/∂ψ_i by central differences of the stiffness, step so the largest vertex moves 1e-5 of
   // the mesh diagonal (error O(ε²) against round-off O(u/ε)).
   const double diag = (mesh.rest_positions.rowwise().maxCoeff() - mesh.rest_positions.rowwise().minCoeff()).norm();
@@ -195,28 +223,33 @@ Result<ModePool> compute_mode_pool(const TetMesh& mesh, const Material& material
     compute_forces_and_stiffness(*fem, fem->rest_x - eps * psi, f, Km, false);
     for (int j = i; j < L; ++j) {
       const VecX& psj = pool.linear_modes.col(j);
-      VecX b = -(Kp * psj - Km * psj) / (2.0 * eps);
-      if (free_body) b -= (m3.asDiagonal() * Pr) * (Pr.transpose() * b);
-      else
-        for (int d = 0; d < 3 * n; ++d)
-          if (pinned_dof[d]) b[d] = 0.0;
-      if (null_modes.cols() > 0) b -= (m3.asDiagonal() * null_modes) * (null_modes.transpose() * b);
-      auto project = [&](VecX& x) {
-        if (free_body) x -= Pr * (Pr.transpose() * m3.cwiseProduct(x));
-        if (null_modes.cols() > 0) x -= null_modes * (null_modes.transpose() * m3.cwiseProduct(x));
-      };
-      VecX x = solver.solve(b);
-      project(x);
-      if (free_body) {
-        VecX r = b - K0 * x;
-        r -= (m3.asDiagonal() * Pr) * (Pr.transpose() * r);
-        if (null_modes.cols() > 0) r -= (m3.asDiagonal() * null_modes) * (null_modes.transpose() * r);
-        x += solver.solve(r);
-        project(x);
-      }
-      pool.Y.col(col++) = x * (lambda1 * lambda1 / (pool.eigenvalues[i] * pool.eigenvalues[j]));
+      const VecX b = rhs(-(Kp * psj - Km * psj) / (2.0 * eps));
+      pool.Y.col(col++) = solve(b) * (lambda1 * lambda1 / (pool.eigenvalues[i] * pool.eigenvalues[j]));
     }
   }
+  if (spin_columns == 0) return pool;
+
+  // Spin responses: K⁺ m_k A x_k for the six symmetric A (the centrifugal load of a spin ω
+  // about n is ω² m_k (I − nnᵀ) x_k, and every symmetric A is a sum of such). A thrown body's
+  // stretch is its response to these loads; it is mostly axial and therefore high in the
+  // spectrum, where 20 modes and their derivatives leave it short (a 3-domain bar at 40 rad/s
+  // stretched 12% less than the full mesh). One common scale, so the largest has the M-norm of
+  // the first linear mode: the PCA ranks them by size against the modes and among themselves.
+  const Vec3 c = mesh.rest_positions * vertex_mass / vertex_mass.sum();
+  const int first = col;
+  double largest = 0.0;
+  for (int a = 0; a < 3; ++a)
+    for (int b = a; b < 3; ++b) {
+      Mat3 A = Mat3::Zero();
+      A(a, b) = A(b, a) = 1.0;
+      VecX load(3 * n);
+      for (int k = 0; k < n; ++k) load.segment<3>(3 * k) = vertex_mass[k] * (A * (mesh.rest_positions.col(k) - c));
+      load = rhs(load);
+      const VecX x = solve(load);
+      largest = std::max(largest, std::sqrt(x.dot(m3.cwiseProduct(x))));
+      pool.Y.col(col++) = x;
+    }
+  if (largest > 0.0) pool.Y.middleCols(first, spin_columns) /= largest;
   return pool;
 }
 
@@ -234,6 +267,14 @@ DomainBasis full_space_domain_basis(const std::vector<int>& vertices, const VecX
   out.basis = std::move(basis);
   out.sandwich = std::make_shared<SandwichData>(compute_sandwich_terms(MatX::Zero(3 * nd, 0), Mat3X::Zero(3, nd), VecX::Zero(nd)));
   return out;
+}
+
+bool spin_modes_apply(const BasisSettings& settings, const std::vector<char>& pinned) {
+  // Free bodies only: a pinned body turns about its pins, whose centrifugal load also has a
+  // uniform part ω²M(I − nnᵀ)(c − p) that these six responses do not hold.
+  return settings.spin_modes &&
+         (settings.method == BasisMethod::InterfaceAware || settings.method == BasisMethod::FreeInterface) &&
+         std::none_of(pinned.begin(), pinned.end(), [](char c) { return c != 0; });
 }
 
 int pool_linear_modes(const BasisSettings& settings, int max_modes) {
@@ -273,6 +314,7 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
       settings.method == BasisMethod::Complete ? settings.linear_modes : pool_linear_modes(settings, max_modes);
   const std::vector<char> no_pins(mesh.vertex_count(), 0);
   const std::vector<char>& pins = pinned.empty() ? no_pins : pinned;
+  const bool spin = spin_modes_apply(settings, pins);
 
   // The whole-body pool, shared by every domain (interface-aware, whole region, and linear).
   ModePool whole;
@@ -282,8 +324,8 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
     report("whole-body modes and derivatives", 0.0);
     auto pool = pool_source
                     ? compute_mode_pool(*pool_source->mesh, material, *pool_source->vertex_mass,
-                                        *pool_source->pinned, linear_modes, derivatives, warnings)
-                    : compute_mode_pool(mesh, material, vertex_mass, pins, linear_modes, derivatives, warnings);
+                                        *pool_source->pinned, linear_modes, derivatives, warnings, spin)
+                    : compute_mode_pool(mesh, material, vertex_mass, pins, linear_modes, derivatives, warnings, spin);
     if (!pool.ok()) return pool.error();
     whole = std::move(pool.value());
   }
@@ -356,7 +398,7 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
         sub_pins[i] = pins[sub.global[i]];
       }
       Warnings w;
-      auto pool = compute_mode_pool(sub.mesh, material, sub_mass, sub_pins, linear_modes, derivatives, w);
+      auto pool = compute_mode_pool(sub.mesh, material, sub_mass, sub_pins, linear_modes, derivatives, w, spin);
       for (auto& s : w) warnings.push_back(name + ": " + s);
       if (!pool.ok()) {
         Error e = pool.error();

@@ -3,7 +3,9 @@
 // interface_aware (default): linear modes ψ_i of the whole body (free, or with its pins) and
 // their modal derivatives Φ_ij = −K⁺ (∂K/∂ψ_i) ψ_j (Barbič & James 2005; for a free body the
 // right-hand side is projected off the rigid null space and the result M-orthogonally off the
-// rigid modes), scaled by λ₁/λ_i and λ₁²/(λ_iλ_j), form a pool; each domain takes its rows,
+// rigid modes), scaled by λ₁/λ_i and λ₁²/(λ_iλ_j), and for a free body its static responses to
+// the six spin loads (BasisSettings::spin_modes; not in the paper: without them a spinning
+// 3-domain bar stretched 10% less than the full mesh), form a pool; each domain takes its rows,
 // removes its six rigid components M-orthogonally (free domains), and keeps the r leading
 // mass-weighted principal components. region = neighbours computes the pool per domain on its
 // own elements plus the coupling layer and one ring of neighbour elements instead (for bodies
@@ -55,6 +57,10 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
                                                     const BakeProgress& progress = {},
                                                     const PoolSource* pool_source = nullptr);
 
+/// Whether a bake adds the spin responses (BasisSettings::spin_modes): asked for, a basis
+/// method with a pool of derivatives, and a body without pins.
+bool spin_modes_apply(const BasisSettings& settings, const std::vector<char>& pinned);
+
 /// Sandwich terms of one domain from its basis (rows in DomainInfo::vertices order).
 SandwichData compute_sandwich_terms(const MatX& U, const Mat3X& X_hat, const VecX& mass);
 
@@ -66,7 +72,8 @@ DomainBasis full_space_domain_basis(const std::vector<int>& vertices, const VecX
                                     const std::vector<char>& pinned);
 
 /// Linear modes (+ derivatives) pool of a mesh: (3n × P) scaled columns as described above,
-/// and the linear eigenvalues. Exposed for tests.
+/// and the linear eigenvalues. With derivatives and `spin_responses`, six more columns: the
+/// static responses to the spin loads (see BasisSettings::spin_modes). Exposed for tests.
 struct ModePool {
   MatX Y;
   VecX eigenvalues;
@@ -74,6 +81,7 @@ struct ModePool {
 };
 Result<ModePool> compute_mode_pool(const TetMesh& mesh, const Material& material,
                                    const VecX& vertex_mass, const std::vector<char>& pinned,
-                                   int linear_modes, bool derivatives, Warnings& warnings);
+                                   int linear_modes, bool derivatives, Warnings& warnings,
+                                   bool spin_responses = false);
 
 }  // namespace quilt

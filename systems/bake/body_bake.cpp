@@ -6,6 +6,7 @@
 
 #include "quilt/engine/io/bake_cache.hpp"
 #include "quilt/engine/util/hash.hpp"
+#include "systems/bake/basis_construction.hpp"
 #include "systems/bake/partition.hpp"
 
 namespace quilt {
@@ -27,6 +28,7 @@ std::uint64_t compute_bake_key(const TetMesh& mesh, const Material& material,
   if (!full_space.empty()) h.string("full_space").vector(full_space);
   h.value(static_cast<int>(basis.method)).value(static_cast<int>(basis.region));
   h.value(basis.modes).value(basis.linear_modes).vector(basis.domain_modes);
+  if (spin_modes_apply(basis, pinned)) h.string("spin_modes");  // only where it acts: other keys stay
   return h.digest();
 }
 

@@ -164,15 +164,17 @@ StepStatus MomentumCorrection::run(Access<reads, writes> registry, const StepCon
         const Vec3 L_solve = L_after(Vec3::Zero());
         const double scale = std::max({L0.norm(), target.norm(), L_solve.norm()});
         if (!(scale > 0.0) || !L_solve.allFinite()) return;  // nothing spins: nothing to keep
-        // The spin δω is an impulse spread over the step, so its velocity field δω × a is taken
-        // with the arms a at the step's midpoint: halfway between the centres at the start and
-        // where the step leaves them. Measured on the bar (10 rad/s, h = 1/60), time-averaged
-        // stretch against the full-space steady state: start arms +13% (δω × a points off the
-        // orbit by hω/2 outward and pushed the domains out every step), end arms −10%,
-        // midpoint +2.1%; at 40 rad/s, h = 1/120: +0.7%, −14%, −4.0%.
+        // The velocity field δω × a of the spin is taken with the arms a where the step leaves the
+        // domains: it is the velocity they carry into the next step, and a spin velocity off the
+        // tangent there has a radial part that moves them off their orbit. Measured on the bar
+        // (3 domains × 20 modes with spin modes, 10 rad/s, h = 1/60), time-averaged stretch
+        // against the full-space steady state: end arms −0.1%, arms at the step's midpoint
+        // +12.4% (δω × a then points hω/2 outward and pushed the domains out every step; with
+        // the paper's pool alone the midpoint had looked best, +2.1%, only because that pool's
+        // own −10% cancelled it).
         {
           const Vec3 c1 = domains_centre_of_mass(t.domains);
-          for (std::size_t i = 0; i < domains.size(); ++i) t.arms[i] = 0.5 * (t.arms[i] + (t.frames[i].c - c1));
+          for (std::size_t i = 0; i < domains.size(); ++i) t.arms[i] = t.frames[i].c - c1;
         }
         const Eigen::LDLT<Mat3> I_ldlt(I);
         // The whole vector on a contact step and on a slow turn; |L| alone on a fast one, where

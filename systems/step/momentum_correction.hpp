@@ -3,7 +3,7 @@
 // of L after 1 s at h = 1/60); on the free bar of tests/physics/rotation_test (3 domains, 10
 // rad/s, h = 1/60) the solve alone keeps 0.65 of it after 1 s. The correction adds one common
 // angular velocity δω = α I⁻¹L̂ to every domain (ω_i += δω, v_i += δω × a_i, a_i the arm from
-// the centre of mass at the step's midpoint), which
+// the centre of mass where the step leaves the domains), which
 // leaves the deformation rates, the linear momentum and the centre of mass as the solve gave
 // them, with α such that |L| about the centre of mass after the state update is
 //   |L(t) + h T(F_ext − D̃ Q')|,

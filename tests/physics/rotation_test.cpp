@@ -41,6 +41,8 @@ struct SpinSpec {
   double h = 1.0 / 60.0;
   AngularMomentum momentum = AngularMomentum::Conserve;
   InterfaceCubature interface = InterfaceCubature::Exact;
+  bool spin_modes = true;
+  double max_turn = 0.2;
 };
 
 struct SpinResult {
@@ -78,6 +80,8 @@ SceneDesc spin_scene(const SpinSpec& spec, const std::shared_ptr<const TetMesh>&
     for (int k = 1; k < spec.domains; ++k) b.partition.planes.push_back(Eigen::Vector4d(1, 0, 0, double(k) / spec.domains));
   }
   b.basis.modes = 20;
+  b.basis.spin_modes = spec.spin_modes;
+  scene.settings.max_turn = spec.max_turn;
   if (spec.method == BodyMethod::Springs) b.spring_stiffness = 1e6;
   if (spec.interface != InterfaceCubature::Exact) {
     b.cubature.domain = DomainCubature::Optimized;
@@ -227,7 +231,8 @@ TEST(Rotation, SpinningFreeBarKeepsItsSpin) {
   SpinSpec s;
   const SpinResult r = spin(s);
   report("3 domains × 20 modes, exact forces", s, r);
-  // Physics predicts 0.998 (the inertia of the stretched bar).
+  // Physics predicts 0.998 (the inertia of the stretched bar). The stretch: measured −0.1% of the
+  // full mesh's steady state (the issue asks 10%).
   expect_kept(s, r, 0.99, 0.1);
   EXPECT_EQ(r.substeps, 0) << "10 rad/s turns 0.17 rad a step, under max_turn";
   // Without the correction: backward Euler's own loss of the domains' orbital motion.
@@ -281,20 +286,21 @@ TEST(Rotation, FastSpinTakesSubsteps) {
   EXPECT_LE(r.rate_ratio, 1.0);
   EXPECT_LT(r.L_drift, 1e-9);
   EXPECT_LT(r.p_drift, 1e-9);
+  // The time-averaged stretch: measured −4.2% of the full mesh's steady state (the issue asks 10%).
+  EXPECT_NEAR(r.mean_stretch, r.static_stretch, 0.1 * r.static_stretch);
   // The energy never rises. It drops once, in the first two steps, by the energy of the stretch
   // vibration the spin-up from the unstretched bar sets off, which backward Euler damps out
   // (h ω_axial > 1 even at h/8): for a linear rod spun at constant L that energy is the steady
   // state's elastic energy U* (the centrifugal work ½ω²ΔI is 2U*, of which U* stays stored). Measured:
-  // −1.28% of E(0) against U* = 1.25% (one domain: −0.590% against 0.576%), 1.26% of it in the
-  // first step; after the second the energy holds to 1e-5 of E(0), with 4, 6 or 8 substeps alike.
+  // −1.48% of E(0) against U* = 1.38%; after the second step the energy holds to 1e-5 of E(0).
+  // The issue's "within 1% of its start" cannot hold here for any scheme that damps that vibration.
   EXPECT_LT(r.energy_rise, 1e-6);
   EXPECT_NEAR(-r.energy_end / r.elastic_end, 1.0, 0.1);
   EXPECT_LT(r.energy_after_transient, 1e-4);
   std::printf("energy: rise %.1e, at 1 s %+.4f, elastic at 1 s %.4f (ratio %.3f), after the second step within %.1e of E(0)\n",
               r.energy_rise, r.energy_end, r.elastic_end, -r.energy_end / r.elastic_end, r.energy_after_transient);
   // Started at the full mesh's steady stretch instead (spinning rigidly there), little vibration
-  // is set off: measured, energy within 0.26% of its start, stretch −7.2%, spin 1.0031 (the
-  // inertia no longer grows), |L| 2.7e-15.
+  // is set off and the energy stays within 1% of its start.
   SpinSpec st = s;
   st.start_stretched = true;
   const SpinResult rs = spin(st);
@@ -304,9 +310,23 @@ TEST(Rotation, FastSpinTakesSubsteps) {
   EXPECT_LT(rs.L_drift, 1e-9);
   EXPECT_NEAR(rs.rate_ratio, 1.0, 0.01);
   EXPECT_NEAR(rs.mean_stretch, rs.static_stretch, 0.1 * rs.static_stretch);
-  // The stretch is the 20-mode model's own: −12.4%, −12.9%, −13.0% of the full mesh's steady state
-  // with 4, 6 and 8 substeps (40 modes: −3.0%); the issue's 10% is not met with 20 modes here.
-  EXPECT_NEAR(r.mean_stretch, r.static_stretch, 0.15 * r.static_stretch);
+}
+
+// The spin modes ([body.basis] spin_modes, on by default for free bodies) carry the stretch: the
+// paper's pool alone (20 modes and derivatives per domain) leaves the bar ~10% short of the full
+// mesh's stretch at every spin rate (measured −9.9% at 2.5 rad/s, −10.4% at 10, −13.6% at 40),
+// because the stretch is axial, high in the spectrum. With them −0.1% at 10 rad/s.
+TEST(Rotation, SpinModesCarryTheStretch) {
+  SpinSpec on;
+  SpinSpec off = on;
+  off.spin_modes = false;
+  const SpinResult a = spin(on), b = spin(off);
+  report("3 domains × 20 modes, spin modes", on, a);
+  report("  the paper's pool alone", off, b);
+  ASSERT_TRUE(a.ok && b.ok) << a.message << b.message;
+  EXPECT_NEAR(a.mean_stretch, a.static_stretch, 0.02 * a.static_stretch);
+  EXPECT_LT(b.mean_stretch, 0.95 * b.static_stretch);
+  EXPECT_GT(b.rate_ratio, 0.99);  // the spin itself is kept either way
 }
 
 // The substeps are plain steps of h/k: 10 steps of 1/60 at 40 rad/s (4 substeps each) give the
@@ -356,7 +376,10 @@ TEST(Rotation, SpinningFreeBarWithCubatureKeepsItsSpin) {
     ASSERT_TRUE(f.ok) << f.message;
     EXPECT_GE(f.rate_ratio, 0.95);
     EXPECT_LT(f.L_drift, 1e-9);
-    EXPECT_LT(f.energy_change, 0.015);
+    EXPECT_NEAR(f.mean_stretch, f.static_stretch, 0.1 * f.static_stretch);
+    // The energy as with exact forces: it never rises, and its one drop is the start-up vibration's.
+    EXPECT_LT(f.energy_rise, 1e-6);
+    EXPECT_NEAR(-f.energy_end / f.elastic_end, 1.0, 0.1);
   }
 }
 
@@ -445,3 +468,4 @@ TEST(Rotation, TumblingArmadilloFollowsEulersEquations) {
 
 }  // namespace
 }  // namespace quilt
+

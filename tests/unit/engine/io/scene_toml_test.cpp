@@ -206,6 +206,19 @@ TEST(SceneToml, PerDomainModesAllowZeroForARigidDomain) {
   expect_error(missing, {}, -1, "body.beam.basis.domain[0]", "missing 'modes'");
 }
 
+TEST(SceneToml, SpinModesKey) {
+  EXPECT_TRUE(parse_ok(scene()).bodies[0].basis.spin_modes) << "on by default (they act on free bodies only)";
+  const std::string off = scene() + "\n[body.basis]\nspin_modes = false\n";
+  EXPECT_FALSE(parse_ok(off).bodies[0].basis.spin_modes);
+  // The linear and complete bases have no pool of derivatives to add them to: asked for, refused;
+  // left at the default, they simply do not apply.
+  EXPECT_EQ(parse_ok(scene() + "\n[body.basis]\nmethod = \"linear\"\n").bodies[0].basis.method, BasisMethod::Linear);
+  const std::string linear = scene() + "\n[body.basis]\nmethod = \"linear\"\nspin_modes = true\n";
+  expect_error(linear, {}, line_with(linear, "spin_modes"), "body.beam.basis.spin_modes", "needs method");
+  const std::string wrong = scene() + "\n[body.basis]\nspin_modes = 1\n";
+  expect_error(wrong, {}, line_with(wrong, "spin_modes"), "body.beam.basis.spin_modes", "expected true or false");
+}
+
 TEST(SceneToml, NumberWhereTable) {
   const std::string text = scene("", "damping = 0.5\n");
   expect_error(text, {}, line_with(text, "damping"), "body.beam.damping", "expected a table");

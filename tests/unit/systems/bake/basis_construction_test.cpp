@@ -146,6 +146,60 @@ TEST(BasisConstruction, SingleDomainLinearModesMatchModalAnalysis) {
   for (int i = 0; i < 8; ++i) EXPECT_NEAR(f[i] / ref[i], 1.0, 1e-6) << i;
 }
 
+// The spin responses (BasisSettings::spin_modes) are the static responses to the six loads
+// m_k A x_k, A symmetric, projected off the rigid modes, all with one common scale: K y = s b_A.
+// Checked against the stiffness and loads formed here, not the bake's factorization.
+TEST(BasisConstruction, SpinResponsesSolveTheCentrifugalLoads) {
+  TetMesh mesh = make_box_tet_mesh(Vec3(0.5, 0.1, 0.1), 8, 2, 2);
+  const VecX mass = compute_lumped_masses(mesh, 1000.0);
+  const std::vector<char> free(mesh.vertex_count(), 0);
+  Warnings w;
+  const int L = 3;
+  auto plain = compute_mode_pool(mesh, material(), mass, free, L, true, w);
+  auto pool = compute_mode_pool(mesh, material(), mass, free, L, true, w, /*spin_responses=*/true);
+  ASSERT_TRUE(pool.ok() && plain.ok());
+  const int P = L + L * (L + 1) / 2;
+  ASSERT_EQ(pool->Y.cols(), P + 6);
+  EXPECT_TRUE((pool->Y.leftCols(P).array() == plain->Y.array()).all()) << "the other columns stay as they were";
+  const auto fem = make_fem_assembly(mesh, material());
+  VecX f0;
+  SparseMat K = fem->pattern;
+  compute_forces_and_stiffness(*fem, fem->rest_x, f0, K, false);
+  const int n = mesh.vertex_count();
+  const VecX m3 = mass.replicate(1, 3).transpose().reshaped();
+  const Vec3 com = (mesh.rest_positions * mass) / mass.sum();
+  MatX R = MatX::Zero(3 * n, 6);
+  for (int k = 0; k < n; ++k)
+    for (int a = 0; a < 3; ++a) {
+      R(3 * k + a, a) = 1;
+      R.block<3, 1>(3 * k, 3 + a) = Vec3::Unit(a).cross(mesh.rest_positions.col(k) - com);
+    }
+  const MatX MR = m3.asDiagonal() * R;
+  double scale = 0.0, largest = 0.0;
+  int col = P;
+  for (int a = 0; a < 3; ++a)
+    for (int b = a; b < 3; ++b, ++col) {
+      Mat3 A = Mat3::Zero();
+      A(a, b) = A(b, a) = 1.0;
+      VecX load(3 * n);
+      for (int k = 0; k < n; ++k) load.segment<3>(3 * k) = mass[k] * (A * mesh.rest_positions.col(k));
+      load -= MR * (R.transpose() * MR).ldlt().solve(R.transpose() * load);
+      const VecX y = pool->Y.col(col);
+      const VecX Ky = K * y;
+      if (col == P) scale = Ky.dot(load) / load.squaredNorm();
+      EXPECT_LT((Ky - scale * load).norm(), 1e-6 * scale * load.norm()) << "A(" << a << "," << b << ")";
+      EXPECT_LT((MR.transpose() * y).norm(), 1e-8 * std::sqrt(y.dot(m3.cwiseProduct(y))) * std::sqrt(mass.sum()));
+      largest = std::max(largest, std::sqrt(y.dot(m3.cwiseProduct(y))));
+    }
+  EXPECT_NEAR(largest, 1.0, 1e-12) << "the largest has the M-norm of the first linear mode";
+  // A pinned body gets none (its spin about the pins has a uniform load part they lack).
+  BasisSettings bs;
+  EXPECT_TRUE(spin_modes_apply(bs, free));
+  EXPECT_FALSE(spin_modes_apply(bs, pins_below(mesh, 0, 1e-9)));
+  bs.method = BasisMethod::Linear;
+  EXPECT_FALSE(spin_modes_apply(bs, free));
+}
+
 // K Φ_ij = ∂²f/∂ψ_i∂ψ_j (since K = −∂f/∂x and Φ_ij = −K⁻¹ (∂K/∂ψ_i) ψ_j), with the right side
 // from a four-point difference of the forces — independent of the stiffness differences the
 // bake uses.
