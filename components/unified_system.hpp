@@ -86,7 +86,11 @@ struct UnifiedSystem {
   double start_energy = 0.0;  ///< kinetic (exact mass) + elastic at the step start, J
   double start_elastic = 0.0; ///< elastic at the step start, J
   double peak_energy = 0.0;   ///< largest start_energy seen, J
-  double work_done = 0.0;     ///< external work summed over the steps that passed the check, J
+  /// The energy the run started from, J: start_energy of the first step after load, set_state
+  /// or restore (negative until then). With work_done it bounds the kinetic energy for good: a
+  /// slow blow-up raises peak_energy with it, never this.
+  double reference_energy = -1.0;
+  double work_done = 0.0;     ///< external work since the reference, over the steps that passed the check, J
   /// This step's element stiffnesses are PSD-projected (the exact ones made A indefinite,
   /// or Rayleigh β needs a PSD stiffness). Reset at each step start.
   bool project_stiffness = false;

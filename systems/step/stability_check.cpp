@@ -98,14 +98,18 @@ StepStatus StabilityCheck::run(Access<reads, writes> registry, const StepContext
         const double work = ctx.h * sys.external.dot(sys.solution);
         const double gain = sys.end_energy - sys.start_energy - work;
         const double scale = std::max({sys.start_energy, 1e-3 * sys.peak_energy, 1e-12});
-        // A second bound, on the kinetic energy alone: it can never exceed the most energy the
-        // body has held plus the work done on it. The one-step bound above trusts the quadratic
-        // elastic model, which a body released from a large squash outruns: measured, a bar
-        // squashed to 20% with stable Neo-Hookean flew 36–145 lengths apart in 0.05 s with every
-        // step passing it.
-        const double budget = sys.peak_energy + std::max(0.0, sys.work_done + work);
+        // A second bound, on the kinetic energy alone: it can never exceed the energy the run
+        // started from plus the work done on it since. The one-step bound above trusts the
+        // quadratic elastic model, which a body released from a large squash outruns: measured,
+        // a bar squashed to 20% with stable Neo-Hookean flew 36–145 lengths apart in 0.05 s with
+        // every step passing it. And it lets a slow blow-up through, a few percent a step: a bar
+        // spun at 30 rad/s in single steps (max_turn = 0) grew its energy ×1,300 over 1 s with
+        // every step passing, also the kinetic bound while it was taken against the largest
+        // energy held so far (which grew with it).
+        const double budget = sys.reference_energy + std::max(0.0, sys.work_done + work);
         const bool runaway = kinetic_end > (1.0 + growth) * budget + 1e-12;
-        if (!std::isfinite(sys.end_energy) || gain > growth * scale || runaway) {
+        const bool total_runaway = sys.end_energy > (1.0 + growth) * budget + 1e-12;
+        if (!std::isfinite(sys.end_energy) || gain > growth * scale || runaway || total_runaway) {
           // Name the domain moving fastest (kinetic energy), where the blow-up is.
           int worst = 0;
           double worst_energy = -1.0;
@@ -116,9 +120,10 @@ StepStatus StabilityCheck::run(Access<reads, writes> registry, const StepContext
           if (status.ok()) {
             status.set(std::isfinite(sys.end_energy) ? StepFlag::EnergyJump : StepFlag::NonFiniteState);
             char buf[256];
-            if (runaway && !(gain > growth * scale))
-              std::snprintf(buf, sizeof buf, "kinetic energy %.6g J exceeds the most the body has held (%.6g J) plus the work done on it (%.3g J)",
-                            kinetic_end, sys.peak_energy, sys.work_done + work);
+            if ((runaway || total_runaway) && !(gain > growth * scale))
+              std::snprintf(buf, sizeof buf, "%s energy %.6g J exceeds the energy the run started from (%.6g J) plus the work done on it since (%.3g J)",
+                            runaway ? "kinetic" : "total", runaway ? kinetic_end : sys.end_energy, sys.reference_energy,
+                            sys.work_done + work);
             else
               std::snprintf(buf, sizeof buf, "energy grew from %.6g J to %.6g J in one step (bound %.3g J beyond the external work %.3g J)",
                             sys.start_energy, sys.end_energy, growth * scale, work);

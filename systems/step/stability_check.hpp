@@ -3,6 +3,9 @@
 // its energy grew by more than WorldSettings::max_energy_growth of the body's energy beyond the
 // work of gravity and user forces over the step:
 //   (K' + Ψ') − (K + Ψ) − h F_extᵀ Q'  >  growth · max(K + Ψ, 10⁻³ · peak, 10⁻¹² J).
+// And for the whole run: K' or K' + Ψ' > (1 + growth)(E₀ + W) fails, E₀ the energy the run
+// started from (the first step after load, set_state or restore) and W the external work since:
+// a slow blow-up, a few percent a step, passes the one-step bound.
 // Backward Euler only dissipates, so growth is the explicit fictitious forces or the
 // linearization running away — where the paper reports its instabilities. K is the exact
 // kinetic energy ½ Qᵀ GᵀMG Q whichever inertia the solve uses; Ψ' is the step's quadratic

@@ -331,6 +331,10 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
   sys.start_elastic = elastic;
   sys.start_energy = kinetic + elastic;
   sys.peak_energy = std::max(sys.peak_energy, sys.start_energy);
+  if (sys.reference_energy < 0.0) {
+    sys.reference_energy = sys.start_energy;
+    sys.work_done = 0.0;
+  }
   // β damps the body's own stiffness only: the contact springs are in sys.stiffness too, and
   // β K_contact would damp the body against a resting rigid body as if it were part of it.
   for_each_block(model, sys, [&](int r0, int nr, int c0, int nc) {

@@ -399,11 +399,11 @@ Result<bool> request_detail_level(Registry& registry, Entity body, int level, co
   const std::vector<Entity> domains = registry.get<SubspaceModel>(body).domains;
   // The stability check's history goes with the body, not with the level.
   const UnifiedSystem& was = registry.get<UnifiedSystem>(body);
-  const double peak = was.peak_energy, work = was.work_done;
+  const double peak = was.peak_energy, work = was.work_done, reference = was.reference_energy;
   park(registry, body, dl->levels[static_cast<std::size_t>(a)]);
   unpark(registry, body, dl->levels[static_cast<std::size_t>(level)]);
   UnifiedSystem& sys = registry.get<UnifiedSystem>(body);
-  sys.peak_energy = peak, sys.work_done = work;
+  sys.peak_energy = peak, sys.work_done = work, sys.reference_energy = reference;
   dl->current = level;
   dl->requested = -1;
   for (std::size_t d = 0; d < domains.size(); ++d) {

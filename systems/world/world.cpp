@@ -63,6 +63,15 @@ class ThreadScope {
   int saved_;
 };
 
+/// A state the user sets (set_state, restore) starts the stability check's whole-run energy
+/// bound again from the energy it holds (taken at the next step's start).
+void restart_energy_history(Registry& registry, Entity body) {
+  if (UnifiedSystem* sys = registry.try_get<UnifiedSystem>(body)) {
+    sys->reference_energy = -1.0;
+    sys->work_done = 0.0;
+  }
+}
+
 }  // namespace
 
 struct World::Impl {
@@ -528,6 +537,7 @@ Status World::set_state(BodyId b, const VecX& x, const VecX& v) {
   if (const SubspaceModel* m = impl_->subspace_at(p)) {
     project_state_to_domains(impl_->registry, impl_->bodies[p], x, v);
     reconstruct_body(impl_->registry, *m, nullptr, s);  // what the domains can represent
+    restart_energy_history(impl_->registry, impl_->bodies[p]);
   }
   return Ok{};
 }
@@ -707,6 +717,7 @@ Status World::restore(const WorldState& state) {
         r.qd = dr.qd;
       }
       reconstruct_body(w.registry, *m, m->reconstruct == ReconstructMode::All ? nullptr : &m->read_vertices, s);
+      restart_energy_history(w.registry, w.bodies[i]);
     } else {
       s.x = rec.x;
       s.v = rec.v;

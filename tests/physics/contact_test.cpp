@@ -157,18 +157,20 @@ TEST(Contact, SphereHittingAFreeBodyConservesMomentum) {
 // and the central hit leaked 4.0e-5 of |L|, the off-centre one 2.5e-4.
 struct HitMomentum {
   double p_drift = 0, L_drift = 0;
+  double L_drift_contact = 0;  ///< the same up to the last contact step
   int contact_steps = 0;
 };
-HitMomentum sphere_hit_momentum(double x_hit, double friction, const std::string& tag) {
-  char text[1024];
+HitMomentum sphere_hit_momentum(double x_hit, double friction, const std::string& tag, double spin = 0.0) {
+  char text[1200];
   std::snprintf(text, sizeof text,
                 "[simulation]\ndt = 0.011111111111111112\ngravity = [0, 0, 0]\n"
                 "[[body]]\nname = \"bar\"\nmesh = { box = [0.4, 0.1, 0.1], cells = [8, 2, 2], origin = [-0.2, -0.05, -0.05] }\nmodes = 10\n"
                 "[body.material]\nyoungs_modulus = 2e5\npoisson_ratio = 0.3\ndensity = 500\n"
                 "[body.domains]\nmethod = \"planes\"\nplanes = [[1, 0, 0, 0.0]]\n"
                 "[body.contact]\nfriction = %.17g\n"
+                "[body.initial]\nangular_velocity = [0, 0, %.17g]\n"
                 "[[rigid]]\nname = \"ball\"\nshape = \"sphere\"\nradius = 0.05\nposition = [%.17g, 0, 0.3]\nmass = 1.0\nvelocity = [0, 0, -3]\nfriction = %.17g\n",
-                friction, x_hit, friction);
+                friction, spin, x_hit, friction);
   HitMomentum out;
   auto w = world_from(text, tag);
   EXPECT_TRUE(w);
@@ -196,8 +198,26 @@ HitMomentum sphere_hit_momentum(double x_hit, double friction, const std::string
     totals(P, L);
     out.p_drift = std::max(out.p_drift, (P - P0).norm() / P0.norm());
     out.L_drift = std::max(out.L_drift, (L - L0).norm() / L0.norm());
+    if (w->contact_count(0) > 0) out.L_drift_contact = out.L_drift;
   }
   return out;
+}
+
+// The bar spinning at 10 rad/s about z when the sphere hits its middle (h|ω| = 0.11 a step, a
+// fast turn): on the contact steps the correction restores the whole vector L, on the others |L|
+// alone, with the solve's tilt. Measured: linear momentum 3e-14; L about a fixed point 1.4e-8 up
+// to the last contact step (2 rad/s: 1.1e-10, 20 rad/s: 1.1e-7: the tilt of the steps before the
+// hit, the same with 30 Newton iterations on δω instead of 8), then the vibrating bar's direction
+// drifts: 2.8e-4 after 1 s (2 rad/s 3.2e-5, 20 rad/s 5.2e-4), friction μ = 0.5 alike.
+TEST(Contact, SpinningBarHitKeepsMomentumOverTheHit) {
+  const HitMomentum h = sphere_hit_momentum(0.0, 0.0, "sphere_spinning", 10.0);
+  std::printf("[ sphere ] spinning bar (10 rad/s), central hit (%d contact steps): |ΔP|/|P0| %.1e, |ΔL|/|L0| %.1e "
+              "to the last contact step, %.1e after 1 s\n",
+              h.contact_steps, h.p_drift, h.L_drift_contact, h.L_drift);
+  EXPECT_GT(h.contact_steps, 0);
+  EXPECT_LT(h.p_drift, 1e-12);
+  EXPECT_LT(h.L_drift_contact, 1e-7);
+  EXPECT_LT(h.L_drift, 1e-3);
 }
 
 TEST(Contact, SphereHitKeepsLinearMomentumAndReportsAngular) {

@@ -329,6 +329,50 @@ TEST(Rotation, SpinModesCarryTheStretch) {
   EXPECT_GT(b.rate_ratio, 0.99);  // the spin itself is kept either way
 }
 
+// Without the substeps (max_turn = 0) a bar spun at 30 rad/s, 0.5 rad a step, blows up slowly:
+// a few percent a step, which the one-step energy bound lets through. The whole-run bound on the
+// kinetic energy (the energy the run started from plus the work since) stops it; taken against
+// the largest energy held so far, it had let the energy grow ×1,300 over 1 s.
+TEST(Rotation, SlowBlowUpOfASingleStepSpinIsCaught) {
+  SpinSpec s;
+  s.omega = 30.0;
+  s.max_turn = 0.0;
+  const SpinResult r = spin(s);
+  std::printf("30 rad/s in single steps: %s (energy grew to ×%.3g of its start before)\n", r.ok ? "ran 1 s" : r.message.c_str(),
+              1.0 + r.energy_rise);
+  EXPECT_FALSE(r.ok);
+  EXPECT_NE(r.message.find("exceeds the energy the run started from"), std::string::npos) << r.message;
+  // With its substeps (the default) the same spin runs the second.
+  s.max_turn = 0.2;
+  const SpinResult d = spin(s);
+  ASSERT_TRUE(d.ok) << d.message;
+  EXPECT_LT(d.energy_rise, 1e-6);
+}
+
+// A state the user sets starts the whole-run bound again: the bar at rest (its run started from
+// 0 J) given a 10 rad/s spin through set_state steps on; without the restart its kinetic energy
+// would exceed the 0 J it started from at once.
+TEST(Rotation, SetStateStartsTheEnergyBoundAgain) {
+  auto mesh = unstructured_bar();
+  ASSERT_TRUE(mesh);
+  SpinSpec s;
+  s.omega = 0.0;
+  std::string err;
+  auto w = test::make_world(spin_scene(s, mesh), &err);
+  ASSERT_TRUE(w) << err;
+  for (int k = 0; k < 3; ++k) ASSERT_TRUE(w->step().ok());
+  const Mat3X x = w->positions(0);
+  const VecX& m = w->registry().get<FemModel>(w->entity(0)).vertex_mass;
+  const Vec3 c = x * m / m.sum();
+  Mat3X v(3, x.cols());
+  for (int k = 0; k < x.cols(); ++k) v.col(k) = Vec3(0, 0, 10.0).cross(x.col(k) - c);
+  ASSERT_TRUE(w->set_state(0, x.reshaped(), v.reshaped()).ok());
+  for (int k = 0; k < 30; ++k) {
+    const StepStatus st = w->step();
+    ASSERT_TRUE(st.ok()) << "step " << k << ": " << st.message;
+  }
+}
+
 // The substeps are plain steps of h/k: 10 steps of 1/60 at 40 rad/s (4 substeps each) give the
 // bits of 40 steps of 1/240 without substeps; and a user force held over a substepped step acts
 // in every substep, so the momentum it gives is F h, not F h / k.
