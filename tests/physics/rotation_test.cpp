@@ -258,6 +258,25 @@ TEST(Rotation, SpinningFreeBarKeepsItsSpin) {
   report("  two-step baseline (uncorrected)", two, tw);
 }
 
+// One subspace domain: the same bar, the same checks. Without the spin modes its 20 modes hold
+// only 54% of the stretch (measured −45.6%); with them +0.3% at 10 rad/s.
+TEST(Rotation, SpinningSubspaceBarKeepsItsSpin) {
+  for (double omega : {10.0, 40.0}) {
+    SpinSpec s;
+    s.method = BodyMethod::Subspace;
+    s.omega = omega;
+    const SpinResult r = spin(s);
+    report("one subspace domain × 20 modes", s, r);
+    ASSERT_TRUE(r.ok) << r.message;
+    EXPECT_GE(r.rate_ratio, omega < 20 ? 0.99 : 0.95);
+    EXPECT_LE(r.rate_ratio, 1.0);
+    EXPECT_LT(r.L_drift, 1e-9);
+    EXPECT_LT(r.p_drift, 1e-9);
+    EXPECT_NEAR(r.mean_stretch, r.static_stretch, 0.1 * r.static_stretch);
+    EXPECT_LT(r.energy_rise, 1e-6);
+  }
+}
+
 // A slow turn (h|ω| = 0.017, under the correction's 0.02 bound) keeps the whole vector L, not
 // only its length: with |L| alone the solve tilted it by 3.2e-6 rad over the second.
 TEST(Rotation, SlowSpinKeepsTheDirectionOfL) {
