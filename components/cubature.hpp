@@ -19,6 +19,8 @@ enum class InterfaceCubature { Exact, Uniform, Nonuniform };
 /// (the paper's; minutes to half an hour on a 100K-tet body).
 enum class TrainingSource { Reduced, FullSpace };
 
+enum class CubatureFit { Energy, Force };
+
 struct CubatureSettingsDesc {
   DomainCubature domain = DomainCubature::Exact;        ///< [body.cubature] domain
   InterfaceCubature interface = InterfaceCubature::Exact;  ///< [body.cubature] interface
@@ -29,6 +31,12 @@ struct CubatureSettingsDesc {
   int training_poses = 0;
   TrainingSource training = TrainingSource::Reduced;  ///<                   [body.cubature] training
   int seed = 1;                 ///< random forces and candidate subsets   [body.cubature] seed
+  /// The norm the domain rules are fitted in: Energy measures each pose's force error δf in
+  /// K⁻¹ (K = the domain's reduced stiffness at rest), Force in the plain 2-norm (An et al.
+  /// 2008). A 2% force error sits mostly in the stiff modes' large forces and can leave a soft
+  /// mode's small one far off, and soft modes carry the displacement (δq = K⁻¹δf).
+  ///                                                                      [body.cubature] fit
+  CubatureFit fit = CubatureFit::Energy;
 };
 
 struct ElementRule {

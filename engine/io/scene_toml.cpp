@@ -749,6 +749,10 @@ Status read_body(Table& t, const std::filesystem::path& scene_dir, const LoadLim
     else return cub->error(*cub->find("training"), "training", "expected \"reduced\" or \"full_space\", got \"" + source + "\"");
     QUILT_TRY(seed, cub->integer("seed", c.seed));
     c.seed = seed;
+    QUILT_TRY(fit, cub->string("fit", "energy"));
+    if (fit == "energy") c.fit = CubatureFit::Energy;
+    else if (fit == "force") c.fit = CubatureFit::Force;
+    else return cub->error(*cub->find("fit"), "fit", "expected \"energy\" or \"force\", got \"" + fit + "\"");
     QUILT_TRY_STATUS(cub->check_unknown());
     if (b.method == BodyMethod::Full || b.method == BodyMethod::Springs)
       return cub->error_here("cubature applies to methods subspace, multidomain and twostep");

@@ -77,6 +77,7 @@ inline SceneDesc configure(const SceneDesc& base, const MethodConfig& c, const s
   b.cubature = CubatureSettingsDesc{};
   b.cubature.samples = c.samples;
   b.cubature.seed = base.bodies[0].cubature.seed;
+  b.cubature.fit = base.bodies[0].cubature.fit;
   b.cubature.tolerance = c.tolerance >= 0 ? c.tolerance : base.bodies[0].cubature.tolerance;
   b.cubature.training_poses = training_poses > 0 ? training_poses : base.bodies[0].cubature.training_poses;
   b.cubature.training = training;

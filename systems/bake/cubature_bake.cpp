@@ -1,5 +1,7 @@
 #include "systems/bake/cubature_bake.hpp"
 
+#include <Eigen/Eigenvalues>
+
 #include <algorithm>
 #include <chrono>
 #include <deque>
@@ -64,6 +66,7 @@ struct DomainTraining {
   std::vector<VecX> local;  // per pose
   VecX scale;               // per pose 1/‖b_p‖
   VecX target;              // stacked, normalised
+  MatX W;                   // row weighting of the fit, K^(-1/2) (empty: the force norm)
 
   void element(int j, int p, Eigen::Ref<VecX> out) const {
     const auto& tet = fem->tets[j];
@@ -74,16 +77,40 @@ struct DomainTraining {
       Ue.middleRows<3>(3 * a) = basis->U.middleRows<3>(3 * tet[a]);
     }
     out = Ue.transpose() * compute_element(fem->material, fem->rest[j], xe, kForce).force;
+    if (W.size() != 0) out = W * VecX(out);
   }
 };
 
 DomainTraining domain_training(const SubspaceModel& model, PoseDomains& pd, int d,
-                               const std::vector<TrainingPose>& poses) {
+                               const std::vector<TrainingPose>& poses, CubatureFit fit) {
   DomainTraining t;
   t.model = &model;
   t.fem = model.domain_assembly[d].get();
   t.basis = pd.refs[d].basis;
   t.r = pd.refs[d].r;
+  if (fit == CubatureFit::Energy && t.r > 0) {
+    // W = K^(-1/2), K = Σ U_eᵀ K_e U_e over the domain's elements at rest: ‖W δf‖ = ‖δf‖_K⁻¹.
+    // Measured on the paper's beam (2 domains × 20 modes, reduced training, domain rules of 200
+    // samples at tolerance 0.02; RMS error/diagonal against full space, exact forces 2.61e-4):
+    // seeds 1–4 gave 5.8e-3, 1.6e-3, 3.8e-3, 1.8e-3 with the force norm and 6.2e-4, 4.9e-4,
+    // 4.7e-4, 8.0e-4 with this one; K⁻¹ itself (the displacement norm) 6.3e-3.
+    MatX K = MatX::Zero(t.r, t.r);
+    Eigen::Matrix<double, 12, Eigen::Dynamic> Ue(12, t.r);
+    for (int j = 0; j < static_cast<int>(t.fem->tets.size()); ++j) {
+      const auto& tet = t.fem->tets[j];
+      Vec12 xe;
+      for (int a = 0; a < 4; ++a) {
+        xe.segment<3>(3 * a) = t.fem->rest_x.segment<3>(3 * tet[a]);
+        Ue.middleRows<3>(3 * a) = t.basis->U.middleRows<3>(3 * tet[a]);
+      }
+      K.noalias() += Ue.transpose() * compute_element(t.fem->material, t.fem->rest[j], xe, kStiffness).stiffness * Ue;
+    }
+    Eigen::SelfAdjointEigenSolver<MatX> eig(0.5 * (K + K.transpose()));
+    // A mode the domain's own elements do not strain (vertices on no own element) has λ ≈ 0:
+    // clamp it, so its rows are not weighted without bound.
+    const VecX lam = eig.eigenvalues().cwiseMax(1e-8 * eig.eigenvalues().maxCoeff());
+    t.W = eig.eigenvectors() * lam.cwiseSqrt().cwiseInverse().asDiagonal() * eig.eigenvectors().transpose();
+  }
   const int P = static_cast<int>(poses.size());
   t.target.setZero(P * t.r);
   t.scale.setZero(P);
@@ -361,7 +388,7 @@ double domain_rule_error(Registry& registry, Entity body, int d, const ElementRu
                          const std::vector<TrainingPose>& poses) {
   const SubspaceModel& model = registry.get<SubspaceModel>(body);
   PoseDomains pd(registry, model);
-  const DomainTraining t = domain_training(model, pd, d, poses);
+  const DomainTraining t = domain_training(model, pd, d, poses, CubatureFit::Force);
   return rule_error(t, t.r, rule, static_cast<int>(poses.size()), [&](int j, int p, Eigen::Ref<VecX> out) {
     t.element(j, p, out);
     out *= t.scale[p];
@@ -416,7 +443,7 @@ Result<CubatureData> fit_cubature(Registry& registry, Entity body, const Cubatur
         out.domain.emplace_back();
         continue;
       }
-      const DomainTraining t = domain_training(model, pd, static_cast<int>(d), poses);
+      const DomainTraining t = domain_training(model, pd, static_cast<int>(d), poses, s.fit);
       VecX g(t.r);
       auto column = [&](int j, Eigen::Ref<VecX> col) {
         for (int p = 0; p < P; ++p) {

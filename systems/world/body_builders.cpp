@@ -536,6 +536,7 @@ std::uint64_t cubature_key(const BodyBuild& b) {
   hk.value(static_cast<int>(c.domain)).value(static_cast<int>(c.interface)).value(c.samples);
   hk.value(c.tolerance).value(training_pose_count(c, b.registry.get<SubspaceModel>(b.entity))).value(c.seed);
   hk.value(static_cast<int>(c.training)).vector(b.attached_to).value(desc.damping.alpha).value(desc.damping.beta);
+  hk.value(static_cast<int>(c.fit));
   return hk.digest();
 }
 

@@ -369,13 +369,15 @@ TEST(Cubature, TrajectoryErrorAgainstExactEvaluation) {
   cub_scene.bodies[0].cubature.tolerance = 0.01;
   SceneDesc cub_full_scene = cub_scene;
   cub_full_scene.bodies[0].cubature.training = TrainingSource::FullSpace;
+  SceneDesc cub_force_scene = cub_scene;  // the rules fitted in the force norm (An et al.)
+  cub_force_scene.bodies[0].cubature.fit = CubatureFit::Force;
   test::BeamSpec f = b;
   f.method = BodyMethod::Full;
   f.settings.newton_tolerance = 1e-9;
   SceneDesc full_scene = test::make_beam_scene(f);
-  std::vector<std::vector<Vec3>> tips(4);
-  const SceneDesc* scenes[4] = {&full_scene, &exact_scene, &cub_scene, &cub_full_scene};
-  for (int i = 0; i < 4; ++i) {
+  std::vector<std::vector<Vec3>> tips(5);
+  const SceneDesc* scenes[5] = {&full_scene, &exact_scene, &cub_scene, &cub_full_scene, &cub_force_scene};
+  for (int i = 0; i < 5; ++i) {
     std::string err;
     auto w = test::make_world(*scenes[i], &err);
     ASSERT_TRUE(w) << err;
@@ -386,16 +388,20 @@ TEST(Cubature, TrajectoryErrorAgainstExactEvaluation) {
       tips[i].push_back(w->probe_samples()[0].position);
     }
   }
-  double peak = 0, e_exact = 0, e_cub = 0, e_cub_full = 0;
+  double peak = 0, e_exact = 0, e_cub = 0, e_cub_full = 0, e_cub_force = 0;
   for (std::size_t k = 0; k < tips[0].size(); ++k) {
     peak = std::max(peak, (tips[0][k] - tips[0][0]).norm());
     e_exact = std::max(e_exact, (tips[1][k] - tips[0][k]).norm());
     e_cub = std::max(e_cub, (tips[2][k] - tips[0][k]).norm());
     e_cub_full = std::max(e_cub_full, (tips[3][k] - tips[0][k]).norm());
+    e_cub_force = std::max(e_cub_force, (tips[4][k] - tips[0][k]).norm());
   }
   std::printf("paper's beam, 2 s: tip error against full space, exact evaluation %.3f%%, cubature %.3f%% "
-              "(trained in full space: %.3f%%) of the peak\n",
-              100 * e_exact / peak, 100 * e_cub / peak, 100 * e_cub_full / peak);
+              "(trained in full space: %.3f%%; fitted in the force norm: %.3f%%) of the peak\n",
+              100 * e_exact / peak, 100 * e_cub / peak, 100 * e_cub_full / peak, 100 * e_cub_force / peak);
+  // The energy norm (the default fit) against the force norm, both trained on the reduced model:
+  // measured 1.02% against 2.0%.
+  EXPECT_LT(e_cub, e_cub_force);
   EXPECT_LT(e_cub_full / peak - e_exact / peak, 0.02);
   EXPECT_LT(e_cub / peak - e_exact / peak, 0.02);  // the bound on the added error
 }

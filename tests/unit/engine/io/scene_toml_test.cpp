@@ -219,6 +219,14 @@ TEST(SceneToml, SpinModesKey) {
   expect_error(wrong, {}, line_with(wrong, "spin_modes"), "body.beam.basis.spin_modes", "expected true or false");
 }
 
+TEST(SceneToml, CubatureFitKey) {
+  const std::string base = scene("", "method = \"subspace\"\n") + "\n[body.cubature]\ndomain = \"optimized\"\n";
+  EXPECT_EQ(parse_ok(base).bodies[0].cubature.fit, CubatureFit::Energy);
+  EXPECT_EQ(parse_ok(base + "fit = \"force\"\n").bodies[0].cubature.fit, CubatureFit::Force);
+  const std::string wrong = base + "fit = \"l1\"\n";
+  expect_error(wrong, {}, line_with(wrong, "fit ="), "body.beam.cubature.fit", "expected \"energy\" or \"force\", got \"l1\"");
+}
+
 TEST(SceneToml, NumberWhereTable) {
   const std::string text = scene("", "damping = 0.5\n");
   expect_error(text, {}, line_with(text, "damping"), "body.beam.damping", "expected a table");
