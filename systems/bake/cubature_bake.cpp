@@ -107,8 +107,9 @@ DomainTraining domain_training(const SubspaceModel& model, PoseDomains& pd, int 
     }
     Eigen::SelfAdjointEigenSolver<MatX> eig(0.5 * (K + K.transpose()));
     // A mode the domain's own elements do not strain (vertices on no own element) has λ ≈ 0:
-    // clamp it, so its rows are not weighted without bound.
-    const VecX lam = eig.eigenvalues().cwiseMax(1e-8 * eig.eigenvalues().maxCoeff());
+    // clamp it at 1e-6 of the stiffest (a weight at most 1e3 over it), so such a direction
+    // cannot take over the fit. The beams' results above are the same with 1e-8.
+    const VecX lam = eig.eigenvalues().cwiseMax(1e-6 * eig.eigenvalues().maxCoeff());
     t.W = eig.eigenvectors() * lam.cwiseSqrt().cwiseInverse().asDiagonal() * eig.eigenvectors().transpose();
   }
   const int P = static_cast<int>(poses.size());
