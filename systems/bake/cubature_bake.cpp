@@ -11,6 +11,7 @@
 
 #include "quilt/components/full_space_state.hpp"
 #include "quilt/components/full_space_workspace.hpp"
+#include "quilt/engine/fem/fem_assembly.hpp"
 #include "quilt/engine/fem/tet_kernel.hpp"
 #include "quilt/engine/linalg/nnls.hpp"
 #include "quilt/engine/util/hash.hpp"
@@ -66,7 +67,9 @@ struct DomainTraining {
   std::vector<VecX> local;  // per pose
   VecX scale;               // per pose 1/‖b_p‖
   VecX target;              // stacked, normalised
-  MatX W;                   // row weighting of the fit, K^(-1/2) (empty: the force norm)
+  /// The rows the element forces are projected on: U, or U K^(-1/2) for the energy-norm fit
+  /// (so every column and the target are W Uᵀf with W = K^(-1/2) symmetric, at no extra cost).
+  MatX rows;
 
   void element(int j, int p, Eigen::Ref<VecX> out) const {
     const auto& tet = fem->tets[j];
@@ -74,10 +77,9 @@ struct DomainTraining {
     Eigen::Matrix<double, 12, Eigen::Dynamic> Ue(12, r);
     for (int a = 0; a < 4; ++a) {
       xe.segment<3>(3 * a) = local[p].segment<3>(3 * tet[a]);
-      Ue.middleRows<3>(3 * a) = basis->U.middleRows<3>(3 * tet[a]);
+      Ue.middleRows<3>(3 * a) = rows.middleRows<3>(3 * tet[a]);
     }
     out = Ue.transpose() * compute_element(fem->material, fem->rest[j], xe, kForce).force;
-    if (W.size() != 0) out = W * VecX(out);
   }
 };
 
@@ -88,29 +90,23 @@ DomainTraining domain_training(const SubspaceModel& model, PoseDomains& pd, int 
   t.fem = model.domain_assembly[d].get();
   t.basis = pd.refs[d].basis;
   t.r = pd.refs[d].r;
+  t.rows = t.basis->U;
   if (fit == CubatureFit::Energy && t.r > 0) {
-    // W = K^(-1/2), K = Σ U_eᵀ K_e U_e over the domain's elements at rest: ‖W δf‖ = ‖δf‖_K⁻¹.
+    // W = K^(-1/2), K = Uᵀ K_own U the domain's reduced stiffness at rest: ‖W δf‖ = ‖δf‖_K⁻¹.
     // Measured on the paper's beam (2 domains × 20 modes, reduced training, domain rules of 200
     // samples at tolerance 0.02; RMS error/diagonal against full space, exact forces 2.61e-4):
     // seeds 1–4 gave 5.8e-3, 1.6e-3, 3.8e-3, 1.8e-3 with the force norm and 6.2e-4, 4.9e-4,
     // 4.7e-4, 8.0e-4 with this one; K⁻¹ itself (the displacement norm) 6.3e-3.
-    MatX K = MatX::Zero(t.r, t.r);
-    Eigen::Matrix<double, 12, Eigen::Dynamic> Ue(12, t.r);
-    for (int j = 0; j < static_cast<int>(t.fem->tets.size()); ++j) {
-      const auto& tet = t.fem->tets[j];
-      Vec12 xe;
-      for (int a = 0; a < 4; ++a) {
-        xe.segment<3>(3 * a) = t.fem->rest_x.segment<3>(3 * tet[a]);
-        Ue.middleRows<3>(3 * a) = t.basis->U.middleRows<3>(3 * tet[a]);
-      }
-      K.noalias() += Ue.transpose() * compute_element(t.fem->material, t.fem->rest[j], xe, kStiffness).stiffness * Ue;
-    }
+    VecX f;
+    SparseMat K_own = t.fem->pattern;
+    compute_forces_and_stiffness(*t.fem, t.fem->rest_x, f, K_own, /*project_psd=*/false);
+    const MatX K = t.basis->U.transpose() * (K_own * t.basis->U);
     Eigen::SelfAdjointEigenSolver<MatX> eig(0.5 * (K + K.transpose()));
     // A mode the domain's own elements do not strain (vertices on no own element) has λ ≈ 0:
     // clamp it at 1e-6 of the stiffest (a weight at most 1e3 over it), so such a direction
     // cannot take over the fit. The beams' results above are the same with 1e-8.
     const VecX lam = eig.eigenvalues().cwiseMax(1e-6 * eig.eigenvalues().maxCoeff());
-    t.W = eig.eigenvectors() * lam.cwiseSqrt().cwiseInverse().asDiagonal() * eig.eigenvectors().transpose();
+    t.rows = t.basis->U * (eig.eigenvectors() * lam.cwiseSqrt().cwiseInverse().asDiagonal() * eig.eigenvectors().transpose());
   }
   const int P = static_cast<int>(poses.size());
   t.target.setZero(P * t.r);

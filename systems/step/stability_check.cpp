@@ -107,9 +107,11 @@ StepStatus StabilityCheck::run(Access<reads, writes> registry, const StepContext
         // every step passing, also the kinetic bound while it was taken against the largest
         // energy held so far (which grew with it).
         const double budget = sys.reference_energy + std::max(0.0, sys.work_done + work);
-        const bool runaway = kinetic_end > (1.0 + growth) * budget + 1e-12;
-        const bool total_runaway = sys.end_energy > (1.0 + growth) * budget + 1e-12;
-        if (!std::isfinite(sys.end_energy) || gain > growth * scale || runaway || total_runaway) {
+        // The total too (a slow blow-up is mostly elastic), but never less than the kinetic part
+        // alone: the quadratic model of Ψ' can go negative where it is outrun.
+        const double held = std::max(kinetic_end, sys.end_energy);
+        const bool runaway = held > (1.0 + growth) * budget + 1e-12;
+        if (!std::isfinite(sys.end_energy) || gain > growth * scale || runaway) {
           // Name the domain moving fastest (kinetic energy), where the blow-up is.
           int worst = 0;
           double worst_energy = -1.0;
@@ -120,10 +122,9 @@ StepStatus StabilityCheck::run(Access<reads, writes> registry, const StepContext
           if (status.ok()) {
             status.set(std::isfinite(sys.end_energy) ? StepFlag::EnergyJump : StepFlag::NonFiniteState);
             char buf[256];
-            if ((runaway || total_runaway) && !(gain > growth * scale))
+            if (runaway && !(gain > growth * scale))
               std::snprintf(buf, sizeof buf, "%s energy %.6g J exceeds the energy the run started from (%.6g J) plus the work done on it since (%.3g J)",
-                            runaway ? "kinetic" : "total", runaway ? kinetic_end : sys.end_energy, sys.reference_energy,
-                            sys.work_done + work);
+                            held == kinetic_end ? "kinetic" : "total", held, sys.reference_energy, sys.work_done + work);
             else
               std::snprintf(buf, sizeof buf, "energy grew from %.6g J to %.6g J in one step (bound %.3g J beyond the external work %.3g J)",
                             sys.start_energy, sys.end_energy, growth * scale, work);

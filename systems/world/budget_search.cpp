@@ -530,7 +530,9 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
   }
   hk.value(static_cast<int>(desc.basis.method)).value(static_cast<int>(desc.basis.region)).value(desc.basis.linear_modes);
   hk.vector(desc.basis.domain_modes);
-  if (desc.basis.spin_modes) hk.string("spin_modes");  // only when on: other budget keys stay
+  // Whether the bases were asked for spin modes (whether they act, which depends on the pins,
+  // is in the candidates' own bake keys; here a pinned body's budget is only rebaked once).
+  if (desc.basis.spin_modes) hk.string("spin_modes");
   hk.value(budget.error).value(budget.max_ms).value(budget.max_modes).value(budget.reference_steps);
   hk.value(scene.settings.dt).matrix(scene.settings.gravity).value(scene.settings.newton_iterations).value(desc.newton_iterations);
   hk.value(static_cast<int>(scene.settings.inertia)).value(static_cast<int>(scene.settings.tangent));
