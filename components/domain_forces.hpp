@@ -36,6 +36,12 @@ struct DomainForces {
   /// sparse K in O(nnz) instead of the dense products' O(n³).
   std::vector<int> dof_column;
   VecX dof_scale;
+  /// A full-space domain's U^T K U (symmetrized) as values on vertex_stiffness's pattern, zero
+  /// at pinned dofs; `stiffness` stays empty for it, since dense it would be (3n)² (the octopus's
+  /// arm layer: 10 MB written, symmetrized and copied every step). `dof_transpose`: the value
+  /// index of each entry's transpose.
+  VecX dof_stiffness;
+  std::vector<int> dof_transpose;
 };
 
 }  // namespace quilt

@@ -7,6 +7,7 @@
 #include <Eigen/LU>
 
 #include "quilt/engine/linalg/block_cholesky.hpp"
+#include "quilt/engine/linalg/schur_cholesky.hpp"
 #include "quilt/engine/linalg/sparse_cholesky.hpp"
 #include "quilt/engine/math/types.hpp"
 
@@ -38,6 +39,12 @@ struct CouplingTerms {
   VecX rule_ru;
   std::vector<int> rule_ru_offset;
   Eigen::Matrix<double, 3, Eigen::Dynamic> lever;
+  /// A group with a full-space owner: H between full-space dofs as values on vertex_stiffness's
+  /// pattern (the dense `stiffness` block there is left zero: it would be the domain's (3n)²),
+  /// with each entry's row and column in the unified system (−1: not between two free
+  /// full-space dofs) and the value index of its transpose. Built on the first evaluation.
+  VecX full_stiffness;
+  std::vector<int> full_row, full_col, full_transpose;
 };
 
 struct UnifiedSystem {
@@ -51,15 +58,26 @@ struct UnifiedSystem {
   VecX force;     ///< (N) generalized force F at the current iterate (elastic + external + fictitious)
   VecX velocity;  ///< (N) Q at the step start
   VecX solution;  ///< (N) Q'
+  MatX newton_operator;  ///< (N × N) M̃ + hD̃ of the step, for Newton iterations past the first (sized on first use)
   VecX scratch_rhs, scratch_x;  ///< (N) per-body scratch of the contact solve (sized once, reused)
   VecX external_before, force_before, external_solved, force_solved;  ///< (N) the contact passes' copies
   BlockCholesky block;
   /// Domain pairs (i, j) whose block of A may be nonzero, both orders and the diagonal: the
   /// dense N × N passes of the assembly visit only these (armadillo_101k's 11 domains: 61 of
-  /// 121 blocks). Empty until analyze_unified_system: every block.
+  /// 121 blocks). A pair of full-space domains is not here but in `sparse_runs`. Until
+  /// analyze_unified_system (`pattern_known`), every entry.
   std::vector<std::pair<int, int>> blocks;
+  bool pattern_known = false;
+  /// Between full-space dofs A is as sparse as the mesh: the entries that may be nonzero there,
+  /// as runs of consecutive rows in one column (a vertex's three dofs), so the N × N passes
+  /// stay O(nnz) (the octopus's 1,146-dof arm layer: 58K entries in 20K runs of its 1.3M).
+  struct ColumnRun {
+    int col = 0, row = 0, count = 0;
+  };
+  std::vector<ColumnRun> sparse_runs;
   SparseCholesky sparse{SparseBackend::Cholmod};
   SparseMat A_sparse;                  ///< block-sparse copy for the CHOLMOD comparison
+  SchurCholesky schur;                 ///< ReducedSolver::Schur (full-space domains eliminated first)
   Eigen::PartialPivLU<MatX> lu;
   std::vector<CouplingTerms> coupling;  ///< one per CouplingGroup
   VecX external;  ///< (N) generalized gravity and user forces (for the energy check's work)

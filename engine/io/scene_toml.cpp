@@ -224,7 +224,8 @@ Status read_solver(Table& t, WorldSettings& s) {
   else if (rs == "block") s.reduced_solver = ReducedSolver::Block;
   else if (rs == "cholmod") s.reduced_solver = ReducedSolver::Cholmod;
   else if (rs == "lu") s.reduced_solver = ReducedSolver::Lu;
-  else return t.error(*t.find("reduced_solver"), "reduced_solver", "expected \"auto\", \"block\", \"cholmod\" or \"lu\", got \"" + rs + "\"");
+  else if (rs == "schur") s.reduced_solver = ReducedSolver::Schur;
+  else return t.error(*t.find("reduced_solver"), "reduced_solver", "expected \"auto\", \"block\", \"cholmod\", \"schur\" or \"lu\", got \"" + rs + "\"");
   QUILT_TRY(growth, t.number("max_energy_growth", s.max_energy_growth));
   if (!(growth >= 0)) return t.error(*t.find("max_energy_growth"), "max_energy_growth", "must be non-negative (0 disables the check)");
   s.max_energy_growth = growth;

@@ -1,5 +1,7 @@
 #include "quilt/engine/linalg/sparse_cholesky.hpp"
 
+#include <omp.h>
+
 #include <Eigen/CholmodSupport>
 #include <Eigen/SparseCholesky>
 
@@ -45,6 +47,15 @@ class ReusingLdlt : public Eigen::SimplicialLDLT<SparseMat, Eigen::Lower> {
   }
   // vectorD() returns D by value (a heap copy per call).
   bool positive_diagonal() const { return (m_diag.array() > 0.0).all(); }
+  // Z = D^(-1/2) L⁻¹ P B, so that Bᵀ A⁻¹ B = Zᵀ Z (D > 0: positive_diagonal()).
+  void solve_lower(const MatX& B, MatX& Z) const {
+    Z.resize(B.rows(), B.cols());
+    Z.noalias() = permutationP() * B;
+    matrixL().solveInPlace(Z);
+    inv_sqrt_d_.resize(m_diag.size());  // a kept vector: the expression alone is a temporary
+    inv_sqrt_d_ = m_diag.array().sqrt().inverse();
+    Z.array().colwise() *= inv_sqrt_d_.array();
+  }
   // x = Pᵀ L⁻ᵀ D⁻¹ L⁻¹ P b through a kept vector: Eigen's own solve permutes the result in place,
   // which allocates a mask.
   void solve_into(const VecX& b, VecX& x) const {
@@ -58,18 +69,43 @@ class ReusingLdlt : public Eigen::SimplicialLDLT<SparseMat, Eigen::Lower> {
   }
 
  private:
-  mutable VecX work_;
+  mutable VecX work_, inv_sqrt_d_;
   SparseMat permuted_;    // P A Pᵀ, upper triangle
   std::vector<int> map_;  // A's value index → permuted_'s (−1: upper-triangle entry of A, unread)
 };
 
 }  // namespace
 
+// Eigen's wrapper with its factor in reach, for the half solves Eigen does not offer.
+class ExposedCholmod : public Eigen::CholmodSupernodalLLT<SparseMat, Eigen::Lower> {
+ public:
+  cholmod_factor* factor() { return m_cholmodFactor; }
+};
+
 struct SparseCholesky::Impl {
-  Eigen::CholmodSupernodalLLT<SparseMat, Eigen::Lower> cholmod;
+  ExposedCholmod cholmod;
   ReusingLdlt ldlt;
   bool analyzed = false;
   std::uint64_t pattern = 0;  // hash of the analysed sparsity pattern
+  // cholmod_solve2's result and workspace, kept so repeated solves allocate nothing.
+  cholmod_dense *x = nullptr, *px = nullptr, *y = nullptr, *e = nullptr;
+  ~Impl() {
+    for (cholmod_dense** d : {&x, &px, &y, &e})
+      if (*d) cholmod_free_dense(d, &cholmod.cholmod());
+  }
+  // X = op(B) through cholmod_solve2 into the kept handle `out`.
+  void apply(int sys, const double* B, Eigen::Index rows, Eigen::Index cols, cholmod_dense** out) {
+    cholmod_dense b{};
+    b.nrow = static_cast<std::size_t>(rows);
+    b.ncol = static_cast<std::size_t>(cols);
+    b.nzmax = b.nrow * b.ncol;
+    b.d = b.nrow;
+    b.x = const_cast<double*>(B);
+    b.xtype = CHOLMOD_REAL;
+    b.dtype = CHOLMOD_DOUBLE;
+    [[maybe_unused]] const int ok = cholmod_solve2(sys, cholmod.factor(), &b, nullptr, out, nullptr, &y, &e, &cholmod.cholmod());
+    QUILT_ASSERT(ok, "SparseCholesky: cholmod_solve2 failed");
+  }
 };
 
 namespace {
@@ -102,14 +138,59 @@ void SparseCholesky::analyze(const SparseMat& A) {
 bool SparseCholesky::factorize(const SparseMat& A) {
   QUILT_ASSERT(A.isCompressed(), "SparseCholesky needs a compressed matrix");
   if (!impl_->analyzed || impl_->pattern != pattern_hash(A)) analyze(A);
+  return numeric(A);
+}
+
+bool SparseCholesky::factorize_analysed(const SparseMat& A) {
+  QUILT_ASSERT(impl_->analyzed && A.isCompressed(), "SparseCholesky::factorize_analysed before analyze");
+  return numeric(A);
+}
+
+bool SparseCholesky::numeric(const SparseMat& A) {
   if (backend_ == SparseBackend::Cholmod) {
-    impl_->cholmod.factorize(A);
+    // CHOLMOD's supernodal factorization opens OpenMP regions of CHOLMOD_OMP_NUM_THREADS (4,
+    // fixed when Debian built it) threads. Between our regions of omp_get_max_threads() (2 here)
+    // libgomp then starts two threads for each of its regions and ends them after: measured on
+    // the octopus with its arm layer, 46 threads started per step and 10.3 ms of factorization
+    // (6.0 ms with OMP_NUM_THREADS=1). Called from inside a region of our own, its regions are
+    // nested and run on the calling thread (nesting is off by default), and no thread starts:
+    // 4.5 ms.
+    if (omp_in_parallel() || omp_get_max_threads() == 1) {
+      impl_->cholmod.factorize(A);
+    } else {
+#pragma omp parallel num_threads(2)
+      {
+#pragma omp master
+        impl_->cholmod.factorize(A);
+      }
+    }
     return impl_->cholmod.info() == Eigen::Success;
   }
   impl_->ldlt.refactorize(A);
   if (impl_->ldlt.info() != Eigen::Success) return false;
   // LDLᵀ succeeds on indefinite matrices; the callers need SPD (a descent direction).
   return impl_->ldlt.positive_diagonal();
+}
+
+void SparseCholesky::solve_lower(const MatX& B, MatX& Z) {
+  if (backend_ != SparseBackend::Cholmod) {
+    impl_->ldlt.solve_lower(B, Z);
+    return;
+  }
+  impl_->apply(CHOLMOD_P, B.data(), B.rows(), B.cols(), &impl_->px);
+  impl_->apply(CHOLMOD_L, static_cast<const double*>(impl_->px->x), B.rows(), B.cols(), &impl_->x);
+  Z.resize(B.rows(), B.cols());
+  std::copy_n(static_cast<const double*>(impl_->x->x), B.size(), Z.data());
+}
+
+void SparseCholesky::solve_reusing(const VecX& b, VecX& x) {
+  if (backend_ != SparseBackend::Cholmod) {
+    impl_->ldlt.solve_into(b, x);
+    return;
+  }
+  impl_->apply(CHOLMOD_A, b.data(), b.size(), 1, &impl_->x);
+  x.resize(b.size());
+  std::copy_n(static_cast<const double*>(impl_->x->x), b.size(), x.data());
 }
 
 VecX SparseCholesky::solve(const VecX& b) const {

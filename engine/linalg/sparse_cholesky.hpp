@@ -47,12 +47,22 @@ class SparseCholesky {
   /// The same into x (sized like b), allocating nothing with the LDLᵀ backend once x has its
   /// size; CHOLMOD allocates its result inside SuiteSparse.
   void solve(const VecX& b, VecX& x) const;
+  /// factorize() of a matrix whose pattern the caller guarantees is the analysed one: no hash
+  /// of the pattern (0.3 ms a step on a 200K-entry pattern).
+  bool factorize_analysed(const SparseMat& A);
+  /// The half solve a Schur complement needs, Bᵀ A⁻¹ B = Zᵀ Z for B and Z n × k: Z = L⁻¹ P B
+  /// with CHOLMOD (P A Pᵀ = L Lᵀ, through SuiteSparse workspace kept across calls), Z =
+  /// D^(-1/2) L⁻¹ P B with LDLᵀ (P A Pᵀ = L D Lᵀ, D > 0 after a successful factorize).
+  void solve_lower(const MatX& B, MatX& Z);
+  /// x = A⁻¹ b (b and x may not alias), allocating nothing once x has its size.
+  void solve_reusing(const VecX& b, VecX& x);
   /// The backend in use (Auto resolves at the first analyze()).
   SparseBackend backend() const { return backend_; }
   /// Nonzeros of the factor (fill-in report), 0 if unknown.
   long factor_nonzeros() const;
 
  private:
+  bool numeric(const SparseMat& A);
   struct Impl;
   SparseBackend backend_;
   std::unique_ptr<Impl> impl_;

@@ -45,6 +45,9 @@ enum class ReducedSolver {
   Block,    ///< block Cholesky in domain-connectivity order (engine/linalg/block_cholesky)
   Cholmod,  ///< CHOLMOD supernodal on the same block-sparse matrix (comparison)
   Lu,       ///< dense partial-pivot LU (ready for asymmetric A from non-uniform cubature)
+  /// Full-space domains eliminated first: CHOLMOD on their sparse block, block Cholesky on the
+  /// subspace domains' Schur complement (engine/linalg/schur_cholesky); Block without them.
+  Schur,
 };
 
 struct WorldSettings {
@@ -61,7 +64,7 @@ struct WorldSettings {
   InertiaModel inertia = InertiaModel::Paper;        ///< [solver] inertia = "paper" | "exact"
   AngularMomentum angular_momentum = AngularMomentum::Conserve;  ///< [solver] angular_momentum = "conserve" | "solver"
   TangentModel tangent = TangentModel::Auto;  ///< [solver] tangent = "auto" | "full" | "symmetric"
-  ReducedSolver reduced_solver = ReducedSolver::Auto;  ///< [solver] reduced_solver = "auto" | "block" | "cholmod" | "lu"
+  ReducedSolver reduced_solver = ReducedSolver::Auto;  ///< [solver] reduced_solver = "auto" | "block" | "cholmod" | "schur" | "lu"
   /// Largest energy gain in one step, relative to the body's energy, beyond the work of
   /// external forces; a step that gains more fails as unstable.  [solver] max_energy_growth (0: off)
   double max_energy_growth = 0.5;

@@ -78,12 +78,17 @@ void add_bench_command(CLI::App& app, int& exit_code) {
       if (!model) continue;
       auto& sys = world->registry().get<UnifiedSystem>(world->entity(b));
       const SolverComparison c = compare_reduced_solvers(*model, sys, 21);
-      std::printf("body '%s': unified system %d unknowns in %d domain blocks\n"
+      std::printf("body '%s': unified system %d unknowns in %d domain blocks, %ld entries on its pattern (%ld of them in "
+                  "%d runs between full-space dofs)\n"
                   "  block Cholesky (domain order): %d fill blocks, %ld factor nonzeros, %.3f ms factor+solve\n"
                   "  CHOLMOD (its own ordering):     %ld factor nonzeros, %.3f ms factor+solve\n"
                   "  dense LU:                       %.3f ms factor+solve; max relative difference CHOLMOD vs block %.1e\n",
-                  world->body_name(b).c_str(), c.dimension, c.blocks, c.block_fill, c.block_factor_nonzeros, c.block_ms,
+                  world->body_name(b).c_str(), c.dimension, c.blocks, c.pattern_entries, c.run_entries, c.pattern_runs, c.block_fill, c.block_factor_nonzeros, c.block_ms,
                   c.cholmod_factor_nonzeros, c.cholmod_ms, c.lu_ms, c.max_difference);
+      if (c.schur_ms >= 0)
+        std::printf("  Schur complement (LDL^T of the full-space block, %d coupled columns): %ld factor nonzeros, "
+                    "%.3f ms factor+solve; max relative difference vs block %.1e\n",
+                    c.schur_columns, c.schur_factor_nonzeros, c.schur_ms, c.schur_difference);
     }
     if (!so->csv.empty()) {
       std::ostringstream csv;

@@ -89,6 +89,7 @@ void add_springs(const SubspaceModel& model, const CouplingGroup& grp, const std
 void evaluate_full_space_group(const SubspaceModel& model, const CouplingGroup& grp, const std::vector<DomainRef>& domains,
                                bool stiffness, bool project, CouplingTerms& c) {
   const int n = grp.assembly->vertex_count;
+  auto is_full = [&](int slot) { return domains[grp.owners[slot]].info->full_space; };
   for (int i = 0; i < n; ++i) {
     const int slot = grp.vertex_slot[i], k = grp.vertex_local[i];
     const DomainRef& d = domains[grp.owners[slot]];
@@ -124,6 +125,32 @@ void evaluate_full_space_group(const SubspaceModel& model, const CouplingGroup& 
   }
   if (!stiffness) return;
   const SparseMat& K = c.vertex_stiffness;
+  if (c.full_row.size() != static_cast<std::size_t>(K.nonZeros())) {
+    // Where each entry of K lands between full-space dofs, once (the pattern is the group's).
+    auto unified_row = [&](int dof) {
+      double s = 0.0;
+      const int col = full_column(dof, s);
+      if (col < 0) return -1;
+      const int slot = grp.vertex_slot[dof / 3];
+      return domains[grp.owners[slot]].offset + col - grp.owner_offset[slot];
+    };
+    c.full_row.assign(static_cast<std::size_t>(K.nonZeros()), -1);
+    c.full_col.assign(static_cast<std::size_t>(K.nonZeros()), -1);
+    c.full_transpose.assign(static_cast<std::size_t>(K.nonZeros()), -1);
+    c.full_stiffness.setZero(K.nonZeros());
+    for (int j = 0; j < K.outerSize(); ++j)
+      for (int p = K.outerIndexPtr()[j]; p < K.outerIndexPtr()[j + 1]; ++p) {
+        const int i = K.innerIndexPtr()[p];
+        const int ri = unified_row(i), rj = unified_row(j);
+        if (ri < 0 || rj < 0) continue;
+        c.full_row[p] = ri;
+        c.full_col[p] = rj;
+        const int* begin = K.innerIndexPtr() + K.outerIndexPtr()[i];
+        const int* end = K.innerIndexPtr() + K.outerIndexPtr()[i + 1];
+        c.full_transpose[p] = static_cast<int>(std::lower_bound(begin, end, j) - K.innerIndexPtr());
+      }
+  }
+  const double* kv = K.valuePtr();
   for (int j = 0; j < K.outerSize(); ++j) {
     double sj = 0.0;
     const int cj = full_column(j, sj);
@@ -137,7 +164,10 @@ void evaluate_full_space_group(const SubspaceModel& model, const CouplingGroup& 
       const int slot_i = grp.vertex_slot[i / 3], off_i = grp.owner_offset[slot_i], nq_i = domains[grp.owners[slot_i]].nq;
       const double k = it.value();
       if (ci >= 0 && cj >= 0) {
-        c.stiffness(ci, cj) += si * k * sj;
+        // (s_i K_ij s_j + s_j K_ji s_i) / 2, as symmetrize() gave on the dense block.
+        const int p = static_cast<int>(&it.value() - kv);
+        const double a = si * k * sj;
+        c.full_stiffness[p] = i == j ? a : 0.5 * (a + sj * kv[c.full_transpose[p]] * si);
       } else if (ci >= 0) {
         c.stiffness.row(ci).segment(off_j, nq_j) += (si * k) * c.G.row(j).segment(off_j, nq_j);
       } else if (cj >= 0) {
@@ -148,7 +178,20 @@ void evaluate_full_space_group(const SubspaceModel& model, const CouplingGroup& 
       }
     }
   }
-  symmetrize(c.stiffness);
+  // The dense blocks symmetrized pair by pair (the same bits as symmetrize() on the whole).
+  const int owners = static_cast<int>(grp.owners.size());
+  for (int a = 0; a < owners; ++a)
+    for (int b = a; b < owners; ++b) {
+      if (is_full(a) && is_full(b)) continue;
+      const int oa = grp.owner_offset[a], ob = grp.owner_offset[b];
+      const int na = domains[grp.owners[a]].nq, nb = domains[grp.owners[b]].nq;
+      for (int j = 0; j < nb; ++j)
+        for (int i = 0; i < (a == b ? j : na); ++i) {
+          const double m = 0.5 * (c.stiffness(oa + i, ob + j) + c.stiffness(ob + j, oa + i));
+          c.stiffness(oa + i, ob + j) = m;
+          c.stiffness(ob + j, oa + i) = m;
+        }
+    }
   if (model.full_tangent)
     for (int i = 0; i < n; ++i) {
       const int slot = grp.vertex_slot[i], k = grp.vertex_local[i];
@@ -172,19 +215,30 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
     CouplingTerms& c = sys.coupling[gi];
     const CouplingGroup& grp = model.groups[c.group];
     c.force.setZero();
-    if (stiffness) c.stiffness.setZero();
+    const bool full_owner = grp.assembly && std::any_of(grp.owners.begin(), grp.owners.end(),
+                                                        [&](int o) { return domains[o].info->full_space; });
+    if (stiffness && !full_owner) {
+      c.stiffness.setZero();
+    } else if (stiffness) {
+      // Every owner-pair block but the full-space ones, which stay zero (full_stiffness).
+      for (std::size_t a = 0; a < grp.owners.size(); ++a)
+        for (std::size_t b = 0; b < grp.owners.size(); ++b) {
+          const DomainRef &da = domains[grp.owners[a]], &db = domains[grp.owners[b]];
+          if (!da.info->full_space || !db.info->full_space)
+            c.stiffness.block(grp.owner_offset[a], grp.owner_offset[b], da.nq, db.nq).setZero();
+        }
+    }
     if (stiffness && model.full_tangent) c.geometric.setZero();
     c.energy = 0.0;
     c.clamped_elements = 0;
     // An empty rule (its training forces were all zero, e.g. an interface that never strained
     // in training) would apply no coupling at all however strained the layer is at runtime:
     // such a group is evaluated exactly (the load warns).
-    if (grp.assembly && model.cubature && !model.cubature->group.empty() &&
-        !model.cubature->group[c.group].elements.empty()) {
-      evaluate_group_rule(model, domains, model.cubature->group[c.group], stiffness, project, c);
-    } else if (grp.assembly && std::any_of(grp.owners.begin(), grp.owners.end(),
-                                           [&](int o) { return domains[o].info->full_space; })) {
+    if (full_owner) {  // never given a rule (cubature_bake skips these groups)
       evaluate_full_space_group(model, grp, domains, stiffness, project, c);
+    } else if (grp.assembly && model.cubature && !model.cubature->group.empty() &&
+               !model.cubature->group[c.group].elements.empty()) {
+      evaluate_group_rule(model, domains, model.cubature->group[c.group], stiffness, project, c);
     } else if (grp.assembly) {
       fill_group_kinematics(grp, domains, c);
       const AssemblyStats st =

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 
+#include "quilt/engine/error.hpp"
 #include "quilt/engine/math/symmetrize.hpp"
 #include "quilt/engine/util/parallel.hpp"
 
@@ -22,10 +23,28 @@ void init_domain_forces(const SubspaceModel& model, std::vector<DomainRef>& doma
     f.vertex_stiffness = fem.pattern;
     f.stiffness_basis.setZero(3 * fem.vertex_count, d.r);
     f.internal.setZero(d.r);
-    f.stiffness.setZero(d.r, d.r);
     f.fictitious.setZero(d.r);
     f.dof_column.clear();
-    if (d.info->full_space) full_space_dof_columns(d.basis->U, f.dof_column, f.dof_scale);
+    f.dof_transpose.clear();
+    if (!d.info->full_space) {
+      f.stiffness.setZero(d.r, d.r);
+      continue;
+    }
+    f.stiffness.resize(0, 0);
+    full_space_dof_columns(d.basis->U, f.dof_column, f.dof_scale);
+    f.dof_stiffness.setZero(f.vertex_stiffness.nonZeros());
+    // The pattern of K is symmetric: the transpose of (i, j) is found in column i.
+    const SparseMat& K = f.vertex_stiffness;
+    f.dof_transpose.assign(static_cast<std::size_t>(K.nonZeros()), -1);
+    for (int j = 0; j < K.outerSize(); ++j)
+      for (int p = K.outerIndexPtr()[j]; p < K.outerIndexPtr()[j + 1]; ++p) {
+        const int i = K.innerIndexPtr()[p];
+        const int* begin = K.innerIndexPtr() + K.outerIndexPtr()[i];
+        const int* end = K.innerIndexPtr() + K.outerIndexPtr()[i + 1];
+        const int* at = std::lower_bound(begin, end, j);
+        QUILT_ASSERT(at != end && *at == j, "init_domain_forces: K's pattern is not symmetric");
+        f.dof_transpose[static_cast<std::size_t>(p)] = static_cast<int>(at - K.innerIndexPtr());
+      }
   }
 }
 
@@ -139,17 +158,20 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
       for (std::size_t i = 0; i < out.dof_column.size(); ++i)
         if (out.dof_column[i] >= 0) out.internal[out.dof_column[i]] = out.dof_scale[i] * out.vertex_force[i];
       if (stiffness) {
-        out.stiffness.setZero();
+        // (s_i K_ij s_j + s_j K_ji s_i) / 2: the bits symmetrize() gave on the dense block.
         const SparseMat& K = out.vertex_stiffness;
-        for (int j = 0; j < K.outerSize(); ++j) {
-          const int cj = out.dof_column[j];
-          if (cj < 0) continue;
-          for (SparseMat::InnerIterator it(K, j); it; ++it) {
-            const int ci = out.dof_column[it.index()];
-            if (ci >= 0) out.stiffness(ci, cj) += out.dof_scale[it.index()] * it.value() * out.dof_scale[j];
+        const double* k = K.valuePtr();
+        const VecX& s = out.dof_scale;
+        for (int j = 0; j < K.outerSize(); ++j)
+          for (int p = K.outerIndexPtr()[j]; p < K.outerIndexPtr()[j + 1]; ++p) {
+            const int i = K.innerIndexPtr()[p];
+            if (out.dof_column[i] < 0 || out.dof_column[j] < 0) {
+              out.dof_stiffness[p] = 0.0;
+              continue;
+            }
+            const double a = s[i] * k[p] * s[j];
+            out.dof_stiffness[p] = i == j ? a : 0.5 * (a + s[j] * k[out.dof_transpose[p]] * s[i]);
           }
-        }
-        symmetrize(out.stiffness);
       }
       return;
     }

@@ -16,11 +16,29 @@ void reconstruct_body(DomainReads registry, const SubspaceModel& model, const st
   gather_domains(registry, model, *model.partition, domains);
   const VecX& rest = model.assembly->rest_x;
   const PartitionData& part = *model.partition;
+  // A full-space domain's vertex: U = M^(-1/2) on its free dofs, so its row of U has one entry
+  // per dof (the dense row would be 3 × 3n).
+  auto full_space = [&](const DomainRef& d, int v, int k, int body_vertex) {
+    const DomainForces& f = *d.forces;
+    Vec3 u = Vec3::Zero(), ud = Vec3::Zero();
+    for (int a = 0; a < 3; ++a)
+      if (const int c = f.dof_column[3 * k + a]; c >= 0) {
+        u[a] = f.dof_scale[3 * k + a] * d.reduced->q[c];
+        ud[a] = f.dof_scale[3 * k + a] * d.reduced->qd[c];
+      }
+    const Vec3 rl = d.frame->R * (rest_local(rest, *d.info, v) + u);
+    state.x.segment<3>(3 * body_vertex) = d.frame->c + rl;
+    state.v.segment<3>(3 * body_vertex) = d.frame->R * ud + d.frame->v + d.frame->w.cross(rl);
+  };
   // The generic vertex: any domain's r, through the row-major copy when there is one.
   auto one = [&](int body_vertex) {
     const int v = model.runtime_vertex.empty() ? body_vertex : model.runtime_vertex[body_vertex];
     const DomainRef& d = domains[part.domain_of_vertex[v]];
     const int k = part.local_index[v];
+    if (d.info->full_space && !d.forces->dof_column.empty()) {
+      full_space(d, v, k, body_vertex);
+      return;
+    }
     Vec3 u, ud;
     if (d.rows) {
       const auto Uk = d.rows->middleRows<3>(3 * k);
@@ -46,14 +64,24 @@ void reconstruct_body(DomainReads registry, const SubspaceModel& model, const st
   };
   // Every domain at one of the compiled r (the common case): a vertex's 3 × r rows, contiguous
   // (SubspaceModel::basis_rows), times q and q̇ at a fixed size.
-  bool same_r = !domains.empty();
-  for (const DomainRef& d : domains) same_r = same_r && d.rows && d.r == domains[0].r;
-  if (same_r && with_fixed_modes(domains[0].r, [&](auto R) {
+  // Full-space domains aside (above).
+  const DomainRef* first = nullptr;
+  bool same_r = true;
+  for (const DomainRef& d : domains) {
+    if (d.info->full_space && !d.forces->dof_column.empty()) continue;
+    if (!first) first = &d;
+    same_r = same_r && d.rows && d.r == first->r;
+  }
+  if (first && same_r && with_fixed_modes(first->r, [&](auto R) {
         constexpr int r = decltype(R)::value;
         using Rows = Eigen::Matrix<double, 3, r, Eigen::RowMajor>;
         run([&](int body_vertex) {
           const int v = model.runtime_vertex.empty() ? body_vertex : model.runtime_vertex[body_vertex];
           const DomainRef& d = domains[part.domain_of_vertex[v]];
+          if (d.info->full_space && !d.forces->dof_column.empty()) {
+            full_space(d, v, part.local_index[v], body_vertex);
+            return;
+          }
           const Eigen::Map<const Rows> Uk(d.rows->data() + 3 * static_cast<Eigen::Index>(part.local_index[v]) * r);
           const Vec3 u = Uk * Eigen::Map<const Eigen::Matrix<double, r, 1>>(d.reduced->q.data());
           const Vec3 ud = Uk * Eigen::Map<const Eigen::Matrix<double, r, 1>>(d.reduced->qd.data());

@@ -7,6 +7,7 @@
 #include "quilt/world_settings.hpp"
 #include "systems/step/sleep.hpp"
 #include "systems/step/unified_assembly.hpp"
+#include "systems/step/unified_pattern.hpp"
 
 namespace quilt {
 
@@ -19,17 +20,21 @@ double kinetic_energy(const SubspaceModel& model, const std::vector<DomainRef>& 
   Q.resize(model.dimension);
   gather_velocity(domains, Q);
   for (const DomainRef& d : domains) {
+    const auto Qi = Q.segment(d.offset, d.nq);
+    if (d.nq == d.r) {  // no rigid rows: U^T M U = I (assemble_step_start)
+      energy += 0.5 * Qi.dot(Qi);
+      continue;
+    }
     if (M.rows() < d.nq) M.resize(d.nq, d.nq);
     if (MQ.size() < d.nq) MQ.resize(d.nq);
     domain_mass_matrix(d, InertiaModel::Exact, M.topLeftCorner(d.nq, d.nq));
-    const auto Qi = Q.segment(d.offset, d.nq);
     MQ.head(d.nq).noalias() = M.topLeftCorner(d.nq, d.nq) * Qi;
     energy += 0.5 * Qi.dot(MQ.head(d.nq));
   }
   return energy;
 }
 
-double predicted_elastic_energy(const UnifiedSystem& sys, double h) {
+double predicted_elastic_energy(const SubspaceModel& model, const UnifiedSystem& sys, double h) {
   if (sys.predicted) {
     // Linearised about the predicted rigid motion (a rigid turn leaves Ψ as it is): only the
     // motion relative to it, Q' − Q̃, strains the body.
@@ -44,12 +49,11 @@ double predicted_elastic_energy(const UnifiedSystem& sys, double h) {
   const VecX& Q = sys.solution;
   const double linear = sys.force.dot(Q) - sys.external.dot(Q) - sys.explicit_force.dot(Q);
   thread_local VecX KQ;  // per-thread scratch, grown on the first step
-  KQ.resize(Q.size());
-  KQ.noalias() = sys.stiffness * Q;
+  pattern_product(model, sys, sys.stiffness, Q, KQ);
   double quadratic = Q.dot(KQ);
   // Contact springs are external (their force is in F_ext, their work counted as such).
   if (sys.contact_stiffness.size() != 0) {
-    KQ.noalias() = sys.contact_stiffness * Q;
+    pattern_product(model, sys, sys.contact_stiffness, Q, KQ);
     quadratic -= Q.dot(KQ);
   }
   return sys.start_elastic - h * linear + 0.5 * h * h * quadratic;
@@ -94,7 +98,7 @@ StepStatus StabilityCheck::run(Access<reads, writes> registry, const StepContext
         // After Newton iterations F and K̃ belong to the end state, so the step-start model
         // no longer applies: use the energy evaluated there. (With the model, a bar spun at
         // 20 rad/s failed its first step with 2 or 3 iterations: 172 J → 427 J.)
-        sys.end_energy = kinetic_end + (sys.end_elastic_known ? sys.end_elastic : predicted_elastic_energy(sys, ctx.h));
+        sys.end_energy = kinetic_end + (sys.end_elastic_known ? sys.end_elastic : predicted_elastic_energy(model, sys, ctx.h));
         const double work = ctx.h * sys.external.dot(sys.solution);
         const double gain = sys.end_energy - sys.start_energy - work;
         const double scale = std::max({sys.start_energy, 1e-3 * sys.peak_energy, 1e-12});

@@ -28,7 +28,7 @@ double kinetic_energy(const SubspaceModel& model, const std::vector<DomainRef>& 
 
 /// The elastic energy at the step end from the step's own quadratic model (no element is
 /// evaluated again): Ψ − h F_elᵀQ' + ½h² Q'ᵀK̃Q'.
-double predicted_elastic_energy(const UnifiedSystem& sys, double h);
+double predicted_elastic_energy(const SubspaceModel& model, const UnifiedSystem& sys, double h);
 
 // reads: Body, SubspaceModel, RigidFrame, ReducedState, WorldSettings · writes: UnifiedSystem (energies)
 struct StabilityCheck {

@@ -10,6 +10,7 @@
 #include "systems/step/domain_elasticity.hpp"
 #include "systems/step/momentum_correction.hpp"
 #include "systems/step/unified_assembly.hpp"
+#include "systems/step/unified_pattern.hpp"
 #include "systems/step/unified_solve.hpp"
 
 namespace quilt {
@@ -79,7 +80,7 @@ struct NewtonScratch {
   std::vector<DomainRef> domains, trial;
   std::vector<RigidFrame> frames;
   std::vector<ReducedState> reduced;
-  MatX MhD;
+  VecX Mv;
   VecX inertial_offset, r, minus_r, dQ, Qt, rt;
 };
 
@@ -114,9 +115,18 @@ StepStatus ReducedNewton::run(Access<reads, writes> registry, const StepContext&
         for (std::size_t i = 0; i < domains.size(); ++i) trial[i].bind_scratch(&frames[i], &reduced[i]);
         // With the full tangent the inertial terms are the step-start linearisation
         // F(Q0) + J (Q − Q0): their J part joins the linear operator, −hJ(−Q0) the constant.
-        MatX& MhD = scratch.MhD;
+        // M̃ + hD̃ on the system's pattern (zero outside it, as made): kept with the body, since
+        // a scratch shared by bodies of one size could hold another pattern's entries.
+        MatX& MhD = sys.newton_operator;
         VecX& inertial_offset = scratch.inertial_offset;
-        MhD = sys.mass + h * sys.damping;
+        if (MhD.rows() != model.dimension) MhD.setZero(model.dimension, model.dimension);
+        if (sys.full_step) {
+          MhD = sys.mass + h * sys.damping;
+        } else {
+          for_each_block(model, sys, [&](int r0, int nr, int c0, int nc) {
+            MhD.block(r0, c0, nr, nc) = sys.mass.block(r0, c0, nr, nc) + h * sys.damping.block(r0, c0, nr, nc);
+          });
+        }
         inertial_offset.setZero(model.dimension);
         if (sys.full_step) {
           MhD -= h * sys.fictitious_jacobian;
@@ -134,8 +144,14 @@ StepStatus ReducedNewton::run(Access<reads, writes> registry, const StepContext&
           evaluate_domain_elasticity(model, trial, stiffness, sys.project_stiffness, forces_key);
           evaluate_coupling(model, trial, stiffness, sys.project_stiffness, sys);
           assemble_force_and_stiffness(model, trial, forces, settings.gravity, stiffness, sys);
-          r.noalias() = MhD * Q;
-          r.noalias() -= sys.mass * sys.velocity;
+          if (sys.full_step) {
+            r.noalias() = MhD * Q;
+            r.noalias() -= sys.mass * sys.velocity;
+          } else {
+            pattern_product(model, sys, MhD, Q, r);
+            pattern_product(model, sys, sys.mass, sys.velocity, scratch.Mv);
+            r -= scratch.Mv;
+          }
           r -= h * sys.force;
           r += inertial_offset;
           return residual_norm(sys, r);
@@ -156,7 +172,13 @@ StepStatus ReducedNewton::run(Access<reads, writes> registry, const StepContext&
         for (int it = 1; it < model.newton_iterations; ++it) {
           if (!std::isfinite(rn)) break;
           if (rn <= settings.newton_tolerance * r0) break;
-          sys.A = MhD + (h * h) * sys.stiffness;
+          if (sys.full_step) {
+            sys.A = MhD + (h * h) * sys.stiffness;
+          } else {
+            for_each_block(model, sys, [&](int r0, int nr, int c0, int nc) {
+              sys.A.block(r0, c0, nr, nc) = MhD.block(r0, c0, nr, nc) + (h * h) * sys.stiffness.block(r0, c0, nr, nc);
+            });
+          }
           if (!factorize_unified(model, sys)) {
             status.set(StepFlag::FactorizationFailed);
             status.message = "reduced_newton: body '" + body.name + "': the Newton matrix could not be factorized";

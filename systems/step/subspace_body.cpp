@@ -69,16 +69,26 @@ void make_subspace_body(Registry& registry, Entity body, const SubspaceBodyInput
     registry.emplace<DomainForces>(de);
   }
   model.dimension = offset;
-  // A large full-space domain is one big sparse block: block Cholesky factors it dense. Measured
-  // factor + solve (bench scene): the paper's beam with a 225-dof layer, block 0.41 ms, CHOLMOD
-  // 1.8 ms; a 525-dof layer 3.3 / 4.9 ms; the octopus with a 1,146-dof arm layer 28.9 / 9.3 ms.
-  // DEVIATION(issue 17 asks for the faster of a Schur complement on the sparse block and a sparse
-  // factorization of the whole): the whole, by CHOLMOD on A's element pattern, above 700 dofs.
+  // A full-space domain is one big sparse block, which block Cholesky factors dense. Issue 17
+  // asks for the faster of a Schur complement on that block and a sparse factorization of the
+  // whole; factor + solve measured (bench scene, 2 cores; block / CHOLMOD on A's pattern / Schur):
+  // the paper's beam with its 225-dof layer 0.40 / 0.58 / 0.36 ms, a 525-dof layer 3.35 / 1.58 /
+  // 1.10 ms, the octopus's 1,146-dof arm layer 28.5 / 3.79 / 3.13 ms. So "auto" takes the Schur
+  // complement for every body with full-space domains, block Cholesky for the others.
   int full_space_dofs = 0;
   for (std::size_t i = 0; i < part.domains.size(); ++i)
     if (part.domains[i].full_space) full_space_dofs += model.size[i];
+  // A body that is full-space domains only has nothing to take a complement onto: CHOLMOD on
+  // its sparse matrix.
   if (model.solver == ReducedSolver::Auto)
-    model.solver = full_space_dofs > 700 && in.method != BodyMethod::TwoStep ? ReducedSolver::Cholmod : ReducedSolver::Block;
+    model.solver = full_space_dofs == 0              ? ReducedSolver::Block
+                   : full_space_dofs == model.dimension ? ReducedSolver::Cholmod
+                                                        : ReducedSolver::Schur;
+  // The Schur complement needs a sparse block to eliminate and a dense part to keep (and the
+  // two-step scheme solves its own two systems).
+  if (model.solver == ReducedSolver::Schur && full_space_dofs == model.dimension) model.solver = ReducedSolver::Cholmod;
+  if (model.solver == ReducedSolver::Schur && (full_space_dofs == 0 || in.method == BodyMethod::TwoStep))
+    model.solver = ReducedSolver::Block;
   // Pins exert reaction torques the correction cannot see, and the two-step baseline is kept
   // as the paper describes it (its artificial damping is what it shows).
   const bool free = std::none_of(part.domains.begin(), part.domains.end(), [](const DomainInfo& d) { return d.anchored; });

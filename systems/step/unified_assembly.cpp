@@ -6,6 +6,7 @@
 #include "quilt/world_settings.hpp"
 #include "systems/step/fictitious_forces.hpp"
 #include "systems/step/momentum_correction.hpp"
+#include "systems/step/unified_pattern.hpp"
 
 namespace quilt {
 
@@ -26,15 +27,18 @@ void init_unified_system(const SubspaceModel& model, UnifiedSystem& sys) {
 
 namespace {
 
-// f(rows, cols) on every block of the N × N pattern sys.blocks names (rows and cols are
-// (offset, size) pairs), or once on the whole matrix before the pattern is known.
-template <class F>
-void for_each_block(const SubspaceModel& model, const UnifiedSystem& sys, F&& f) {
-  if (sys.blocks.empty()) {
-    f(0, model.dimension, 0, model.dimension);
-    return;
+// A full-space domain's U^T K U, from its values on K's pattern, added at its rows of M.
+void add_full_space_stiffness(const DomainRef& d, MatX& M) {
+  const DomainForces& f = *d.forces;
+  const SparseMat& K = f.vertex_stiffness;
+  for (int j = 0; j < K.outerSize(); ++j) {
+    const int cj = f.dof_column[j];
+    if (cj < 0) continue;
+    for (int p = K.outerIndexPtr()[j]; p < K.outerIndexPtr()[j + 1]; ++p) {
+      const int ci = f.dof_column[K.innerIndexPtr()[p]];
+      if (ci >= 0) M(d.offset + ci, d.offset + cj) += f.dof_stiffness[p];
+    }
   }
-  for (const auto& [i, j] : sys.blocks) f(model.offset[i], model.size[i], model.offset[j], model.size[j]);
 }
 
 }  // namespace
@@ -64,7 +68,9 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
   const bool full = sys.full_step;
   if (explicit_terms && full) sys.fictitious_jacobian.setZero(), sys.inertial_stiffness.setZero();
   if (stiffness)
-    for_each_block(model, sys, [&](int r0, int nr, int c0, int nc) { sys.stiffness.block(r0, c0, nr, nc).setZero(); });
+    for_each_piece(
+        model, sys, [&](int r0, int nr, int c0, int nc) { sys.stiffness.block(r0, c0, nr, nc).setZero(); },
+        [&](Eigen::Index i, int n) { std::fill_n(sys.stiffness.data() + i, n, 0.0); });
   if (stiffness && full) {
     if (sys.external_stiffness.rows() != model.dimension) sys.external_stiffness.resize(model.dimension, model.dimension);
     sys.external_stiffness.setZero();
@@ -75,7 +81,8 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
     const int o = d.offset, r = d.r;
     F.segment(o, r) = d.forces->internal;
     if (explicit_terms) sys.explicit_force.segment(o, r) = d.forces->fictitious;
-    if (stiffness) sys.stiffness.block(o, o, r, r) = d.forces->stiffness;
+    if (stiffness && d.info->full_space) add_full_space_stiffness(d, sys.stiffness);
+    else if (stiffness) sys.stiffness.block(o, o, r, r) = d.forces->stiffness;
     // Gravity: G_kᵀ(m_k g) summed; Σ m_k U_k vanishes for a free domain, so its deformation
     // rows and torque are zero up to round-off, but an anchored domain's are not.
     const auto& mU = model.mass_basis_sum[i];
@@ -201,13 +208,17 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
       if (!stiffness) continue;
       for (std::size_t b = 0; b < grp.owners.size(); ++b) {
         const DomainRef& db = domains[grp.owners[b]];
-        sys.stiffness.block(da.offset, db.offset, da.nq, db.nq) +=
-            c.stiffness.block(grp.owner_offset[a], grp.owner_offset[b], da.nq, db.nq);
+        if (!da.info->full_space || !db.info->full_space)  // else below, from c.full_stiffness
+          sys.stiffness.block(da.offset, db.offset, da.nq, db.nq) +=
+              c.stiffness.block(grp.owner_offset[a], grp.owner_offset[b], da.nq, db.nq);
         if (full && a == b)
           sys.stiffness.block(da.offset, da.offset, da.nq, da.nq) +=
               c.geometric.block(grp.owner_offset[a], grp.owner_offset[a], da.nq, da.nq);
       }
     }
+    if (stiffness)
+      for (std::size_t p = 0; p < c.full_row.size(); ++p)
+        if (c.full_row[p] >= 0) sys.stiffness(c.full_row[p], c.full_col[p]) += c.full_stiffness[p];
   }
 }
 
@@ -308,9 +319,15 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
   sys.predicted = false;
   thread_local MatX Mi;  // per-thread scratch, as large as the largest domain (grown, never shrunk)
   thread_local VecX MQ;
-  // Only the diagonal blocks are ever written (each whole, by domain_mass_matrix).
+  // Only the diagonal blocks are ever written (each whole, by domain_mass_matrix). A domain
+  // without rigid rows (anchored, full-space) has U^T M U = I: only its diagonal is written, since
+  // the rest of its block stays zero (a full-space domain's block is (3n)², 10 MB on the octopus).
   int largest = 0;
   for (const DomainRef& d : domains) {
+    if (d.nq == d.r) {
+      sys.mass.block(d.offset, d.offset, d.nq, d.nq).diagonal().setOnes();
+      continue;
+    }
     domain_mass_matrix(d, model.inertia, sys.mass.block(d.offset, d.offset, d.nq, d.nq));
     largest = std::max(largest, d.nq);
   }
@@ -321,11 +338,15 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
   // (whatever inertia the solve uses) plus the elastic energy the stages just evaluated.
   double kinetic = 0.0, elastic = 0.0;
   for (const DomainRef& d : domains) {
-    domain_mass_matrix(d, InertiaModel::Exact, Mi.topLeftCorner(d.nq, d.nq));
     const auto Qi = sys.velocity.segment(d.offset, d.nq);
+    elastic += d.forces->energy;
+    if (d.nq == d.r) {
+      kinetic += 0.5 * Qi.dot(Qi);
+      continue;
+    }
+    domain_mass_matrix(d, InertiaModel::Exact, Mi.topLeftCorner(d.nq, d.nq));
     MQ.head(d.nq).noalias() = Mi.topLeftCorner(d.nq, d.nq) * Qi;
     kinetic += 0.5 * Qi.dot(MQ.head(d.nq));
-    elastic += d.forces->energy;
   }
   for (const CouplingTerms& c : sys.coupling) elastic += c.energy;
   sys.start_elastic = elastic;
@@ -337,27 +358,53 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
   }
   // β damps the body's own stiffness only: the contact springs are in sys.stiffness too, and
   // β K_contact would damp the body against a resting rigid body as if it were part of it.
-  for_each_block(model, sys, [&](int r0, int nr, int c0, int nc) {
-    sys.damping.block(r0, c0, nr, nc) =
-        damping.alpha * sys.mass.block(r0, c0, nr, nc) + damping.beta * sys.stiffness.block(r0, c0, nr, nc);
-  });
+  const double alpha = damping.alpha, beta = damping.beta;
+  for_each_piece(
+      model, sys,
+      [&](int r0, int nr, int c0, int nc) {
+        sys.damping.block(r0, c0, nr, nc) = alpha * sys.mass.block(r0, c0, nr, nc) + beta * sys.stiffness.block(r0, c0, nr, nc);
+      },
+      [&](Eigen::Index i, int n) {
+        double* D = sys.damping.data() + i;
+        const double *M = sys.mass.data() + i, *K = sys.stiffness.data() + i;
+        for (int k = 0; k < n; ++k) D[k] = alpha * M[k] + beta * K[k];
+      });
+  // Contact terms lie in the diagonal domain blocks, inside the pattern.
   if (damping.beta != 0.0) {
     if (sys.full_step && sys.external_stiffness.size() != 0) sys.damping -= damping.beta * sys.external_stiffness;
-    else if (sys.contact_stiffness.size() != 0) sys.damping -= damping.beta * sys.contact_stiffness;
+    else if (sys.contact_stiffness.size() != 0)
+      for_each_block(model, sys, [&](int r0, int nr, int c0, int nc) {
+        sys.damping.block(r0, c0, nr, nc) -= damping.beta * sys.contact_stiffness.block(r0, c0, nr, nc);
+      });
   }
-  if (sys.contact_damping.size() != 0) sys.damping += sys.contact_damping;
+  if (sys.contact_damping.size() != 0)
+    for_each_block(model, sys, [&](int r0, int nr, int c0, int nc) {
+      sys.damping.block(r0, c0, nr, nc) += sys.contact_damping.block(r0, c0, nr, nc);
+    });
   if (model.common_motion == CommonMotion::AboutPrediction && sys.full_step) {
     assemble_predicted(model, domains, h, sys);
     return;
   }
   // Block by block: outside the pattern A stays zero (as it was made), and M̃ is block diagonal.
-  for_each_block(model, sys, [&](int r0, int nr, int c0, int nc) {
-    sys.A.block(r0, c0, nr, nc) = sys.mass.block(r0, c0, nr, nc) + h * sys.damping.block(r0, c0, nr, nc) +
-                                  (h * h) * sys.stiffness.block(r0, c0, nr, nc);
-  });
-  for (const DomainRef& d : domains)
-    sys.b.segment(d.offset, d.nq).noalias() =
-        sys.mass.block(d.offset, d.offset, d.nq, d.nq) * sys.velocity.segment(d.offset, d.nq);
+  const double h2 = h * h;
+  for_each_piece(
+      model, sys,
+      [&](int r0, int nr, int c0, int nc) {
+        sys.A.block(r0, c0, nr, nc) = sys.mass.block(r0, c0, nr, nc) + h * sys.damping.block(r0, c0, nr, nc) +
+                                      h2 * sys.stiffness.block(r0, c0, nr, nc);
+      },
+      [&](Eigen::Index i, int n) {
+        double* A = sys.A.data() + i;
+        const double *M = sys.mass.data() + i, *D = sys.damping.data() + i, *K = sys.stiffness.data() + i;
+        for (int k = 0; k < n; ++k) A[k] = M[k] + h * D[k] + h2 * K[k];
+      });
+  for (const DomainRef& d : domains) {
+    if (d.nq == d.r)
+      sys.b.segment(d.offset, d.nq) = sys.velocity.segment(d.offset, d.nq);
+    else
+      sys.b.segment(d.offset, d.nq).noalias() =
+          sys.mass.block(d.offset, d.offset, d.nq, d.nq) * sys.velocity.segment(d.offset, d.nq);
+  }
   sys.b += h * sys.force;
   if (sys.full_step) {
     // The inertial terms linearised at the step-start velocities Q: F(Q') ≈ F(Q) + J (Q' − Q).

@@ -18,6 +18,7 @@
 #include "systems/step/coupling_forces.hpp"
 #include "systems/step/domain_elasticity.hpp"
 #include "systems/step/unified_assembly.hpp"
+#include "systems/step/unified_pattern.hpp"
 
 namespace quilt {
 
@@ -90,13 +91,63 @@ void analyze_unified_system(const SubspaceModel& model, UnifiedSystem& sys) {
   sys.A_sparse.resize(model.dimension, model.dimension);
   sys.A_sparse.setFromTriplets(trip.begin(), trip.end());
   sys.A_sparse.makeCompressed();
+  // Between two full-space domains the dense passes follow A's own pattern, in runs.
+  sys.blocks.erase(std::remove_if(sys.blocks.begin(), sys.blocks.end(),
+                                  [&](const std::pair<int, int>& p) { return full(p.first) && full(p.second); }),
+                   sys.blocks.end());
+  std::vector<char> full_dof(static_cast<std::size_t>(model.dimension), 0);
+  for (std::size_t d = 0; d < model.size.size(); ++d)
+    if (full(static_cast<int>(d))) std::fill_n(full_dof.begin() + model.offset[d], model.size[d], 1);
+  sys.sparse_runs.clear();
+  for (int c = 0; c < sys.A_sparse.outerSize(); ++c) {
+    if (!full_dof[static_cast<std::size_t>(c)]) continue;
+    for (SparseMat::InnerIterator it(sys.A_sparse, c); it; ++it) {
+      const int r = static_cast<int>(it.row());
+      if (!full_dof[static_cast<std::size_t>(r)]) continue;
+      if (!sys.sparse_runs.empty() && sys.sparse_runs.back().col == c &&
+          sys.sparse_runs.back().row + sys.sparse_runs.back().count == r)
+        ++sys.sparse_runs.back().count;
+      else
+        sys.sparse_runs.push_back({c, r, 1});
+    }
+  }
+  sys.pattern_known = true;
   if (model.solver == ReducedSolver::Cholmod) sys.sparse.analyze(sys.A_sparse);
+  if (model.solver == ReducedSolver::Schur) {
+    SchurPattern sp;
+    [[maybe_unused]] const bool ok = unified_schur_pattern(model, sys, sp);
+    QUILT_ASSERT(ok, "analyze_unified_system: the Schur solver needs full-space domains after the subspace ones");
+    sys.schur.analyze(sp);
+  }
+}
+
+bool unified_schur_pattern(const SubspaceModel& model, const UnifiedSystem& sys, SchurPattern& p) {
+  const PartitionData& part = *model.partition;
+  auto full = [&](int d) { return part.domains[static_cast<std::size_t>(d)].full_space; };
+  const int domains = static_cast<int>(model.size.size());
+  int first = -1;
+  for (int d = 0; d < domains; ++d) {
+    if (full(d) && first < 0) first = d;
+    if (!full(d) && first >= 0) return false;  // carve_full_space numbers them last
+  }
+  if (first <= 0 || !sys.pattern_known) return false;  // no full-space domain, or no subspace one
+  const int nd = model.offset[static_cast<std::size_t>(first)];
+  p.dense.sizes.assign(model.size.begin(), model.size.begin() + first);
+  p.dense.off_diagonal.clear();
+  p.coupled.clear();
+  for (const auto& [a, b] : sys.blocks) {
+    if (!full(a) && !full(b) && a < b) p.dense.off_diagonal.emplace_back(a, b);
+    if (full(a) && !full(b)) p.coupled.push_back(b);
+  }
+  p.sparse = sys.A_sparse.bottomRightCorner(model.dimension - nd, model.dimension - nd);
+  return true;
 }
 
 bool factorize_unified(const SubspaceModel& model, UnifiedSystem& sys) {
   // A not symmetric (full tangent, non-uniform interface weights): the block LU in the block
   // Cholesky's order, or dense LU for the CHOLMOD comparison.
-  if (model.asymmetric && model.solver == ReducedSolver::Block) return sys.block.factorize_lu(sys.A);
+  if (model.asymmetric && (model.solver == ReducedSolver::Block || model.solver == ReducedSolver::Schur))
+    return sys.block.factorize_lu(sys.A);
   if (model.asymmetric && model.solver == ReducedSolver::Cholmod) {
     sys.lu.compute(sys.A);
     return std::isfinite(sys.lu.rcond()) && sys.lu.rcond() > 1e-300;
@@ -109,8 +160,10 @@ bool factorize_unified(const SubspaceModel& model, UnifiedSystem& sys) {
       SparseMat& S = sys.A_sparse;
       for (int c = 0; c < S.outerSize(); ++c)
         for (SparseMat::InnerIterator it(S, c); it; ++it) it.valueRef() = sys.A(it.row(), c);
-      return sys.sparse.factorize(S);
+      return sys.sparse.factorize_analysed(S);  // A_sparse's pattern is the analysed one
     }
+    case ReducedSolver::Schur:
+      return sys.schur.factorize(sys.A);
     case ReducedSolver::Lu:
       sys.lu.compute(sys.A);
       return std::isfinite(sys.lu.rcond()) && sys.lu.rcond() > 1e-300;
@@ -119,7 +172,7 @@ bool factorize_unified(const SubspaceModel& model, UnifiedSystem& sys) {
 }
 
 void solve_factorized(const SubspaceModel& model, UnifiedSystem& sys, const VecX& rhs, VecX& x) {
-  if (model.asymmetric && model.solver == ReducedSolver::Block) {
+  if (model.asymmetric && (model.solver == ReducedSolver::Block || model.solver == ReducedSolver::Schur)) {
     x = rhs;
     sys.block.solve_lu(x);
     return;
@@ -136,6 +189,10 @@ void solve_factorized(const SubspaceModel& model, UnifiedSystem& sys, const VecX
       return;
     case ReducedSolver::Cholmod:
       x = sys.sparse.solve(rhs);
+      return;
+    case ReducedSolver::Schur:
+      x = rhs;
+      sys.schur.solve(x);
       return;
     case ReducedSolver::Lu:
       x = sys.lu.solve(rhs);
@@ -447,6 +504,9 @@ SolverComparison compare_reduced_solvers(const SubspaceModel& model, UnifiedSyst
   c.blocks = sys.block.block_count();
   c.block_fill = sys.block.fill_blocks();
   c.block_factor_nonzeros = static_cast<long>(sys.block.factor_nonzeros());
+  for_each_block(model, sys, [&](int, int nr, int, int nc) { c.pattern_entries += static_cast<long>(nr) * nc; });
+  c.pattern_runs = static_cast<int>(sys.sparse_runs.size());
+  for (const UnifiedSystem::ColumnRun& r : sys.sparse_runs) c.run_entries += r.count;
   auto time_ms = [&](auto&& f) {
     std::vector<double> ms;
     for (int i = 0; i < repeats; ++i) {
@@ -473,6 +533,20 @@ SolverComparison compare_reduced_solvers(const SubspaceModel& model, UnifiedSyst
   });
   c.cholmod_factor_nonzeros = chol.factor_nonzeros();
   c.lu_ms = time_ms([&] { xl = Eigen::PartialPivLU<MatX>(sys.A).solve(sys.b); });
+  SchurPattern sp;
+  if (unified_schur_pattern(model, sys, sp)) {
+    SchurCholesky schur;
+    schur.analyze(sp);
+    VecX xs;
+    c.schur_ms = time_ms([&] {
+      schur.factorize(sys.A);
+      xs = sys.b;
+      schur.solve(xs);
+    });
+    c.schur_columns = schur.coupled_columns();
+    c.schur_factor_nonzeros = schur.sparse_factor_nonzeros() + schur.block_factor_nonzeros();
+    c.schur_difference = (xs - xb).cwiseAbs().maxCoeff() / std::max(xb.cwiseAbs().maxCoeff(), 1e-300);
+  }
   c.max_difference = (xc - xb).cwiseAbs().maxCoeff() / std::max(xb.cwiseAbs().maxCoeff(), 1e-300);
   return c;
 }

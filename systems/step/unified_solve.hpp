@@ -26,6 +26,10 @@ namespace quilt {
 /// Symbolic analysis of the body's block pattern (domains and every coupling group).
 void analyze_unified_system(const SubspaceModel& model, UnifiedSystem& sys);
 
+/// The Schur solver's pattern: subspace domains leading, full-space domains trailing (false
+/// without full-space domains, or before analyze_unified_system).
+bool unified_schur_pattern(const SubspaceModel& model, const UnifiedSystem& sys, SchurPattern& pattern);
+
 /// Factorizes sys.A with the model's solver. False if it is not positive definite.
 bool factorize_unified(const SubspaceModel& model, UnifiedSystem& sys);
 /// x = A⁻¹ rhs with the last factorization.
@@ -39,9 +43,17 @@ bool solve_step(const SubspaceModel& model, UnifiedSystem& sys, std::string& mes
 /// factorization time over `repeats` runs each (a benchmark diagnostic; allocates).
 struct SolverComparison {
   int dimension = 0, blocks = 0, block_fill = 0;
+  long pattern_entries = 0;  ///< entries of A the assembly's N × N passes visit (unified_pattern.hpp)
+  long run_entries = 0;      ///< of them, those between full-space dofs
+  int pattern_runs = 0;      ///< the column runs that hold those
   long block_factor_nonzeros = 0, cholmod_factor_nonzeros = 0;
   double block_ms = 0, cholmod_ms = 0, lu_ms = 0;  ///< factorization + one solve, median
   double max_difference = 0;  ///< largest |x_cholmod − x_block| / |x_block|∞
+  /// With full-space domains (else schur_ms < 0): the Schur complement's factor + solve, the
+  /// subspace columns coupled to the sparse block, both factors' nonzeros, |x_schur − x_block|.
+  double schur_ms = -1, schur_difference = 0;
+  int schur_columns = 0;
+  long schur_factor_nonzeros = 0;
 };
 SolverComparison compare_reduced_solvers(const SubspaceModel& model, UnifiedSystem& sys, int repeats);
 

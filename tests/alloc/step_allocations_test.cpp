@@ -96,6 +96,8 @@ INSTANTIATE_TEST_SUITE_P(
                     Case{"attached_domains", kAttachedDomains.c_str(), {}, 5},
                     Case{"attached_full", kAttachedFull.c_str(), {}, 5},
                     Case{"hammock", "paper/hammock.toml", {}, 5},
+                    // A full-space layer: sparse pattern passes, Schur complement, two Newton iterations.
+                    Case{"beam_full_space", "paper/beam_full_space.toml", {}, 5},
                     // Awake throughout, and asleep (it sleeps after ~2 s; falling asleep and waking
                     // may allocate the first time, as the Asleep tags' pool grows).
                     Case{"drop_contact", "contact/drop.toml", {"body.block.sleep.enabled=false"}, 60},

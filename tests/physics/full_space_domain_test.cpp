@@ -13,6 +13,7 @@
 #include "quilt/components/pins.hpp"
 #include "quilt/components/subspace_model.hpp"
 #include "quilt/components/unified_system.hpp"
+#include "systems/step/unified_pattern.hpp"
 #include "systems/step/unified_solve.hpp"
 #include "quilt/engine/ecs/registry.hpp"
 #include "quilt/engine/fem/static_solve.hpp"
@@ -272,7 +273,10 @@ TEST(FullSpaceDomain, InterfacesBecomeFullSpaceDomains) {
 }
 
 // CHOLMOD's copy of A keeps a full-space block's element pattern only: it must hold every
-// entry the assembly writes (its solve equals the block Cholesky of the dense blocks).
+// entry the assembly writes (its solve, and the Schur complement's, equal the block Cholesky
+// of the dense matrix), and every N × N matrix of the system is zero outside that pattern
+// (the assembly's passes visit nothing else, so an entry written outside it would never be
+// cleared).
 TEST(FullSpaceDomain, SparsePatternHoldsEveryEntry) {
   BeamSpec spec = test::default_beam();
   spec.cuts = {0.3, 0.7};
@@ -287,6 +291,21 @@ TEST(FullSpaceDomain, SparsePatternHoldsEveryEntry) {
               static_cast<long>(sys.A_sparse.nonZeros()), static_cast<long>(c.dimension) * c.dimension, c.max_difference);
   EXPECT_LT(c.max_difference, 1e-10);
   EXPECT_LT(sys.A_sparse.nonZeros(), static_cast<long>(c.dimension) * c.dimension / 2);
+  ASSERT_GE(c.schur_ms, 0.0);
+  EXPECT_EQ(model.solver, ReducedSolver::Schur);  // "auto" with full-space domains
+  EXPECT_LT(c.schur_difference, 1e-10);
+  Eigen::Matrix<char, Eigen::Dynamic, Eigen::Dynamic> on = Eigen::Matrix<char, Eigen::Dynamic, Eigen::Dynamic>::Zero(c.dimension, c.dimension);
+  for_each_block(model, sys, [&](int r0, int nr, int c0, int nc) { on.block(r0, c0, nr, nc).setOnes(); });
+  long outside = 0, nonzero_outside = 0;
+  for (int j = 0; j < c.dimension; ++j)
+    for (int i = 0; i < c.dimension; ++i) {
+      if (on(i, j)) continue;
+      ++outside;
+      for (const MatX* M : {&sys.A, &sys.stiffness, &sys.damping, &sys.mass})
+        if ((*M)(i, j) != 0.0) ++nonzero_outside;
+    }
+  EXPECT_GT(outside, static_cast<long>(c.dimension) * c.dimension / 2);
+  EXPECT_EQ(nonzero_outside, 0);
 }
 
 TEST(FullSpaceDomain, SceneKeysAreCheckedByName) {
