@@ -154,7 +154,8 @@ bool SparseCholesky::numeric(const SparseMat& A) {
     // the octopus with its arm layer, 46 threads started per step and 10.3 ms of factorization
     // (6.0 ms with OMP_NUM_THREADS=1). Called from inside a region of our own, its regions are
     // nested and run on the calling thread (nesting is off by default), and no thread starts:
-    // 4.5 ms.
+    // 4.5 ms. The full-space reference gains as much (`quilt bench full`, CHOLMOD, ms/step):
+    // bunny_ipc_19k 391 → 195, alien_ipc_49k 1,160 → 569.
     if (omp_in_parallel() || omp_get_max_threads() == 1) {
       impl_->cholmod.factorize(A);
     } else {
