@@ -45,6 +45,11 @@ struct CouplingTerms {
   /// full-space dofs) and the value index of its transpose. Built on the first evaluation.
   VecX full_stiffness;
   std::vector<int> full_row, full_col, full_transpose;
+  /// The group's own free full-space dofs: their columns in the group vector and their rows in
+  /// the unified system, ascending. Of a full-space owner's rows and columns of `stiffness`
+  /// only these can be nonzero, so the blocks it shares with subspace owners are cleared,
+  /// symmetrized and scattered through them alone.
+  std::vector<int> full_dofs, full_dof_rows;
 };
 
 struct UnifiedSystem {
@@ -64,13 +69,13 @@ struct UnifiedSystem {
   BlockCholesky block;
   /// Domain pairs (i, j) whose block of A may be nonzero, both orders and the diagonal: the
   /// dense N × N passes of the assembly visit only these (armadillo_101k's 11 domains: 61 of
-  /// 121 blocks). A pair of full-space domains is not here but in `sparse_runs`. Until
+  /// 121 blocks). A pair with a full-space domain is not here but in `sparse_runs`. Until
   /// analyze_unified_system (`pattern_known`), every entry.
   std::vector<std::pair<int, int>> blocks;
   bool pattern_known = false;
-  /// Between full-space dofs A is as sparse as the mesh: the entries that may be nonzero there,
-  /// as runs of consecutive rows in one column (a vertex's three dofs), so the N × N passes
-  /// stay O(nnz) (the octopus's 1,146-dof arm layer: 58K entries in 20K runs of its 1.3M).
+  /// In a full-space domain's rows and columns A is as sparse as the mesh: the entries that may
+  /// be nonzero there, as runs of consecutive rows in one column (a vertex's three dofs, or a
+  /// subspace domain's rows), so the N × N passes stay O(nnz).
   struct ColumnRun {
     int col = 0, row = 0, count = 0;
   };

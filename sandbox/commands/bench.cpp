@@ -79,7 +79,7 @@ void add_bench_command(CLI::App& app, int& exit_code) {
       auto& sys = world->registry().get<UnifiedSystem>(world->entity(b));
       const SolverComparison c = compare_reduced_solvers(*model, sys, 21);
       std::printf("body '%s': unified system %d unknowns in %d domain blocks, %ld entries on its pattern (%ld of them in "
-                  "%d runs between full-space dofs)\n"
+                  "%d runs in full-space rows and columns)\n"
                   "  block Cholesky (domain order): %d fill blocks, %ld factor nonzeros, %.3f ms factor+solve\n"
                   "  CHOLMOD (its own ordering):     %ld factor nonzeros, %.3f ms factor+solve\n"
                   "  dense LU:                       %.3f ms factor+solve; max relative difference CHOLMOD vs block %.1e\n",

@@ -82,6 +82,22 @@ void add_springs(const SubspaceModel& model, const CouplingGroup& grp, const std
   }
 }
 
+// c.full_dofs and c.full_dof_rows, once (the group's vertices never change).
+void find_full_space_dofs(const CouplingGroup& grp, const std::vector<DomainRef>& domains, CouplingTerms& c) {
+  if (!c.full_dofs.empty() || !grp.assembly) return;
+  std::vector<std::pair<int, int>> dofs;
+  for (int i = 0; i < grp.assembly->vertex_count; ++i) {
+    const int slot = grp.vertex_slot[i];
+    const DomainRef& d = domains[grp.owners[slot]];
+    if (!d.info->full_space) continue;
+    for (int a = 0; a < 3; ++a)
+      if (const int col = d.forces->dof_column[3 * grp.vertex_local[i] + a]; col >= 0)
+        dofs.emplace_back(grp.owner_offset[slot] + col, d.offset + col);
+  }
+  std::sort(dofs.begin(), dofs.end());
+  for (const auto& [ci, row] : dofs) c.full_dofs.push_back(ci), c.full_dof_rows.push_back(row);
+}
+
 // A group with a full-space owner (issue 17): a full-space vertex's row of G is its three
 // scaled unit columns and the group vector holds every dof of that domain, so Gᵀf and GᵀKG
 // are gathered entry by entry from the sparse K (only the subspace owners' rows of G are
@@ -178,19 +194,29 @@ void evaluate_full_space_group(const SubspaceModel& model, const CouplingGroup& 
       }
     }
   }
-  // The dense blocks symmetrized pair by pair (the same bits as symmetrize() on the whole).
+  // The dense blocks symmetrized pair by pair (the same bits as symmetrize() on the whole);
+  // a full-space owner's rows through the group's own dofs (the rest are zero).
   const int owners = static_cast<int>(grp.owners.size());
+  auto sym = [&](int i, int j) {
+    const double m = 0.5 * (c.stiffness(i, j) + c.stiffness(j, i));
+    c.stiffness(i, j) = m;
+    c.stiffness(j, i) = m;
+  };
   for (int a = 0; a < owners; ++a)
     for (int b = a; b < owners; ++b) {
       if (is_full(a) && is_full(b)) continue;
       const int oa = grp.owner_offset[a], ob = grp.owner_offset[b];
       const int na = domains[grp.owners[a]].nq, nb = domains[grp.owners[b]].nq;
+      if (is_full(a) || is_full(b)) {
+        const int of = is_full(a) ? oa : ob, nf = is_full(a) ? na : nb;
+        const int os = is_full(a) ? ob : oa, ns = is_full(a) ? nb : na;
+        for (int ci : c.full_dofs)
+          if (ci >= of && ci < of + nf)
+            for (int j = 0; j < ns; ++j) sym(ci, os + j);
+        continue;
+      }
       for (int j = 0; j < nb; ++j)
-        for (int i = 0; i < (a == b ? j : na); ++i) {
-          const double m = 0.5 * (c.stiffness(oa + i, ob + j) + c.stiffness(ob + j, oa + i));
-          c.stiffness(oa + i, ob + j) = m;
-          c.stiffness(ob + j, oa + i) = m;
-        }
+        for (int i = 0; i < (a == b ? j : na); ++i) sym(oa + i, ob + j);
     }
   if (model.full_tangent)
     for (int i = 0; i < n; ++i) {
@@ -220,12 +246,22 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
     if (stiffness && !full_owner) {
       c.stiffness.setZero();
     } else if (stiffness) {
-      // Every owner-pair block but the full-space ones, which stay zero (full_stiffness).
+      // Every owner-pair block but the full-space ones, which stay zero (full_stiffness); with
+      // one full-space owner, its rows and columns of the group's own dofs only.
+      find_full_space_dofs(grp, domains, c);
       for (std::size_t a = 0; a < grp.owners.size(); ++a)
         for (std::size_t b = 0; b < grp.owners.size(); ++b) {
           const DomainRef &da = domains[grp.owners[a]], &db = domains[grp.owners[b]];
-          if (!da.info->full_space || !db.info->full_space)
-            c.stiffness.block(grp.owner_offset[a], grp.owner_offset[b], da.nq, db.nq).setZero();
+          const int oa = grp.owner_offset[a], ob = grp.owner_offset[b];
+          if (da.info->full_space && db.info->full_space) continue;
+          if (!da.info->full_space && !db.info->full_space) {
+            c.stiffness.block(oa, ob, da.nq, db.nq).setZero();
+            continue;
+          }
+          for (int ci : c.full_dofs) {
+            if (da.info->full_space && ci >= oa && ci < oa + da.nq) c.stiffness.row(ci).segment(ob, db.nq).setZero();
+            if (db.info->full_space && ci >= ob && ci < ob + db.nq) c.stiffness.col(ci).segment(oa, da.nq).setZero();
+          }
         }
     }
     if (stiffness && model.full_tangent) c.geometric.setZero();

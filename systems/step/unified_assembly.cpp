@@ -208,9 +208,20 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
       if (!stiffness) continue;
       for (std::size_t b = 0; b < grp.owners.size(); ++b) {
         const DomainRef& db = domains[grp.owners[b]];
-        if (!da.info->full_space || !db.info->full_space)  // else below, from c.full_stiffness
-          sys.stiffness.block(da.offset, db.offset, da.nq, db.nq) +=
-              c.stiffness.block(grp.owner_offset[a], grp.owner_offset[b], da.nq, db.nq);
+        const int oa = grp.owner_offset[a], ob = grp.owner_offset[b];
+        if (!da.info->full_space && !db.info->full_space) {
+          sys.stiffness.block(da.offset, db.offset, da.nq, db.nq) += c.stiffness.block(oa, ob, da.nq, db.nq);
+        } else if (!da.info->full_space || !db.info->full_space) {
+          // A full-space owner's rows (or columns) of the group's own dofs; between two
+          // full-space owners, below from c.full_stiffness.
+          for (std::size_t k = 0; k < c.full_dofs.size(); ++k) {
+            const int ci = c.full_dofs[k], row = c.full_dof_rows[k];
+            if (da.info->full_space && ci >= oa && ci < oa + da.nq)
+              sys.stiffness.row(row).segment(db.offset, db.nq) += c.stiffness.row(ci).segment(ob, db.nq);
+            if (db.info->full_space && ci >= ob && ci < ob + db.nq)
+              sys.stiffness.col(row).segment(da.offset, da.nq) += c.stiffness.col(ci).segment(oa, da.nq);
+          }
+        }
         if (full && a == b)
           sys.stiffness.block(da.offset, da.offset, da.nq, da.nq) +=
               c.geometric.block(grp.owner_offset[a], grp.owner_offset[a], da.nq, da.nq);

@@ -91,19 +91,21 @@ void analyze_unified_system(const SubspaceModel& model, UnifiedSystem& sys) {
   sys.A_sparse.resize(model.dimension, model.dimension);
   sys.A_sparse.setFromTriplets(trip.begin(), trip.end());
   sys.A_sparse.makeCompressed();
-  // Between two full-space domains the dense passes follow A's own pattern, in runs.
+  // Wherever a full-space domain is involved the dense passes follow A's own pattern, in runs:
+  // between two of them, and between one and a subspace domain, whose block has rows only for
+  // the full-space vertices of their shared tets (on the octopus 105K of the 197K entries of
+  // the pattern were such zeros while those blocks were held whole).
   sys.blocks.erase(std::remove_if(sys.blocks.begin(), sys.blocks.end(),
-                                  [&](const std::pair<int, int>& p) { return full(p.first) && full(p.second); }),
+                                  [&](const std::pair<int, int>& p) { return full(p.first) || full(p.second); }),
                    sys.blocks.end());
   std::vector<char> full_dof(static_cast<std::size_t>(model.dimension), 0);
   for (std::size_t d = 0; d < model.size.size(); ++d)
     if (full(static_cast<int>(d))) std::fill_n(full_dof.begin() + model.offset[d], model.size[d], 1);
   sys.sparse_runs.clear();
   for (int c = 0; c < sys.A_sparse.outerSize(); ++c) {
-    if (!full_dof[static_cast<std::size_t>(c)]) continue;
     for (SparseMat::InnerIterator it(sys.A_sparse, c); it; ++it) {
       const int r = static_cast<int>(it.row());
-      if (!full_dof[static_cast<std::size_t>(r)]) continue;
+      if (!full_dof[static_cast<std::size_t>(r)] && !full_dof[static_cast<std::size_t>(c)]) continue;
       if (!sys.sparse_runs.empty() && sys.sparse_runs.back().col == c &&
           sys.sparse_runs.back().row + sys.sparse_runs.back().count == r)
         ++sys.sparse_runs.back().count;
@@ -135,10 +137,13 @@ bool unified_schur_pattern(const SubspaceModel& model, const UnifiedSystem& sys,
   p.dense.sizes.assign(model.size.begin(), model.size.begin() + first);
   p.dense.off_diagonal.clear();
   p.coupled.clear();
-  for (const auto& [a, b] : sys.blocks) {
+  for (const auto& [a, b] : sys.blocks)
     if (!full(a) && !full(b) && a < b) p.dense.off_diagonal.emplace_back(a, b);
-    if (full(a) && !full(b)) p.coupled.push_back(b);
-  }
+  // Subspace domains that share a coupling group with a full-space one (their pairs are runs).
+  for (const CouplingGroup& g : model.groups)
+    if (std::any_of(g.owners.begin(), g.owners.end(), full))
+      for (int o : g.owners)
+        if (!full(o)) p.coupled.push_back(o);
   p.sparse = sys.A_sparse.bottomRightCorner(model.dimension - nd, model.dimension - nd);
   return true;
 }
