@@ -12,6 +12,9 @@ struct DomainForces {
   MatX stiffness;    ///< (r × r) Uᵀ K U (PSD-projected element stiffness)
   VecX fictitious;   ///< (r) Uᵀ f_fic (paper Eq. 3–4; Euler term only with inertia = paper)
   double energy = 0.0;  ///< elastic energy of the domain's own elements, J
+  /// The same where `internal` and `stiffness` were evaluated: `energy` but for a full-space
+  /// domain linearised at its predicted positions (FullSpaceGuess::Predicted).
+  double linearised_energy = 0.0;
   int clamped_elements = 0;
   int inverted_elements = 0;
   // Scratch, sized once: x̃ = X̂ + Uq, the full-space force and stiffness of the domain's own
@@ -29,6 +32,7 @@ struct DomainForces {
   VecX rule_dfdq;
   const void* rule_dfdq_for[2] = {nullptr, nullptr};
   VecX vertex_force;
+  VecX start_positions;  ///< a predicted full-space domain's local positions at q (for `energy`)
   SparseMat vertex_stiffness;
   MatX stiffness_basis;
   /// A full-space domain (DomainInfo::full_space): the column of U holding each of its 3n

@@ -21,8 +21,13 @@ struct CouplingTerms {
   MatX geometric;   ///< (dim × dim) −∂(Gᵀ)/∂s f (full tangent only; joined to H on steps that use it)
   VecX force;       ///< (dim)
   double energy = 0.0;
+  double linearised_energy = 0.0;  ///< `energy` where `force` was evaluated
+  /// Linearised at the predicted positions x + h v of its vertices (a full-space owner under
+  /// FullSpaceGuess::Predicted), not at the step's state.
+  bool predicted = false;
   int clamped_elements = 0;
   VecX positions;            ///< (3 n_g) world positions of the group's vertices
+  VecX start_positions;      ///< (3 n_g) the same at the step's state, when `positions` are predicted
   VecX vertex_force;         ///< (3 n_g)
   VecX vertex_force_q;       ///< (3 n_g) non-uniform rules: the force the deformation rows see
   SparseMat vertex_stiffness;  ///< the group mesh's pattern
@@ -50,6 +55,18 @@ struct CouplingTerms {
   /// only these can be nonzero, so the blocks it shares with subspace owners are cleared,
   /// symmetrized and scattered through them alone.
   std::vector<int> full_dofs, full_dof_rows;
+};
+
+/// Where full-space dofs are linearised for a step (FullSpaceGuess::Predicted): a vertex at x
+/// with velocity v is taken to x + δ, δ = h v + (Δ − I − h[ω]×)(x − c), Δ = exp(h[ω]×), with
+/// (c, ω) the body's mean rigid motion: straight-line extrapolation but for its rigid turn,
+/// which is exact (a straight line out of a fast spin stretches every tet: the free bar at
+/// 10 rad/s with a layer failed its first step).
+struct FullSpacePrediction {
+  double h = 0.0;  ///< 0: no prediction (every force at the step's own state)
+  Vec3 c = Vec3::Zero(), w = Vec3::Zero();
+  Mat3 turn = Mat3::Zero();  ///< Δ − I − h[ω]×
+  Vec3 offset(const Vec3& x, const Vec3& v) const { return h * v + turn * (x - c); }
 };
 
 struct UnifiedSystem {
@@ -108,6 +125,17 @@ struct UnifiedSystem {
   MatX predicted_stiffness;
   double start_energy = 0.0;  ///< kinetic (exact mass) + elastic at the step start, J
   double start_elastic = 0.0; ///< elastic at the step start, J
+  /// Full-space domains and their groups linearised at predicted positions x̃ = x + δ (the "P"
+  /// part of the elastic terms; the others at the step's state): the elastic energy where each
+  /// part was evaluated, J, and Gᵀ K_P δ (N), f_P·δ and δ·K_P δ, which the step's right side and
+  /// its quadratic energy model need (`part_predicted`: this step has such a part).
+  double linearised_elastic = 0.0;
+  bool part_predicted = false;
+  VecX part_kd;
+  double part_fd = 0.0, part_dkd = 0.0;
+  /// This step's linearisation point of its full-space domains, set by domain_elasticity and
+  /// read by the coupling, the assembly and the solve's fallback.
+  FullSpacePrediction prediction;
   double peak_energy = 0.0;   ///< largest start_energy seen, J
   /// The energy the run started from, J: start_energy of the first step after load, set_state
   /// or restore (negative until then). With work_done it bounds the kinetic energy for good: a

@@ -219,6 +219,11 @@ Status read_solver(Table& t, WorldSettings& s) {
   else if (tangent == "full") s.tangent = TangentModel::Full;
   else if (tangent == "symmetric") s.tangent = TangentModel::Symmetric;
   else return t.error(*t.find("tangent"), "tangent", "expected \"auto\", \"full\" or \"symmetric\", got \"" + tangent + "\"");
+  QUILT_TRY(guess, t.string("full_space_guess", "auto"));
+  if (guess == "auto") s.full_space_guess = FullSpaceGuess::Auto;
+  else if (guess == "predicted") s.full_space_guess = FullSpaceGuess::Predicted;
+  else if (guess == "start") s.full_space_guess = FullSpaceGuess::Start;
+  else return t.error(*t.find("full_space_guess"), "full_space_guess", "expected \"auto\", \"predicted\" or \"start\", got \"" + guess + "\"");
   QUILT_TRY(rs, t.string("reduced_solver", "auto"));
   if (rs == "auto") s.reduced_solver = ReducedSolver::Auto;
   else if (rs == "block") s.reduced_solver = ReducedSolver::Block;

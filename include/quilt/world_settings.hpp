@@ -50,6 +50,21 @@ enum class ReducedSolver {
   Schur,
 };
 
+/// Where full-space dofs' forces are first linearised in a step (issue 17): the Newton guess.
+enum class FullSpaceGuess {
+  /// Predicted for full-space domains, Start for method full (whose Newton iterates to
+  /// newton_tolerance, where the guess only moves the iteration count).
+  Auto,
+  /// At the positions their velocities alone would reach, x + h v (the body's mean rigid turn
+  /// taken exactly, FullSpacePrediction): the step's solve is then a Newton step from there for
+  /// those dofs and the tets they share (from the step start for the subspace domains, as the
+  /// paper's). Measured on the paper's beam, 2 s tip error against full space: method full at
+  /// one Newton step 5.84% from the start, 0.92% from this guess; the beam with its full-space
+  /// layer 0.62% from the start, 0.056% from this guess (0.48% without the layer).
+  Predicted,
+  Start,  ///< at the step's own state (the literal one-step backward Euler)
+};
+
 struct WorldSettings {
   double dt = 1.0 / 60.0;                 ///< fixed step h, s               [simulation] dt
   int steps = 100;                        ///< default step count for `quilt run`  [simulation] steps
@@ -64,6 +79,7 @@ struct WorldSettings {
   InertiaModel inertia = InertiaModel::Paper;        ///< [solver] inertia = "paper" | "exact"
   AngularMomentum angular_momentum = AngularMomentum::Conserve;  ///< [solver] angular_momentum = "conserve" | "solver"
   TangentModel tangent = TangentModel::Auto;  ///< [solver] tangent = "auto" | "full" | "symmetric"
+  FullSpaceGuess full_space_guess = FullSpaceGuess::Auto;  ///< [solver] full_space_guess = "auto" | "predicted" | "start"
   ReducedSolver reduced_solver = ReducedSolver::Auto;  ///< [solver] reduced_solver = "auto" | "block" | "cholmod" | "schur" | "lu"
   /// Largest energy gain in one step, relative to the body's energy, beyond the work of
   /// external forces; a step that gains more fails as unstable.  [solver] max_energy_growth (0: off)

@@ -132,9 +132,11 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_
   y.noalias() = state.x + h * state.v;
   const double alpha = fem.damping.alpha, beta = fem.damping.beta;
 
-  // Initial guess: the current positions (so the first stiffness is K(x), reused for βK).
+  // Initial guess: the current positions (so the first stiffness is K(x), reused for βK), or
+  // with FullSpaceGuess::Predicted where the velocities alone lead, y (then K(y) serves βK,
+  // as for a full-space domain, which linearises there).
   VecX& x = ws.x;
-  x = x0;
+  x = settings.full_space_guess == FullSpaceGuess::Predicted ? y : x0;
   for (std::size_t p = 0; p < pins.vertices.size(); ++p)
     x.segment<3>(3 * pins.vertices[p]) = pins.targets.col(p);
 

@@ -103,7 +103,8 @@ void find_full_space_dofs(const CouplingGroup& grp, const std::vector<DomainRef>
 // are gathered entry by entry from the sparse K (only the subspace owners' rows of G are
 // formed) instead of the dense 3n_g × dim products, which grow with the domain squared.
 void evaluate_full_space_group(const SubspaceModel& model, const CouplingGroup& grp, const std::vector<DomainRef>& domains,
-                               bool stiffness, bool project, CouplingTerms& c) {
+                               bool stiffness, bool project, const FullSpacePrediction& prediction,
+                               CouplingTerms& c) {
   const int n = grp.assembly->vertex_count;
   auto is_full = [&](int slot) { return domains[grp.owners[slot]].info->full_space; };
   for (int i = 0; i < n; ++i) {
@@ -113,11 +114,33 @@ void evaluate_full_space_group(const SubspaceModel& model, const CouplingGroup& 
     c.positions.segment<3>(3 * i) = d.frame->c + d.frame->R * xl;
     if (!d.info->full_space) velocity_map(d, k, xl, c.G.block(3 * i, grp.owner_offset[slot], 3, d.nq));
   }
+  if (prediction.h != 0.0) {
+    // Every vertex at its predicted position (a full-space owner's local positions already
+    // are): the group's tets are then linearised where the step's velocities alone would take
+    // them, with no strain from moving only its full-space vertices. The start is kept.
+    thread_local VecX Qs;  // per-thread scratch, as wide as the widest domain (grown, never shrunk)
+    c.start_positions = c.positions;
+    for (int i = 0; i < n; ++i) {
+      const int slot = grp.vertex_slot[i], k = grp.vertex_local[i];
+      const DomainRef& d = domains[grp.owners[slot]];
+      if (d.info->full_space) {
+        c.start_positions.segment<3>(3 * i) = d.frame->c + d.forces->start_positions.segment<3>(3 * k);
+        continue;
+      }
+      if (Qs.size() < d.nq) Qs.resize(d.nq);
+      auto Qd = Qs.head(d.nq);
+      Qd.head(d.r) = d.reduced->qd;
+      if (d.nq > d.r) Qd.segment<3>(d.r) = d.frame->v, Qd.segment<3>(d.r + 3) = d.frame->w;
+      const Vec3 v = c.G.block(3 * i, grp.owner_offset[slot], 3, d.nq) * Qd;
+      c.positions.segment<3>(3 * i) += prediction.offset(c.start_positions.segment<3>(3 * i), v);
+    }
+  }
   const AssemblyStats st =
       stiffness ? compute_forces_and_stiffness(*grp.assembly, c.positions, c.vertex_force, c.vertex_stiffness, project)
                 : compute_elastic_forces(*grp.assembly, c.positions, c.vertex_force);
-  c.energy = st.energy;
+  c.energy = c.linearised_energy = st.energy;
   c.clamped_elements = st.clamped_elements;
+  if (prediction.h != 0.0) c.energy = compute_elastic_energy(*grp.assembly, c.start_positions);
   // Per group dof: its column in the group vector and U's entry (full-space vertices), or −1
   // with the owner's offset and width (subspace vertices: a row of G there).
   auto full_column = [&](int dof, double& scale) {
@@ -231,7 +254,7 @@ void evaluate_full_space_group(const SubspaceModel& model, const CouplingGroup& 
 }  // namespace
 
 void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>& domains,
-                       bool stiffness, bool project, UnifiedSystem& sys) {
+                       bool stiffness, bool project, UnifiedSystem& sys, const FullSpacePrediction& prediction) {
   const int groups = static_cast<int>(sys.coupling.size());
   std::size_t elements = 0;
   for (const CouplingGroup& g : model.groups) elements += g.elements.size() + g.springs.size();
@@ -267,11 +290,12 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
     if (stiffness && model.full_tangent) c.geometric.setZero();
     c.energy = 0.0;
     c.clamped_elements = 0;
+    c.predicted = full_owner && prediction.h != 0.0;
     // An empty rule (its training forces were all zero, e.g. an interface that never strained
     // in training) would apply no coupling at all however strained the layer is at runtime:
     // such a group is evaluated exactly (the load warns).
     if (full_owner) {  // never given a rule (cubature_bake skips these groups)
-      evaluate_full_space_group(model, grp, domains, stiffness, project, c);
+      evaluate_full_space_group(model, grp, domains, stiffness, project, prediction, c);
     } else if (grp.assembly && model.cubature && !model.cubature->group.empty() &&
                !model.cubature->group[c.group].elements.empty()) {
       evaluate_group_rule(model, domains, model.cubature->group[c.group], stiffness, project, c);
@@ -309,7 +333,7 @@ StepStatus CouplingForces::run(Access<reads, writes> registry, const StepContext
     StepStatus status;
     thread_local std::vector<DomainRef> domains;
     gather_domains(registry, model, *model.partition, domains);
-    evaluate_coupling(model, domains, true, sys.project_stiffness, sys);
+    evaluate_coupling(model, domains, true, sys.project_stiffness, sys, sys.prediction);
     for (const auto& c : sys.coupling)
       if (c.clamped_elements > 0) status.set(StepFlag::ElementsClamped);
     return status;

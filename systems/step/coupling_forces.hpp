@@ -20,9 +20,11 @@ namespace quilt {
 void init_coupling_terms(const SubspaceModel& model, UnifiedSystem& sys);
 
 /// Fills every group's stiffness (when `stiffness`; PSD-projected elements when `project`), force and energy at the domains' state.
-/// Needs DomainForces::local_positions of every domain (evaluate_domain_elasticity).
+/// Needs DomainForces::local_positions of every domain (evaluate_domain_elasticity); with a
+/// `prediction` (that call's), a group with a full-space owner is evaluated with every vertex
+/// at its predicted position (`start_positions` keeps them now, and `energy` is taken there).
 void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>& domains,
-                       bool stiffness, bool project, UnifiedSystem& sys);
+                       bool stiffness, bool project, UnifiedSystem& sys, const FullSpacePrediction& prediction = {});
 
 // reads: SubspaceModel, RigidFrame, ReducedState, DomainForces (local positions) · writes: UnifiedSystem (coupling chunks)
 struct CouplingForces {

@@ -11,6 +11,7 @@
 #include "systems/step/body_parallel.hpp"
 #include "systems/step/cubature_evaluation.hpp"
 #include "systems/step/fixed_modes.hpp"
+#include "systems/step/momentum_correction.hpp"
 
 namespace quilt {
 
@@ -92,8 +93,24 @@ void update_needed_vertices(const SubspaceModel& model, int i, DomainForces& out
 
 }  // namespace
 
+FullSpacePrediction full_space_prediction(const SubspaceModel& model, const std::vector<DomainRef>& domains,
+                                          FullSpaceGuess guess, double h) {
+  FullSpacePrediction p;
+  if (guess == FullSpaceGuess::Start ||
+      std::none_of(model.partition->domains.begin(), model.partition->domains.end(),
+                   [](const DomainInfo& d) { return d.full_space; }))
+    return p;
+  const BodyMotion m = body_motion(domains);  // of the subspace domains with frames (zero without)
+  p.h = h;
+  p.c = m.com;
+  p.w = m.w;
+  p.turn = rotation_exp(h * m.w) - Mat3::Identity() - h * skew(m.w);
+  return p;
+}
+
 void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRef>& domains,
-                                bool stiffness, bool project, WriteKey<DomainForces> key) {
+                                bool stiffness, bool project, WriteKey<DomainForces> key,
+                                const FullSpacePrediction& prediction) {
   const int count = static_cast<int>(domains.size());
   std::size_t elements = 0;
   for (std::size_t i = 0; i < domains.size(); ++i)
@@ -122,7 +139,22 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
       for (std::size_t k = 0; k < d.info->vertices.size(); ++k)
         out.local_positions.segment<3>(3 * k) = rest_local(rest, *d.info, d.info->vertices[k]);
       for (std::size_t j = 0; j < out.dof_column.size(); ++j)
-        if (out.dof_column[j] >= 0) out.local_positions[j] += out.dof_scale[j] * d.reduced->q[out.dof_column[j]];
+        if (const int c = out.dof_column[j]; c >= 0) out.local_positions[j] += out.dof_scale[j] * d.reduced->q[c];
+      if (prediction.h != 0.0) {
+        // World = local + the fixed frame's centre (R = I).
+        out.start_positions = out.local_positions;
+        for (std::size_t k = 0; k < d.info->vertices.size(); ++k) {
+          Vec3 v = Vec3::Zero();
+          bool free = false;
+          for (int a = 0; a < 3; ++a)
+            if (const int c = out.dof_column[3 * k + a]; c >= 0) v[a] = out.dof_scale[3 * k + a] * d.reduced->qd[c], free = true;
+          if (!free) continue;  // pinned: stays
+          Vec3 delta = prediction.offset(d.frame->c + out.start_positions.segment<3>(3 * k), v);
+          for (int a = 0; a < 3; ++a)
+            if (out.dof_column[3 * k + a] < 0) delta[a] = 0.0;  // a pinned dof
+          out.local_positions.segment<3>(3 * k) += delta;
+        }
+      }
     } else if (out.local_all || !d.rows) {
       compute_local_positions(model.assembly->rest_x, *d.info, *d.basis, d.reduced->q, out.local_positions);
     } else {
@@ -149,9 +181,11 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
     const AssemblyStats st =
         stiffness ? compute_forces_and_stiffness(fem, out.local_positions, out.vertex_force, out.vertex_stiffness, project)
                   : compute_elastic_forces(fem, out.local_positions, out.vertex_force);
-    out.energy = st.energy;
+    out.energy = out.linearised_energy = st.energy;
     out.clamped_elements = st.clamped_elements;
     out.inverted_elements = st.inverted_elements;
+    if (!out.dof_column.empty() && prediction.h != 0.0)
+      out.energy = compute_elastic_energy(fem, out.start_positions);  // at the step's own state
     if (!out.dof_column.empty()) {
       // Full-space domain: Uᵀf and UᵀKU entry by entry (U = M^(-1/2) on the free dofs).
       out.internal.setZero();
@@ -189,7 +223,7 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
   });
 }
 
-StepStatus DomainElasticity::run(Access<reads, writes> registry, const StepContext&) {
+StepStatus DomainElasticity::run(Access<reads, writes> registry, const StepContext& ctx) {
   return for_each_body_in_domains<UnifiedSystem, const FemModel>(
       registry, [&](Entity, const SubspaceModel& model, UnifiedSystem& sys, const FemModel& fem) {
         StepStatus status;
@@ -197,7 +231,9 @@ StepStatus DomainElasticity::run(Access<reads, writes> registry, const StepConte
         gather_domains(registry, model, *model.partition, domains);
         // Rayleigh βK must dissipate, so a body with β > 0 always uses the projected stiffness.
         sys.project_stiffness = fem.damping.beta != 0.0;
-        evaluate_domain_elasticity(model, domains, true, sys.project_stiffness, registry.key<DomainForces>());
+        sys.prediction = full_space_prediction(model, domains, registry.context<const WorldSettings>().full_space_guess, ctx.h);
+        evaluate_domain_elasticity(model, domains, true, sys.project_stiffness, registry.key<DomainForces>(),
+                                   sys.prediction);
         for (const DomainRef& d : domains)
           if (d.forces->clamped_elements > 0) status.set(StepFlag::ElementsClamped);
         return status;

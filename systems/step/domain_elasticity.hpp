@@ -33,9 +33,16 @@ void init_domain_forces(const SubspaceModel& model, std::vector<DomainRef>& doma
 void full_space_dof_columns(const Eigen::Ref<const MatX>& U, std::vector<int>& column, VecX& scale);
 
 /// Local positions, F_int, K̃ (when `stiffness`; element stiffness PSD-projected when
-/// `project`) and energy of every domain, at each domain's ReducedState.
+/// `project`) and energy of every domain, at each domain's ReducedState; a full-space domain's
+/// (positions, forces, stiffness) at its predicted positions when `prediction` has h > 0
+/// (`start_positions` then keeps them at q, and `energy` is taken there).
 void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRef>& domains,
-                                bool stiffness, bool project, WriteKey<DomainForces> key);
+                                bool stiffness, bool project, WriteKey<DomainForces> key,
+                                const FullSpacePrediction& prediction = {});
+
+/// The step's prediction for a body's full-space domains under `guess` (h = 0: none).
+FullSpacePrediction full_space_prediction(const SubspaceModel& model, const std::vector<DomainRef>& domains,
+                                          FullSpaceGuess guess, double h);
 
 // reads: SubspaceModel, ReducedState, Basis, FemModel (and the rest of each domain, gathered)
 // writes: DomainForces, UnifiedSystem (projection flag)

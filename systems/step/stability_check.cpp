@@ -45,7 +45,10 @@ double predicted_elastic_energy(const SubspaceModel& model, const UnifiedSystem&
     Kd.noalias() = sys.predicted_stiffness * dev;
     return sys.start_elastic - h * sys.predicted_force.dot(dev) + 0.5 * h * h * dev.dot(Kd);
   }
-  // Ψ(x + hGQ') ≈ Ψ − h F_elᵀQ' + ½h² Q'ᵀK̃Q', F_el = F − F_ext − F_explicit.
+  // Ψ(x + hGQ') ≈ Ψ − h F_elᵀQ' + ½h² Q'ᵀK̃Q', F_el = F − F_ext − F_explicit. A part P
+  // linearised at predicted positions x̃ = x + δ (full-space domains under
+  // FullSpaceGuess::Predicted) has its own model Ψ_P(x̃) − f_P·(hGQ' − δ) + ½(hGQ' − δ)ᵀK_P(hGQ' − δ),
+  // which adds f_P·δ − h Q'·Gᵀ K_P δ + ½ δ·K_P δ (with Ψ_P(x̃) in linearised_elastic).
   const VecX& Q = sys.solution;
   const double linear = sys.force.dot(Q) - sys.external.dot(Q) - sys.explicit_force.dot(Q);
   thread_local VecX KQ;  // per-thread scratch, grown on the first step
@@ -56,7 +59,9 @@ double predicted_elastic_energy(const SubspaceModel& model, const UnifiedSystem&
     pattern_product(model, sys, sys.contact_stiffness, Q, KQ);
     quadratic -= Q.dot(KQ);
   }
-  return sys.start_elastic - h * linear + 0.5 * h * h * quadratic;
+  double part = 0.0;
+  if (sys.part_predicted) part = sys.part_fd - h * Q.dot(sys.part_kd) + 0.5 * sys.part_dkd;
+  return sys.linearised_elastic - h * linear + 0.5 * h * h * quadratic + part;
 }
 
 StepStatus StabilityCheck::run(Access<reads, writes> registry, const StepContext& ctx) {

@@ -367,6 +367,69 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
     sys.reference_energy = sys.start_energy;
     sys.work_done = 0.0;
   }
+  // Full-space domains and their groups linearised at their predicted positions x̃ = x + δ
+  // (FullSpaceGuess::Predicted): f_P(x + hGQ') ≈ f_P(x̃) − K_P (hGQ' − δ), so the step's right
+  // side gains h Gᵀ K_P δ, and its energy model the terms of predicted_elastic_energy.
+  sys.linearised_elastic = elastic;
+  sys.part_predicted = sys.prediction.h != 0.0;
+  sys.part_fd = sys.part_dkd = 0.0;
+  if (sys.part_predicted) {
+    VecX& kd = sys.part_kd;
+    if (kd.size() != model.dimension) kd.resize(model.dimension);
+    kd.setZero();
+    thread_local VecX delta_s, Kdelta_s;  // per-thread scratch, grown, never shrunk
+    auto scratch = [&](Eigen::Index n) {
+      if (delta_s.size() < n) delta_s.resize(n), Kdelta_s.resize(n);
+    };
+    double at = 0.0, fd = 0.0, dkd = 0.0;
+    for (const DomainRef& d : domains) {
+      if (!d.info->full_space) {
+        at += d.forces->energy;
+        continue;
+      }
+      const DomainForces& f = *d.forces;
+      at += f.linearised_energy;
+      scratch(f.local_positions.size());
+      auto delta = delta_s.head(f.local_positions.size());
+      auto Kdelta = Kdelta_s.head(f.local_positions.size());
+      delta = f.local_positions - f.start_positions;
+      Kdelta.noalias() = f.vertex_stiffness * delta;
+      fd += f.vertex_force.dot(delta);
+      dkd += delta.dot(Kdelta);
+      for (std::size_t j = 0; j < f.dof_column.size(); ++j)
+        if (const int c = f.dof_column[j]; c >= 0) kd[d.offset + c] += f.dof_scale[j] * Kdelta[j];
+    }
+    for (const CouplingTerms& c : sys.coupling) {
+      if (!c.predicted) {
+        at += c.energy;
+        continue;
+      }
+      at += c.linearised_energy;
+      const CouplingGroup& grp = model.groups[c.group];
+      scratch(c.positions.size());
+      auto delta = delta_s.head(c.positions.size());
+      auto Kdelta = Kdelta_s.head(c.positions.size());
+      delta = c.positions - c.start_positions;
+      Kdelta.noalias() = c.vertex_stiffness * delta;
+      fd += c.vertex_force.dot(delta);
+      dkd += delta.dot(Kdelta);
+      for (int i = 0; i < grp.assembly->vertex_count; ++i) {
+        const int slot = grp.vertex_slot[i], k = grp.vertex_local[i];
+        const DomainRef& d = domains[grp.owners[slot]];
+        if (!d.info->full_space) {
+          kd.segment(d.offset, d.nq).noalias() +=
+              c.G.block(3 * i, grp.owner_offset[slot], 3, d.nq).transpose() * Kdelta.segment<3>(3 * i);
+          continue;
+        }
+        for (int a = 0; a < 3; ++a)
+          if (const int col = d.forces->dof_column[3 * k + a]; col >= 0)
+            kd[d.offset + col] += d.forces->dof_scale[3 * k + a] * Kdelta[3 * i + a];
+      }
+    }
+    sys.linearised_elastic = at;
+    sys.part_fd = fd;
+    sys.part_dkd = dkd;
+  }
   // β damps the body's own stiffness only: the contact springs are in sys.stiffness too, and
   // β K_contact would damp the body against a resting rigid body as if it were part of it.
   const double alpha = damping.alpha, beta = damping.beta;
@@ -417,6 +480,7 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
           sys.mass.block(d.offset, d.offset, d.nq, d.nq) * sys.velocity.segment(d.offset, d.nq);
   }
   sys.b += h * sys.force;
+  if (sys.part_predicted) sys.b += h * sys.part_kd;  // the predicted part (above)
   if (sys.full_step) {
     // The inertial terms linearised at the step-start velocities Q: F(Q') ≈ F(Q) + J (Q' − Q).
     sys.A -= h * sys.fictitious_jacobian;

@@ -60,7 +60,11 @@ TEST(FullSpaceDomain, WholeBodyEqualsMethodFull) {
   // full-space Newton projects its first iteration; a reduced body projects when β > 0).
   spec.damping.beta = 2e-3;
   spec.settings.line_search = false;
+  // From either Newton guess (FullSpaceGuess: a full-space domain's default is the predicted
+  // positions, method full's the step start), both take the same steps.
+  for (FullSpaceGuess guess : {FullSpaceGuess::Start, FullSpaceGuess::Predicted})
   for (int iterations : {1, 3}) {
+    spec.settings.full_space_guess = guess;
     spec.settings.newton_iterations = iterations;
     spec.settings.newton_tolerance = 0.0;  // exactly `iterations` iterations
     BeamSpec full = spec;
@@ -80,8 +84,9 @@ TEST(FullSpaceDomain, WholeBodyEqualsMethodFull) {
       worst = std::max(worst, (a - b).cwiseAbs().maxCoeff());
       peak = std::max(peak, (b - rest).cwiseAbs().maxCoeff());
     }
-    std::printf("whole body full-space domain, %d Newton iteration(s): max |x − x_full| = %.3e m over 45 steps "
-                "(peak displacement %.3e m)\n", iterations, worst, peak);
+    std::printf("whole body full-space domain, guess %s, %d Newton iteration(s): max |x − x_full| = %.3e m over 45 "
+                "steps (peak displacement %.3e m)\n", guess == FullSpaceGuess::Start ? "start" : "predicted", iterations,
+                worst, peak);
     EXPECT_GT(peak, 1e-4);
     EXPECT_LT(worst, 1e-10 * std::max(peak, 1.0));
   }
@@ -170,10 +175,11 @@ TEST(FullSpaceDomain, InterfaceDomainOnThePapersBeamIsNoWorseThanWithout) {
     }
     return out;
   };
-  // One Newton step (the paper's) and two: the layer's vertices are linearised in world
-  // coordinates, where one step is far less accurate than in the domains' rotating frames
-  // (method full with one Newton step: 5.8% on this beam), so at one step the layer costs a
-  // little accuracy; with a second iteration both are at the discretisation floor.
+  // One Newton step (the paper's) and two: the layer's vertices are in world coordinates,
+  // where one step from the step start is far less accurate than in the domains' rotating
+  // frames (method full with one Newton step: 5.8% on this beam); from the predicted positions
+  // it is not (0.92%), and the layer then beats the multidomain model's one-step floor. With a
+  // second iteration both are at the discretisation floor.
   BeamSpec full = test::default_beam();
   full.method = BodyMethod::Full;
   full.settings.newton_tolerance = 1e-9;
@@ -198,7 +204,9 @@ TEST(FullSpaceDomain, InterfaceDomainOnThePapersBeamIsNoWorseThanWithout) {
   std::printf("paper's beam, 2 s, max tip error: 1 Newton step multidomain %.3f%% of the peak, with the full-space layer %.3f%%; "
               "2 iterations %.3f%% and %.3f%%\n", 100 * e[0][0], 100 * e[0][1], 100 * e[1][0], 100 * e[1][1]);
   EXPECT_LT(e[0][0], 0.006);           // the paper's one-step floor on this beam (0.48%)
-  EXPECT_LT(e[0][1], 1.5 * e[0][0]);   // measured 1.29×
+  // The layer linearised at its predicted positions (FullSpaceGuess, measured 0.047%); from
+  // the step start it was 0.62%, 1.29× the multidomain model's.
+  EXPECT_LE(e[0][1], e[0][0]);
   EXPECT_LE(e[1][1], e[1][0]);         // measured 0.011% against 0.018%
 }
 
@@ -238,7 +246,8 @@ TEST(FullSpaceDomain, SpinningBarKeepsLinearMomentumAndReportsItsAngularMomentum
     const Vec3 P0 = test::linear_momentum(*w), L0 = test::angular_momentum(*w);
     double drift = 0.0;
     for (int k = 0; k < 60; ++k) {
-      ASSERT_TRUE(w->step().ok());
+      const StepStatus st = w->step();
+      ASSERT_TRUE(st.ok()) << what[run] << ", step " << k << ": " << st.message;
       drift = std::max(drift, (test::linear_momentum(*w) - P0).norm());
     }
     ratio[run] = test::angular_momentum(*w).norm() / L0.norm();
