@@ -1,6 +1,8 @@
 #include "quilt/engine/linalg/sparse_cholesky.hpp"
 
+#ifdef _OPENMP
 #include <omp.h>
+#endif
 
 #include <Eigen/CholmodSupport>
 #include <Eigen/SparseCholesky>
@@ -156,6 +158,7 @@ bool SparseCholesky::numeric(const SparseMat& A) {
     // nested and run on the calling thread (nesting is off by default), and no thread starts:
     // 4.5 ms. The full-space reference gains as much (`quilt bench full`, CHOLMOD, ms/step):
     // bunny_ipc_19k 391 → 195, alien_ipc_49k 1,160 → 569.
+#ifdef _OPENMP
     if (omp_in_parallel() || omp_get_max_threads() == 1) {
       impl_->cholmod.factorize(A);
     } else {
@@ -165,6 +168,9 @@ bool SparseCholesky::numeric(const SparseMat& A) {
         impl_->cholmod.factorize(A);
       }
     }
+#else
+    impl_->cholmod.factorize(A);  // (the file readers' fuzz build has no OpenMP)
+#endif
     return impl_->cholmod.info() == Eigen::Success;
   }
   impl_->ldlt.refactorize(A);
