@@ -41,7 +41,7 @@ enum class BodyParallelism {
   Domains,  ///< always one body after another, each spread over its domains and groups
 };
 enum class ReducedSolver {
-  Auto,     ///< Block, or Cholmod for a body with over 700 full-space dofs (resolved per body at load)
+  Auto,     ///< Block; Schur for a body with full-space domains; Cholmod for one made of them only (resolved per body at load)
   Block,    ///< block Cholesky in domain-connectivity order (engine/linalg/block_cholesky)
   Cholmod,  ///< CHOLMOD supernodal on the same block-sparse matrix (comparison)
   Lu,       ///< dense partial-pivot LU (ready for asymmetric A from non-uniform cubature)

@@ -1,7 +1,8 @@
 // Stage 5 of DESIGN §1: factorization and solve of the unified system, A Q' = b.
 // Block Cholesky in an order that follows domain connectivity (default; no fill on a tree of
-// domains), CHOLMOD on the same block-sparse matrix (for comparison), or dense LU (for the
-// asymmetric A of non-uniform cubature). If A built from the exact element stiffness does not
+// domains), the Schur complement of full-space domains (their sparse block eliminated first;
+// the default with them), CHOLMOD on the same block-sparse matrix (for comparison), or dense LU
+// (for the asymmetric A of non-uniform cubature). If A built from the exact element stiffness does not
 // factor, the step's stiffness is rebuilt PSD-projected and factored again. Method twostep solves the rigid rows first with the
 // deformation frozen, then the deformation rows with the new rigid velocities (paper §4.3).
 #pragma once

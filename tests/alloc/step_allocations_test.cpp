@@ -3,9 +3,9 @@
 // rigid bodies. Counted with malloc interposed in this executable (malloc_counter.cpp), so the
 // libraries quilt calls (libgomp, Bullet, Eigen) are counted too. Method `full` is covered with
 // the LDLᵀ backend (bodies below 30K unknowns); CHOLMOD allocates inside SuiteSparse at every
-// factorization (sparse_cholesky.hpp), so full-space bodies above that size, and bodies in
-// domains with a full-space domain of over 700 dofs (the reduced solver's CHOLMOD path), still
-// allocate. Not covered: the steps in which a body falls asleep or wakes ([body.sleep]) and
+// factorization (sparse_cholesky.hpp), so full-space bodies above that size, and bodies whose
+// unified system goes to CHOLMOD (reduced_solver = "cholmod", or full-space domains only),
+// still allocate; a body with a full-space layer goes to the Schur complement, which does not. Not covered: the steps in which a body falls asleep or wakes ([body.sleep]) and
 // the first contact past the capacity reserved at creation (it grows once, then holds).
 #include <gtest/gtest.h>
 
