@@ -64,7 +64,7 @@ struct CouplingTerms {
 /// 10 rad/s with a layer failed its first step).
 struct FullSpacePrediction {
   double h = 0.0;  ///< 0: no prediction (every force at the step's own state)
-  Vec3 c = Vec3::Zero(), w = Vec3::Zero();
+  Vec3 c = Vec3::Zero();
   Mat3 turn = Mat3::Zero();  ///< Δ − I − h[ω]×
   Vec3 offset(const Vec3& x, const Vec3& v) const { return h * v + turn * (x - c); }
 };
@@ -128,9 +128,8 @@ struct UnifiedSystem {
   /// Full-space domains and their groups linearised at predicted positions x̃ = x + δ (the "P"
   /// part of the elastic terms; the others at the step's state): the elastic energy where each
   /// part was evaluated, J, and Gᵀ K_P δ (N), f_P·δ and δ·K_P δ, which the step's right side and
-  /// its quadratic energy model need (`part_predicted`: this step has such a part).
+  /// its quadratic energy model need (when prediction.h != 0).
   double linearised_elastic = 0.0;
-  bool part_predicted = false;
   VecX part_kd;
   double part_fd = 0.0, part_dkd = 0.0;
   /// This step's linearisation point of its full-space domains, set by domain_elasticity and

@@ -175,7 +175,7 @@ void evaluate_full_space_group(const SubspaceModel& model, const CouplingGroup& 
     };
     c.full_row.assign(static_cast<std::size_t>(K.nonZeros()), -1);
     c.full_col.assign(static_cast<std::size_t>(K.nonZeros()), -1);
-    c.full_transpose.assign(static_cast<std::size_t>(K.nonZeros()), -1);
+    c.full_transpose = transpose_positions(K);
     c.full_stiffness.setZero(K.nonZeros());
     for (int j = 0; j < K.outerSize(); ++j)
       for (int p = K.outerIndexPtr()[j]; p < K.outerIndexPtr()[j + 1]; ++p) {
@@ -184,9 +184,6 @@ void evaluate_full_space_group(const SubspaceModel& model, const CouplingGroup& 
         if (ri < 0 || rj < 0) continue;
         c.full_row[p] = ri;
         c.full_col[p] = rj;
-        const int* begin = K.innerIndexPtr() + K.outerIndexPtr()[i];
-        const int* end = K.innerIndexPtr() + K.outerIndexPtr()[i + 1];
-        c.full_transpose[p] = static_cast<int>(std::lower_bound(begin, end, j) - K.innerIndexPtr());
       }
   }
   const double* kv = K.valuePtr();

@@ -34,19 +34,23 @@ void init_domain_forces(const SubspaceModel& model, std::vector<DomainRef>& doma
     f.stiffness.resize(0, 0);
     full_space_dof_columns(d.basis->U, f.dof_column, f.dof_scale);
     f.dof_stiffness.setZero(f.vertex_stiffness.nonZeros());
-    // The pattern of K is symmetric: the transpose of (i, j) is found in column i.
-    const SparseMat& K = f.vertex_stiffness;
-    f.dof_transpose.assign(static_cast<std::size_t>(K.nonZeros()), -1);
-    for (int j = 0; j < K.outerSize(); ++j)
-      for (int p = K.outerIndexPtr()[j]; p < K.outerIndexPtr()[j + 1]; ++p) {
-        const int i = K.innerIndexPtr()[p];
-        const int* begin = K.innerIndexPtr() + K.outerIndexPtr()[i];
-        const int* end = K.innerIndexPtr() + K.outerIndexPtr()[i + 1];
-        const int* at = std::lower_bound(begin, end, j);
-        QUILT_ASSERT(at != end && *at == j, "init_domain_forces: K's pattern is not symmetric");
-        f.dof_transpose[static_cast<std::size_t>(p)] = static_cast<int>(at - K.innerIndexPtr());
-      }
+    f.dof_transpose = transpose_positions(f.vertex_stiffness);
   }
+}
+
+std::vector<int> transpose_positions(const SparseMat& K) {
+  // The pattern is symmetric: the transpose of (i, j) is found in column i.
+  std::vector<int> t(static_cast<std::size_t>(K.nonZeros()), -1);
+  for (int j = 0; j < K.outerSize(); ++j)
+    for (int p = K.outerIndexPtr()[j]; p < K.outerIndexPtr()[j + 1]; ++p) {
+      const int i = K.innerIndexPtr()[p];
+      const int* begin = K.innerIndexPtr() + K.outerIndexPtr()[i];
+      const int* end = K.innerIndexPtr() + K.outerIndexPtr()[i + 1];
+      const int* at = std::lower_bound(begin, end, j);
+      QUILT_ASSERT(at != end && *at == j, "transpose_positions: the pattern is not symmetric");
+      t[static_cast<std::size_t>(p)] = static_cast<int>(at - K.innerIndexPtr());
+    }
+  return t;
 }
 
 void full_space_dof_columns(const Eigen::Ref<const MatX>& U, std::vector<int>& column, VecX& scale) {
@@ -103,7 +107,6 @@ FullSpacePrediction full_space_prediction(const SubspaceModel& model, const std:
   const BodyMotion m = body_motion(domains);  // of the subspace domains with frames (zero without)
   p.h = h;
   p.c = m.com;
-  p.w = m.w;
   p.turn = rotation_exp(h * m.w) - Mat3::Identity() - h * skew(m.w);
   return p;
 }

@@ -40,6 +40,10 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
                                 bool stiffness, bool project, WriteKey<DomainForces> key,
                                 const FullSpacePrediction& prediction = {});
 
+/// For each stored entry (i, j) of a compressed matrix with a symmetric pattern, the value
+/// index of (j, i).
+std::vector<int> transpose_positions(const SparseMat& K);
+
 /// The step's prediction for a body's full-space domains under `guess` (h = 0: none).
 FullSpacePrediction full_space_prediction(const SubspaceModel& model, const std::vector<DomainRef>& domains,
                                           FullSpaceGuess guess, double h);

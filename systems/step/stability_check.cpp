@@ -60,7 +60,7 @@ double predicted_elastic_energy(const SubspaceModel& model, const UnifiedSystem&
     quadratic -= Q.dot(KQ);
   }
   double part = 0.0;
-  if (sys.part_predicted) part = sys.part_fd - h * Q.dot(sys.part_kd) + 0.5 * sys.part_dkd;
+  if (sys.prediction.h != 0.0) part = sys.part_fd - h * Q.dot(sys.part_kd) + 0.5 * sys.part_dkd;
   return sys.linearised_elastic - h * linear + 0.5 * h * h * quadratic + part;
 }
 

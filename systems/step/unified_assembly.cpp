@@ -371,17 +371,26 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
   // (FullSpaceGuess::Predicted): f_P(x + hGQ') ≈ f_P(x̃) − K_P (hGQ' − δ), so the step's right
   // side gains h Gᵀ K_P δ, and its energy model the terms of predicted_elastic_energy.
   sys.linearised_elastic = elastic;
-  sys.part_predicted = sys.prediction.h != 0.0;
   sys.part_fd = sys.part_dkd = 0.0;
-  if (sys.part_predicted) {
+  if (sys.prediction.h != 0.0) {
     VecX& kd = sys.part_kd;
     if (kd.size() != model.dimension) kd.resize(model.dimension);
     kd.setZero();
     thread_local VecX delta_s, Kdelta_s;  // per-thread scratch, grown, never shrunk
-    auto scratch = [&](Eigen::Index n) {
-      if (delta_s.size() < n) delta_s.resize(n), Kdelta_s.resize(n);
-    };
     double at = 0.0, fd = 0.0, dkd = 0.0;
+    // One predicted part (a full-space domain's own tets, or a group): δ = x̃ − x, K δ, and
+    // its f·δ and δ·K δ; returns K δ (vertex space) for the caller to take through G.
+    auto part = [&](const VecX& predicted, const VecX& start, const SparseMat& K, const VecX& f) {
+      const Eigen::Index n = predicted.size();
+      if (delta_s.size() < n) delta_s.resize(n), Kdelta_s.resize(n);
+      auto delta = delta_s.head(n);
+      auto Kdelta = Kdelta_s.head(n);
+      delta = predicted - start;
+      Kdelta.noalias() = K * delta;
+      fd += f.dot(delta);
+      dkd += delta.dot(Kdelta);
+      return Kdelta;
+    };
     for (const DomainRef& d : domains) {
       if (!d.info->full_space) {
         at += d.forces->energy;
@@ -389,13 +398,7 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
       }
       const DomainForces& f = *d.forces;
       at += f.linearised_energy;
-      scratch(f.local_positions.size());
-      auto delta = delta_s.head(f.local_positions.size());
-      auto Kdelta = Kdelta_s.head(f.local_positions.size());
-      delta = f.local_positions - f.start_positions;
-      Kdelta.noalias() = f.vertex_stiffness * delta;
-      fd += f.vertex_force.dot(delta);
-      dkd += delta.dot(Kdelta);
+      const auto Kdelta = part(f.local_positions, f.start_positions, f.vertex_stiffness, f.vertex_force);
       for (std::size_t j = 0; j < f.dof_column.size(); ++j)
         if (const int c = f.dof_column[j]; c >= 0) kd[d.offset + c] += f.dof_scale[j] * Kdelta[j];
     }
@@ -406,13 +409,7 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
       }
       at += c.linearised_energy;
       const CouplingGroup& grp = model.groups[c.group];
-      scratch(c.positions.size());
-      auto delta = delta_s.head(c.positions.size());
-      auto Kdelta = Kdelta_s.head(c.positions.size());
-      delta = c.positions - c.start_positions;
-      Kdelta.noalias() = c.vertex_stiffness * delta;
-      fd += c.vertex_force.dot(delta);
-      dkd += delta.dot(Kdelta);
+      const auto Kdelta = part(c.positions, c.start_positions, c.vertex_stiffness, c.vertex_force);
       for (int i = 0; i < grp.assembly->vertex_count; ++i) {
         const int slot = grp.vertex_slot[i], k = grp.vertex_local[i];
         const DomainRef& d = domains[grp.owners[slot]];
@@ -480,7 +477,7 @@ void assemble_step_start(const SubspaceModel& model, const std::vector<DomainRef
           sys.mass.block(d.offset, d.offset, d.nq, d.nq) * sys.velocity.segment(d.offset, d.nq);
   }
   sys.b += h * sys.force;
-  if (sys.part_predicted) sys.b += h * sys.part_kd;  // the predicted part (above)
+  if (sys.prediction.h != 0.0) sys.b += h * sys.part_kd;  // the predicted part (above)
   if (sys.full_step) {
     // The inertial terms linearised at the step-start velocities Q: F(Q') ≈ F(Q) + J (Q' − Q).
     sys.A -= h * sys.fictitious_jacobian;

@@ -9,20 +9,9 @@
 
 namespace quilt {
 
-/// f(row0, rows, col0, cols) on every piece of the pattern, or once on the whole matrix
-/// before the pattern is known.
-template <class F>
-void for_each_block(const SubspaceModel& model, const UnifiedSystem& sys, F&& f) {
-  if (!sys.pattern_known) {
-    f(0, model.dimension, 0, model.dimension);
-    return;
-  }
-  for (const auto& [i, j] : sys.blocks) f(model.offset[i], model.size[i], model.offset[j], model.size[j]);
-  for (const UnifiedSystem::ColumnRun& r : sys.sparse_runs) f(r.row, r.count, r.col, 1);
-}
-
-/// The same with the column runs given apart, as run(i, count): count entries from the
-/// column-major index i of any of the system's N × N matrices. A pass over the octopus's 11.7K
+/// f(row0, rows, col0, cols) on every dense block of the pattern and run(i, count) on every
+/// column run (count entries from the column-major index i of any of the system's N × N
+/// matrices); once block(0, N, 0, N) before the pattern is known. A pass over the octopus's 11.7K
 /// runs through 3-row Eigen blocks cost about 0.6 ms; a plain loop over them a tenth of that.
 template <class Block, class Run>
 void for_each_piece(const SubspaceModel& model, const UnifiedSystem& sys, Block&& block, Run&& run) {
@@ -35,22 +24,29 @@ void for_each_piece(const SubspaceModel& model, const UnifiedSystem& sys, Block&
   for (const UnifiedSystem::ColumnRun& r : sys.sparse_runs) run(r.row + r.col * n, r.count);
 }
 
+/// f(row0, rows, col0, cols) on every piece of the pattern, a run as a one-column block.
+template <class F>
+void for_each_block(const SubspaceModel& model, const UnifiedSystem& sys, F&& f) {
+  const Eigen::Index n = model.dimension;
+  for_each_piece(model, sys, f, [&](Eigen::Index i, int count) {
+    f(static_cast<int>(i % n), count, static_cast<int>(i / n), 1);
+  });
+}
+
 /// y = M x for one of the system's N × N matrices (zero outside the pattern).
 inline void pattern_product(const SubspaceModel& model, const UnifiedSystem& sys, const MatX& M, const VecX& x,
                             VecX& y) {
   y.setZero(model.dimension);
-  if (!sys.pattern_known) {
-    y.noalias() = M * x;
-    return;
-  }
-  for (const auto& [i, j] : sys.blocks)
-    y.segment(model.offset[i], model.size[i]).noalias() +=
-        M.block(model.offset[i], model.offset[j], model.size[i], model.size[j]) * x.segment(model.offset[j], model.size[j]);
-  for (const UnifiedSystem::ColumnRun& r : sys.sparse_runs) {
-    const double xc = x[r.col];
-    const double* m = &M(r.row, r.col);
-    for (int k = 0; k < r.count; ++k) y[r.row + k] += m[k] * xc;
-  }
+  const Eigen::Index n = model.dimension;
+  for_each_piece(
+      model, sys,
+      [&](int r0, int nr, int c0, int nc) { y.segment(r0, nr).noalias() += M.block(r0, c0, nr, nc) * x.segment(c0, nc); },
+      [&](Eigen::Index i, int count) {
+        const double xc = x[i / n];
+        const double* m = M.data() + i;
+        double* out = y.data() + i % n;
+        for (int k = 0; k < count; ++k) out[k] += m[k] * xc;
+      });
 }
 
 }  // namespace quilt
