@@ -82,4 +82,18 @@ ElementResult compute_element(const Material& material, const TetRest& rest, con
   return out;
 }
 
+Mat9 rest_tangent(const Material& material) {
+  return compute_stress(material, Mat3::Identity(), kStiffness).dPdF;
+}
+
+Vec12 linear_element_force(const Mat9& C0, const TetRest& rest, const Vec12& x_e) {
+  const Mat3 E = compute_deformation_gradient(rest, x_e) - Mat3::Identity();
+  Mat3 P;
+  Eigen::Map<Vec9>(P.data()) = C0 * Eigen::Map<const Vec9>(E.data());
+  const Eigen::Matrix<double, 4, 3> B = shape_gradients(rest.Dm_inv);
+  Vec12 f;
+  for (int k = 0; k < 4; ++k) f.segment<3>(3 * k) = -rest.volume * (P * B.row(k).transpose());
+  return f;
+}
+
 }  // namespace quilt

@@ -72,4 +72,12 @@ struct ElementResult {
 ElementResult compute_element(const Material& material, const TetRest& rest, const Vec12& x_e,
                               unsigned flags);
 
+/// dvec(P)/dvec(F) at the rest state F = I: the material's linear elasticity tensor, which every
+/// model here shares for the same E and ν (P(I) = 0, Ψ(I) = 0).
+Mat9 rest_tangent(const Material& material);
+
+/// The element force of the material linearised at rest, −W dFdxᵀ C₀ vec(F − I) = −K_e(rest)(x_e − X_e)
+/// for any x_e (F is linear in x_e): what the cubature's exact linear part takes out of an element.
+Vec12 linear_element_force(const Mat9& C0, const TetRest& rest, const Vec12& x_e);
+
 }  // namespace quilt

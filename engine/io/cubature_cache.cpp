@@ -30,6 +30,8 @@ void put_rules(std::string& out, const std::vector<ElementRule>& rules) {
       for (Eigen::Index i = 0; i < cw.size(); ++i) put(out, cw[i]);
     put(out, static_cast<std::uint32_t>(r.row_component.size()));
     for (int c : r.row_component) put(out, static_cast<std::int32_t>(c));
+    put(out, static_cast<std::uint32_t>(r.linear_correction.rows()));  // square
+    for (Eigen::Index i = 0; i < r.linear_correction.size(); ++i) put(out, r.linear_correction.data()[i]);
   }
 }
 
@@ -48,7 +50,7 @@ struct Reader {
   // valid checksum proves no accident, not good intent.
   bool rules(std::vector<ElementRule>& out) {
     std::uint32_t count;
-    if (!get(count) || count > left() / 20) return false;  // a rule takes at least 20 bytes
+    if (!get(count) || count > left() / 24) return false;  // a rule takes at least 24 bytes
     out.resize(count);
     for (auto& r : out) {
       std::uint32_t n;
@@ -77,6 +79,11 @@ struct Reader {
         if (!get(v) || v < 0 || v >= static_cast<std::int32_t>(sets)) return false;
         c = v;
       }
+      std::uint32_t order;
+      if (!get(order) || order > 4096 || static_cast<std::size_t>(order) * order > left() / 8) return false;
+      r.linear_correction.resize(order, order);
+      for (Eigen::Index i = 0; i < r.linear_correction.size(); ++i)
+        if (!get(r.linear_correction.data()[i]) || !std::isfinite(r.linear_correction.data()[i])) return false;
     }
     return true;
   }

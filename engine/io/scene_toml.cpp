@@ -759,6 +759,14 @@ Status read_body(Table& t, const std::filesystem::path& scene_dir, const LoadLim
     if (fit == "energy") c.fit = CubatureFit::Energy;
     else if (fit == "force") c.fit = CubatureFit::Force;
     else return cub->error(*cub->find("fit"), "fit", "expected \"energy\" or \"force\", got \"" + fit + "\"");
+    QUILT_TRY(min_samples, cub->integer("min_samples", c.min_samples));
+    if (cub->find("min_samples") && min_samples < 0)  // absent: −1, automatic
+      return cub->error(*cub->find("min_samples"), "min_samples", "must be at least 0 (leave it out for the automatic 2r / Σ nq)");
+    c.min_samples = min_samples;
+    QUILT_TRY(linear, cub->string("linear", "exact"));
+    if (linear == "exact") c.linear = CubatureLinearPart::Exact;
+    else if (linear == "rule") c.linear = CubatureLinearPart::Rule;
+    else return cub->error(*cub->find("linear"), "linear", "expected \"exact\" or \"rule\", got \"" + linear + "\"");
     QUILT_TRY_STATUS(cub->check_unknown());
     if (b.method == BodyMethod::Full || b.method == BodyMethod::Springs)
       return cub->error_here("cubature applies to methods subspace, multidomain and twostep");

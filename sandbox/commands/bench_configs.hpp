@@ -78,6 +78,8 @@ inline SceneDesc configure(const SceneDesc& base, const MethodConfig& c, const s
   b.cubature.samples = c.samples;
   b.cubature.seed = base.bodies[0].cubature.seed;
   b.cubature.fit = base.bodies[0].cubature.fit;
+  b.cubature.linear = base.bodies[0].cubature.linear;
+  b.cubature.min_samples = base.bodies[0].cubature.min_samples;
   b.cubature.tolerance = c.tolerance >= 0 ? c.tolerance : base.bodies[0].cubature.tolerance;
   b.cubature.training_poses = training_poses > 0 ? training_poses : base.bodies[0].cubature.training_poses;
   b.cubature.training = training;

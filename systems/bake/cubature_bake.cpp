@@ -58,20 +58,27 @@ struct PoseDomains {
   }
 };
 
-// Column of element j of domain d over the poses: U_eᵀ f_e(x̃_p) / ‖b_p‖, stacked.
+// Column of element j of domain d over the poses: U_eᵀ f_e(x̃_p) / ‖b_p‖, stacked; with the
+// exact linear part, of the element's nonlinear remainder f_e + K_e(rest) u_e.
 struct DomainTraining {
   const SubspaceModel* model;
   const FemAssembly* fem;
   const BasisData* basis;
   int r = 0;
   std::vector<VecX> local;  // per pose
-  VecX scale;               // per pose 1/‖b_p‖
+  VecX scale;               // per pose 1/‖b_p‖ (of the whole force, also when fitting the remainder)
   VecX target;              // stacked, normalised
   /// The rows the element forces are projected on: U, or U K^(-1/2) for the energy-norm fit
   /// (so every column and the target are W Uᵀf with W = K^(-1/2) symmetric, at no extra cost).
   MatX rows;
+  MatX K0;                  // Uᵀ K_own(rest) U
+  bool remainder = false;   // fit the nonlinear remainder (CubatureLinearPart::Exact)
+  Mat9 C0 = Mat9::Zero();   // the material's rest tangent, for the remainder
 
-  void element(int j, int p, Eigen::Ref<VecX> out) const {
+  void element(int j, int p, Eigen::Ref<VecX> out) const { element(j, p, remainder, out, out); }
+
+  /// The element's column, and the remainder's when `both` (then `out` is the whole force's).
+  void element(int j, int p, bool both, Eigen::Ref<VecX> out, Eigen::Ref<VecX> rest_out) const {
     const auto& tet = fem->tets[j];
     Vec12 xe;
     Eigen::Matrix<double, 12, Eigen::Dynamic> Ue(12, r);
@@ -79,52 +86,89 @@ struct DomainTraining {
       xe.segment<3>(3 * a) = local[p].segment<3>(3 * tet[a]);
       Ue.middleRows<3>(3 * a) = rows.middleRows<3>(3 * tet[a]);
     }
-    out = Ue.transpose() * compute_element(fem->material, fem->rest[j], xe, kForce).force;
+    const Vec12 f = compute_element(fem->material, fem->rest[j], xe, kForce).force;
+    if (!both) {
+      out = Ue.transpose() * f;
+      return;
+    }
+    const Vec12 nonlinear = f - linear_element_force(C0, fem->rest[j], xe);
+    rest_out = Ue.transpose() * nonlinear;
+    if (out.data() != rest_out.data()) out = Ue.transpose() * f;
   }
 };
 
 DomainTraining domain_training(const SubspaceModel& model, PoseDomains& pd, int d,
-                               const std::vector<TrainingPose>& poses, CubatureFit fit) {
+                               const std::vector<TrainingPose>& poses, CubatureFit fit,
+                               CubatureLinearPart linear) {
   DomainTraining t;
   t.model = &model;
   t.fem = model.domain_assembly[d].get();
   t.basis = pd.refs[d].basis;
   t.r = pd.refs[d].r;
   t.rows = t.basis->U;
+  if (t.r > 0) {
+    VecX f;
+    SparseMat K_own = t.fem->pattern;
+    compute_forces_and_stiffness(*t.fem, t.fem->rest_x, f, K_own, /*project_psd=*/false);
+    t.K0 = t.basis->U.transpose() * (K_own * t.basis->U);
+    t.K0 = (0.5 * (t.K0 + t.K0.transpose())).eval();
+  }
   if (fit == CubatureFit::Energy && t.r > 0) {
     // W = K^(-1/2), K = Uᵀ K_own U the domain's reduced stiffness at rest: ‖W δf‖ = ‖δf‖_K⁻¹.
     // Measured on the paper's beam (2 domains × 20 modes, reduced training, domain rules of 200
     // samples at tolerance 0.02; RMS error/diagonal against full space, exact forces 2.61e-4):
     // seeds 1–4 gave 5.8e-3, 1.6e-3, 3.8e-3, 1.8e-3 with the force norm and 6.2e-4, 4.9e-4,
-    // 4.7e-4, 8.0e-4 with this one; K⁻¹ itself (the displacement norm) 6.3e-3.
-    VecX f;
-    SparseMat K_own = t.fem->pattern;
-    compute_forces_and_stiffness(*t.fem, t.fem->rest_x, f, K_own, /*project_psd=*/false);
-    const MatX K = t.basis->U.transpose() * (K_own * t.basis->U);
-    Eigen::SelfAdjointEigenSolver<MatX> eig(0.5 * (K + K.transpose()));
+    // 4.7e-4, 8.0e-4 with this one; K⁻¹ itself (the displacement norm) 6.3e-3 (all with the
+    // rule integrating the linear part too).
+    Eigen::SelfAdjointEigenSolver<MatX> eig(t.K0);
     // A mode the domain's own elements do not strain (vertices on no own element) has λ ≈ 0:
     // clamp it at 1e-6 of the stiffest (a weight at most 1e3 over it), so such a direction
     // cannot take over the fit. The beams' results above are the same with 1e-8.
     const VecX lam = eig.eigenvalues().cwiseMax(1e-6 * eig.eigenvalues().maxCoeff());
     t.rows = t.basis->U * (eig.eigenvectors() * lam.cwiseSqrt().cwiseInverse().asDiagonal() * eig.eigenvectors().transpose());
   }
+  t.remainder = linear == CubatureLinearPart::Exact && t.r > 0;
+  if (t.remainder) t.C0 = rest_tangent(t.fem->material);
   const int P = static_cast<int>(poses.size());
   t.target.setZero(P * t.r);
   t.scale.setZero(P);
-  VecX g(t.r);
+  VecX whole(t.r), g(t.r), gr(t.r);
   for (int p = 0; p < P; ++p) {
     pd.set(model, poses[p]);
     t.local.push_back(pd.forces[d].local_positions);
     auto b = t.target.segment(p * t.r, t.r);
+    whole.setZero();
     for (int j = 0; j < static_cast<int>(t.fem->tets.size()); ++j) {
-      t.element(j, p, g);
-      b += g;
+      t.element(j, p, t.remainder, g, gr);
+      whole += g;
+      if (t.remainder) b += gr;
     }
-    const double n = b.norm();
+    // Each pose is scaled by its whole force also when the remainder is fitted, so a pose that
+    // barely leaves the linear range (a small remainder) is not blown up to count like the rest.
+    const double n = whole.norm();
     t.scale[p] = n > 0 ? 1.0 / n : 0.0;
-    b *= t.scale[p];
+    if (t.remainder) b *= t.scale[p];
+    else b = t.scale[p] * whole;
   }
   return t;
+}
+
+// ΔK = K₀ − Σ_j w_j U_eᵀK_e(rest)U_e (ElementRule::linear_correction).
+MatX linear_correction(const DomainTraining& t, const ElementRule& rule) {
+  MatX dK = t.K0;
+  Eigen::Matrix<double, 12, Eigen::Dynamic> Ue(12, t.r);
+  for (std::size_t j = 0; j < rule.elements.size(); ++j) {
+    const int e = rule.elements[j];
+    const auto& tet = t.fem->tets[e];
+    Vec12 xe;
+    for (int a = 0; a < 4; ++a) {
+      xe.segment<3>(3 * a) = t.fem->rest_x.segment<3>(3 * tet[a]);
+      Ue.middleRows<3>(3 * a) = t.basis->U.middleRows<3>(3 * tet[a]);
+    }
+    const Mat12 Ke = compute_element(t.fem->material, t.fem->rest[e], xe, kStiffness).stiffness;
+    dK.noalias() -= rule.weights[static_cast<Eigen::Index>(j)] * (Ue.transpose() * (Ke * Ue));
+  }
+  return 0.5 * (dK + dK.transpose());
 }
 
 // Column of element j of a group over the poses: G_eᵀ f_e with each owner's F, f, τ rows
@@ -385,11 +429,20 @@ double domain_rule_error(Registry& registry, Entity body, int d, const ElementRu
                          const std::vector<TrainingPose>& poses) {
   const SubspaceModel& model = registry.get<SubspaceModel>(body);
   PoseDomains pd(registry, model);
-  const DomainTraining t = domain_training(model, pd, d, poses, CubatureFit::Force);
-  return rule_error(t, t.r, rule, static_cast<int>(poses.size()), [&](int j, int p, Eigen::Ref<VecX> out) {
-    t.element(j, p, out);
-    out *= t.scale[p];
-  });
+  // The whole force in the plain norm, the rule's exact linear part included: Σ w U_eᵀf_e − ΔK q.
+  const DomainTraining t = domain_training(model, pd, d, poses, CubatureFit::Force, CubatureLinearPart::Rule);
+  const int P = static_cast<int>(poses.size());
+  VecX approx = VecX::Zero(t.target.size()), g(t.r);
+  for (int p = 0; p < P; ++p) {
+    auto a = approx.segment(p * t.r, t.r);
+    for (std::size_t j = 0; j < rule.elements.size(); ++j) {
+      t.element(rule.elements[j], p, g);
+      a += rule.weights[static_cast<Eigen::Index>(j)] * t.scale[p] * g;
+    }
+    if (rule.linear_correction.size() > 0) a -= t.scale[p] * (rule.linear_correction * poses[p].q[d]);
+  }
+  const double n = t.target.norm();
+  return n > 0 ? (approx - t.target).norm() / n : 0.0;
 }
 
 double group_rule_error(Registry& registry, Entity body, int g, const ElementRule& rule,
@@ -440,7 +493,7 @@ Result<CubatureData> fit_cubature(Registry& registry, Entity body, const Cubatur
         out.domain.emplace_back();
         continue;
       }
-      const DomainTraining t = domain_training(model, pd, static_cast<int>(d), poses, s.fit);
+      const DomainTraining t = domain_training(model, pd, static_cast<int>(d), poses, s.fit, s.linear);
       VecX g(t.r);
       auto column = [&](int j, Eigen::Ref<VecX> col) {
         for (int p = 0; p < P; ++p) {
@@ -448,11 +501,14 @@ Result<CubatureData> fit_cubature(Registry& registry, Entity body, const Cubatur
           col.segment(p * t.r, t.r) = t.scale[p] * g;
         }
       };
-      const CubatureResult r = optimize_cubature(column, static_cast<int>(t.fem->tets.size()), t.target, cs);
+      CubatureSettings ds = cs;
+      ds.min_samples = s.min_samples < 0 ? 3 * t.r : s.min_samples;  // see CubatureSettingsDesc::min_samples
+      const CubatureResult r = optimize_cubature(column, static_cast<int>(t.fem->tets.size()), t.target, ds);
       ElementRule rule;
       rule.elements = r.elements;
       rule.weights = r.weights;
       rule.training_error = r.relative_error;
+      if (t.remainder && !rule.elements.empty()) rule.linear_correction = linear_correction(t, rule);
       out.domain.push_back(std::move(rule));
     }
   }
@@ -467,6 +523,20 @@ Result<CubatureData> fit_cubature(Registry& registry, Entity body, const Cubatur
         continue;
       }
       report("cubature: interface group " + std::to_string(g), 0.5 + 0.5 * static_cast<double>(g) / model.groups.size());
+      const int group_elements = static_cast<int>(model.groups[g].elements.size());
+      if (s.min_samples < 0 && group_elements < 2 * model.groups[g].dimension) {
+        // A rule of at least Σ nq elements would be more than half the group: it saves little,
+        // and was measured to add most of the error on small interfaces (the TetGen beam's 96-
+        // and 89-element interfaces, seed 4, domain rules of 4r: 3.65e-4 RMS error/diagonal with 52- and 46-element
+        // rules, 2.79e-4 with interfaces exact, 2.78e-4 with exact forces throughout). Every
+        // element at weight one: exact, through the rule's kernels.
+        ElementRule all;
+        all.elements.resize(static_cast<std::size_t>(group_elements));
+        for (int j = 0; j < group_elements; ++j) all.elements[static_cast<std::size_t>(j)] = j;
+        all.weights = VecX::Ones(group_elements);
+        out.group.push_back(std::move(all));
+        continue;
+      }
       const GroupTraining t = group_training(model, pd, static_cast<int>(g), poses);
       VecX e(t.dim);
       auto column = [&](int j, Eigen::Ref<VecX> col) {
@@ -475,7 +545,12 @@ Result<CubatureData> fit_cubature(Registry& registry, Entity body, const Cubatur
           col.segment(p * t.dim, t.dim) = t.scale[p].cwiseProduct(e);
         }
       };
-      const CubatureResult r = optimize_cubature(column, static_cast<int>(t.grp->assembly->tets.size()), t.target, cs);
+      CubatureSettings gs = cs;
+      // No least size for larger groups: Σ nq elements did not change the hammock's error
+      // (4.152e-3 against 4.150e-3 RMS error/diagonal) and made armadillo_101k's coupling 27%
+      // more elements (1,586 against 1,250).
+      gs.min_samples = std::max(s.min_samples, 0);
+      const CubatureResult r = optimize_cubature(column, static_cast<int>(t.grp->assembly->tets.size()), t.target, gs);
       ElementRule rule;
       rule.elements = r.elements;
       rule.weights = r.weights;

@@ -166,7 +166,8 @@ CubatureResult optimize_cubature(const std::function<void(int, Eigen::Ref<VecX>)
   double error = 1;
   constexpr double kEps = std::numeric_limits<double>::epsilon();
 
-  while (error > settings.tolerance && int(out.elements.size()) < budget &&
+  const int minimum = std::min(settings.min_samples, budget);
+  while ((error > settings.tolerance || int(out.elements.size()) < minimum) && int(out.elements.size()) < budget &&
          out.iterations < max_iterations) {
     ++out.iterations;
     const std::size_t want =

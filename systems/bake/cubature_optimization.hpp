@@ -16,6 +16,7 @@ namespace quilt {
 struct CubatureSettings {
   double tolerance = 0.01;        ///< stop when ‖A_S w − b‖ / ‖b‖ ≤ tolerance
   int max_samples = 200;          ///< sample (element) budget
+  int min_samples = 0;            ///< keep selecting past the tolerance up to this many (≤ max_samples)
   int candidates = 100;           ///< random subset size scored per iteration (An et al. §4.3: |C|)
   int samples_per_iteration = 1;  ///< elements added per greedy iteration (the best-scoring ones)
   std::uint64_t seed = 1;         ///< same seed, same result

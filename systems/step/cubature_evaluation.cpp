@@ -77,6 +77,20 @@ void domain_rule_fixed(const FemAssembly& fem, const DomainRef& d, const Element
   if (stiffness) out.stiffness = K.template topLeftCorner<R, R>();
 }
 
+// The exact linear part (ElementRule::linear_correction): the rule's Σ w U_eᵀK_e(rest)U_e q is
+// swapped for K₀q. Coefficient-wise products: r × r, no GEMM packing or threads per call.
+void add_linear_correction(const ElementRule& rule, const DomainRef& d, bool stiffness, DomainForces& out) {
+  if (rule.linear_correction.size() == 0) return;
+  const MatX& dK = rule.linear_correction;
+  const VecX& q = d.reduced->q;
+  for (int j = 0; j < d.r; ++j) {
+    const double dq = dK.col(j).dot(q);  // ΔK symmetric: row j · q
+    out.internal[j] -= dq;
+    out.energy += 0.5 * q[j] * dq;
+  }
+  if (stiffness) out.stiffness += dK;
+}
+
 }  // namespace
 
 void evaluate_domain_rule(const SubspaceModel& model, int domain, const DomainRef& d, const ElementRule& rule,
@@ -90,6 +104,7 @@ void evaluate_domain_rule(const SubspaceModel& model, int domain, const DomainRe
   out.clamped_elements = out.inverted_elements = 0;
   if (d.rows && with_fixed_modes(d.r, [&](auto R) { domain_rule_fixed<decltype(R)::value>(fem, d, rule, stiffness, flags, out); })) {
     if (stiffness) symmetrize(out.stiffness);
+    add_linear_correction(rule, d, stiffness, out);
     return;
   }
   // Per-thread scratch as wide as the widest domain (grown, never shrunk): no allocation per step.
@@ -124,6 +139,7 @@ void evaluate_domain_rule(const SubspaceModel& model, int domain, const DomainRe
     }
   }
   if (stiffness) symmetrize(out.stiffness);
+  add_linear_correction(rule, d, stiffness, out);
 }
 
 void fill_group_kinematics(const CouplingGroup& grp, const std::vector<DomainRef>& domains, CouplingTerms& c,

@@ -536,7 +536,7 @@ std::uint64_t cubature_key(const BodyBuild& b) {
   hk.value(static_cast<int>(c.domain)).value(static_cast<int>(c.interface)).value(c.samples);
   hk.value(c.tolerance).value(training_pose_count(c, b.registry.get<SubspaceModel>(b.entity))).value(c.seed);
   hk.value(static_cast<int>(c.training)).vector(b.attached_to).value(desc.damping.alpha).value(desc.damping.beta);
-  hk.value(static_cast<int>(c.fit));
+  hk.value(static_cast<int>(c.fit)).value(static_cast<int>(c.linear)).value(c.min_samples);
   return hk.digest();
 }
 
@@ -674,10 +674,16 @@ std::string cubature_data_problem(const CubatureData& data, const SubspaceModel&
     return std::to_string(data.group.size()) + " group rules for " + std::to_string(model.groups.size()) + " coupling groups";
   for (std::size_t d = 0; d < data.domain.size(); ++d) {
     if (!data.domain[d].component_weights.empty()) return "domain " + std::to_string(d) + ": a domain rule has one weight set";
+    const Eigen::Index order = data.domain[d].linear_correction.rows();
+    if (order != 0 && (order != model.modes[d] || data.domain[d].elements.empty()))
+      return "domain " + std::to_string(d) + ": a linear correction of order " + std::to_string(order) + " for " +
+             std::to_string(model.modes[d]) + " modes" + (data.domain[d].elements.empty() ? " and no rule" : "");
     const std::size_t items = model.domain_assembly[d] ? model.domain_assembly[d]->tets.size() : 0;
     if (const std::string why = rule_problem(data.domain[d], items, 0); !why.empty())
       return "domain " + std::to_string(d) + ": " + why;
   }
+  for (std::size_t g = 0; g < data.group.size(); ++g)
+    if (data.group[g].linear_correction.size() != 0) return "coupling group " + std::to_string(g) + ": a group rule has no linear correction";
   for (std::size_t g = 0; g < data.group.size(); ++g)
     if (const std::string why = rule_problem(data.group[g], model.groups[g].elements.size(), model.groups[g].dimension);
         !why.empty())

@@ -539,7 +539,7 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
   hk.value(static_cast<int>(scene.settings.angular_momentum)).value(scene.settings.newton_tolerance);
   const auto& cs = desc.cubature;
   hk.value(static_cast<int>(cs.domain)).value(static_cast<int>(cs.interface)).value(cs.samples).value(cs.tolerance);
-  hk.value(cs.training_poses).value(static_cast<int>(cs.training)).value(cs.seed).value(static_cast<int>(cs.fit));
+  hk.value(cs.training_poses).value(static_cast<int>(cs.training)).value(cs.seed).value(static_cast<int>(cs.fit)).value(static_cast<int>(cs.linear)).value(cs.min_samples);
   const std::uint64_t key = hk.digest();
   const std::string file = bake_file_name(desc.name, key, ".qbudget");
   const std::string path = scene.bake_dir.empty() ? std::string() : (std::filesystem::path(scene.bake_dir) / file).string();

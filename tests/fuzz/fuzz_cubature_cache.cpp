@@ -17,6 +17,7 @@ bool consistent(const std::vector<quilt::ElementRule>& rules) {
       if (cw.size() != r.weights.size()) return false;
     for (int c : r.row_component)
       if (c < 0 || c >= static_cast<int>(r.component_weights.size())) return false;
+    if (r.linear_correction.rows() != r.linear_correction.cols() || !r.linear_correction.allFinite()) return false;
   }
   return true;
 }

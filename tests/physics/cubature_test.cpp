@@ -7,6 +7,7 @@
 #include <cstdio>
 
 #include "quilt/components/domain_forces.hpp"
+#include "quilt/components/reduced_state.hpp"
 #include "quilt/components/subspace_model.hpp"
 #include "quilt/components/unified_system.hpp"
 #include "quilt/engine/ecs/registry.hpp"
@@ -18,6 +19,7 @@
 #include "systems/step/unified_assembly.hpp"
 #include "quilt/components/step_forces.hpp"
 #include "tests/support/domain_scenes.hpp"
+#include "tests/support/test_meshes.hpp"
 
 namespace quilt {
 namespace {
@@ -137,6 +139,96 @@ TEST(Cubature, EveryElementAtWeightOneIsExactWithFourFreeDomainsMeetingAtAnEdge)
   }
 }
 
+// With the exact linear part (the default), a domain rule integrates only f(q) + K₀q: at rest its
+// stiffness is the exact reduced rest stiffness, and at a small q its force is −K₀q up to O(|q|²),
+// however few elements the rule has. A rule that integrates the linear part itself (linear =
+// "rule", the paper's) is off there by its own training error.
+TEST(Cubature, ExactLinearPartIsExactAtSmallDeformation) {
+  // [linear][0: at rest, 1: |q| ~ 1e-5, 2: |q| ~ 1e-6]
+  double worst[2][3] = {{0, 0, 0}, {0, 0, 0}};
+  for (int linear = 0; linear < 2; ++linear) {
+    auto w = make(small_beam());
+    ASSERT_TRUE(w);
+    Registry& reg = w->registry();
+    const Entity body = w->entity(0);
+    CubatureSettingsDesc s;
+    s.domain = DomainCubature::Optimized;
+    s.samples = 6;  // a crude rule: far from the exact integral
+    s.tolerance = 0.0;
+    s.training_poses = 20;
+    s.linear = linear == 0 ? CubatureLinearPart::Exact : CubatureLinearPart::Rule;
+    auto cub = bake_cubature(reg, body, s);
+    ASSERT_TRUE(cub.ok()) << cub.error().to_string();
+    SubspaceModel& model = reg.get<SubspaceModel>(body);
+    auto domains = gather_domains(reg, model, *model.partition);
+    const auto key = FullAccess(reg).key<DomainForces>();
+    for (std::size_t d = 0; d < domains.size(); ++d) {
+      ASSERT_EQ(cub->domain[d].elements.size(), 6u);
+      EXPECT_EQ(cub->domain[d].linear_correction.rows(), linear == 0 ? domains[d].r : 0);
+    }
+    const double eps[3] = {0.0, 1e-5, 1e-6};
+    for (int k = 0; k < 3; ++k) {
+      // q = eps along a fixed mix of the modes (each mode's scale is its M-norm, about 1).
+      for (std::size_t d = 0; d < domains.size(); ++d) {
+        VecX& q = domains[d].reduced_for(FullAccess(reg).key<ReducedState>()).q;
+        for (Eigen::Index j = 0; j < q.size(); ++j) q[j] = eps[k] * std::cos(1.0 + 0.7 * j + d);
+      }
+      model.cubature = nullptr;
+      evaluate_domain_elasticity(model, domains, true, false, key);
+      std::vector<VecX> f;
+      std::vector<MatX> K;
+      for (const auto& d : domains) f.push_back(d.forces->internal), K.push_back(d.forces->stiffness);
+      model.cubature = std::make_shared<const CubatureData>(cub.value());
+      evaluate_domain_elasticity(model, domains, true, false, key);
+      for (std::size_t d = 0; d < domains.size(); ++d)
+        worst[linear][k] = std::max(worst[linear][k], k == 0 ? (domains[d].forces->stiffness - K[d]).norm() / K[d].norm()
+                                                             : (domains[d].forces->internal - f[d]).norm() / f[d].norm());
+    }
+  }
+  std::printf("6-element domain rules, exact linear part / the rule's own: stiffness at rest off by %.2e / %.2e; "
+              "force at |q| ~ 1e-5 off by %.2e / %.2e, at 1e-6 by %.2e / %.2e\n",
+              worst[0][0], worst[1][0], worst[0][1], worst[1][1], worst[0][2], worst[1][2]);
+  EXPECT_LT(worst[0][0], 1e-12);
+  // The remainder is O(|q|²): its relative share falls with |q| (×10 here), the rule's own does not.
+  EXPECT_GT(worst[0][1] / worst[0][2], 5.0);
+  EXPECT_LT(worst[0][1] / worst[0][2], 20.0);
+  EXPECT_LT(worst[0][2], 1e-4);
+  EXPECT_GT(worst[1][0], 1e-2);  // the checks above can fail
+  EXPECT_GT(worst[1][2], 1e-2);
+}
+
+// The automatic least sizes (CubatureSettingsDesc::min_samples): a domain rule keeps at least 3r
+// elements; an interface of fewer than 2 Σ nq elements keeps all of them at weight one (exact);
+// min_samples = 0 leaves both to the tolerance (the paper's).
+TEST(Cubature, AutomaticLeastRuleSizes) {
+  auto w = make(small_beam());
+  ASSERT_TRUE(w);
+  Registry& reg = w->registry();
+  const Entity body = w->entity(0);
+  const SubspaceModel& model = reg.get<SubspaceModel>(body);
+  ASSERT_EQ(model.groups.size(), 1u);
+  const auto& grp = model.groups[0];
+  ASSERT_LT(grp.elements.size(), 2u * grp.dimension) << "the small beam's interface is small";
+  CubatureSettingsDesc s;
+  s.domain = DomainCubature::Optimized;
+  s.interface = InterfaceCubature::Uniform;
+  s.tolerance = 0.1;  // met early: the least sizes bind
+  s.training_poses = 20;
+  auto automatic = bake_cubature(reg, body, s);
+  ASSERT_TRUE(automatic.ok()) << automatic.error().to_string();
+  s.min_samples = 0;
+  auto none = bake_cubature(reg, body, s);
+  ASSERT_TRUE(none.ok()) << none.error().to_string();
+  for (std::size_t d = 0; d < automatic->domain.size(); ++d) {
+    const std::size_t own = model.domain_assembly[d]->tets.size();
+    EXPECT_EQ(automatic->domain[d].elements.size(), std::min<std::size_t>(own, 3 * model.modes[d]));
+    EXPECT_LT(none->domain[d].elements.size(), automatic->domain[d].elements.size());
+  }
+  EXPECT_EQ(automatic->group[0].elements.size(), grp.elements.size());
+  EXPECT_EQ(automatic->group[0].weights, VecX::Ones(static_cast<Eigen::Index>(grp.elements.size())));
+  EXPECT_LT(none->group[0].elements.size(), grp.elements.size());
+}
+
 // The training states are kept between calls (a sweep trains once); what they depend on must
 // be in the key: another partition, seed or count computed after a kept one equals its cold
 // computation, and the kept states give the same poses as computing them afresh.
@@ -182,6 +274,7 @@ TEST(Cubature, HeldOutErrorFallsWithSampleCountAndSeedsRepeat) {
     s.samples = samples;
     s.tolerance = 0.0;
     s.training_poses = 20;
+    s.min_samples = 0;  // the budget alone decides (the small beam's interface would be kept whole)
     auto cub = bake_cubature(reg, body, s);
     ASSERT_TRUE(cub.ok()) << cub.error().to_string();
     double de = 0, ge = 0;
@@ -371,13 +464,16 @@ TEST(Cubature, TrajectoryErrorAgainstExactEvaluation) {
   cub_full_scene.bodies[0].cubature.training = TrainingSource::FullSpace;
   SceneDesc cub_force_scene = cub_scene;  // the rules fitted in the force norm (An et al.)
   cub_force_scene.bodies[0].cubature.fit = CubatureFit::Force;
+  SceneDesc cub_rule_scene = cub_scene;  // the rules integrate the linear part too (the paper's)
+  cub_rule_scene.bodies[0].cubature.linear = CubatureLinearPart::Rule;
+  cub_rule_scene.bodies[0].cubature.min_samples = 0;
   test::BeamSpec f = b;
   f.method = BodyMethod::Full;
   f.settings.newton_tolerance = 1e-9;
   SceneDesc full_scene = test::make_beam_scene(f);
-  std::vector<std::vector<Vec3>> tips(5);
-  const SceneDesc* scenes[5] = {&full_scene, &exact_scene, &cub_scene, &cub_full_scene, &cub_force_scene};
-  for (int i = 0; i < 5; ++i) {
+  std::vector<std::vector<Vec3>> tips(6);
+  const SceneDesc* scenes[6] = {&full_scene, &exact_scene, &cub_scene, &cub_full_scene, &cub_force_scene, &cub_rule_scene};
+  for (int i = 0; i < 6; ++i) {
     std::string err;
     auto w = test::make_world(*scenes[i], &err);
     ASSERT_TRUE(w) << err;
@@ -388,22 +484,81 @@ TEST(Cubature, TrajectoryErrorAgainstExactEvaluation) {
       tips[i].push_back(w->probe_samples()[0].position);
     }
   }
-  double peak = 0, e_exact = 0, e_cub = 0, e_cub_full = 0, e_cub_force = 0;
+  double peak = 0, e_exact = 0, e_cub = 0, e_cub_full = 0, e_cub_force = 0, e_cub_rule = 0;
   for (std::size_t k = 0; k < tips[0].size(); ++k) {
     peak = std::max(peak, (tips[0][k] - tips[0][0]).norm());
     e_exact = std::max(e_exact, (tips[1][k] - tips[0][k]).norm());
     e_cub = std::max(e_cub, (tips[2][k] - tips[0][k]).norm());
     e_cub_full = std::max(e_cub_full, (tips[3][k] - tips[0][k]).norm());
     e_cub_force = std::max(e_cub_force, (tips[4][k] - tips[0][k]).norm());
+    e_cub_rule = std::max(e_cub_rule, (tips[5][k] - tips[0][k]).norm());
   }
   std::printf("paper's beam, 2 s: tip error against full space, exact evaluation %.3f%%, cubature %.3f%% "
-              "(trained in full space: %.3f%%; fitted in the force norm: %.3f%%) of the peak\n",
-              100 * e_exact / peak, 100 * e_cub / peak, 100 * e_cub_full / peak, 100 * e_cub_force / peak);
+              "(trained in full space: %.3f%%; fitted in the force norm: %.3f%%; the linear part in the rule, "
+              "no least size: %.3f%%) of the peak\n",
+              100 * e_exact / peak, 100 * e_cub / peak, 100 * e_cub_full / peak, 100 * e_cub_force / peak,
+              100 * e_cub_rule / peak);
   // The energy norm (the default fit) against the force norm, both trained on the reduced model:
-  // measured 1.02% against 2.0%.
+  // measured 0.494% against 1.68% (with the linear part in the rule: 1.02% against 2.0%).
   EXPECT_LT(e_cub, e_cub_force);
-  EXPECT_LT(e_cub_full / peak - e_exact / peak, 0.02);
-  EXPECT_LT(e_cub / peak - e_exact / peak, 0.02);  // the issue's bound on the added error
+  // The exact linear part and the least rule sizes (the defaults) against the paper's rules:
+  // measured 0.494% against 1.02%.
+  EXPECT_LT(e_cub, e_cub_rule);
+  // Issue 18's bound: cubature adds at most 20% to the exact-force error (measured: +2.1%
+  // trained on the reduced model, +0.4% in full space).
+  EXPECT_LT(e_cub, 1.2 * e_exact);
+  EXPECT_LT(e_cub_full, 1.2 * e_exact);
+}
+
+// Issue 18's safety check on a mesh nothing was tuned on: an unstructured TetGen bar (1,180
+// vertices, three plane domains × 20 modes, clamped, under gravity for 1.5 s) with the default
+// cubature against the same model with exact forces, both against full space, as the RMS
+// vertex error over the run (the pareto's measure). Default cubature adds at most 20%.
+TEST(Cubature, DefaultCubatureIsSafeOnAnUnstructuredBar) {
+  test::BeamSpec spec = test::default_beam();
+  spec.cuts = {1.0 / 3.0, 2.0 / 3.0};
+  spec.dt = 1.0 / 60.0;
+  SceneDesc exact_scene = test::make_beam_scene(spec);
+  exact_scene.bodies[0].mesh = MeshSource{};
+  exact_scene.bodies[0].mesh.tets = test::unstructured_bar(1.5e-5, "cubature_bar_mesh");
+  ASSERT_TRUE(exact_scene.bodies[0].mesh.tets);
+  exact_scene.settings.reconstruct = ReconstructMode::All;
+  SceneDesc cub_scene = exact_scene;
+  cub_scene.bodies[0].cubature = CubatureSettingsDesc{};  // every default
+  cub_scene.bodies[0].cubature.domain = DomainCubature::Optimized;
+  cub_scene.bodies[0].cubature.interface = InterfaceCubature::Uniform;
+  SceneDesc paper_scene = cub_scene;  // the paper's rules: the linear part in the rule, no least size
+  paper_scene.bodies[0].cubature.linear = CubatureLinearPart::Rule;
+  paper_scene.bodies[0].cubature.min_samples = 0;
+  SceneDesc full_scene = test::full_space_twin(exact_scene);
+  full_scene.settings.newton_tolerance = 1e-9;
+  const SceneDesc* scenes[4] = {&full_scene, &exact_scene, &cub_scene, &paper_scene};
+  std::vector<Mat3X> x[4];
+  for (int i = 0; i < 4; ++i) {
+    std::string err;
+    auto w = test::make_world(*scenes[i], &err);
+    ASSERT_TRUE(w) << err;
+    for (int k = 0; k < 90; ++k) {
+      const StepStatus st = w->step();
+      ASSERT_TRUE(st.ok()) << st.message;
+      x[i].push_back(w->positions(0));
+    }
+  }
+  auto rms = [&](int i) {
+    double sum = 0;
+    long count = 0;
+    for (std::size_t k = 0; k < x[0].size(); ++k) {
+      sum += (x[i][k] - x[0][k]).colwise().squaredNorm().sum();
+      count += x[0][k].cols();
+    }
+    return std::sqrt(sum / static_cast<double>(count));
+  };
+  const double exact = rms(1), cub = rms(2), paper = rms(3);
+  std::printf("unstructured bar, %d vertices: RMS vertex error against full space %.3e m with exact forces, "
+              "%.3e m with the default cubature (%+.1f%%), %.3e m with the paper's rules (%+.1f%%)\n",
+              static_cast<int>(x[0][0].cols()), exact, cub, 100 * (cub / exact - 1), paper, 100 * (paper / exact - 1));
+  EXPECT_LT(cub, 1.2 * exact);
+  EXPECT_LT(cub, paper);  // measured +0.4% against +9.8%
 }
 
 }  // namespace

@@ -19,7 +19,9 @@ CubatureData sample() {
   a.elements = {3, 1, 7};
   a.weights = Eigen::Vector3d(0.5, 2.0, 1.25);
   a.training_error = 0.01;
-  d.domain = {a, ElementRule{}};
+  ElementRule b = a;
+  b.linear_correction = (Eigen::Matrix2d() << 1.5, -0.25, -0.25, 3.0).finished();
+  d.domain = {b, ElementRule{}};
   d.group = {a};
   return d;
 }
@@ -32,6 +34,8 @@ TEST(CubatureCache, RoundTrip) {
   EXPECT_EQ(r->domain.size(), 2u);
   EXPECT_EQ(r->domain[0].elements, sample().domain[0].elements);
   EXPECT_EQ(r->domain[0].weights, sample().domain[0].weights);
+  EXPECT_EQ(r->domain[0].linear_correction, sample().domain[0].linear_correction);
+  EXPECT_EQ(r->domain[1].linear_correction.size(), 0);
   EXPECT_TRUE(r->domain[1].elements.empty());
   EXPECT_EQ(r->group[0].training_error, 0.01);
   EXPECT_EQ(r->optimization_seconds, 2.5);

@@ -227,6 +227,14 @@ TEST(SceneToml, CubatureFitKey) {
   expect_error(wrong, {}, line_with(wrong, "fit ="), "body.beam.cubature.fit", "expected \"energy\" or \"force\", got \"l1\"");
 }
 
+TEST(SceneToml, CubatureLinearKey) {
+  const std::string base = scene("", "method = \"subspace\"\n") + "\n[body.cubature]\ndomain = \"optimized\"\n";
+  EXPECT_EQ(parse_ok(base).bodies[0].cubature.linear, CubatureLinearPart::Exact);
+  EXPECT_EQ(parse_ok(base + "linear = \"rule\"\n").bodies[0].cubature.linear, CubatureLinearPart::Rule);
+  const std::string wrong = base + "linear = \"exakt\"\n";
+  expect_error(wrong, {}, line_with(wrong, "linear ="), "body.beam.cubature.linear", "expected \"exact\" or \"rule\", got \"exakt\"");
+}
+
 TEST(SceneToml, NumberWhereTable) {
   const std::string text = scene("", "damping = 0.5\n");
   expect_error(text, {}, line_with(text, "damping"), "body.beam.damping", "expected a table");

@@ -279,6 +279,25 @@ TEST(CubatureOptimization, StopsAtTolerance) {
   for (std::size_t i = 0; i + 1 < r.history.size(); ++i) EXPECT_GT(r.history[i].second, 0.02);
 }
 
+// A least size keeps the greedy loop selecting past the tolerance; the result is still the
+// NNLS optimum on its selection, and never worse than the rule that stopped at the tolerance.
+TEST(CubatureOptimization, MinSamplesKeepsSelectingPastTheTolerance) {
+  const MatX A = trend_columns(60, 300, 13);
+  const VecX b = A.rowwise().sum();
+  CubatureSettings s;
+  s.tolerance = 0.02;
+  const CubatureResult stopped = optimize_cubature(columns_of(A), 300, b, s);
+  s.min_samples = int(stopped.elements.size()) + 15;
+  const CubatureResult r = optimize_cubature(columns_of(A), 300, b, s);
+  expect_valid(A, b, r, s.max_samples);
+  expect_nnls_optimal(A, b, r);
+  EXPECT_GE(int(r.elements.size()), s.min_samples);
+  EXPECT_LT(r.relative_error, stopped.relative_error);
+  s.min_samples = 1000;  // past the budget: the budget wins
+  s.max_samples = 40;
+  EXPECT_EQ(int(optimize_cubature(columns_of(A), 300, b, s).elements.size()), 40);
+}
+
 TEST(CubatureOptimization, FitsMomentsLikeAQuadratureRule) {
   // Elements are 1000 cells of [0, 1]; element e contributes ∫_cell x^p dx for p = 0..9, and the
   // exact integrals are 1/(p+1). A non-negative rule with ≤ 10 nodes exists (Carathéodory).

@@ -148,6 +148,17 @@ TEST_F(UntrustedCache, CubatureWithAllZeroWeightsIsRebaked) {
   expect_rebuilt("every weight is zero");
 }
 
+// After rule 0's weights: f64 training error, u32 sets (0), u32 rows (0), u32 m @60 + 12n, then
+// the m × m linear correction (the default exact linear part).
+TEST_F(UntrustedCache, CubatureWithANanLinearCorrectionIsRebaked) {
+  std::uint32_t n = 0, m = 0;
+  std::memcpy(&n, test::read_file(qcub_).data() + 40, 4);
+  std::memcpy(&m, test::read_file(qcub_).data() + 60 + 12 * std::size_t{n}, 4);
+  ASSERT_GT(m, 0u);
+  tamper<double>(qcub_, 64 + 12 * std::size_t{n} + 8 * std::size_t{m}, std::numeric_limits<double>::quiet_NaN());
+  expect_rebuilt("malformed");
+}
+
 TEST_F(UntrustedCache, CubatureWithAHostileRuleCountIsRebaked) {
   tamper<std::uint32_t>(qcub_, 36, 0xfffffff0u);  // was std::bad_alloc
   expect_rebuilt("malformed");
