@@ -60,7 +60,7 @@ struct CubatureSettingsDesc {
 struct ElementRule {
   std::vector<int> elements;    ///< indices into the domain's or group's element list
   VecX weights;                 ///< ≥ 0 (uniform: every row of the element's contribution)
-  double training_error = 0.0;  ///< relative, on the training poses (of the remainder, with linear_correction)
+  double training_error = 0.0;  ///< relative to the whole force, on the training poses
   /// Non-uniform interface rules: the same elements, one weight set per component (each
   /// owner's F rows; all rigid rows, f and τ of every owner, in one set so the forces keep
   /// the body's linear and angular momentum), and the component of every row of the group's

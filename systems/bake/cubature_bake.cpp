@@ -3,6 +3,7 @@
 #include <Eigen/Eigenvalues>
 
 #include <algorithm>
+#include <cmath>
 #include <chrono>
 #include <deque>
 #include <mutex>
@@ -72,6 +73,7 @@ struct DomainTraining {
   /// (so every column and the target are W Uᵀf with W = K^(-1/2) symmetric, at no extra cost).
   MatX rows;
   MatX K0;                  // Uᵀ K_own(rest) U
+  double whole_norm = 0.0;  // of the stacked, scaled whole forces (the target's when no remainder)
   bool remainder = false;   // fit the nonlinear remainder (CubatureLinearPart::Exact)
   Mat9 C0 = Mat9::Zero();   // the material's rest tangent, for the remainder
 
@@ -149,7 +151,9 @@ DomainTraining domain_training(const SubspaceModel& model, PoseDomains& pd, int 
     t.scale[p] = n > 0 ? 1.0 / n : 0.0;
     if (t.remainder) b *= t.scale[p];
     else b = t.scale[p] * whole;
+    if (n > 0) t.whole_norm += 1.0;
   }
+  t.whole_norm = std::sqrt(t.whole_norm);
   return t;
 }
 
@@ -507,7 +511,8 @@ Result<CubatureData> fit_cubature(Registry& registry, Entity body, const Cubatur
       ElementRule rule;
       rule.elements = r.elements;
       rule.weights = r.weights;
-      rule.training_error = r.relative_error;
+      // Relative to the whole force also when the remainder was fitted, so that it reads as before.
+      rule.training_error = t.whole_norm > 0 ? r.relative_error * t.target.norm() / t.whole_norm : r.relative_error;
       if (t.remainder && !rule.elements.empty()) rule.linear_correction = linear_correction(t, rule);
       out.domain.push_back(std::move(rule));
     }
