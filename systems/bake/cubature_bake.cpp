@@ -77,25 +77,34 @@ struct DomainTraining {
   bool remainder = false;   // fit the nonlinear remainder (CubatureLinearPart::Exact)
   Mat9 C0 = Mat9::Zero();   // the material's rest tangent, for the remainder
 
-  void element(int j, int p, Eigen::Ref<VecX> out) const { element(j, p, remainder, out, out); }
+  /// The element's column: of its whole force, or of its remainder when fitting that.
+  void element(int j, int p, Eigen::Ref<VecX> out) const {
+    Vec12 f;
+    const auto Ue = element_force(j, p, f);
+    if (remainder) f -= linear_element_force(C0, fem->rest[j], element_positions(j, p));
+    out = Ue.transpose() * f;
+  }
 
-  /// The element's column, and the remainder's when `both` (then `out` is the whole force's).
-  void element(int j, int p, bool both, Eigen::Ref<VecX> out, Eigen::Ref<VecX> rest_out) const {
-    const auto& tet = fem->tets[j];
+  /// Both: the whole force's column and the remainder's (one element evaluation).
+  void element(int j, int p, Eigen::Ref<VecX> whole, Eigen::Ref<VecX> nonlinear) const {
+    Vec12 f;
+    const auto Ue = element_force(j, p, f);
+    whole = Ue.transpose() * f;
+    nonlinear = whole - Ue.transpose() * linear_element_force(C0, fem->rest[j], element_positions(j, p));
+  }
+
+ private:
+  Vec12 element_positions(int j, int p) const {
     Vec12 xe;
+    for (int a = 0; a < 4; ++a) xe.segment<3>(3 * a) = local[p].segment<3>(3 * fem->tets[j][a]);
+    return xe;
+  }
+  // f_e at pose p, and the element's rows (12 × r).
+  Eigen::Matrix<double, 12, Eigen::Dynamic> element_force(int j, int p, Vec12& f) const {
     Eigen::Matrix<double, 12, Eigen::Dynamic> Ue(12, r);
-    for (int a = 0; a < 4; ++a) {
-      xe.segment<3>(3 * a) = local[p].segment<3>(3 * tet[a]);
-      Ue.middleRows<3>(3 * a) = rows.middleRows<3>(3 * tet[a]);
-    }
-    const Vec12 f = compute_element(fem->material, fem->rest[j], xe, kForce).force;
-    if (!both) {
-      out = Ue.transpose() * f;
-      return;
-    }
-    const Vec12 nonlinear = f - linear_element_force(C0, fem->rest[j], xe);
-    rest_out = Ue.transpose() * nonlinear;
-    if (out.data() != rest_out.data()) out = Ue.transpose() * f;
+    for (int a = 0; a < 4; ++a) Ue.middleRows<3>(3 * a) = rows.middleRows<3>(3 * fem->tets[j][a]);
+    f = compute_element(fem->material, fem->rest[j], element_positions(j, p), kForce).force;
+    return Ue;
   }
 };
 
@@ -141,9 +150,13 @@ DomainTraining domain_training(const SubspaceModel& model, PoseDomains& pd, int 
     auto b = t.target.segment(p * t.r, t.r);
     whole.setZero();
     for (int j = 0; j < static_cast<int>(t.fem->tets.size()); ++j) {
-      t.element(j, p, t.remainder, g, gr);
+      if (t.remainder) {
+        t.element(j, p, g, gr);
+        b += gr;
+      } else {
+        t.element(j, p, g);
+      }
       whole += g;
-      if (t.remainder) b += gr;
     }
     // Each pose is scaled by its whole force also when the remainder is fitted, so a pose that
     // barely leaves the linear range (a small remainder) is not blown up to count like the rest.
@@ -289,11 +302,15 @@ void add_component_weights(const GroupTraining& t, const std::function<void(int,
   }
 }
 
+// `extra(p, approx_p)`, when given, adds what the rule carries besides its elements (a domain
+// rule's exact linear part) to pose p's approximation.
 template <class Training>
 double rule_error(const Training& t, int rows, const ElementRule& rule, int poses,
-                  const std::function<void(int, int, Eigen::Ref<VecX>)>& element_scaled) {
+                  const std::function<void(int, int, Eigen::Ref<VecX>)>& element_scaled,
+                  const std::function<void(int, Eigen::Ref<VecX>)>& extra = {}) {
   VecX approx = VecX::Zero(t.target.size()), g(rows), w(rows);
-  for (int p = 0; p < poses; ++p)
+  for (int p = 0; p < poses; ++p) {
+    if (extra) extra(p, approx.segment(p * rows, rows));
     for (std::size_t j = 0; j < rule.elements.size(); ++j) {
       element_scaled(rule.elements[j], p, g);
       if (rule.component_weights.empty()) {
@@ -304,6 +321,7 @@ double rule_error(const Training& t, int rows, const ElementRule& rule, int pose
       }
       approx.segment(p * rows, rows) += w.cwiseProduct(g);
     }
+  }
   const double n = t.target.norm();
   return n > 0 ? (approx - t.target).norm() / n : 0.0;
 }
@@ -435,18 +453,13 @@ double domain_rule_error(Registry& registry, Entity body, int d, const ElementRu
   PoseDomains pd(registry, model);
   // The whole force in the plain norm, the rule's exact linear part included: Σ w U_eᵀf_e − ΔK q.
   const DomainTraining t = domain_training(model, pd, d, poses, CubatureFit::Force, CubatureLinearPart::Rule);
-  const int P = static_cast<int>(poses.size());
-  VecX approx = VecX::Zero(t.target.size()), g(t.r);
-  for (int p = 0; p < P; ++p) {
-    auto a = approx.segment(p * t.r, t.r);
-    for (std::size_t j = 0; j < rule.elements.size(); ++j) {
-      t.element(rule.elements[j], p, g);
-      a += rule.weights[static_cast<Eigen::Index>(j)] * t.scale[p] * g;
-    }
-    if (rule.linear_correction.size() > 0) a -= t.scale[p] * (rule.linear_correction * poses[p].q[d]);
-  }
-  const double n = t.target.norm();
-  return n > 0 ? (approx - t.target).norm() / n : 0.0;
+  std::function<void(int, Eigen::Ref<VecX>)> linear;
+  if (rule.linear_correction.size() > 0)
+    linear = [&](int p, Eigen::Ref<VecX> a) { a -= t.scale[p] * (rule.linear_correction * poses[p].q[d]); };
+  return rule_error(t, t.r, rule, static_cast<int>(poses.size()), [&](int j, int p, Eigen::Ref<VecX> out) {
+    t.element(j, p, out);
+    out *= t.scale[p];
+  }, linear);
 }
 
 double group_rule_error(Registry& registry, Entity body, int g, const ElementRule& rule,
