@@ -70,6 +70,12 @@ struct AttachmentDesc {
 /// `[body.budget]`: the bake chooses the model (per-domain modes, 0 = rigid; Newton iterations;
 /// cubature tolerance) that meets `error` at least cost, measured against a full-space run of
 /// the budget protocol (systems/world/budget_search.hpp). `error` = 0: no budget.
+/// What the budget search measures candidates against (systems/world/budget_search.hpp).
+enum class BudgetReferenceKind {
+  Full,       ///< a full-space run of the protocol (Newton to tolerance every step)
+  Estimated,  ///< the finest reduced model's run plus its linearised full-space correction
+};
+
 struct BudgetDesc {
   double error = 0.0;        ///< RMS vertex distance / rest bounding-box diagonal   error
   double max_ms = 0.0;       ///< ms/step the choice should not exceed (0: no limit)   max_ms
@@ -77,6 +83,8 @@ struct BudgetDesc {
   /// Steps of the protocol's full-space reference; 0: one second of simulated time (at
   /// least 24 steps).                                                              reference_steps
   int reference_steps = 0;
+  /// The reference (`reference = "full" | "estimated"`, default estimated; budget_search.hpp). reference
+  BudgetReferenceKind reference = BudgetReferenceKind::Estimated;
   /// [body.domains] count = "auto", candidates = [...]: METIS domain counts the search tries
   /// (the cheapest that meets `error` wins). Empty: the body's own partition.
   std::vector<int> domain_counts;

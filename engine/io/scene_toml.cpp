@@ -388,6 +388,10 @@ Status read_budget(Table& body, BodyDesc& b) {
   QUILT_TRY(steps, bt->integer("reference_steps", g.reference_steps));
   if (bt->find("reference_steps") && (steps < 4 || steps > 2000))  // absent: 0, one second
     return bt->error(*bt->find("reference_steps"), "reference_steps", "must lie in [4, 2000]");
+  QUILT_TRY(ref, bt->string("reference", "estimated"));
+  if (ref == "full") g.reference = BudgetReferenceKind::Full;
+  else if (ref == "estimated") g.reference = BudgetReferenceKind::Estimated;
+  else return bt->error(*bt->find("reference"), "reference", "expected \"full\" or \"estimated\", got \"" + ref + "\"");
   QUILT_TRY(single, bt->boolean("single_domain", g.single_domain));
   g.error = error, g.max_ms = ms, g.max_modes = modes, g.reference_steps = steps, g.single_domain = single;
   QUILT_TRY_STATUS(bt->check_unknown());

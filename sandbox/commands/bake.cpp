@@ -93,7 +93,7 @@ void add_bake_command(CLI::App& app, int& exit_code) {
                     bud->target, modes.c_str(), bud->newton_iterations, bud->newton_iterations == 1 ? "" : "s",
                     bud->cubature ? ("cubature tolerance " + std::to_string(bud->cubature_tolerance)).c_str() : "exact forces",
                     bud->predicted_error, bud->met ? "met" : "NOT met", bud->predicted_ms);
-        std::printf("    exact forces %.3g, max_modes %.3g at %.3g ms/step; search %.1f s (%d runs, full-space reference %.1f s)%s\n",
+        std::printf("    exact forces %.3g, max_modes %.3g at %.3g ms/step; search %.1f s (%d runs, reference %.1f s)%s\n",
                     bud->exact_error, bud->finest_error, bud->finest_ms, bud->search_seconds, bud->simulations,
                     bud->reference_seconds, bud->from_cache ? " when it was searched" : "");
         if (bud->from_cache) std::printf("    (choice read from %s)\n", bud->file.c_str());

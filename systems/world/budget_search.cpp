@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -27,6 +28,7 @@
 #include "quilt/engine/util/profile.hpp"
 #include "systems/bake/basis_construction.hpp"
 #include "systems/bake/body_bake.hpp"
+#include "systems/world/budget_estimate.hpp"
 
 namespace quilt {
 
@@ -37,12 +39,14 @@ double seconds_since(Clock::time_point t0) { return std::chrono::duration<double
 const double kInf = std::numeric_limits<double>::infinity();
 
 // The training protocol's forces (reduced_training.cpp): a random acceleration of up to 2 g
-// per domain, held 12 steps.
+// per domain, held 12 steps. (Before protocol revision 2 each load was held 11 of its 12 steps,
+// a held force's duration being (12 − ½)h; the linearised estimate needs the loads exactly.)
 constexpr int kStepsPerForce = 12;
+constexpr int kProtocolRevision = 2;
 // Of the budget, what the mode search may use when cubature is to be added after it.
 constexpr double kModeShare = 0.8;
-// Halvings of the allowance tried before the search takes max_modes everywhere.
-constexpr int kMaxHalvings = 6;
+// Runs of the allowance search before the search takes max_modes everywhere.
+constexpr int kMaxAllowanceRuns = 7;
 // Steps timed per candidate (after its protocol run).
 constexpr int kTimedSteps = 9;
 
@@ -58,18 +62,38 @@ struct Run {
   std::string failure;
 };
 
-/// The protocol's loads: per force change, an acceleration field a(x) = a₀ + A ξ, ξ = (x − centre)
-/// ./ half-extent of the rest bounding box (each component in [−1, 1]), with |a₀| and each column
-/// of A up to 2 g in random directions. Smooth and the same whatever the partition (so domain
-/// counts compare on one reference); it bends, twists and stretches the body as a whole.
+/// The budget protocol of one body and its reference.
 struct Protocol {
   int steps = 0;
   double dt = 0.0, diagonal = 1.0;
   VecX mass;
   std::vector<Mat3X> accel;      ///< per force change: 3 × n, m/s²
-  std::vector<Mat3X> reference;  ///< full-space positions after each step
+  std::vector<Mat3X> reference;  ///< full-space positions after each step (run or estimated)
+  FemModel fem;                  ///< the full-space body, for the linearised estimate
+  Pins pins;
+  Vec3 gravity = Vec3::Zero();
+  /// With an estimated reference: the run it corrected (max_modes, three Newton iterations,
+  /// exact forces, q recorded; its error is the correction's size) and its partition's domain
+  /// count (−1: none), so that partition's search need not run the same model again.
+  Run finest3;
+  int finest3_domain_count = -1;
+  std::vector<int> finest3_modes;
 };
 
+/// The external force (3n, N) of protocol step `step`: its load and gravity.
+VecX protocol_force(const Protocol& p, int step) {
+  const Mat3X& acc = p.accel[static_cast<std::size_t>(step / kStepsPerForce)];
+  VecX f(3 * acc.cols());
+  for (Eigen::Index v = 0; v < acc.cols(); ++v) f.segment<3>(3 * v) = p.mass[v] * (acc.col(v) + p.gravity);
+  return f;
+}
+
+VecX flat(const Mat3X& x) { return Eigen::Map<const VecX>(x.data(), x.size()); }
+
+/// The protocol's loads: per force change, an acceleration field a(x) = a₀ + A ξ, ξ = (x − centre)
+/// ./ half-extent of the rest bounding box (each component in [−1, 1]), with |a₀| and each column
+/// of A up to 2 g in random directions. Smooth and the same whatever the partition (so domain
+/// counts compare on one reference); it bends, twists and stretches the body as a whole.
 std::vector<Mat3X> protocol_loads(const Mat3X& rest, int steps, int seed) {
   std::mt19937_64 rng(static_cast<std::uint64_t>(seed));
   auto uniform = [&] { return static_cast<double>(rng() >> 11) * 0x1.0p-53; };
@@ -107,7 +131,7 @@ Run run_protocol(World& world, const Protocol& p, bool record_q, bool compare, s
       world.clear_forces(0);
       const Mat3X& acc = p.accel[static_cast<std::size_t>(s / kStepsPerForce)];
       for (int v = 0; v < static_cast<int>(p.mass.size()); ++v)
-        (void)world.apply_vertex_force(0, v, p.mass[v] * acc.col(v), (kStepsPerForce - 0.5) * p.dt);
+        (void)world.apply_vertex_force(0, v, p.mass[v] * acc.col(v), kStepsPerForce * p.dt);
     }
     const auto t0 = Clock::now();
     const StepStatus st = world.step();
@@ -318,7 +342,13 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
   int simulations = 0;
   // A candidate: its counts, Newton iterations and (when `with_cubature`) tolerance, built with
   // its bases handed over, run on the protocol.
+  // Exact-force runs by (counts, Newton iterations): the searches below can land on the same
+  // counts twice (two allowances, or a uniform count the curves chose too).
+  std::map<std::pair<std::vector<int>, int>, Run> runs;
   auto evaluate = [&](const BudgetReport& c, bool with_cubature, bool record_q, std::unique_ptr<World>* keep) -> Run {
+    const bool memo = !with_cubature && !record_q && !keep;
+    if (memo)
+      if (auto it = runs.find({c.modes, c.newton_iterations}); it != runs.end()) return it->second;
     ++simulations;
     CreateOptions o;
     o.bakes = ctx.options.bakes;
@@ -331,6 +361,7 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
     }
     Run r = run_protocol(*made.value(), ctx.protocol, record_q, true);
     if (keep) *keep = std::move(made.value());
+    if (memo) runs[{c.modes, c.newton_iterations}] = r;
     return r;
   };
 
@@ -343,7 +374,9 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
     BudgetReport c3 = c;
     c3.newton_iterations = 3;
     ctx.progress("max_modes, 3 Newton iterations", 0.25);
-    Run top3 = evaluate(c3, false, true, nullptr);
+    const bool have3 = ctx.protocol.finest3_domain_count == domain_count && ctx.protocol.finest3_modes == c3.modes &&
+                       !ctx.protocol.finest3.q.empty();
+    Run top3 = have3 ? ctx.protocol.finest3 : evaluate(c3, false, true, nullptr);
     if (top3.error < top.error) top = std::move(top3), c = c3;
   }
   if (!std::isfinite(top.error)) return Error{"", 0, "", "the model at max_modes failed on the budget protocol: " + top.failure};
@@ -360,30 +393,48 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
       const double a = allowance * ctx.protocol.diagonal;
       return cheapest_modes(curves, a * a * n_samples);
     };
-    // Halve the allowance from the mode share until a candidate meets it; the first that does
-    // is the cheapest this search finds (a bisection step between it and the last failure
-    // then buys back what the halving overshot).
-    double fail_a = 0.0, ok_a = 0.0;
-    for (int k = 0; k <= kMaxHalvings; ++k) {
-      const double a = mode_budget * std::ldexp(1.0, -k);
+    // The allowance: the largest a whose counts meet the mode share, found by simulating. The
+    // simulated error rises with a but lies well above it (a domain's missing deformation moves
+    // everything beyond it: ×4–60 on the hammock and armadillo_101k), roughly as a power of a
+    // (≈ a^0.5 on both), so a bracketed secant on log error against log a finds it in 3–5 runs
+    // where halving from the mode share took up to 8 (its last, finest runs the dearest).
+    // Runs start at the mode share; the bracket [ok_a, fail_a] stops at a ratio of 1.5.
+    double fail_a = 0.0, ok_a = 0.0, fail_e = 0.0, ok_e = 0.0, prev_fail_a = 0.0, prev_fail_e = 0.0;
+    double a = mode_budget;
+    for (int k = 0; k < kMaxAllowanceRuns; ++k) {
       BudgetReport cand = c;
       cand.modes = counts_for(a);
-      ctx.progress("modes for allowance " + std::to_string(a), 0.3 + 0.06 * k);
+      ctx.progress("modes for allowance " + std::to_string(a), 0.3 + 0.04 * k);
       const Run r = evaluate(cand, false, false, nullptr);
       if (r.error <= mode_budget) {
-        chosen = cand, chosen_error = r.error, ok_a = a;
-        break;
+        if (ok_a == 0.0 || a > ok_a) chosen = cand, chosen_error = r.error, ok_a = a, ok_e = r.error;
+      } else {
+        prev_fail_a = fail_a, prev_fail_e = fail_e;
+        fail_a = a, fail_e = std::isfinite(r.error) ? r.error : 1.0;
       }
-      fail_a = a;
-    }
-    if (ok_a > 0.0 && fail_a > 0.0) {
-      const double a = std::sqrt(ok_a * fail_a);
-      BudgetReport cand = c;
-      cand.modes = counts_for(a);
-      if (cand.modes != chosen.modes) {
-        const Run r = evaluate(cand, false, false, nullptr);
-        if (r.error <= mode_budget) chosen = cand, chosen_error = r.error;
+      if (ok_a > 0.0 && fail_a == 0.0) break;  // the mode share itself met it
+      if (ok_a > 0.0 && fail_a < 1.5 * ok_a) break;
+      double next;
+      const double slope_guess = 0.5;
+      if (ok_a > 0.0) {
+        const double p = std::clamp(std::log(fail_e / ok_e) / std::log(fail_a / ok_a), 0.1, 2.0);
+        next = ok_a * std::pow(mode_budget / ok_e, 1.0 / p);
+        // Safeguard: well inside the bracket, so it shrinks every run.
+        const double lo = ok_a * std::pow(fail_a / ok_a, 0.2), hi = ok_a * std::pow(fail_a / ok_a, 0.8);
+        next = std::clamp(next, lo, hi);
+      } else {
+        const double p = prev_fail_a > 0.0 && prev_fail_e > fail_e
+                             ? std::clamp(std::log(prev_fail_e / fail_e) / std::log(prev_fail_a / fail_a), 0.1, 2.0)
+                             : slope_guess;
+        // Aim a little under the share (0.9 of it) so the next run is likelier to meet it.
+        next = std::clamp(fail_a * std::pow(0.9 * mode_budget / fail_e, 1.0 / p), fail_a / 64.0, fail_a / 1.5);
       }
+      if (counts_for(next) == cand.modes) {
+        // The curves give the same counts: no run would tell anything new.
+        if (ok_a > 0.0) break;
+        next = fail_a / 4.0;
+      }
+      a = next;
     }
     // The same count in every domain, by bisection: the truncation curves measure each domain's
     // own deformation, not what it moves beyond it (a root's bending swings the whole limb), and
@@ -457,6 +508,63 @@ struct BudgetReference {
   Protocol protocol;
 };
 
+namespace {
+
+// Newton iterations of the model the estimated reference starts from: on the paper's beam the
+// single domain at 40 modes is 9.2e-3 from full space with one iteration and 3.1e-5 with three,
+// and the linearised correction is only as good as the error it corrects is small.
+constexpr int kEstimateNewton = 3;
+
+/// The estimated reference (BudgetReferenceKind::Estimated) into p.reference: the finest model
+/// of partition `domain_count` (0: the body's own) — max_modes in every domain, exact forces,
+/// three Newton iterations — run on the protocol, each step's positions corrected by the
+/// linearised full-space error of that run (budget_estimate.hpp).
+Status estimated_reference(const SceneDesc& sub, const BodyDesc& base, const CreateOptions& options, int domain_count,
+                           Protocol& p, const std::function<void(const std::string&, double)>& progress) {
+  BudgetReport shape;
+  shape.domain_count = domain_count;
+  shape.linear_modes = pool_linear_modes(base.basis, base.budget.max_modes);
+  shape.newton_iterations = kEstimateNewton;
+  shape.cubature_tolerance = base.cubature.tolerance;
+  BodyDesc body = base;
+  body.budget = BudgetDesc{};
+  body.cubature.domain = DomainCubature::Exact;
+  body.cubature.interface = InterfaceCubature::Exact;
+  BodyDesc finest = apply_budget(body, shape);
+  finest.basis.modes = base.budget.max_modes;
+  finest.basis.domain_modes = base.basis.domain_modes;
+  for (auto& [d, m] : finest.basis.domain_modes) m = std::min(m, base.budget.max_modes);
+  finest.newton_iterations = std::max(kEstimateNewton, base.newton_iterations);
+  SceneDesc s = sub;
+  s.bodies = {finest};
+  CreateOptions o = options;
+  o.bake_progress = [&](const std::string&, const std::string& stage, double f) { progress("estimated reference: " + stage, 0.1 * f); };
+  Warnings ignored;
+  auto made = World::create(s, ignored, o);
+  if (!made.ok()) return made.error();
+  std::vector<Mat3X> run;
+  Run r = run_protocol(*made.value(), p, true, false, &run,
+                       [&](double f) { progress("estimated reference: max_modes, 3 Newton iterations", 0.1 + 0.4 * f); });
+  if (!r.failure.empty()) return Error{"", 0, "", r.failure};
+  LinearizedErrorEstimate est(p.fem, p.pins, p.dt, p.fem.assembly->rest_x);
+  p.reference.clear();
+  for (std::size_t k = 0; k < run.size(); ++k) {
+    if (!est.observe(flat(run[k]), protocol_force(p, static_cast<int>(k))))
+      return Error{"", 0, "", "the linearised correction failed at step " + std::to_string(k)};
+    p.reference.push_back(run[k] + Eigen::Map<const Mat3X>(est.error().data(), 3, run[k].cols()));
+    progress("estimated reference: linearised correction", 0.5 + 0.5 * static_cast<double>(k + 1) / run.size());
+  }
+  // Measured against what it produced, the run's error is the correction's size.
+  r.error = std::sqrt(est.sum_squared_error() / (static_cast<double>(run.size()) * run[0].cols())) / p.diagonal;
+  if (finest.newton_iterations == kEstimateNewton) {
+    p.finest3_modes = made.value()->registry().get<SubspaceModel>(made.value()->entity(0)).modes;
+    p.finest3 = std::move(r), p.finest3_domain_count = domain_count;
+  }
+  return Ok{};
+}
+
+}  // namespace
+
 Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc, const CreateOptions& options,
                                     Warnings& warnings, std::map<std::string, std::string>& bakes,
                                     std::shared_ptr<const BudgetReference>* shared) {
@@ -513,7 +621,7 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
   // What the choice depends on: the body (mesh, pins, material, damping, partition, basis,
   // cubature), the protocol and solver settings, the budget. A change to any of them searches again.
   Hasher hk;
-  hk.value(kBudgetFormatVersion).matrix(mesh.rest_positions).vector(mesh.tets);
+  hk.value(kBudgetFormatVersion).value(kProtocolRevision).matrix(mesh.rest_positions).vector(mesh.tets);
   hk.vector(fw.registry().get<Pins>(fw.entity(0)).is_pinned);
   hk.value(static_cast<int>(desc.method)).value(static_cast<int>(desc.material.model)).value(desc.material.youngs_modulus);
   hk.value(desc.material.poisson_ratio).value(desc.material.density).value(desc.damping.alpha).value(desc.damping.beta);
@@ -534,6 +642,7 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
   // is in the candidates' own bake keys; here a pinned body's budget is only rebaked once).
   if (desc.basis.spin_modes) hk.string("spin_modes");
   hk.value(budget.error).value(budget.max_ms).value(budget.max_modes).value(budget.reference_steps);
+  hk.value(static_cast<int>(budget.reference));
   hk.value(scene.settings.dt).matrix(scene.settings.gravity).value(scene.settings.newton_iterations).value(desc.newton_iterations);
   hk.value(static_cast<int>(scene.settings.inertia)).value(static_cast<int>(scene.settings.tangent));
   hk.value(static_cast<int>(scene.settings.angular_momentum)).value(scene.settings.newton_tolerance);
@@ -569,16 +678,24 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
     }
   }
 
-  // The protocol and its full-space reference.
-  // The protocol and its full-space reference, or the one an earlier search of this body (its
+  // The partitions searched: the body's own (0) or the METIS candidates, then one domain.
+  std::vector<int> counts = budget.domain_counts;
+  if (counts.empty()) counts = {0};
+  const bool single_already = !desc.has_domains || desc.partition.method == PartitionMethod::Single ||
+                              std::find(counts.begin(), counts.end(), 1) != counts.end();
+  if (budget.single_domain && !single_already) counts.push_back(1);
+
+  // The protocol and its reference, or the one an earlier search of this body (its
   // finer detail level) ran on the same mesh, material, pins, steps, loads and gravity.
   const int steps = budget.reference_steps > 0 ? budget.reference_steps
                                                : std::max(24, static_cast<int>(std::ceil(1.0 / scene.settings.dt - 1e-9)));
   Hasher hr;
-  hr.matrix(mesh.rest_positions).vector(mesh.tets).vector(fw.registry().get<Pins>(fw.entity(0)).is_pinned);
+  hr.value(kProtocolRevision).matrix(mesh.rest_positions).vector(mesh.tets).vector(fw.registry().get<Pins>(fw.entity(0)).is_pinned);
   hr.value(static_cast<int>(desc.material.model)).value(desc.material.youngs_modulus).value(desc.material.poisson_ratio);
   hr.value(desc.material.density).value(desc.damping.alpha).value(desc.damping.beta).value(scene.settings.dt);
-  hr.matrix(scene.settings.gravity).value(steps).value(desc.cubature.seed);
+  hr.matrix(scene.settings.gravity).value(steps).value(desc.cubature.seed).value(static_cast<int>(budget.reference));
+  // (An estimated reference is built from the first searched partition's finest model; the
+  // detail levels share level 0's, the most accurate, whatever partition and caps theirs have.)
   const std::uint64_t reference_key = hr.digest();
   double reference_seconds = 0.0;
   std::shared_ptr<const BudgetReference> made_reference;
@@ -590,13 +707,31 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
     Protocol& p = fresh->protocol;
     p.steps = steps;
     p.dt = scene.settings.dt;
-    p.mass = fw.registry().get<FemModel>(fw.entity(0)).vertex_mass;
+    p.fem = fw.registry().get<FemModel>(fw.entity(0));
+    p.pins = fw.registry().get<Pins>(fw.entity(0));
+    p.gravity = scene.settings.gravity;
+    p.mass = p.fem.vertex_mass;
     p.accel = protocol_loads(mesh.rest_positions, p.steps, desc.cubature.seed);
     p.diagonal = (mesh.rest_positions.rowwise().maxCoeff() - mesh.rest_positions.rowwise().minCoeff()).norm();
-    progress("full-space reference", 0.0);
     const auto t0 = Clock::now();
-    const Run r = run_protocol(fw, p, false, false, &p.reference, [&](double f) { progress("full-space reference", 0.3 * f); });
-    if (!r.failure.empty()) return blame("the full-space reference failed: " + r.failure);
+    bool run_full = budget.reference == BudgetReferenceKind::Full;
+    if (!run_full) {
+      auto st = estimated_reference(sub, base, options, counts.front(), p,
+                                    [&](const std::string& stage, double f) { progress(stage, 0.3 * f); });
+      if (!st.ok()) {
+        warnings.push_back(where + ": the estimated reference failed (" + st.error().to_string() +
+                           "); running the full-space reference instead");
+        p.reference.clear();
+        p.finest3 = Run{};
+        p.finest3_domain_count = -1;
+        run_full = true;
+      }
+    }
+    if (run_full) {
+      progress("full-space reference", 0.0);
+      const Run r = run_protocol(fw, p, false, false, &p.reference, [&](double f) { progress("full-space reference", 0.3 * f); });
+      if (!r.failure.empty()) return blame("the full-space reference failed: " + r.failure);
+    }
     reference_seconds = seconds_since(t0);
     made_reference = fresh;
     if (shared) *shared = fresh;
@@ -604,11 +739,6 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
   const Protocol& protocol = made_reference->protocol;
 
   // Each partition's search; the cheapest that meets the target wins (else the most accurate).
-  std::vector<int> counts = budget.domain_counts;
-  if (counts.empty()) counts = {0};
-  const bool single_already = !desc.has_domains || desc.partition.method == PartitionMethod::Single ||
-                              std::find(counts.begin(), counts.end(), 1) != counts.end();
-  if (budget.single_domain && !single_already) counts.push_back(1);
   BudgetReport best;
   std::map<std::string, std::string> best_bakes;
   bool have = false;

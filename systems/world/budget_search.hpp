@@ -5,27 +5,36 @@
 // The measure is the pareto's (RMS over a run of every vertex's distance to the reference,
 // over the rest bounding-box diagonal), on the budget protocol: the scene's dt and gravity
 // plus a smooth random load (an affine acceleration field over the bounding box, up to 2 g,
-// changed every 12 steps), for `reference_steps` steps (default one second) from rest, against
-// the same run in full space. The full-space run is the search's one expensive part (a Newton
-// solve a step; on a 100K-tet body about 5 s each); everything else is reduced simulation.
+// held 12 steps, then another), for `reference_steps` steps (default one second) from rest.
 // The load does not depend on the partition, so one reference serves every candidate
 // partition: the body's own, one domain (`single_domain`), METIS counts (`count = "auto"`);
 // the cheapest that meets the target wins.
 //
+// The reference (`reference`):
+//  - "estimated" (default): the finest model of the first partition searched (max_modes in
+//    every domain, exact forces, three Newton iterations) run on the protocol, each step
+//    corrected by the linearised full-space error of that run (budget_estimate.hpp). No
+//    Newton iterations in full space: on armadillo_101k 98 s against 198–231 s for the
+//    full-space run, and 6.5e-5 from it (hammock 8.5 s against 16 s, 2.4e-4; paper's beam
+//    4.4e-8). This deviates from the "against the full-space reference": it is that
+//    reference to the accuracy above, not a run of it.
+//  - "full": the full-space run itself (a Newton solve to tolerance every step).
+//
 // The search: bake once at max_modes per domain (one pool, so every smaller count is a
 // leading subset of its columns: truncations are exact bakes of that count, handed over in
 // memory, never re-baked); simulate it with exact forces (if it misses the mode share of the
-// budget with one Newton step, with three); from its run, each domain's truncation error
-// curve — how much of its deformation the first r modes leave out; for an allowance a, the
-// cheapest counts whose summed truncation error is below a (greedy on error removed per
-// unit of cost, cost (r + 6)² per domain); the allowance is found by simulating candidates,
-// halving from the mode share until one meets it (truncation error underestimates the
-// simulated error: a domain's missing deformation moves everything beyond it); and, with
-// several domains, the smallest equal count meeting it by bisection — the cheaper of the two
-// (by the cost model) is taken. Cubature is
-// trained last, for the chosen counts, at the scene's tolerance, then a third and a ninth of
-// it until the total meets E. The predicted error is the chosen model's measured error on
-// the protocol (cubature included); the predicted ms/step, its median on this machine.
+// budget with one Newton step, with three — the estimated reference's own run where it has
+// one); from its run, each domain's truncation error curve — how much of its deformation the
+// first r modes leave out; for an allowance a, the cheapest counts whose summed truncation
+// error is below a (greedy on error removed per unit of cost, cost (r + 6)² per domain); the
+// largest allowance whose counts meet the mode share, by a bracketed secant on log error
+// against log a (the simulated error lies well above a — a domain's missing deformation moves
+// everything beyond it — roughly as a^0.5); and, with several domains, the smallest equal
+// count meeting it by bisection — the cheaper of the two (by the cost model) is taken. Counts
+// already simulated are not simulated again. Cubature is trained last, for the chosen counts,
+// at the scene's tolerance, then a third and a ninth of it until the total meets E. The
+// predicted error is the chosen model's measured error on the protocol (cubature included);
+// the predicted ms/step, its median on this machine.
 //
 // A choice is cached in the bake folder (<body>.<key>.qbudget, the key covering what the
 // search depends on) with its bases and rules, so a scene loads it instead of searching again;

@@ -106,6 +106,30 @@ TEST(Budget, TheChoiceMeetsItsTargetOnTheScenesOwnSag) {
   }
 }
 
+TEST(Budget, TheEstimatedReferenceChoosesWhatTheFullSpaceRunChooses) {
+  // The same search against the full-space run of the protocol and against its estimate (the
+  // finest model's run, corrected): the same counts, and errors that agree to a small share of
+  // the target (the estimate is 6.5e-5 off full space on armadillo_101k, 2.4e-4 on the hammock).
+  std::vector<BudgetReport> reports;
+  for (BudgetReferenceKind kind : {BudgetReferenceKind::Full, BudgetReferenceKind::Estimated}) {
+    SceneDesc s = bar_scene(1e-2, false, "budget_reference");
+    s.bodies[0].budget.single_domain = false;
+    s.bodies[0].budget.reference = kind;
+    clear(s.bake_dir);
+    auto w = build(s);
+    ASSERT_TRUE(w);
+    reports.push_back(w->registry().get<BudgetReport>(w->entity(0)));
+  }
+  const BudgetReport &full = reports[0], &estimated = reports[1];
+  std::printf("full-space reference: %.3e (finest %.3e, %.2f s); estimated: %.3e (finest %.3e, %.2f s)\n",
+              full.predicted_error, full.finest_error, full.reference_seconds, estimated.predicted_error,
+              estimated.finest_error, estimated.reference_seconds);
+  EXPECT_EQ(estimated.modes, full.modes);
+  EXPECT_EQ(estimated.newton_iterations, full.newton_iterations);
+  EXPECT_NEAR(estimated.predicted_error, full.predicted_error, 0.02 * full.target);
+  EXPECT_NEAR(estimated.finest_error, full.finest_error, 0.02 * full.target);
+}
+
 TEST(Budget, ATighterTargetNeverBuysFewerModes) {
   std::vector<int> totals;
   for (double target : {3e-2, 1e-2, 3e-3}) {
@@ -305,12 +329,17 @@ planes = [[1.0, 0.0, 0.0, 0.5]]
   refused("[body.budget]\nerror = 0.01\nreference_steps = 2\n", "body.bar.budget.reference_steps");
   refused("[body.budget]\nerror = 0.01\nmax_ms = -1\n", "body.bar.budget.max_ms");
   refused("[body.budget]\nerror = 0.01\nlevels = 3\n", "levels");
+  refused("[body.budget]\nerror = 0.01\nreference = \"exact\"\n", "body.bar.budget.reference");
   refused("newton_iterations = -1\n", "body.bar.newton_iterations");
   auto ok = parse_scene(head + "newton_iterations = 3\n" + domains + "[body.budget]\nerror = 0.01\nmax_modes = 12\n", "bar.toml", {});
   ASSERT_TRUE(ok.ok()) << ok.error().to_string();
   EXPECT_EQ(ok->bodies[0].budget.error, 0.01);
   EXPECT_EQ(ok->bodies[0].budget.max_modes, 12);
   EXPECT_EQ(ok->bodies[0].newton_iterations, 3);
+  EXPECT_EQ(ok->bodies[0].budget.reference, BudgetReferenceKind::Estimated);
+  auto full_reference = parse_scene(base + "[body.budget]\nerror = 0.01\nreference = \"full\"\n", "bar.toml", {});
+  ASSERT_TRUE(full_reference.ok()) << full_reference.error().to_string();
+  EXPECT_EQ(full_reference->bodies[0].budget.reference, BudgetReferenceKind::Full);
   const std::string metis = "[[body]]\nname = \"bar\"\nmesh = { box = [1.0, 0.1, 0.1], cells = [4, 1, 1] }\n"
                             "[body.domains]\nmethod = \"metis\"\n";
   auto counted = parse_scene(metis + "count = \"auto\"\ncandidates = [1, 4]\n[body.budget]\nerror = 0.01\n", "bar.toml", {});

@@ -312,7 +312,7 @@ TEST(CliBake, BudgetPrintsTheChoiceAndReadsItBack) {
   ASSERT_EQ(first.code, 0) << first.err;
   EXPECT_NE(first.out.find("budget 0.01: modes ["), std::string::npos) << first.out;
   EXPECT_NE(first.out.find("predicted error"), std::string::npos) << first.out;
-  EXPECT_NE(first.out.find("full-space reference"), std::string::npos) << first.out;
+  EXPECT_NE(first.out.find("runs, reference "), std::string::npos) << first.out;
   ProcResult second = run_quilt("bake " + scene + " " + set + " --budget 0.01");
   ASSERT_EQ(second.code, 0) << second.err;
   EXPECT_NE(second.out.find("choice read from"), std::string::npos) << second.out;

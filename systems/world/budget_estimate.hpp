@@ -1,0 +1,70 @@
+// The budget search's cheap reference (issue 18): how far a reduced run is from the
+// full-space run of the same loads, without running full space.
+//
+// Full-space backward Euler (systems/reference/full_space_implicit.hpp) makes, with
+// Δ_t = x_t − x_{t−1},
+//   G_t(x) = M(Δ_t − Δ_{t−1}) − h²(f(x_t) + f_ext) + h D Δ_t = 0,   D = αM + βK.
+// A reduced run's reconstructed positions x̃_t leave a defect g_t = G_t(x̃) in these equations.
+// Linearising f about the reduced run (f(x) − f(x̃) ≈ −K(x̃) e), the error e_t = x_t − x̃_t obeys
+//   (M + hD + h²K) ε_t = M ε_{t−1} − h²K e_{t−1} − g_t,   e_t = e_{t−1} + ε_t,
+// from e = ε = 0 at the shared start: full-space backward Euler of the linearised body driven
+// by the reduced run's defect. It is exact for a linear material; otherwise its own error is
+// of the order of the change of K across e, a share of e that falls with e.
+//
+// Measured (tests/physics/budget_estimate_test.cpp, the paper's beam against full space): in
+// the linear regime the estimated field is the measured one to 5e-6; at 2 g, for runs with
+// three Newton iterations, to 3.4% (8 modes) and 3.2% (16 modes), for runs with one iteration
+// to only 20–30%. So the budget search does not estimate each candidate: it corrects its finest
+// three-iteration model once and measures every candidate against that (budget_search.hpp).
+//
+// Each step costs one stiffness assembly and one sparse factorization at x̃_t, no Newton
+// iterations: on armadillo_101k 1.0 s a step against 3.3–3.8 s for full space to its tolerance. The tangent is
+// refreshed every step, and it is the exact one (PSD-projected only where the exact one makes
+// the system indefinite): a stiffness held 3 or 12 steps put the beam's estimates at 0.07–3×
+// the measured error, the projected tangent at 0.50–0.86×, the exact one every step at
+// 0.86–1.18× (errors below 1e-2, one-iteration runs).
+//
+// Pinned dofs carry no error (their rows are identity, their defect zero).
+#pragma once
+#include <memory>
+
+#include "quilt/components/fem_model.hpp"
+#include "quilt/components/pins.hpp"
+#include "quilt/engine/linalg/sparse_cholesky.hpp"
+#include "quilt/engine/math/types.hpp"
+
+namespace quilt {
+
+class LinearizedErrorEstimate {
+ public:
+  /// `fem` and `pins` must outlive the estimate. `x0` (3n) is the shared start, at zero
+  /// velocity.
+  LinearizedErrorEstimate(const FemModel& fem, const Pins& pins, double h, const VecX& x0);
+
+  /// The reduced run's positions after its next step and the external force (3n, N) the step
+  /// had. False once a factorization failed or a value went non-finite (then `error()` is +inf).
+  bool observe(const VecX& x, const VecX& f_ext);
+
+  /// Σ_t ‖e_t‖² (all vertices, m²) so far, and the number of steps observed.
+  double sum_squared_error() const { return sum2_; }
+  int steps() const { return steps_; }
+  /// The current estimated error e_t (3n).
+  const VecX& error() const { return e_; }
+
+ private:
+  bool refactor(const VecX& x);
+  bool refactor(const VecX& x, bool project);
+
+  const FemModel& fem_;
+  const Pins& pins_;
+  double h_;
+  SparseMat K_, K_damping_, A_;
+  std::vector<int> diagonal_, pinned_values_;
+  SparseCholesky solver_;
+  VecX x_prev_, delta_prev_, e_, eps_, force_, rhs_, scratch_, rhs_scratch_;
+  double sum2_ = 0.0;
+  int steps_ = 0;
+  bool failed_ = false;
+};
+
+}  // namespace quilt
