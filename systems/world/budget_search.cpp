@@ -119,7 +119,7 @@ std::vector<Mat3X> protocol_loads(const Mat3X& rest, int steps, int seed) {
 /// Runs `world`'s body 0 through the protocol; compares each step's positions with the
 /// reference (`compare`) or appends them to `record`.
 Run run_protocol(World& world, const Protocol& p, bool record_q, bool compare, std::vector<Mat3X>* record = nullptr,
-                 const std::function<void(double)>& on_step = {}) {
+                 const std::function<void(double)>& on_step = {}, bool timed = true) {
   Run run;
   std::vector<double> ms;
   double sum2 = 0.0;
@@ -161,7 +161,8 @@ Run run_protocol(World& world, const Protocol& p, bool record_q, bool compare, s
   }
   // The protocol holds a force on every vertex, which a scene does not: the reported cost is
   // that of a few steps after the loads are released (a step's cost does not depend on the state).
-  if (compare) {
+  if (compare && !timed) ms.clear();
+  if (compare && timed) {
     world.clear_forces(0);
     ms.clear();
     for (int s = 0; s < kTimedSteps; ++s) {
@@ -359,7 +360,11 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
       r.failure = made.error().to_string();
       return r;
     }
-    Run r = run_protocol(*made.value(), ctx.protocol, record_q, true);
+    // With cubature to come, an exact-force candidate's cost is never reported (the chosen
+    // model is timed with its rules), so its timed steps are skipped: 9 of a run's 69 steps at
+    // one second of 60 Hz, 13% of the search's reduced runs. The finest (q recorded) is timed.
+    const bool timed = !cubature || with_cubature || record_q;
+    Run r = run_protocol(*made.value(), ctx.protocol, record_q, true, nullptr, {}, timed);
     if (keep) *keep = std::move(made.value());
     if (memo) runs[{c.modes, c.newton_iterations}] = r;
     return r;
@@ -449,14 +454,32 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
       int lo = 0, hi = R, step = 0;
       std::vector<int> best_uniform = cap;
       double best_uniform_error = top.error;
+      // The bracket from the runs above, by the monotonicity the bisection assumes anyway: an
+      // equal count at least a met candidate's largest meets too, one at most a failed
+      // candidate's smallest fails too (on the hammock at 1e-2: (12, 22) instead of (0, 40),
+      // two runs fewer). `hi` so inferred is run before it is taken.
+      for (const auto& [key, run] : runs) {
+        if (key.second != c.newton_iterations || key.first.empty()) continue;
+        const auto [mn, mx] = std::minmax_element(key.first.begin(), key.first.end());
+        if (run.error <= mode_budget) hi = std::min(hi, *mx);
+        else lo = std::max(lo, *mn);
+      }
+      if (lo >= hi) lo = 0, hi = R;  // inconsistent (not monotone after all): the full bracket
+      bool hi_run = hi == R;
       while (hi - lo > 1) {
         const int mid = (lo + hi) / 2;
         BudgetReport cand = c;
         for (int d = 0; d < D; ++d) cand.modes[d] = std::min(mid, cap[d]);
         ctx.progress("uniform " + std::to_string(mid) + " modes", std::min(0.8, 0.6 + 0.03 * step++));
         const Run r = evaluate(cand, false, false, nullptr);
-        if (r.error <= mode_budget) hi = mid, best_uniform = cand.modes, best_uniform_error = r.error;
+        if (r.error <= mode_budget) hi = mid, best_uniform = cand.modes, best_uniform_error = r.error, hi_run = true;
         else lo = mid;
+      }
+      if (!hi_run) {
+        BudgetReport cand = c;
+        for (int d = 0; d < D; ++d) cand.modes[d] = std::min(hi, cap[d]);
+        const Run r = evaluate(cand, false, false, nullptr);
+        if (r.error <= mode_budget) best_uniform = cand.modes, best_uniform_error = r.error;
       }
       if (cost(best_uniform) < cost(chosen.modes)) chosen.modes = best_uniform, chosen_error = best_uniform_error;
     }
