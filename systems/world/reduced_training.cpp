@@ -51,6 +51,11 @@ Result<std::vector<TrainingPose>> reduced_training_poses(const SceneDesc& scene,
   sub.settings.reconstruct = ReconstructMode::Probes;
   BodyDesc d = desc;
   d.cubature = CubatureSettingsDesc{};
+  // One Newton iteration whatever the body runs: the poses sample the states the reduced
+  // model reaches under random loads, which three iterations only refine, and a body that runs
+  // three (a budget's choice where one step is the floor) trained three times as long: 93 s of
+  // armadillo_101k's one domain at 26 modes, more than its whole plain bake.
+  d.newton_iterations = 1;
   d.initial.velocity = d.initial.angular_velocity = Vec3::Zero();
   d.probes.clear();
   d.render_surface.clear();
