@@ -43,8 +43,11 @@ const double kInf = std::numeric_limits<double>::infinity();
 // a held force's duration being (12 − ½)h; the linearised estimate needs the loads exactly.)
 constexpr int kStepsPerForce = 12;
 constexpr int kProtocolRevision = 2;
-// Of the budget, what the mode search may use when cubature is to be added after it.
-constexpr double kModeShare = 0.8;
+// Of the budget, what the mode search may use when cubature is to be added after it. 0.9: the
+// default rules add −5% … +5% to the exact-force error on the beams, the hammock and
+// armadillo_101k (`quilt bench pareto`, README), and a miss is retried at a third of the tolerance. (0.8 kept
+// the hammock at 1e-2 from one domain of 19–30 modes, 9.7–8.6e-3 on the protocol.)
+constexpr double kModeShare = 0.9;
 // Runs of the allowance search before the search takes max_modes everywhere.
 constexpr int kMaxAllowanceRuns = 7;
 // Steps timed per candidate (after its protocol run).
@@ -403,22 +406,31 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
     // everything beyond it: ×4–60 on the hammock and armadillo_101k), roughly as a power of a
     // (≈ a^0.5 on both), so a bracketed secant on log error against log a finds it in 3–5 runs
     // where halving from the mode share took up to 8 (its last, finest runs the dearest).
-    // Runs start at the mode share; the bracket [ok_a, fail_a] stops at a ratio of 1.5.
+    // Runs start at the mode share.
     double fail_a = 0.0, ok_a = 0.0, fail_e = 0.0, ok_e = 0.0, prev_fail_a = 0.0, prev_fail_e = 0.0;
     double a = mode_budget;
+    std::vector<int> ok_modes, fail_modes;
+    auto count_cost = [](const std::vector<int>& m) {
+      double x = 0;
+      for (int r : m) x += (r + 6.0) * (r + 6.0);
+      return x;
+    };
     for (int k = 0; k < kMaxAllowanceRuns; ++k) {
       BudgetReport cand = c;
       cand.modes = counts_for(a);
       ctx.progress("modes for allowance " + std::to_string(a), 0.3 + 0.04 * k);
       const Run r = evaluate(cand, false, false, nullptr);
       if (r.error <= mode_budget) {
-        if (ok_a == 0.0 || a > ok_a) chosen = cand, chosen_error = r.error, ok_a = a, ok_e = r.error;
+        if (ok_a == 0.0 || a > ok_a) chosen = cand, chosen_error = r.error, ok_a = a, ok_e = r.error, ok_modes = cand.modes;
       } else {
         prev_fail_a = fail_a, prev_fail_e = fail_e;
-        fail_a = a, fail_e = std::isfinite(r.error) ? r.error : 1.0;
+        fail_a = a, fail_e = std::isfinite(r.error) ? r.error : 1.0, fail_modes = cand.modes;
       }
       if (ok_a > 0.0 && fail_a == 0.0) break;  // the mode share itself met it
-      if (ok_a > 0.0 && fail_a < 1.5 * ok_a) break;
+      // Done when the bracket's two counts cost within 15% of each other: the allowance is a
+      // poor measure of closeness, the curves being flat in places (the hammock's one domain:
+      // allowances 1.4× apart gave 19 modes, failing, and 35).
+      if (ok_a > 0.0 && (count_cost(ok_modes) <= 1.15 * count_cost(fail_modes) || fail_a < 1.02 * ok_a)) break;
       double next;
       const double slope_guess = 0.5;
       if (ok_a > 0.0) {
