@@ -43,11 +43,14 @@ const double kInf = std::numeric_limits<double>::infinity();
 // a held force's duration being (12 − ½)h; the linearised estimate needs the loads exactly.)
 constexpr int kStepsPerForce = 12;
 constexpr int kProtocolRevision = 2;
-// Of the budget, what the mode search may use when cubature is to be added after it. 0.9: the
-// default rules add −5% … +5% to the exact-force error on the beams, the hammock and
-// armadillo_101k (`quilt bench pareto`, README), and a miss is retried at a third of the tolerance. (0.8 kept
-// the hammock at 1e-2 from one domain of 19–30 modes, 9.7–8.6e-3 on the protocol.)
-constexpr double kModeShare = 0.9;
+// Of the budget, what the mode search may use when cubature is to be added after it: first
+// 0.9 (the default rules add −5% … +5% to the exact-force error on the beams, the hammock and
+// armadillo_101k; at 0.8 the hammock at 1e-2 could not take one domain of 19–30 modes, 9.7–8.6e-3
+// on the protocol), then, where those rules miss the budget at all three tolerances, 0.8 (on
+// armadillo_101k at 1e-2 the one domain's did: with 0.9 alone the search fell back to 11 domains
+// at 2.17 ms/step against 0.88). The second pass reuses the first's runs.
+constexpr double kModeShareFirst = 0.9;
+constexpr double kModeShare = 0.8;
 // Runs of the allowance search before the search takes max_modes everywhere.
 constexpr int kMaxAllowanceRuns = 7;
 // Steps timed per candidate (after its protocol run).
@@ -373,12 +376,15 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
     return r;
   };
 
-  const double mode_budget = (cubature ? kModeShare : 1.0) * budget.error;
+  // The mode shares tried: the first whose model meets the budget with its rules wins.
+  const std::vector<double> shares = cubature ? std::vector<double>{kModeShareFirst, kModeShare} : std::vector<double>{1.0};
+  // Newton iterations are decided at the smaller share (three if one misses it).
+  const double least_mode_budget = shares.back() * budget.error;
   BudgetReport c = report;
   c.modes = cap;
   ctx.progress("max_modes, exact forces", 0.15);
   Run top = evaluate(c, false, true, nullptr);
-  if (top.error > mode_budget && newton0 < 3) {
+  if (top.error > least_mode_budget && newton0 < 3) {
     BudgetReport c3 = c;
     c3.newton_iterations = 3;
     ctx.progress("max_modes, 3 Newton iterations", 0.25);
@@ -390,147 +396,153 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
   if (!std::isfinite(top.error)) return Error{"", 0, "", "the model at max_modes failed on the budget protocol: " + top.failure};
   report.finest_error = top.error;
   report.finest_ms = top.ms;
-  BudgetReport chosen = c;
-  double chosen_error = top.error;
-  if (top.error <= mode_budget) {
-    std::vector<const MatX*> U;
-    for (const BasisData* b : full_bases) U.push_back(&b->U);
-    const auto curves = truncation_curves(top.q, U);
-    const double n_samples = static_cast<double>(ctx.protocol.steps) * mesh.vertex_count();
-    auto counts_for = [&](double allowance) {
-      const double a = allowance * ctx.protocol.diagonal;
-      return cheapest_modes(curves, a * a * n_samples);
-    };
-    // The allowance: the largest a whose counts meet the mode share, found by simulating. The
-    // simulated error rises with a but lies well above it (a domain's missing deformation moves
-    // everything beyond it: ×4–60 on the hammock and armadillo_101k), roughly as a power of a
-    // (≈ a^0.5 on both), so a bracketed secant on log error against log a finds it in 3–5 runs
-    // where halving from the mode share took up to 8 (its last, finest runs the dearest).
-    // Runs start at the mode share.
-    double fail_a = 0.0, ok_a = 0.0, fail_e = 0.0, ok_e = 0.0, prev_fail_a = 0.0, prev_fail_e = 0.0;
-    double a = mode_budget;
-    std::vector<int> ok_modes, fail_modes;
-    auto count_cost = [](const std::vector<int>& m) {
-      double x = 0;
-      for (int r : m) x += (r + 6.0) * (r + 6.0);
-      return x;
-    };
-    for (int k = 0; k < kMaxAllowanceRuns; ++k) {
-      BudgetReport cand = c;
-      cand.modes = counts_for(a);
-      ctx.progress("modes for allowance " + std::to_string(a), 0.3 + 0.04 * k);
-      const Run r = evaluate(cand, false, false, nullptr);
-      if (r.error <= mode_budget) {
-        if (ok_a == 0.0 || a > ok_a) chosen = cand, chosen_error = r.error, ok_a = a, ok_e = r.error, ok_modes = cand.modes;
-      } else {
-        prev_fail_a = fail_a, prev_fail_e = fail_e;
-        fail_a = a, fail_e = std::isfinite(r.error) ? r.error : 1.0, fail_modes = cand.modes;
-      }
-      if (ok_a > 0.0 && fail_a == 0.0) break;  // the mode share itself met it
-      // Done when the bracket's two counts cost within 15% of each other: the allowance is a
-      // poor measure of closeness, the curves being flat in places (the hammock's one domain:
-      // allowances 1.4× apart gave 19 modes, failing, and 35).
-      if (ok_a > 0.0 && (count_cost(ok_modes) <= 1.15 * count_cost(fail_modes) || fail_a < 1.02 * ok_a)) break;
-      double next;
-      const double slope_guess = 0.5;
-      if (ok_a > 0.0) {
-        const double p = std::clamp(std::log(fail_e / ok_e) / std::log(fail_a / ok_a), 0.1, 2.0);
-        next = ok_a * std::pow(mode_budget / ok_e, 1.0 / p);
-        // Safeguard: well inside the bracket, so it shrinks every run.
-        const double lo = ok_a * std::pow(fail_a / ok_a, 0.2), hi = ok_a * std::pow(fail_a / ok_a, 0.8);
-        next = std::clamp(next, lo, hi);
-      } else {
-        const double p = prev_fail_a > 0.0 && prev_fail_e > fail_e
-                             ? std::clamp(std::log(prev_fail_e / fail_e) / std::log(prev_fail_a / fail_a), 0.1, 2.0)
-                             : slope_guess;
-        // Aim a little under the share (0.9 of it) so the next run is likelier to meet it.
-        next = std::clamp(fail_a * std::pow(0.9 * mode_budget / fail_e, 1.0 / p), fail_a / 64.0, fail_a / 1.5);
-      }
-      if (counts_for(next) == cand.modes) {
-        // The curves give the same counts: no run would tell anything new.
-        if (ok_a > 0.0) break;
-        next = fail_a / 4.0;
-      }
-      a = next;
-    }
-    // The same count in every domain, by bisection: the truncation curves measure each domain's
-    // own deformation, not what it moves beyond it (a root's bending swings the whole limb), and
-    // on armadillo_101k's 11 domains every allowance above failed. Whichever of the two costs
-    // less wins.
-    if (D > 1) {
-      auto cost = [](const std::vector<int>& m) {
+  const BudgetReport report0 = report;
+  for (double share : shares) {
+    const double mode_budget = share * budget.error;
+    report = report0;
+    BudgetReport chosen = c;
+    double chosen_error = top.error;
+    if (top.error <= mode_budget) {
+      std::vector<const MatX*> U;
+      for (const BasisData* b : full_bases) U.push_back(&b->U);
+      const auto curves = truncation_curves(top.q, U);
+      const double n_samples = static_cast<double>(ctx.protocol.steps) * mesh.vertex_count();
+      auto counts_for = [&](double allowance) {
+        const double a = allowance * ctx.protocol.diagonal;
+        return cheapest_modes(curves, a * a * n_samples);
+      };
+      // The allowance: the largest a whose counts meet the mode share, found by simulating. The
+      // simulated error rises with a but lies well above it (a domain's missing deformation moves
+      // everything beyond it: ×4–60 on the hammock and armadillo_101k), roughly as a power of a
+      // (≈ a^0.5 on both), so a bracketed secant on log error against log a finds it in 3–5 runs
+      // where halving from the mode share took up to 8 (its last, finest runs the dearest).
+      // Runs start at the mode share.
+      double fail_a = 0.0, ok_a = 0.0, fail_e = 0.0, ok_e = 0.0, prev_fail_a = 0.0, prev_fail_e = 0.0;
+      double a = mode_budget;
+      std::vector<int> ok_modes, fail_modes;
+      auto count_cost = [](const std::vector<int>& m) {
         double x = 0;
         for (int r : m) x += (r + 6.0) * (r + 6.0);
         return x;
       };
-      int lo = 0, hi = R, step = 0;
-      std::vector<int> best_uniform = cap;
-      double best_uniform_error = top.error;
-      // The bracket from the runs above, by the monotonicity the bisection assumes anyway: an
-      // equal count at least a met candidate's largest meets too, one at most a failed
-      // candidate's smallest fails too (on the hammock at 1e-2: (12, 22) instead of (0, 40),
-      // two runs fewer). `hi` so inferred is run before it is taken.
-      for (const auto& [key, run] : runs) {
-        if (key.second != c.newton_iterations || key.first.empty()) continue;
-        const auto [mn, mx] = std::minmax_element(key.first.begin(), key.first.end());
-        if (run.error <= mode_budget) hi = std::min(hi, *mx);
-        else lo = std::max(lo, *mn);
-      }
-      if (lo >= hi) lo = 0, hi = R;  // inconsistent (not monotone after all): the full bracket
-      bool hi_run = hi == R;
-      while (hi - lo > 1) {
-        const int mid = (lo + hi) / 2;
+      for (int k = 0; k < kMaxAllowanceRuns; ++k) {
         BudgetReport cand = c;
-        for (int d = 0; d < D; ++d) cand.modes[d] = std::min(mid, cap[d]);
-        ctx.progress("uniform " + std::to_string(mid) + " modes", std::min(0.8, 0.6 + 0.03 * step++));
+        cand.modes = counts_for(a);
+        ctx.progress("modes for allowance " + std::to_string(a), 0.3 + 0.04 * k);
         const Run r = evaluate(cand, false, false, nullptr);
-        if (r.error <= mode_budget) hi = mid, best_uniform = cand.modes, best_uniform_error = r.error, hi_run = true;
-        else lo = mid;
+        if (r.error <= mode_budget) {
+          if (ok_a == 0.0 || a > ok_a) chosen = cand, chosen_error = r.error, ok_a = a, ok_e = r.error, ok_modes = cand.modes;
+        } else {
+          prev_fail_a = fail_a, prev_fail_e = fail_e;
+          fail_a = a, fail_e = std::isfinite(r.error) ? r.error : 1.0, fail_modes = cand.modes;
+        }
+        if (ok_a > 0.0 && fail_a == 0.0) break;  // the mode share itself met it
+        // Done when the bracket's two counts cost within 15% of each other: the allowance is a
+        // poor measure of closeness, the curves being flat in places (the hammock's one domain:
+        // allowances 1.4× apart gave 19 modes, failing, and 35).
+        if (ok_a > 0.0 && (count_cost(ok_modes) <= 1.15 * count_cost(fail_modes) || fail_a < 1.02 * ok_a)) break;
+        double next;
+        const double slope_guess = 0.5;
+        if (ok_a > 0.0) {
+          const double p = std::clamp(std::log(fail_e / ok_e) / std::log(fail_a / ok_a), 0.1, 2.0);
+          next = ok_a * std::pow(mode_budget / ok_e, 1.0 / p);
+          // Safeguard: well inside the bracket, so it shrinks every run.
+          const double lo = ok_a * std::pow(fail_a / ok_a, 0.2), hi = ok_a * std::pow(fail_a / ok_a, 0.8);
+          next = std::clamp(next, lo, hi);
+        } else {
+          const double p = prev_fail_a > 0.0 && prev_fail_e > fail_e
+                               ? std::clamp(std::log(prev_fail_e / fail_e) / std::log(prev_fail_a / fail_a), 0.1, 2.0)
+                               : slope_guess;
+          // Aim a little under the share (0.9 of it) so the next run is likelier to meet it.
+          next = std::clamp(fail_a * std::pow(0.9 * mode_budget / fail_e, 1.0 / p), fail_a / 64.0, fail_a / 1.5);
+        }
+        if (counts_for(next) == cand.modes) {
+          // The curves give the same counts: no run would tell anything new.
+          if (ok_a > 0.0) break;
+          next = fail_a / 4.0;
+        }
+        a = next;
       }
-      if (!hi_run) {
-        BudgetReport cand = c;
-        for (int d = 0; d < D; ++d) cand.modes[d] = std::min(hi, cap[d]);
-        const Run r = evaluate(cand, false, false, nullptr);
-        if (r.error <= mode_budget) best_uniform = cand.modes, best_uniform_error = r.error;
+      // The same count in every domain, by bisection: the truncation curves measure each domain's
+      // own deformation, not what it moves beyond it (a root's bending swings the whole limb), and
+      // on armadillo_101k's 11 domains every allowance above failed. Whichever of the two costs
+      // less wins.
+      if (D > 1) {
+        auto cost = [](const std::vector<int>& m) {
+          double x = 0;
+          for (int r : m) x += (r + 6.0) * (r + 6.0);
+          return x;
+        };
+        int lo = 0, hi = R, step = 0;
+        std::vector<int> best_uniform = cap;
+        double best_uniform_error = top.error;
+        // The bracket from the runs above, by the monotonicity the bisection assumes anyway: an
+        // equal count at least a met candidate's largest meets too, one at most a failed
+        // candidate's smallest fails too (on the hammock at 1e-2: (12, 22) instead of (0, 40),
+        // two runs fewer). `hi` so inferred is run before it is taken.
+        for (const auto& [key, run] : runs) {
+          if (key.second != c.newton_iterations || key.first.empty()) continue;
+          const auto [mn, mx] = std::minmax_element(key.first.begin(), key.first.end());
+          if (run.error <= mode_budget) hi = std::min(hi, *mx);
+          else lo = std::max(lo, *mn);
+        }
+        if (lo >= hi) lo = 0, hi = R;  // inconsistent (not monotone after all): the full bracket
+        bool hi_run = hi == R;
+        while (hi - lo > 1) {
+          const int mid = (lo + hi) / 2;
+          BudgetReport cand = c;
+          for (int d = 0; d < D; ++d) cand.modes[d] = std::min(mid, cap[d]);
+          ctx.progress("uniform " + std::to_string(mid) + " modes", std::min(0.8, 0.6 + 0.03 * step++));
+          const Run r = evaluate(cand, false, false, nullptr);
+          if (r.error <= mode_budget) hi = mid, best_uniform = cand.modes, best_uniform_error = r.error, hi_run = true;
+          else lo = mid;
+        }
+        if (!hi_run) {
+          BudgetReport cand = c;
+          for (int d = 0; d < D; ++d) cand.modes[d] = std::min(hi, cap[d]);
+          const Run r = evaluate(cand, false, false, nullptr);
+          if (r.error <= mode_budget) best_uniform = cand.modes, best_uniform_error = r.error;
+        }
+        if (cost(best_uniform) < cost(chosen.modes)) chosen.modes = best_uniform, chosen_error = best_uniform_error;
       }
-      if (cost(best_uniform) < cost(chosen.modes)) chosen.modes = best_uniform, chosen_error = best_uniform_error;
     }
-  }
-  report.modes = chosen.modes;
-  report.newton_iterations = chosen.newton_iterations;
-  report.exact_error = report.predicted_error = chosen_error;
+    report.modes = chosen.modes;
+    report.newton_iterations = chosen.newton_iterations;
+    report.exact_error = report.predicted_error = chosen_error;
 
-  // Cubature for the chosen counts: the scene's tolerance, then a third and a ninth of it.
-  if (cubature) {
-    double tol = base.cubature.tolerance;
-    for (int k = 0; k < 3; ++k) {
-      BudgetReport cand = report;
-      cand.cubature_tolerance = tol;
-      ctx.progress("cubature at tolerance " + std::to_string(tol), 0.8 + 0.06 * k);
-      std::unique_ptr<World> kept;
-      const Run r = evaluate(cand, true, false, &kept);
-      if (std::isfinite(r.error)) {
-        report.cubature_tolerance = tol;
-        report.predicted_error = r.error;
-        report.predicted_ms = r.ms;
-        // Hand the trained rules to the body's own build (the bake folder has them too).
-        const BakeFiles f = kept->bake_files(0);
-        const auto* m = kept->registry().try_get<SubspaceModel>(kept->entity(0));
-        std::uint64_t ckey = 0;
-        if (m && m->cubature && !f.cubature.empty() && key_from_name(f.cubature, ckey))
-          bakes[f.cubature] = cubature_cache_bytes(ckey, *m->cubature);
-        if (r.error <= budget.error) break;
+    // Cubature for the chosen counts: the scene's tolerance, then a third and a ninth of it.
+    if (cubature) {
+      double tol = base.cubature.tolerance;
+      for (int k = 0; k < 3; ++k) {
+        BudgetReport cand = report;
+        cand.cubature_tolerance = tol;
+        ctx.progress("cubature at tolerance " + std::to_string(tol), 0.8 + 0.06 * k);
+        std::unique_ptr<World> kept;
+        const Run r = evaluate(cand, true, false, &kept);
+        if (std::isfinite(r.error)) {
+          report.cubature_tolerance = tol;
+          report.predicted_error = r.error;
+          report.predicted_ms = r.ms;
+          // Hand the trained rules to the body's own build (the bake folder has them too).
+          const BakeFiles f = kept->bake_files(0);
+          const auto* m = kept->registry().try_get<SubspaceModel>(kept->entity(0));
+          std::uint64_t ckey = 0;
+          if (m && m->cubature && !f.cubature.empty() && key_from_name(f.cubature, ckey))
+            bakes[f.cubature] = cubature_cache_bytes(ckey, *m->cubature);
+          if (r.error <= budget.error) break;
+        }
+        if (tol <= 0.0) break;
+        tol /= 3.0;
       }
-      if (tol <= 0.0) break;
-      tol /= 3.0;
+    } else {
+      // Time the chosen model (the search's runs timed other candidates).
+      const Run r = evaluate(report, false, false, nullptr);
+      report.predicted_ms = r.ms;
+      if (std::isfinite(r.error)) report.predicted_error = r.error;
     }
-  } else {
-    // Time the chosen model (the search's runs timed other candidates).
-    const Run r = evaluate(report, false, false, nullptr);
-    report.predicted_ms = r.ms;
-    if (std::isfinite(r.error)) report.predicted_error = r.error;
+    report.met = report.predicted_error <= budget.error;
+    if (report.met) break;
   }
-  report.met = report.predicted_error <= budget.error;
   report.simulations = simulations;
   hand_over_bases(report, bakes);
   return report;
