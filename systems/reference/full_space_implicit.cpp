@@ -36,14 +36,6 @@ namespace {
 
 bool all_finite(const VecX& v) { return v.allFinite(); }
 
-// out += s K v, column by column: Eigen's sparse × dense product evaluates into a temporary.
-void add_sparse_product(const SparseMat& K, const VecX& v, double s, VecX& out) {
-  for (int j = 0; j < K.outerSize(); ++j) {
-    const double vj = s * v[j];
-    for (SparseMat::InnerIterator it(K, j); it; ++it) out[it.index()] += it.value() * vj;
-  }
-}
-
 // vᵀ K v without a temporary.
 double sparse_quadratic(const SparseMat& K, const VecX& v) {
   double q = 0.0;
@@ -86,9 +78,18 @@ double incremental_potential(const FemModel& fem, const VecX& x, const VecX& y, 
   return phi + contact_potential(contacts, x, h);
 }
 
-// A = M + hD + h²K (D = αM + βK₀), pinned rows and columns replaced by identity; factorized.
+
+}  // namespace
+
+void add_sparse_product(const SparseMat& K, const VecX& v, double s, VecX& out) {
+  for (int j = 0; j < K.outerSize(); ++j) {
+    const double vj = s * v[j];
+    for (SparseMat::InnerIterator it(K, j); it; ++it) out[it.index()] += it.value() * vj;
+  }
+}
+
 bool build_and_factorize(const FemModel& fem, const Pins& pins, double h, FullSpaceWorkspace& ws,
-                         const std::vector<VertexContact>* contacts, const VecX& x) {
+                         const std::vector<VertexContact>* contacts) {
   const double alpha = fem.damping.alpha, beta = fem.damping.beta;
   const int n = static_cast<int>(fem.vertex_mass.size());
   double* a = ws.A.valuePtr();
@@ -117,8 +118,6 @@ bool build_and_factorize(const FemModel& fem, const Pins& pins, double h, FullSp
     for (int c = 0; c < 3; ++c) a[ws.diagonal[3 * v + c]] = 1.0;
   return ws.solver.factorize(ws.A);
 }
-
-}  // namespace
 
 StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_ext,
                            const WorldSettings& settings, double h, FullSpaceState& state,
@@ -195,12 +194,12 @@ StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_
       break;
     }
 
-    bool factored = build_and_factorize(fem, pins, h, ws, contacts, x);
+    bool factored = build_and_factorize(fem, pins, h, ws, contacts);
     if (!factored && !project) {
       // Indefinite: redo this iteration with the projected stiffness (same x, same g).
       project = true;
       compute_forces_and_stiffness(*fem.assembly, x, ws.force, ws.K, true);
-      factored = build_and_factorize(fem, pins, h, ws, contacts, x);
+      factored = build_and_factorize(fem, pins, h, ws, contacts);
     }
     if (!factored) {
       status.set(StepFlag::FactorizationFailed);

@@ -25,6 +25,14 @@ namespace quilt {
 /// Prepares the workspace (pattern copies, pinned and diagonal indices) for one body.
 void init_full_space_workspace(const FemModel& fem, const Pins& pins, FullSpaceWorkspace& ws);
 
+/// out += s K v, column by column (Eigen's sparse × dense product evaluates into a temporary).
+void add_sparse_product(const SparseMat& K, const VecX& v, double s, VecX& out);
+
+/// ws.A = M + hD + h²·ws.K (D = αM + β·ws.K_damping), plus the contacts' terms, pinned rows and
+/// columns replaced by identity; factorized. False if not positive definite.
+bool build_and_factorize(const FemModel& fem, const Pins& pins, double h, FullSpaceWorkspace& ws,
+                         const std::vector<VertexContact>* contacts = nullptr);
+
 /// One backward Euler step of one body in place. On failure the state is left unchanged.
 /// `contacts` add their penalty terms to Φ: h²·½kₙ(d₀ − n·(x'−x₀))² for the normal spring (on
 /// the surface linearized at the step start, for the contacts contact_detection found active:

@@ -26,11 +26,10 @@
 //
 // Pinned dofs carry no error (their rows are identity, their defect zero).
 #pragma once
-#include <memory>
 
 #include "quilt/components/fem_model.hpp"
+#include "quilt/components/full_space_workspace.hpp"
 #include "quilt/components/pins.hpp"
-#include "quilt/engine/linalg/sparse_cholesky.hpp"
 #include "quilt/engine/math/types.hpp"
 
 namespace quilt {
@@ -45,9 +44,8 @@ class LinearizedErrorEstimate {
   /// had. False once a factorization failed or a value went non-finite (then `error()` is +inf).
   bool observe(const VecX& x, const VecX& f_ext);
 
-  /// Σ_t ‖e_t‖² (all vertices, m²) so far, and the number of steps observed.
+  /// Σ_t ‖e_t‖² over the steps observed (all vertices, m²).
   double sum_squared_error() const { return sum2_; }
-  int steps() const { return steps_; }
   /// The current estimated error e_t (3n).
   const VecX& error() const { return e_; }
 
@@ -58,12 +56,9 @@ class LinearizedErrorEstimate {
   const FemModel& fem_;
   const Pins& pins_;
   double h_;
-  SparseMat K_, K_damping_, A_;
-  std::vector<int> diagonal_, pinned_values_;
-  SparseCholesky solver_;
-  VecX x_prev_, delta_prev_, e_, eps_, force_, rhs_, scratch_, rhs_scratch_;
+  FullSpaceWorkspace ws_;  ///< K, K_damping, A and its factorization, as full space keeps them
+  VecX x_prev_, delta_prev_, e_, eps_, rhs_;
   double sum2_ = 0.0;
-  int steps_ = 0;
   bool failed_ = false;
 };
 

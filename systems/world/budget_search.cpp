@@ -72,10 +72,9 @@ struct Run {
 struct Protocol {
   int steps = 0;
   double dt = 0.0, diagonal = 1.0;
-  VecX mass;
   std::vector<Mat3X> accel;      ///< per force change: 3 × n, m/s²
   std::vector<Mat3X> reference;  ///< full-space positions after each step (run or estimated)
-  FemModel fem;                  ///< the full-space body, for the linearised estimate
+  FemModel fem;                  ///< the full-space body: its masses load it, the estimate linearises it
   Pins pins;
   Vec3 gravity = Vec3::Zero();
   /// With an estimated reference: the run it corrected (max_modes, three Newton iterations,
@@ -90,7 +89,7 @@ struct Protocol {
 VecX protocol_force(const Protocol& p, int step) {
   const Mat3X& acc = p.accel[static_cast<std::size_t>(step / kStepsPerForce)];
   VecX f(3 * acc.cols());
-  for (Eigen::Index v = 0; v < acc.cols(); ++v) f.segment<3>(3 * v) = p.mass[v] * (acc.col(v) + p.gravity);
+  for (Eigen::Index v = 0; v < acc.cols(); ++v) f.segment<3>(3 * v) = p.fem.vertex_mass[v] * (acc.col(v) + p.gravity);
   return f;
 }
 
@@ -136,8 +135,8 @@ Run run_protocol(World& world, const Protocol& p, bool record_q, bool compare, s
     if (s % kStepsPerForce == 0) {
       world.clear_forces(0);
       const Mat3X& acc = p.accel[static_cast<std::size_t>(s / kStepsPerForce)];
-      for (int v = 0; v < static_cast<int>(p.mass.size()); ++v)
-        (void)world.apply_vertex_force(0, v, p.mass[v] * acc.col(v), kStepsPerForce * p.dt);
+      for (int v = 0; v < static_cast<int>(p.fem.vertex_mass.size()); ++v)
+        (void)world.apply_vertex_force(0, v, p.fem.vertex_mass[v] * acc.col(v), kStepsPerForce * p.dt);
     }
     const auto t0 = Clock::now();
     const StepStatus st = world.step();
@@ -317,7 +316,7 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
   const PartitionData& part = *freg.get<Partition>(fe).data;
   const TetMesh& mesh = freg.get<TetMesh>(fe);
   const int D = part.domain_count();
-  if (fmodel.vertex_mass.size() != ctx.protocol.mass.size())
+  if (fmodel.vertex_mass.size() != ctx.protocol.fem.vertex_mass.size())
     return Error{"", 0, "", "the budget search needs a body whose domains cover its own vertices"};
   std::vector<const BasisData*> full_bases;
   for (Entity de : fmodel.domains) full_bases.push_back(freg.get<Basis>(de).data.get());
@@ -757,7 +756,6 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
     p.fem = fw.registry().get<FemModel>(fw.entity(0));
     p.pins = fw.registry().get<Pins>(fw.entity(0));
     p.gravity = scene.settings.gravity;
-    p.mass = p.fem.vertex_mass;
     p.accel = protocol_loads(mesh.rest_positions, p.steps, desc.cubature.seed);
     p.diagonal = (mesh.rest_positions.rowwise().maxCoeff() - mesh.rest_positions.rowwise().minCoeff()).norm();
     const auto t0 = Clock::now();
