@@ -44,6 +44,15 @@ struct CouplingTerms {
   VecX rule_ru;
   std::vector<int> rule_ru_offset;
   Eigen::Matrix<double, 3, Eigen::Dynamic> lever;
+  /// Uniform rules: the rule's weighted element stiffness summed per vertex pair (a, b), b's
+  /// owner at or after a's, before it is projected, so each (row vertex, column owner) is
+  /// projected once per step, not once per element touching it. Built with rule_vertices:
+  /// pair_rows lists the rule vertices by owner slot; pairs [pair_begin[i·(S+1) + t],
+  /// pair_begin[i·(S+1) + t + 1]) are row i's with column owner slot t (S owners); pair_col is
+  /// each pair's column vertex; element_pairs holds each rule element's 16 pair indices
+  /// (4a + b; −1 where b's owner precedes a's); pair_stiffness 9 values per pair.
+  std::vector<int> pair_rows, pair_begin, pair_col, element_pairs;
+  VecX pair_stiffness;
   /// A group with a full-space owner: H between full-space dofs as values on vertex_stiffness's
   /// pattern (the dense `stiffness` block there is left zero: it would be the domain's (3n)²),
   /// with each entry's row and column in the unified system (−1: not between two free

@@ -7,6 +7,7 @@
 #pragma once
 #include <algorithm>
 #include <map>
+#include <set>
 #include <string>
 
 #include <cstdio>
@@ -31,24 +32,35 @@ inline constexpr double kElementStiffnessMacs = 756;
 
 inline double design_bound(double r) { return 2.0 * 12 * 12 * r + 2.0 * 12 * r * r; }
 
-// One uniform interface element (uniform_group_stiffness_fixed), slots of its four vertices:
-// per owner pair (u ≤ w) it touches, 9r per vertex pair for K G_e's q columns, one rank-3n_u
-// update of the r × r block, and the rigid rows and columns.
-inline double uniform_element_macs(const CouplingGroup& grp, const SubspaceModel& m, const std::array<int, 4>& tet) {
+// One uniform interface rule (uniform_group_stiffness_fixed): per element its stiffness and
+// force rows; then per vertex pair (a, b), b's owner at or after a's, summed over the rule's
+// elements first, 9r for K G's q columns (and the rigid columns' 3 × 3 sums); and per (row
+// vertex, column owner) one rank-3 share of the r × r block and the rigid rows and columns.
+inline double uniform_rule_macs(const CouplingGroup& grp, const SubspaceModel& m, const std::vector<int>& elements) {
   auto r_of = [&](int slot) { return double(m.modes[grp.owners[slot]]); };
   auto free_of = [&](int slot) { return m.size[grp.owners[slot]] > m.modes[grp.owners[slot]]; };
-  std::map<int, int> count;  // slot → the element's vertices in it
-  for (int v : tet) ++count[grp.vertex_slot[v]];
-  double macs = kElementStiffnessMacs;
-  for (int v : tet) macs += 3 * r_of(grp.vertex_slot[v]);  // force rows
-  for (auto u = count.begin(); u != count.end(); ++u)
-    for (auto w = u; w != count.end(); ++w) {
-      const double ru = r_of(u->first), rw = r_of(w->first), nu = u->second, nw = w->second;
-      macs += nu * nw * (9 * rw + (free_of(w->first) ? 36 : 0));  // K G_e rows
-      macs += 3 * nu * ru * rw;                                      // q × q block
-      if (free_of(w->first)) macs += nu * 18 * ru;                   // q × (v, ω)
-      if (free_of(u->first)) macs += nu * (12 * rw + (free_of(w->first) ? 108 : 0));
+  std::set<std::pair<int, int>> pairs, row_owner;
+  double macs = 0;
+  for (int e : elements) {
+    const auto& tet = grp.assembly->tets[e];
+    macs += kElementStiffnessMacs;
+    for (int a : tet) {
+      macs += 3 * r_of(grp.vertex_slot[a]);  // force rows
+      for (int b : tet)
+        if (grp.vertex_slot[b] >= grp.vertex_slot[a]) pairs.insert({a, b}), row_owner.insert({a, grp.vertex_slot[b]});
     }
+  }
+  for (const auto& [a, b] : pairs) {
+    const int w = grp.vertex_slot[b];
+    macs += 9 * r_of(w) + (free_of(w) ? 36 : 0);
+  }
+  for (const auto& [a, w] : row_owner) {
+    const int u = grp.vertex_slot[a];
+    const double ru = r_of(u), rw = r_of(w);
+    macs += 3 * ru * rw;                     // q × q block
+    if (free_of(w)) macs += 18 * ru;         // q × (v, ω)
+    if (free_of(u)) macs += 12 * rw + (free_of(w) ? 108 : 0);
+  }
   return macs;
 }
 
@@ -86,11 +98,9 @@ inline std::map<std::string, StageWork> stage_work(const SubspaceModel& m) {
     const bool uniform = ruled && cub->group[g].component_weights.empty();
     const std::vector<int>* list = ruled ? &cub->group[g].elements : nullptr;
     const int n = list ? static_cast<int>(list->size()) : static_cast<int>(grp.assembly->tets.size());
+    if (uniform) cpl.flops += 2.0 * detail::uniform_rule_macs(grp, m, *list);
     for (int j = 0; j < n; ++j) {
-      const int e = list ? (*list)[j] : j;
-      if (uniform) {
-        cpl.flops += 2.0 * detail::uniform_element_macs(grp, m, grp.assembly->tets[e]);
-      } else {
+      if (!uniform) {
         const double dim = grp.dimension;  // dense 12 × dim G_e
         cpl.flops += 2.0 * (detail::kElementStiffnessMacs + 144.0 * dim + 12.0 * dim * dim);
       }

@@ -1,5 +1,6 @@
 #include "systems/step/cubature_evaluation.hpp"
 
+#include <algorithm>
 
 #include "quilt/engine/math/symmetrize.hpp"
 #include "quilt/engine/fem/tet_kernel.hpp"
@@ -188,8 +189,60 @@ void finish_group_stiffness(const CouplingGroup& grp, const std::vector<DomainRe
   }
 }
 
-// The uniform rule at a fixed r shared by every owner: the same products as the dynamic
-// version, per owner-pair block in fixed-size scratch, written into c.stiffness once per group.
+// The vertex pairs of a uniform rule (CouplingTerms::pair_rows ...): every (a, b) of a rule
+// element with b's owner slot at or after a's, rows by (owner slot, vertex), columns by (owner
+// slot, vertex). Once per rule. On armadillo_101k's 11 × 20 rules the 1,410 coupling elements
+// give 4,481 (row vertex, column owner) projections where per-element projection made 9,600.
+void build_rule_pairs(const CouplingGroup& grp, const ElementRule& rule, CouplingTerms& c) {
+  const FemAssembly& fem = *grp.assembly;
+  const int owners = static_cast<int>(grp.owners.size());
+  auto key = [&](int v) { return std::pair<int, int>(grp.vertex_slot[v], v); };
+  std::vector<std::pair<std::pair<int, int>, std::pair<int, int>>> pairs;  // (row key, column key)
+  pairs.reserve(16 * rule.elements.size());
+  for (int e : rule.elements)
+    for (int a : fem.tets[e])
+      for (int b : fem.tets[e])
+        if (grp.vertex_slot[b] >= grp.vertex_slot[a]) pairs.push_back({key(a), key(b)});
+  std::sort(pairs.begin(), pairs.end());
+  pairs.erase(std::unique(pairs.begin(), pairs.end()), pairs.end());
+  c.pair_rows.clear();
+  c.pair_col.resize(pairs.size());
+  c.pair_begin.clear();
+  for (std::size_t p = 0; p < pairs.size(); ++p) {
+    const int v = pairs[p].first.second;
+    if (c.pair_rows.empty() || c.pair_rows.back() != v) {
+      c.pair_rows.push_back(v);
+      c.pair_begin.resize(c.pair_rows.size() * (owners + 1), static_cast<int>(p));
+    }
+    c.pair_col[p] = pairs[p].second.second;
+    // Column slots up to and including this pair's end here: later pairs of the row move them on.
+    const std::size_t row = c.pair_rows.size() - 1;
+    for (int t = pairs[p].second.first + 1; t <= owners; ++t) c.pair_begin[row * (owners + 1) + t] = static_cast<int>(p + 1);
+  }
+  c.element_pairs.assign(16 * rule.elements.size(), -1);
+  for (std::size_t j = 0; j < rule.elements.size(); ++j) {
+    const auto& tet = fem.tets[rule.elements[j]];
+    for (int a = 0; a < 4; ++a)
+      for (int b = 0; b < 4; ++b) {
+        if (grp.vertex_slot[tet[b]] < grp.vertex_slot[tet[a]]) continue;
+        const auto it = std::lower_bound(pairs.begin(), pairs.end(), std::make_pair(key(tet[a]), key(tet[b])));
+        c.element_pairs[16 * j + 4 * a + b] = static_cast<int>(it - pairs.begin());
+      }
+  }
+  c.pair_stiffness.setZero(static_cast<Eigen::Index>(9 * pairs.size()));
+}
+
+// Each rule element's weighted stiffness into its vertex pairs (pair_stiffness zeroed first).
+void add_pair_stiffness(const CouplingTerms& c, std::size_t j, double w, const Mat12& K, VecX& pair_stiffness) {
+  for (int a = 0; a < 4; ++a)
+    for (int b = 0; b < 4; ++b) {
+      const int p = c.element_pairs[16 * j + 4 * a + b];
+      if (p >= 0) Eigen::Map<Mat3>(pair_stiffness.data() + 9 * p) += w * K.block<3, 3>(3 * a, 3 * b);
+    }
+}
+
+// The uniform rule at a fixed r shared by every owner: the same sums as the dynamic version,
+// per owner-pair block in fixed-size scratch, written into c.stiffness once per group.
 template <int R>
 void uniform_group_stiffness_fixed(const CouplingGroup& grp, const std::vector<DomainRef>& domains,
                                    const ElementRule& rule, unsigned flags, bool geometric, CouplingTerms& c) {
@@ -220,10 +273,10 @@ void uniform_group_stiffness_fixed(const CouplingGroup& grp, const std::vector<D
     }
   }
   const FemAssembly& fem = *grp.assembly;
+  c.pair_stiffness.setZero();
   // (R U)ᵀ of the rule's vertices, laid out RP × 3 (rows R..RP zero) by evaluate_uniform_group_rule.
   auto rt = [&](int v) { return Eigen::Map<const MatR3>(c.rule_ru.data() + c.rule_ru_offset[v]); };
-  // One owner's vertices of an element stacked: r × 3n, n ≤ 3 for a straddling element (4 kept
-  // for safety).
+  // Up to four row vertices of one owner stacked: r × 12.
   Eigen::Matrix<double, RP, 12> RTs = Eigen::Matrix<double, RP, 12>::Zero(), KGs = RTs;  // rows R..RP stay zero
   for (std::size_t j = 0; j < rule.elements.size(); ++j) {
     const int e = rule.elements[j];
@@ -244,68 +297,68 @@ void uniform_group_stiffness_fixed(const CouplingGroup& grp, const std::vector<D
       }
       if (geometric) c.vertex_force.segment<3>(3 * v) += fa;
     }
-    // The element's owners (ascending) and its vertices in each: the blocks of owner pairs
-    // it does not touch get nothing, and each pair's q × q block takes one rank-3n update
-    // (n: the element's vertices in the row owner) instead of n rank-3 updates.
-    int present = 0, slot_of[4], count[4] = {0, 0, 0, 0}, vertex_at[4][4];
-    for (int a = 0; a < 4; ++a) {
-      const int sa = grp.vertex_slot[tet[a]];
-      int u = 0;
-      while (u < present && slot_of[u] < sa) ++u;
-      if (u == present || slot_of[u] != sa) {
-        for (int k = present; k > u; --k) {
-          slot_of[k] = slot_of[k - 1], count[k] = count[k - 1];
-          for (int m = 0; m < count[k]; ++m) vertex_at[k][m] = vertex_at[k - 1][m];
-        }
-        slot_of[u] = sa, count[u] = 0, ++present;
-      }
-      vertex_at[u][count[u]++] = a;
+    add_pair_stiffness(c, j, w_e, res.stiffness, c.pair_stiffness);
+  }
+  // Each (row vertex a, column owner t) once: its rows of K G_e over t's vertices, then
+  // G_aᵀ(K G_e). Up to four row vertices of one owner are stacked so the q × q block takes one
+  // rank-12 update (n_rows · 3 r² multiply-adds in all) instead of four rank-3 ones.
+  const int* begin = c.pair_begin.data();
+  const int stride = owners + 1;
+  const int rows = static_cast<int>(c.pair_rows.size());
+  auto flush = [&](Block& B, int m) {
+    switch (m) {  // not GEMM (see domain_rule_fixed)
+      case 1: B.qq.noalias() += RTs.template leftCols<3>().lazyProduct(KGs.template leftCols<3>().transpose()); break;
+      case 2: B.qq.noalias() += RTs.template leftCols<6>().lazyProduct(KGs.template leftCols<6>().transpose()); break;
+      case 3: B.qq.noalias() += RTs.template leftCols<9>().lazyProduct(KGs.template leftCols<9>().transpose()); break;
+      case 4: B.qq.noalias() += RTs.lazyProduct(KGs.transpose()); break;
+      default: break;
     }
-    for (int u = 0; u < present; ++u) {
-      const int su = slot_of[u], nu = count[u];
-      for (int m = 0; m < nu; ++m) RTs.template middleCols<3>(3 * m) = rt(tet[vertex_at[u][m]]);
-      for (int w = u; w < present; ++w) {
-        const int tw = slot_of[w];
-        Block& B = H[su][tw];
-        for (int m = 0; m < nu; ++m) {
-          const int a = vertex_at[u][m], va = tet[a];
-          auto KGq = KGs.template middleCols<3>(3 * m);  // (rows of K G_e for a, q columns of tw)ᵀ
-          KGq.setZero();
-          Mat3 KGv = Mat3::Zero(), KGw = Mat3::Zero();
-          for (int k = 0; k < count[w]; ++k) {
-            const int vb = tet[vertex_at[w][k]];
-            const Mat3 Kab = w_e * res.stiffness.block<3, 3>(3 * a, 3 * vertex_at[w][k]);
-            KGq.noalias() += rt(vb).lazyProduct(Kab.transpose());
-            if (free_owner[tw]) {
-              KGv += Kab;
-              KGw.noalias() -= Kab * skew(c.lever.col(vb));
-            }
-          }
-          const auto RTa = rt(va);
-          const Mat3 La = skew(c.lever.col(va));
+  };
+  for (int row0 = 0; row0 < rows;) {
+    const int su = grp.vertex_slot[c.pair_rows[row0]];
+    int row1 = row0;
+    while (row1 < rows && grp.vertex_slot[c.pair_rows[row1]] == su) ++row1;
+    for (int tw = su; tw < owners; ++tw) {
+      Block& B = H[su][tw];
+      int m = 0;
+      for (int i = row0; i < row1; ++i) {
+        const int p0 = begin[i * stride + tw], p1 = begin[i * stride + tw + 1];
+        if (p0 == p1) continue;
+        const int va = c.pair_rows[i];
+        auto KGq = KGs.template middleCols<3>(3 * m);  // (rows of K G_e for a, q columns of tw)ᵀ
+        KGq.setZero();
+        Mat3 KGv = Mat3::Zero(), KGw = Mat3::Zero();
+        for (int p = p0; p < p1; ++p) {
+          const int vb = c.pair_col[p];
+          const Eigen::Map<const Mat3> Kab(c.pair_stiffness.data() + 9 * p);
+          KGq.noalias() += rt(vb).lazyProduct(Kab.transpose());
           if (free_owner[tw]) {
-            B.qv.noalias() += RTa.lazyProduct(KGv);
-            B.qw.noalias() += RTa.lazyProduct(KGw);
-          }
-          if (free_owner[su]) {
-            B.vq_t += KGq;
-            B.wq_t.noalias() += KGq.lazyProduct(La.transpose());
-            if (free_owner[tw]) {
-              B.vv += KGv;
-              B.vw += KGw;
-              B.wv.noalias() += La * KGv;
-              B.ww.noalias() += La * KGw;
-            }
+            KGv += Kab;
+            KGw.noalias() -= Kab * skew(c.lever.col(vb));
           }
         }
-        switch (nu) {  // not GEMM (see domain_rule_fixed)
-          case 1: B.qq.noalias() += RTs.template leftCols<3>().lazyProduct(KGs.template leftCols<3>().transpose()); break;
-          case 2: B.qq.noalias() += RTs.template leftCols<6>().lazyProduct(KGs.template leftCols<6>().transpose()); break;
-          case 3: B.qq.noalias() += RTs.template leftCols<9>().lazyProduct(KGs.template leftCols<9>().transpose()); break;
-          default: B.qq.noalias() += RTs.lazyProduct(KGs.transpose()); break;
+        const auto RTa = rt(va);
+        RTs.template middleCols<3>(3 * m) = RTa;
+        const Mat3 La = skew(c.lever.col(va));
+        if (free_owner[tw]) {
+          B.qv.noalias() += RTa.lazyProduct(KGv);
+          B.qw.noalias() += RTa.lazyProduct(KGw);
         }
+        if (free_owner[su]) {
+          B.vq_t += KGq;
+          B.wq_t.noalias() += KGq.lazyProduct(La.transpose());
+          if (free_owner[tw]) {
+            B.vv += KGv;
+            B.vw += KGw;
+            B.wv.noalias() += La * KGv;
+            B.ww.noalias() += La * KGw;
+          }
+        }
+        if (++m == 4) flush(B, 4), m = 0;
       }
+      flush(B, m);
     }
+    row0 = row1;
   }
   for (int s = 0; s < owners; ++s)
     for (int t = s; t < owners; ++t) {
@@ -333,10 +386,12 @@ RuMap ru_of(const CouplingTerms& c, int v, int r) {
 
 // Uniform weights: G_e is never formed. Vertex a of owner o has the row block
 // G_a = [R_o U_a | I | −[ℓ_a]×] over o's columns only (ℓ_a = R_o x̃_a, none of the rigid part for
-// an anchored owner), so per element K G_e is built from 3 × nq_b pieces per vertex pair and
-// G_eᵀ(K G_e) only for the column blocks of owners at or after a's (the upper blocks; the lower
-// ones are mirrored once per step). About 16k multiply-adds per two-domain element instead of
-// the dense 12 × dim products' 40k (dim = Σ nq ≈ 52).
+// an anchored owner). With one weight per element, Σ_e w_e G_eᵀK_eG_e = Σ_(a,b) G_aᵀ(Σ_e w_e K_e,ab)G_b:
+// the rule's element stiffness is summed per vertex pair first (add_pair_stiffness), then each
+// row vertex a takes K G's rows from its pairs and G_aᵀ(K G) once per column owner at or after
+// its own (the upper blocks; the lower ones are mirrored once per step). The rule's elements
+// share vertices, so this is 4,481 row-vertex × column-owner projections on armadillo_101k's
+// 11 × 20 rules against 9,600 per element (coupling 1.03 → 0.76 ms/step, -march=native).
 void evaluate_uniform_group_rule(const SubspaceModel& model, const std::vector<DomainRef>& domains,
                                  const ElementRule& rule, bool stiffness, bool project, CouplingTerms& c) {
   const CouplingGroup& grp = model.groups[c.group];
@@ -392,6 +447,7 @@ void evaluate_uniform_group_rule(const SubspaceModel& model, const std::vector<D
   }
   thread_local Eigen::Matrix<double, 3, Eigen::Dynamic> KG_buffer;  // one vertex's rows of K G_e
   if (KG_buffer.cols() < dim) KG_buffer.resize(3, dim);
+  if (stiffness) c.pair_stiffness.setZero();
   auto KGa = KG_buffer.leftCols(dim);
   for (std::size_t j = 0; j < rule.elements.size(); ++j) {
     const int e = rule.elements[j];
@@ -413,29 +469,32 @@ void evaluate_uniform_group_rule(const SubspaceModel& model, const std::vector<D
       }
       if (geometric) c.vertex_force.segment<3>(3 * v) += fa;
     }
-    if (!stiffness) continue;
-    for (int a = 0; a < 4; ++a) {
-      const int va = tet[a], slot_a = grp.vertex_slot[va], off_a = grp.owner_offset[slot_a];
+    if (stiffness) add_pair_stiffness(c, j, w, res.stiffness, c.pair_stiffness);
+  }
+  if (stiffness) {
+    const int owners = static_cast<int>(grp.owners.size());
+    for (std::size_t i = 0; i < c.pair_rows.size(); ++i) {
+      const int va = c.pair_rows[i], slot_a = grp.vertex_slot[va], off_a = grp.owner_offset[slot_a];
       const DomainRef& da = domains[grp.owners[slot_a]];
       // Rows of K G_e for vertex a, in the columns of owners at or after a's.
       KGa.rightCols(dim - off_a).setZero();
-      for (int b = 0; b < 4; ++b) {
-        const int vb = tet[b], slot_b = grp.vertex_slot[vb], off_b = grp.owner_offset[slot_b];
-        if (slot_b < slot_a) continue;
-        const DomainRef& db = domains[grp.owners[slot_b]];
-        const Mat3 Kab = w * res.stiffness.block<3, 3>(3 * a, 3 * b);
-        KGa.middleCols(off_b, db.r).noalias() +=
-            Kab.lazyProduct(ru_of(c, vb, db.r).transpose());
-        if (db.nq > db.r) {
-          KGa.middleCols<3>(off_b + db.r) += Kab;
-          KGa.middleCols<3>(off_b + db.r + 3) -= Kab * skew(c.lever.col(vb));
+      for (int t = slot_a; t < owners; ++t) {
+        const DomainRef& db = domains[grp.owners[t]];
+        const int off_b = grp.owner_offset[t];
+        for (int p = c.pair_begin[i * (owners + 1) + t]; p < c.pair_begin[i * (owners + 1) + t + 1]; ++p) {
+          const int vb = c.pair_col[p];
+          const Eigen::Map<const Mat3> Kab(c.pair_stiffness.data() + 9 * p);
+          KGa.middleCols(off_b, db.r).noalias() += Kab.lazyProduct(ru_of(c, vb, db.r).transpose());
+          if (db.nq > db.r) {
+            KGa.middleCols<3>(off_b + db.r) += Kab;
+            KGa.middleCols<3>(off_b + db.r + 3) -= Kab * skew(c.lever.col(vb));
+          }
         }
       }
       // G_aᵀ (K G_e): its r rows (R U_a)ᵀ, then I and [ℓ_a]× for a free owner.
       const int cols = dim - off_a;
       auto H = c.stiffness.block(off_a, off_a, da.nq, cols);
-      H.topRows(da.r).noalias() +=
-          ru_of(c, va, da.r).lazyProduct(KGa.rightCols(cols));
+      H.topRows(da.r).noalias() += ru_of(c, va, da.r).lazyProduct(KGa.rightCols(cols));
       if (da.nq > da.r) {
         H.middleRows<3>(da.r) += KGa.rightCols(cols);
         H.middleRows<3>(da.r + 3).noalias() += skew(c.lever.col(va)).lazyProduct(KGa.rightCols(cols));
@@ -451,7 +510,9 @@ void evaluate_group_rule(const SubspaceModel& model, const std::vector<DomainRef
                          const ElementRule& rule, bool stiffness, bool project, CouplingTerms& c) {
   const CouplingGroup& grp = model.groups[c.group];
   const FemAssembly& fem = *grp.assembly;
-  if (c.rule_of_vertices != &rule) {
+  // The address alone could match a rule freed and another built in its place: the sizes too.
+  if (c.rule_of_vertices != &rule ||
+      (rule.component_weights.empty() && c.element_pairs.size() != 16 * rule.elements.size())) {
     // Gathered once per rule (not per step): a rule touches a few of the group's vertices.
     std::vector<char> used(grp.assembly->vertex_count, 0);
     for (int e : rule.elements)
@@ -461,6 +522,7 @@ void evaluate_group_rule(const SubspaceModel& model, const std::vector<DomainRef
       if (used[v]) c.rule_vertices.push_back(v);
     c.rule_of_vertices = &rule;
     c.rule_ru_offset.clear();
+    if (rule.component_weights.empty()) build_rule_pairs(grp, rule, c);
   }
   if (rule.component_weights.empty()) {
     evaluate_uniform_group_rule(model, domains, rule, stiffness, project, c);

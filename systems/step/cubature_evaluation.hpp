@@ -1,7 +1,8 @@
 // Reduced forces and stiffness from a cubature rule (a few weighted elements) instead of every
 // element: F ≈ Σ_e w_e U_eᵀ f_e, K̃ ≈ Σ_e w_e U_eᵀ K_e U_e for a domain, and Σ_e w_e G_eᵀ f_e,
-// Σ_e w_e G_eᵀ K_e G_e for a coupling group. With few elements the per-element products are
-// cheaper than assembling the vertex-pair stiffness first.
+// Σ_e w_e G_eᵀ K_e G_e for a coupling group. A domain rule projects each element (its few
+// elements share few vertices); a uniform interface rule sums its elements' stiffness per vertex
+// pair first, since its elements, packed along the interface, share most of their vertices.
 #pragma once
 #include "quilt/components/cubature.hpp"
 #include "quilt/components/domain_forces.hpp"

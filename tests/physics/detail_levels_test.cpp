@@ -97,9 +97,11 @@ TEST(DetailLevels, LevelsNestAndEachMeetsItsTargetAgainstFullSpace) {
       }
       EXPECT_LE(total, previous_total);
       previous_total = total;
-      // The coarser levels' searches reuse the finest one's full-space reference.
+      // The coarser levels' searches reuse the finest one's reference, when the finest searched
+      // here (the other tests of this file share its bake folder and may have cached level 0
+      // while this one ran).
       const BudgetReport& choice = dl.levels[static_cast<std::size_t>(k)].choice;
-      if (k > 0 && !choice.from_cache) {
+      if (k > 0 && !choice.from_cache && !dl.levels[0].choice.from_cache) {
         EXPECT_EQ(choice.reference_seconds, 0.0) << "level " << k;
       }
     }
