@@ -191,8 +191,9 @@ void finish_group_stiffness(const CouplingGroup& grp, const std::vector<DomainRe
 
 // The vertex pairs of a uniform rule (CouplingTerms::pair_rows ...): every (a, b) of a rule
 // element with b's owner slot at or after a's, rows by (owner slot, vertex), columns by (owner
-// slot, vertex). Once per rule. On armadillo_101k's 11 × 20 rules the 1,410 coupling elements
-// give 4,481 (row vertex, column owner) projections where per-element projection made 9,600.
+// slot, vertex). Once per rule. armadillo_101k's 11 × 20 rules (1,414 coupling elements) give
+// 4,521 (row vertex, column owner) projections where per-element projection made 9,374;
+// octopus_softcon_83k's (2,352) 4,115 against 14,946.
 void build_rule_pairs(const CouplingGroup& grp, const ElementRule& rule, CouplingTerms& c) {
   const FemAssembly& fem = *grp.assembly;
   const int owners = static_cast<int>(grp.owners.size());
@@ -390,8 +391,8 @@ RuMap ru_of(const CouplingTerms& c, int v, int r) {
 // the rule's element stiffness is summed per vertex pair first (add_pair_stiffness), then each
 // row vertex a takes K G's rows from its pairs and G_aᵀ(K G) once per column owner at or after
 // its own (the upper blocks; the lower ones are mirrored once per step). The rule's elements
-// share vertices, so this is 4,481 row-vertex × column-owner projections on armadillo_101k's
-// 11 × 20 rules against 9,600 per element (coupling 1.03 → 0.76 ms/step, -march=native).
+// share vertices, so this is 4,521 row-vertex × column-owner projections on armadillo_101k's
+// 11 × 20 rules against 9,374 per element (coupling 1.03 → 0.76 ms/step, -march=native).
 void evaluate_uniform_group_rule(const SubspaceModel& model, const std::vector<DomainRef>& domains,
                                  const ElementRule& rule, bool stiffness, bool project, CouplingTerms& c) {
   const CouplingGroup& grp = model.groups[c.group];
