@@ -7,12 +7,12 @@
 #pragma once
 #include <algorithm>
 #include <map>
-#include <set>
 #include <string>
 
 #include <cstdio>
 
 #include "quilt/components/subspace_model.hpp"
+#include "quilt/components/unified_system.hpp"
 #include "quilt/engine/ecs/registry.hpp"
 #include "quilt/engine/schedule/scheduler.hpp"
 #include "quilt/world.hpp"
@@ -33,33 +33,32 @@ inline constexpr double kElementStiffnessMacs = 756;
 inline double design_bound(double r) { return 2.0 * 12 * 12 * r + 2.0 * 12 * r * r; }
 
 // One uniform interface rule (uniform_group_stiffness_fixed): per element its stiffness and
-// force rows; then per vertex pair (a, b), b's owner at or after a's, summed over the rule's
-// elements first, 9r for K G's q columns (and the rigid columns' 3 × 3 sums); and per (row
-// vertex, column owner) one rank-3 share of the r × r block and the rigid rows and columns.
-inline double uniform_rule_macs(const CouplingGroup& grp, const SubspaceModel& m, const std::vector<int>& elements) {
+// force rows; then, from the kernel's own vertex pairs (CouplingTerms::pair_*: (a, b), b's owner
+// at or after a's, summed over the rule's elements first), 9r per pair for K G's q columns (and
+// the rigid columns' 3 × 3 sums), and per (row vertex, column owner) one rank-3 share of the
+// r × r block and the rigid rows and columns.
+inline double uniform_rule_macs(const CouplingGroup& grp, const SubspaceModel& m, const CouplingTerms& c,
+                                const std::vector<int>& elements) {
   auto r_of = [&](int slot) { return double(m.modes[grp.owners[slot]]); };
   auto free_of = [&](int slot) { return m.size[grp.owners[slot]] > m.modes[grp.owners[slot]]; };
-  std::set<std::pair<int, int>> pairs, row_owner;
   double macs = 0;
   for (int e : elements) {
-    const auto& tet = grp.assembly->tets[e];
     macs += kElementStiffnessMacs;
-    for (int a : tet) {
-      macs += 3 * r_of(grp.vertex_slot[a]);  // force rows
-      for (int b : tet)
-        if (grp.vertex_slot[b] >= grp.vertex_slot[a]) pairs.insert({a, b}), row_owner.insert({a, grp.vertex_slot[b]});
+    for (int a : grp.assembly->tets[e]) macs += 3 * r_of(grp.vertex_slot[a]);  // force rows
+  }
+  const int S = static_cast<int>(grp.owners.size());
+  for (std::size_t i = 0; i < c.pair_rows.size(); ++i) {
+    const int u = grp.vertex_slot[c.pair_rows[i]];
+    const double ru = r_of(u);
+    for (int w = u; w < S; ++w) {
+      const int pairs = c.pair_begin[i * (S + 1) + w + 1] - c.pair_begin[i * (S + 1) + w];
+      if (pairs == 0) continue;
+      const double rw = r_of(w);
+      macs += pairs * (9 * rw + (free_of(w) ? 36 : 0));
+      macs += 3 * ru * rw;                     // q × q block
+      if (free_of(w)) macs += 18 * ru;         // q × (v, ω)
+      if (free_of(u)) macs += 12 * rw + (free_of(w) ? 108 : 0);
     }
-  }
-  for (const auto& [a, b] : pairs) {
-    const int w = grp.vertex_slot[b];
-    macs += 9 * r_of(w) + (free_of(w) ? 36 : 0);
-  }
-  for (const auto& [a, w] : row_owner) {
-    const int u = grp.vertex_slot[a];
-    const double ru = r_of(u), rw = r_of(w);
-    macs += 3 * ru * rw;                     // q × q block
-    if (free_of(w)) macs += 18 * ru;         // q × (v, ω)
-    if (free_of(u)) macs += 12 * rw + (free_of(w) ? 108 : 0);
   }
   return macs;
 }
@@ -67,7 +66,9 @@ inline double uniform_rule_macs(const CouplingGroup& grp, const SubspaceModel& m
 }  // namespace detail
 
 /// Per stage name (as the systems declare it): counted and bound flops of one step of `m`.
-inline std::map<std::string, StageWork> stage_work(const SubspaceModel& m) {
+/// `sys`: the body's UnifiedSystem after a step (the uniform rules' vertex pairs are built by
+/// their first evaluation); a uniform rule not yet evaluated counts nothing.
+inline std::map<std::string, StageWork> stage_work(const SubspaceModel& m, const UnifiedSystem& sys) {
   std::map<std::string, StageWork> out;
   const CubatureData* cub = m.cubature.get();
   const int domains = static_cast<int>(m.modes.size());
@@ -98,7 +99,7 @@ inline std::map<std::string, StageWork> stage_work(const SubspaceModel& m) {
     const bool uniform = ruled && cub->group[g].component_weights.empty();
     const std::vector<int>* list = ruled ? &cub->group[g].elements : nullptr;
     const int n = list ? static_cast<int>(list->size()) : static_cast<int>(grp.assembly->tets.size());
-    if (uniform) cpl.flops += 2.0 * detail::uniform_rule_macs(grp, m, *list);
+    if (uniform && g < sys.coupling.size()) cpl.flops += 2.0 * detail::uniform_rule_macs(grp, m, sys.coupling[g], *list);
     for (int j = 0; j < n; ++j) {
       if (!uniform) {
         const double dim = grp.dimension;  // dense 12 × dim G_e
@@ -123,8 +124,9 @@ inline std::map<std::string, StageWork> world_stage_work(World& world) {
   std::map<std::string, StageWork> total;
   for (const BodyId b : world.body_ids()) {
     const auto* model = world.registry().try_get<SubspaceModel>(world.entity(b));
-    if (!model) continue;
-    for (const auto& [stage, w] : stage_work(*model)) {
+    const auto* sys = world.registry().try_get<UnifiedSystem>(world.entity(b));
+    if (!model || !sys) continue;
+    for (const auto& [stage, w] : stage_work(*model, *sys)) {
       StageWork& t = total[stage];
       t.flops += w.flops, t.bound_flops += w.bound_flops, t.elements += w.elements;
     }

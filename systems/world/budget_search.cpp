@@ -9,6 +9,7 @@
 #include <fstream>
 #include <functional>
 #include <limits>
+#include <map>
 #include <random>
 #include <sstream>
 
@@ -395,6 +396,18 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
   if (!std::isfinite(top.error)) return Error{"", 0, "", "the model at max_modes failed on the budget protocol: " + top.failure};
   report.finest_error = top.error;
   report.finest_ms = top.ms;
+  // Per-domain truncation curves of the finest run and the counts' cost: the same for every share.
+  std::vector<const MatX*> U;
+  for (const BasisData* b : full_bases) U.push_back(&b->U);
+  const auto curves = truncation_curves(top.q, U);
+  auto count_cost = [](const std::vector<int>& m) {
+    double x = 0;
+    for (int r : m) x += (r + 6.0) * (r + 6.0);
+    return x;
+  };
+  // Each model whose rules a share trained, with its outcome: a later share that lands on the
+  // same counts and Newton iterations would train the same rules and miss again.
+  std::map<std::pair<std::vector<int>, int>, BudgetReport> trained;
   const BudgetReport report0 = report;
   for (double share : shares) {
     const double mode_budget = share * budget.error;
@@ -402,9 +415,6 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
     BudgetReport chosen = c;
     double chosen_error = top.error;
     if (top.error <= mode_budget) {
-      std::vector<const MatX*> U;
-      for (const BasisData* b : full_bases) U.push_back(&b->U);
-      const auto curves = truncation_curves(top.q, U);
       const double n_samples = static_cast<double>(ctx.protocol.steps) * mesh.vertex_count();
       auto counts_for = [&](double allowance) {
         const double a = allowance * ctx.protocol.diagonal;
@@ -419,11 +429,6 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
       double fail_a = 0.0, ok_a = 0.0, fail_e = 0.0, ok_e = 0.0, prev_fail_a = 0.0, prev_fail_e = 0.0;
       double a = mode_budget;
       std::vector<int> ok_modes, fail_modes;
-      auto count_cost = [](const std::vector<int>& m) {
-        double x = 0;
-        for (int r : m) x += (r + 6.0) * (r + 6.0);
-        return x;
-      };
       for (int k = 0; k < kMaxAllowanceRuns; ++k) {
         BudgetReport cand = c;
         cand.modes = counts_for(a);
@@ -467,11 +472,6 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
       // on armadillo_101k's 11 domains every allowance above failed. Whichever of the two costs
       // less wins.
       if (D > 1) {
-        auto cost = [](const std::vector<int>& m) {
-          double x = 0;
-          for (int r : m) x += (r + 6.0) * (r + 6.0);
-          return x;
-        };
         int lo = 0, hi = R, step = 0;
         std::vector<int> best_uniform = cap;
         double best_uniform_error = top.error;
@@ -502,7 +502,7 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
           const Run r = evaluate(cand, false, false, nullptr);
           if (r.error <= mode_budget) best_uniform = cand.modes, best_uniform_error = r.error;
         }
-        if (cost(best_uniform) < cost(chosen.modes)) chosen.modes = best_uniform, chosen_error = best_uniform_error;
+        if (count_cost(best_uniform) < count_cost(chosen.modes)) chosen.modes = best_uniform, chosen_error = best_uniform_error;
       }
     }
     report.modes = chosen.modes;
@@ -510,7 +510,10 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
     report.exact_error = report.predicted_error = chosen_error;
 
     // Cubature for the chosen counts: the scene's tolerance, then a third and a ninth of it.
-    if (cubature) {
+    const auto model_key = std::make_pair(report.modes, report.newton_iterations);
+    if (cubature && trained.count(model_key)) {
+      report = trained.at(model_key);
+    } else if (cubature) {
       double tol = base.cubature.tolerance;
       for (int k = 0; k < 3; ++k) {
         BudgetReport cand = report;
@@ -540,6 +543,7 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
       if (std::isfinite(r.error)) report.predicted_error = r.error;
     }
     report.met = report.predicted_error <= budget.error;
+    if (cubature) trained.emplace(model_key, report);
     if (report.met) break;
   }
   report.simulations = simulations;
