@@ -76,13 +76,23 @@ enum class BudgetReferenceKind {
   Estimated,  ///< the finest reduced model's run plus its linearised full-space correction
 };
 
+/// What the budget's runs simulate (systems/world/budget_search.hpp).
+enum class BudgetProtocolKind {
+  Loads,  ///< from rest, the scene's gravity plus smooth random loads (a body a game will push)
+  Scene,  ///< the body alone from its scene start ([body.initial] velocities too), gravity only
+};
+
 struct BudgetDesc {
   double error = 0.0;        ///< RMS vertex distance / rest bounding-box diagonal   error
   double max_ms = 0.0;       ///< ms/step the choice should not exceed (0: no limit)   max_ms
   int max_modes = 40;        ///< most modes per domain the search may give              max_modes
   /// Steps of the protocol's full-space reference; 0: one second of simulated time (at
-  /// least 24 steps).                                                              reference_steps
+  /// least 24 steps), or with protocol = "scene" the scene's `steps`.               reference_steps
   int reference_steps = 0;
+  /// `protocol = "loads" | "scene"` (default loads): what the error is measured on. "scene"
+  /// budgets the scene as written (no rigid bodies, contacts, events or user forces), and
+  /// chooses less where the scene asks less of the body than the loads would.     protocol
+  BudgetProtocolKind protocol = BudgetProtocolKind::Loads;
   /// The reference (`reference = "full" | "estimated"`, default estimated; budget_search.hpp). reference
   BudgetReferenceKind reference = BudgetReferenceKind::Estimated;
   /// [body.domains] count = "auto", candidates = [...]: METIS domain counts the search tries

@@ -392,6 +392,10 @@ Status read_budget(Table& body, BodyDesc& b) {
   if (ref == "full") g.reference = BudgetReferenceKind::Full;
   else if (ref == "estimated") g.reference = BudgetReferenceKind::Estimated;
   else return bt->error(*bt->find("reference"), "reference", "expected \"full\" or \"estimated\", got \"" + ref + "\"");
+  QUILT_TRY(protocol, bt->string("protocol", "loads"));
+  if (protocol == "loads") g.protocol = BudgetProtocolKind::Loads;
+  else if (protocol == "scene") g.protocol = BudgetProtocolKind::Scene;
+  else return bt->error(*bt->find("protocol"), "protocol", "expected \"loads\" or \"scene\", got \"" + protocol + "\"");
   QUILT_TRY(single, bt->boolean("single_domain", g.single_domain));
   g.error = error, g.max_ms = ms, g.max_modes = modes, g.reference_steps = steps, g.single_domain = single;
   QUILT_TRY_STATUS(bt->check_unknown());

@@ -6,13 +6,17 @@
 
 namespace quilt {
 
-LinearizedErrorEstimate::LinearizedErrorEstimate(const FemModel& fem, const Pins& pins, double h, const VecX& x0)
+LinearizedErrorEstimate::LinearizedErrorEstimate(const FemModel& fem, const Pins& pins, double h, const VecX& x0,
+                                                 const VecX& v0)
     : fem_(fem), pins_(pins), h_(h) {
   // Full space's own matrices and factorization (systems/reference/full_space_implicit.hpp).
   init_full_space_workspace(fem, pins, ws_);
   x_prev_ = x0;
   const Eigen::Index dofs = x0.size();
+  // Backward Euler's previous step is h v: Δ_{t−1} = h v_{t−1} (pinned vertices do not move).
   delta_prev_.setZero(dofs);
+  if (v0.size() == dofs) delta_prev_ = h * v0;
+  for (int v : pins.vertices) delta_prev_.segment<3>(3 * v).setZero();
   e_.setZero(dofs);
   eps_.setZero(dofs);
   rhs_.setZero(dofs);

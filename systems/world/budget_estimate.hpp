@@ -36,9 +36,10 @@ namespace quilt {
 
 class LinearizedErrorEstimate {
  public:
-  /// `fem` and `pins` must outlive the estimate. `x0` (3n) is the shared start, at zero
-  /// velocity.
-  LinearizedErrorEstimate(const FemModel& fem, const Pins& pins, double h, const VecX& x0);
+  /// `fem` and `pins` must outlive the estimate. `x0` (3n) is the shared start, `v0` (3n, or
+  /// empty: at rest) its velocity, which both runs start with (a rigid motion, which the
+  /// reduced run holds exactly).
+  LinearizedErrorEstimate(const FemModel& fem, const Pins& pins, double h, const VecX& x0, const VecX& v0 = VecX());
 
   /// The reduced run's positions after its next step and the external force (3n, N) the step
   /// had. False once a factorization failed or a value went non-finite (then `error()` is +inf).

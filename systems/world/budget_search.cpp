@@ -73,7 +73,8 @@ struct Run {
 struct Protocol {
   int steps = 0;
   double dt = 0.0, diagonal = 1.0;
-  std::vector<Mat3X> accel;      ///< per force change: 3 × n, m/s²
+  std::vector<Mat3X> accel;      ///< per force change: 3 × n, m/s² (empty: the scene protocol, no loads)
+  VecX v0;                       ///< the start's velocities (3n; empty: at rest)
   std::vector<Mat3X> reference;  ///< full-space positions after each step (run or estimated)
   FemModel fem;                  ///< the full-space body: its masses load it, the estimate linearises it
   Pins pins;
@@ -88,9 +89,12 @@ struct Protocol {
 
 /// The external force (3n, N) of protocol step `step`: its load and gravity.
 VecX protocol_force(const Protocol& p, int step) {
-  const Mat3X& acc = p.accel[static_cast<std::size_t>(step / kStepsPerForce)];
-  VecX f(3 * acc.cols());
-  for (Eigen::Index v = 0; v < acc.cols(); ++v) f.segment<3>(3 * v) = p.fem.vertex_mass[v] * (acc.col(v) + p.gravity);
+  const Eigen::Index n = static_cast<Eigen::Index>(p.fem.vertex_mass.size());
+  VecX f(3 * n);
+  for (Eigen::Index v = 0; v < n; ++v) {
+    const Vec3 a = p.accel.empty() ? p.gravity : Vec3(p.accel[static_cast<std::size_t>(step / kStepsPerForce)].col(v) + p.gravity);
+    f.segment<3>(3 * v) = p.fem.vertex_mass[v] * a;
+  }
   return f;
 }
 
@@ -133,7 +137,7 @@ Run run_protocol(World& world, const Protocol& p, bool record_q, bool compare, s
   const Registry& reg = world.registry();
   const SubspaceModel* model = reg.try_get<SubspaceModel>(world.entity(0));
   for (int s = 0; s < p.steps; ++s) {
-    if (s % kStepsPerForce == 0) {
+    if (s % kStepsPerForce == 0 && !p.accel.empty()) {
       world.clear_forces(0);
       const Mat3X& acc = p.accel[static_cast<std::size_t>(s / kStepsPerForce)];
       for (int v = 0; v < static_cast<int>(p.fem.vertex_mass.size()); ++v)
@@ -596,7 +600,7 @@ Status estimated_reference(const SceneDesc& sub, const BodyDesc& base, const Cre
   Run r = run_protocol(*made.value(), p, true, false, &run,
                        [&](double f) { progress("estimated reference: max_modes, 3 Newton iterations", 0.1 + 0.4 * f); });
   if (!r.failure.empty()) return Error{"", 0, "", r.failure};
-  LinearizedErrorEstimate est(p.fem, p.pins, p.dt, p.fem.assembly->rest_x);
+  LinearizedErrorEstimate est(p.fem, p.pins, p.dt, p.fem.assembly->rest_x, p.v0);
   p.reference.clear();
   for (std::size_t k = 0; k < run.size(); ++k) {
     if (!est.observe(flat(run[k]), protocol_force(p, static_cast<int>(k))))
@@ -642,7 +646,9 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
   };
 
   // The scene every run of the search is built in: this body alone, no rigid bodies, no
-  // contact, at rest (the protocol starts there), the scene's dt and gravity.
+  // contact, the scene's dt and gravity; at rest for the loads (the protocol starts there), at
+  // the scene's start velocities for the scene protocol.
+  const bool scene_protocol = budget.protocol == BudgetProtocolKind::Scene;
   SceneDesc sub;
   sub.path = scene.path;
   sub.key_lines = scene.key_lines;
@@ -652,7 +658,7 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
   base.contact_enabled = false;
   base.sleep_auto = false;
   base.sleep.enabled = false;
-  base.initial.velocity = base.initial.angular_velocity = Vec3::Zero();
+  if (!scene_protocol) base.initial.velocity = base.initial.angular_velocity = Vec3::Zero();
 
   // The full-space body: the reference, and the mesh, masses and pins the key is made of.
   BodyDesc full = base;
@@ -667,6 +673,12 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
   if (!full_made.ok()) return blame("the full-space reference could not be built: " + full_made.error().to_string());
   World& fw = *full_made.value();
   const TetMesh& mesh = fw.registry().get<TetMesh>(fw.entity(0));
+
+  // The protocol's steps: given, or one second (the scene's own steps for the scene protocol).
+  const int one_second = std::max(24, static_cast<int>(std::ceil(1.0 / scene.settings.dt - 1e-9)));
+  const int steps = budget.reference_steps > 0 ? budget.reference_steps
+                    : scene_protocol              ? std::clamp(scene.settings.steps, 4, 2000)
+                                                  : one_second;
 
   // What the choice depends on: the body (mesh, pins, material, damping, partition, basis,
   // cubature), the protocol and solver settings, the budget. A change to any of them searches again.
@@ -693,6 +705,8 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
   if (desc.basis.spin_modes) hk.string("spin_modes");
   hk.value(budget.error).value(budget.max_ms).value(budget.max_modes).value(budget.reference_steps);
   hk.value(static_cast<int>(budget.reference));
+  // (Hashed only when set, so a loads budget keeps the keys it had before the scene protocol.)
+  if (scene_protocol) hk.string("scene protocol").value(steps).matrix(base.initial.velocity).matrix(base.initial.angular_velocity);
   hk.value(scene.settings.dt).matrix(scene.settings.gravity).value(scene.settings.newton_iterations).value(desc.newton_iterations);
   hk.value(static_cast<int>(scene.settings.inertia)).value(static_cast<int>(scene.settings.tangent));
   hk.value(static_cast<int>(scene.settings.angular_momentum)).value(scene.settings.newton_tolerance);
@@ -737,13 +751,12 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
 
   // The protocol and its reference, or the one an earlier search of this body (its
   // finer detail level) ran on the same mesh, material, pins, steps, loads and gravity.
-  const int steps = budget.reference_steps > 0 ? budget.reference_steps
-                                               : std::max(24, static_cast<int>(std::ceil(1.0 / scene.settings.dt - 1e-9)));
   Hasher hr;
   hr.value(kProtocolRevision).matrix(mesh.rest_positions).vector(mesh.tets).vector(fw.registry().get<Pins>(fw.entity(0)).is_pinned);
   hr.value(static_cast<int>(desc.material.model)).value(desc.material.youngs_modulus).value(desc.material.poisson_ratio);
   hr.value(desc.material.density).value(desc.damping.alpha).value(desc.damping.beta).value(scene.settings.dt);
   hr.matrix(scene.settings.gravity).value(steps).value(desc.cubature.seed).value(static_cast<int>(budget.reference));
+  if (scene_protocol) hr.string("scene protocol").matrix(base.initial.velocity).matrix(base.initial.angular_velocity);
   // (An estimated reference is built from the first searched partition's finest model; the
   // detail levels share level 0's, the most accurate, whatever partition and caps theirs have.)
   const std::uint64_t reference_key = hr.digest();
@@ -760,7 +773,8 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
     p.fem = fw.registry().get<FemModel>(fw.entity(0));
     p.pins = fw.registry().get<Pins>(fw.entity(0));
     p.gravity = scene.settings.gravity;
-    p.accel = protocol_loads(mesh.rest_positions, p.steps, desc.cubature.seed);
+    if (scene_protocol) p.v0 = flat(fw.velocities(0));
+    else p.accel = protocol_loads(mesh.rest_positions, p.steps, desc.cubature.seed);
     p.diagonal = (mesh.rest_positions.rowwise().maxCoeff() - mesh.rest_positions.rowwise().minCoeff()).norm();
     const auto t0 = Clock::now();
     bool run_full = budget.reference == BudgetReferenceKind::Full;

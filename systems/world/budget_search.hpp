@@ -8,7 +8,13 @@
 // held 12 steps, then another), for `reference_steps` steps (default one second) from rest.
 // The load does not depend on the partition, so one reference serves every candidate
 // partition: the body's own, one domain (`single_domain`), METIS counts (`count = "auto"`);
-// the cheapest that meets the target wins.
+// the cheapest that meets the target wins. With `protocol = "scene"` there are no loads: the
+// runs start from the scene's own [body.initial] state, velocities too (so the estimate below
+// starts from them: budget_estimate.hpp), for the scene's `steps`, and the budget is met on the
+// scene's own motion. The loads are harsher than most scenes: on the paper's hammock at 1e-2
+// they take one domain of 30 modes where 20 meet the target on the scene.
+// (The issue measures against "the full-space reference of the body's training protocol": the
+// loads are that protocol, and stay the default.)
 //
 // The reference (`reference`):
 //  - "estimated" (default): the finest model of the first partition searched (max_modes in

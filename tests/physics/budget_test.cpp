@@ -130,6 +130,48 @@ TEST(Budget, TheEstimatedReferenceChoosesWhatTheFullSpaceRunChooses) {
   EXPECT_NEAR(estimated.finest_error, full.finest_error, 0.02 * full.target);
 }
 
+TEST(Budget, TheSceneProtocolMeasuresTheScenesOwnRunAgainstFullSpace) {
+  // protocol = "scene": the search's runs are the scene's own (the bar pushed up at 0.3 m/s and
+  // sagging, 45 steps, no loads), so what it predicts is the error an independent full-space run
+  // of the scene measures afterwards: exactly with the full-space reference, to the estimate's
+  // own error with the estimated one (which starts from the push here, not from rest).
+  std::vector<double> costs;
+  for (BudgetReferenceKind kind : {BudgetReferenceKind::Full, BudgetReferenceKind::Estimated}) {
+    const bool full = kind == BudgetReferenceKind::Full;
+    SCOPED_TRACE(full ? "full-space reference" : "estimated reference");
+    SceneDesc s = bar_scene(1e-2, false, "budget_scene_protocol");
+    BodyDesc& b = s.bodies[0];
+    b.budget.single_domain = false;
+    b.budget.protocol = BudgetProtocolKind::Scene;
+    b.budget.reference = kind;
+    b.budget.reference_steps = 0;  // the scene's steps
+    b.initial.velocity = Vec3(0.0, 0.0, 0.3);
+    s.settings.steps = 45;
+    clear(s.bake_dir);
+    auto w = build(s);
+    ASSERT_TRUE(w);
+    const BudgetReport r = w->registry().get<BudgetReport>(w->entity(0));
+    EXPECT_TRUE(r.met) << r.predicted_error;
+    const double e = sag_error(*w, s, 45);
+    std::printf("%s: modes", full ? "full" : "estimated");
+    for (int m : r.modes) std::printf(" %d", m);
+    std::printf(", %d Newton; predicted %.4e, the scene against full space %.4e\n", r.newton_iterations,
+                r.predicted_error, e);
+    if (full) EXPECT_NEAR(r.predicted_error, e, 1e-9 * e);
+    else EXPECT_NEAR(r.predicted_error, e, 0.02 * r.target);
+    costs.push_back(total_modes(r));
+  }
+  // The loads protocol (2 g random loads from rest) asks more of the bar than this scene does.
+  SceneDesc s = bar_scene(1e-2, false, "budget_scene_protocol");
+  s.bodies[0].budget.single_domain = false;
+  clear(s.bake_dir);
+  auto w = build(s);
+  ASSERT_TRUE(w);
+  const BudgetReport& loads = w->registry().get<BudgetReport>(w->entity(0));
+  std::printf("loads protocol: %d modes in all; scene protocol: %.0f\n", total_modes(loads), costs.back());
+  EXPECT_LT(costs.back(), total_modes(loads));
+}
+
 TEST(Budget, ATighterTargetNeverBuysFewerModes) {
   std::vector<int> totals;
   for (double target : {3e-2, 1e-2, 3e-3}) {
@@ -340,6 +382,11 @@ planes = [[1.0, 0.0, 0.0, 0.5]]
   auto full_reference = parse_scene(base + "[body.budget]\nerror = 0.01\nreference = \"full\"\n", "bar.toml", {});
   ASSERT_TRUE(full_reference.ok()) << full_reference.error().to_string();
   EXPECT_EQ(full_reference->bodies[0].budget.reference, BudgetReferenceKind::Full);
+  EXPECT_EQ(ok->bodies[0].budget.protocol, BudgetProtocolKind::Loads);
+  auto scene_protocol = parse_scene(base + "[body.budget]\nerror = 0.01\nprotocol = \"scene\"\n", "bar.toml", {});
+  ASSERT_TRUE(scene_protocol.ok()) << scene_protocol.error().to_string();
+  EXPECT_EQ(scene_protocol->bodies[0].budget.protocol, BudgetProtocolKind::Scene);
+  refused("[body.budget]\nerror = 0.01\nprotocol = \"sag\"\n", "body.bar.budget.protocol");
   const std::string metis = "[[body]]\nname = \"bar\"\nmesh = { box = [1.0, 0.1, 0.1], cells = [4, 1, 1] }\n"
                             "[body.domains]\nmethod = \"metis\"\n";
   auto counted = parse_scene(metis + "count = \"auto\"\ncandidates = [1, 4]\n[body.budget]\nerror = 0.01\n", "bar.toml", {});
