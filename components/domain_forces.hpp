@@ -31,6 +31,7 @@ struct DomainForces {
   /// with a rule (`rule_dfdq_for` = the rule and the basis rows it came from).
   VecX rule_dfdq;
   const void* rule_dfdq_for[2] = {nullptr, nullptr};
+  int rule_dfdq_modes = 0;  ///< the r it was built for
   VecX vertex_force;
   VecX start_positions;  ///< a predicted full-space domain's local positions at q (for `energy`)
   SparseMat vertex_stiffness;

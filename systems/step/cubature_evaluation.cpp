@@ -12,11 +12,12 @@ namespace {
 
 // (∂vec(F)/∂q)ᵀ of every rule element, r × 9 each (stored transposed so the products below
 // run down contiguous r-long columns): dF_sc/dx_{k,s} = B(k, c), so column s + 3c is
-// Σ_k B(k, c) (row s of U_k)ᵀ. Once per rule and basis.
+// Σ_k B(k, c) (row s of U_k)ᵀ. Once per rule and basis. The domain's r may be below R (rows
+// r..RP stay zero, so the kernel's extra rows and columns are zero).
 template <int R>
 void build_rule_dfdq(const FemAssembly& fem, const DomainRef& d, const ElementRule& rule, DomainForces& out) {
-  using Rows = Eigen::Matrix<double, 3, R, Eigen::RowMajor>;
   constexpr int RP = padded_modes(R);  // rows R..RP stay zero
+  const int r = d.r;
   out.rule_dfdq.setZero(static_cast<Eigen::Index>(9 * RP * rule.elements.size()));
   for (std::size_t j = 0; j < rule.elements.size(); ++j) {
     const int e = rule.elements[j];
@@ -27,9 +28,9 @@ void build_rule_dfdq(const FemAssembly& fem, const DomainRef& d, const ElementRu
     B.row(0) = -Dm_inv.colwise().sum();
     Eigen::Map<Eigen::Matrix<double, RP, 9>> Dt(out.rule_dfdq.data() + 9 * RP * static_cast<Eigen::Index>(j));
     for (int k = 0; k < 4; ++k) {
-      const Eigen::Map<const Rows> Uk(d.rows->data() + 3 * static_cast<Eigen::Index>(tet[k]) * R);
+      const auto Uk = d.rows->middleRows<3>(3 * static_cast<Eigen::Index>(tet[k]));
       for (int c = 0; c < 3; ++c)
-        for (int sd = 0; sd < 3; ++sd) Dt.col(sd + 3 * c).template head<R>() += B(k, c) * Uk.row(sd).transpose();
+        for (int sd = 0; sd < 3; ++sd) Dt.col(sd + 3 * c).head(r) += B(k, c) * Uk.row(sd).transpose();
     }
   }
 }
@@ -38,15 +39,19 @@ void build_rule_dfdq(const FemAssembly& fem, const DomainRef& d, const ElementRu
 // Uᵀ f_e = −W Dᵀ vec(P): the 9 × 9 material tangent is projected directly, never the 12 × 12
 // element stiffness. 81r + 9r² multiply-adds per element (5.2k at r = 20) instead of
 // DESIGN §5's 144r + 12r² after forming K_e (8.4k with it); the same values to round-off.
+// A domain of r < R modes (a per-domain or budget count between the compiled ones) runs at R
+// with zero rows: on the hammock as one domain at 12 modes, the stage took 0.023 ms in the
+// dynamic-size kernel and 0.010 padded to 15 (16 rows).
 template <int R>
 void domain_rule_fixed(const FemAssembly& fem, const DomainRef& d, const ElementRule& rule, bool stiffness,
                        unsigned flags, DomainForces& out) {
   constexpr int RP = padded_modes(R);
-  if (out.rule_dfdq_for[0] != &rule || out.rule_dfdq_for[1] != d.rows->data() ||
+  if (out.rule_dfdq_for[0] != &rule || out.rule_dfdq_for[1] != d.rows->data() || out.rule_dfdq_modes != d.r ||
       out.rule_dfdq.size() != static_cast<Eigen::Index>(9 * RP * rule.elements.size())) {
     build_rule_dfdq<R>(fem, d, rule, out);
     out.rule_dfdq_for[0] = &rule;
     out.rule_dfdq_for[1] = d.rows->data();
+    out.rule_dfdq_modes = d.r;
   }
   Eigen::Matrix<double, RP, 1> internal = Eigen::Matrix<double, RP, 1>::Zero();
   Eigen::Matrix<double, RP, RP> K = Eigen::Matrix<double, RP, RP>::Zero();
@@ -74,8 +79,13 @@ void domain_rule_fixed(const FemAssembly& fem, const DomainRef& d, const Element
       K.noalias() += T.lazyProduct(Dt.transpose());
     }
   }
-  out.internal = internal.template head<R>();
-  if (stiffness) out.stiffness = K.template topLeftCorner<R, R>();
+  if (d.r == R) {
+    out.internal = internal.template head<R>();
+    if (stiffness) out.stiffness = K.template topLeftCorner<R, R>();
+  } else {
+    out.internal = internal.head(d.r);
+    if (stiffness) out.stiffness = K.topLeftCorner(d.r, d.r);
+  }
 }
 
 // The exact linear part (ElementRule::linear_correction): the rule's Σ w U_eᵀK_e(rest)U_e q is
@@ -103,7 +113,8 @@ void evaluate_domain_rule(const SubspaceModel& model, int domain, const DomainRe
   if (stiffness) out.stiffness.setZero(d.r, d.r);
   out.energy = 0.0;
   out.clamped_elements = out.inverted_elements = 0;
-  if (d.rows && with_fixed_modes(d.r, [&](auto R) { domain_rule_fixed<decltype(R)::value>(fem, d, rule, stiffness, flags, out); })) {
+  if (d.rows && d.r > 0 &&
+      with_fixed_modes(fixed_modes_ceiling(d.r), [&](auto R) { domain_rule_fixed<decltype(R)::value>(fem, d, rule, stiffness, flags, out); })) {
     if (stiffness) symmetrize(out.stiffness);
     add_linear_correction(rule, d, stiffness, out);
     return;

@@ -7,6 +7,17 @@
 
 namespace quilt {
 
+/// The compiled counts, rising (with_fixed_modes below must list the same).
+inline constexpr int kFixedModeCounts[] = {10, 15, 20, 30, 40};
+
+/// The smallest compiled count at or above r (0 for r ≤ 0; r itself above the largest).
+constexpr int fixed_modes_ceiling(int r) {
+  if (r <= 0) return 0;
+  for (int c : kFixedModeCounts)
+    if (r <= c) return c;
+  return r;
+}
+
 /// Calls f(std::integral_constant<int, r>) and returns true when r is one of the compiled
 /// counts; returns false (the caller takes its dynamic-size path) otherwise.
 template <class F>
@@ -26,6 +37,8 @@ bool with_fixed_modes(int r, F&& f) {
 /// 28 GFLOP/s against 44 and 72 at r = 40 (the 2 odd rows of each column in scalar code); 3.8–4.1
 /// padded. Padding 20 → 24 measured slower (2.24–2.35 against 1.91–1.97 ms): 20 rows are two
 /// 8-wide vectors and a 4-wide one, and the 20% more arithmetic costs more than it saves.
-constexpr int padded_modes(int r) { return r == 30 ? 32 : r; }
+/// 15 → 16: the hammock as one domain at 15 modes, the domain stage 0.039 ms unpadded (8
+/// GFLOP/s), 0.010 padded (33), the step 0.104 → 0.076 ms.
+constexpr int padded_modes(int r) { return r == 30 ? 32 : r == 15 ? 16 : r; }
 
 }  // namespace quilt

@@ -41,9 +41,24 @@ void reconstruct_body(DomainReads registry, const SubspaceModel& model, const st
     }
     Vec3 u, ud;
     if (d.rows) {
-      const auto Uk = d.rows->middleRows<3>(3 * k);
-      u.noalias() = Uk * d.reduced->q;
-      ud.noalias() = Uk * d.reduced->qd;
+      // In 4-column blocks of fixed size: Eigen's 3 × r product at a runtime r ran at half the
+      // compiled kernels' rate (the hammock as one domain, 3,200 vertices: 0.099 ms at 12
+      // modes, 0.050 at 10, compiled).
+      const double* Uk = d.rows->data() + 3 * static_cast<Eigen::Index>(k) * d.r;
+      const double *q = d.reduced->q.data(), *qd = d.reduced->qd.data();
+      using Block = Eigen::Matrix<double, 3, 4, Eigen::RowMajor>;
+      using Vec4c = Eigen::Matrix<double, 4, 1>;
+      u.setZero(), ud.setZero();
+      int j = 0;
+      for (; j + 4 <= d.r; j += 4) {
+        const Eigen::Map<const Block, 0, Eigen::OuterStride<>> B(Uk + j, 3, 4, Eigen::OuterStride<>(d.r));
+        u.noalias() += B * Eigen::Map<const Vec4c>(q + j);
+        ud.noalias() += B * Eigen::Map<const Vec4c>(qd + j);
+      }
+      for (; j < d.r; ++j) {
+        const Vec3 c(Uk[j], Uk[d.r + j], Uk[2 * d.r + j]);
+        u += q[j] * c, ud += qd[j] * c;
+      }
     } else {
       const auto Uk = d.basis->U.middleRows<3>(3 * k);
       u.noalias() = Uk * d.reduced->q;

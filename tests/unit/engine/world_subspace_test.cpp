@@ -13,6 +13,7 @@
 #include "quilt/components/render_surface.hpp"
 #include "quilt/components/subspace_model.hpp"
 #include "quilt/engine/ecs/registry.hpp"
+#include "systems/step/domain_kinematics.hpp"
 #include "tests/support/domain_scenes.hpp"
 
 namespace quilt {
@@ -82,6 +83,41 @@ TEST(WorldSubspace, ReconstructionModesAgree) {
     for (std::size_t i = 0; i < sv.size(); ++i) EXPECT_EQ((surf.col(i) - x.col(sv[i])).norm(), 0.0);
     const int probe = w->registry().get<Probes>(w->entity(0)).list[0].vertex;
     EXPECT_EQ((w->probe_samples()[0].position - x.col(probe)).norm(), 0.0);
+  }
+}
+
+// At a mode count no kernel is compiled for (fixed_modes.hpp), reconstruction takes its blocked
+// runtime-size path: x = c + R (x̄ + U q), v = R U q̇ + v_c + ω × R(x̄ + U q), against U itself.
+TEST(WorldSubspace, ReconstructionAtAnUncompiledModeCountIsTheBasisTimesQ) {
+  for (int modes : {7, 13}) {
+    test::BeamSpec b = free_box(BodyMethod::Multidomain);
+    b.cells = {8, 2, 2};
+    b.modes = modes;
+    b.gravity = Vec3(0, 0, -9.81);
+    b.clamped = true;
+    b.settings.reconstruct = ReconstructMode::All;
+    std::string err;
+    auto w = test::make_world(test::make_beam_scene(b), &err);
+    ASSERT_TRUE(w) << err;
+    for (int s = 0; s < 10; ++s) ASSERT_TRUE(w->step().ok());
+    Registry& reg = w->registry();
+    const SubspaceModel& m = reg.get<SubspaceModel>(w->entity(0));
+    for (int r : m.modes) ASSERT_EQ(r, modes);
+    const auto domains = gather_domains(reg, m, *m.partition);
+    const Mat3X x = w->positions(0), v = w->velocities(0);
+    double worst = 0.0, scale = 0.0;
+    for (int vtx = 0; vtx < w->vertex_count(0); ++vtx) {
+      const DomainRef& d = domains[m.partition->domain_of_vertex[vtx]];
+      const int k = m.partition->local_index[vtx];
+      const auto Uk = d.basis->U.middleRows<3>(3 * k);
+      const Vec3 rl = d.frame->R * (rest_local(m.assembly->rest_x, *d.info, vtx) + Uk * d.reduced->q);
+      const Vec3 xe = d.frame->c + rl;
+      const Vec3 ve = d.frame->R * (Uk * d.reduced->qd) + d.frame->v + d.frame->w.cross(rl);
+      worst = std::max({worst, (x.col(vtx) - xe).norm(), (v.col(vtx) - ve).norm()});
+      scale = std::max(scale, (Uk * d.reduced->qd).norm());
+    }
+    EXPECT_GT(scale, 1e-6);  // the body deforms: the product is exercised
+    EXPECT_LT(worst, 1e-12) << "r = " << modes;
   }
 }
 
