@@ -497,9 +497,11 @@ void add_bench_pareto_command(CLI::App& bench, int& exit_code) {
         row.samples = cfg.cubature == "exact" ? 0 : cfg.samples, row.spring_stiffness = cfg.spring_stiffness;
         Warnings w;
         const auto t0 = Clock::now();
-        auto r = World::create(configure(base, cfg, bake_dir, o->training_poses,
-                                         o->training == "full_space" ? TrainingSource::FullSpace : TrainingSource::Reduced),
-                               w);
+        SceneDesc configured = configure(base, cfg, bake_dir, o->training_poses,
+                                         o->training == "full_space" ? TrainingSource::FullSpace : TrainingSource::Reduced);
+        // A budget on protocol = "scene" then measures the run these rows measure.
+        configured.settings.steps = steps;
+        auto r = World::create(configured, w);
         row.build_s = seconds_since(t0);
         for (const auto& s : w)
           if (seen.insert(s).second) std::fprintf(stderr, "warning: %s\n", s.c_str());

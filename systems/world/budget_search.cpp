@@ -29,6 +29,7 @@
 #include "quilt/engine/util/profile.hpp"
 #include "systems/bake/basis_construction.hpp"
 #include "systems/bake/body_bake.hpp"
+#include "systems/step/fixed_modes.hpp"
 #include "systems/world/budget_estimate.hpp"
 
 namespace quilt {
@@ -44,6 +45,9 @@ const double kInf = std::numeric_limits<double>::infinity();
 // a held force's duration being (12 − ½)h; the linearised estimate needs the loads exactly.)
 constexpr int kStepsPerForce = 12;
 constexpr int kProtocolRevision = 2;
+// The search's own revision, in the choice's key: a cached choice of an older search is searched
+// again. 2: the equal-count bisection runs the compiled counts only.
+constexpr int kSearchRevision = 2;
 // Of the budget, what the mode search may use when cubature is to be added after it: first
 // 0.9 (the default rules add −5% … +5% to the exact-force error on the beams, the hammock and
 // armadillo_101k; at 0.8 the hammock at 1e-2 could not take one domain of 19–30 modes, 9.7–8.6e-3
@@ -476,33 +480,56 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
       // on armadillo_101k's 11 domains every allowance above failed. Whichever of the two costs
       // less wins.
       if (D > 1) {
-        int lo = 0, hi = R, step = 0;
+        // Equal counts worth trying: every count below the smallest compiled one, the compiled
+        // ones below R (systems/step/fixed_modes.hpp: every stage at its fixed size, the
+        // coupling's too, which a group runs at a fixed size only when its owners' counts are
+        // equal; between them a count has more error and no lower cost), and R. At most four
+        // runs for R = 40, where bisecting every count took up to six.
+        std::vector<int> equal;
+        for (int k = 1; k < std::min(kFixedModeCounts[0], R); ++k) equal.push_back(k);
+        for (int k : kFixedModeCounts)
+          if (k < R) equal.push_back(k);
+        equal.push_back(R);
+        const int n_equal = static_cast<int>(equal.size());
+        // lo: the largest index known to fail (−1: all rigid, assumed to), hi: the smallest
+        // known to meet (the last: max_modes, the run above).
+        int lo = -1, hi = n_equal - 1, step = 0;
         std::vector<int> best_uniform = cap;
         double best_uniform_error = top.error;
         // The bracket from the runs above, by the monotonicity the bisection assumes anyway: an
         // equal count at least a met candidate's largest meets too, one at most a failed
-        // candidate's smallest fails too (on the hammock at 1e-2: (12, 22) instead of (0, 40),
-        // two runs fewer). `hi` so inferred is run before it is taken.
+        // candidate's smallest fails too (on the hammock at 1e-2: two runs fewer). `hi` so
+        // inferred is run before it is taken.
         for (const auto& [key, run] : runs) {
           if (key.second != c.newton_iterations || key.first.empty()) continue;
           const auto [mn, mx] = std::minmax_element(key.first.begin(), key.first.end());
-          if (run.error <= mode_budget) hi = std::min(hi, *mx);
-          else lo = std::max(lo, *mn);
+          if (run.error <= mode_budget) {
+            int i = 0;
+            while (i < n_equal - 1 && equal[i] < *mx) ++i;
+            hi = std::min(hi, i);
+          } else {
+            int i = -1;
+            while (i + 1 < n_equal && equal[i + 1] <= *mn) ++i;
+            lo = std::max(lo, i);
+          }
         }
-        if (lo >= hi) lo = 0, hi = R;  // inconsistent (not monotone after all): the full bracket
-        bool hi_run = hi == R;
+        if (lo >= hi) lo = -1, hi = n_equal - 1;  // inconsistent (not monotone after all): the full bracket
+        bool hi_run = hi == n_equal - 1;
+        auto uniform = [&](int k) {
+          BudgetReport cand = c;
+          for (int d = 0; d < D; ++d) cand.modes[d] = std::min(equal[k], cap[d]);
+          return cand;
+        };
         while (hi - lo > 1) {
           const int mid = (lo + hi) / 2;
-          BudgetReport cand = c;
-          for (int d = 0; d < D; ++d) cand.modes[d] = std::min(mid, cap[d]);
-          ctx.progress("uniform " + std::to_string(mid) + " modes", std::min(0.8, 0.6 + 0.03 * step++));
+          const BudgetReport cand = uniform(mid);
+          ctx.progress("uniform " + std::to_string(equal[mid]) + " modes", std::min(0.8, 0.6 + 0.03 * step++));
           const Run r = evaluate(cand, false, false, nullptr);
           if (r.error <= mode_budget) hi = mid, best_uniform = cand.modes, best_uniform_error = r.error, hi_run = true;
           else lo = mid;
         }
         if (!hi_run) {
-          BudgetReport cand = c;
-          for (int d = 0; d < D; ++d) cand.modes[d] = std::min(hi, cap[d]);
+          const BudgetReport cand = uniform(hi);
           const Run r = evaluate(cand, false, false, nullptr);
           if (r.error <= mode_budget) best_uniform = cand.modes, best_uniform_error = r.error;
         }
@@ -683,7 +710,7 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
   // What the choice depends on: the body (mesh, pins, material, damping, partition, basis,
   // cubature), the protocol and solver settings, the budget. A change to any of them searches again.
   Hasher hk;
-  hk.value(kBudgetFormatVersion).value(kProtocolRevision).matrix(mesh.rest_positions).vector(mesh.tets);
+  hk.value(kBudgetFormatVersion).value(kProtocolRevision).value(kSearchRevision).matrix(mesh.rest_positions).vector(mesh.tets);
   hk.vector(fw.registry().get<Pins>(fw.entity(0)).is_pinned);
   hk.value(static_cast<int>(desc.method)).value(static_cast<int>(desc.material.model)).value(desc.material.youngs_modulus);
   hk.value(desc.material.poisson_ratio).value(desc.material.density).value(desc.damping.alpha).value(desc.damping.beta);

@@ -36,7 +36,9 @@
 // largest allowance whose counts meet the mode share, by a bracketed secant on log error
 // against log a (the simulated error lies well above a — a domain's missing deformation moves
 // everything beyond it — roughly as a^0.5); and, with several domains, the smallest equal
-// count meeting it by bisection — the cheaper of the two (by the cost model) is taken. Counts
+// count meeting it by bisection (over 1–9 and the compiled counts 10, 15, 20, 30, 40, so an
+// equal choice runs every kernel at its fixed size) — the cheaper of the two (by the cost
+// model) is taken. Counts
 // already simulated are not simulated again. Cubature is trained last, for the chosen counts,
 // at the scene's tolerance, then a third and a ninth of it until the total meets E. The
 // predicted error is the chosen model's measured error on the protocol (cubature included);

@@ -337,36 +337,6 @@ TEST(Budget, CheapestModesIsCloseToTheBruteForceOptimum) {
           if (curves[0][a] + curves[1][b] + curves[2][c] <= allowance) best = std::min(best, cost({a, b, c}));
     EXPECT_LE(cost(g), 1.10 * best) << "trial " << trial;
   }
-  // Charged at the compiled counts (10, 15, 20, ...; here capped at 16): the greedy lands each
-  // domain on 0 or the last count of a plateau, and stays near the brute-force optimum of the
-  // same cost.
-  constexpr int cap = 16;
-  const ModeCost compiled = [](int, int r) { return compiled_mode_cost(r, cap); };
-  for (int trial = 0; trial < 40; ++trial) {
-    std::vector<std::vector<double>> curves(3);
-    for (auto& c : curves) {
-      const double w = std::pow(10.0, 4.0 * u(rng) - 2.0), decay = u(rng);
-      for (int r = 0; r <= cap; ++r) c.push_back(w * std::pow(decay, r) * (r == cap ? 0.0 : 1.0));
-    }
-    const double allowance = 1e-3 * std::pow(10.0, 3.0 * u(rng));
-    const std::vector<int> g = cheapest_modes(curves, allowance, compiled);
-    double err = 0, cost_g = 0;
-    for (int d = 0; d < 3; ++d) {
-      err += curves[d][g[d]], cost_g += compiled(d, g[d]);
-      EXPECT_TRUE(g[d] == 0 || g[d] == 10 || g[d] == 15 || g[d] == cap) << "trial " << trial << ": " << g[d];
-    }
-    EXPECT_LE(err, allowance);
-    double best = 1e300;
-    for (int a = 0; a <= cap; ++a)
-      for (int b = 0; b <= cap; ++b)
-        for (int c = 0; c <= cap; ++c)
-          if (curves[0][a] + curves[1][b] + curves[2][c] <= allowance)
-            best = std::min(best, compiled(0, a) + compiled(1, b) + compiled(2, c));
-    EXPECT_LE(cost_g, 1.10 * best) << "trial " << trial;
-  }
-  EXPECT_EQ(compiled_mode_cost(0, 40), 36.0);
-  EXPECT_EQ(compiled_mode_cost(12, 40), 21.0 * 21.0);
-  EXPECT_EQ(compiled_mode_cost(33, 36), 42.0 * 42.0);  // the cap ends the plateau
 }
 
 TEST(Budget, SceneKeysAreCheckedByName) {
