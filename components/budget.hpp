@@ -25,6 +25,9 @@ struct BudgetReport {
   bool met = false;                ///< predicted_error ≤ target
   bool from_cache = false;
   std::string file;                ///< "<body>.<key>.qbudget"
+  /// Why the rules failed, when every tolerance's did (the choice then keeps exact forces;
+  /// only from a search, not stored).
+  std::string rules_failure;
 };
 
 }  // namespace quilt

@@ -89,10 +89,13 @@ void add_bake_command(CLI::App& app, int& exit_code) {
       if (const auto* bud = reg.try_get<BudgetReport>(e)) {
         std::string modes;
         for (int m : bud->modes) modes += (modes.empty() ? "" : " ") + std::to_string(m);
-        std::printf("  budget %.3g: modes [%s], %d Newton iteration%s, %s; predicted error %.3g (%s), %.3g ms/step\n",
+        const bool on_scene = static_cast<std::size_t>(b) < scene->bodies.size() &&
+                              scene->bodies[static_cast<std::size_t>(b)].budget.protocol == BudgetProtocolKind::Scene;
+        std::printf("  budget %.3g: modes [%s], %d Newton iteration%s, %s; predicted error %.3g (%s, %s), %.3g ms/step\n",
                     bud->target, modes.c_str(), bud->newton_iterations, bud->newton_iterations == 1 ? "" : "s",
                     bud->cubature ? ("cubature tolerance " + std::to_string(bud->cubature_tolerance)).c_str() : "exact forces",
-                    bud->predicted_error, bud->met ? "met" : "NOT met", bud->predicted_ms);
+                    bud->predicted_error, bud->met ? "met" : "NOT met", on_scene ? "on the scene's own run" : "on the loads protocol",
+                    bud->predicted_ms);
         std::printf("    exact forces %.3g, max_modes %.3g at %.3g ms/step; search %.1f s (%d runs, reference %.1f s)%s\n",
                     bud->exact_error, bud->finest_error, bud->finest_ms, bud->search_seconds, bud->simulations,
                     bud->reference_seconds, bud->from_cache ? " when it was searched" : "");

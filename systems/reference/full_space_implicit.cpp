@@ -90,6 +90,12 @@ void add_sparse_product(const SparseMat& K, const VecX& v, double s, VecX& out) 
 
 bool build_and_factorize(const FemModel& fem, const Pins& pins, double h, FullSpaceWorkspace& ws,
                          const std::vector<VertexContact>* contacts) {
+  build_system_matrix(fem, pins, h, ws, contacts);
+  return ws.solver.factorize(ws.A);
+}
+
+void build_system_matrix(const FemModel& fem, const Pins& pins, double h, FullSpaceWorkspace& ws,
+                         const std::vector<VertexContact>* contacts) {
   const double alpha = fem.damping.alpha, beta = fem.damping.beta;
   const int n = static_cast<int>(fem.vertex_mass.size());
   double* a = ws.A.valuePtr();
@@ -116,7 +122,6 @@ bool build_and_factorize(const FemModel& fem, const Pins& pins, double h, FullSp
   for (int i : ws.pinned_values) a[i] = 0.0;
   for (int v : pins.vertices)
     for (int c = 0; c < 3; ++c) a[ws.diagonal[3 * v + c]] = 1.0;
-  return ws.solver.factorize(ws.A);
 }
 
 StepStatus step_full_space(const FemModel& fem, const Pins& pins, const VecX& f_ext,

@@ -32,6 +32,9 @@ void add_sparse_product(const SparseMat& K, const VecX& v, double s, VecX& out);
 /// columns replaced by identity; factorized. False if not positive definite.
 bool build_and_factorize(const FemModel& fem, const Pins& pins, double h, FullSpaceWorkspace& ws,
                          const std::vector<VertexContact>* contacts = nullptr);
+/// ws.A as build_and_factorize makes it, not factorized.
+void build_system_matrix(const FemModel& fem, const Pins& pins, double h, FullSpaceWorkspace& ws,
+                         const std::vector<VertexContact>* contacts = nullptr);
 
 /// One backward Euler step of one body in place. On failure the state is left unchanged.
 /// `contacts` add their penalty terms to Φ: h²·½kₙ(d₀ − n·(x'−x₀))² for the normal spring (on

@@ -33,19 +33,12 @@ bool LinearizedErrorEstimate::refactor(const VecX& x, bool project) {
   // the projection (stiffer where elements compress) the estimate was 0.50–0.86 of the
   // measured error on the paper's beam, with the exact one 0.86–1.18 (errors below 1e-2).
   compute_forces_and_stiffness(*fem_.assembly, x, ws_.force, ws_.K, project);
-  return build_and_factorize(fem_, pins_, h_, ws_);
+  ++factorizations_;
+  return factored_ = build_and_factorize(fem_, pins_, h_, ws_);
 }
 
-bool LinearizedErrorEstimate::observe(const VecX& x, const VecX& f_ext) {
-  if (failed_) return false;
-  if (!x.allFinite() || x.size() != x_prev_.size()) return failed_ = true, sum2_ = INFINITY, false;
+void LinearizedErrorEstimate::make_rhs(const VecX& x, const VecX& f_ext) {
   const double alpha = fem_.damping.alpha, beta = fem_.damping.beta, h = h_;
-  // Full space freezes βK at the step start's state: the defect and the matrix do too (one
-  // stiffness assembly a step more, only with stiffness damping).
-  if (beta != 0.0) compute_forces_and_stiffness(*fem_.assembly, x_prev_, ws_.scratch, ws_.K_damping, /*project_psd=*/true);
-  // The tangent at x̃_t, where f(x_t) − f(x̃_t) ≈ −K e_t is linearised (its assembly gives
-  // f(x̃_t) too).
-  if (!refactor(x)) return failed_ = true, sum2_ = INFINITY, false;
   const int n = static_cast<int>(fem_.vertex_mass.size());
   // The defect g = M(Δ − Δ_prev) − h²(f + f_ext) + h(αM + βK)Δ, and the right-hand side
   // M ε_prev − h²K e_prev − g.
@@ -59,9 +52,59 @@ bool LinearizedErrorEstimate::observe(const VecX& x, const VecX& f_ext) {
   if (beta != 0.0) add_sparse_product(ws_.K_damping, delta, -h * beta, rhs_);
   add_sparse_product(ws_.K, e_, -h * h, rhs_);
   for (int v : pins_.vertices) rhs_.segment<3>(3 * v).setZero();
-  ws_.solver.solve_reusing(rhs_, eps_);
+}
+
+bool LinearizedErrorEstimate::solve_cg() {
+  const Eigen::Index dofs = rhs_.size();
+  if (cg_r_.size() != dofs) cg_r_.resize(dofs), cg_z_.resize(dofs), cg_p_.resize(dofs), cg_q_.resize(dofs);
+  const double b2 = rhs_.squaredNorm();
+  VecX x = VecX::Zero(dofs);
+  if (b2 == 0.0) return eps_ = x, true;
+  cg_r_ = rhs_;
+  ws_.solver.solve_reusing(cg_r_, cg_z_);
+  cg_p_ = cg_z_;
+  double rz = cg_r_.dot(cg_z_);
+  for (int it = 1; it <= kMaxCgIterations; ++it) {
+    cg_q_.setZero();
+    add_sparse_product(ws_.A, cg_p_, 1.0, cg_q_);
+    const double pq = cg_p_.dot(cg_q_);
+    if (!(pq > 0.0)) return false;  // negative curvature (or NaN): refactorize
+    const double a = rz / pq;
+    x.noalias() += a * cg_p_;
+    cg_r_.noalias() -= a * cg_q_;
+    ++cg_iterations_;
+    if (cg_r_.squaredNorm() <= 1e-16 * b2) return eps_ = x, true;
+    ws_.solver.solve_reusing(cg_r_, cg_z_);
+    const double rz_next = cg_r_.dot(cg_z_);
+    cg_p_ = cg_z_ + (rz_next / rz) * cg_p_;
+    rz = rz_next;
+  }
+  return false;
+}
+
+bool LinearizedErrorEstimate::observe(const VecX& x, const VecX& f_ext) {
+  if (failed_) return false;
+  if (!x.allFinite() || x.size() != x_prev_.size()) return failed_ = true, sum2_ = INFINITY, false;
+  const double beta = fem_.damping.beta;
+  // Full space freezes βK at the step start's state: the defect and the matrix do too (one
+  // stiffness assembly a step more, only with stiffness damping).
+  if (beta != 0.0) compute_forces_and_stiffness(*fem_.assembly, x_prev_, ws_.scratch, ws_.K_damping, /*project_psd=*/true);
+  // The tangent at x̃_t, where f(x_t) − f(x̃_t) ≈ −K e_t is linearised (its assembly gives
+  // f(x̃_t) too): solved by CG on the last factorization while that converges, else factorized.
+  bool solved = false;
+  if (factored_ && !every_step_) {
+    compute_forces_and_stiffness(*fem_.assembly, x, ws_.force, ws_.K, false);
+    build_system_matrix(fem_, pins_, h_, ws_);
+    make_rhs(x, f_ext);
+    solved = solve_cg();
+  }
+  if (!solved) {
+    if (!refactor(x)) return failed_ = true, sum2_ = INFINITY, false;
+    make_rhs(x, f_ext);
+    ws_.solver.solve_reusing(rhs_, eps_);
+  }
   e_ += eps_;
-  delta_prev_ = delta;
+  delta_prev_ = ws_.dx;
   x_prev_ = x;
   const double e2 = e_.squaredNorm();
   if (!std::isfinite(e2)) return failed_ = true, sum2_ = INFINITY, false;

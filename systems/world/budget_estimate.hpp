@@ -17,12 +17,16 @@
 // to only 20–30%. So the budget search does not estimate each candidate: it corrects its finest
 // three-iteration model once and measures every candidate against that (budget_search.hpp).
 //
-// Each step costs one stiffness assembly and one sparse factorization at x̃_t, no Newton
-// iterations: on armadillo_101k 1.0 s a step against 3.3–3.8 s for full space to its tolerance. The tangent is
-// refreshed every step, and it is the exact one (PSD-projected only where the exact one makes
-// the system indefinite): a stiffness held 3 or 12 steps put the beam's estimates at 0.07–3×
-// the measured error, the projected tangent at 0.50–0.86×, the exact one every step at
-// 0.86–1.18× (errors below 1e-2, one-iteration runs).
+// Each step costs one stiffness assembly at x̃_t and one solve with its exact tangent, no
+// Newton iterations. The tangent is refreshed every step, and it is the exact one
+// (PSD-projected only where the exact one makes the system indefinite): a stiffness held 3 or
+// 12 steps put the beam's estimates at 0.07–3× the measured error, the projected tangent at
+// 0.50–0.86×, the exact one every step at 0.86–1.18× (errors below 1e-2, one-iteration runs).
+// The solve is conjugate gradients preconditioned by the last factorization, to a relative
+// residual of 1e-8 (the same ε to about that: 3.6e-9 on the beam at 2 g), refactorizing only when that takes more
+// than kMaxCgIterations or meets negative curvature: the factorization was two thirds of a
+// step (armadillo_101k: about 1.0 s a step with one every step, against 3.3–3.8 s for full
+// space to its tolerance).
 //
 // Pinned dofs carry no error (their rows are identity, their defect zero).
 #pragma once
@@ -49,18 +53,33 @@ class LinearizedErrorEstimate {
   double sum_squared_error() const { return sum2_; }
   /// The current estimated error e_t (3n).
   const VecX& error() const { return e_; }
+  /// Factorizations and conjugate-gradient iterations so far.
+  int factorizations() const { return factorizations_; }
+  int cg_iterations() const { return cg_iterations_; }
+
+  static constexpr int kMaxCgIterations = 25;
+  /// Factorize every step instead (what the CG path is checked against).
+  void factor_every_step(bool on) { every_step_ = on; }
 
  private:
   bool refactor(const VecX& x);
   bool refactor(const VecX& x, bool project);
+  /// rhs_ = M ε_prev − h²K e_prev − g from ws_.force and ws_.K (at x).
+  void make_rhs(const VecX& x, const VecX& f_ext);
+  /// eps_ = A⁻¹ rhs_ by preconditioned CG with the last factorization; false (eps_ unspecified)
+  /// when it needs more than kMaxCgIterations or A shows negative curvature.
+  bool solve_cg();
 
   const FemModel& fem_;
   const Pins& pins_;
   double h_;
   FullSpaceWorkspace ws_;  ///< K, K_damping, A and its factorization, as full space keeps them
   VecX x_prev_, delta_prev_, e_, eps_, rhs_;
+  VecX cg_r_, cg_z_, cg_p_, cg_q_;  ///< CG's residual, preconditioned residual, direction, A p
   double sum2_ = 0.0;
   bool failed_ = false;
+  bool factored_ = false, every_step_ = false;
+  int factorizations_ = 0, cg_iterations_ = 0;
 };
 
 }  // namespace quilt

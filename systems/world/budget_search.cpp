@@ -181,7 +181,14 @@ Run run_protocol(World& world, const Protocol& p, bool record_q, bool compare, s
     ms.clear();
     for (int s = 0; s < kTimedSteps; ++s) {
       const auto t0 = Clock::now();
-      if (world.step().failed()) break;
+      const StepStatus st = world.step();
+      if (st.failed()) {
+        // A model that fails just after the protocol is not a choice (armadillo_101k as one
+        // domain of 29 modes with cubature went unstable at step 49 of its scene).
+        run.failure = "timed step " + std::to_string(s) + " after the protocol failed: " + st.message;
+        run.error = kInf;
+        return run;
+      }
       ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
     }
   }
@@ -235,6 +242,8 @@ BodyDesc apply_budget(const BodyDesc& desc, const BudgetReport& c) {
   for (int k = 0; k < static_cast<int>(c.modes.size()); ++k) d.basis.domain_modes.emplace_back(k, c.modes[k]);
   d.newton_iterations = c.newton_iterations;
   d.cubature.tolerance = c.cubature_tolerance;
+  // A choice without cubature where the body asked for it: its rules failed on the protocol.
+  if (!c.cubature) d.cubature.domain = DomainCubature::Exact, d.cubature.interface = InterfaceCubature::Exact;
   return d;
 }
 
@@ -417,6 +426,7 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
   // same counts and Newton iterations would train the same rules and miss again.
   std::map<std::pair<std::vector<int>, int>, BudgetReport> trained;
   const BudgetReport report0 = report;
+  BudgetReport fallback;
   for (double share : shares) {
     const double mode_budget = share * budget.error;
     report = report0;
@@ -546,13 +556,17 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
       report = trained.at(model_key);
     } else if (cubature) {
       double tol = base.cubature.tolerance;
+      bool any_rules = false;
+      std::string rules_failure;
       for (int k = 0; k < 3; ++k) {
         BudgetReport cand = report;
         cand.cubature_tolerance = tol;
         ctx.progress("cubature at tolerance " + std::to_string(tol), 0.8 + 0.06 * k);
         std::unique_ptr<World> kept;
         const Run r = evaluate(cand, true, false, &kept);
+        if (!std::isfinite(r.error)) rules_failure = r.failure;
         if (std::isfinite(r.error)) {
+          any_rules = true;
           report.cubature_tolerance = tol;
           report.predicted_error = r.error;
           report.predicted_ms = r.ms;
@@ -567,6 +581,15 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
         if (tol <= 0.0) break;
         tol /= 3.0;
       }
+      if (!any_rules) {
+        // Every tolerance's rules failed on the protocol (the model went unstable): the choice
+        // keeps exact forces, its cost unknown but at most the finest model's, so any partition
+        // whose rules held wins over it (resolve_budget warns when none did).
+        report.cubature = false;
+        report.cubature_tolerance = base.cubature.tolerance;
+        report.predicted_ms = report.finest_ms > 0.0 ? report.finest_ms : kInf;
+        report.rules_failure = rules_failure;
+      }
     } else {
       // Time the chosen model (the search's runs timed other candidates).
       const Run r = evaluate(report, false, false, nullptr);
@@ -575,8 +598,11 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
     }
     report.met = report.predicted_error <= budget.error;
     if (cubature) trained.emplace(model_key, report);
-    if (report.met) break;
+    if (report.met && report.cubature == cubature) break;
+    // Met with exact forces only (the rules failed): kept in case the next share does no better.
+    if (report.met && !fallback.met) fallback = report;
   }
+  if (!report.met && fallback.met) report = fallback;
   report.simulations = simulations;
   hand_over_bases(report, bakes);
   return report;
@@ -865,6 +891,10 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
     std::snprintf(buf, sizeof buf, "%s: the model meeting error %.3g takes %.3g ms/step here, over max_ms = %.3g",
                   where.c_str(), budget.error, best.predicted_ms, budget.max_ms);
     warnings.push_back(buf);
+  }
+  if (wants_cubature(desc.cubature) && !best.cubature) {
+    warnings.push_back(where + ": the cubature rules failed on the budget protocol at every tolerance (" + best.rules_failure +
+                       "); the choice keeps exact forces");
   }
   progress("done", 1.0);
   bakes = std::move(best_bakes);

@@ -119,5 +119,26 @@ TEST(BudgetEstimate, CorrectsAConvergedReducedRunAtTheProtocolsLoadLevel) {
   }
 }
 
+TEST(BudgetEstimate, ConjugateGradientsOnTheLastFactorizationMatchAFactorizationEveryStep) {
+  // 2 g on 8 modes with one Newton step: the tangent changes from step to step, the estimate's
+  // CG solves run on a stale factorization, and must give the error field of an exact solve.
+  const Runs r = sag_runs(2.0 * 9.81, 8, 60, 1);
+  ASSERT_FALSE(r.full.empty());
+  LinearizedErrorEstimate cg(r.fem, r.pins, r.h, r.fem.assembly->rest_x);
+  LinearizedErrorEstimate exact(r.fem, r.pins, r.h, r.fem.assembly->rest_x);
+  exact.factor_every_step(true);
+  double worst = 0.0;
+  for (const Mat3X& x : r.reduced) {
+    ASSERT_TRUE(cg.observe(flat(x), r.gravity_force));
+    ASSERT_TRUE(exact.observe(flat(x), r.gravity_force));
+    worst = std::max(worst, (cg.error() - exact.error()).norm() / exact.error().norm());
+  }
+  std::printf("60 steps: %d factorizations and %d CG iterations against 60 factorizations; largest relative difference %.2e\n",
+              cg.factorizations(), cg.cg_iterations(), worst);
+  EXPECT_EQ(exact.factorizations(), 60);
+  EXPECT_LT(cg.factorizations(), 10);
+  EXPECT_LT(worst, 1e-8);
+}
+
 }  // namespace
 }  // namespace quilt

@@ -339,6 +339,27 @@ TEST(Budget, CheapestModesIsCloseToTheBruteForceOptimum) {
   }
 }
 
+TEST(Budget, AChoiceWhoseRulesFailedKeepsExactForces) {
+  // resolve_budget reports cubature = false when every tolerance's rules failed on the protocol
+  // (armadillo_101k as one domain of 29 modes went unstable with them): the body is then built
+  // with exact forces, not with the rules that failed.
+  SceneDesc s = bar_scene(1e-2, true, "budget_rules_failed");
+  BudgetReport c;
+  c.modes = {4, 4, 0};
+  c.newton_iterations = 3;
+  c.cubature_tolerance = 0.02;
+  c.cubature = true;
+  BodyDesc with = apply_budget(s.bodies[0], c);
+  EXPECT_EQ(with.cubature.domain, DomainCubature::Optimized);
+  EXPECT_EQ(with.cubature.interface, InterfaceCubature::Uniform);
+  c.cubature = false;
+  BodyDesc without = apply_budget(s.bodies[0], c);
+  EXPECT_EQ(without.cubature.domain, DomainCubature::Exact);
+  EXPECT_EQ(without.cubature.interface, InterfaceCubature::Exact);
+  EXPECT_EQ(without.basis.domain_modes.size(), 3u);
+  EXPECT_EQ(without.newton_iterations, 3);
+}
+
 TEST(Budget, SceneKeysAreCheckedByName) {
   const std::string head = R"([[body]]
 name = "bar"

@@ -86,10 +86,10 @@ double weight_one_difference(World& w) {
 }
 
 // r = 12 takes the coupling kernel's dynamic-size path and the domain kernel at 15 (16 rows)
-// with zero rows, r = 7 both of those at 10, r = 10 their fixed-size ones, r = 15 and 30 the
-// fixed ones with their columns padded to 16 and 32 rows (padded_modes).
+// with zero rows, r = 7 both of those at 10, r = 29 at 30 (32 rows), r = 10 their fixed-size
+// ones, r = 15 and 30 the fixed ones with their columns padded to 16 and 32 rows (padded_modes).
 TEST(Cubature, EveryElementAtWeightOneIsExact) {
-  for (int modes : {12, 7, 10, 15, 30}) {
+  for (int modes : {12, 7, 10, 15, 29, 30}) {
     test::BeamSpec b = small_beam();
     b.modes = modes;
     auto w = make(b);
