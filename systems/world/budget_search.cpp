@@ -758,7 +758,7 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
   if (desc.basis.spin_modes) hk.string("spin_modes");
   hk.value(budget.error).value(budget.max_ms).value(budget.max_modes).value(budget.reference_steps);
   hk.value(static_cast<int>(budget.reference));
-  // (Hashed only when set, so a loads budget keeps the keys it had before the scene protocol.)
+  // The scene protocol's own inputs: its steps (the scene's, when not given) and start velocities.
   if (scene_protocol) hk.string("scene protocol").value(steps).matrix(base.initial.velocity).matrix(base.initial.angular_velocity);
   hk.value(scene.settings.dt).matrix(scene.settings.gravity).value(scene.settings.newton_iterations).value(desc.newton_iterations);
   hk.value(static_cast<int>(scene.settings.inertia)).value(static_cast<int>(scene.settings.tangent));
