@@ -89,8 +89,9 @@ void add_bake_command(CLI::App& app, int& exit_code) {
       if (const auto* bud = reg.try_get<BudgetReport>(e)) {
         std::string modes;
         for (int m : bud->modes) modes += (modes.empty() ? "" : " ") + std::to_string(m);
-        const bool on_scene = static_cast<std::size_t>(b) < scene->bodies.size() &&
-                              scene->bodies[static_cast<std::size_t>(b)].budget.protocol == BudgetProtocolKind::Scene;
+        const auto desc = std::find_if(scene->bodies.begin(), scene->bodies.end(),
+                                       [&](const BodyDesc& d) { return d.name == world.value()->body_name(b); });
+        const bool on_scene = desc != scene->bodies.end() && desc->budget.protocol == BudgetProtocolKind::Scene;
         std::printf("  budget %.3g: modes [%s], %d Newton iteration%s, %s; predicted error %.3g (%s, %s), %.3g ms/step\n",
                     bud->target, modes.c_str(), bud->newton_iterations, bud->newton_iterations == 1 ? "" : "s",
                     bud->cubature ? ("cubature tolerance " + std::to_string(bud->cubature_tolerance)).c_str() : "exact forces",

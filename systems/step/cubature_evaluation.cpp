@@ -79,13 +79,8 @@ void domain_rule_fixed(const FemAssembly& fem, const DomainRef& d, const Element
       K.noalias() += T.lazyProduct(Dt.transpose());
     }
   }
-  if (d.r == R) {
-    out.internal = internal.template head<R>();
-    if (stiffness) out.stiffness = K.template topLeftCorner<R, R>();
-  } else {
-    out.internal = internal.head(d.r);
-    if (stiffness) out.stiffness = K.topLeftCorner(d.r, d.r);
-  }
+  out.internal = internal.head(d.r);
+  if (stiffness) out.stiffness = K.topLeftCorner(d.r, d.r);
 }
 
 // The exact linear part (ElementRule::linear_correction): the rule's Σ w U_eᵀK_e(rest)U_e q is
@@ -113,8 +108,7 @@ void evaluate_domain_rule(const SubspaceModel& model, int domain, const DomainRe
   if (stiffness) out.stiffness.setZero(d.r, d.r);
   out.energy = 0.0;
   out.clamped_elements = out.inverted_elements = 0;
-  if (d.rows && d.r > 0 &&
-      with_fixed_modes(fixed_modes_ceiling(d.r), [&](auto R) { domain_rule_fixed<decltype(R)::value>(fem, d, rule, stiffness, flags, out); })) {
+  if (d.rows && with_fixed_modes(fixed_modes_ceiling(d.r), [&](auto R) { domain_rule_fixed<decltype(R)::value>(fem, d, rule, stiffness, flags, out); })) {
     if (stiffness) symmetrize(out.stiffness);
     add_linear_correction(rule, d, stiffness, out);
     return;

@@ -3,11 +3,13 @@
 // reach a fraction of that at these sizes, and its GEMM (which it picks for any product with
 // rows + cols + depth ≥ 20, fixed or not) spends more on packing than on the arithmetic.
 #pragma once
+#include <iterator>
 #include <type_traits>
+#include <utility>
 
 namespace quilt {
 
-/// The compiled counts, rising (with_fixed_modes below must list the same).
+/// The compiled counts, rising: with_fixed_modes instantiates each.
 inline constexpr int kFixedModeCounts[] = {10, 15, 20, 30, 40};
 
 /// The smallest compiled count at or above r (0 for r ≤ 0; r itself above the largest).
@@ -20,16 +22,13 @@ constexpr int fixed_modes_ceiling(int r) {
 
 /// Calls f(std::integral_constant<int, r>) and returns true when r is one of the compiled
 /// counts; returns false (the caller takes its dynamic-size path) otherwise.
+template <class F, std::size_t... I>
+bool with_fixed_modes_impl(int r, F& f, std::index_sequence<I...>) {
+  return ((r == kFixedModeCounts[I] ? (f(std::integral_constant<int, kFixedModeCounts[I]>{}), true) : false) || ...);
+}
 template <class F>
 bool with_fixed_modes(int r, F&& f) {
-  switch (r) {
-    case 10: f(std::integral_constant<int, 10>{}); return true;
-    case 15: f(std::integral_constant<int, 15>{}); return true;
-    case 20: f(std::integral_constant<int, 20>{}); return true;
-    case 30: f(std::integral_constant<int, 30>{}); return true;
-    case 40: f(std::integral_constant<int, 40>{}); return true;
-    default: return false;
-  }
+  return with_fixed_modes_impl(r, f, std::make_index_sequence<std::size(kFixedModeCounts)>{});
 }
 
 /// Rows the rule kernels keep r-long columns in: 30 → 32 (zeros below). armadillo_101k 11 × 30

@@ -22,18 +22,13 @@ LinearizedErrorEstimate::LinearizedErrorEstimate(const FemModel& fem, const Pins
   rhs_.setZero(dofs);
 }
 
-bool LinearizedErrorEstimate::refactor(const VecX& x) {
-  // Where the exact tangent makes M + hD + h²K indefinite (elements near inversion), the
-  // projected one: an estimate a little low there beats none.
-  return refactor(x, false) || refactor(x, true);
-}
-
-bool LinearizedErrorEstimate::refactor(const VecX& x, bool project) {
-  // The exact tangent, not the PSD projection full space's first Newton iteration uses: with
-  // the projection (stiffer where elements compress) the estimate was 0.50–0.86 of the
-  // measured error on the paper's beam, with the exact one 0.86–1.18 (errors below 1e-2).
-  compute_forces_and_stiffness(*fem_.assembly, x, ws_.force, ws_.K, project);
+bool LinearizedErrorEstimate::factorize(const VecX& x, const VecX& f_ext) {
   ++factorizations_;
+  if ((factored_ = ws_.solver.factorize(ws_.A))) return true;
+  // Where the exact tangent makes M + hD + h²K indefinite (elements near inversion), the
+  // projected one: an estimate a little low there beats none. Its K enters the right side too.
+  compute_forces_and_stiffness(*fem_.assembly, x, ws_.force, ws_.K, /*project_psd=*/true);
+  make_rhs(x, f_ext);
   return factored_ = build_and_factorize(fem_, pins_, h_, ws_);
 }
 
@@ -54,11 +49,15 @@ void LinearizedErrorEstimate::make_rhs(const VecX& x, const VecX& f_ext) {
   for (int v : pins_.vertices) rhs_.segment<3>(3 * v).setZero();
 }
 
+// Written out rather than Eigen's ConjugateGradient (which takes a custom preconditioner): the
+// fallback to the projected tangent needs to know when A shows negative curvature, which
+// Eigen's solver neither reports nor stops on.
 bool LinearizedErrorEstimate::solve_cg() {
   const Eigen::Index dofs = rhs_.size();
-  if (cg_r_.size() != dofs) cg_r_.resize(dofs), cg_z_.resize(dofs), cg_p_.resize(dofs), cg_q_.resize(dofs);
+  if (cg_r_.size() != dofs) cg_r_.resize(dofs), cg_z_.resize(dofs), cg_p_.resize(dofs), cg_q_.resize(dofs), cg_x_.resize(dofs);
   const double b2 = rhs_.squaredNorm();
-  VecX x = VecX::Zero(dofs);
+  VecX& x = cg_x_;
+  x.setZero();
   if (b2 == 0.0) return eps_ = x, true;
   cg_r_ = rhs_;
   ws_.solver.solve_reusing(cg_r_, cg_z_);
@@ -89,18 +88,16 @@ bool LinearizedErrorEstimate::observe(const VecX& x, const VecX& f_ext) {
   // Full space freezes βK at the step start's state: the defect and the matrix do too (one
   // stiffness assembly a step more, only with stiffness damping).
   if (beta != 0.0) compute_forces_and_stiffness(*fem_.assembly, x_prev_, ws_.scratch, ws_.K_damping, /*project_psd=*/true);
-  // The tangent at x̃_t, where f(x_t) − f(x̃_t) ≈ −K e_t is linearised (its assembly gives
-  // f(x̃_t) too): solved by CG on the last factorization while that converges, else factorized.
-  bool solved = false;
-  if (factored_ && !every_step_) {
-    compute_forces_and_stiffness(*fem_.assembly, x, ws_.force, ws_.K, false);
-    build_system_matrix(fem_, pins_, h_, ws_);
-    make_rhs(x, f_ext);
-    solved = solve_cg();
-  }
-  if (!solved) {
-    if (!refactor(x)) return failed_ = true, sum2_ = INFINITY, false;
-    make_rhs(x, f_ext);
+  // The exact tangent at x̃_t, where f(x_t) − f(x̃_t) ≈ −K e_t is linearised (its assembly
+  // gives f(x̃_t) too), not the PSD projection full space's first Newton iteration uses: with
+  // the projection (stiffer where elements compress) the estimate was 0.50–0.86 of the
+  // measured error on the paper's beam, with the exact one 0.86–1.18 (errors below 1e-2).
+  // Solved by CG on the last factorization while that converges, else factorized.
+  compute_forces_and_stiffness(*fem_.assembly, x, ws_.force, ws_.K, /*project_psd=*/false);
+  build_system_matrix(fem_, pins_, h_, ws_);
+  make_rhs(x, f_ext);
+  if (!(factored_ && !every_step_ && solve_cg())) {
+    if (!factorize(x, f_ext)) return failed_ = true, sum2_ = INFINITY, false;
     ws_.solver.solve_reusing(rhs_, eps_);
   }
   e_ += eps_;

@@ -62,8 +62,9 @@ class LinearizedErrorEstimate {
   void factor_every_step(bool on) { every_step_ = on; }
 
  private:
-  bool refactor(const VecX& x);
-  bool refactor(const VecX& x, bool project);
+  /// Factorizes ws_.A (the exact tangent's), else the projected tangent's (ws_.K, ws_.force
+  /// and rhs_ redone for it); false when neither factorizes.
+  bool factorize(const VecX& x, const VecX& f_ext);
   /// rhs_ = M ε_prev − h²K e_prev − g from ws_.force and ws_.K (at x).
   void make_rhs(const VecX& x, const VecX& f_ext);
   /// eps_ = A⁻¹ rhs_ by preconditioned CG with the last factorization; false (eps_ unspecified)
@@ -75,7 +76,7 @@ class LinearizedErrorEstimate {
   double h_;
   FullSpaceWorkspace ws_;  ///< K, K_damping, A and its factorization, as full space keeps them
   VecX x_prev_, delta_prev_, e_, eps_, rhs_;
-  VecX cg_r_, cg_z_, cg_p_, cg_q_;  ///< CG's residual, preconditioned residual, direction, A p
+  VecX cg_r_, cg_z_, cg_p_, cg_q_, cg_x_;  ///< CG's residual, preconditioned residual, direction, A p, iterate
   double sum2_ = 0.0;
   bool failed_ = false;
   bool factored_ = false, every_step_ = false;

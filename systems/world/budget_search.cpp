@@ -513,15 +513,11 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
         for (const auto& [key, run] : runs) {
           if (key.second != c.newton_iterations || key.first.empty()) continue;
           const auto [mn, mx] = std::minmax_element(key.first.begin(), key.first.end());
-          if (run.error <= mode_budget) {
-            int i = 0;
-            while (i < n_equal - 1 && equal[i] < *mx) ++i;
-            hi = std::min(hi, i);
-          } else {
-            int i = -1;
-            while (i + 1 < n_equal && equal[i + 1] <= *mn) ++i;
-            lo = std::max(lo, i);
-          }
+          // (equal is sorted: the first entry at least mx, the last at most mn.)
+          if (run.error <= mode_budget)
+            hi = std::min(hi, static_cast<int>(std::lower_bound(equal.begin(), equal.end() - 1, *mx) - equal.begin()));
+          else
+            lo = std::max(lo, static_cast<int>(std::upper_bound(equal.begin(), equal.end(), *mn) - equal.begin()) - 1);
         }
         if (lo >= hi) lo = -1, hi = n_equal - 1;  // inconsistent (not monotone after all): the full bracket
         bool hi_run = hi == n_equal - 1;
@@ -586,7 +582,6 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
         // keeps exact forces, its cost unknown but at most the finest model's, so any partition
         // whose rules held wins over it (resolve_budget warns when none did).
         report.cubature = false;
-        report.cubature_tolerance = base.cubature.tolerance;
         report.predicted_ms = report.finest_ms > 0.0 ? report.finest_ms : kInf;
         report.rules_failure = rules_failure;
       }
