@@ -18,6 +18,10 @@ namespace quilt {
 struct CouplingTerms {
   int group = 0;
   MatX stiffness;   ///< (dim × dim) H, without the h² factor
+  /// `stiffness` holds its owner blocks on and above the owner diagonal only (H is symmetric
+  /// there): the uniform rules write no lower blocks, and the assembly adds each upper block
+  /// and its transpose. A lower block then holds nothing meaningful (see full_group_stiffness).
+  bool upper = false;
   MatX geometric;   ///< (dim × dim) −∂(Gᵀ)/∂s f (full tangent only; joined to H on steps that use it)
   VecX force;       ///< (dim)
   double energy = 0.0;

@@ -263,6 +263,7 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
     c.force.setZero();
     const bool full_owner = grp.assembly && std::any_of(grp.owners.begin(), grp.owners.end(),
                                                         [&](int o) { return domains[o].info->full_space; });
+    if (stiffness) c.upper = false;  // until a uniform rule's kernel writes the upper blocks alone
     if (stiffness && !full_owner) {
       c.stiffness.setZero();
     } else if (stiffness) {
@@ -323,6 +324,18 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
     }
     add_springs(model, grp, domains, stiffness, c);
   });
+}
+
+MatX full_group_stiffness(const CouplingTerms& c, const CouplingGroup& grp, const std::vector<DomainRef>& domains) {
+  MatX H = c.stiffness;
+  if (!c.upper) return H;
+  for (std::size_t s = 0; s < grp.owners.size(); ++s)
+    for (std::size_t t = s + 1; t < grp.owners.size(); ++t) {
+      const int os = grp.owner_offset[s], ot = grp.owner_offset[t];
+      const int ns = domains[grp.owners[s]].nq, nt = domains[grp.owners[t]].nq;
+      H.block(ot, os, nt, ns) = H.block(os, ot, ns, nt).transpose();
+    }
+  return H;
 }
 
 StepStatus CouplingForces::run(Access<reads, writes> registry, const StepContext&) {

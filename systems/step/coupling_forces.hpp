@@ -26,6 +26,10 @@ void init_coupling_terms(const SubspaceModel& model, UnifiedSystem& sys);
 void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>& domains,
                        bool stiffness, bool project, UnifiedSystem& sys, const FullSpacePrediction& prediction = {});
 
+/// A group's whole H, its lower owner blocks filled from the upper ones where the kernel wrote
+/// only those (CouplingTerms::upper): for checks, not the step (the assembly never forms it).
+MatX full_group_stiffness(const CouplingTerms& c, const CouplingGroup& grp, const std::vector<DomainRef>& domains);
+
 // reads: SubspaceModel, RigidFrame, ReducedState, DomainForces (local positions) · writes: UnifiedSystem (coupling chunks)
 struct CouplingForces {
   static constexpr std::string_view name = "coupling_forces";

@@ -177,6 +177,7 @@ void finish_group_stiffness(const CouplingGroup& grp, const std::vector<DomainRe
           double& lower = c.stiffness(off_s + k, off_s + i);
           upper = lower = 0.5 * (upper + lower);
         }
+      if (c.upper) continue;
       for (int t = s + 1; t < owners; ++t) {
         const int off_t = grp.owner_offset[t], nq_t = domains[grp.owners[t]].nq;
         c.stiffness.block(off_t, off_s, nq_t, nq_s) = c.stiffness.block(off_s, off_t, nq_s, nq_t).transpose();
@@ -370,10 +371,10 @@ void uniform_group_stiffness_fixed(const CouplingGroup& grp, const std::vector<D
     for (int t = s; t < owners; ++t) {
       const Block& B = H[s][t];
       const int os = grp.owner_offset[s], ot = grp.owner_offset[t];
-      auto put = [&](int r0, int c0, const auto& m) {
-        c.stiffness.block(os + r0, ot + c0, m.rows(), m.cols()) = m;
-        if (s != t) c.stiffness.block(ot + c0, os + r0, m.cols(), m.rows()) = m.transpose();
-      };
+      // The upper blocks only (CouplingTerms::upper): mirroring them here cost a strided
+      // transpose per block, and the assembly read the group's whole dim × dim back from the
+      // other core's cache.
+      auto put = [&](int r0, int c0, const auto& m) { c.stiffness.block(os + r0, ot + c0, m.rows(), m.cols()) = m; };
       put(0, 0, B.qq.template topLeftCorner<R, R>());
       if (free_owner[t]) put(0, R, B.qv.template topRows<R>()), put(0, R + 3, B.qw.template topRows<R>());
       if (free_owner[s]) {
@@ -447,6 +448,7 @@ void evaluate_uniform_group_rule(const SubspaceModel& model, const std::vector<D
     if (same && with_fixed_modes(r0, [&](auto R) {
           uniform_group_stiffness_fixed<decltype(R)::value>(grp, domains, rule, flags, geometric, c);
         })) {
+      c.upper = true;
       finish_group_stiffness(grp, domains, true, geometric, c);
       return;
     }
@@ -507,6 +509,7 @@ void evaluate_uniform_group_rule(const SubspaceModel& model, const std::vector<D
       }
     }
   }
+  if (stiffness) c.upper = true;
   finish_group_stiffness(grp, domains, stiffness, geometric, c);
 }
 

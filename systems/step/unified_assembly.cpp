@@ -210,7 +210,10 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
         const DomainRef& db = domains[grp.owners[b]];
         const int oa = grp.owner_offset[a], ob = grp.owner_offset[b];
         if (!da.info->full_space && !db.info->full_space) {
-          sys.stiffness.block(da.offset, db.offset, da.nq, db.nq) += c.stiffness.block(oa, ob, da.nq, db.nq);
+          if (c.upper && b < a) continue;  // added with its upper block's transpose
+          const auto src = c.stiffness.block(oa, ob, da.nq, db.nq);
+          sys.stiffness.block(da.offset, db.offset, da.nq, db.nq) += src;
+          if (c.upper && b > a) sys.stiffness.block(db.offset, da.offset, db.nq, da.nq) += src.transpose();
         } else if (!da.info->full_space || !db.info->full_space) {
           // A full-space owner's rows (or columns) of the group's own dofs; between two
           // full-space owners, below from c.full_stiffness.

@@ -54,7 +54,7 @@ double weight_one_difference(World& w) {
   for (const auto& d : domains) f.push_back(d.forces->internal), K.push_back(d.forces->stiffness);
   std::vector<VecX> cf;
   std::vector<MatX> cK, cJ;
-  for (const auto& c : sys.coupling) cf.push_back(c.force), cK.push_back(c.stiffness), cJ.push_back(c.geometric);
+  for (const auto& c : sys.coupling) cf.push_back(c.force), cK.push_back(full_group_stiffness(c, model.groups[c.group], domains)), cJ.push_back(c.geometric);
 
   auto all = std::make_shared<CubatureData>();
   for (std::size_t d = 0; d < domains.size(); ++d) {
@@ -79,7 +79,7 @@ double weight_one_difference(World& w) {
   }
   for (std::size_t g = 0; g < sys.coupling.size(); ++g) {
     worst = std::max(worst, (sys.coupling[g].force - cf[g]).norm() / cf[g].norm());
-    worst = std::max(worst, (sys.coupling[g].stiffness - cK[g]).norm() / cK[g].norm());
+    worst = std::max(worst, (full_group_stiffness(sys.coupling[g], model.groups[g], domains) - cK[g]).norm() / cK[g].norm());
     if (cJ[g].size() > 0) worst = std::max(worst, (sys.coupling[g].geometric - cJ[g]).norm() / cJ[g].norm());
   }
   return worst;
