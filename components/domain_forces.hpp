@@ -35,7 +35,10 @@ struct DomainForces {
   VecX vertex_force;
   VecX start_positions;  ///< a predicted full-space domain's local positions at q (for `energy`)
   SparseMat vertex_stiffness;
-  MatX stiffness_basis;
+  /// Exact evaluation: Kᵀ U row-major (3n × r; K read by its columns) and the r × r partial
+  /// sums of Uᵀ(Kᵀ U) over kStiffnessChunks fixed row ranges, added in range order.
+  RowMatX stiffness_basis;
+  MatX stiffness_partials;
   /// A full-space domain (DomainInfo::full_space): the column of U holding each of its 3n
   /// dofs (−1: pinned) and U's entry there (1/√m), so Uᵀf and UᵀKU are read off f and the
   /// sparse K in O(nnz) instead of the dense products' O(n³).

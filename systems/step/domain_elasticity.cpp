@@ -22,7 +22,7 @@ void init_domain_forces(const SubspaceModel& model, std::vector<DomainRef>& doma
     const FemAssembly& fem = *model.domain_assembly[i];
     f.vertex_force.setZero(3 * fem.vertex_count);
     f.vertex_stiffness = fem.pattern;
-    f.stiffness_basis.setZero(3 * fem.vertex_count, d.r);
+    f.stiffness_basis.resize(0, 0);  // sized by the first exact evaluation
     f.internal.setZero(d.r);
     f.fictitious.setZero(d.r);
     f.dof_column.clear();
@@ -62,6 +62,50 @@ void full_space_dof_columns(const Eigen::Ref<const MatX>& U, std::vector<int>& c
 }
 
 namespace {
+
+// Uᵀ K U of a domain evaluated exactly, from U row-major (Ur = SubspaceModel::basis_rows). K is
+// read by columns: column k of K is row k of Kᵀ U, accumulated from the rows Ur(i) of k's
+// neighbours, so K is streamed once and every output row is written once. Eigen's
+// `K * U` streams K once per mode and `Uᵀ.lazyProduct(K U)` reads both 3n × r matrices once per
+// entry of the r × r result: on armadillo_101k as one domain at 40 modes they took 70 and 25
+// ms a step against the element assembly's 50, serial. The r × r sum runs over fixed row ranges
+// (their partial sums added in range order: the same bits at any thread count), each in
+// 64-row blocks that stay in L1. The result is the transpose of Uᵀ K U up to round-off, which
+// symmetrize() makes the same.
+constexpr int kStiffnessChunks = 32;
+constexpr int kStiffnessBlock = 64;
+
+void project_exact_stiffness(const SparseMat& K, const RowMatX& Ur, DomainForces& out) {
+  const int n = static_cast<int>(K.outerSize());
+  const int r = static_cast<int>(Ur.cols());
+  if (out.stiffness_basis.rows() != n || out.stiffness_basis.cols() != r) out.stiffness_basis.resize(n, r);
+  if (out.stiffness_partials.rows() != r || out.stiffness_partials.cols() != r * kStiffnessChunks)
+    out.stiffness_partials.resize(r, r * kStiffnessChunks);
+  const int* outer = K.outerIndexPtr();
+  const int* inner = K.innerIndexPtr();
+  const double* value = K.valuePtr();
+  RowMatX& KU = out.stiffness_basis;
+  for_each_index_static(kStiffnessChunks, static_cast<long>(K.nonZeros()) * r >= 2'000'000, [&](int c) {
+    const int begin = static_cast<int>(static_cast<long>(n) * c / kStiffnessChunks);
+    const int end = static_cast<int>(static_cast<long>(n) * (c + 1) / kStiffnessChunks);
+    for (int k = begin; k < end; ++k) {
+      auto row = KU.row(k);
+      row.setZero();
+      for (int p = outer[k]; p < outer[k + 1]; ++p) row.noalias() += value[p] * Ur.row(inner[p]);
+    }
+    auto S = out.stiffness_partials.middleCols(static_cast<Eigen::Index>(c) * r, r);
+    S.setZero();
+    for (int b = begin; b < end; b += kStiffnessBlock) {
+      const int len = std::min(kStiffnessBlock, end - b);
+      // Rows b .. b + len of Ur and KU, as r × len column-major blocks (Urᵀ, (Kᵀ U)ᵀ).
+      const Eigen::Map<const MatX> A(Ur.data() + static_cast<Eigen::Index>(b) * r, r, len);
+      const Eigen::Map<const MatX> B(KU.data() + static_cast<Eigen::Index>(b) * r, r, len);
+      S.noalias() += A.lazyProduct(B.transpose());
+    }
+  });
+  out.stiffness.setZero(r, r);
+  for (int c = 0; c < kStiffnessChunks; ++c) out.stiffness += out.stiffness_partials.middleCols(static_cast<Eigen::Index>(c) * r, r);
+}
 
 // Which of domain i's vertices the step reads when its forces come from rules: the domain
 // rule's and, for every group it owns a slot of, that group rule's. Every vertex when any of
@@ -217,10 +261,14 @@ void evaluate_domain_elasticity(const SubspaceModel& model, std::vector<DomainRe
     if (stiffness) {
       // Vertex-pair blocks summed over the elements first (the sparse K), then projected
       // once: nnz(K)·r + 3n·r² flops instead of (144 r + 12 r²) per element (DESIGN §5).
-      out.stiffness_basis.noalias() = out.vertex_stiffness * U;
-      // Coefficient-wise (r × r dot products): Eigen's blocked GEMM would allocate its packing
-      // buffers, and split itself over threads, on every call.
-      out.stiffness.noalias() = U.transpose().lazyProduct(out.stiffness_basis);
+      if (d.rows && d.rows->rows() == U.rows() && d.rows->cols() == d.r) {
+        project_exact_stiffness(out.vertex_stiffness, *d.rows, out);
+      } else {
+        // (No row-major basis: never after the body's build.) Coefficient-wise (r × r dot
+        // products): Eigen's blocked GEMM would allocate its packing buffers on every call.
+        out.stiffness_basis.noalias() = out.vertex_stiffness * U;
+        out.stiffness.noalias() = U.transpose().lazyProduct(out.stiffness_basis);
+      }
       symmetrize(out.stiffness);
     }
   });
