@@ -57,9 +57,12 @@ bool LinearizedErrorEstimate::solve_cg() {
   if (cg_r_.size() != dofs) cg_r_.resize(dofs), cg_z_.resize(dofs), cg_p_.resize(dofs), cg_q_.resize(dofs), cg_x_.resize(dofs);
   const double b2 = rhs_.squaredNorm();
   VecX& x = cg_x_;
-  x.setZero();
-  if (b2 == 0.0) return eps_ = x, true;
+  if (b2 == 0.0) return eps_.setZero(), true;
+  // From the last step's ε: the error's increment changes little from step to step.
+  x = eps_;
   cg_r_ = rhs_;
+  add_sparse_product(ws_.A, x, -1.0, cg_r_);
+  if (cg_r_.squaredNorm() <= 1e-16 * b2) return eps_ = x, true;
   ws_.solver.solve_reusing(cg_r_, cg_z_);
   cg_p_ = cg_z_;
   double rz = cg_r_.dot(cg_z_);
@@ -96,9 +99,19 @@ bool LinearizedErrorEstimate::observe(const VecX& x, const VecX& f_ext) {
   compute_forces_and_stiffness(*fem_.assembly, x, ws_.force, ws_.K, /*project_psd=*/false);
   build_system_matrix(fem_, pins_, h_, ws_);
   make_rhs(x, f_ext);
-  if (!(factored_ && !every_step_ && solve_cg())) {
+  const int before = cg_iterations_;
+  if (!(factored_ && !every_step_ && !refactor_next_ && solve_cg())) {
     if (!factorize(x, f_ext)) return failed_ = true, sum2_ = INFINITY, false;
     ws_.solver.solve_reusing(rhs_, eps_);
+    cycle_steps_ = cycle_iterations_ = 0;
+    refactor_next_ = false;
+  } else {
+    // A cycle of k steps on one factorization costs F + Σ its (F in CG iterations); per step it
+    // is least about where a step's iterations reach that mean, so refactorize there.
+    const int its = cg_iterations_ - before;
+    ++cycle_steps_;
+    cycle_iterations_ += its;
+    refactor_next_ = its * cycle_steps_ > kFactorizationIterations + cycle_iterations_;
   }
   e_ += eps_;
   delta_prev_ = ws_.dx;
