@@ -202,6 +202,10 @@ Result<Entity> build_body_within_budget(const SceneDesc& scene, const BodyDesc& 
     const BodyDesc resolved = apply_budget(desc, choice.value());
     CreateOptions with = o;
     for (auto& [name, bytes] : bakes) with.bakes.insert_or_assign(name, std::move(bytes));
+    // A fresh search has just made every file the choice needs (in `bakes`): a forced bake
+    // asked for that search, not for the choice's bases and rules to be made a second time
+    // (armadillo_101k: its rules trained again, 13 s).
+    if (!choice->from_cache) with.force_bake = false;
     BodyBuild b{scene, resolved, with, warnings, registry};
     const Status st = build_body(b);
     // A cached choice is untrusted: one the body cannot be built with, or that does not give it
