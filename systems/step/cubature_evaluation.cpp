@@ -163,8 +163,9 @@ void fill_group_kinematics(const CouplingGroup& grp, const std::vector<DomainRef
 
 namespace {
 
-// Mirrors the upper owner blocks (the diagonal ones were filled whole, and are averaged with
-// their transposes) and adds the full tangent's geometric terms from the rule vertices' forces.
+// Averages the diagonal owner blocks (filled whole) with their transposes, mirrors the upper
+// off-diagonal ones unless the kernel keeps them upper only (CouplingTerms::upper), and adds the
+// full tangent's geometric terms from the rule vertices' forces.
 void finish_group_stiffness(const CouplingGroup& grp, const std::vector<DomainRef>& domains, bool stiffness,
                             bool geometric, CouplingTerms& c) {
   if (stiffness) {
