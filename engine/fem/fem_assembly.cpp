@@ -4,6 +4,8 @@
 #include "quilt/engine/util/parallel.hpp"
 
 #include <algorithm>
+#include <array>
+#include <cstdint>
 #include <numeric>
 
 namespace quilt {
@@ -11,6 +13,14 @@ namespace quilt {
 namespace {
 // Elements below which a loop runs on one thread.
 constexpr int kParallelMin = 2048;
+// A colour's tets below which it is assembled on one thread. With the ranges taking the
+// interior tets the colours are smaller: armadillo_101k's 44 hold 2,116 tets down to 4, and at
+// 2,048 most ran on one thread (one domain at 40 modes, exact forces: domain_elasticity 78–80
+// ms/step; 67–71 at 1,024, 66–67 at 512).
+constexpr int kParallelColourMin = 512;
+// Tets per assembly range (FemAssembly::ranges). On armadillo_101k, ranges of 1,580 tets kept
+// 24% of the tets inside one range, ranges of 8,431 (12) 55%.
+constexpr int kRangeTets = 8192;
 }  // namespace
 
 std::shared_ptr<const FemAssembly> make_fem_assembly(const TetMesh& mesh,
@@ -30,24 +40,71 @@ std::shared_ptr<const FemAssembly> make_fem_assembly(const TetMesh& mesh,
     fem->rest[t] = compute_tet_rest(X.col(v[0]), X.col(v[1]), X.col(v[2]), X.col(v[3]));
   }
 
-  // Greedy colouring: each tet takes the lowest colour not used by a tet sharing a vertex.
-  // Per vertex we keep a bitmask of colours already touching it (64 colours is far more than
-  // tet meshes need: the count is bounded by the max vertex valence + 1).
-  std::vector<std::uint64_t> used(n, 0);
+  // The assembly order. Mesh files need not number anything near its neighbours
+  // (armadillo_101k: a tet's vertices span a median of 7,613 of its 20,275 indices), and a
+  // colour's tets share no vertex by construction, so assembling colour by colour found each
+  // vertex's columns of K evicted since its last tet. Along a Morton curve of the centroids a
+  // vertex's tets come close together.
+  std::vector<int> order(m);
+  std::iota(order.begin(), order.end(), 0);
+  if (m > 0) {
+    const Vec3 lo = X.rowwise().minCoeff(), hi = X.rowwise().maxCoeff();
+    const Vec3 scale = (1023.0 / (hi - lo).cwiseMax(1e-300).array()).matrix();
+    std::vector<std::uint32_t> code(m);
+    auto spread = [](std::uint32_t x) {  // 10 bits to every third of 30
+      x &= 0x3ff;
+      x = (x | (x << 16)) & 0x030000ff;
+      x = (x | (x << 8)) & 0x0300f00f;
+      x = (x | (x << 4)) & 0x030c30c3;
+      x = (x | (x << 2)) & 0x09249249;
+      return x;
+    };
+    for (int t = 0; t < m; ++t) {
+      const auto& v = mesh.tets[t];
+      const Vec3 c = 0.25 * (X.col(v[0]) + X.col(v[1]) + X.col(v[2]) + X.col(v[3]));
+      const Vec3 q = (c - lo).cwiseProduct(scale);
+      code[t] = spread(static_cast<std::uint32_t>(q.x())) | (spread(static_cast<std::uint32_t>(q.y())) << 1) |
+                (spread(static_cast<std::uint32_t>(q.z())) << 2);
+    }
+    std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return code[a] < code[b]; });
+  }
+  // Ranges of at least kRangeTets tets (a fixed count, whatever the thread count); a tet whose
+  // vertices only its own range touches goes in it. Below two ranges every tet is coloured.
+  const int range_count = m >= 2 * kRangeTets ? std::min(m / kRangeTets, FemAssembly::kMaxRanges) : 0;
+  std::vector<int> range_of(m, -1), first(n, range_count), last(n, -1);
+  for (int i = 0; range_count > 0 && i < m; ++i) {
+    const int t = order[i], k = static_cast<int>(static_cast<long>(i) * range_count / m);
+    range_of[t] = k;
+    for (int v : mesh.tets[t]) first[v] = std::min(first[v], k), last[v] = std::max(last[v], k);
+  }
+  fem->ranges.assign(range_count, {});
+  std::vector<int> rest_of;  // the tets left to colour, in curve order
+  for (int t : order) {
+    bool inside = range_count > 0;
+    for (int v : mesh.tets[t]) inside = inside && first[v] == range_of[t] && last[v] == range_of[t];
+    if (inside) fem->ranges[range_of[t]].push_back(t);
+    else rest_of.push_back(t);
+  }
+  // Greedy colouring of the rest: each tet takes the lowest colour not used by a tet sharing a
+  // vertex. Per vertex we keep a bitmask of colours already touching it. The count is bounded
+  // by the tets around a vertex's neighbours, and depends on the order: a shuffled 40 × 12 × 12
+  // box took 60 in curve order, armadillo_101k 44; 128 are kept room for.
+  constexpr int kMaxColours = 128;
+  std::vector<std::array<std::uint64_t, 2>> used(n, {0, 0});
   std::vector<int> colour_of(m, 0);
   int colour_count = 0;
-  for (int t = 0; t < m; ++t) {
-    std::uint64_t busy = 0;
-    for (int v : mesh.tets[t]) busy |= used[v];
+  for (int t : rest_of) {
+    std::array<std::uint64_t, 2> busy{0, 0};
+    for (int v : mesh.tets[t]) busy[0] |= used[v][0], busy[1] |= used[v][1];
     int c = 0;
-    while (c < 64 && (busy >> c) & 1u) ++c;
-    QUILT_ASSERT(c < 64, "tet colouring needs more than 64 colours");
+    while (c < kMaxColours && (busy[c / 64] >> (c % 64)) & 1u) ++c;
+    QUILT_ASSERT(c < kMaxColours, "tet colouring needs more than 128 colours");
     colour_of[t] = c;
     colour_count = std::max(colour_count, c + 1);
-    for (int v : mesh.tets[t]) used[v] |= (std::uint64_t{1} << c);
+    for (int v : mesh.tets[t]) used[v][c / 64] |= (std::uint64_t{1} << (c % 64));
   }
   fem->colours.assign(colour_count, {});
-  for (int t = 0; t < m; ++t) fem->colours[colour_of[t]].push_back(t);
+  for (int t : rest_of) fem->colours[colour_of[t]].push_back(t);
 
   // Pattern: vertex adjacency (including self), expanded to 3×3 blocks.
   std::vector<std::vector<int>> adj(n);
@@ -133,13 +190,8 @@ AssemblyStats assemble(const FemAssembly& fem, const VecX& x, VecX& force, Spars
   double energy = 0.0;
   double* values = kWithStiffness ? K->valuePtr() : nullptr;
   const int* outer = kWithStiffness ? K->outerIndexPtr() : nullptr;
-  for (const auto& colour : fem.colours) {
-    const int count = static_cast<int>(colour.size());
-    // One element: its force and stiffness scattered into this colour's disjoint vertices.
-    // Small colours run serially: a parallel region costs more than a few hundred elements,
-    // and far more when the cores are shared (threads spin at the barrier).
-    auto element = [&](int i, double& energy_sum, int& clamped_sum, int& inverted_sum) {
-      const int t = colour[i];
+  // One element: its force and stiffness scattered into vertices no concurrent element has.
+  auto element = [&](int t, double& energy_sum, int& clamped_sum, int& inverted_sum) {
       const auto& tet = fem.tets[t];
       const Vec12 xe = gather_element(tet, x);
       const ElementResult r = compute_element(fem.material, fem.rest[t], xe, flags);
@@ -157,15 +209,27 @@ AssemblyStats assemble(const FemAssembly& fem, const VecX& x, VecX& force, Spars
             }
           }
       }
-    };
-    if (parallel_here(count >= kParallelMin)) {
+  };
+  // The ranges' own tets, each range in order, their sums added in range order.
+  const int ranges = static_cast<int>(fem.ranges.size());
+  std::array<double, FemAssembly::kMaxRanges> range_energy{};
+  std::array<int, FemAssembly::kMaxRanges> range_clamped{}, range_inverted{};
+  for_each_index_static(ranges, static_cast<int>(fem.tets.size()) >= kParallelMin, [&](int k) {
+    for (int t : fem.ranges[k]) element(t, range_energy[k], range_clamped[k], range_inverted[k]);
+  });
+  for (int k = 0; k < ranges; ++k) energy += range_energy[k], clamped += range_clamped[k], inverted += range_inverted[k];
+  for (const auto& colour : fem.colours) {
+    const int count = static_cast<int>(colour.size());
+    // Small colours run serially: a parallel region costs more than a few hundred elements,
+    // and far more when the cores are shared (threads spin at the barrier).
+    if (parallel_here(count >= kParallelColourMin)) {
 #pragma omp parallel for schedule(static) reduction(+ : clamped, inverted, energy)
-      for (int i = 0; i < count; ++i) element(i, energy, clamped, inverted);
+      for (int i = 0; i < count; ++i) element(colour[i], energy, clamped, inverted);
     } else {
       // Summed from zero and then added, as a one-thread reduction would: the same bits.
       double e = 0.0;
       int c = 0, inv = 0;
-      for (int i = 0; i < count; ++i) element(i, e, c, inv);
+      for (int i = 0; i < count; ++i) element(colour[i], e, c, inv);
       energy += e;
       clamped += c;
       inverted += inv;

@@ -1,9 +1,13 @@
 // Full-mesh assembly of elastic energy, forces and stiffness (DESIGN §2 conventions).
 //
-// FemAssembly is built once per (mesh, material) and is immutable: per-tet rest data, a
-// vertex-disjoint colouring of the tets (each colour is assembled in parallel with no write
-// conflicts and in a fixed order, so results are bit-identical run to run at any thread count),
-// and the 3n × 3n sparsity pattern with, per tet, where each of its 16 3×3 blocks lives.
+// FemAssembly is built once per (mesh, material) and is immutable: per-tet rest data, the order
+// the tets are assembled in, and the 3n × 3n sparsity pattern with, per tet, where each of its
+// 16 3×3 blocks lives. The tets are sorted along a Morton curve of their centroids and cut into
+// up to kMaxRanges contiguous ranges; a range's tets that share no vertex with another range
+// are assembled first, the ranges in parallel and each in order, so a vertex's columns of K stay
+// in cache across its tets; the rest are coloured (no two tets of a colour share a vertex) and
+// assembled colour by colour. No write conflicts, and a fixed order: forces and stiffness are
+// bit-identical run to run at any thread count.
 #pragma once
 #include <memory>
 #include <vector>
@@ -18,7 +22,9 @@ struct FemAssembly {
   Material material;
   std::vector<std::array<int, 4>> tets;
   std::vector<TetRest> rest;             ///< per tet
-  std::vector<std::vector<int>> colours; ///< tet ids per colour; no two share a vertex
+  static constexpr int kMaxRanges = 64;
+  std::vector<std::vector<int>> ranges;  ///< per range, its tets no other range's tets touch
+  std::vector<std::vector<int>> colours; ///< the other tets per colour; no two share a vertex
   SparseMat pattern;                     ///< 3n × 3n, full (both triangles), values zero
   /// Per tet, 16 entries (a*4+b): offset of row 3·v_b inside column 3·v_a's nonzeros.
   std::vector<std::array<int, 16>> block_offset;
