@@ -59,12 +59,13 @@ std::shared_ptr<const FemAssembly> make_fem_assembly(const TetMesh& mesh,
       x = (x | (x << 2)) & 0x09249249;
       return x;
     };
+    // In [0, 1023] whatever the coordinates (a non-finite one, which load checks reject, to 0).
+    auto cell = [](double q) { return static_cast<std::uint32_t>(q >= 0.0 ? (q <= 1023.0 ? q : 1023.0) : 0.0); };
     for (int t = 0; t < m; ++t) {
       const auto& v = mesh.tets[t];
       const Vec3 c = 0.25 * (X.col(v[0]) + X.col(v[1]) + X.col(v[2]) + X.col(v[3]));
       const Vec3 q = (c - lo).cwiseProduct(scale);
-      code[t] = spread(static_cast<std::uint32_t>(q.x())) | (spread(static_cast<std::uint32_t>(q.y())) << 1) |
-                (spread(static_cast<std::uint32_t>(q.z())) << 2);
+      code[t] = spread(cell(q.x())) | (spread(cell(q.y())) << 1) | (spread(cell(q.z())) << 2);
     }
     std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return code[a] < code[b]; });
   }
