@@ -215,7 +215,7 @@ AssemblyStats assemble(const FemAssembly& fem, const VecX& x, VecX& force, Spars
   const int ranges = static_cast<int>(fem.ranges.size());
   std::array<double, FemAssembly::kMaxRanges> range_energy{};
   std::array<int, FemAssembly::kMaxRanges> range_clamped{}, range_inverted{};
-  for_each_index_static(ranges, static_cast<int>(fem.tets.size()) >= kParallelMin, [&](int k) {
+  for_each_index_static(ranges, ranges > 1, [&](int k) {  // (ranges exist only on large meshes)
     for (int t : fem.ranges[k]) element(t, range_energy[k], range_clamped[k], range_inverted[k]);
   });
   for (int k = 0; k < ranges; ++k) energy += range_energy[k], clamped += range_clamped[k], inverted += range_inverted[k];

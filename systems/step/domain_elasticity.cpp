@@ -85,6 +85,9 @@ void project_exact_stiffness(const SparseMat& K, const RowMatX& Ur, DomainForces
   const int* inner = K.innerIndexPtr();
   const double* value = K.valuePtr();
   RowMatX& KU = out.stiffness_basis;
+  // Split over threads from 2M multiply-adds in K's pass (about 750 vertices at 20 modes; the
+  // threshold is not tuned), so small domains stay on one thread. Inside the domains' own
+  // parallel loop it runs on the calling thread.
   for_each_index_static(kStiffnessChunks, static_cast<long>(K.nonZeros()) * r >= 2'000'000, [&](int c) {
     const int begin = static_cast<int>(static_cast<long>(n) * c / kStiffnessChunks);
     const int end = static_cast<int>(static_cast<long>(n) * (c + 1) / kStiffnessChunks);

@@ -74,8 +74,9 @@ class LinearizedErrorEstimate {
   bool factorize(const VecX& x, const VecX& f_ext);
   /// rhs_ = M ε_prev − h²K e_prev − g from ws_.force and ws_.K (at x).
   void make_rhs(const VecX& x, const VecX& f_ext);
-  /// eps_ = A⁻¹ rhs_ by preconditioned CG with the last factorization; false (eps_ unspecified)
-  /// when it needs more than kMaxCgIterations or A shows negative curvature.
+  /// eps_ = A⁻¹ rhs_ by preconditioned CG with the last factorization, started from eps_ (the
+  /// last step's); false (eps_ unchanged) when it needs more than kMaxCgIterations or A shows
+  /// negative curvature.
   bool solve_cg();
 
   const FemModel& fem_;
