@@ -23,7 +23,7 @@
 // 12 steps put the beam's estimates at 0.07–3× the measured error, the projected tangent at
 // 0.50–0.86×, the exact one every step at 0.86–1.18× (errors below 1e-2, one-iteration runs).
 // The solve is conjugate gradients preconditioned by the last factorization, to a relative
-// residual of 1e-8 (the same ε to about that: 1.9e-9 on the beam at 2 g), started from the last
+// residual of 1e-8 (the same ε to about that: 1.9–3.6e-9 on the beam at 2 g), started from the last
 // step's ε. It refactorizes when that takes more than kMaxCgIterations or meets negative
 // curvature, and where a step's iterations pass the mean cost per step since the last
 // factorization (counted as kFactorizationIterations): the factorization was two thirds of a
