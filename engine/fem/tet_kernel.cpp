@@ -35,12 +35,16 @@ TetRest compute_tet_rest(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3
   // |det| so that a mis-oriented rest tet still has positive mass and energy; F itself does not
   // depend on the rest orientation.
   rest.volume = std::abs(Dm.determinant()) / 6.0;
+  return rest;
+}
+
+Mat9x12 deformation_gradient_jacobian(const TetRest& rest) {
   const Eigen::Matrix<double, 4, 3> B = shape_gradients(rest.Dm_inv);
-  rest.dFdx.setZero();
+  Mat9x12 J = Mat9x12::Zero();
   for (int k = 0; k < 4; ++k)
     for (int col = 0; col < 3; ++col)
-      for (int r = 0; r < 3; ++r) rest.dFdx(r + 3 * col, 3 * k + r) = B(k, col);
-  return rest;
+      for (int r = 0; r < 3; ++r) J(r + 3 * col, 3 * k + r) = B(k, col);
+  return J;
 }
 
 StressResult compute_stress(const Material& material, const Mat3& F, unsigned flags) {

@@ -14,12 +14,17 @@
 
 namespace quilt {
 
-/// Rest quantities of one tet, computed once.
+/// Rest quantities of one tet, computed once: 80 bytes. The kernel reads dFdx's structure
+/// from Dm_inv; storing the dense 9 × 12 as well made a tet's rest data 944 bytes, 95 MB on
+/// armadillo_101k for each assembly that holds its tets (the body's, its domains', its groups').
 struct TetRest {
   Mat3 Dm_inv;            ///< inverse rest edge matrix
   double volume = 0.0;    ///< rest volume W, m³ (positive for a positively oriented tet)
-  Mat9x12 dFdx;           ///< vec(F) = dFdx * x_e
 };
+
+/// dFdx, with vec(F) = dFdx * x_e, formed from Dm_inv (for checks and derivations; the kernel
+/// never forms it).
+Mat9x12 deformation_gradient_jacobian(const TetRest& rest);
 
 /// Rest data from the four rest positions. Precondition: non-degenerate tet.
 TetRest compute_tet_rest(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& d);

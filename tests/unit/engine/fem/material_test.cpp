@@ -486,7 +486,7 @@ TEST(TetKernel, RestDataAndDeformationGradient) {
   Vec12 x;
   for (int i = 0; i < 12; ++i) x(i) = n(rng);
   const Mat3 F = compute_deformation_gradient(rest, x);
-  EXPECT_LE((rest.dFdx * x - Eigen::Map<const Vec9>(F.data())).norm(), 1e-12 * F.norm());
+  EXPECT_LE((deformation_gradient_jacobian(rest) * x - Eigen::Map<const Vec9>(F.data())).norm(), 1e-12 * F.norm());
   // An affine map is reproduced exactly.
   Mat3 A;
   for (int i = 0; i < 9; ++i) A(i) = n(rng);
