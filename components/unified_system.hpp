@@ -6,6 +6,7 @@
 
 #include <Eigen/LU>
 
+#include "quilt/components/cubature.hpp"
 #include "quilt/engine/linalg/block_cholesky.hpp"
 #include "quilt/engine/linalg/schur_cholesky.hpp"
 #include "quilt/engine/linalg/sparse_cholesky.hpp"
@@ -36,7 +37,9 @@ struct CouplingTerms {
   VecX vertex_force_q;       ///< (3 n_g) non-uniform rules: the force the deformation rows see
   SparseMat vertex_stiffness;  ///< the group mesh's pattern
   MatX G;                    ///< (3 n_g × dim) velocity map of the group's vertices
-  MatX KG;                   ///< (3 n_g × dim)
+  /// Every element of the group at weight one: a group without a rule (exact forces) is
+  /// evaluated through the uniform rule's kernels with it (set by init_coupling_terms).
+  ElementRule whole;
   /// With a cubature rule: the group vertices its elements use (the only ones whose
   /// position and G are needed), and the rule they were gathered for.
   std::vector<int> rule_vertices;

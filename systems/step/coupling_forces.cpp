@@ -26,7 +26,10 @@ void init_coupling_terms(const SubspaceModel& model, UnifiedSystem& sys) {
       c.vertex_force.setZero(3 * n);
       c.vertex_stiffness = grp.assembly->pattern;
       c.G.setZero(3 * n, grp.dimension);
-      c.KG.setZero(3 * n, grp.dimension);
+      const int m = static_cast<int>(grp.assembly->tets.size());
+      c.whole.elements.resize(static_cast<std::size_t>(m));
+      for (int e = 0; e < m; ++e) c.whole.elements[static_cast<std::size_t>(e)] = e;
+      c.whole.weights = VecX::Ones(m);
     }
     sys.coupling.push_back(std::move(c));
   }
@@ -298,29 +301,12 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
                !model.cubature->group[c.group].elements.empty()) {
       evaluate_group_rule(model, domains, model.cubature->group[c.group], stiffness, project, c);
     } else if (grp.assembly) {
-      fill_group_kinematics(grp, domains, c);
-      const AssemblyStats st =
-          stiffness ? compute_forces_and_stiffness(*grp.assembly, c.positions, c.vertex_force, c.vertex_stiffness, project)
-                    : compute_elastic_forces(*grp.assembly, c.positions, c.vertex_force);
-      c.energy = st.energy;
-      c.clamped_elements = st.clamped_elements;
-      c.force.noalias() = c.G.transpose() * c.vertex_force;
-      if (stiffness) {
-        // The vertex-pair blocks summed over the group's elements (sparse K), then Gᵀ K G
-        // once, instead of G_eᵀ K_e G_e per element (DESIGN §5).
-        c.KG.noalias() = c.vertex_stiffness * c.G;
-        c.stiffness.noalias() = c.G.transpose().lazyProduct(c.KG);  // no GEMM buffers (domain_elasticity)
-        symmetrize(c.stiffness);
-        if (model.full_tangent) {
-          for (int i = 0; i < grp.assembly->vertex_count; ++i) {
-            const int slot = grp.vertex_slot[i], k = grp.vertex_local[i];
-            const DomainRef& d = domains[grp.owners[slot]];
-            const int o = grp.owner_offset[slot];
-            add_geometric_stiffness(d, k, d.forces->local_positions.segment<3>(3 * k), c.vertex_force.segment<3>(3 * i),
-                                    c.geometric.block(o, o, d.nq, d.nq));
-          }
-        }
-      }
+      // Exact: the uniform rule's kernels with every element at weight one. They sum the
+      // elements' stiffness per vertex pair and project each row vertex once per column owner;
+      // the sparse K times the dense 3n_g × dim G, then Gᵀ(KG), cost 9.8 ms of the exact step
+      // of armadillo_101k at 11 × 20 (tests/physics/cubature_test.cpp keeps that evaluation as
+      // the reference these kernels are checked against).
+      evaluate_group_rule(model, domains, c.whole, stiffness, project, c);
     }
     add_springs(model, grp, domains, stiffness, c);
   });

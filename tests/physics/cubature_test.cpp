@@ -11,8 +11,10 @@
 #include "quilt/components/subspace_model.hpp"
 #include "quilt/components/unified_system.hpp"
 #include "quilt/engine/ecs/registry.hpp"
+#include "quilt/engine/fem/fem_assembly.hpp"
 #include "systems/bake/cubature_bake.hpp"
 #include "systems/step/coupling_forces.hpp"
+#include "systems/step/cubature_evaluation.hpp"
 #include "systems/step/domain_elasticity.hpp"
 #include "systems/step/domain_kinematics.hpp"
 #include "systems/step/momentum_correction.hpp"
@@ -39,9 +41,45 @@ std::unique_ptr<World> make(const test::BeamSpec& spec) {
   return w;
 }
 
+// A group's terms from its assembled sparse K and the dense velocity map G of every group
+// vertex: Gᵀf, GᵀKG and the full tangent's geometric terms. The coupling stage evaluated exact
+// groups this way before its rule kernels took them over (with every element at weight one);
+// kept here as the independent reference those kernels are checked against.
+struct GroupReference {
+  VecX force;
+  MatX stiffness, geometric;
+};
+GroupReference assembled_group_terms(const SubspaceModel& model, const CouplingGroup& grp,
+                                     const std::vector<DomainRef>& domains) {
+  const int n = grp.assembly->vertex_count;
+  CouplingTerms c;
+  c.positions.setZero(3 * n);
+  c.G.setZero(3 * n, grp.dimension);
+  fill_group_kinematics(grp, domains, c);
+  VecX f(3 * n);
+  SparseMat K = grp.assembly->pattern;
+  compute_forces_and_stiffness(*grp.assembly, c.positions, f, K, false);
+  GroupReference ref;
+  ref.force = c.G.transpose() * f;
+  const MatX KG = K * c.G;
+  ref.stiffness = c.G.transpose() * KG;
+  if (model.full_tangent) {
+    ref.geometric.setZero(grp.dimension, grp.dimension);
+    for (int i = 0; i < n; ++i) {
+      const int slot = grp.vertex_slot[i], k = grp.vertex_local[i];
+      const DomainRef& d = domains[grp.owners[slot]];
+      const int o = grp.owner_offset[slot];
+      add_geometric_stiffness(d, k, d.forces->local_positions.segment<3>(3 * k), f.segment<3>(3 * i),
+                              ref.geometric.block(o, o, d.nq, d.nq));
+    }
+  }
+  return ref;
+}
+
 // Every element at weight 1 must reproduce the exact evaluation (forces, stiffness and, on a
 // free body, the full tangent's geometric terms): the rule paths (the domain rule's U_e
-// products, the uniform interface rule's blocked G_e products) against the assembled ones.
+// products, the uniform interface rule's blocked G_e products) against the assembled ones,
+// both as the exact evaluation runs them (the groups' whole rules) and as weight-one rules.
 double weight_one_difference(World& w) {
   Registry& reg = w.registry();
   SubspaceModel& model = reg.get<SubspaceModel>(w.entity(0));
@@ -54,7 +92,19 @@ double weight_one_difference(World& w) {
   for (const auto& d : domains) f.push_back(d.forces->internal), K.push_back(d.forces->stiffness);
   std::vector<VecX> cf;
   std::vector<MatX> cK, cJ;
-  for (const auto& c : sys.coupling) cf.push_back(c.force), cK.push_back(full_group_stiffness(c, model.groups[c.group], domains)), cJ.push_back(c.geometric);
+  for (const auto& g : model.groups) {
+    const GroupReference ref = assembled_group_terms(model, g, domains);
+    cf.push_back(ref.force), cK.push_back(ref.stiffness), cJ.push_back(ref.geometric);
+  }
+  double worst = 0.0;
+  auto compare_groups = [&] {
+    for (std::size_t g = 0; g < sys.coupling.size(); ++g) {
+      worst = std::max(worst, (sys.coupling[g].force - cf[g]).norm() / cf[g].norm());
+      worst = std::max(worst, (full_group_stiffness(sys.coupling[g], model.groups[g], domains) - cK[g]).norm() / cK[g].norm());
+      if (cJ[g].size() > 0) worst = std::max(worst, (sys.coupling[g].geometric - cJ[g]).norm() / cJ[g].norm());
+    }
+  };
+  compare_groups();  // the exact evaluation
 
   auto all = std::make_shared<CubatureData>();
   for (std::size_t d = 0; d < domains.size(); ++d) {
@@ -72,16 +122,11 @@ double weight_one_difference(World& w) {
   model.cubature = all;
   evaluate_domain_elasticity(model, domains, true, false, FullAccess(reg).key<DomainForces>());
   evaluate_coupling(model, domains, true, false, sys);
-  double worst = 0.0;
   for (std::size_t d = 0; d < domains.size(); ++d) {
     worst = std::max(worst, (domains[d].forces->internal - f[d]).norm() / f[d].norm());
     worst = std::max(worst, (domains[d].forces->stiffness - K[d]).norm() / K[d].norm());
   }
-  for (std::size_t g = 0; g < sys.coupling.size(); ++g) {
-    worst = std::max(worst, (sys.coupling[g].force - cf[g]).norm() / cf[g].norm());
-    worst = std::max(worst, (full_group_stiffness(sys.coupling[g], model.groups[g], domains) - cK[g]).norm() / cK[g].norm());
-    if (cJ[g].size() > 0) worst = std::max(worst, (sys.coupling[g].geometric - cJ[g]).norm() / cJ[g].norm());
-  }
+  compare_groups();  // the weight-one rules
   return worst;
 }
 
