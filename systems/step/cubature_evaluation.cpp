@@ -151,6 +151,9 @@ void evaluate_domain_rule(const SubspaceModel& model, int domain, const DomainRe
 void fill_group_kinematics(const CouplingGroup& grp, const std::vector<DomainRef>& domains, CouplingTerms& c,
                            const std::vector<int>* vertices) {
   const int n = vertices ? static_cast<int>(vertices->size()) : grp.assembly->vertex_count;
+  // Sized on first use (the rows of vertices never listed stay zero, as nothing reads them).
+  if (c.G.rows() != 3 * grp.assembly->vertex_count || c.G.cols() != grp.dimension)
+    c.G.setZero(3 * grp.assembly->vertex_count, grp.dimension);
   for (int j = 0; j < n; ++j) {
     const int i = vertices ? (*vertices)[j] : j;
     const int slot = grp.vertex_slot[i], k = grp.vertex_local[i];
