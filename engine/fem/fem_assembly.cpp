@@ -198,7 +198,7 @@ AssemblyStats assemble(const FemAssembly& fem, const VecX& x, VecX& force, Spars
       const ElementResult r = compute_element(fem.material, fem.rest[t], xe, flags);
       energy_sum += r.energy;
       clamped_sum += r.clamped ? 1 : 0;
-      inverted_sum += compute_deformation_gradient(fem.rest[t], xe).determinant() <= 0.0 ? 1 : 0;
+      inverted_sum += r.inverted ? 1 : 0;
       for (int a = 0; a < 4; ++a) force.segment<3>(3 * tet[a]) += r.force.segment<3>(3 * a);
       if constexpr (kWithStiffness) {
         for (int a = 0; a < 4; ++a)      // column block (vertex a)

@@ -65,6 +65,7 @@ ElementResult compute_element(const Material& material, const TetRest& rest, con
   out.energy = W * s.psi;
   out.clamped = s.clamped;
   out.projected = s.projected;
+  out.inverted = F.determinant() <= 0.0;
   // Exploit dFdx's structure (each row of B times I₃) instead of dense 9×12 products:
   // ~750 multiply-adds for the stiffness instead of ~2300.
   const Eigen::Matrix<double, 4, 3> B = shape_gradients(rest.Dm_inv);

@@ -72,6 +72,7 @@ struct ElementResult {
   Mat12 stiffness = Mat12::Zero();  ///< N/m, = -d force/dx_e (PSD when kProjectPsd)
   bool clamped = false;    ///< see StressResult
   bool projected = false;
+  bool inverted = false;   ///< det F ≤ 0
 };
 
 ElementResult compute_element(const Material& material, const TetRest& rest, const Vec12& x_e,
