@@ -35,7 +35,7 @@ struct CouplingTerms {
   VecX start_positions;      ///< (3 n_g) the same at the step's state, when `positions` are predicted
   VecX vertex_force;         ///< (3 n_g)
   VecX vertex_force_q;       ///< (3 n_g) non-uniform rules: the force the deformation rows see
-  SparseMat vertex_stiffness;  ///< the group mesh's pattern
+  SparseMat vertex_stiffness;  ///< on the group mesh's pattern; groups with a full-space owner only (sized on first use)
   MatX G;                    ///< (3 n_g × dim) velocity map of the group's vertices; sized by the paths that fill it (empty for a group the rule kernels evaluate)
   /// Every element of the group at weight one: a group without a rule (exact forces) is
   /// evaluated through the uniform rule's kernels with it (set by init_coupling_terms).

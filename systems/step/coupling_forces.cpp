@@ -24,9 +24,8 @@ void init_coupling_terms(const SubspaceModel& model, UnifiedSystem& sys) {
       const int n = grp.assembly->vertex_count;
       c.positions.setZero(3 * n);
       c.vertex_force.setZero(3 * n);
-      c.vertex_stiffness = grp.assembly->pattern;
-      // c.G is sized by the paths that fill it (fill_group_kinematics, the full-space groups'):
-      // exact groups run through the rule kernels, which never form it.
+      // c.G and c.vertex_stiffness are sized by the paths that fill them (fill_group_kinematics,
+      // the full-space groups'): exact groups run through the rule kernels, which form neither.
       const int m = static_cast<int>(grp.assembly->tets.size());
       c.whole.elements.resize(static_cast<std::size_t>(m));
       for (int e = 0; e < m; ++e) c.whole.elements[static_cast<std::size_t>(e)] = e;
@@ -112,6 +111,7 @@ void evaluate_full_space_group(const SubspaceModel& model, const CouplingGroup& 
   const int n = grp.assembly->vertex_count;
   auto is_full = [&](int slot) { return domains[grp.owners[slot]].info->full_space; };
   if (c.G.rows() != 3 * n || c.G.cols() != grp.dimension) c.G.setZero(3 * n, grp.dimension);  // first use
+  if (c.vertex_stiffness.nonZeros() != grp.assembly->pattern.nonZeros()) c.vertex_stiffness = grp.assembly->pattern;
   for (int i = 0; i < n; ++i) {
     const int slot = grp.vertex_slot[i], k = grp.vertex_local[i];
     const DomainRef& d = domains[grp.owners[slot]];
