@@ -199,6 +199,22 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
     if (sys.contact_stiffness.size() != 0) sys.contact_stiffness.setZero();
   }
   F += Fe + sys.explicit_force;
+  // Between two subspace domains only the coupling groups write off the block diagonal, and
+  // each group's block there is symmetric: a uniform rule's upper block (CouplingTerms::upper)
+  // has its transpose below, an exact or full-space group's lower block is its upper one's
+  // transpose (finish_group_stiffness, symmetrize). Where every group with two subspace owners
+  // keeps its upper blocks only, those are summed above the diagonal and each lower block is
+  // copied from its upper one once, after the groups: the same sums in the same order, so the
+  // same bits, where adding each group's transpose read it strided (the octopus's 246 upper
+  // group blocks, 166K values a step). A non-uniform group's blocks are not symmetric: each
+  // group then adds its lower blocks itself.
+  bool mirror = stiffness;
+  for (const CouplingTerms& c : sys.coupling) {
+    if (!mirror || c.upper) continue;
+    int subspace_owners = 0;
+    for (int o : model.groups[c.group].owners) subspace_owners += domains[o].info->full_space ? 0 : 1;
+    mirror = subspace_owners < 2;
+  }
   // Coupling chunks, scattered in chunk order.
   for (const CouplingTerms& c : sys.coupling) {
     const CouplingGroup& grp = model.groups[c.group];
@@ -213,7 +229,7 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
           if (c.upper && b < a) continue;  // added with its upper block's transpose
           const auto src = c.stiffness.block(oa, ob, da.nq, db.nq);
           sys.stiffness.block(da.offset, db.offset, da.nq, db.nq) += src;
-          if (c.upper && b > a) sys.stiffness.block(db.offset, da.offset, db.nq, da.nq) += src.transpose();
+          if (c.upper && b > a && !mirror) sys.stiffness.block(db.offset, da.offset, db.nq, da.nq) += src.transpose();
         } else if (!da.info->full_space || !db.info->full_space) {
           // A full-space owner's rows (or columns) of the group's own dofs; between two
           // full-space owners, below from c.full_stiffness.
@@ -233,6 +249,20 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
     if (stiffness)
       for (std::size_t p = 0; p < c.full_row.size(); ++p)
         if (c.full_row[p] >= 0) sys.stiffness(c.full_row[p], c.full_col[p]) += c.full_stiffness[p];
+  }
+  if (mirror && sys.pattern_known) {
+    for (const auto& [i, j] : sys.blocks) {
+      const DomainRef &di = domains[i], &dj = domains[j];
+      if (i <= j || di.info->full_space || dj.info->full_space) continue;
+      sys.stiffness.block(di.offset, dj.offset, di.nq, dj.nq) = sys.stiffness.block(dj.offset, di.offset, dj.nq, di.nq).transpose();
+    }
+  } else if (mirror) {
+    for (std::size_t i = 0; i < domains.size(); ++i)
+      for (std::size_t j = 0; j < i; ++j) {
+        const DomainRef &di = domains[i], &dj = domains[j];
+        if (di.info->full_space || dj.info->full_space) continue;
+        sys.stiffness.block(di.offset, dj.offset, di.nq, dj.nq) = sys.stiffness.block(dj.offset, di.offset, dj.nq, di.nq).transpose();
+      }
   }
 }
 
