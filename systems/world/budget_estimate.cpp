@@ -62,7 +62,7 @@ bool LinearizedErrorEstimate::solve_cg() {
   x = eps_;
   cg_r_ = rhs_;
   add_sparse_product(ws_.A, x, -1.0, cg_r_);
-  if (cg_r_.squaredNorm() <= 1e-16 * b2) return eps_ = x, true;
+  if (cg_r_.squaredNorm() <= kCgTolerance * kCgTolerance * b2) return eps_ = x, true;
   ws_.solver.solve_reusing(cg_r_, cg_z_);
   cg_p_ = cg_z_;
   double rz = cg_r_.dot(cg_z_);
@@ -75,7 +75,7 @@ bool LinearizedErrorEstimate::solve_cg() {
     x.noalias() += a * cg_p_;
     cg_r_.noalias() -= a * cg_q_;
     ++cg_iterations_;
-    if (cg_r_.squaredNorm() <= 1e-16 * b2) return eps_ = x, true;
+    if (cg_r_.squaredNorm() <= kCgTolerance * kCgTolerance * b2) return eps_ = x, true;
     ws_.solver.solve_reusing(cg_r_, cg_z_);
     const double rz_next = cg_r_.dot(cg_z_);
     cg_p_ = cg_z_ + (rz_next / rz) * cg_p_;

@@ -23,14 +23,15 @@
 // 12 steps put the beam's estimates at 0.07–3× the measured error, the projected tangent at
 // 0.50–0.86×, the exact one every step at 0.86–1.18× (errors below 1e-2, one-iteration runs).
 // The solve is conjugate gradients preconditioned by the last factorization, to a relative
-// residual of 1e-8 (the same ε to about that: 1.9–3.6e-9 on the beam at 2 g), started from the last
-// step's ε. It refactorizes when that takes more than kMaxCgIterations or meets negative
+// residual of kCgTolerance (the error field of a factorization every step to 1.2e-5 on the beam
+// at 2 g), started from the last step's ε. It refactorizes when that takes more than kMaxCgIterations or meets negative
 // curvature, and where a step's iterations pass the mean cost per step since the last
 // factorization (counted as kFactorizationIterations): the factorization was two thirds of a
 // step (armadillo_101k: about 1.0 s a step with one every step, against 3.3–3.8 s for full
 // space to its tolerance). On armadillo_101k's scene protocol (120 steps) the start and the
-// balance took 1,194 CG iterations and 10 factorizations where a cold start refactorizing at 25
-// iterations took 1,789 and 7; at 28–30 ms an iteration and 1.4–1.7 s a factorization.
+// balance took 1,194 CG iterations and 10 factorizations to 1e-8 where a cold start
+// refactorizing at 25 iterations took 1,789 and 7; at 28–30 ms an iteration and 1.4–1.7 s a
+// factorization. To 1e-5: 799 and 9, the solves 33 s of the correction's 45.
 //
 // Pinned dofs carry no error (their rows are identity, their defect zero).
 #pragma once
@@ -62,6 +63,10 @@ class LinearizedErrorEstimate {
   int cg_iterations() const { return cg_iterations_; }
 
   static constexpr int kMaxCgIterations = 25;
+  /// CG stops at this relative residual ‖r‖/‖b‖. The linearisation itself is good to a few
+  /// percent (above), so its solves need no more: at 1e-8 the correction of armadillo_101k's
+  /// scene protocol took 58 s, at 1e-5 45 s, with the same choice and predicted error.
+  static constexpr double kCgTolerance = 1e-5;
   /// A factorization's cost in CG iterations (each one solve with it and one product with A):
   /// 1.4–1.7 s against 28–30 ms on armadillo_101k (60K dofs).
   static constexpr int kFactorizationIterations = 50;

@@ -89,6 +89,10 @@ struct Protocol {
   Run finest3;
   int finest3_domain_count = -1;
   std::vector<int> finest3_modes;
+  /// That model's bases by bake file name, as the bake folder holds them: its partition's search
+  /// builds the same finest model, and takes them even under --force (they are this search's
+  /// own, made moments before; building them again cost 11 s of armadillo_101k's search).
+  std::map<std::string, std::string> finest3_bakes;
 };
 
 /// The external force (3n, N) of protocol step `step`: its load and gravity.
@@ -324,6 +328,10 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
   finest_desc.basis.domain_modes = base.basis.domain_modes;
   for (auto& [d, m] : finest_desc.basis.domain_modes) m = std::min(m, R);
   CreateOptions finest_options = ctx.options;
+  if (ctx.protocol.finest3_domain_count == domain_count && !ctx.protocol.finest3_bakes.empty()) {
+    for (const auto& [name, bytes] : ctx.protocol.finest3_bakes) finest_options.bakes[name] = bytes;
+    finest_options.force_bake = false;
+  }
   finest_options.bake_progress = [&](const std::string&, const std::string& stage, double f) { ctx.progress(stage, 0.1 * f); };
   auto finest_made = make_world(ctx, finest_desc, finest_options);
   if (!finest_made.ok()) return finest_made.error();
@@ -659,8 +667,21 @@ Status estimated_reference(const SceneDesc& sub, const BodyDesc& base, const Cre
   // Measured against what it produced, the run's error is the correction's size.
   r.error = std::sqrt(est.sum_squared_error() / (static_cast<double>(run.size()) * run[0].cols())) / p.diagonal;
   if (finest.newton_iterations == kEstimateNewton) {
-    p.finest3_modes = made.value()->registry().get<SubspaceModel>(made.value()->entity(0)).modes;
+    const Registry& reg = made.value()->registry();
+    const Entity e = made.value()->entity(0);
+    const SubspaceModel& m = reg.get<SubspaceModel>(e);
+    p.finest3_modes = m.modes;
     p.finest3 = std::move(r), p.finest3_domain_count = domain_count;
+    // Its bases under their bake name, for that partition's search (Protocol::finest3_bakes).
+    const std::string name = made.value()->bake_files(0).bases;
+    std::uint64_t bkey = 0;
+    if (!name.empty() && key_from_name(name, bkey)) {
+      std::vector<BasisData> bases;
+      for (Entity de : m.domains) {
+        bases.push_back(*reg.get<Basis>(de).data);
+      }
+      p.finest3_bakes[name] = bake_cache_bytes(bkey, bases);
+    }
   }
   return Ok{};
 }
