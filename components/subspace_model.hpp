@@ -73,7 +73,8 @@ struct SubspaceModel {
   /// Per domain, its basis U row-major: a vertex's 3 × r rows are contiguous (7.5 cache lines
   /// at r = 20 instead of 3r strided ones), for the kernels that read a few vertices' rows.
   std::vector<RowMatX> basis_rows;
-  std::vector<int> read_vertices;    ///< body vertices reconstructed each step (ascending)
+  /// Body vertices reconstructed each step, by domain and then local index (make_subspace_body).
+  std::vector<int> read_vertices;
   InertiaModel inertia = InertiaModel::Paper;
   ReconstructMode reconstruct = ReconstructMode::Surface;
   ReducedSolver solver = ReducedSolver::Block;

@@ -22,7 +22,19 @@ void make_subspace_body(Registry& registry, Entity body, const SubspaceBodyInput
   model.body_vertex = in.body_vertex;
   model.domains = in.domains;
   model.spring_stiffness = in.spring_stiffness;
+  // In domain order, each domain's vertices by local index, so the reconstruction reads every
+  // domain's rows front to back (octopus_softcon_83k's 18,470 surface vertices: 0.286 against
+  // 0.258 ms/step interleaved, in body order against this). Each vertex is written by itself:
+  // the order changes no bits.
   model.read_vertices = in.read_vertices;
+  {
+    const PartitionData& p = *in.partition;
+    auto key = [&](int body_vertex) {
+      const int v = in.runtime_vertex.empty() ? body_vertex : in.runtime_vertex[body_vertex];
+      return std::make_pair(p.domain_of_vertex[v], p.local_index[v]);
+    };
+    std::stable_sort(model.read_vertices.begin(), model.read_vertices.end(), [&](int a, int b) { return key(a) < key(b); });
+  }
   model.inertia = settings.inertia;
   model.reconstruct = settings.reconstruct;
   model.solver = settings.reduced_solver;
