@@ -286,6 +286,10 @@ struct SearchContext {
   Warnings& warnings;
   std::function<void(const std::string&, double)> progress;  ///< fraction of this search
   bool first_world = true;       ///< only the first world's warnings are the body's
+  /// The estimated reference was made by this search on this partition, so its finest bases
+  /// (Protocol::finest3_bakes) are this partition's finest model's. (A detail level shares
+  /// level 0's reference but caps its own modes: its finest model is another bake.)
+  bool own_reference = false;
 };
 
 Result<std::unique_ptr<World>> make_world(SearchContext& ctx, const BodyDesc& d, const CreateOptions& o) {
@@ -328,7 +332,7 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
   finest_desc.basis.domain_modes = base.basis.domain_modes;
   for (auto& [d, m] : finest_desc.basis.domain_modes) m = std::min(m, R);
   CreateOptions finest_options = ctx.options;
-  if (ctx.protocol.finest3_domain_count == domain_count && !ctx.protocol.finest3_bakes.empty()) {
+  if (ctx.own_reference && ctx.protocol.finest3_domain_count == domain_count && !ctx.protocol.finest3_bakes.empty()) {
     for (const auto& [name, bytes] : ctx.protocol.finest3_bakes) finest_options.bakes[name] = bytes;
     finest_options.force_bake = false;
   }
@@ -831,9 +835,11 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
   const std::uint64_t reference_key = hr.digest();
   double reference_seconds = 0.0;
   std::shared_ptr<const BudgetReference> made_reference;
+  bool made_here = false;
   if (shared && *shared && (*shared)->key == reference_key) {
     made_reference = *shared;
   } else {
+    made_here = true;
     auto fresh = std::make_shared<BudgetReference>();
     fresh->key = reference_key;
     Protocol& p = fresh->protocol;
@@ -880,6 +886,7 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
     const std::string label = counts[i] > 0 ? std::to_string(counts[i]) + " domains: " : std::string();
     SearchContext ctx{sub, options, protocol, warnings,
                       [&](const std::string& stage, double f) { progress(label + stage, f0 + (f1 - f0) * f); }};
+    ctx.own_reference = i == 0 && made_here;
     std::map<std::string, std::string> found;
     auto r = search_partition(ctx, base, counts[i], found);
     if (!r.ok()) return blame((counts[i] > 0 ? std::to_string(counts[i]) + " domains: " : std::string()) + r.error().to_string());
