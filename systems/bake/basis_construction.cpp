@@ -12,6 +12,7 @@
 #include "quilt/engine/fem/fem_assembly.hpp"
 #include "quilt/engine/fem/modal_analysis.hpp"
 #include "quilt/engine/linalg/sparse_cholesky.hpp"
+#include "quilt/engine/util/hash.hpp"
 
 namespace quilt {
 namespace {
@@ -124,6 +125,20 @@ SandwichData compute_sandwich_terms(const MatX& U, const Mat3X& X_hat, const Vec
     }
   }
   return sw;
+}
+
+namespace {
+thread_local WholeBodyPoolReuse* innermost_pool_reuse = nullptr;
+}  // namespace
+
+WholeBodyPoolReuse::WholeBodyPoolReuse() : outer_(innermost_pool_reuse) { innermost_pool_reuse = this; }
+WholeBodyPoolReuse::~WholeBodyPoolReuse() { innermost_pool_reuse = outer_; }
+WholeBodyPoolReuse* WholeBodyPoolReuse::current() { return innermost_pool_reuse; }
+
+const WholeBodyPoolReuse::Entry* WholeBodyPoolReuse::find(std::uint64_t key, int vertices, int linear_modes) {
+  for (const Entry& e : entries_)
+    if (e.key == key && e.vertices == vertices && e.linear_modes == linear_modes) return ++reused_, &e;
+  return nullptr;
 }
 
 Result<ModePool> compute_mode_pool(const TetMesh& mesh, const Material& material,
@@ -322,12 +337,29 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
                          (settings.method == BasisMethod::InterfaceAware && settings.region == BasisRegion::Whole);
   if (use_whole) {
     report("whole-body modes and derivatives", 0.0);
-    auto pool = pool_source
-                    ? compute_mode_pool(*pool_source->mesh, material, *pool_source->vertex_mass,
-                                        *pool_source->pinned, linear_modes, derivatives, warnings, spin)
-                    : compute_mode_pool(mesh, material, vertex_mass, pins, linear_modes, derivatives, warnings, spin);
-    if (!pool.ok()) return pool.error();
-    whole = std::move(pool.value());
+    WholeBodyPoolReuse* reuse = pool_source ? nullptr : WholeBodyPoolReuse::current();
+    std::uint64_t key = 0;
+    if (reuse) {
+      Hasher h;
+      h.matrix(mesh.rest_positions).vector(mesh.tets).value(static_cast<int>(material.model));
+      h.value(material.youngs_modulus).value(material.poisson_ratio).value(material.density);
+      h.matrix(vertex_mass).vector(pins).value(linear_modes).value(derivatives).value(spin);
+      key = h.digest();
+    }
+    if (const WholeBodyPoolReuse::Entry* kept = reuse ? reuse->find(key, mesh.vertex_count(), linear_modes) : nullptr) {
+      whole = kept->pool;
+      warnings.insert(warnings.end(), kept->warnings.begin(), kept->warnings.end());
+    } else {
+      Warnings made;
+      auto pool = pool_source
+                      ? compute_mode_pool(*pool_source->mesh, material, *pool_source->vertex_mass,
+                                          *pool_source->pinned, linear_modes, derivatives, made, spin)
+                      : compute_mode_pool(mesh, material, vertex_mass, pins, linear_modes, derivatives, made, spin);
+      warnings.insert(warnings.end(), made.begin(), made.end());
+      if (!pool.ok()) return pool.error();
+      whole = std::move(pool.value());
+      if (reuse) reuse->keep({key, mesh.vertex_count(), linear_modes, whole, std::move(made)});
+    }
   }
 
   std::vector<DomainBasis> out(d_count);

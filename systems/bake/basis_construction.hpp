@@ -12,6 +12,7 @@
 // too large for one eigensolve). free_interface: the pool from the domain's own elements only.
 // linear: no derivatives.
 #pragma once
+#include <cstdint>
 #include <functional>
 #include <string>
 #include <vector>
@@ -83,5 +84,37 @@ Result<ModePool> compute_mode_pool(const TetMesh& mesh, const Material& material
                                    const VecX& vertex_mass, const std::vector<char>& pinned,
                                    int linear_modes, bool derivatives, Warnings& warnings,
                                    bool spin_responses = false);
+
+/// While one lives on a thread, the whole-body pools build_domain_bases makes there are kept
+/// and handed out again, with the warnings they gave, to later calls on the same inputs (mesh,
+/// material, masses, pins, linear modes, derivatives, spin responses). The budget search holds
+/// one: the pool does not depend on the partition, and each partition it tried built it again
+/// (about 10 s on armadillo_101k). Scopes nest; the innermost keeps the pools. Not for long
+/// lives: the armadillo's pool is 65 MB.
+class WholeBodyPoolReuse {
+ public:
+  WholeBodyPoolReuse();
+  ~WholeBodyPoolReuse();
+  WholeBodyPoolReuse(const WholeBodyPoolReuse&) = delete;
+  WholeBodyPoolReuse& operator=(const WholeBodyPoolReuse&) = delete;
+  /// Pools handed out again so far.
+  int reused() const { return reused_; }
+
+  struct Entry {
+    std::uint64_t key = 0;
+    int vertices = 0, linear_modes = 0;  ///< checked beside the key
+    ModePool pool;
+    Warnings warnings;
+  };
+  /// The innermost scope on this thread, or null.
+  static WholeBodyPoolReuse* current();
+  const Entry* find(std::uint64_t key, int vertices, int linear_modes);
+  void keep(Entry e) { entries_.push_back(std::move(e)); }
+
+ private:
+  WholeBodyPoolReuse* outer_ = nullptr;
+  std::vector<Entry> entries_;
+  int reused_ = 0;
+};
 
 }  // namespace quilt

@@ -815,6 +815,8 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
     }
   }
 
+  // Every partition's bases start from the same whole-body pool: built once for the search.
+  const WholeBodyPoolReuse pools;
   // The partitions searched: the body's own (0) or the METIS candidates, then one domain.
   std::vector<int> counts = budget.domain_counts;
   if (counts.empty()) counts = {0};

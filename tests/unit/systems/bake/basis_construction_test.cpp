@@ -394,5 +394,53 @@ TEST(BasisConstruction, NeighboursRegionStaysCloseToWholeBody) {
   }
 }
 
+TEST(BasisConstruction, AReuseScopeBuildsTheWholeBodyPoolOnceForEveryPartition) {
+  // The budget search bakes several partitions of one body; their bases start from the same
+  // whole-body pool. Inside a WholeBodyPoolReuse the second partition takes the first's pool,
+  // and its bases are the ones it would have built alone, bit for bit.
+  const TetMesh mesh = beam3();
+  const VecX mass = compute_lumped_masses(mesh, 1000.0);
+  const std::vector<char> pins = pins_below(mesh, 0, mesh.rest_positions.row(0).minCoeff() + 1e-9);
+  BasisSettings bs;
+  bs.modes = 8;
+  bs.linear_modes = 6;
+  PartitionSettings three, one;
+  three.method = PartitionMethod::Metis;
+  three.count = 3;
+  one.method = PartitionMethod::Single;
+  Warnings w;
+  const PartitionData part3 = compute_partition(mesh, mass, pins, three, w).value();
+  const PartitionData part1 = compute_partition(mesh, mass, pins, one, w).value();
+  auto alone = build_domain_bases(mesh, material(), mass, pins, part3, bs, w);
+  ASSERT_TRUE(alone.ok());
+  EXPECT_EQ(WholeBodyPoolReuse::current(), nullptr);
+  {
+    const WholeBodyPoolReuse scope;
+    EXPECT_EQ(WholeBodyPoolReuse::current(), &scope);
+    ASSERT_TRUE(build_domain_bases(mesh, material(), mass, pins, part1, bs, w).ok());
+    EXPECT_EQ(scope.reused(), 0);
+    auto again = build_domain_bases(mesh, material(), mass, pins, part3, bs, w);
+    ASSERT_TRUE(again.ok());
+    EXPECT_EQ(scope.reused(), 1);
+    for (int d = 0; d < part3.domain_count(); ++d) {
+      const MatX& a = alone.value()[d].basis->U;
+      const MatX& b = again.value()[d].basis->U;
+      ASSERT_EQ(a.rows(), b.rows());
+      ASSERT_EQ(a.cols(), b.cols());
+      EXPECT_EQ((a - b).cwiseAbs().maxCoeff(), 0.0) << "domain " << d;
+    }
+    // Another material, other pins or another pool size is another pool.
+    Material stiffer = material();
+    stiffer.youngs_modulus *= 2.0;
+    ASSERT_TRUE(build_domain_bases(mesh, stiffer, mass, pins, part3, bs, w).ok());
+    ASSERT_TRUE(build_domain_bases(mesh, material(), mass, std::vector<char>(mesh.vertex_count(), 0), part3, bs, w).ok());
+    BasisSettings more = bs;
+    more.linear_modes = 7;
+    ASSERT_TRUE(build_domain_bases(mesh, material(), mass, pins, part3, more, w).ok());
+    EXPECT_EQ(scope.reused(), 1);
+  }
+  EXPECT_EQ(WholeBodyPoolReuse::current(), nullptr);
+}
+
 }  // namespace
 }  // namespace quilt
