@@ -332,7 +332,9 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
   const bool spin = spin_modes_apply(settings, pins);
 
   // The whole-body pool, shared by every domain (interface-aware, whole region, and linear).
-  ModePool whole;
+  // Read through a pointer: the pool a reuse scope keeps is not copied (65 MB on armadillo_101k).
+  ModePool own_pool;
+  const ModePool* whole = &own_pool;
   const bool use_whole = settings.method == BasisMethod::Linear ||
                          (settings.method == BasisMethod::InterfaceAware && settings.region == BasisRegion::Whole);
   if (use_whole) {
@@ -347,7 +349,7 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
       key = h.digest();
     }
     if (const WholeBodyPoolReuse::Entry* kept = reuse ? reuse->find(key, mesh.vertex_count(), linear_modes) : nullptr) {
-      whole = kept->pool;
+      whole = &kept->pool;
       warnings.insert(warnings.end(), kept->warnings.begin(), kept->warnings.end());
     } else {
       Warnings made;
@@ -357,8 +359,8 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
                       : compute_mode_pool(mesh, material, vertex_mass, pins, linear_modes, derivatives, made, spin);
       warnings.insert(warnings.end(), made.begin(), made.end());
       if (!pool.ok()) return pool.error();
-      whole = std::move(pool.value());
-      if (reuse) reuse->keep({key, mesh.vertex_count(), linear_modes, whole, std::move(made)});
+      own_pool = std::move(pool.value());
+      if (reuse) whole = &reuse->keep({key, mesh.vertex_count(), linear_modes, std::move(own_pool), std::move(made)}).pool;
     }
   }
 
@@ -398,10 +400,10 @@ Result<std::vector<DomainBasis>> build_domain_bases(const TetMesh& mesh, const M
       for (int k = 0; k < nd; ++k)
         if (pins[dom.vertices[k]]) Yd.middleCols<3>(3 * k).setZero();
     } else if (use_whole) {
-      Yd.resize(3 * nd, whole.Y.cols());
+      Yd.resize(3 * nd, whole->Y.cols());
       for (int k = 0; k < nd; ++k) {
         const int v = pool_source ? (*pool_source->vertex)[dom.vertices[k]] : dom.vertices[k];
-        Yd.middleRows<3>(3 * k) = whole.Y.middleRows<3>(3 * v);
+        Yd.middleRows<3>(3 * k) = whole->Y.middleRows<3>(3 * v);
       }
     } else {
       std::vector<int> tets = dom.elements;

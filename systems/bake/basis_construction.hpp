@@ -13,6 +13,7 @@
 // linear: no derivatives.
 #pragma once
 #include <cstdint>
+#include <deque>
 #include <functional>
 #include <string>
 #include <vector>
@@ -109,11 +110,12 @@ class WholeBodyPoolReuse {
   /// The innermost scope on this thread, or null.
   static WholeBodyPoolReuse* current();
   const Entry* find(std::uint64_t key, int vertices, int linear_modes);
-  void keep(Entry e) { entries_.push_back(std::move(e)); }
+  /// Keeps `e`; the reference stays valid for the scope's life (a deque never moves its entries).
+  const Entry& keep(Entry e) { return entries_.emplace_back(std::move(e)); }
 
  private:
   WholeBodyPoolReuse* outer_ = nullptr;
-  std::vector<Entry> entries_;
+  std::deque<Entry> entries_;
   int reused_ = 0;
 };
 

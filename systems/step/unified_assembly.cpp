@@ -208,7 +208,8 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
   // same bits, where adding each group's transpose read it strided (the octopus's 246 upper
   // group blocks, 166K values a step). A non-uniform group's blocks are not symmetric: each
   // group then adds its lower blocks itself.
-  bool mirror = stiffness;
+  // (Only on the known pattern: analyze_unified_system runs when the body is made.)
+  bool mirror = stiffness && sys.pattern_known;
   for (const CouplingTerms& c : sys.coupling) {
     if (!mirror || c.upper) continue;
     int subspace_owners = 0;
@@ -250,20 +251,12 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
       for (std::size_t p = 0; p < c.full_row.size(); ++p)
         if (c.full_row[p] >= 0) sys.stiffness(c.full_row[p], c.full_col[p]) += c.full_stiffness[p];
   }
-  if (mirror && sys.pattern_known) {
+  if (mirror)
     for (const auto& [i, j] : sys.blocks) {
       const DomainRef &di = domains[i], &dj = domains[j];
       if (i <= j || di.info->full_space || dj.info->full_space) continue;
       sys.stiffness.block(di.offset, dj.offset, di.nq, dj.nq) = sys.stiffness.block(dj.offset, di.offset, dj.nq, di.nq).transpose();
     }
-  } else if (mirror) {
-    for (std::size_t i = 0; i < domains.size(); ++i)
-      for (std::size_t j = 0; j < i; ++j) {
-        const DomainRef &di = domains[i], &dj = domains[j];
-        if (di.info->full_space || dj.info->full_space) continue;
-        sys.stiffness.block(di.offset, dj.offset, di.nq, dj.nq) = sys.stiffness.block(dj.offset, di.offset, dj.nq, di.nq).transpose();
-      }
-  }
 }
 
 namespace {

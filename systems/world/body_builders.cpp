@@ -27,6 +27,7 @@
 #include "quilt/engine/ecs/registry.hpp"
 #include "quilt/engine/fem/box_mesh.hpp"
 #include "quilt/engine/fixed_step_clock.hpp"
+#include "quilt/engine/io/bake_cache.hpp"
 #include "quilt/engine/io/mesh_check.hpp"
 #include "quilt/engine/io/mesh_io.hpp"
 #include "quilt/engine/io/surface_io.hpp"
@@ -402,6 +403,16 @@ Status build_render_surface(BodyBuild& b) {
   }
   fill_boundary_surface(m, partition.get(), b.springs.runtime_vertex, surf);
   return Ok{};
+}
+
+bool add_bases_bake(const Registry& registry, Entity body, std::map<std::string, std::string>& bakes) {
+  const SubspaceModel* model = registry.try_get<SubspaceModel>(body);
+  const BakeReport* report = registry.try_get<BakeReport>(body);
+  if (!model || !report || report->bases_file.empty()) return false;
+  std::vector<BasisData> bases;
+  for (Entity de : model->domains) bases.push_back(*registry.get<Basis>(de).data);
+  bakes[report->bases_file] = bake_cache_bytes(report->bases_key, bases);
+  return true;
 }
 
 std::vector<int> read_vertices(const Registry& registry, Entity body, int vertex_count, ReconstructMode reconstruct) {

@@ -3,7 +3,9 @@
 // in BodyBuild, writes components of the body (and of its domains and couplings), and returns
 // an Error naming the scene file and key on bad input. They allocate freely: this is load time.
 #pragma once
+#include <map>
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "quilt/components/partition.hpp"
@@ -68,6 +70,10 @@ void fill_boundary_surface(const TetMesh& mesh, const PartitionData* partition, 
 /// probes, contact proxies and attached vertices, and the render surface's unless `reconstruct`
 /// is Probes; ascending.
 std::vector<int> read_vertices(const Registry& registry, Entity body, int vertex_count, ReconstructMode reconstruct);
+/// A body's bases as the bytes of its bake file, under that file's name, into `bakes`
+/// (CreateOptions::bakes): a world built beside it with the same partition and basis reads them
+/// instead of baking again. False (nothing added) when the body has no bases.
+bool add_bases_bake(const Registry& registry, Entity body, std::map<std::string, std::string>& bakes);
 /// Contact proxies (free boundary vertices by domain) and attached vertices, when the scene
 /// has rigid scenery.
 Status build_contact_proxies(BodyBuild& b);

@@ -30,6 +30,7 @@
 #include "systems/bake/basis_construction.hpp"
 #include "systems/bake/body_bake.hpp"
 #include "systems/step/fixed_modes.hpp"
+#include "systems/world/body_builders.hpp"
 #include "systems/world/budget_estimate.hpp"
 
 namespace quilt {
@@ -332,7 +333,7 @@ Result<BudgetReport> search_partition(SearchContext& ctx, const BodyDesc& base, 
   finest_desc.basis.domain_modes = base.basis.domain_modes;
   for (auto& [d, m] : finest_desc.basis.domain_modes) m = std::min(m, R);
   CreateOptions finest_options = ctx.options;
-  if (ctx.own_reference && ctx.protocol.finest3_domain_count == domain_count && !ctx.protocol.finest3_bakes.empty()) {
+  if (ctx.own_reference && !ctx.protocol.finest3_bakes.empty()) {
     for (const auto& [name, bytes] : ctx.protocol.finest3_bakes) finest_options.bakes[name] = bytes;
     finest_options.force_bake = false;
   }
@@ -673,19 +674,9 @@ Status estimated_reference(const SceneDesc& sub, const BodyDesc& base, const Cre
   if (finest.newton_iterations == kEstimateNewton) {
     const Registry& reg = made.value()->registry();
     const Entity e = made.value()->entity(0);
-    const SubspaceModel& m = reg.get<SubspaceModel>(e);
-    p.finest3_modes = m.modes;
+    p.finest3_modes = reg.get<SubspaceModel>(e).modes;
     p.finest3 = std::move(r), p.finest3_domain_count = domain_count;
-    // Its bases under their bake name, for that partition's search (Protocol::finest3_bakes).
-    const std::string name = made.value()->bake_files(0).bases;
-    std::uint64_t bkey = 0;
-    if (!name.empty() && key_from_name(name, bkey)) {
-      std::vector<BasisData> bases;
-      for (Entity de : m.domains) {
-        bases.push_back(*reg.get<Basis>(de).data);
-      }
-      p.finest3_bakes[name] = bake_cache_bytes(bkey, bases);
-    }
+    add_bases_bake(reg, e, p.finest3_bakes);  // for that partition's search (Protocol::finest3_bakes)
   }
   return Ok{};
 }
@@ -888,7 +879,7 @@ Result<BudgetReport> resolve_budget(const SceneDesc& scene, const BodyDesc& desc
     const std::string label = counts[i] > 0 ? std::to_string(counts[i]) + " domains: " : std::string();
     SearchContext ctx{sub, options, protocol, warnings,
                       [&](const std::string& stage, double f) { progress(label + stage, f0 + (f1 - f0) * f); }};
-    ctx.own_reference = i == 0 && made_here;
+    ctx.own_reference = i == 0 && made_here;  // the reference is counts.front()'s finest model
     std::map<std::string, std::string> found;
     auto r = search_partition(ctx, base, counts[i], found);
     if (!r.ok()) return blame((counts[i] > 0 ? std::to_string(counts[i]) + " domains: " : std::string()) + r.error().to_string());

@@ -10,6 +10,7 @@
 #include "quilt/engine/ecs/registry.hpp"
 #include "quilt/engine/io/bake_cache.hpp"
 #include "quilt/world.hpp"
+#include "systems/world/body_builders.hpp"
 
 namespace quilt {
 
@@ -37,11 +38,7 @@ Result<std::vector<TrainingPose>> reduced_training_poses(const SceneDesc& scene,
   if (!desc.attachments.empty()) return refuse("reduced training does not model attachments");
 
   CreateOptions options;
-  {
-    std::vector<BasisData> bases;
-    for (Entity de : model->domains) bases.push_back(*registry.try_get<Basis>(de)->data);
-    options.bakes[report->bases_file] = bake_cache_bytes(report->bases_key, bases);
-  }
+  add_bases_bake(registry, body, options.bakes);
   SceneDesc sub;
   sub.path = scene.path;
   sub.key_lines = scene.key_lines;
