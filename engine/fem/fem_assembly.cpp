@@ -18,6 +18,8 @@ constexpr int kParallelMin = 2048;
 // 2,048 most ran on one thread (one domain at 40 modes, exact forces: domain_elasticity 78–80
 // ms/step; 67–71 at 1,024, 66–67 at 512).
 constexpr int kParallelColourMin = 512;
+// A step team of more threads runs the colours through the OpenMP-free serial path.
+constexpr int kMaxTeamChunks = 64;
 // Tets per assembly range (FemAssembly::ranges). On armadillo_101k, ranges of 1,580 tets kept
 // 24% of the tets inside one range, ranges of 8,431 (12) 55%.
 constexpr int kRangeTets = 8192;
@@ -223,7 +225,20 @@ AssemblyStats assemble(const FemAssembly& fem, const VecX& x, VecX& force, Spars
     const int count = static_cast<int>(colour.size());
     // Small colours run serially: a parallel region costs more than a few hundred elements,
     // and far more when the cores are shared (threads spin at the barrier).
-    if (parallel_here(count >= kParallelColourMin)) {
+    StepTeam* team = StepTeam::current();
+    if (team && !StepTeam::in_loop() && count >= kParallelColourMin && team->threads() <= kMaxTeamChunks) {
+      // Inside a step's team (no region of its own can open there): one static chunk per
+      // thread, each summed from zero, the partial sums then added in chunk order.
+      const int T = team->threads();
+      std::array<double, kMaxTeamChunks> e{};
+      std::array<int, kMaxTeamChunks> c{}, inv{};
+      for_each_index_static(T, true, [&](int k) {
+        const int q = count / T, rem = count % T;
+        const int begin = k * q + std::min(k, rem), end = begin + q + (k < rem ? 1 : 0);
+        for (int i = begin; i < end; ++i) element(colour[i], e[k], c[k], inv[k]);
+      });
+      for (int k = 0; k < T; ++k) energy += e[k], clamped += c[k], inverted += inv[k];
+    } else if (parallel_here(count >= kParallelColourMin)) {
 #pragma omp parallel for schedule(static) reduction(+ : clamped, inverted, energy)
       for (int i = 0; i < count; ++i) element(colour[i], energy, clamped, inverted);
     } else {

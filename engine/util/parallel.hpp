@@ -2,8 +2,12 @@
 // one thread. libgomp allocates a thread team for every parallel region that runs on one thread
 // (an `if(false)` clause, a region nested in another, OMP_NUM_THREADS=1) and frees it after,
 // so such a region costs a malloc each time it is reached; a step must allocate nothing.
+//
+// Inside a StepTeam (step_team.hpp) both hand their loop to the team instead of opening a region.
 #pragma once
 #include <omp.h>
+
+#include "quilt/engine/util/step_team.hpp"
 
 namespace quilt {
 
@@ -13,7 +17,9 @@ inline bool parallel_here(bool worth_it) { return worth_it && omp_get_max_thread
 /// f(i) for i in [0, n): `schedule(static)` across threads when `parallel`, in order otherwise.
 template <class F>
 void for_each_index_static(int n, bool parallel, F&& f) {
-  if (parallel_here(parallel)) {
+  if (StepTeam* team = StepTeam::current(); parallel && team && !StepTeam::in_loop()) {
+    team->loop(n, false, f);
+  } else if (parallel_here(parallel)) {
 #pragma omp parallel for schedule(static)
     for (int i = 0; i < n; ++i) f(i);
   } else {
@@ -24,7 +30,9 @@ void for_each_index_static(int n, bool parallel, F&& f) {
 /// The same with `schedule(dynamic, 1)`: for a few uneven work items (domains, groups).
 template <class F>
 void for_each_index_dynamic(int n, bool parallel, F&& f) {
-  if (parallel_here(parallel)) {
+  if (StepTeam* team = StepTeam::current(); parallel && team && !StepTeam::in_loop()) {
+    team->loop(n, true, f);
+  } else if (parallel_here(parallel)) {
 #pragma omp parallel for schedule(dynamic, 1)
     for (int i = 0; i < n; ++i) f(i);
   } else {

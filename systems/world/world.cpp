@@ -32,6 +32,7 @@
 #include "quilt/engine/fixed_step_clock.hpp"
 #include "quilt/engine/io/scene_toml.hpp"
 #include "quilt/engine/schedule/scheduler.hpp"
+#include "quilt/engine/util/step_team.hpp"
 #include "systems/pipeline.hpp"
 #include "systems/step/sleep.hpp"
 #include "systems/step/reconstruction.hpp"
@@ -331,12 +332,27 @@ StepStatus World::step() {
   }
   w.last_h = w.settings.dt / substeps;
   StepStatus status;
-  for (int k = 0; k < substeps && !status.failed(); ++k) {
-    if (k > 0)
-      for (std::size_t i = 0; i < w.bodies.size(); ++i) w.registry.get<UserForces>(w.bodies[i]).pending = w.pending_copy[i];
-    StepContext ctx{w.last_h, w.stats.steps, w.time + k * w.last_h};
-    status = w.scheduler.run_step(w.registry, ctx);
+  auto run_substeps = [&] {
+    for (int k = 0; k < substeps && !status.failed(); ++k) {
+      if (k > 0)
+        for (std::size_t i = 0; i < w.bodies.size(); ++i) w.registry.get<UserForces>(w.bodies[i]).pending = w.pending_copy[i];
+      StepContext ctx{w.last_h, w.stats.steps, w.time + k * w.last_h};
+      status = w.scheduler.run_step(w.registry, ctx);
+    }
+  };
+  // One parallel region for the step's stages (engine/util/step_team.hpp) where every body is
+  // solved by the block Cholesky. CHOLMOD and Eigen's dense LU and products parallelise in
+  // regions of their own, which cannot open inside the team's: with them the team lost
+  // (octopus_cut, its full-space arm domain under the Schur solver: 6.79–6.81 ms/step against
+  // 6.68–6.70) where it gains on the subspace bodies (octopus 17 × 20: 1.90–1.94 against
+  // 2.02–2.03; armadillo_101k 11 × 20: 1.36 against 1.46; hammock 0.256 against 0.290).
+  bool team = true;
+  for (Entity e : w.bodies) {
+    const auto* model = w.registry.try_get<SubspaceModel>(e);
+    team = team && model && model->solver == ReducedSolver::Block && !w.registry.try_get<FullSpaceWorkspace>(e);
   }
+  if (team) StepTeam::run(run_substeps);
+  else run_substeps();
   if (substeps > 1 && status.failed() && rigid)
     for (int i = 0; i < static_cast<int>(w.rigid_copy.size()); ++i)
       if (rigid->alive(i)) rigid->set_pose(i, w.rigid_copy[static_cast<std::size_t>(i)]);
