@@ -6,19 +6,25 @@
 // next region has to wake them: OMP_WAIT_POLICY=active, which spins for good, took 0.1 ms off
 // the octopus's and armadillo_101k's steps on the 2-core machine. Spinning for good would cost a
 // game's own threads between steps; the team's workers spin only inside the step it runs, and
-// only kSpinMicroseconds at a time: a longer serial part (a contact pass) finds them blocked on
-// the loop counter (a futex), as are workers that share their cores with other processes.
+// only kSpinMicroseconds at a time, then block on the loop word (a futex).
+//
+// A loop is cut into chunks that whoever is there claims: the calling thread claims them too,
+// and waits only for chunks a worker has claimed and not finished. A worker that has lost its
+// core to another process holds up nothing it has not started. (The first version gave each
+// thread its own static chunk and waited for every worker: with two busy processes on the two
+// cores the octopus's step took 4–19 ms against 3.5–4.8 with a region per stage.)
 //
 // Inside the team, for_each_index_static and for_each_index_dynamic hand their loop to it; a
 // loop inside a loop (a body's domains inside the loop over bodies) runs on the thread that
-// reached it, as a nested OpenMP region did. A loop's chunks are the same as OpenMP's
-// `schedule(static)` for the same thread count, and nothing else depends on which thread runs an
-// index, so the bits are those of the per-stage regions.
+// reached it, as a nested OpenMP region did. A static loop's chunks are OpenMP's
+// `schedule(static)` ones for the team's thread count (the same ranges, claimed by whoever
+// comes), a dynamic loop's single indices; nothing depends on which thread runs a chunk, so the
+// bits are those of the per-stage regions.
 #pragma once
 #include <atomic>
 #include <chrono>
+#include <cstdint>
 #include <exception>
-#include <thread>
 
 #include <omp.h>
 
@@ -32,7 +38,9 @@ class StepTeam {
  public:
   /// How long a worker spins for the next loop before it blocks. The octopus's serial assembly
   /// and solve take about 0.5 ms.
-  static constexpr int kSpinMicroseconds = 2000;
+  static constexpr int kSpinMicroseconds = 1000;
+  /// How long the calling thread spins for claimed chunks to finish before it blocks.
+  static constexpr int kJoinSpinMicroseconds = 50;
 
   /// The team the calling thread leads or works in, while it runs one.
   static StepTeam*& current() {
@@ -47,7 +55,8 @@ class StepTeam {
 
   /// body() on the calling thread with every other OpenMP thread of a fresh region waiting for
   /// its loops; body() alone where there is one thread, a region is already open, or a team
-  /// already runs. An exception from body() is rethrown after the region.
+  /// already runs. An exception from body() is rethrown after the region (a loop index must
+  /// not throw, as in an OpenMP loop).
   template <class Body>
   static void run(Body&& body) {
     if (omp_get_max_threads() <= 1 || omp_in_parallel() || current() != nullptr) {
@@ -58,9 +67,8 @@ class StepTeam {
     std::exception_ptr error;
 #pragma omp parallel
     {
-      const int t = omp_get_thread_num();
-      if (t == 0) {
-        team.threads_ = omp_get_num_threads();  // read by the workers only after a job's epoch
+      if (omp_get_thread_num() == 0) {
+        team.threads_ = omp_get_num_threads();
         current() = &team;
         try {
           body();
@@ -68,11 +76,9 @@ class StepTeam {
           error = std::current_exception();
         }
         current() = nullptr;
-        team.quit_.store(true, std::memory_order_relaxed);
-        team.epoch_.fetch_add(1, std::memory_order_release);  // the quit, as a last epoch
-        team.epoch_.notify_all();
+        team.publish(kQuit, 0);
       } else {
-        team.work_until_quit(t);
+        team.work_until_quit();
       }
     }
     if (error) std::rethrow_exception(error);
@@ -81,74 +87,119 @@ class StepTeam {
   /// f(i) for i in [0, n) across the team, the caller taking its share; returns when all are done.
   template <class F>
   void loop(int n, bool dynamic, F& f) {
+    if (n <= 0) return;
     n_ = n;
-    dynamic_ = dynamic;
     ctx_ = &f;
     call_ = [](void* ctx, int i) { (*static_cast<F*>(ctx))(i); };
-    next_.store(0, std::memory_order_relaxed);
-    done_.store(0, std::memory_order_relaxed);
-    epoch_.fetch_add(1, std::memory_order_release);
-    epoch_.notify_all();  // (no system call while no worker blocks)
-    share(0);
-    // The workers' shares are as long as this thread's: a spin, yielding where it lasts.
-    for (int spins = 0; done_.load(std::memory_order_acquire) != threads_ - 1; ++spins) {
-      if (spins > 4096) std::this_thread::yield();
-      pause();
+    const std::uint32_t epoch = publish(next_epoch(), dynamic ? n : (n < threads_ ? n : threads_));
+    while (claim_and_run(epoch)) {
+    }
+    // The chunks others claimed: a short spin, then blocking on the count.
+    using Clock = std::chrono::steady_clock;
+    const Clock::time_point start = Clock::now();
+    for (int spins = 1;; ++spins) {
+      const int left = pending_.load(std::memory_order_acquire);
+      if (left == 0) break;
+      if (spins % 64 == 0 && Clock::now() - start > std::chrono::microseconds(kJoinSpinMicroseconds))
+        pending_.wait(left, std::memory_order_acquire);
+      else
+        pause();
     }
   }
 
   int threads() const { return threads_; }
 
  private:
+  // The loop word: its epoch (high 32 bits), the chunks claimed so far and the loop's chunk
+  // count (16 bits each), so that a claim is one compare-and-swap that fails once the epoch moves.
+  static constexpr std::uint32_t kQuit = 0xffffffffu;
+  static constexpr int kCountBits = 16;
+  static constexpr std::uint64_t kCountMask = (std::uint64_t{1} << kCountBits) - 1;
+  static std::uint64_t word(std::uint32_t epoch, std::uint64_t claimed, std::uint64_t chunks) {
+    return (std::uint64_t{epoch} << 32) | (claimed << kCountBits) | chunks;
+  }
+
   static void pause() {
 #if defined(__x86_64__) || defined(__i386__)
     _mm_pause();
 #endif
   }
 
-  void share(int t) {
-    in_loop() = true;
-    if (dynamic_) {
-      for (int i; (i = next_.fetch_add(1, std::memory_order_relaxed)) < n_;) call_(ctx_, i);
-    } else {
-      // schedule(static)'s chunks: ⌈n / T⌉ to the first n mod T threads, ⌊n / T⌋ to the rest.
-      const int q = n_ / threads_, rem = n_ % threads_;
-      const int begin = t * q + (t < rem ? t : rem), end = begin + q + (t < rem ? 1 : 0);
-      for (int i = begin; i < end; ++i) call_(ctx_, i);
-    }
-    in_loop() = false;
+  std::uint32_t next_epoch() {
+    epoch_ = epoch_ + 1 == kQuit ? 1 : epoch_ + 1;
+    return epoch_;
   }
 
-  void work_until_quit(int t) {
-    current() = this;
-    unsigned seen = 0;
+  // Publishes a loop of `chunks` (at most kCountMask; larger loops take several indices a chunk)
+  // under `epoch`, and wakes blocked workers (no system call while none blocks).
+  std::uint32_t publish(std::uint32_t epoch, int chunks) {
+    if (static_cast<std::uint64_t>(chunks) > kCountMask) chunks = static_cast<int>(kCountMask);
+    pending_.store(epoch == kQuit ? 0 : chunks, std::memory_order_relaxed);
+    state_.store(word(epoch, 0, static_cast<std::uint64_t>(chunks)), std::memory_order_release);
+    state_.notify_all();
+    return epoch;
+  }
+
+  // Claims one chunk of the loop under `epoch` and runs it; false once none is left (or the
+  // epoch has moved on).
+  bool claim_and_run(std::uint32_t epoch) {
+    std::uint64_t s = state_.load(std::memory_order_acquire);
     for (;;) {
-      // Spin for the next epoch, the clock read every 256 spins, then block on it.
+      const std::uint64_t chunks = s & kCountMask, claimed = (s >> kCountBits) & kCountMask;
+      if (static_cast<std::uint32_t>(s >> 32) != epoch || claimed >= chunks) return false;
+      if (state_.compare_exchange_weak(s, word(epoch, claimed + 1, chunks), std::memory_order_acq_rel,
+                                       std::memory_order_acquire)) {
+        // The loop's fields are stable: the caller does not publish another loop before this
+        // chunk is counted done.
+        run_chunk(static_cast<int>(claimed), static_cast<int>(chunks));
+        pending_.fetch_sub(1, std::memory_order_acq_rel);
+        pending_.notify_one();
+        return true;
+      }
+    }
+  }
+
+  // Chunk k of `chunks`: schedule(static)'s ranges (⌈n / T⌉ indices to the first n mod T
+  // chunks, ⌊n / T⌋ to the rest) for a static loop, or for a dynamic one cut in as many.
+  void run_chunk(int k, int chunks) {
+    const bool outer = !in_loop();
+    in_loop() = true;
+    const int q = n_ / chunks, rem = n_ % chunks;
+    const int begin = k * q + (k < rem ? k : rem), end = begin + q + (k < rem ? 1 : 0);
+    for (int i = begin; i < end; ++i) call_(ctx_, i);
+    if (outer) in_loop() = false;
+  }
+
+  void work_until_quit() {
+    current() = this;
+    std::uint32_t seen = 0;
+    for (;;) {
+      // Spin for a new loop, the clock read every 256 spins, then block on the loop word.
       using Clock = std::chrono::steady_clock;
       const Clock::time_point start = Clock::now();
-      unsigned e;
-      for (int spins = 1; (e = epoch_.load(std::memory_order_acquire)) == seen; ++spins) {
+      std::uint64_t s;
+      for (int spins = 1; static_cast<std::uint32_t>((s = state_.load(std::memory_order_acquire)) >> 32) == seen; ++spins) {
         if (spins % 256 == 0 && Clock::now() - start > std::chrono::microseconds(kSpinMicroseconds)) {
-          epoch_.wait(seen, std::memory_order_acquire);
+          state_.wait(s, std::memory_order_acquire);
           spins = 0;
-          continue;
+        } else {
+          pause();
         }
-        pause();
       }
-      seen = e;
-      if (quit_.load(std::memory_order_relaxed)) break;  // ordered by the epoch's acquire
-      share(t);
-      done_.fetch_add(1, std::memory_order_acq_rel);
+      seen = static_cast<std::uint32_t>(s >> 32);
+      if (seen == kQuit) break;
+      while (claim_and_run(seen)) {
+      }
     }
     current() = nullptr;
   }
 
   int threads_ = 1;
-  std::atomic<unsigned> epoch_{0};
-  std::atomic<int> next_{0}, done_{0};
-  std::atomic<bool> quit_{false};
+  std::uint32_t epoch_ = 0;  ///< the caller's, the last loop it published
+  std::atomic<std::uint64_t> state_{0};
+  std::atomic<int> pending_{0};
+  // The loop, written by the caller before it publishes and read only under a claimed chunk.
   int n_ = 0;
-  bool dynamic_ = false;
   void* ctx_ = nullptr;
   void (*call_)(void*, int) = nullptr;
 };

@@ -47,18 +47,45 @@ TEST(StepTeam, EveryIndexRunsOnceInBothSchedules) {
   }
 }
 
-TEST(StepTeam, StaticChunksAreOpenMPs) {
+TEST(StepTeam, StaticChunksAreOpenMPsRangesEachOnOneThread) {
   const TwoThreads threads;
-  // Which thread OpenMP's schedule(static) gives each index, against the team's.
+  // OpenMP's schedule(static) ranges for two threads; in the team whoever comes claims a range,
+  // but each range runs whole, in order, on one thread (what a per-chunk partial sum needs).
   for (const int n : {1, 5, 8, 101}) {
     std::vector<int> openmp(static_cast<std::size_t>(n), -1), team(static_cast<std::size_t>(n), -1);
+    std::vector<int> order(static_cast<std::size_t>(n), -1);
 #pragma omp parallel for schedule(static) num_threads(2)
     for (int i = 0; i < n; ++i) openmp[static_cast<std::size_t>(i)] = omp_get_thread_num();
+    std::atomic<int> tick{0};
     StepTeam::run([&] {
-      for_each_index_static(n, true, [&](int i) { team[static_cast<std::size_t>(i)] = omp_get_thread_num(); });
+      for_each_index_static(n, true, [&](int i) {
+        team[static_cast<std::size_t>(i)] = omp_get_thread_num();
+        order[static_cast<std::size_t>(i)] = tick.fetch_add(1);
+      });
     });
-    EXPECT_EQ(team, openmp) << "n = " << n;
+    for (int i = 1; i < n; ++i) {
+      const auto k = static_cast<std::size_t>(i);
+      if (openmp[k] != openmp[k - 1]) continue;  // a new range starts at i
+      EXPECT_EQ(team[k], team[k - 1]) << "n = " << n << ", i = " << i;
+      EXPECT_GT(order[k], order[k - 1]) << "n = " << n << ", i = " << i;
+    }
   }
+}
+
+TEST(StepTeam, ManyShortLoopsInARowRunEachIndexOnce) {
+  // Loops of fewer indices than claims in flight, back to back: a worker late for one loop
+  // must find its claim refused (the epoch moved), not run an index of the next one twice.
+  const TwoThreads threads;
+  std::vector<std::atomic<int>> runs(3);
+  StepTeam::run([&] {
+    for (int pass = 0; pass < 2000; ++pass) {
+      for_each_index_dynamic(3, true, [&](int i) { runs[static_cast<std::size_t>(i)].fetch_add(1); });
+      for_each_index_static(1, true, [&](int i) { runs[static_cast<std::size_t>(i)].fetch_add(1); });
+    }
+  });
+  EXPECT_EQ(runs[0].load(), 4000);
+  EXPECT_EQ(runs[1].load(), 2000);
+  EXPECT_EQ(runs[2].load(), 2000);
 }
 
 TEST(StepTeam, ALoopInsideALoopStaysOnItsThread) {
