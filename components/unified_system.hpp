@@ -23,6 +23,11 @@ struct CouplingTerms {
   /// there): the uniform rules write no lower blocks, and the assembly adds each upper block
   /// and its transpose. A lower block then holds nothing meaningful (see full_group_stiffness).
   bool upper = false;
+  /// `stiffness` is not formed: the group's element stiffness is left summed per vertex pair
+  /// (pair_stiffness), and the assembly projects it straight into the unified matrix, block by
+  /// block of the matrix (project_deferred_coupling). Uniform rules at a compiled r only; asked
+  /// for by evaluate_coupling's caller.
+  bool deferred = false;
   MatX geometric;   ///< (dim × dim) −∂(Gᵀ)/∂s f (full tangent only; joined to H on steps that use it)
   VecX force;       ///< (dim)
   double energy = 0.0;
@@ -113,6 +118,16 @@ struct UnifiedSystem {
     int col = 0, row = 0, count = 0;
   };
   std::vector<ColumnRun> sparse_runs;
+  /// The deferred coupling groups (CouplingTerms::deferred) by where they land: per upper block
+  /// of the matrix, its (group, owner slot a, owner slot b) in group order,
+  /// [deferred_begin[k], deferred_begin[k + 1]) for deferred_blocks[k]. Refilled every step into
+  /// kept capacity.
+  struct DeferredSource {
+    int group = 0, a = 0, b = 0;
+  };
+  std::vector<std::pair<int, int>> deferred_blocks;
+  std::vector<int> deferred_begin;
+  std::vector<DeferredSource> deferred_sources;
   SparseCholesky sparse{SparseBackend::Cholmod};
   SparseMat A_sparse;                  ///< block-sparse copy for the CHOLMOD comparison
   SchurCholesky schur;                 ///< ReducedSolver::Schur (full-space domains eliminated first)

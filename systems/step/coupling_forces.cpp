@@ -256,7 +256,8 @@ void evaluate_full_space_group(const SubspaceModel& model, const CouplingGroup& 
 }  // namespace
 
 void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>& domains,
-                       bool stiffness, bool project, UnifiedSystem& sys, const FullSpacePrediction& prediction) {
+                       bool stiffness, bool project, UnifiedSystem& sys, const FullSpacePrediction& prediction,
+                       bool defer) {
   const int groups = static_cast<int>(sys.coupling.size());
   std::size_t elements = 0;
   for (const CouplingGroup& g : model.groups) elements += g.elements.size() + g.springs.size();
@@ -269,8 +270,20 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
     const bool full_owner = grp.assembly && std::any_of(grp.owners.begin(), grp.owners.end(),
                                                         [&](int o) { return domains[o].info->full_space; });
     if (stiffness) c.upper = false;  // until a uniform rule's kernel writes the upper blocks alone
+    // An empty rule (its training forces were all zero, e.g. an interface that never strained
+    // in training) would apply no coupling at all however strained the layer is at runtime:
+    // such a group is evaluated exactly (c.whole; the load warns).
+    const ElementRule* rule = nullptr;
+    if (grp.assembly && !full_owner)
+      rule = model.cubature && !model.cubature->group.empty() && !model.cubature->group[c.group].elements.empty()
+                 ? &model.cubature->group[c.group]
+                 : &c.whole;
+    // Its stiffness left to the assembly (CouplingTerms::deferred): a uniform rule at a
+    // compiled r, no springs beside it.
+    c.deferred = defer && stiffness && rule && rule->component_weights.empty() && grp.springs.empty() &&
+                 uniform_group_fixed(grp, domains);
     if (stiffness && !full_owner) {
-      c.stiffness.setZero();
+      if (!c.deferred) c.stiffness.setZero();
     } else if (stiffness) {
       // Every owner-pair block but the full-space ones, which stay zero (full_stiffness); with
       // one full-space owner, its rows and columns of the group's own dofs only.
@@ -294,22 +307,17 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
     c.energy = 0.0;
     c.clamped_elements = 0;
     c.predicted = full_owner && prediction.h != 0.0;
-    // An empty rule (its training forces were all zero, e.g. an interface that never strained
-    // in training) would apply no coupling at all however strained the layer is at runtime:
-    // such a group is evaluated exactly (the load warns).
-    if (full_owner) {  // never given a rule (cubature_bake skips these groups)
+    // Exact forces (c.whole) run the uniform rule's kernels with every element at weight one.
+    // They sum the elements' stiffness per vertex pair and project each row vertex once per
+    // column owner; the sparse K times the dense 3n_g × dim G, then Gᵀ(KG), cost 9.8 ms of the
+    // exact step of armadillo_101k at 11 × 20 (tests/physics/cubature_test.cpp keeps that
+    // evaluation as the reference these kernels are checked against).
+    if (full_owner)  // never given a rule (cubature_bake skips these groups)
       evaluate_full_space_group(model, grp, domains, stiffness, project, prediction, c);
-    } else if (grp.assembly && model.cubature && !model.cubature->group.empty() &&
-               !model.cubature->group[c.group].elements.empty()) {
-      evaluate_group_rule(model, domains, model.cubature->group[c.group], stiffness, project, c);
-    } else if (grp.assembly) {
-      // Exact: the uniform rule's kernels with every element at weight one. They sum the
-      // elements' stiffness per vertex pair and project each row vertex once per column owner;
-      // the sparse K times the dense 3n_g × dim G, then Gᵀ(KG), cost 9.8 ms of the exact step
-      // of armadillo_101k at 11 × 20 (tests/physics/cubature_test.cpp keeps that evaluation as
-      // the reference these kernels are checked against).
-      evaluate_group_rule(model, domains, c.whole, stiffness, project, c);
-    }
+    else if (rule)
+      evaluate_group_rule(model, domains, *rule, stiffness, project, c);
+    else
+      c.deferred = false;
     add_springs(model, grp, domains, stiffness, c);
   });
 }
@@ -331,7 +339,7 @@ StepStatus CouplingForces::run(Access<reads, writes> registry, const StepContext
     StepStatus status;
     thread_local std::vector<DomainRef> domains;
     gather_domains(registry, model, *model.partition, domains);
-    evaluate_coupling(model, domains, true, sys.project_stiffness, sys, sys.prediction);
+    evaluate_coupling(model, domains, true, sys.project_stiffness, sys, sys.prediction, true);
     for (const auto& c : sys.coupling)
       if (c.clamped_elements > 0) status.set(StepFlag::ElementsClamped);
     return status;

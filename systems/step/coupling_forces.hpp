@@ -23,8 +23,12 @@ void init_coupling_terms(const SubspaceModel& model, UnifiedSystem& sys);
 /// Needs DomainForces::local_positions of every domain (evaluate_domain_elasticity); with a
 /// `prediction` (that call's), a group with a full-space owner is evaluated with every vertex
 /// at its predicted position (`start_positions` keeps them now, and `energy` is taken there).
+/// With `defer`, a group the fixed-r uniform kernels evaluate keeps its stiffness summed per
+/// vertex pair (CouplingTerms::deferred) for assemble_force_and_stiffness to project; the
+/// caller then reads no group's stiffness (the step's stages: the assembly comes next).
 void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>& domains,
-                       bool stiffness, bool project, UnifiedSystem& sys, const FullSpacePrediction& prediction = {});
+                       bool stiffness, bool project, UnifiedSystem& sys, const FullSpacePrediction& prediction = {},
+                       bool defer = false);
 
 /// A group's whole H, its lower owner blocks filled from the upper ones where the kernel wrote
 /// only those (CouplingTerms::upper): for checks, not the step (the assembly never forms it).

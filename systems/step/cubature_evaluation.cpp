@@ -1,4 +1,6 @@
 #include "systems/step/cubature_evaluation.hpp"
+#include "quilt/engine/util/parallel.hpp"
+#include "systems/step/domain_elasticity.hpp"
 
 #include <algorithm>
 
@@ -252,43 +254,45 @@ void add_pair_stiffness(const CouplingTerms& c, std::size_t j, double w, const M
     }
 }
 
-// The uniform rule at a fixed r shared by every owner: the same sums as the dynamic version,
-// per owner-pair block in fixed-size scratch, written into c.stiffness once per group.
+// One owner-pair block (s, t) of a uniform rule's Gᵀ K G at a fixed r, in fixed-size pieces.
+// Everything with r rows is kept r × 3 or r × r column-major (the q-rows of K G_e transposed,
+// the rigid-rows-by-q-columns blocks transposed), so every product runs down contiguous r-long
+// columns; padded to RP rows (zeros below r) where r is not a multiple of the vector width
+// (padded_modes), and only the leading r rows written out.
 template <int R>
-void uniform_group_stiffness_fixed(const CouplingGroup& grp, const std::vector<DomainRef>& domains,
-                                   const ElementRule& rule, unsigned flags, bool geometric, CouplingTerms& c) {
-  // Everything with r rows is kept r × 3 or r × r column-major (the q-rows of K G_e
-  // transposed, the rigid-rows-by-q-columns blocks transposed), so every product runs down
-  // contiguous r-long columns; padded to RP rows (zeros below r) where r is not a multiple of
-  // the vector width (padded_modes), and only the leading r rows written out.
-  constexpr int RP = padded_modes(R);
+struct PairBlock {
+  static constexpr int RP = padded_modes(R);
   using MatR3 = Eigen::Matrix<double, RP, 3>;
   using MatRR = Eigen::Matrix<double, RP, RP>;
-  struct Block {
-    MatRR qq;
-    MatR3 qv, qw;      // q rows × v, ω columns
-    MatR3 vq_t, wq_t;  // (v, ω rows × q columns)ᵀ
-    Mat3 vv, vw, wv, ww;
-  };
-  constexpr int kMaxOwners = 4;  // a tet touches at most four domains
-  const int owners = static_cast<int>(grp.owners.size());
-  // Per-thread, not on the stack: at r = 40 the sixteen blocks are ~260 KB.
-  thread_local Block H[kMaxOwners][kMaxOwners];
-  bool free_owner[kMaxOwners];
-  for (int s = 0; s < owners; ++s) {
-    free_owner[s] = domains[grp.owners[s]].nq > R;
-    for (int t = s; t < owners; ++t) {
-      Block& b = H[s][t];
-      b.qq.setZero(), b.qv.setZero(), b.qw.setZero(), b.vq_t.setZero(), b.wq_t.setZero();
-      b.vv.setZero(), b.vw.setZero(), b.wv.setZero(), b.ww.setZero();
-    }
+  MatRR qq;
+  MatR3 qv, qw;      // q rows × v, ω columns
+  MatR3 vq_t, wq_t;  // (v, ω rows × q columns)ᵀ
+  Mat3 vv, vw, wv, ww;
+  void clear() {
+    qq.setZero(), qv.setZero(), qw.setZero(), vq_t.setZero(), wq_t.setZero();
+    vv.setZero(), vw.setZero(), wv.setZero(), ww.setZero();
   }
+};
+
+bool free_slot(const CouplingGroup& grp, const std::vector<DomainRef>& domains, int slot) {
+  const DomainRef& d = domains[grp.owners[slot]];
+  return d.nq > d.r;
+}
+
+// The rule's elements at a fixed r: energy, forces (through (R U)ᵀ and the rigid rows), the
+// rule vertices' forces for the full tangent, and the weighted stiffness per vertex pair.
+template <int R>
+void uniform_group_elements_fixed(const CouplingGroup& grp, const std::vector<DomainRef>& domains,
+                                  const ElementRule& rule, unsigned flags, bool geometric, CouplingTerms& c) {
+  using MatR3 = typename PairBlock<R>::MatR3;
+  constexpr int kMaxOwners = 4;  // a tet touches at most four domains
+  bool free_owner[kMaxOwners];
+  for (int s = 0; s < static_cast<int>(grp.owners.size()); ++s) free_owner[s] = free_slot(grp, domains, s);
   const FemAssembly& fem = *grp.assembly;
-  c.pair_stiffness.setZero();
+  const bool stiffness = (flags & kStiffness) != 0;
+  if (stiffness) c.pair_stiffness.setZero();
   // (R U)ᵀ of the rule's vertices, laid out RP × 3 (rows R..RP zero) by evaluate_uniform_group_rule.
   auto rt = [&](int v) { return Eigen::Map<const MatR3>(c.rule_ru.data() + c.rule_ru_offset[v]); };
-  // Up to four row vertices of one owner stacked: r × 12.
-  Eigen::Matrix<double, RP, 12> RTs = Eigen::Matrix<double, RP, 12>::Zero(), KGs = RTs;  // rows R..RP stay zero
   for (std::size_t j = 0; j < rule.elements.size(); ++j) {
     const int e = rule.elements[j];
     const double w_e = rule.weights[static_cast<Eigen::Index>(j)];
@@ -308,15 +312,24 @@ void uniform_group_stiffness_fixed(const CouplingGroup& grp, const std::vector<D
       }
       if (geometric) c.vertex_force.segment<3>(3 * v) += fa;
     }
-    add_pair_stiffness(c, j, w_e, res.stiffness, c.pair_stiffness);
+    if (stiffness) add_pair_stiffness(c, j, w_e, res.stiffness, c.pair_stiffness);
   }
-  // Each (row vertex a, column owner t) once: its rows of K G_e over t's vertices, then
-  // G_aᵀ(K G_e). Up to four row vertices of one owner are stacked so the q × q block takes one
-  // rank-12 update (n_rows · 3 r² multiply-adds in all) instead of four rank-3 ones.
-  const int* begin = c.pair_begin.data();
-  const int stride = owners + 1;
-  const int rows = static_cast<int>(c.pair_rows.size());
-  auto flush = [&](Block& B, int m) {
+}
+
+// Adds owner block (su, tw) of the group's Gᵀ K G (tw ≥ su) into B from the pair sums: each row
+// vertex a of owner su once, its rows of K G_e over tw's vertices, then G_aᵀ(K G_e). Up to four
+// row vertices are stacked so the q × q block takes one rank-12 update (n_rows · 3 r²
+// multiply-adds in all) instead of four rank-3 ones.
+template <int R>
+void project_pair_block(const CouplingGroup& grp, const std::vector<DomainRef>& domains, const CouplingTerms& c,
+                        int su, int tw, PairBlock<R>& B) {
+  constexpr int RP = PairBlock<R>::RP;
+  using MatR3 = typename PairBlock<R>::MatR3;
+  const bool free_u = free_slot(grp, domains, su), free_w = free_slot(grp, domains, tw);
+  auto rt = [&](int v) { return Eigen::Map<const MatR3>(c.rule_ru.data() + c.rule_ru_offset[v]); };
+  // Up to four row vertices of one owner stacked: r × 12 (rows R..RP stay zero).
+  Eigen::Matrix<double, RP, 12> RTs = Eigen::Matrix<double, RP, 12>::Zero(), KGs = RTs;
+  auto flush = [&](int m) {
     switch (m) {  // not GEMM (see domain_rule_fixed)
       case 1: B.qq.noalias() += RTs.template leftCols<3>().lazyProduct(KGs.template leftCols<3>().transpose()); break;
       case 2: B.qq.noalias() += RTs.template leftCols<6>().lazyProduct(KGs.template leftCols<6>().transpose()); break;
@@ -325,66 +338,86 @@ void uniform_group_stiffness_fixed(const CouplingGroup& grp, const std::vector<D
       default: break;
     }
   };
-  for (int row0 = 0; row0 < rows;) {
-    const int su = grp.vertex_slot[c.pair_rows[row0]];
-    int row1 = row0;
-    while (row1 < rows && grp.vertex_slot[c.pair_rows[row1]] == su) ++row1;
-    for (int tw = su; tw < owners; ++tw) {
-      Block& B = H[su][tw];
-      int m = 0;
-      for (int i = row0; i < row1; ++i) {
-        const int p0 = begin[i * stride + tw], p1 = begin[i * stride + tw + 1];
-        if (p0 == p1) continue;
-        const int va = c.pair_rows[i];
-        auto KGq = KGs.template middleCols<3>(3 * m);  // (rows of K G_e for a, q columns of tw)ᵀ
-        KGq.setZero();
-        Mat3 KGv = Mat3::Zero(), KGw = Mat3::Zero();
-        for (int p = p0; p < p1; ++p) {
-          const int vb = c.pair_col[p];
-          const Eigen::Map<const Mat3> Kab(c.pair_stiffness.data() + 9 * p);
-          KGq.noalias() += rt(vb).lazyProduct(Kab.transpose());
-          if (free_owner[tw]) {
-            KGv += Kab;
-            KGw.noalias() -= Kab * skew(c.lever.col(vb));
-          }
-        }
-        const auto RTa = rt(va);
-        RTs.template middleCols<3>(3 * m) = RTa;
-        const Mat3 La = skew(c.lever.col(va));
-        if (free_owner[tw]) {
-          B.qv.noalias() += RTa.lazyProduct(KGv);
-          B.qw.noalias() += RTa.lazyProduct(KGw);
-        }
-        if (free_owner[su]) {
-          B.vq_t += KGq;
-          B.wq_t.noalias() += KGq.lazyProduct(La.transpose());
-          if (free_owner[tw]) {
-            B.vv += KGv;
-            B.vw += KGw;
-            B.wv.noalias() += La * KGv;
-            B.ww.noalias() += La * KGw;
-          }
-        }
-        if (++m == 4) flush(B, 4), m = 0;
+  const int* begin = c.pair_begin.data();
+  const int stride = static_cast<int>(grp.owners.size()) + 1;
+  // pair_rows are by owner slot: su's rows are one run.
+  const auto first = std::lower_bound(c.pair_rows.begin(), c.pair_rows.end(), su,
+                                      [&](int v, int slot) { return grp.vertex_slot[v] < slot; });
+  int m = 0;
+  for (auto it = first; it != c.pair_rows.end() && grp.vertex_slot[*it] == su; ++it) {
+    const int i = static_cast<int>(it - c.pair_rows.begin());
+    const int p0 = begin[i * stride + tw], p1 = begin[i * stride + tw + 1];
+    if (p0 == p1) continue;
+    const int va = *it;
+    auto KGq = KGs.template middleCols<3>(3 * m);  // (rows of K G_e for a, q columns of tw)ᵀ
+    KGq.setZero();
+    Mat3 KGv = Mat3::Zero(), KGw = Mat3::Zero();
+    for (int p = p0; p < p1; ++p) {
+      const int vb = c.pair_col[p];
+      const Eigen::Map<const Mat3> Kab(c.pair_stiffness.data() + 9 * p);
+      KGq.noalias() += rt(vb).lazyProduct(Kab.transpose());
+      if (free_w) {
+        KGv += Kab;
+        KGw.noalias() -= Kab * skew(c.lever.col(vb));
       }
-      flush(B, m);
     }
-    row0 = row1;
+    const auto RTa = rt(va);
+    RTs.template middleCols<3>(3 * m) = RTa;
+    const Mat3 La = skew(c.lever.col(va));
+    if (free_w) {
+      B.qv.noalias() += RTa.lazyProduct(KGv);
+      B.qw.noalias() += RTa.lazyProduct(KGw);
+    }
+    if (free_u) {
+      B.vq_t += KGq;
+      B.wq_t.noalias() += KGq.lazyProduct(La.transpose());
+      if (free_w) {
+        B.vv += KGv;
+        B.vw += KGw;
+        B.wv.noalias() += La * KGv;
+        B.ww.noalias() += La * KGw;
+      }
+    }
+    if (++m == 4) flush(4), m = 0;
   }
+  flush(m);
+}
+
+// B's leading R rows into dst (nq_s × nq_t), assigned or added.
+template <int R, class Dst>
+void put_pair_block(const PairBlock<R>& B, bool free_s, bool free_t, bool add, Dst&& dst) {
+  auto put = [&](int r0, int c0, const auto& m) {
+    auto d = dst.block(r0, c0, m.rows(), m.cols());
+    if (add) d += m;
+    else d = m;
+  };
+  put(0, 0, B.qq.template topLeftCorner<R, R>());
+  if (free_t) put(0, R, B.qv.template topRows<R>()), put(0, R + 3, B.qw.template topRows<R>());
+  if (free_s) {
+    put(R, 0, B.vq_t.template topRows<R>().transpose()), put(R + 3, 0, B.wq_t.template topRows<R>().transpose());
+    if (free_t) put(R, R, B.vv), put(R, R + 3, B.vw), put(R + 3, R, B.wv), put(R + 3, R + 3, B.ww);
+  }
+}
+
+// The uniform rule at a fixed r shared by every owner: the same sums as the dynamic version,
+// per owner-pair block in fixed-size scratch, written into c.stiffness once per group (the upper
+// blocks only, CouplingTerms::upper: mirroring them here cost a strided transpose per block, and
+// the assembly read the group's whole dim × dim back from the other core's cache). A deferred
+// group (CouplingTerms::deferred) stops after the elements: the assembly projects its pairs.
+template <int R>
+void uniform_group_stiffness_fixed(const CouplingGroup& grp, const std::vector<DomainRef>& domains,
+                                   const ElementRule& rule, unsigned flags, bool geometric, CouplingTerms& c) {
+  uniform_group_elements_fixed<R>(grp, domains, rule, flags, geometric, c);
+  if (c.deferred) return;
+  thread_local PairBlock<R> B;  // per thread, not on the stack: ~17 KB at r = 40
+  const int owners = static_cast<int>(grp.owners.size());
   for (int s = 0; s < owners; ++s)
     for (int t = s; t < owners; ++t) {
-      const Block& B = H[s][t];
-      const int os = grp.owner_offset[s], ot = grp.owner_offset[t];
-      // The upper blocks only (CouplingTerms::upper): mirroring them here cost a strided
-      // transpose per block, and the assembly read the group's whole dim × dim back from the
-      // other core's cache.
-      auto put = [&](int r0, int c0, const auto& m) { c.stiffness.block(os + r0, ot + c0, m.rows(), m.cols()) = m; };
-      put(0, 0, B.qq.template topLeftCorner<R, R>());
-      if (free_owner[t]) put(0, R, B.qv.template topRows<R>()), put(0, R + 3, B.qw.template topRows<R>());
-      if (free_owner[s]) {
-        put(R, 0, B.vq_t.template topRows<R>().transpose()), put(R + 3, 0, B.wq_t.template topRows<R>().transpose());
-        if (free_owner[t]) put(R, R, B.vv), put(R, R + 3, B.vw), put(R + 3, R, B.wv), put(R + 3, R + 3, B.ww);
-      }
+      B.clear();
+      project_pair_block<R>(grp, domains, c, s, t, B);
+      const DomainRef &ds = domains[grp.owners[s]], &dt = domains[grp.owners[t]];
+      put_pair_block<R>(B, ds.nq > ds.r, dt.nq > dt.r, false,
+                        c.stiffness.block(grp.owner_offset[s], grp.owner_offset[t], ds.nq, dt.nq));
     }
 }
 
@@ -447,16 +480,15 @@ void evaluate_uniform_group_rule(const SubspaceModel& model, const std::vector<D
     for (int v : c.rule_vertices) c.vertex_force.segment<3>(3 * v).setZero();
   if (stiffness) {
     const int r0 = domains[grp.owners[0]].r;
-    bool same = grp.owners.size() <= 4;
-    for (int o : grp.owners) same = same && domains[o].r == r0;
-    if (same && with_fixed_modes(r0, [&](auto R) {
+    if (uniform_group_fixed(grp, domains) && with_fixed_modes(r0, [&](auto R) {
           uniform_group_stiffness_fixed<decltype(R)::value>(grp, domains, rule, flags, geometric, c);
         })) {
       c.upper = true;
-      finish_group_stiffness(grp, domains, true, geometric, c);
+      finish_group_stiffness(grp, domains, !c.deferred, geometric, c);
       return;
     }
   }
+  c.deferred = false;  // (only the fixed-r kernels defer)
   thread_local Eigen::Matrix<double, 3, Eigen::Dynamic> KG_buffer;  // one vertex's rows of K G_e
   if (KG_buffer.cols() < dim) KG_buffer.resize(3, dim);
   if (stiffness) c.pair_stiffness.setZero();
@@ -518,6 +550,87 @@ void evaluate_uniform_group_rule(const SubspaceModel& model, const std::vector<D
 }
 
 }  // namespace
+
+bool uniform_group_fixed(const CouplingGroup& grp, const std::vector<DomainRef>& domains) {
+  if (grp.owners.empty() || grp.owners.size() > 4) return false;
+  const int r0 = domains[grp.owners[0]].r;
+  for (int o : grp.owners)
+    if (domains[o].r != r0) return false;
+  return with_fixed_modes(r0, [](auto) {});
+}
+
+void project_deferred_coupling(const SubspaceModel& model, const std::vector<DomainRef>& domains, bool lower,
+                               UnifiedSystem& sys) {
+  // Per upper block (i, j) of the matrix, its deferred (group, slot a, slot b) in group order;
+  // rebuilt into kept capacity every step (the groups change with a cut, their rules with a level).
+  auto& blocks = sys.deferred_blocks;
+  auto& begin = sys.deferred_begin;
+  auto& sources = sys.deferred_sources;
+  blocks.clear(), begin.clear(), sources.clear();
+  for (const CouplingTerms& c : sys.coupling) {
+    if (!c.deferred) continue;
+    const CouplingGroup& grp = model.groups[c.group];
+    for (std::size_t a = 0; a < grp.owners.size(); ++a)
+      for (std::size_t b = a; b < grp.owners.size(); ++b) blocks.emplace_back(grp.owners[a], grp.owners[b]);
+  }
+  if (blocks.empty()) return;
+  std::sort(blocks.begin(), blocks.end());
+  blocks.erase(std::unique(blocks.begin(), blocks.end()), blocks.end());
+  begin.assign(blocks.size() + 1, 0);
+  auto block_of = [&](int i, int j) {
+    return static_cast<std::size_t>(std::lower_bound(blocks.begin(), blocks.end(), std::make_pair(i, j)) - blocks.begin());
+  };
+  for (int pass = 0; pass < 2; ++pass) {  // counted, then placed in group order
+    for (const CouplingTerms& c : sys.coupling) {
+      if (!c.deferred) continue;
+      const CouplingGroup& grp = model.groups[c.group];
+      const int owners = static_cast<int>(grp.owners.size());
+      for (int a = 0; a < owners; ++a)
+        for (int b = a; b < owners; ++b) {
+          const std::size_t k = block_of(grp.owners[a], grp.owners[b]);
+          if (pass == 0) ++begin[k + 1];
+          else sources[static_cast<std::size_t>(begin[k]++)] = {static_cast<int>(&c - sys.coupling.data()), a, b};
+        }
+    }
+    if (pass == 0) {
+      for (std::size_t k = 0; k < blocks.size(); ++k) begin[k + 1] += begin[k];
+      sources.resize(static_cast<std::size_t>(begin.back()));
+    } else {
+      for (std::size_t k = blocks.size(); k > 0; --k) begin[k] = begin[k - 1];
+      begin[0] = 0;
+    }
+  }
+  // Each block by one task, its sources summed into one fixed-size block in group order, then
+  // added to the matrix once: the same bits whichever thread sums it, at any thread count.
+  // A diagonal block is averaged with its transpose first (finish_group_stiffness does that per
+  // group), so the matrix's symmetric part stays symmetric to the bit.
+  std::size_t items = 0;
+  for (const UnifiedSystem::DeferredSource& src : sources)
+    items += sys.coupling[static_cast<std::size_t>(src.group)].pair_col.size();
+  for_each_index_dynamic(static_cast<int>(blocks.size()), items >= kParallelBodyElements, [&](int k) {
+    const auto [i, j] = blocks[static_cast<std::size_t>(k)];
+    const DomainRef &di = domains[i], &dj = domains[j];
+    with_fixed_modes(di.r, [&](auto RC) {
+      constexpr int R = decltype(RC)::value;
+      thread_local PairBlock<R> B;
+      thread_local MatX scratch;  // grown to the widest domain pair, never shrunk
+      B.clear();
+      for (int s = begin[static_cast<std::size_t>(k)]; s < begin[static_cast<std::size_t>(k) + 1]; ++s) {
+        const UnifiedSystem::DeferredSource& src = sources[static_cast<std::size_t>(s)];
+        const CouplingTerms& c = sys.coupling[static_cast<std::size_t>(src.group)];
+        project_pair_block<R>(model.groups[c.group], domains, c, src.a, src.b, B);
+      }
+      if (scratch.rows() < di.nq || scratch.cols() < dj.nq) scratch.resize(std::max<Eigen::Index>(scratch.rows(), di.nq), std::max<Eigen::Index>(scratch.cols(), dj.nq));
+      auto H = scratch.topLeftCorner(di.nq, dj.nq);
+      put_pair_block<R>(B, di.nq > di.r, dj.nq > dj.r, false, H);
+      if (i == j)
+        for (int a = 0; a < di.nq; ++a)
+          for (int b = a + 1; b < di.nq; ++b) H(a, b) = H(b, a) = 0.5 * (H(a, b) + H(b, a));
+      sys.stiffness.block(di.offset, dj.offset, di.nq, dj.nq) += H;
+      if (i != j && lower) sys.stiffness.block(dj.offset, di.offset, dj.nq, di.nq) += H.transpose();
+    });
+  });
+}
 
 void evaluate_group_rule(const SubspaceModel& model, const std::vector<DomainRef>& domains,
                          const ElementRule& rule, bool stiffness, bool project, CouplingTerms& c) {

@@ -21,6 +21,16 @@ void evaluate_domain_rule(const SubspaceModel& model, int domain, const DomainRe
 void evaluate_group_rule(const SubspaceModel& model, const std::vector<DomainRef>& domains,
                          const ElementRule& rule, bool stiffness, bool project, CouplingTerms& c);
 
+/// Whether a uniform rule of this group runs the fixed-r kernels (at most four owners, all at
+/// one compiled r): the groups whose stiffness can be deferred to the assembly.
+bool uniform_group_fixed(const CouplingGroup& grp, const std::vector<DomainRef>& domains);
+
+/// Adds every deferred group's Gᵀ K G (CouplingTerms::deferred) into sys.stiffness: the upper
+/// blocks between its owners (and the lower ones too when `lower`; otherwise the caller mirrors
+/// them), each block of the matrix summed by one task.
+void project_deferred_coupling(const SubspaceModel& model, const std::vector<DomainRef>& domains, bool lower,
+                               UnifiedSystem& sys);
+
 /// World positions and velocity maps of a group's vertices into c.positions and c.G: all of
 /// them, or only those listed in `vertices`.
 void fill_group_kinematics(const CouplingGroup& grp, const std::vector<DomainRef>& domains, CouplingTerms& c,

@@ -142,7 +142,7 @@ StepStatus ReducedNewton::run(Access<reads, writes> registry, const StepContext&
           }
           advance_domains(trial, Q, h, motion, StateWrite::scratch(), &start_motion);
           evaluate_domain_elasticity(model, trial, stiffness, sys.project_stiffness, forces_key);
-          evaluate_coupling(model, trial, stiffness, sys.project_stiffness, sys);
+          evaluate_coupling(model, trial, stiffness, sys.project_stiffness, sys, {}, true);
           assemble_force_and_stiffness(model, trial, forces, settings.gravity, stiffness, sys);
           if (sys.full_step) {
             r.noalias() = MhD * Q;

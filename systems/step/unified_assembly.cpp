@@ -4,6 +4,7 @@
 #include <algorithm>
 
 #include "quilt/world_settings.hpp"
+#include "systems/step/cubature_evaluation.hpp"
 #include "systems/step/fictitious_forces.hpp"
 #include "systems/step/momentum_correction.hpp"
 #include "systems/step/unified_pattern.hpp"
@@ -227,10 +228,13 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
         const DomainRef& db = domains[grp.owners[b]];
         const int oa = grp.owner_offset[a], ob = grp.owner_offset[b];
         if (!da.info->full_space && !db.info->full_space) {
-          if (c.upper && b < a) continue;  // added with its upper block's transpose
-          const auto src = c.stiffness.block(oa, ob, da.nq, db.nq);
-          sys.stiffness.block(da.offset, db.offset, da.nq, db.nq) += src;
-          if (c.upper && b > a && !mirror) sys.stiffness.block(db.offset, da.offset, db.nq, da.nq) += src.transpose();
+          // A deferred group's blocks: project_deferred_coupling, below. An upper-only group's
+          // lower block: added with its upper block's transpose.
+          if (!c.deferred && !(c.upper && b < a)) {
+            const auto src = c.stiffness.block(oa, ob, da.nq, db.nq);
+            sys.stiffness.block(da.offset, db.offset, da.nq, db.nq) += src;
+            if (c.upper && b > a && !mirror) sys.stiffness.block(db.offset, da.offset, db.nq, da.nq) += src.transpose();
+          }
         } else if (!da.info->full_space || !db.info->full_space) {
           // A full-space owner's rows (or columns) of the group's own dofs; between two
           // full-space owners, below from c.full_stiffness.
@@ -251,6 +255,8 @@ void assemble_force_and_stiffness(const SubspaceModel& model, const std::vector<
       for (std::size_t p = 0; p < c.full_row.size(); ++p)
         if (c.full_row[p] >= 0) sys.stiffness(c.full_row[p], c.full_col[p]) += c.full_stiffness[p];
   }
+  // The deferred groups' blocks, each block of the matrix by one task (in parallel).
+  if (stiffness) project_deferred_coupling(model, domains, !mirror, sys);
   if (mirror)
     for (const auto& [i, j] : sys.blocks) {
       const DomainRef &di = domains[i], &dj = domains[j];

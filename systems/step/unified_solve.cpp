@@ -608,7 +608,7 @@ StepStatus UnifiedSolve::run(Access<reads, writes> registry, const StepContext& 
           thread_local std::vector<DomainRef> domains;
           gather_domains(registry, model, *model.partition, domains);
           evaluate_domain_elasticity(model, domains, true, true, registry.key<DomainForces>(), sys.prediction);
-          evaluate_coupling(model, domains, true, true, sys, sys.prediction);
+          evaluate_coupling(model, domains, true, true, sys, sys.prediction, true);
           assemble_force_and_stiffness(model, domains, forces, g, true, sys);
           assemble_step_start(model, domains, fem.damping, ctx.h, sys);
           solved = solve_step(model, sys, message);

@@ -130,6 +130,29 @@ double weight_one_difference(World& w) {
   return worst;
 }
 
+// The unified matrix and force with the groups' projections deferred to the assembly
+// (CouplingTerms::deferred: each block of the matrix summed from every group's vertex pairs by
+// one task) against the groups' own blocks scattered (the path weight_one_difference checks):
+// the largest relative difference; `deferred` tells whether any group took the deferred path.
+double deferred_assembly_difference(World& w, bool& deferred) {
+  Registry& reg = w.registry();
+  const SubspaceModel& model = reg.get<SubspaceModel>(w.entity(0));
+  UnifiedSystem& sys = reg.get<UnifiedSystem>(w.entity(0));
+  auto domains = gather_domains(reg, model, *model.partition);
+  evaluate_domain_elasticity(model, domains, true, false, FullAccess(reg).key<DomainForces>());
+  const StepForces none;
+  const Vec3 g(0.0, 0.0, -9.81);
+  evaluate_coupling(model, domains, true, false, sys);
+  assemble_force_and_stiffness(model, domains, none, g, true, sys);
+  const MatX K = sys.stiffness;
+  const VecX F = sys.force;
+  evaluate_coupling(model, domains, true, false, sys, {}, true);
+  deferred = false;
+  for (const CouplingTerms& c : sys.coupling) deferred = deferred || c.deferred;
+  assemble_force_and_stiffness(model, domains, none, g, true, sys);
+  return std::max((sys.stiffness - K).norm() / K.norm(), (sys.force - F).norm() / F.norm());
+}
+
 // r = 12 takes the coupling kernel's dynamic-size path and the domain kernel at 15 (16 rows)
 // with zero rows, r = 7 both of those at 10, r = 29 at 30 (32 rows), r = 10 their fixed-size
 // ones, r = 15 and 30 the fixed ones with their columns padded to 16 and 32 rows (padded_modes).
@@ -144,6 +167,11 @@ TEST(Cubature, EveryElementAtWeightOneIsExact) {
     const double worst = weight_one_difference(*w);
     std::printf("r = %d, all elements at weight 1: largest relative difference from the exact terms %.2e\n", modes, worst);
     EXPECT_LT(worst, 1e-12);
+    bool deferred = false;
+    const double assembled = deferred_assembly_difference(*w, deferred);
+    std::printf("r = %d, projections deferred to the assembly: relative difference %.2e\n", modes, assembled);
+    EXPECT_EQ(deferred, modes == 10 || modes == 15 || modes == 30);  // the compiled r (fixed_modes.hpp)
+    EXPECT_LT(assembled, 1e-13);
   }
 }
 
@@ -179,6 +207,12 @@ TEST(Cubature, EveryElementAtWeightOneIsExactWithFourFreeDomainsMeetingAtAnEdge)
   }
   ASSERT_TRUE(w->set_state(0, x, v));
   for (int s = 0; s < 10; ++s) ASSERT_TRUE(w->step().ok());
+  bool deferred = false;
+  const double assembled = deferred_assembly_difference(*w, deferred);
+  std::printf("r = %d, four free domains, projections deferred to the assembly: relative difference %.2e\n", modes,
+              assembled);
+  EXPECT_EQ(deferred, modes != 12);
+  EXPECT_LT(assembled, 1e-13);
   const double worst = weight_one_difference(*w);
   std::printf("r = %d, four free domains, all elements at weight 1: largest relative difference %.2e\n", modes, worst);
   EXPECT_LT(worst, 1e-12);
