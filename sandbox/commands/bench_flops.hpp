@@ -23,6 +23,9 @@ struct StageWork {
   double flops = 0;        ///< counted, per step
   double bound_flops = 0;  ///< DESIGN §5 for the same elements (0: no bound stated)
   long elements = 0;       ///< cubature (or exact) elements evaluated; vertices reconstructed
+  /// Part of the work runs in another stage: the coupling's projections, in the assembly's
+  /// ("other") when its groups defer them (CouplingTerms::deferred).
+  bool with_other = false;
 };
 
 namespace detail {
@@ -100,6 +103,7 @@ inline std::map<std::string, StageWork> stage_work(const SubspaceModel& m, const
     const std::vector<int>* list = ruled ? &cub->group[g].elements : nullptr;
     const int n = list ? static_cast<int>(list->size()) : static_cast<int>(grp.assembly->tets.size());
     if (uniform && g < sys.coupling.size()) cpl.flops += 2.0 * detail::uniform_rule_macs(grp, m, sys.coupling[g], *list);
+    if (g < sys.coupling.size() && sys.coupling[g].deferred) cpl.with_other = true;
     for (int j = 0; j < n; ++j) {
       if (!uniform) {
         const double dim = grp.dimension;  // dense 12 × dim G_e
@@ -129,6 +133,7 @@ inline std::map<std::string, StageWork> world_stage_work(World& world) {
     for (const auto& [stage, w] : stage_work(*model, *sys)) {
       StageWork& t = total[stage];
       t.flops += w.flops, t.bound_flops += w.bound_flops, t.elements += w.elements;
+      t.with_other = t.with_other || w.with_other;
     }
   }
   return total;
@@ -141,10 +146,16 @@ inline void print_stage_rates(World& world) {
   if (work.empty()) return;
   std::printf("%-18s %10s %9s %11s %9s %11s %9s\n", "stage", "median ms", "items", "MFLOP/step", "GFLOP/s",
               "bound MFLOP", "bound ms*");
-  for (const auto& [stage, ms] : world.scheduler().stage_medians()) {
+  const auto medians = world.scheduler().stage_medians();
+  double other_ms = 0.0;
+  for (const auto& [stage, ms] : medians)
+    if (stage == "other") other_ms = ms;
+  bool with_other = false;
+  for (auto [stage, ms] : medians) {
     const auto it = work.find(stage);
     if (it == work.end() || it->second.flops == 0) continue;
     const StageWork& w = it->second;
+    if (w.with_other) ms += other_ms, stage += "+other", with_other = true;
     const double gflops = ms > 0 ? w.flops / (ms * 1e6) : 0.0;
     // bound ms*: the bound's arithmetic at the stage's achieved rate.
     const double bound_ms = w.bound_flops > 0 && gflops > 0 ? w.bound_flops / (gflops * 1e6) : 0.0;
@@ -152,7 +163,11 @@ inline void print_stage_rates(World& world) {
                 w.bound_flops * 1e-6, bound_ms);
   }
   std::printf("(items: elements evaluated, vertices reconstructed; * DESIGN §5's 2·12·12·r + 2·12·r² flops per\n"
-              " cubature element, at the stage's achieved rate)\n\n");
+              " cubature element, at the stage's achieved rate)\n");
+  if (with_other)
+    std::printf("(coupling+other: the coupling's projections run in the assembly, Table 3's \"other\", which also\n"
+                " holds the serial assembly: the rate is a lower bound)\n");
+  std::printf("\n");
 }
 
 }  // namespace quilt::cli
