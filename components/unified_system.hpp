@@ -128,6 +128,7 @@ struct UnifiedSystem {
   std::vector<std::pair<int, int>> deferred_blocks;
   std::vector<int> deferred_begin;
   std::vector<DeferredSource> deferred_sources;
+  std::vector<int> deferred_cost, deferred_order;  ///< per block its vertex pairs; the blocks by falling cost
   SparseCholesky sparse{SparseBackend::Cholmod};
   SparseMat A_sparse;                  ///< block-sparse copy for the CHOLMOD comparison
   SchurCholesky schur;                 ///< ReducedSolver::Schur (full-space domains eliminated first)

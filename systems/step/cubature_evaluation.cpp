@@ -320,16 +320,41 @@ void uniform_group_elements_fixed(const CouplingGroup& grp, const std::vector<Do
 // vertex a of owner su once, its rows of K G_e over tw's vertices, then G_aᵀ(K G_e). Up to four
 // row vertices are stacked so the q × q block takes one rank-12 update (n_rows · 3 r²
 // multiply-adds in all) instead of four rank-3 ones.
+// qq += A Bᵀ (A, B: RP × 12, their first K columns) on and above qq's diagonal only, in
+// 4-column strips each down to its last row: at RP = 20, 60% of the whole product.
+template <int RP, int K, int C0 = 0, class MatRR, class Mat>
+void add_upper_product(MatRR& qq, const Mat& A, const Mat& B) {
+  if constexpr (C0 < RP) {
+    constexpr int W = RP - C0 < 4 ? RP - C0 : 4;
+    qq.template block<C0 + W, W>(0, C0).noalias() +=
+        A.template block<C0 + W, K>(0, 0).lazyProduct(B.template block<W, K>(C0, 0).transpose());
+    add_upper_product<RP, K, C0 + W>(qq, A, B);
+  }
+}
+
+// With `upper_only` (a diagonal block, su == tw, whose caller mirrors it), the q × q part is
+// formed on and above its diagonal only; the rest of B whole.
 template <int R>
 void project_pair_block(const CouplingGroup& grp, const std::vector<DomainRef>& domains, const CouplingTerms& c,
-                        int su, int tw, PairBlock<R>& B) {
+                        int su, int tw, PairBlock<R>& B, bool upper_only = false) {
   constexpr int RP = PairBlock<R>::RP;
   using MatR3 = typename PairBlock<R>::MatR3;
   const bool free_u = free_slot(grp, domains, su), free_w = free_slot(grp, domains, tw);
   auto rt = [&](int v) { return Eigen::Map<const MatR3>(c.rule_ru.data() + c.rule_ru_offset[v]); };
   // Up to four row vertices of one owner stacked: r × 12 (rows R..RP stay zero).
-  Eigen::Matrix<double, RP, 12> RTs = Eigen::Matrix<double, RP, 12>::Zero(), KGs = RTs;
+  using Stack = Eigen::Matrix<double, RP, 12>;
+  Stack RTs = Stack::Zero(), KGs = RTs;
   auto flush = [&](int m) {
+    if (upper_only) {
+      switch (m) {
+        case 1: add_upper_product<RP, 3>(B.qq, RTs, KGs); break;
+        case 2: add_upper_product<RP, 6>(B.qq, RTs, KGs); break;
+        case 3: add_upper_product<RP, 9>(B.qq, RTs, KGs); break;
+        case 4: add_upper_product<RP, 12>(B.qq, RTs, KGs); break;
+        default: break;
+      }
+      return;
+    }
     switch (m) {  // not GEMM (see domain_rule_fixed)
       case 1: B.qq.noalias() += RTs.template leftCols<3>().lazyProduct(KGs.template leftCols<3>().transpose()); break;
       case 2: B.qq.noalias() += RTs.template leftCols<6>().lazyProduct(KGs.template leftCols<6>().transpose()); break;
@@ -602,12 +627,30 @@ void project_deferred_coupling(const SubspaceModel& model, const std::vector<Dom
   }
   // Each block by one task, its sources summed into one fixed-size block in group order, then
   // added to the matrix once: the same bits whichever thread sums it, at any thread count.
-  // A diagonal block is averaged with its transpose first (finish_group_stiffness does that per
-  // group), so the matrix's symmetric part stays symmetric to the bit.
+  // A diagonal block is made symmetric first (below), so the matrix's symmetric part stays
+  // symmetric to the bit.
+  // Largest first (a block's vertex pairs: the diagonal blocks gather every group of their
+  // domain), so the last tasks taken are short ones.
+  auto& cost = sys.deferred_cost;
+  auto& order = sys.deferred_order;
+  cost.assign(blocks.size(), 0);
   std::size_t items = 0;
-  for (const UnifiedSystem::DeferredSource& src : sources)
-    items += sys.coupling[static_cast<std::size_t>(src.group)].pair_col.size();
-  for_each_index_dynamic(static_cast<int>(blocks.size()), items >= kParallelBodyElements, [&](int k) {
+  for (std::size_t k = 0; k < blocks.size(); ++k)
+    for (int s = begin[k]; s < begin[k + 1]; ++s) {
+      const UnifiedSystem::DeferredSource& src = sources[static_cast<std::size_t>(s)];
+      const CouplingTerms& c = sys.coupling[static_cast<std::size_t>(src.group)];
+      const CouplingGroup& grp = model.groups[c.group];
+      const int stride = static_cast<int>(grp.owners.size()) + 1;
+      for (std::size_t i = 0; i < c.pair_rows.size(); ++i)
+        if (grp.vertex_slot[c.pair_rows[i]] == src.a)
+          cost[k] += c.pair_begin[i * stride + src.b + 1] - c.pair_begin[i * stride + src.b];
+      items += static_cast<std::size_t>(cost[k]);
+    }
+  order.resize(blocks.size());
+  for (std::size_t k = 0; k < blocks.size(); ++k) order[k] = static_cast<int>(k);
+  std::sort(order.begin(), order.end(), [&](int a, int b) { return cost[a] != cost[b] ? cost[a] > cost[b] : a < b; });
+  for_each_index_dynamic(static_cast<int>(blocks.size()), items >= kParallelBodyElements, [&](int task) {
+    const int k = order[static_cast<std::size_t>(task)];
     const auto [i, j] = blocks[static_cast<std::size_t>(k)];
     const DomainRef &di = domains[i], &dj = domains[j];
     with_fixed_modes(di.r, [&](auto RC) {
@@ -618,14 +661,16 @@ void project_deferred_coupling(const SubspaceModel& model, const std::vector<Dom
       for (int s = begin[static_cast<std::size_t>(k)]; s < begin[static_cast<std::size_t>(k) + 1]; ++s) {
         const UnifiedSystem::DeferredSource& src = sources[static_cast<std::size_t>(s)];
         const CouplingTerms& c = sys.coupling[static_cast<std::size_t>(src.group)];
-        project_pair_block<R>(model.groups[c.group], domains, c, src.a, src.b, B);
+        project_pair_block<R>(model.groups[c.group], domains, c, src.a, src.b, B, i == j);
       }
       if (scratch.rows() < di.nq || scratch.cols() < dj.nq) scratch.resize(std::max<Eigen::Index>(scratch.rows(), di.nq), std::max<Eigen::Index>(scratch.cols(), dj.nq));
       auto H = scratch.topLeftCorner(di.nq, dj.nq);
       put_pair_block<R>(B, di.nq > di.r, dj.nq > dj.r, false, H);
+      // A diagonal block: its q × q part was formed above the diagonal only and is mirrored;
+      // the rest is averaged with its transpose (as finish_group_stiffness does per group).
       if (i == j)
         for (int a = 0; a < di.nq; ++a)
-          for (int b = a + 1; b < di.nq; ++b) H(a, b) = H(b, a) = 0.5 * (H(a, b) + H(b, a));
+          for (int b = a + 1; b < di.nq; ++b) H(b, a) = H(a, b) = b < R ? H(a, b) : 0.5 * (H(a, b) + H(b, a));
       sys.stiffness.block(di.offset, dj.offset, di.nq, dj.nq) += H;
       if (i != j && lower) sys.stiffness.block(dj.offset, di.offset, dj.nq, di.nq) += H.transpose();
     });
