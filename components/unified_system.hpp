@@ -2,6 +2,7 @@
 // backward Euler"): A Q' = b over every domain's Q = [q̇; v; ω], its factorization, and the
 // per-group coupling accumulators. On the body entity; rebuilt every step, allocated once.
 #pragma once
+#include <cstdint>
 #include <vector>
 
 #include <Eigen/LU>
@@ -65,6 +66,11 @@ struct CouplingTerms {
   /// (4a + b; −1 where b's owner precedes a's); pair_stiffness 9 values per pair.
   std::vector<int> pair_rows, pair_begin, pair_col, element_pairs;
   VecX pair_stiffness;
+  /// Built with the pairs: owner slot s's rows are pair_rows[pair_slot_rows[s], pair_slot_rows[s + 1]),
+  /// pair_counts[S·s + t] the pairs of row slot s and column slot t, and pairs_id a number no
+  /// other pair list of the process has had (what the assembly's deferred plan is keyed by).
+  std::vector<int> pair_slot_rows, pair_counts;
+  std::uint64_t pairs_id = 0;
   /// A group with a full-space owner: H between full-space dofs as values on vertex_stiffness's
   /// pattern (the dense `stiffness` block there is left zero: it would be the domain's (3n)²),
   /// with each entry's row and column in the unified system (−1: not between two free
@@ -120,15 +126,18 @@ struct UnifiedSystem {
   std::vector<ColumnRun> sparse_runs;
   /// The deferred coupling groups (CouplingTerms::deferred) by where they land: per upper block
   /// of the matrix, its (group, owner slot a, owner slot b) in group order,
-  /// [deferred_begin[k], deferred_begin[k + 1]) for deferred_blocks[k]. Refilled every step into
-  /// kept capacity.
+  /// [deferred_begin[k], deferred_begin[k + 1]) for deferred_blocks[k]; deferred_order the
+  /// blocks by falling vertex-pair count, deferred_pairs their total. Made again only when
+  /// deferred_key (per group its pairs_id, 0 where not deferred) changes.
   struct DeferredSource {
     int group = 0, a = 0, b = 0;
   };
   std::vector<std::pair<int, int>> deferred_blocks;
   std::vector<int> deferred_begin;
   std::vector<DeferredSource> deferred_sources;
-  std::vector<int> deferred_cost, deferred_order;  ///< per block its vertex pairs; the blocks by falling cost
+  std::vector<int> deferred_order;
+  std::size_t deferred_pairs = 0;
+  std::vector<std::uint64_t> deferred_key;
   SparseCholesky sparse{SparseBackend::Cholmod};
   SparseMat A_sparse;                  ///< block-sparse copy for the CHOLMOD comparison
   SchurCholesky schur;                 ///< ReducedSolver::Schur (full-space domains eliminated first)

@@ -233,9 +233,8 @@ AssemblyStats assemble(const FemAssembly& fem, const VecX& x, VecX& force, Spars
       std::array<double, kMaxTeamChunks> e{};
       std::array<int, kMaxTeamChunks> c{}, inv{};
       for_each_index_static(T, true, [&](int k) {
-        const int q = count / T, rem = count % T;
-        const int begin = k * q + std::min(k, rem), end = begin + q + (k < rem ? 1 : 0);
-        for (int i = begin; i < end; ++i) element(colour[i], e[k], c[k], inv[k]);
+        const IndexRange r = static_chunk(count, T, k);
+        for (int i = r.begin; i < r.end; ++i) element(colour[i], e[k], c[k], inv[k]);
       });
       for (int k = 0; k < T; ++k) energy += e[k], clamped += c[k], inverted += inv[k];
     } else if (parallel_here(count >= kParallelColourMin)) {

@@ -34,6 +34,17 @@
 
 namespace quilt {
 
+/// Range k of [0, n) cut into `chunks` as OpenMP's schedule(static) cuts it among that many
+/// threads: ⌈n / chunks⌉ indices to the first n mod chunks ranges, ⌊n / chunks⌋ to the rest.
+struct IndexRange {
+  int begin = 0, end = 0;
+};
+inline IndexRange static_chunk(int n, int chunks, int k) {
+  const int q = n / chunks, rem = n % chunks;
+  const int begin = k * q + (k < rem ? k : rem);
+  return {begin, begin + q + (k < rem ? 1 : 0)};
+}
+
 class StepTeam {
  public:
   /// How long a worker spins for the next loop before it blocks. The octopus's serial assembly
@@ -159,14 +170,13 @@ class StepTeam {
     }
   }
 
-  // Chunk k of `chunks`: schedule(static)'s ranges (⌈n / T⌉ indices to the first n mod T
-  // chunks, ⌊n / T⌋ to the rest) for a static loop, or for a dynamic one cut in as many.
+  // Chunk k of `chunks` (static_chunk's ranges: a dynamic loop has one index a chunk unless it
+  // has more than kCountMask).
   void run_chunk(int k, int chunks) {
     const bool outer = !in_loop();
     in_loop() = true;
-    const int q = n_ / chunks, rem = n_ % chunks;
-    const int begin = k * q + (k < rem ? k : rem), end = begin + q + (k < rem ? 1 : 0);
-    for (int i = begin; i < end; ++i) call_(ctx_, i);
+    const IndexRange r = static_chunk(n_, chunks, k);
+    for (int i = r.begin; i < r.end; ++i) call_(ctx_, i);
     if (outer) in_loop() = false;
   }
 

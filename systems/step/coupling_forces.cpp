@@ -316,8 +316,6 @@ void evaluate_coupling(const SubspaceModel& model, const std::vector<DomainRef>&
       evaluate_full_space_group(model, grp, domains, stiffness, project, prediction, c);
     else if (rule)
       evaluate_group_rule(model, domains, *rule, stiffness, project, c);
-    else
-      c.deferred = false;
     add_springs(model, grp, domains, stiffness, c);
   });
 }

@@ -3,6 +3,7 @@
 #include "systems/step/domain_elasticity.hpp"
 
 #include <algorithm>
+#include <atomic>
 
 #include "quilt/engine/math/symmetrize.hpp"
 #include "quilt/engine/fem/tet_kernel.hpp"
@@ -243,6 +244,20 @@ void build_rule_pairs(const CouplingGroup& grp, const ElementRule& rule, Couplin
       }
   }
   c.pair_stiffness.setZero(static_cast<Eigen::Index>(9 * pairs.size()));
+  c.pair_slot_rows.assign(static_cast<std::size_t>(owners + 1), 0);
+  c.pair_counts.assign(static_cast<std::size_t>(owners * owners), 0);
+  for (std::size_t i = 0; i < c.pair_rows.size(); ++i) {
+    const int s = grp.vertex_slot[c.pair_rows[i]];
+    c.pair_slot_rows[static_cast<std::size_t>(s) + 1] = static_cast<int>(i) + 1;
+    for (int t = s; t < owners; ++t)
+      c.pair_counts[static_cast<std::size_t>(owners * s + t)] +=
+          c.pair_begin[i * (owners + 1) + t + 1] - c.pair_begin[i * (owners + 1) + t];
+  }
+  for (int s = 0; s < owners; ++s)  // slots without rows start where the one before ends
+    c.pair_slot_rows[static_cast<std::size_t>(s) + 1] =
+        std::max(c.pair_slot_rows[static_cast<std::size_t>(s) + 1], c.pair_slot_rows[static_cast<std::size_t>(s)]);
+  static std::atomic<std::uint64_t> next_id{1};  // (groups build their pairs in parallel)
+  c.pairs_id = next_id.fetch_add(1, std::memory_order_relaxed);
 }
 
 // Each rule element's weighted stiffness into its vertex pairs (pair_stiffness zeroed first).
@@ -365,15 +380,11 @@ void project_pair_block(const CouplingGroup& grp, const std::vector<DomainRef>& 
   };
   const int* begin = c.pair_begin.data();
   const int stride = static_cast<int>(grp.owners.size()) + 1;
-  // pair_rows are by owner slot: su's rows are one run.
-  const auto first = std::lower_bound(c.pair_rows.begin(), c.pair_rows.end(), su,
-                                      [&](int v, int slot) { return grp.vertex_slot[v] < slot; });
   int m = 0;
-  for (auto it = first; it != c.pair_rows.end() && grp.vertex_slot[*it] == su; ++it) {
-    const int i = static_cast<int>(it - c.pair_rows.begin());
+  for (int i = c.pair_slot_rows[static_cast<std::size_t>(su)]; i < c.pair_slot_rows[static_cast<std::size_t>(su) + 1]; ++i) {
     const int p0 = begin[i * stride + tw], p1 = begin[i * stride + tw + 1];
     if (p0 == p1) continue;
-    const int va = *it;
+    const int va = c.pair_rows[static_cast<std::size_t>(i)];
     auto KGq = KGs.template middleCols<3>(3 * m);  // (rows of K G_e for a, q columns of tw)ᵀ
     KGq.setZero();
     Mat3 KGv = Mat3::Zero(), KGw = Mat3::Zero();
@@ -513,7 +524,6 @@ void evaluate_uniform_group_rule(const SubspaceModel& model, const std::vector<D
       return;
     }
   }
-  c.deferred = false;  // (only the fixed-r kernels defer)
   thread_local Eigen::Matrix<double, 3, Eigen::Dynamic> KG_buffer;  // one vertex's rows of K G_e
   if (KG_buffer.cols() < dim) KG_buffer.resize(3, dim);
   if (stiffness) c.pair_stiffness.setZero();
@@ -584,27 +594,30 @@ bool uniform_group_fixed(const CouplingGroup& grp, const std::vector<DomainRef>&
   return with_fixed_modes(r0, [](auto) {});
 }
 
-void project_deferred_coupling(const SubspaceModel& model, const std::vector<DomainRef>& domains, bool lower,
-                               UnifiedSystem& sys) {
-  // Per upper block (i, j) of the matrix, its deferred (group, slot a, slot b) in group order;
-  // rebuilt into kept capacity every step (the groups change with a cut, their rules with a level).
+namespace {
+
+// UnifiedSystem::deferred_blocks ... deferred_key for the groups' current deferral.
+void make_deferred_plan(const SubspaceModel& model, UnifiedSystem& sys) {
   auto& blocks = sys.deferred_blocks;
   auto& begin = sys.deferred_begin;
   auto& sources = sys.deferred_sources;
   blocks.clear(), begin.clear(), sources.clear();
-  for (const CouplingTerms& c : sys.coupling) {
+  sys.deferred_key.assign(sys.coupling.size(), 0);
+  for (std::size_t g = 0; g < sys.coupling.size(); ++g) {
+    const CouplingTerms& c = sys.coupling[g];
     if (!c.deferred) continue;
+    sys.deferred_key[g] = c.pairs_id;
     const CouplingGroup& grp = model.groups[c.group];
     for (std::size_t a = 0; a < grp.owners.size(); ++a)
       for (std::size_t b = a; b < grp.owners.size(); ++b) blocks.emplace_back(grp.owners[a], grp.owners[b]);
   }
-  if (blocks.empty()) return;
   std::sort(blocks.begin(), blocks.end());
   blocks.erase(std::unique(blocks.begin(), blocks.end()), blocks.end());
   begin.assign(blocks.size() + 1, 0);
   auto block_of = [&](int i, int j) {
     return static_cast<std::size_t>(std::lower_bound(blocks.begin(), blocks.end(), std::make_pair(i, j)) - blocks.begin());
   };
+  std::vector<int> cost(blocks.size(), 0);
   for (int pass = 0; pass < 2; ++pass) {  // counted, then placed in group order
     for (const CouplingTerms& c : sys.coupling) {
       if (!c.deferred) continue;
@@ -613,8 +626,12 @@ void project_deferred_coupling(const SubspaceModel& model, const std::vector<Dom
       for (int a = 0; a < owners; ++a)
         for (int b = a; b < owners; ++b) {
           const std::size_t k = block_of(grp.owners[a], grp.owners[b]);
-          if (pass == 0) ++begin[k + 1];
-          else sources[static_cast<std::size_t>(begin[k]++)] = {static_cast<int>(&c - sys.coupling.data()), a, b};
+          if (pass == 0) {
+            ++begin[k + 1];
+            cost[k] += c.pair_counts[static_cast<std::size_t>(owners * a + b)];
+          } else {
+            sources[static_cast<std::size_t>(begin[k]++)] = {static_cast<int>(&c - sys.coupling.data()), a, b};
+          }
         }
     }
     if (pass == 0) {
@@ -625,45 +642,52 @@ void project_deferred_coupling(const SubspaceModel& model, const std::vector<Dom
       begin[0] = 0;
     }
   }
+  // Largest first (the diagonal blocks gather every group of their domain), so the last tasks
+  // taken are short ones.
+  sys.deferred_pairs = 0;
+  for (int n : cost) sys.deferred_pairs += static_cast<std::size_t>(n);
+  sys.deferred_order.resize(blocks.size());
+  for (std::size_t k = 0; k < blocks.size(); ++k) sys.deferred_order[k] = static_cast<int>(k);
+  std::sort(sys.deferred_order.begin(), sys.deferred_order.end(),
+            [&](int a, int b) { return cost[a] != cost[b] ? cost[a] > cost[b] : a < b; });
+}
+
+}  // namespace
+
+void project_deferred_coupling(const SubspaceModel& model, const std::vector<DomainRef>& domains, bool lower,
+                               UnifiedSystem& sys) {
+  auto& blocks = sys.deferred_blocks;
+  auto& begin = sys.deferred_begin;
+  auto& sources = sys.deferred_sources;
+  auto& order = sys.deferred_order;
+  // The plan depends only on which groups defer with which pair lists (the groups change with a
+  // cut, their rules with a level): kept while the key stays.
+  bool same = sys.deferred_key.size() == sys.coupling.size();
+  for (std::size_t g = 0; g < sys.coupling.size(); ++g) {
+    const std::uint64_t id = sys.coupling[g].deferred ? sys.coupling[g].pairs_id : 0;
+    same = same && sys.deferred_key[g] == id;
+  }
+  if (!same) make_deferred_plan(model, sys);
+  if (blocks.empty()) return;
   // Each block by one task, its sources summed into one fixed-size block in group order, then
   // added to the matrix once: the same bits whichever thread sums it, at any thread count.
   // A diagonal block is made symmetric first (below), so the matrix's symmetric part stays
   // symmetric to the bit.
-  // Largest first (a block's vertex pairs: the diagonal blocks gather every group of their
-  // domain), so the last tasks taken are short ones.
-  auto& cost = sys.deferred_cost;
-  auto& order = sys.deferred_order;
-  cost.assign(blocks.size(), 0);
-  std::size_t items = 0;
-  for (std::size_t k = 0; k < blocks.size(); ++k)
-    for (int s = begin[k]; s < begin[k + 1]; ++s) {
-      const UnifiedSystem::DeferredSource& src = sources[static_cast<std::size_t>(s)];
-      const CouplingTerms& c = sys.coupling[static_cast<std::size_t>(src.group)];
-      const CouplingGroup& grp = model.groups[c.group];
-      const int stride = static_cast<int>(grp.owners.size()) + 1;
-      for (std::size_t i = 0; i < c.pair_rows.size(); ++i)
-        if (grp.vertex_slot[c.pair_rows[i]] == src.a)
-          cost[k] += c.pair_begin[i * stride + src.b + 1] - c.pair_begin[i * stride + src.b];
-      items += static_cast<std::size_t>(cost[k]);
-    }
-  order.resize(blocks.size());
-  for (std::size_t k = 0; k < blocks.size(); ++k) order[k] = static_cast<int>(k);
-  std::sort(order.begin(), order.end(), [&](int a, int b) { return cost[a] != cost[b] ? cost[a] > cost[b] : a < b; });
-  for_each_index_dynamic(static_cast<int>(blocks.size()), items >= kParallelBodyElements, [&](int task) {
+  for_each_index_dynamic(static_cast<int>(blocks.size()), sys.deferred_pairs >= kParallelBodyElements, [&](int task) {
     const int k = order[static_cast<std::size_t>(task)];
     const auto [i, j] = blocks[static_cast<std::size_t>(k)];
     const DomainRef &di = domains[i], &dj = domains[j];
     with_fixed_modes(di.r, [&](auto RC) {
       constexpr int R = decltype(RC)::value;
       thread_local PairBlock<R> B;
-      thread_local MatX scratch;  // grown to the widest domain pair, never shrunk
+      // Fixed size (no heap: a worker that first takes a block late in a run must not allocate).
+      thread_local Eigen::Matrix<double, R + 6, R + 6> scratch;
       B.clear();
       for (int s = begin[static_cast<std::size_t>(k)]; s < begin[static_cast<std::size_t>(k) + 1]; ++s) {
         const UnifiedSystem::DeferredSource& src = sources[static_cast<std::size_t>(s)];
         const CouplingTerms& c = sys.coupling[static_cast<std::size_t>(src.group)];
         project_pair_block<R>(model.groups[c.group], domains, c, src.a, src.b, B, i == j);
       }
-      if (scratch.rows() < di.nq || scratch.cols() < dj.nq) scratch.resize(std::max<Eigen::Index>(scratch.rows(), di.nq), std::max<Eigen::Index>(scratch.cols(), dj.nq));
       auto H = scratch.topLeftCorner(di.nq, dj.nq);
       put_pair_block<R>(B, di.nq > di.r, dj.nq > dj.r, false, H);
       // A diagonal block: its q × q part was formed above the diagonal only and is mirrored;

@@ -342,10 +342,10 @@ StepStatus World::step() {
   };
   // One parallel region for the step's stages (engine/util/step_team.hpp) where every body is
   // solved by the block Cholesky. CHOLMOD and Eigen's dense LU and products parallelise in
-  // regions of their own, which cannot open inside the team's: with them the team lost
+  // regions of their own, which cannot open inside the team's: with them the team did not gain
   // (octopus_cut, its full-space arm domain under the Schur solver: 6.79–6.81 ms/step against
-  // 6.68–6.70) where it gains on the subspace bodies (octopus 17 × 20: 1.90–1.94 against
-  // 2.02–2.03; armadillo_101k 11 × 20: 1.36 against 1.46; hammock 0.256 against 0.290).
+  // 6.68–6.70 in one pair, both 6.43–6.81 in another) where it does on the subspace bodies
+  // (octopus 17 × 20: 1.90–1.94 against 2.02–2.03 ms, its first version alone).
   bool team = true;
   for (Entity e : w.bodies) {
     const auto* model = w.registry.try_get<SubspaceModel>(e);

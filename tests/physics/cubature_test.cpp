@@ -17,6 +17,7 @@
 #include "systems/step/cubature_evaluation.hpp"
 #include "systems/step/domain_elasticity.hpp"
 #include "systems/step/domain_kinematics.hpp"
+#include "systems/step/fixed_modes.hpp"
 #include "systems/step/momentum_correction.hpp"
 #include "systems/step/unified_assembly.hpp"
 #include "quilt/components/step_forces.hpp"
@@ -170,7 +171,7 @@ TEST(Cubature, EveryElementAtWeightOneIsExact) {
     bool deferred = false;
     const double assembled = deferred_assembly_difference(*w, deferred);
     std::printf("r = %d, projections deferred to the assembly: relative difference %.2e\n", modes, assembled);
-    EXPECT_EQ(deferred, modes == 10 || modes == 15 || modes == 30);  // the compiled r (fixed_modes.hpp)
+    EXPECT_EQ(deferred, with_fixed_modes(modes, [](auto) {}));  // at the compiled r only
     EXPECT_LT(assembled, 1e-13);
   }
 }
@@ -211,7 +212,7 @@ TEST(Cubature, EveryElementAtWeightOneIsExactWithFourFreeDomainsMeetingAtAnEdge)
   const double assembled = deferred_assembly_difference(*w, deferred);
   std::printf("r = %d, four free domains, projections deferred to the assembly: relative difference %.2e\n", modes,
               assembled);
-  EXPECT_EQ(deferred, modes != 12);
+  EXPECT_EQ(deferred, with_fixed_modes(modes, [](auto) {}));
   EXPECT_LT(assembled, 1e-13);
   const double worst = weight_one_difference(*w);
   std::printf("r = %d, four free domains, all elements at weight 1: largest relative difference %.2e\n", modes, worst);
